@@ -1,0 +1,160 @@
+"""The records that flow from the readers to the core.
+
+A reader turns any log format into a time-ordered stream of :data:`LogEvent` items:
+scans (:class:`Scan`), frame transforms (:class:`TransformStamped`, from ``/tf`` and
+``/tf_static`` or their Foxglove equivalents) and pose samples (:class:`PoseStamped`, from
+odometry or pose topics). The pose resolver turns that stream into :class:`PosedScan`
+records, which the grid inserts. Conventions everywhere: REP 103 frames (x forward,
+y left, yaw counter-clockwise), angles in radians, lengths in metres, time in integer
+nanoseconds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Union
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class Pose2D:
+    """A planar pose: position in metres, heading ``yaw`` in radians (counter-clockwise)."""
+
+    x: float
+    y: float
+    yaw: float
+
+    def compose(self, other: Pose2D) -> Pose2D:
+        """Return ``self ∘ other``: ``other`` expressed in ``self``'s frame, moved to the world.
+
+        With ``self`` the robot pose in the world and ``other`` the sensor mount on the
+        robot, the result is the sensor pose in the world.
+        """
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return Pose2D(
+            self.x + c * other.x - s * other.y,
+            self.y + s * other.x + c * other.y,
+            wrap_angle(self.yaw + other.yaw),
+        )
+
+    def inverse(self) -> Pose2D:
+        """Return the pose that undoes this one: ``p.compose(p.inverse())`` is the identity."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return Pose2D(-(c * self.x + s * self.y), s * self.x - c * self.y, wrap_angle(-self.yaw))
+
+
+IDENTITY_POSE = Pose2D(0.0, 0.0, 0.0)
+
+
+def wrap_angle(angle: float) -> float:
+    """Wrap an angle to ``[-pi, pi)``."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True, slots=True)
+class Transform3D:
+    """A rigid 3-D transform: translation in metres and a unit quaternion ``(x, y, z, w)``.
+
+    The math on it (composition, inversion, interpolation, projection to the plane) lives
+    in :mod:`gridmap_cli.core.transform3d`; this is only the value.
+    """
+
+    translation: tuple[float, float, float]
+    rotation: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Scan:
+    """One laser scan as a log recorded it, before its pose is resolved.
+
+    Attributes:
+        stamp_ns: acquisition time in integer nanoseconds (the message header stamp for
+            ROS logs; for logs with unreliable stamps, whatever the file says).
+        angles: bearing of each beam in radians, relative to the heading of the frame the
+            scan is measured in (``frame_id``, or the inline ``pose``), counter-clockwise.
+        ranges: measured range of each beam in metres, as recorded: NaN, +/-inf, zeros and
+            out-of-limit readings are kept; the sensor model decides what they mean.
+        range_min: the sensor's minimum valid range (m); readings below it are dropped.
+        range_max: the sensor's maximum range (m); readings at or beyond it never hit.
+        frame_id: the sensor frame, for TF lookup ('' when the pose is inline).
+        pose: planar pose, at ``stamp_ns``, of the frame the beams are measured in, when
+            the log carries it inline (CSV, JSON, CARMEN, Foxglove); ``None`` for logs whose
+            poses come from TF, odometry or a trajectory.
+        topic: the topic or channel the scan came from ('' for single-stream logs).
+        where: where the record is, for messages: ``"run.csv: line 12"``, ``"x.bag: /scan #3"``.
+    """
+
+    stamp_ns: int
+    angles: FloatArray
+    ranges: FloatArray
+    range_min: float = 0.0
+    range_max: float = math.inf
+    frame_id: str = ""
+    pose: Pose2D | None = None
+    topic: str = ""
+    where: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class TransformStamped:
+    """A transform ``parent -> child`` at ``stamp_ns``: the pose of ``child`` in ``parent``.
+
+    ``static`` marks ``/tf_static`` (and Foxglove transforms on a static channel): valid at
+    all times. Frame names are kept as recorded; consumers strip a leading ``/``.
+    """
+
+    stamp_ns: int
+    parent: str
+    child: str
+    transform: Transform3D
+    static: bool = False
+    where: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class PoseStamped:
+    """A pose sample from an odometry or pose topic (or a trajectory file).
+
+    ``transform`` is the pose of ``child_frame`` (the robot base, '' when the message does
+    not say, e.g. geometry_msgs/PoseStamped) in ``frame_id`` (the fixed frame).
+    """
+
+    stamp_ns: int
+    frame_id: str
+    child_frame: str
+    transform: Transform3D
+    topic: str = ""
+    where: str = ""
+
+
+LogEvent = Union[Scan, TransformStamped, PoseStamped]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PosedScan:
+    """A scan with its pose resolved: what the grid inserts.
+
+    Attributes:
+        stamp_ns: as in :class:`Scan`.
+        sensor_pose: planar pose of the sensor in the map frame at ``stamp_ns``.
+        base_pose: planar pose of the robot base in the map frame (what the trajectory
+            file records; equals ``sensor_pose`` when the log knows no mount).
+        angles: beam bearings relative to ``sensor_pose.yaw`` (already mirrored when the
+            sensor is mounted upside down).
+        ranges, range_min, range_max, topic, where: as in :class:`Scan`.
+    """
+
+    stamp_ns: int
+    sensor_pose: Pose2D
+    base_pose: Pose2D
+    angles: FloatArray
+    ranges: FloatArray
+    range_min: float = 0.0
+    range_max: float = math.inf
+    topic: str = ""
+    where: str = ""

@@ -1,0 +1,41 @@
+"""The one error root of gridmap, and its few branches.
+
+Every error a user can cause (a malformed log, an impossible option, an unreadable map)
+is a :class:`GridmapError`. The command-line layer catches only this root and prints its
+message as one line; anything else is a bug and keeps its traceback.
+
+The message must stand on its own: name the file, the line or record, and what was
+expected. ``exit_code`` follows the Unix habit that click also uses: 1 for bad data,
+2 for bad usage. Subclasses also inherit the matching builtin, so library callers can
+catch ``ValueError`` or ``OSError`` as they are used to. This module imports nothing.
+"""
+
+from __future__ import annotations
+
+
+class GridmapError(Exception):
+    """Root of every error gridmap raises on purpose."""
+
+    exit_code: int = 1
+
+
+class ParameterError(GridmapError, ValueError):
+    """An option or argument value that cannot work (resolution <= 0, accuracy 1.2, ...)."""
+
+    exit_code = 2
+
+
+class InputError(GridmapError, ValueError):
+    """A log or map file whose content is malformed, truncated or inconsistent."""
+
+
+class FormatError(InputError):
+    """A file whose format is unknown or unsupported (or a format name nobody knows)."""
+
+
+class PoseError(InputError):
+    """Poses for the scans are missing or cannot be resolved (no odometry, broken TF chain)."""
+
+
+class OutputError(GridmapError, OSError):
+    """An output file could not be written."""

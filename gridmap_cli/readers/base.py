@@ -1,0 +1,110 @@
+"""The one small interface every log reader implements, and the options they share.
+
+A reader is a context manager over one log (a file, or a rosbag2 directory). Its
+:meth:`LogReader.events` yields :data:`~gridmap_cli.core.records.LogEvent` items in log
+order (time order for bags and MCAP, file order for text logs), streaming: it never holds
+more than a record or a chunk in memory. :meth:`LogReader.describe` tells what the log
+holds without decoding every message, for ``gridmap info LOG``.
+
+Errors: a reader wraps every foreign error (``csv.Error``, ``json.JSONDecodeError``,
+rosbags' ``ReaderError``, ``McapError``, ``OSError``...) once, here at the edge, into an
+:class:`~gridmap_cli.errors.InputError` whose message names the file and the line or
+record: ``"run.csv: line 12: expected 6 columns (timestamp,x,y,theta,angle,distance), got 4"``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import ClassVar, Protocol
+
+from gridmap_cli.core.records import LogEvent
+
+
+@dataclass(frozen=True)
+class ReadOptions:
+    """What a user told gridmap about how to read a log; each reader uses the fields it needs.
+
+    Attributes:
+        angle_unit: ``"rad"`` or ``"deg"``, for text logs whose angles carry no unit.
+        range_unit: ``"m"`` or ``"mm"``, for text logs whose ranges carry no unit.
+        scan_topics: topics to read scans from (empty: the reader picks the only one, or
+            fails listing them all).
+        odom_topic: odometry / pose topic to read poses from (None: auto).
+        pose_source: ``"auto"``, ``"inline"``, ``"tf"``, ``"odom"`` (and pose topics),
+            ``"trajectory"`` or ``"fixed"``; a reader skips decoding what is not needed.
+        carmen_angles: beam-angle convention for CARMEN FLASER lines (see carmen_log).
+        skip_bad: count and skip malformed records instead of stopping at the first one.
+    """
+
+    angle_unit: str = "rad"
+    range_unit: str = "m"
+    scan_topics: tuple[str, ...] = ()
+    odom_topic: str | None = None
+    pose_source: str = "auto"
+    carmen_angles: str = "carmen"
+    skip_bad: bool = False
+
+
+@dataclass
+class TopicInfo:
+    """One topic or channel of a container log."""
+
+    name: str
+    msgtype: str
+    count: int
+
+
+@dataclass
+class LogInfo:
+    """What a log holds, as :meth:`LogReader.describe` reports it (cheap: from indexes)."""
+
+    path: Path
+    format: str
+    topics: list[TopicInfo] = field(default_factory=list)
+    start_ns: int | None = None
+    end_ns: int | None = None
+    frames: list[str] = field(default_factory=list)
+    scan_topics: list[str] = field(default_factory=list)
+    pose_source: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass
+class ReadStats:
+    """Counts a reader keeps while streaming, for the build summary."""
+
+    records: int = 0
+    skipped_bad: int = 0
+    warnings: list[str] = field(default_factory=list)
+
+
+class LogReader(Protocol):
+    """A log opened for reading; see the module docstring for the contract.
+
+    Implementations take ``(path, options)`` in ``__init__`` and may read headers there
+    (to fail early with a clear message), but decode records only in :meth:`events`.
+    """
+
+    format_name: ClassVar[str]
+    path: Path
+    stats: ReadStats
+
+    def __enter__(self) -> LogReader: ...
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None: ...
+
+    def events(self) -> Iterator[LogEvent]:
+        """Yield the log's scans, transforms and pose samples in log order."""
+        ...
+
+    def describe(self) -> LogInfo:
+        """Return what the log holds (topics, time span, frames) without a full decode."""
+        ...

@@ -1,0 +1,114 @@
+"""Which reader reads a log: the format table, detection, and lazy opening.
+
+Precedence (as rasterio and imageio do it, without imageio's try-everything): an explicit
+format name first; then a directory is a rosbag2; then the file's first bytes (magic
+numbers are more reliable than names); then the lower-cased suffix. Anything else fails
+with the list of known formats and a hint to pass ``--format``.
+
+The table stores module paths, not classes, so that ``gridmap --help`` imports neither
+rosbags nor mcap.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+
+from gridmap_cli.errors import FormatError, InputError, ParameterError
+from gridmap_cli.readers.base import LogReader, ReadOptions
+
+
+@dataclass(frozen=True)
+class FormatSpec:
+    """One log format: its name, the reader class (as ``module:Class``) and how to spot it."""
+
+    name: str
+    reader: str
+    suffixes: tuple[str, ...]
+    description: str
+
+
+FORMATS: dict[str, FormatSpec] = {
+    spec.name: spec
+    for spec in (
+        FormatSpec("csv", "gridmap_cli.readers.csv_log:CsvReader", (".csv",),
+                   "one beam per row: timestamp,x,y,theta,angle,distance"),
+        FormatSpec("json", "gridmap_cli.readers.json_log:JsonReader",
+                   (".json", ".jsonl", ".ndjson"),
+                   "a list of scans, JSON Lines, or the seed robot's position records"),
+        FormatSpec("mcap", "gridmap_cli.readers.mcap_log:McapReader", (".mcap",),
+                   "MCAP: ROS 2 CDR (ros2msg/ros2idl schemas) and Foxglove JSON"),
+        FormatSpec("rosbag1", "gridmap_cli.readers.rosbag_log:Rosbag1Reader", (".bag",),
+                   "ROS 1 bag v2.0 (uncompressed, bz2, lz4)"),
+        FormatSpec("rosbag2", "gridmap_cli.readers.rosbag_log:Rosbag2Reader", (".db3",),
+                   "ROS 2 bag: a rosbag2 directory (sqlite3 or mcap storage) or a bare .db3"),
+        FormatSpec("carmen", "gridmap_cli.readers.carmen_log:CarmenReader",
+                   (".clf", ".log", ".clf.gz", ".log.gz"),
+                   "CARMEN log: FLASER/RLASER, ROBOTLASER1, ODOM, PARAM lines (gzip too)"),
+    )
+}
+
+_MAGIC: tuple[tuple[bytes, str], ...] = (
+    (b"\x89MCAP", "mcap"),
+    (b"#ROSBAG V2.0", "rosbag1"),
+    (b"#ROSRECORD", "rosbag1"),  # legacy 1.2: the reader refuses it with a clear message
+    (b"SQLite format 3\x00", "rosbag2"),
+)
+
+
+def detect_format(path: Path) -> str:
+    """Return the format name of the log at ``path``.
+
+    Raises:
+        InputError: the path does not exist or cannot be read.
+        FormatError: nothing identifies the format.
+    """
+    if path.is_dir():
+        return "rosbag2"
+    try:
+        with path.open("rb") as stream:
+            head = stream.read(32)
+    except OSError as err:
+        raise InputError(f"{path}: cannot read: {err.strerror or err}") from err
+    for magic, name in _MAGIC:
+        if head.startswith(magic):
+            return name
+    name_lower = path.name.lower()
+    for spec in FORMATS.values():
+        if any(name_lower.endswith(suffix) for suffix in spec.suffixes):
+            return spec.name
+    if head.startswith(b"\x1f\x8b"):
+        return "carmen"
+    stripped = head.lstrip()
+    if stripped[:1] in (b"[", b"{"):
+        return "json"
+    known = ", ".join(sorted(FORMATS))
+    raise FormatError(
+        f"{path}: cannot tell the log format from its name or content; "
+        f"pass --format ({known})"
+    )
+
+
+def reader_class(format_name: str) -> type[LogReader]:
+    """Import and return the reader class of a format (imports happen only here)."""
+    try:
+        spec = FORMATS[format_name]
+    except KeyError:
+        known = ", ".join(sorted(FORMATS))
+        raise ParameterError(f"unknown format {format_name!r}; known formats: {known}") from None
+    module_name, class_name = spec.reader.split(":")
+    module = importlib.import_module(module_name)
+    cls: type[LogReader] = getattr(module, class_name)
+    return cls
+
+
+def open_log(path: Path, options: ReadOptions, format_name: str | None = None) -> LogReader:
+    """Open the log at ``path`` with the reader of its format (detected when not given).
+
+    The returned reader is a context manager; use ``with open_log(...) as reader:``.
+    """
+    if not path.exists():
+        raise InputError(f"{path}: no such file or directory")
+    name = format_name or detect_format(path)
+    return reader_class(name)(path, options)  # type: ignore[call-arg]
