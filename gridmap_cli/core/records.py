@@ -158,3 +158,45 @@ class PosedScan:
     range_max: float = math.inf
     topic: str = ""
     where: str = ""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class GridMap:
+    """A finished map, as writers write it and ``query``/``render``/``info`` read it.
+
+    Attributes:
+        occupancy: int8 array of shape ``(height, width)``, indexed ``[row, col]``, values
+            -1 (unknown) or 0..100 (percent occupied, the nav_msgs/OccupancyGrid encoding);
+            row 0 is the lowest y (as in OccupancyGrid data, not as in the image).
+        resolution: metres per cell.
+        origin: world ``(x, y)`` of the lower-left corner of cell ``(0, 0)`` (the YAML
+            ``origin``); cell ``(col, row)`` covers ``[x0 + col*res, x0 + (col+1)*res)``.
+        log_odds: the float32 log-odds behind ``occupancy`` (NaN = never observed), when
+            known (maps built by gridmap); ``None`` for maps read from images.
+    """
+
+    occupancy: NDArray[np.int8]
+    resolution: float
+    origin: tuple[float, float]
+    log_odds: NDArray[np.float32] | None = None
+
+    @property
+    def height(self) -> int:
+        """Rows (cells along y)."""
+        return int(self.occupancy.shape[0])
+
+    @property
+    def width(self) -> int:
+        """Columns (cells along x)."""
+        return int(self.occupancy.shape[1])
+
+    def world_to_cell(self, x: float, y: float) -> tuple[int, int]:
+        """Return the ``(col, row)`` of the cell containing world ``(x, y)`` (floor; may be outside)."""
+        return (
+            math.floor((x - self.origin[0]) / self.resolution),
+            math.floor((y - self.origin[1]) / self.resolution),
+        )
+
+    def contains(self, col: int, row: int) -> bool:
+        """Whether ``(col, row)`` is a cell of this map."""
+        return 0 <= col < self.width and 0 <= row < self.height
