@@ -1,0 +1,250 @@
+"""Bare MCAP files written with mcap's Writer (CDR via rosbags, Foxglove JSON), read back."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.writer import CompressionType, IndexType, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from gridmap_cli.core.records import PoseStamped, Scan, TransformStamped
+from gridmap_cli.errors import FormatError, InputError
+from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.mcap_log import McapReader
+from gridmap_cli.readers.ros_messages import scan_origin_frame
+
+ROS2 = get_typestore(Stores.ROS2_HUMBLE)
+T0 = 1_700_000_000 * 10**9
+
+
+def _stamp(ns: int):
+    return ROS2.types["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def _header(ns: int, frame: str):
+    return ROS2.types["std_msgs/msg/Header"](stamp=_stamp(ns), frame_id=frame)
+
+
+def laser(ns: int, n: int, angle_min: float):
+    return ROS2.types["sensor_msgs/msg/LaserScan"](
+        header=_header(ns, "laser"), angle_min=angle_min, angle_max=angle_min + 0.02 * (n - 1),
+        angle_increment=0.02, time_increment=0.0, scan_time=0.1, range_min=0.1,
+        range_max=12.0, ranges=np.linspace(1.0, 2.0, n, dtype=np.float32),
+        intensities=np.zeros(0, dtype=np.float32),
+    )
+
+
+def tf(ns: int, parent: str, child: str, x: float):
+    t = ROS2.types
+    return t["tf2_msgs/msg/TFMessage"](transforms=[t["geometry_msgs/msg/TransformStamped"](
+        header=_header(ns, parent), child_frame_id=child,
+        transform=t["geometry_msgs/msg/Transform"](
+            translation=t["geometry_msgs/msg/Vector3"](x=x, y=0.0, z=0.0),
+            rotation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)))])
+
+
+def write_cdr_mcap(path: Path, compression=CompressionType.ZSTD, n: int = 8, chunk_size: int = 4096,
+                   summary: bool = True, chunking: bool = True, extra_scan: str | None = None,
+                   idl_schema: bool = False) -> Path:
+    kw = {}
+    if not summary:
+        kw = dict(index_types=IndexType.NONE, repeat_channels=False, repeat_schemas=False,
+                  use_statistics=False, use_summary_offsets=False)
+    with path.open("wb") as stream:
+        writer = Writer(stream, chunk_size=chunk_size, compression=compression,
+                        use_chunking=chunking, **kw)
+        writer.start(profile="ros2", library="test")
+        channels = {}
+
+        def channel(topic: str, msgtype: str) -> int:
+            if topic not in channels:
+                text, _ = ROS2.generate_msgdef(msgtype, ros_version=2)
+                schema = writer.register_schema(msgtype, "ros2msg", text.encode())
+                channels[topic] = writer.register_channel(topic, "cdr", schema)
+            return channels[topic]
+
+        def put(topic: str, msgtype: str, log_time: int, msg) -> None:
+            writer.add_message(channel(topic, msgtype), log_time, ROS2.serialize_cdr(msg, msgtype),
+                               log_time)
+
+        put("/tf_static", "tf2_msgs/msg/TFMessage", T0, tf(T0, "base_link", "laser", 0.2))
+        for i in range(n):
+            ns = T0 + i * 100_000_000 + 3
+            put("/tf", "tf2_msgs/msg/TFMessage", ns, tf(ns, "odom", "base_link", 0.1 * i))
+            put("/scan", "sensor_msgs/msg/LaserScan", ns + 10, laser(ns, 20 + i, -0.3 - 0.01 * i))
+            if extra_scan:
+                put(extra_scan, "sensor_msgs/msg/LaserScan", ns + 11, laser(ns, 5, 0.0))
+        writer.finish()
+    return path
+
+
+def check_cdr(events: list, n: int = 8) -> None:
+    scans = [e for e in events if isinstance(e, Scan)]
+    assert len(scans) == n
+    for i, scan in enumerate(scans):
+        assert scan.stamp_ns == T0 + i * 100_000_000 + 3
+        assert scan.ranges.size == 20 + i
+        assert scan.angles[0] == pytest.approx(-0.3 - 0.01 * i, abs=1e-6)
+        assert scan.angles[-1] == pytest.approx(-0.3 - 0.01 * i + 0.02 * (19 + i), abs=1e-5)
+        np.testing.assert_allclose(scan.ranges, np.linspace(1, 2, 20 + i), atol=1e-6)
+        assert (scan.range_min, scan.range_max) == (pytest.approx(0.1), 12.0)
+        assert scan.where.endswith(f".mcap: /scan message {i + 1}")
+    tfs = [e for e in events if isinstance(e, TransformStamped)]
+    assert len(tfs) == n + 1 and tfs[0].static and not any(t.static for t in tfs[1:])
+    stamps = [e.stamp_ns for e in events]
+    assert stamps == sorted(stamps)
+
+
+@pytest.mark.parametrize("compression", [CompressionType.ZSTD, CompressionType.LZ4,
+                                         CompressionType.NONE])
+def test_cdr_round_trip(tmp_path: Path, compression) -> None:
+    path = write_cdr_mcap(tmp_path / "run.mcap", compression)
+    with McapReader(path, ReadOptions()) as reader:
+        events = list(reader.events())
+        info = reader.describe()
+    check_cdr(events)
+    assert reader.stats.warnings == []
+    assert {t.name: t.count for t in info.topics} == {"/tf_static": 1, "/tf": 8, "/scan": 8}
+    assert info.start_ns == T0 and info.end_ns == T0 + 7 * 100_000_000 + 13
+    assert set(info.frames) == {"base_link -> laser (static)", "odom -> base_link"}
+
+
+@pytest.mark.parametrize("chunking", [True, False])
+def test_without_summary_reads_linearly(tmp_path: Path, chunking: bool) -> None:
+    path = write_cdr_mcap(tmp_path / "nosum.mcap", summary=False, chunking=chunking)
+    with McapReader(path, ReadOptions()) as reader:
+        events = list(reader.events())
+        info = reader.describe()
+    check_cdr(events)
+    assert {t.name: t.count for t in info.topics}["/scan"] == 8
+
+
+def test_truncated_file_reads_the_messages_before_the_damage(tmp_path: Path) -> None:
+    path = write_cdr_mcap(tmp_path / "run.mcap", n=40, chunk_size=2000)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    with McapReader(cut, ReadOptions()) as reader:
+        events = list(reader.events())
+    scans = [e for e in events if isinstance(e, Scan)]
+    assert 0 < len(scans) < 40
+    assert [s.stamp_ns for s in scans] == [T0 + i * 100_000_000 + 3 for i in range(len(scans))]
+    assert any("damaged or truncated at byte" in w for w in reader.stats.warnings)
+
+
+def test_garbage_and_empty(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not an mcap file at all")
+    with pytest.raises(FormatError, match="not an MCAP file"):
+        McapReader(bad, ReadOptions())
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    with pytest.raises(InputError, match="empty file"):
+        McapReader(empty, ReadOptions())
+    header_only = tmp_path / "short.mcap"
+    header_only.write_bytes(write_cdr_mcap(tmp_path / "x.mcap").read_bytes()[:9])
+    with McapReader(header_only, ReadOptions()) as reader, pytest.raises(
+        InputError, match="no LaserScan topic"
+    ):
+        list(reader.events())
+
+
+def test_scan_topic_choice(tmp_path: Path) -> None:
+    path = write_cdr_mcap(tmp_path / "two.mcap", extra_scan="/scan_rear")
+    with McapReader(path, ReadOptions()) as reader, pytest.raises(
+        InputError, match=r"several laser scan topics \(/scan, /scan_rear\)"
+    ):
+        list(reader.events())
+    with McapReader(path, ReadOptions(scan_topics=("/scan_rear",))) as reader:
+        scans = [e for e in reader.events() if isinstance(e, Scan)]
+    assert len(scans) == 8 and {s.topic for s in scans} == {"/scan_rear"}
+    with McapReader(path, ReadOptions(scan_topics=("/x",))) as reader, pytest.raises(
+        InputError, match="scan topics present: /scan, /scan_rear"
+    ):
+        list(reader.events())
+
+
+def test_corrupt_cdr_message(tmp_path: Path) -> None:
+    path = tmp_path / "bad.mcap"
+    with path.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="ros2")
+        text, _ = ROS2.generate_msgdef("sensor_msgs/msg/LaserScan", ros_version=2)
+        schema = writer.register_schema("sensor_msgs/msg/LaserScan", "ros2msg", text.encode())
+        chan = writer.register_channel("/scan", "cdr", schema)
+        writer.add_message(chan, T0, b"\x00\x01\x00\x00\x05", T0)
+        writer.add_message(chan, T0 + 1, ROS2.serialize_cdr(laser(T0 + 1, 4, 0.0),
+                                                               "sensor_msgs/msg/LaserScan"), T0)
+        writer.finish()
+    with McapReader(path, ReadOptions()) as reader, pytest.raises(
+        InputError, match=r"bad\.mcap: /scan message 1: cannot decode"
+    ):
+        list(reader.events())
+    with McapReader(path, ReadOptions(skip_bad=True)) as reader:
+        assert len(list(reader.events())) == 1
+        assert reader.stats.skipped_bad == 1
+
+
+def _fox_time(ns: int) -> dict:
+    return {"sec": ns // 10**9, "nsec": ns % 10**9}
+
+
+def test_foxglove_json_channels(tmp_path: Path) -> None:
+    path = tmp_path / "fox.mcap"
+    with path.open("wb") as stream:
+        writer = Writer(stream, compression=CompressionType.LZ4)
+        writer.start()
+
+        def chan(topic: str, name: str) -> int:
+            schema = writer.register_schema(name, "jsonschema", b"{}")
+            return writer.register_channel(topic, "json", schema)
+
+        scan_c = chan("/lidar", "foxglove.LaserScan")
+        tf_c = chan("/tf", "foxglove.FrameTransforms")
+        static_c = chan("/tf_static", "foxglove.FrameTransform")
+        pose_c = chan("/pose", "foxglove.PoseInFrame")
+
+        def put(c: int, ns: int, obj: dict) -> None:
+            writer.add_message(c, ns, json.dumps(obj).encode(), ns)
+
+        put(static_c, T0, {"timestamp": _fox_time(T0), "parent_frame_id": "base",
+                           "child_frame_id": "lidar", "translation": {"x": 0.1, "y": 0, "z": 0},
+                           "rotation": {"x": 0, "y": 0, "z": 0, "w": 1}})
+        for i in range(3):
+            ns = T0 + 10**8 * (i + 1)
+            put(tf_c, ns, {"transforms": [{"timestamp": _fox_time(ns), "parent_frame_id": "odom",
+                                           "child_frame_id": "base",
+                                           "translation": {"x": i, "y": 0, "z": 0},
+                                           "rotation": {"x": 0, "y": 0, "z": 0, "w": 1}}]})
+            put(pose_c, ns, {"timestamp": _fox_time(ns), "frame_id": "odom",
+                             "pose": {"position": {"x": i, "y": 0, "z": 0},
+                                      "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}})
+            put(scan_c, ns + 1, {
+                "timestamp": _fox_time(ns), "frame_id": "lidar",
+                "pose": {"position": {"x": 0, "y": 0, "z": 0.5 * (i == 2)},
+                         "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}},
+                "start_angle": -math.pi / 2, "end_angle": math.pi / 2,
+                "ranges": [1.0 + k for k in range(5 + i)], "intensities": []})
+        writer.finish()
+    with McapReader(path, ReadOptions(odom_topic="/pose")) as reader:
+        events = list(reader.events())
+        info = reader.describe()
+    scans = [e for e in events if isinstance(e, Scan)]
+    assert [s.ranges.size for s in scans] == [5, 6, 7]
+    for scan in scans:
+        assert scan.angles[0] == pytest.approx(-math.pi / 2)
+        assert scan.angles[-1] == pytest.approx(math.pi / 2)
+    assert scans[0].frame_id == "lidar" and scans[2].frame_id == scan_origin_frame("lidar",
+                                                                                   "/lidar")
+    tfs = [e for e in events if isinstance(e, TransformStamped)]
+    assert tfs[0].static and (tfs[0].parent, tfs[0].child) == ("base", "lidar")
+    assert tfs[-1].child == scans[2].frame_id and tfs[-1].transform.translation == (0, 0, 0.5)
+    poses = [e for e in events if isinstance(e, PoseStamped)]
+    assert [p.transform.translation[0] for p in poses] == [0, 1, 2]
+    assert info.scan_topics == ["/lidar"]
+    assert {t.name: t.msgtype for t in info.topics}["/lidar"] == "foxglove.LaserScan"
+    assert "base -> lidar (static)" in info.frames

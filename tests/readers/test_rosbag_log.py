@@ -1,0 +1,351 @@
+"""ROS 1 and ROS 2 bags written with rosbags' own writers, read back exactly."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sqlite3
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.rosbag1 import Writer as Writer1
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as Writer2
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from gridmap_cli.core.records import PoseStamped, Scan, TransformStamped
+from gridmap_cli.errors import FormatError, InputError
+from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.rosbag_log import Rosbag1Reader, Rosbag2Reader
+
+ROS1 = get_typestore(Stores.EMPTY)
+ROS1.register(get_typestore(Stores.ROS1_NOETIC).fielddefs)
+ROS1.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
+                                 "tf2_msgs/msg/TFMessage"))
+ROS2 = get_typestore(Stores.ROS2_HUMBLE)
+SEC = 1_700_000_000
+
+
+def _header(store, stamp_ns: int, frame: str):
+    t = store.types
+    stamp = t["builtin_interfaces/msg/Time"](sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+    if store is ROS1:
+        return t["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame)
+    return t["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+
+
+def laser_msg(store, stamp_ns: int, n: int, angle_min: float, frame: str = "laser"):
+    inc = 0.01
+    return store.types["sensor_msgs/msg/LaserScan"](
+        header=_header(store, stamp_ns, frame),
+        angle_min=angle_min, angle_max=angle_min + inc * (n - 1), angle_increment=inc,
+        time_increment=0.0, scan_time=0.1, range_min=0.05, range_max=20.0,
+        ranges=(np.arange(n, dtype=np.float32) * 0.01 + 1.0),
+        intensities=np.zeros(0, dtype=np.float32),
+    )
+
+
+def _pose(store, x: float, y: float):
+    t = store.types
+    return t["geometry_msgs/msg/Pose"](
+        position=t["geometry_msgs/msg/Point"](x=x, y=y, z=0.0),
+        orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+    )
+
+
+def odom_msg(store, stamp_ns: int, x: float):
+    t = store.types
+    return t["nav_msgs/msg/Odometry"](
+        header=_header(store, stamp_ns, "odom"), child_frame_id="base_link",
+        pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=_pose(store, x, 0.5),
+                                                        covariance=np.zeros(36)),
+        twist=t["geometry_msgs/msg/TwistWithCovariance"](
+            twist=t["geometry_msgs/msg/Twist"](
+                linear=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+                angular=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)),
+            covariance=np.zeros(36)),
+    )
+
+
+def tf_msg(store, stamp_ns: int, parent: str, child: str, x: float):
+    t = store.types
+    ts = t["geometry_msgs/msg/TransformStamped"](
+        header=_header(store, stamp_ns, parent), child_frame_id=child,
+        transform=t["geometry_msgs/msg/Transform"](
+            translation=t["geometry_msgs/msg/Vector3"](x=x, y=0.0, z=0.0),
+            rotation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
+    )
+    return t["tf2_msgs/msg/TFMessage"](transforms=[ts])
+
+
+def simulated_messages(store, n_scans: int = 6, scan_topics=("/scan",)):
+    """(topic, msgtype, log_time, msg) of a small run; scans vary in beam count and start."""
+    out = [("/tf_static", "tf2_msgs/msg/TFMessage", SEC * 10**9,
+            tf_msg(store, SEC * 10**9, "base_link", "/laser", 0.2))]
+    for i in range(n_scans):
+        stamp = SEC * 10**9 + i * 100_000_000 + 7
+        out.append(("/odom", "nav_msgs/msg/Odometry", stamp + 1, odom_msg(store, stamp, 0.1 * i)))
+        out.append(("/tf", "tf2_msgs/msg/TFMessage", stamp + 1,
+                    tf_msg(store, stamp, "odom", "base_link", 0.1 * i)))
+        for topic in scan_topics:
+            # receive time later than the header stamp: Scan.stamp_ns must be the header one
+            out.append((topic, "sensor_msgs/msg/LaserScan", stamp + 5_000_000,
+                        laser_msg(store, stamp, 10 + i, -0.5 + 0.1 * i)))
+    return sorted(out, key=lambda m: m[2])
+
+
+def write_bag1(path: Path, compression: str | None = None, **kw) -> Path:
+    writer = Writer1(path)
+    if compression:
+        writer.set_compression(getattr(Writer1.CompressionFormat, compression.upper()))
+    with writer:
+        conns = {}
+        for topic, msgtype, stamp, msg in simulated_messages(ROS1, **kw):
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=ROS1)
+            writer.write(conns[topic], stamp, ROS1.serialize_ros1(msg, msgtype))
+    return path
+
+
+def write_bag2(path: Path, storage: str = "sqlite3", definitions: bool = True, **kw) -> Path:
+    plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
+    with Writer2(path, version=9, storage_plugin=plugin) as writer:
+        conns = {}
+        for topic, msgtype, stamp, msg in simulated_messages(ROS2, **kw):
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=ROS2)
+            writer.write(conns[topic], stamp, ROS2.serialize_cdr(msg, msgtype))
+    if not definitions:
+        (db,) = path.glob("*.db3")
+        with sqlite3.connect(db) as conn:
+            conn.execute("DELETE FROM message_definitions")
+    return path
+
+
+def read_all(reader) -> list:
+    with reader:
+        return list(reader.events())
+
+
+def check_stream(events: list, n_scans: int = 6, laser_frame: str = "/laser") -> None:
+    scans = [e for e in events if isinstance(e, Scan)]
+    assert len(scans) == n_scans
+    for i, scan in enumerate(scans):
+        assert scan.stamp_ns == SEC * 10**9 + i * 100_000_000 + 7
+        assert scan.ranges.size == 10 + i
+        np.testing.assert_allclose(scan.angles[0], -0.5 + 0.1 * i, atol=1e-6)
+        np.testing.assert_allclose(np.diff(scan.angles), 0.01, atol=1e-6)
+        np.testing.assert_allclose(scan.ranges, np.arange(10 + i) * 0.01 + 1.0, atol=1e-6)
+        assert scan.range_min == pytest.approx(0.05) and scan.range_max == 20.0
+        assert scan.frame_id == "laser" and scan.topic == "/scan"
+        assert scan.where.endswith(f": /scan message {i + 1}")
+    tfs = [e for e in events if isinstance(e, TransformStamped)]
+    static = [t for t in tfs if t.static]
+    assert len(static) == 1 and (static[0].parent, static[0].child) == ("base_link", laser_frame)
+    assert static[0].transform.translation == (0.2, 0.0, 0.0)
+    assert len(tfs) == n_scans + 1
+    poses = [e for e in events if isinstance(e, PoseStamped)]
+    assert len(poses) == n_scans and poses[0].child_frame == "base_link"
+    assert poses[3].transform.translation == pytest.approx((0.3, 0.5, 0.0))
+    # time order: static first, then per step odom/tf before the scan
+    kinds = [type(e).__name__[0] for e in events]
+    assert kinds[:4] == ["T", "P", "T", "S"] or kinds[:4] == ["T", "T", "P", "S"]
+
+
+@pytest.mark.parametrize("compression", [None, "bz2", "lz4"])
+def test_ros1_bag_round_trip(tmp_path: Path, compression: str | None) -> None:
+    bag = write_bag1(tmp_path / "run.bag", compression)
+    events = read_all(Rosbag1Reader(bag, ReadOptions()))
+    check_stream(events)
+    assert events[-1].where.startswith("run.bag: ")
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_ros2_bag_round_trip(tmp_path: Path, storage: str) -> None:
+    bag = write_bag2(tmp_path / "run", storage)
+    check_stream(read_all(Rosbag2Reader(bag, ReadOptions())))
+
+
+def test_ros2_sqlite_without_definitions_uses_builtin_store(tmp_path: Path) -> None:
+    bag = write_bag2(tmp_path / "run", definitions=False)
+    with sqlite3.connect(next(bag.glob("*.db3"))) as conn:
+        assert conn.execute("SELECT count(*) FROM message_definitions").fetchone() == (0,)
+    check_stream(read_all(Rosbag2Reader(bag, ReadOptions())))
+    # the bare .db3 too
+    check_stream(read_all(Rosbag2Reader(next(bag.glob("*.db3")), ReadOptions())))
+
+
+def test_describe(tmp_path: Path) -> None:
+    bag = write_bag1(tmp_path / "run.bag", "lz4")
+    with Rosbag1Reader(bag, ReadOptions()) as reader:
+        info = reader.describe()
+    assert info.format == "rosbag1"
+    topics = {t.name: (t.msgtype, t.count) for t in info.topics}
+    assert topics == {
+        "/odom": ("nav_msgs/msg/Odometry", 6),
+        "/scan": ("sensor_msgs/msg/LaserScan", 6),
+        "/tf": ("tf2_msgs/msg/TFMessage", 6),
+        "/tf_static": ("tf2_msgs/msg/TFMessage", 1),
+    }
+    assert info.start_ns == SEC * 10**9
+    assert info.end_ns == SEC * 10**9 + 5 * 100_000_000 + 7 + 5_000_000
+    assert info.scan_topics == ["/scan"]
+    assert set(info.frames) == {"base_link -> /laser (static)", "odom -> base_link"}
+    assert "odometry /odom" in info.pose_source
+
+
+def test_several_scan_topics(tmp_path: Path) -> None:
+    bag = write_bag1(tmp_path / "two.bag", scan_topics=("/scan", "/scan_rear"))
+    with Rosbag1Reader(bag, ReadOptions()) as reader:
+        with pytest.raises(InputError, match=r"several laser scan topics \(/scan, /scan_rear\)"):
+            list(reader.events())
+        assert reader.describe().scan_topics == ["/scan", "/scan_rear"]
+    events = read_all(Rosbag1Reader(bag, ReadOptions(scan_topics=("/scan_rear",))))
+    assert {e.topic for e in events if isinstance(e, Scan)} == {"/scan_rear"}
+    events = read_all(Rosbag1Reader(bag, ReadOptions(scan_topics=("/scan", "/scan_rear"))))
+    assert [e.topic for e in events if isinstance(e, Scan)][:2] == ["/scan", "/scan_rear"]
+    with pytest.raises(InputError, match=r"/front is not in the log; scan topics present: "
+                                         r"/scan, /scan_rear"):
+        read_all(Rosbag1Reader(bag, ReadOptions(scan_topics=("/front",))))
+
+
+def test_pose_source_tf_skips_odometry(tmp_path: Path) -> None:
+    bag = write_bag1(tmp_path / "run.bag")
+    events = read_all(Rosbag1Reader(bag, ReadOptions(pose_source="tf")))
+    assert not any(isinstance(e, PoseStamped) for e in events)
+    assert sum(isinstance(e, TransformStamped) for e in events) == 7
+
+
+def test_legacy_and_garbage_files(tmp_path: Path) -> None:
+    old = tmp_path / "old.bag"
+    old.write_bytes(b"#ROSRECORD V1.2\n" + b"\0" * 100)
+    with pytest.raises(FormatError, match=r"format 1\.2.*not supported.*rosbag fix"):
+        Rosbag1Reader(old, ReadOptions())
+    garbage = tmp_path / "garbage.bag"
+    garbage.write_bytes(os.urandom(2000))
+    with pytest.raises(FormatError, match="not a ROS 1 bag"):
+        Rosbag1Reader(garbage, ReadOptions())
+    empty = tmp_path / "empty.bag"
+    empty.write_bytes(b"")
+    with pytest.raises(InputError, match="empty file"):
+        Rosbag1Reader(empty, ReadOptions())
+    empty_db = tmp_path / "empty.db3"
+    empty_db.write_bytes(b"")
+    with pytest.raises(InputError, match="empty file"):
+        Rosbag2Reader(empty_db, ReadOptions())
+    with pytest.raises(InputError, match=r"no metadata\.yaml"):
+        Rosbag2Reader(tmp_path, ReadOptions())
+
+
+def test_truncated_ros1_bag_is_a_clear_error(tmp_path: Path) -> None:
+    bag = write_bag1(tmp_path / "run.bag", "bz2")
+    data = bag.read_bytes()
+    cut = tmp_path / "cut.bag"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    with pytest.raises(InputError, match=r"cut\.bag: .*(truncated|index)"):
+        Rosbag1Reader(cut, ReadOptions())
+
+
+def test_damaged_ros2_db3_is_a_clear_error(tmp_path: Path) -> None:
+    bag = write_bag2(tmp_path / "run")
+    db = next(bag.glob("*.db3"))
+    db.write_bytes(db.read_bytes()[:2048])
+    with pytest.raises(InputError, match="cannot read ROS 2 bag"):
+        read_all(Rosbag2Reader(db, ReadOptions()))
+
+
+def test_corrupt_message_is_wrapped_or_skipped(tmp_path: Path) -> None:
+    bag = write_bag2(tmp_path / "run")
+    db = next(bag.glob("*.db3"))
+    with sqlite3.connect(db) as conn:
+        (scan_id,) = conn.execute("SELECT id FROM topics WHERE name='/scan'").fetchone()
+        (msg_id,) = conn.execute(
+            "SELECT min(id) FROM messages WHERE topic_id=?", (scan_id,)).fetchone()
+        conn.execute("UPDATE messages SET data=? WHERE id=?", (b"\0\1\0\0\7", msg_id))
+    with pytest.raises(InputError, match=r"run: /scan message 1: cannot decode"):
+        read_all(Rosbag2Reader(bag, ReadOptions()))
+    reader = Rosbag2Reader(bag, ReadOptions(skip_bad=True))
+    events = read_all(reader)
+    assert sum(isinstance(e, Scan) for e in events) == 5
+    assert reader.stats.skipped_bad == 1
+
+
+def _listing(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir())
+
+
+def test_sqlite_wal_bag_is_opened_read_only(tmp_path: Path) -> None:
+    bag = write_bag2(tmp_path / "run")
+    db = next(bag.glob("*.db3"))
+    with sqlite3.connect(db) as conn:
+        assert conn.execute("PRAGMA journal_mode=WAL").fetchone() == ("wal",)
+    before = _listing(bag)
+    assert not any(name.endswith(("-wal", "-shm")) for name in before)
+    for target in (bag, db):
+        with Rosbag2Reader(target, ReadOptions()) as reader:
+            stream = reader.events()
+            next(stream)
+            assert _listing(bag) == before  # nothing created while reading
+            list(stream)
+            reader.describe()
+        assert _listing(bag) == before
+
+
+def test_sqlite_bag_in_read_only_directory(tmp_path: Path) -> None:
+    bag = write_bag2(tmp_path / "run")
+    db = next(bag.glob("*.db3"))
+    with sqlite3.connect(db) as conn:
+        conn.execute("PRAGMA journal_mode=WAL")
+    ro = tmp_path / "ro"
+    shutil.copytree(bag, ro)
+    for p in ro.iterdir():
+        p.chmod(0o444)
+    ro.chmod(0o555)
+    try:
+        check_stream(read_all(Rosbag2Reader(ro, ReadOptions())))
+        assert _listing(ro) == _listing(bag)
+    finally:
+        ro.chmod(0o755)
+
+
+def _key(event) -> tuple:
+    if isinstance(event, Scan):
+        return ("S", event.stamp_ns, event.frame_id, event.angles.tobytes(),
+                event.ranges.tobytes(), event.range_max)
+    if isinstance(event, TransformStamped):
+        return ("T", event.stamp_ns, event.parent, event.child, event.transform, event.static)
+    return ("P", event.stamp_ns, event.frame_id, event.child_frame, event.transform)
+
+
+def test_bundled_robot_samples_agree(sample_logs: Path) -> None:
+    from gridmap_cli.readers.mcap_log import McapReader
+
+    paths = [sample_logs / n for n in ("building.mcap", "building.bag", "building_ros2")]
+    if not all(p.exists() for p in paths):
+        pytest.skip("run sample_logs/make_robot_logs.py")
+    streams = [
+        [_key(e) for e in read_all(cls(p, ReadOptions()))]
+        for cls, p in zip((McapReader, Rosbag1Reader, Rosbag2Reader), paths, strict=True)
+    ]
+    assert streams[0] == streams[1] == streams[2]
+    scans = [k for k in streams[0] if k[0] == "S"]
+    assert len(scans) == 60 and all(len(k[4]) == 360 * 8 for k in scans)
+    static = [k for k in streams[0] if k[0] == "T" and k[5]]
+    assert len(static) == 1 and static[0][2:4] == ("base_link", "laser")
+    assert static[0][4].translation == (0.2, 0.0, 0.0)
+
+
+def test_robot_samples_are_deterministic_and_current(sample_logs: Path, tmp_path: Path) -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_robot_logs",
+                                                  sample_logs / "make_robot_logs.py")
+    assert spec and spec.loader
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.main(tmp_path)
+    for name in ("building.mcap", "building.bag", "building_ros2/building_ros2.db3"):
+        assert (tmp_path / name).stat().st_size < 1_000_000
+        if (sample_logs / name).exists():
+            assert (tmp_path / name).read_bytes() == (sample_logs / name).read_bytes(), name
