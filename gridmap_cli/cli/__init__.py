@@ -1,0 +1,1 @@
+"""The click layer: one module per command, thin over the library."""

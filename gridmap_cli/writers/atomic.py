@@ -1,0 +1,201 @@
+"""Writing a *set* of output files safely: all of them, or none.
+
+::
+
+    with OutputSet(directory) as out:
+        out.write_bytes("map.yaml", text.encode())
+        tmp = out.stage("map.png")       # a temporary file beside map.png
+        image.save(tmp, format="PNG")    # write it however you like
+    # here map.yaml and map.png are in place
+
+Every file goes to a temporary file in its destination folder (``.NAME.XXXX.tmp``). When
+the ``with`` block ends without an exception, every temporary is fsync'ed, and only then
+are they renamed over their targets with :func:`os.replace` (atomic per file on POSIX and
+Windows), followed by an fsync of the folder. If the block raises anything, including
+``KeyboardInterrupt``, the temporaries are removed and the existing files are untouched.
+
+Limit: the renames are atomic one by one, not as a group. If the operating system fails
+a rename after earlier ones succeeded (it practically cannot, once the temporaries sit in
+the same folder as their targets), the files already renamed stay new; the error says
+which. Folders are checked up front (exist, are folders, writable) with a clear
+:class:`~gridmap_cli.errors.OutputError`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+from types import TracebackType
+
+from gridmap_cli.errors import OutputError
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def check_output_dir(directory: Path) -> None:
+    """Raise :class:`OutputError` unless ``directory`` exists, is a folder and is writable."""
+    if not directory.exists():
+        raise OutputError(f"{directory}: output folder does not exist")
+    if not directory.is_dir():
+        raise OutputError(f"{directory}: output folder is not a folder")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise OutputError(f"{directory}: output folder is not writable")
+
+
+class OutputSet:
+    """A set of output files written all together or not at all (a context manager).
+
+    Args:
+        directory: folder that relative target names are resolved against (default: the
+            current folder). Absolute targets may sit anywhere.
+    """
+
+    def __init__(self, directory: str | Path | None = None) -> None:
+        self.directory = Path(directory) if directory is not None else Path()
+        self._staged: list[tuple[Path, Path]] = []  # (temporary, target)
+        self._checked: set[Path] = set()
+        self._done = False
+
+    @property
+    def targets(self) -> list[Path]:
+        """The target paths staged so far, in staging order."""
+        return [target for _, target in self._staged]
+
+    def _target(self, name: str | Path) -> Path:
+        target = Path(name)
+        if not target.is_absolute():
+            target = self.directory / target
+        return target
+
+    def stage(self, name: str | Path) -> Path:
+        """Reserve ``name`` and return the temporary path to write its content to.
+
+        Raises:
+            OutputError: the folder is missing or not writable, the target is a folder,
+                or the temporary file cannot be created.
+            ValueError: ``name`` was already staged, or the set is already finished.
+        """
+        if self._done:
+            raise ValueError("this OutputSet is already committed or discarded")
+        target = self._target(name)
+        if any(target == t for _, t in self._staged):
+            raise ValueError(f"{target} is staged twice")
+        parent = target.parent
+        if parent not in self._checked:
+            check_output_dir(parent)
+            self._checked.add(parent)
+        if target.is_dir():
+            raise OutputError(f"{target}: is a folder, cannot write a file there")
+        try:
+            fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)
+        except OSError as err:
+            raise OutputError(f"{target}: cannot create a temporary file: {err}") from err
+        os.close(fd)
+        tmp = Path(tmp_name)
+        self._staged.append((tmp, target))
+        try:
+            mode = target.stat().st_mode & 0o7777 if target.exists() else 0o666 & ~_umask()
+            os.chmod(tmp, mode)
+        except OSError:
+            pass  # permissions are a nicety; the content is what matters
+        return tmp
+
+    def write_bytes(self, name: str | Path, data: bytes) -> Path:
+        """Stage ``name`` with ``data`` as content; return the final target path."""
+        tmp = self.stage(name)
+        try:
+            with open(tmp, "wb") as handle:
+                handle.write(data)
+        except OSError as err:
+            raise OutputError(f"{self._target(name)}: cannot write: {err}") from err
+        return self._target(name)
+
+    def write_text(self, name: str | Path, text: str) -> Path:
+        """Stage ``name`` with ``text`` (UTF-8, newline line ends); return the target path."""
+        return self.write_bytes(name, text.encode("utf-8"))
+
+    def commit(self) -> list[Path]:
+        """Fsync every temporary, then rename them all over their targets.
+
+        Returns:
+            The target paths, in staging order.
+
+        Raises:
+            OutputError: a temporary could not be synced (nothing was replaced), or a rename
+                failed (the message lists what was already replaced).
+        """
+        if self._done:
+            raise ValueError("this OutputSet is already committed or discarded")
+        try:
+            for tmp, target in self._staged:
+                try:
+                    with open(tmp, "rb+") as handle:
+                        os.fsync(handle.fileno())
+                except OSError as err:
+                    raise OutputError(f"{target}: cannot write: {err}") from err
+            replaced: list[Path] = []
+            for tmp, target in self._staged:
+                try:
+                    os.replace(tmp, target)
+                except OSError as err:
+                    done = ", ".join(str(p) for p in replaced) or "none"
+                    raise OutputError(
+                        f"{target}: cannot replace with the new file: {err} "
+                        f"(already replaced: {done})"
+                    ) from err
+                replaced.append(target)
+        except BaseException:
+            self.discard()
+            raise
+        for parent in {target.parent for _, target in self._staged}:
+            _fsync_dir(parent)
+        self._done = True
+        return self.targets
+
+    def discard(self) -> None:
+        """Remove every temporary still present; targets are left as they were."""
+        for tmp, _ in self._staged:
+            with contextlib.suppress(FileNotFoundError, OSError):
+                tmp.unlink()
+        self._done = True
+
+    def __enter__(self) -> OutputSet:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if exc_type is None:
+            if not self._done:
+                self.commit()
+        else:
+            self.discard()
+
+
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # some platforms and file systems cannot sync a folder
+    finally:
+        os.close(fd)
+
+
+def write_file_atomic(path: str | Path, data: bytes) -> Path:
+    """Write one file atomically (temporary + fsync + rename); return its path."""
+    with OutputSet() as out:
+        target = out.write_bytes(path, data)
+    return target

@@ -1,0 +1,157 @@
+"""Write a finished map as the whole set of files, atomically.
+
+``write_map(map, Path("out/lab"))`` writes, all together or not at all (see
+:mod:`gridmap_cli.writers.atomic`):
+
+=========================  ==============================================================
+``lab.pgm``                the image (binary P5), the file ``lab.yaml`` points at by default
+``lab.png``                the same pixels as PNG (RGBA with transparency in ``scale`` mode)
+``lab.yaml``               the map_server / Nav2 descriptor (:mod:`.map_yaml`)
+``lab.npy``                the int8 grid, row 0 = lowest y (:mod:`.npy`)
+``lab.logodds.npy``        the float32 log-odds, when the map has them
+``lab.trajectory.csv``     the trajectory, when one is given (:mod:`.trajectory`)
+=========================  ==============================================================
+
+``scale`` mode: unknown cells are transparent, and PGM has no alpha channel. The PGM is
+still written (grey levels as in the PNG, unknown cells grey 128 without transparency,
+which is what Nav2's map_saver writes for ``--fmt pgm --mode scale``), but the YAML points
+at the **PNG**, the only image that reloads with its unknown cells intact. Asking for a
+scale YAML that points at the PGM is refused.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+
+from gridmap_cli.core.records import GridMap, Pose2D
+from gridmap_cli.errors import ParameterError
+from gridmap_cli.writers.atomic import OutputSet
+from gridmap_cli.writers.map_yaml import format_map_yaml
+from gridmap_cli.writers.npy import npy_outputs
+from gridmap_cli.writers.pgm import encode_pgm
+from gridmap_cli.writers.png import encode_png
+from gridmap_cli.writers.raster import (
+    DEFAULT_FREE_THRESH,
+    DEFAULT_OCCUPIED_THRESH,
+    normalize_mode,
+    rasterize,
+    validate_thresholds,
+)
+from gridmap_cli.writers.trajectory import format_trajectory_csv
+
+log = logging.getLogger(__name__)
+
+NAV2_MAX_CELLS_PER_SIDE = 32767
+"""Nav2 (main/jazzy) rejects maps wider or taller than INT16_MAX cells."""
+
+OUTPUT_SUFFIXES: tuple[str, ...] = (".pgm", ".png", ".yaml", ".npy")
+"""A prefix ending in one of these has it removed (``-o map.yaml`` means prefix ``map``)."""
+
+
+def output_prefix(prefix: str | Path) -> Path:
+    """Return the prefix without a trailing ``.pgm``/``.png``/``.yaml``/``.npy``, if any."""
+    path = Path(prefix)
+    if path.suffix.lower() in OUTPUT_SUFFIXES and path.stem:
+        return path.with_name(path.stem)
+    return path
+
+
+def map_output_paths(prefix: str | Path) -> dict[str, Path]:
+    """Return the paths :func:`write_map` uses, keyed by ``pgm``, ``png``, ``yaml``, ..."""
+    base = output_prefix(prefix)
+
+    def named(suffix: str) -> Path:
+        return base.with_name(base.name + suffix)
+
+    return {
+        "pgm": named(".pgm"),
+        "png": named(".png"),
+        "yaml": named(".yaml"),
+        "npy": named(".npy"),
+        "logodds": named(".logodds.npy"),
+        "trajectory": named(".trajectory.csv"),
+    }
+
+
+def write_map(
+    map: GridMap,
+    prefix: Path,
+    *,
+    mode: str = "trinary",
+    occupied_thresh: float = DEFAULT_OCCUPIED_THRESH,
+    free_thresh: float = DEFAULT_FREE_THRESH,
+    trajectory: Iterable[tuple[int, Pose2D]] | None = None,
+    yaml_image: str | None = None,
+) -> list[Path]:
+    """Write PREFIX.pgm, .png, .yaml, .npy (+ .logodds.npy, + .trajectory.csv) as one set.
+
+    Args:
+        map: the finished map.
+        prefix: path without extension (``out/lab``); a trailing ``.pgm``, ``.png``,
+            ``.yaml`` or ``.npy`` is dropped. Its folder must exist.
+        mode: ``trinary`` (default), ``scale`` or ``raw``.
+        occupied_thresh: saver occupied threshold (map_saver default 0.65).
+        free_thresh: saver free threshold (map_saver default 0.25).
+        trajectory: ``(stamp_ns, Pose2D)`` pairs to write as PREFIX.trajectory.csv.
+        yaml_image: ``"pgm"`` or ``"png"``: the image the YAML points at. Default: the PGM
+            for trinary and raw (as map_saver), the PNG for scale.
+
+    Returns:
+        The paths written, in the order pgm, png, yaml, npy, [logodds], [trajectory].
+
+    Raises:
+        ParameterError: bad mode, thresholds, image choice or map (nothing is written).
+        OutputError: a file could not be written (existing files are left untouched).
+    """
+    name = normalize_mode(mode)
+    occ, free = validate_thresholds(occupied_thresh, free_thresh)
+    if yaml_image is None:
+        yaml_image = "png" if name == "scale" else "pgm"
+    yaml_image = str(yaml_image).lower().lstrip(".")
+    if yaml_image not in ("pgm", "png"):
+        raise ParameterError(f"the YAML can point at the pgm or the png, not {yaml_image!r}")
+    if name == "scale" and yaml_image == "pgm":
+        raise ParameterError(
+            "scale mode needs transparency for unknown cells, which PGM cannot hold: "
+            "point the YAML at the PNG"
+        )
+    if map.height > NAV2_MAX_CELLS_PER_SIDE or map.width > NAV2_MAX_CELLS_PER_SIDE:
+        log.warning(
+            "map is %d x %d cells: Nav2 (jazzy and later) rejects maps over %d cells a side",
+            map.width,
+            map.height,
+            NAV2_MAX_CELLS_PER_SIDE,
+        )
+    if not np.issubdtype(np.asarray(map.occupancy).dtype, np.integer):
+        raise ParameterError(f"map occupancy must be integers, got {map.occupancy.dtype}")
+
+    paths = map_output_paths(prefix)
+    image = rasterize(map.occupancy, name, occ, free)
+    pgm_bytes = encode_pgm(image, drop_alpha=True)
+    png_bytes = encode_png(image)
+    yaml_text = format_map_yaml(
+        paths[yaml_image].name,
+        mode=name,
+        resolution=map.resolution,
+        origin=map.origin,
+        occupied_thresh=occ,
+        free_thresh=free,
+    )
+    arrays = npy_outputs(map)
+    csv_text = format_trajectory_csv(trajectory) if trajectory is not None else None
+
+    with OutputSet() as out:
+        out.write_bytes(paths["pgm"], pgm_bytes)
+        out.write_bytes(paths["png"], png_bytes)
+        out.write_text(paths["yaml"], yaml_text)
+        out.write_bytes(paths["npy"], arrays[".npy"])
+        if ".logodds.npy" in arrays:
+            out.write_bytes(paths["logodds"], arrays[".logodds.npy"])
+        if csv_text is not None:
+            out.write_text(paths["trajectory"], csv_text)
+        written = out.targets
+    return written
