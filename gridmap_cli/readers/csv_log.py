@@ -1,0 +1,406 @@
+"""CSV long-form scan logs: one beam per row.
+
+Layout::
+
+    # comment lines (first non-blank character '#') and blank lines are ignored
+    timestamp,x,y,theta,angle,distance
+    1700000000.25,-6.2,1.0,0.0,-3.141593,0.8
+    1700000000.25,-6.2,1.0,0.0,-3.106686,0.801
+    ...
+
+- ``timestamp``: seconds (any decimal notation, e.g. Unix time). Converted to integer
+  nanoseconds EXACTLY from the decimal text (``"1700000000.123456789"`` gives
+  ``1700000000123456789``; digits below 1 ns are rounded half to even), never through a
+  float.
+- ``x``, ``y``: robot position in metres (ALWAYS metres: ``range_unit`` does not apply).
+- ``theta``: robot heading; ``angle``: beam bearing relative to that heading,
+  counter-clockwise. Both in ``ReadOptions.angle_unit`` (``"rad"``, the default, or
+  ``"deg"``).
+- ``distance``: measured range in ``ReadOptions.range_unit`` (``"m"``, the default, or
+  ``"mm"``). ``inf``, ``nan`` (any spelling Python's ``float`` accepts) are legal readings
+  and kept as they are, like zeros and negative values: the sensor model decides.
+
+The header is required (it may also be written as a comment, ``#timestamp,x,...``); its
+columns may come in any order, matched by name (case and surrounding spaces ignored), but
+all six must be there and no others.
+
+Consecutive rows with the same timestamp (compared as nanoseconds) form one scan, whose
+pose is the pose of its rows: rows of one scan that disagree on ``x``, ``y`` or ``theta``
+are an error naming the line (the file is probably two interleaved sensors or broken), or
+are skipped with ``skip_bad``. A timestamp that comes back later starts a new scan (and
+adds one warning when time goes backwards). Scans are yielded in file order with
+``where = "FILE: line N"``, N being the line of their first row.
+
+With ``ReadOptions.skip_bad``, malformed data rows (wrong column count, a field that is
+not a number, a pose that disagrees with its scan) are skipped and counted in
+``stats.skipped_bad``; a broken header always fails. ``stats.records`` counts the scans
+yielded.
+
+Streaming: the file is read line by line through :mod:`csv`; only the current scan's rows
+are held in memory.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from collections.abc import Callable, Iterator
+from decimal import ROUND_HALF_EVEN, Decimal, localcontext
+from pathlib import Path
+from types import TracebackType
+from typing import IO, ClassVar, TypeVar
+
+import numpy as np
+
+from gridmap_cli.core.records import LogEvent, Pose2D, Scan
+from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats, TopicInfo
+
+COLUMNS: tuple[str, ...] = ("timestamp", "x", "y", "theta", "angle", "distance")
+HEADER = ",".join(COLUMNS)
+
+T = TypeVar("T")
+
+_DECIMAL_RE = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d{1,3})?")
+
+
+def parse_seconds_ns(text: str) -> int:
+    """Convert a decimal number of seconds, as text, to integer nanoseconds exactly.
+
+    Digits below one nanosecond are rounded half to even. Accepts ``[+-]digits[.digits]``
+    with an optional exponent (``1.7e9``); not ``inf``/``nan``, not underscores.
+
+    Raises:
+        ValueError: the text is not such a number.
+    """
+    text = text.strip()
+    if len(text) > 80 or not _DECIMAL_RE.fullmatch(text):
+        raise ValueError(f"not a decimal number of seconds: {text!r}")
+    with localcontext() as ctx:
+        ctx.prec = 200
+        value = Decimal(text).scaleb(9)
+        return int(value.to_integral_value(rounding=ROUND_HALF_EVEN))
+
+
+def check_units(options: ReadOptions) -> tuple[float, float]:
+    """Return ``(angle_factor, range_divisor)``: radians = value * factor, m = value / divisor.
+
+    Raises:
+        ParameterError: an unknown unit name.
+    """
+    if options.angle_unit not in ("rad", "deg"):
+        raise ParameterError(f"unknown angle unit {options.angle_unit!r}; use 'rad' or 'deg'")
+    if options.range_unit not in ("m", "mm"):
+        raise ParameterError(f"unknown range unit {options.range_unit!r}; use 'm' or 'mm'")
+    return (
+        math.pi / 180.0 if options.angle_unit == "deg" else 1.0,
+        1000.0 if options.range_unit == "mm" else 1.0,
+    )
+
+
+def _open_text(path: Path) -> IO[str]:
+    """Open ``path`` for reading as UTF-8 text (a BOM is skipped); tests spy on this."""
+    return open(path, encoding="utf-8-sig", newline="")
+
+
+def _names(text: str) -> list[str]:
+    return [name.strip().lower() for name in next(csv.reader([text]), [])]
+
+
+class _Lines:
+    """The lines of a stream that carry a header or a row, counting physical lines.
+
+    Blank lines and ``#`` comments are dropped, except a commented header
+    (``#timestamp,x,...``) before any row, which is passed on without its ``#``.
+    """
+
+    def __init__(self, stream: IO[str]) -> None:
+        self.stream = stream
+        self.lineno = 0
+        self._started = False
+
+    def __iter__(self) -> Iterator[str]:
+        for line in self.stream:
+            self.lineno += 1
+            stripped = line.strip()
+            if not stripped:
+                continue
+            if stripped.startswith("#"):
+                if not self._started and sorted(_names(stripped[1:])) == sorted(COLUMNS):
+                    self._started = True
+                    yield stripped[1:]
+                continue
+            self._started = True
+            yield line
+
+
+class _Bad(Exception):
+    """A malformed data row (message without the file/line prefix)."""
+
+
+class CsvReader:
+    """Reader of CSV long-form scan logs; see the module docstring for the format."""
+
+    format_name: ClassVar[str] = "csv"
+
+    def __init__(self, path: Path, options: ReadOptions) -> None:
+        self.path = Path(path)
+        self.options = options
+        self.stats = ReadStats()
+        self._angle_factor, self._range_divisor = check_units(options)
+        self._streams: list[IO[str]] = []
+        # Fail early on a missing or broken header.
+        stream = self._open()
+        try:
+            lines = _Lines(stream)
+            self._wrap_io(lambda: self._read_header(lines, csv.reader(lines)), lines)
+        finally:
+            stream.close()
+
+    # -- context manager -------------------------------------------------------------
+
+    def __enter__(self) -> CsvReader:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        for stream in self._streams:
+            stream.close()
+        self._streams.clear()
+
+    # -- helpers -----------------------------------------------------------------------
+
+    def _open(self) -> IO[str]:
+        try:
+            return _open_text(self.path)
+        except OSError as err:
+            raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
+
+    def _err(self, line: int, message: str) -> InputError:
+        return InputError(f"{self.path}: line {line}: {message}")
+
+    def _wrap_io(self, call: Callable[[], T], lines: _Lines) -> T:
+        try:
+            return call()
+        except csv.Error as err:
+            raise self._err(lines.lineno, f"malformed CSV: {err}") from err
+        except UnicodeDecodeError as err:
+            raise self._err(lines.lineno + 1, "not UTF-8 text") from err
+        except OSError as err:
+            raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
+
+    def _read_header(self, lines: _Lines, rows: Iterator[list[str]]) -> dict[str, int]:
+        """Read the header row and return the column index of each name."""
+        expected = f"expected the header {HEADER!r}"
+        row = next(rows, None)
+        if row is None:
+            raise self._err(max(lines.lineno, 1), f"empty file: no header and no rows; {expected}")
+        names = [cell.strip().lower() for cell in row]
+        if all(_is_number(cell) for cell in row):
+            raise self._err(lines.lineno, f"{expected} first, got a data row")
+        dupes = sorted({name for name in names if names.count(name) > 1})
+        missing = [name for name in COLUMNS if name not in names]
+        unknown = [name for name in names if name not in COLUMNS]
+        problems = []
+        if missing:
+            problems.append("missing " + ", ".join(repr(n) for n in missing))
+        if unknown:
+            problems.append("unknown " + ", ".join(repr(n) for n in unknown))
+        if dupes:
+            problems.append("repeated " + ", ".join(repr(n) for n in dupes))
+        if problems:
+            raise self._err(
+                lines.lineno,
+                f"bad header {','.join(names)!r}: {'; '.join(problems)}; "
+                f"{expected} (columns in any order)",
+            )
+        return {name: i for i, name in enumerate(names)}
+
+    # -- reading -----------------------------------------------------------------------
+
+    def events(self) -> Iterator[LogEvent]:
+        """Yield the log's scans in file order (see the module docstring)."""
+        stream = self._open()
+        self._streams.append(stream)
+        try:
+            lines = _Lines(stream)
+            rows = csv.reader(lines)
+            scans = self._scans(lines, rows)
+            while True:
+                scan = self._wrap_io(lambda: next(scans, None), lines)
+                if scan is None:
+                    return
+                self.stats.records += 1
+                yield scan
+        finally:
+            stream.close()
+            if stream in self._streams:
+                self._streams.remove(stream)
+
+    def _scans(self, lines: _Lines, rows: Iterator[list[str]]) -> Iterator[Scan]:
+        index = self._read_header(lines, rows)
+        header_line = lines.lineno
+        header_text = ",".join(sorted(index, key=index.__getitem__))
+        i_t, i_x, i_y, i_th, i_a, i_d = (index[name] for name in COLUMNS)
+        n_columns = len(COLUMNS)
+        skip_bad = self.options.skip_bad
+
+        cur_ns: int | None = None
+        cur_text = ""
+        cur_pose = (0.0, 0.0, 0.0)
+        first_line = 0
+        angles: list[float] = []
+        ranges: list[float] = []
+        n_rows = 0
+        warned_backwards = False
+
+        for row in rows:
+            line = lines.lineno
+            try:
+                if len(row) != n_columns:
+                    raise _Bad(f"expected {n_columns} columns ({header_text}), got {len(row)}")
+                t_text = row[i_t]
+                if t_text == cur_text and cur_ns is not None:
+                    ns = cur_ns
+                else:
+                    try:
+                        ns = parse_seconds_ns(t_text)
+                    except ValueError:
+                        raise _Bad(
+                            f"column 'timestamp': expected a decimal number of seconds, "
+                            f"got {t_text!r}"
+                        ) from None
+                pose = (
+                    _finite(row[i_x], "x"),
+                    _finite(row[i_y], "y"),
+                    _finite(row[i_th], "theta"),
+                )
+                angle = _finite(row[i_a], "angle")
+                distance = _number(row[i_d], "distance")
+                if ns == cur_ns and pose != cur_pose:
+                    raise _Bad(
+                        f"pose (x, y, theta) = {_fmt(pose)} differs from {_fmt(cur_pose)} of "
+                        f"the scan with the same timestamp that starts at line {first_line}; "
+                        "the rows of one scan must share one pose"
+                    )
+            except _Bad as bad:
+                if skip_bad:
+                    self.stats.skipped_bad += 1
+                    continue
+                raise self._err(line, str(bad)) from None
+            n_rows += 1
+            if ns != cur_ns:
+                if angles:
+                    yield self._scan(cur_ns, cur_pose, angles, ranges, first_line)
+                if cur_ns is not None and ns < cur_ns and not warned_backwards:
+                    warned_backwards = True
+                    self.stats.warnings.append(
+                        f"{self.path}: line {line}: timestamps go backwards "
+                        "(scans are kept in file order)"
+                    )
+                cur_ns, cur_pose, first_line = ns, pose, line
+                angles, ranges = [angle], [distance]
+            else:
+                angles.append(angle)
+                ranges.append(distance)
+            cur_text = t_text
+        if angles:
+            yield self._scan(cur_ns, cur_pose, angles, ranges, first_line)
+        if n_rows == 0:
+            if self.stats.skipped_bad:
+                raise self._err(
+                    lines.lineno,
+                    f"no valid data rows ({self.stats.skipped_bad} bad rows skipped)",
+                )
+            raise self._err(header_line, "header only: no data rows follow")
+
+    def _scan(
+        self,
+        stamp_ns: int | None,
+        pose: tuple[float, float, float],
+        angles: list[float],
+        ranges: list[float],
+        first_line: int,
+    ) -> Scan:
+        assert stamp_ns is not None
+        angle_array = np.array(angles, dtype=np.float64)
+        range_array = np.array(ranges, dtype=np.float64)
+        theta = pose[2]
+        if self._angle_factor != 1.0:
+            angle_array *= self._angle_factor
+            theta *= self._angle_factor
+        if self._range_divisor != 1.0:
+            range_array /= self._range_divisor
+        return Scan(
+            stamp_ns=stamp_ns,
+            angles=angle_array,
+            ranges=range_array,
+            pose=Pose2D(pose[0], pose[1], theta),
+            where=f"{self.path}: line {first_line}",
+        )
+
+    def describe(self) -> LogInfo:
+        """Return the time span and scan count (one streaming pass over the file)."""
+        saved = self.stats
+        self.stats = ReadStats()
+        count = beams = 0
+        start: int | None = None
+        end: int | None = None
+        try:
+            for scan in self.events():
+                assert isinstance(scan, Scan)
+                count += 1
+                beams += len(scan.ranges)
+                start = scan.stamp_ns if start is None else min(start, scan.stamp_ns)
+                end = scan.stamp_ns if end is None else max(end, scan.stamp_ns)
+            stats = self.stats
+        finally:
+            self.stats = saved
+        notes = [
+            f"{count} scans, {beams} beams (one beam per row)",
+            f"units: theta/angle in {self.options.angle_unit}, distance in "
+            f"{self.options.range_unit}, x/y in m",
+        ]
+        if stats.skipped_bad:
+            notes.append(f"{stats.skipped_bad} bad rows skipped")
+        notes.extend(stats.warnings)
+        return LogInfo(
+            path=self.path,
+            format=self.format_name,
+            topics=[TopicInfo(name="", msgtype="scan", count=count)],
+            start_ns=start,
+            end_ns=end,
+            pose_source="inline",
+            notes=notes,
+        )
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _number(text: str, column: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise _Bad(f"column {column!r}: expected a number, got {text!r}") from None
+
+
+def _finite(text: str, column: str) -> float:
+    value = _number(text, column)
+    if not math.isfinite(value):
+        raise _Bad(f"column {column!r}: expected a finite number, got {text!r}")
+    return value
+
+
+def _fmt(pose: tuple[float, float, float]) -> str:
+    return "(" + ", ".join(f"{v:g}" for v in pose) + ")"
