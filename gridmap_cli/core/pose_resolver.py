@@ -1,0 +1,607 @@
+"""Give every scan a pose: turn a reader's :data:`LogEvent` stream into :class:`PosedScan`.
+
+Pose sources (``source=``), and where the laser's mount on the robot comes from:
+
+``inline``
+    ``Scan.pose`` as the log carries it (CSV, JSON, CARMEN, Foxglove). It is taken as
+    the robot base pose and ``sensor_offset`` (default: none) is applied after it; for
+    CSV/JSON logs that is the user's ``--sensor-offset``. CARMEN's inline pose is already
+    the *laser* pose: build such logs without a sensor offset (``base_pose`` then equals
+    ``sensor_pose``).
+``tf``
+    The TF tree: the base pose is ``fixed_frame -> base`` and the mount is
+    ``base -> scan.frame_id``, both looked up at the scan stamp. ``base`` is the highest
+    frame reached from the scan frame along static edges (``laser -static-> base_link
+    -dynamic-> odom`` gives ``base_link``), or ``base_frame`` when given. The mount comes
+    from TF, so ``sensor_offset`` is refused. ``fixed_frame`` defaults to ``map`` when
+    the tree has it, else ``odom`` (decided at the first scan that needs it).
+``odom``
+    PoseStamped samples (odometry or pose topic ``odom_topic``; by default the first
+    topic that sends any): the base pose in the samples' frame. The mount is the static TF
+    chain from the samples' child frame (or ``base_frame``, or the static root of the scan
+    frame) to the scan frame when the log has one, else ``sensor_offset`` (default
+    identity); an explicit ``sensor_offset`` overrides the TF mount.
+``trajectory``
+    An external iterable of ``(stamp_ns, Pose2D | Transform3D)`` base poses, time-sorted
+    (see :mod:`gridmap_cli.readers.trajectory`); it replaces the log's poses and is read
+    lazily. Mount as for ``odom``.
+
+For ``odom``, ``trajectory`` and ``fixed`` the static TF mount is the one known when the
+scan is posed: bags record ``/tf_static`` first, so that is the mount for every scan.
+``fixed``
+    One ``fixed_pose`` (base pose) for every scan: a scanner on a tripod. Mount as for
+    ``odom`` (a static TF mount when the log has one, e.g. an upside-down safety scanner,
+    else ``sensor_offset``).
+
+The planar composition is ``sensor_pose = base_pose ∘ mount`` with both projected to the
+plane (exact for a level robot base). A mount whose z axis points down (an upside-down
+lidar) mirrors the scan: ``PosedScan.angles`` are the negated bearings. ``base_pose`` is
+what a build writes as its trajectory; feeding that file back as the ``trajectory`` source
+gives every scan exactly the same pose (exact sample stamps are used as is, with no
+interpolation and no gap test).
+
+Interpolation between samples: linear position, shortest-arc heading (slerp in 3-D).
+A scan is skipped, and counted in :attr:`PoseResolver.stats` by reason, when its stamp is:
+
+* ``before_first_pose`` / ``after_last_pose``: outside the pose samples;
+* ``pose_gap``: between two samples more than ``max_gap_ns`` apart (default 0.5 s: at
+  the usual 10-50 Hz odometry a gap that long is a dropout, and a robot turning at
+  1 rad/s would already be 0.5 rad off by then), unless the pose moved less than
+  ``gap_motion`` (default 0.1 m and 0.1 rad) across the gap: robots standing still or
+  creeping publish odometry irregularly (the Intel Lab bag has 1964 such gaps, most
+  under 3 cm), and interpolating those is harmless;
+* ``stale``: older than the samples still kept (``window_ns``, 10 s, behind the newest);
+* ``no_transform``: no TF chain joins the fixed frame and the scan frame;
+* ``no_pose``: no pose sample ever came (or an inline scan has no pose).
+
+Streaming: ``tf`` and ``odom`` scans wait in a bounded queue only until samples at or
+after their stamp have arrived, or until the stream has moved ``wait_ns`` (2 s) past them,
+or the queue holds ``max_pending`` scans; output keeps scan order.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable, Iterator, Sequence
+
+import numpy as np
+
+from gridmap_cli.core.records import (
+    IDENTITY_POSE,
+    LogEvent,
+    Pose2D,
+    PosedScan,
+    PoseStamped,
+    Scan,
+    Transform3D,
+    TransformStamped,
+    wrap_angle,
+)
+from gridmap_cli.core.tf_buffer import (
+    AFTER,
+    BEFORE,
+    DEFAULT_GAP_MOTION,
+    DEFAULT_MAX_GAP_NS,
+    DEFAULT_WINDOW_NS,
+    GAP,
+    NO_POSE,
+    NO_TRANSFORM,
+    READY,
+    STALE,
+    WAIT,
+    TfBuffer,
+    TfLookupError,
+    TimeSeries,
+    frame_name,
+    small_motion,
+)
+from gridmap_cli.core.transform3d import (
+    from_planar,
+    interpolate,
+    normalize,
+    to_planar,
+)
+from gridmap_cli.errors import ParameterError, PoseError
+
+__all__ = [
+    "AFTER",
+    "BEFORE",
+    "DEFAULT_GAP_MOTION",
+    "DEFAULT_MAX_GAP_NS",
+    "DEFAULT_MAX_PENDING",
+    "DEFAULT_WAIT_NS",
+    "GAP",
+    "NO_POSE",
+    "NO_TRANSFORM",
+    "SOURCES",
+    "STALE",
+    "PoseResolver",
+    "choose_fixed_frame",
+    "choose_pose_source",
+    "interpolate_pose2d",
+]
+
+SOURCES = ("inline", "tf", "odom", "trajectory", "fixed")
+#: How far the stream may run past a waiting scan's stamp before it is decided anyway.
+DEFAULT_WAIT_NS = 2_000_000_000
+#: Most scans held while waiting for poses.
+DEFAULT_MAX_PENDING = 1000
+
+TrajectorySample = tuple[int, Pose2D | Transform3D]
+
+_REASON_TEXT = {
+    BEFORE: "before the first pose sample",
+    AFTER: "after the last pose sample",
+    GAP: "in a gap between pose samples",
+    STALE: "older than the pose samples kept",
+    NO_TRANSFORM: "no TF chain to the scan frame",
+    NO_POSE: "no pose at all",
+}
+
+
+def interpolate_pose2d(a: Pose2D, b: Pose2D, fraction: float) -> Pose2D:
+    """Linear position, shortest-arc heading between two planar poses (ends returned as is)."""
+    if fraction <= 0.0:
+        return a
+    if fraction >= 1.0:
+        return b
+    dyaw = wrap_angle(b.yaw - a.yaw)
+    return Pose2D(
+        a.x + fraction * (b.x - a.x),
+        a.y + fraction * (b.y - a.y),
+        wrap_angle(a.yaw + fraction * dyaw),
+    )
+
+
+def choose_fixed_frame(frames: Iterable[str]) -> str | None:
+    """Return the default fixed frame of a TF tree: ``map`` if present, else ``odom``."""
+    names = {frame_name(f) for f in frames}
+    for candidate in ("map", "odom"):
+        if candidate in names:
+            return candidate
+    return None
+
+
+def choose_pose_source(
+    *,
+    scans_have_pose: bool,
+    scan_frame: str = "",
+    tf_edges: Iterable[tuple[str, str]] = (),
+    odom_topics: Sequence[str] = (),
+    fixed_frame: str | None = None,
+) -> tuple[str, str | None]:
+    """Pick the default pose source from what a log offers.
+
+    Args:
+        scans_have_pose: the scans carry inline poses.
+        scan_frame: the scans' ``frame_id``.
+        tf_edges: ``(parent, child)`` of every TF edge the log has (static or dynamic).
+        odom_topics: odometry / pose topics of the log.
+        fixed_frame: the user's fixed frame (None: ``map``, else ``odom``, as present).
+
+    Returns:
+        ``(source, fixed_frame)``: ``("inline", None)``, ``("tf", frame)`` or
+        ``("odom", None)``.
+
+    Raises:
+        PoseError: nothing gives poses; the message says how to provide them.
+    """
+    if scans_have_pose:
+        return "inline", None
+    tree = TfBuffer()
+    for parent, child in tf_edges:
+        tree.add(TransformStamped(0, parent, child, from_planar(IDENTITY_POSE), static=True))
+    fixed = frame_name(fixed_frame) if fixed_frame else choose_fixed_frame(tree.frames())
+    tf_reason = ""
+    if fixed and scan_frame:
+        try:
+            tree.chain(fixed, scan_frame)
+        except TfLookupError as err:
+            tf_reason = str(err)
+        else:
+            return "tf", fixed
+    elif not scan_frame:
+        tf_reason = "the scans name no frame"
+    elif tree.frames():
+        tf_reason = (
+            "the TF tree has neither a 'map' nor an 'odom' frame (frames known: "
+            f"{', '.join(tree.frames())}); pass --fixed-frame"
+        )
+    else:
+        tf_reason = "the log has no TF data"
+    if odom_topics:
+        return "odom", None
+    raise PoseError(
+        f"no poses for the scans: they carry none inline, {tf_reason}, and the log has no "
+        "odometry topic. Give poses with --trajectory FILE (TUM or gridmap CSV), "
+        "--odom-topic TOPIC, or --pose x,y,yaw for a scanner standing still on a tripod"
+    )
+
+
+def _as_transform(value: Pose2D | Transform3D) -> Transform3D:
+    return from_planar(value) if isinstance(value, Pose2D) else value
+
+
+def _series_pose(series: TimeSeries[Pose2D | Transform3D], stamp_ns: int) -> Pose2D:
+    a, b, fraction = series.bracket(stamp_ns)
+    if fraction == 0.0:
+        return a if isinstance(a, Pose2D) else to_planar(a)[0]
+    if isinstance(a, Pose2D) and isinstance(b, Pose2D):
+        return interpolate_pose2d(a, b, fraction)
+    return to_planar(interpolate(_as_transform(a), _as_transform(b), fraction))[0]
+
+
+class PoseResolver:
+    """Streaming pose resolution; see the module docstring for sources and skip reasons.
+
+    Use::
+
+        resolver = PoseResolver("tf")                      # or "odom", "inline", ...
+        for posed in resolver.resolve(reader.events()):    # feed + finish
+            grid.insert(posed)
+        resolver.stats                                     # {"pose_gap": 3, ...}
+
+    or call :meth:`feed` per event and :meth:`finish` at the end.
+
+    Args:
+        source: one of :data:`SOURCES`.
+        fixed_frame: ``tf``: the map frame (None: ``map``, else ``odom``).
+        base_frame: ``tf``/``odom``/``trajectory``: the robot base frame (None: auto).
+        odom_topic: ``odom``: the topic of the pose samples (None: the first one seen).
+        trajectory: ``trajectory``: time-sorted ``(stamp_ns, Pose2D | Transform3D)``.
+        fixed_pose: ``fixed``: the base pose of every scan.
+        sensor_offset: the laser's mount on the robot, for the sources whose poses do not
+            include it (not allowed with ``tf``).
+        max_gap_ns: longest interval between two samples to interpolate across.
+        gap_motion: ``(metres, radians)``: a longer gap is still bridged when the pose
+            moved less than this across it (None: never).
+        wait_ns: how far the stream may pass a waiting scan before it is decided.
+        max_pending: most scans held while waiting.
+        window_ns: how long pose and TF samples are kept behind the newest.
+
+    Raises:
+        ParameterError: an unknown source, or a source without what it needs.
+    """
+
+    def __init__(
+        self,
+        source: str,
+        *,
+        fixed_frame: str | None = None,
+        base_frame: str | None = None,
+        odom_topic: str | None = None,
+        trajectory: Iterable[TrajectorySample] | None = None,
+        fixed_pose: Pose2D | None = None,
+        sensor_offset: Pose2D | None = None,
+        max_gap_ns: int = DEFAULT_MAX_GAP_NS,
+        gap_motion: tuple[float, float] | None = DEFAULT_GAP_MOTION,
+        wait_ns: int = DEFAULT_WAIT_NS,
+        max_pending: int = DEFAULT_MAX_PENDING,
+        window_ns: int = DEFAULT_WINDOW_NS,
+    ) -> None:
+        if source not in SOURCES:
+            raise ParameterError(
+                f"unknown pose source {source!r}; known sources: {', '.join(SOURCES)}"
+            )
+        if source == "trajectory" and trajectory is None:
+            raise ParameterError("pose source 'trajectory' needs a trajectory (--trajectory)")
+        if source == "fixed" and fixed_pose is None:
+            raise ParameterError("pose source 'fixed' needs a pose (--pose x,y,yaw)")
+        if source == "tf" and sensor_offset is not None:
+            raise ParameterError(
+                "a sensor offset cannot be combined with TF poses: the mount comes from TF"
+            )
+        if max_gap_ns < 0 or wait_ns < 0 or max_pending < 1:
+            raise ParameterError("max_gap_ns and wait_ns must be >= 0, max_pending >= 1")
+        if window_ns <= wait_ns:
+            raise ParameterError("window_ns must be longer than wait_ns")
+        for name, pose in (("fixed pose", fixed_pose), ("sensor offset", sensor_offset)):
+            if pose is not None and not all(math.isfinite(v) for v in (pose.x, pose.y, pose.yaw)):
+                raise ParameterError(f"the {name} {pose} has non-finite values")
+        self.source = source
+        self.fixed_frame = frame_name(fixed_frame) if fixed_frame else None
+        self.base_frame = frame_name(base_frame) if base_frame else None
+        self.odom_topic = odom_topic
+        self.fixed_pose = fixed_pose
+        self.sensor_offset = sensor_offset
+        self.max_gap_ns = max_gap_ns
+        self.wait_ns = wait_ns
+        self.max_pending = max_pending
+        self.window_ns = window_ns
+        self.gap_motion = gap_motion
+        self.tf = TfBuffer(window_ns=window_ns, max_gap_ns=max_gap_ns, gap_motion=gap_motion)
+        self.stats: dict[str, int] = {}
+        self.examples: dict[str, str] = {}  # reason -> the first scan's explanation
+        self.posed = 0
+        self.scans = 0
+        self.pose_frame = ""  # the odometry samples' frame (odom source)
+        self._series: TimeSeries[Pose2D | Transform3D] = TimeSeries()
+        self._child_frame = ""
+        self._trajectory: Iterator[TrajectorySample] | None = (
+            iter(trajectory) if trajectory is not None else None
+        )
+        self._pending: deque[Scan] = deque()
+        self._now: int | None = None
+        self._maybe_after = 0  # forced scans past the newest sample: gap, or after the end
+        self._maybe_after_stamp = 0
+        self._maybe_before = 0  # forced scans while no sample had come yet
+        self._mount_cache: dict[tuple[str, str, int], tuple[Pose2D, bool]] = {}
+        self.max_pending_seen = 0
+
+    # -- public streaming API -------------------------------------------------------------
+
+    @property
+    def pending(self) -> int:
+        """Scans waiting for poses right now."""
+        return len(self._pending)
+
+    def feed(self, event: LogEvent) -> list[PosedScan]:
+        """Take one event; return the scans that got their pose because of it (in order)."""
+        stamp = event.stamp_ns
+        if self._now is None or stamp > self._now:
+            self._now = stamp
+        if isinstance(event, TransformStamped):
+            if self.source == "inline":
+                return []  # inline poses use no TF
+            self.tf.add(event)
+            if not event.static and self.source == "tf":
+                self._sample_arrived(event.stamp_ns)
+        elif isinstance(event, PoseStamped):
+            if self.source == "odom" and self._take_topic(event):
+                transform = normalize(event.transform, event.where)
+                self._series.add(event.stamp_ns, transform)
+                self._child_frame = frame_name(event.child_frame)
+                self.pose_frame = frame_name(event.frame_id)
+                self._sample_arrived(event.stamp_ns)
+        elif isinstance(event, Scan):
+            self.scans += 1
+            return self._scan(event)
+        else:  # pragma: no cover - the LogEvent union is closed
+            raise TypeError(f"not a log event: {event!r}")
+        return self._release(final=False) if self._pending else []
+
+    def finish(self) -> list[PosedScan]:
+        """End of stream: decide every waiting scan; return those that got a pose.
+
+        Raises:
+            PoseError: scans came but not one of them could be given a pose (the message
+                gives the reasons, with the first explanation of the commonest).
+        """
+        out = self._release(final=True)
+        if self._maybe_after:
+            self._count(AFTER, self._maybe_after, "")
+            self._maybe_after = 0
+        if self._maybe_before:
+            self._count(NO_POSE, self._maybe_before, "no pose sample came")
+            self._maybe_before = 0
+        if self.scans and not self.posed:
+            raise PoseError(self._nothing_posed())
+        return out
+
+    def resolve(self, events: Iterable[LogEvent]) -> Iterator[PosedScan]:
+        """Feed all events and finish, yielding the posed scans in scan order."""
+        for event in events:
+            yield from self.feed(event)
+        yield from self.finish()
+
+    def summary(self) -> str:
+        """One line for the build summary: posed scans and the skip counts by reason."""
+        parts = [f"{self.posed} of {self.scans} scans posed ({self.source})"]
+        for reason, count in sorted(self.stats.items()):
+            parts.append(f"{count} skipped: {_REASON_TEXT.get(reason, reason)}")
+        return "; ".join(parts)
+
+    # -- internals ----------------------------------------------------------------------
+
+    def _small(self, a: Pose2D | Transform3D, b: Pose2D | Transform3D) -> bool:
+        return self.gap_motion is not None and small_motion(a, b, self.gap_motion)
+
+    def _take_topic(self, event: PoseStamped) -> bool:
+        if self.odom_topic is None:
+            self.odom_topic = event.topic
+        return event.topic == self.odom_topic
+
+    def _count(self, reason: str, n: int, message: str) -> None:
+        self.stats[reason] = self.stats.get(reason, 0) + n
+        if message and reason not in self.examples:
+            self.examples[reason] = message
+
+    def _nothing_posed(self) -> str:
+        reason = max(self.stats, key=lambda r: self.stats[r]) if self.stats else NO_POSE
+        counts = ", ".join(f"{r} {c}" for r, c in sorted(self.stats.items()))
+        detail = self.examples.get(reason, "")
+        hint = {
+            "odom": " (is --odom-topic right?)",
+            "tf": " (is --fixed-frame right?)",
+            "trajectory": " (do the trajectory's stamps cover the log's?)",
+        }.get(self.source, "")
+        return (
+            f"none of the {self.scans} scans could be given a pose from source "
+            f"{self.source!r}{hint}: {counts}" + (f"; first: {detail}" if detail else "")
+        )
+
+    def _sample_arrived(self, stamp_ns: int) -> None:
+        if self._maybe_before and self.source == "odom":
+            self._count(BEFORE, self._maybe_before, "")
+            self._maybe_before = 0
+        if self._maybe_after and stamp_ns > self._maybe_after_stamp:
+            self._count(GAP, self._maybe_after, "")
+            self._maybe_after = 0
+
+    def _scan(self, scan: Scan) -> list[PosedScan]:
+        source = self.source
+        if source == "inline":
+            if scan.pose is None:
+                self._count(NO_POSE, 1, f"{scan.where or 'scan'}: the scan carries no pose")
+                return []
+            return [self._posed(scan, scan.pose, self.sensor_offset or IDENTITY_POSE, False)]
+        if source == "fixed":
+            assert self.fixed_pose is not None
+            mount, mirrored = self._mount(scan.frame_id)
+            return [self._posed(scan, self.fixed_pose, mount, mirrored)]
+        if source == "trajectory":
+            return self._from_trajectory(scan)
+        self._pending.append(scan)
+        self.max_pending_seen = max(self.max_pending_seen, len(self._pending))
+        return self._release(final=False)
+
+    def _from_trajectory(self, scan: Scan) -> list[PosedScan]:
+        series, stamp = self._series, scan.stamp_ns
+        while self._trajectory is not None and (series.newest is None or series.newest < stamp):
+            try:
+                sample_stamp, value = next(self._trajectory)
+            except StopIteration:
+                self._trajectory = None
+                break
+            if isinstance(value, Transform3D):
+                value = normalize(value, f"trajectory sample at {sample_stamp} ns")
+            elif not isinstance(value, Pose2D):
+                raise TypeError(f"trajectory sample is neither Pose2D nor Transform3D: {value!r}")
+            series.add(int(sample_stamp), value)
+        state = series.status(stamp, self.max_gap_ns, self._trajectory is None, self._small)
+        series.prune(stamp - self.window_ns)
+        if state != READY:
+            self._count(state, 1, self._explain(scan, state))
+            return []
+        base = _series_pose(series, stamp)
+        mount, mirrored = self._mount(scan.frame_id)
+        return [self._posed(scan, base, mount, mirrored)]
+
+    def _release(self, final: bool) -> list[PosedScan]:
+        out: list[PosedScan] = []
+        pending = self._pending
+        while pending:
+            scan = pending[0]
+            state = self._state(scan, final=final)
+            if state == WAIT:
+                assert self._now is not None
+                forced = len(pending) > self.max_pending or self._now > scan.stamp_ns + self.wait_ns
+                if not forced:
+                    break
+                state = self._state(scan, final=True)
+                if state in (AFTER, NO_POSE):
+                    pending.popleft()
+                    if state == AFTER:
+                        self._maybe_after += 1
+                        self._maybe_after_stamp = max(self._maybe_after_stamp, scan.stamp_ns)
+                        self.examples.setdefault(AFTER, self._explain(scan, AFTER))
+                    else:
+                        self._maybe_before += 1
+                    continue
+            pending.popleft()
+            if state == READY:
+                try:
+                    out.append(self._resolve(scan))
+                except TfLookupError as err:  # a race the status check did not foresee
+                    self._count(err.reason, 1, str(err))
+            else:
+                self._count(state, 1, self._explain(scan, state))
+        if self.source == "odom" and self._now is not None:
+            horizon = pending[0].stamp_ns if pending else self._now
+            self._series.prune(min(horizon, self._now) - self.window_ns)
+        return out
+
+    def _fixed(self) -> str | None:
+        if self.fixed_frame is None:
+            self.fixed_frame = choose_fixed_frame(self.tf.frames())
+        return self.fixed_frame
+
+    def _tf_base(self, frame: str) -> str:
+        if self.base_frame is not None:
+            return self.base_frame
+        return self.tf.static_root(frame, stop=self._fixed())
+
+    def _state(self, scan: Scan, final: bool) -> str:
+        if self.source == "odom":
+            return self._series.status(scan.stamp_ns, self.max_gap_ns, final, self._small)
+        fixed = self._fixed()
+        frame = frame_name(scan.frame_id)
+        if fixed is None or not frame:
+            return NO_TRANSFORM if final else WAIT
+        if not self.tf.connected(fixed, frame):
+            return NO_TRANSFORM if final else WAIT
+        base = self._tf_base(frame)
+        first = self.tf.status(fixed, base, scan.stamp_ns, final=final)
+        if first not in (READY, WAIT):
+            return first
+        second = self.tf.status(base, frame, scan.stamp_ns, final=final)
+        if second != READY:
+            return second
+        return first
+
+    def _explain(self, scan: Scan, state: str) -> str:
+        where = scan.where or f"scan at {scan.stamp_ns / 1e9:.6f} s"
+        if self.source == "tf":
+            fixed = self._fixed()
+            frame = frame_name(scan.frame_id)
+            if fixed is None:
+                return (
+                    f"{where}: the TF tree has neither a 'map' nor an 'odom' frame (frames "
+                    f"known: {', '.join(self.tf.frames()) or 'none'}); pass --fixed-frame"
+                )
+            if not frame:
+                return f"{where}: the scan names no frame to look up in TF"
+            try:
+                self.tf.chain(fixed, frame)
+                base = self._tf_base(frame)
+                self.tf.lookup(fixed, base, scan.stamp_ns)
+                self.tf.lookup(base, frame, scan.stamp_ns)
+            except TfLookupError as err:
+                return f"{where}: {err}"
+        series = self._series
+        span = ""
+        if series.oldest is not None and series.newest is not None:
+            span = f" (samples kept: {series.oldest / 1e9:.6f} .. {series.newest / 1e9:.6f} s)"
+        return f"{where}: stamp {scan.stamp_ns / 1e9:.6f} s is {_REASON_TEXT[state]}{span}"
+
+    def _mount(self, scan_frame: str) -> tuple[Pose2D, bool]:
+        if self.sensor_offset is not None:
+            return self.sensor_offset, False
+        frame = frame_name(scan_frame)
+        hint = self.base_frame or self._child_frame
+        key = (frame, hint, self.tf.version)
+        cached = self._mount_cache.get(key)
+        if cached is not None:
+            return cached
+        result: tuple[Pose2D, bool] = (IDENTITY_POSE, False)
+        if frame and self.tf.has_frame(frame):
+            mount = self.tf.static_chain(hint, frame) if hint else None
+            if mount is None:
+                root = self.tf.static_root(frame)
+                if root != frame:
+                    mount = self.tf.static_chain(root, frame)
+            if mount is not None:
+                result = to_planar(mount)
+        self._mount_cache = {key: result}
+        return result
+
+    def _resolve(self, scan: Scan) -> PosedScan:
+        if self.source == "odom":
+            base = _series_pose(self._series, scan.stamp_ns)
+            mount, mirrored = self._mount(scan.frame_id)
+            return self._posed(scan, base, mount, mirrored)
+        fixed = self._fixed()
+        assert fixed is not None
+        frame = frame_name(scan.frame_id)
+        base_frame = self._tf_base(frame)
+        base = to_planar(self.tf.lookup(fixed, base_frame, scan.stamp_ns))[0]
+        mount, mirrored = to_planar(self.tf.lookup(base_frame, frame, scan.stamp_ns))
+        return self._posed(scan, base, mount, mirrored)
+
+    def _posed(self, scan: Scan, base: Pose2D, mount: Pose2D, mirrored: bool) -> PosedScan:
+        sensor = base if mount == IDENTITY_POSE else base.compose(mount)
+        angles = np.negative(scan.angles) if mirrored else scan.angles
+        self.posed += 1
+        return PosedScan(
+            stamp_ns=scan.stamp_ns,
+            sensor_pose=sensor,
+            base_pose=base,
+            angles=angles,
+            ranges=scan.ranges,
+            range_min=scan.range_min,
+            range_max=scan.range_max,
+            topic=scan.topic,
+            where=scan.where,
+        )
+

@@ -1,0 +1,465 @@
+"""CARMEN text logs (``.clf``, ``.log``, gzip-compressed or not), read line by line.
+
+Line types read (whitespace-separated fields; ``[...]`` may be missing entirely):
+
+``FLASER n r1..rn x y theta odom_x odom_y odom_theta [ipc_ts host logger_ts]``
+    Front laser (``RLASER``: rear laser, same layout). The first pose is the *laser* pose
+    (the second, the robot odometry, is not used).
+``ROBOTLASER1 type start_angle fov resolution max_range accuracy remission_mode n r1..rn
+m rem1..remm laser_x laser_y laser_theta robot_x robot_y robot_theta tv rv fwd_safety
+side_safety turn_axis [ipc_ts host logger_ts]`` (and ``ROBOTLASER2``)
+    Beam ``i`` is at ``start_angle + i * resolution`` (the fov field is n*resolution in
+    real logs, so the resolution field is the step); ``max_range`` is the range_max.
+``ODOM x y theta tv rv accel [ipc_ts host logger_ts]``
+    Robot odometry; yielded as :class:`PoseStamped` (frame ``odom``, child ``base_link``)
+    only with ``ReadOptions.pose_source == "odom"``.
+``PARAM name value [host ts]``
+    ``robot_front_laser_max`` / ``robot_rear_laser_max`` set the range_max of later
+    FLASER / RLASER scans; ``robot_frontlaser_offset`` and the others are reported by
+    :meth:`CarmenReader.describe` only.
+
+Everything else (``NEFF``, ``TRUEPOS``, ``SYNC``, ``RAWLASER*``, ``#`` comments, ...) is
+counted and ignored.
+
+**Beam angles of FLASER/RLASER** (the lines carry none), ``ReadOptions.carmen_angles``:
+
+* ``"carmen"`` (default): CARMEN's own convention: the first beam at -90 degrees, step 1
+  degree for 180 and 181 beams, 0.5 degree for 360 and 361 beams. So 180 beams span
+  -90..+89 degrees and 360 beams -90..+89.5 degrees (the last beam of the sensor's 181/361
+  is dropped); other beam counts use the ``ros`` layout.
+* ``"ros"``: -90..+90 degrees inclusive, step pi/(n-1), as the CARMEN-to-ROS bag
+  converters write it.
+
+The two agree for 181 and 361 beams; for 180/360 they differ by up to one step.
+
+**No-return readings and range_max.** These logs write the laser's maximum or an error
+code for "no return" (81.83 and 81.91 m: SICK cm-mode error codes 8183/8191; 50.0 or
+about 51.1 m in converted logs; 32.759..32.767 m: the SICK mm-mode error codes
+0x7FF7..0x7FFF). The sensor model treats a reading ``r >= range_max`` as no return, so
+each scan's ``range_max`` is:
+
+1. ROBOTLASER lines: their ``max_range`` field;
+2. otherwise ``PARAM robot_front_laser_max`` (FLASER) / ``robot_rear_laser_max``
+   (RLASER) when the file set it before the scan;
+3. otherwise :data:`DEFAULT_RANGE_MAX` (50 m: above every real indoor hit in these logs,
+   at or below every cm-mode and converted no-return value);
+4. and in any case no more than 32.759 m in a scan that holds a reading in the mm-mode
+   error band and none beyond it (such a scan was measured in the SICK mm mode, whose
+   real readings stay below the band).
+
+Readings are kept as recorded (``nan`` too); ``range_min`` is 0.
+
+**Stamps.** Timestamps in these logs are unreliable (negative, wrapped, all zero, printed
+with 6 significant digits, or missing). ``stamp_ns`` is the line's first trailing
+timestamp (``ipc_ts``, seconds, converted exactly) when it is later than the previous
+scan's stamp, else the previous scan's stamp + 1 ns (0 for a first line without one):
+scan stamps strictly increase in file order, so every scan has its own stamp and a
+trajectory written by a build can be fed back. ODOM lines follow the same rule among
+themselves (laser lines are often logged after later ODOM lines). File order is the
+truth; ``where`` names the line.
+
+**Poses.** ``Scan.pose`` is the laser pose, ``frame_id`` is empty: the pose is inline and
+already includes the laser mount, so build these logs without a sensor offset.
+
+**Scan streams.** ``ReadOptions.scan_topics`` selects line types (``FLASER``, ``RLASER``,
+``ROBOTLASER1``...; ``Scan.topic`` is the line type); by default the first laser line type
+of the file is read and the others are skipped with a warning.
+"""
+
+from __future__ import annotations
+
+import gzip
+import math
+import zlib
+from collections import Counter
+from collections.abc import Iterator
+from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
+from pathlib import Path
+from types import TracebackType
+from typing import IO, ClassVar
+
+import numpy as np
+
+from gridmap_cli.core.records import LogEvent, Pose2D, PoseStamped, Scan
+from gridmap_cli.core.transform3d import from_planar
+from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats, TopicInfo
+
+#: range_max of FLASER/RLASER scans when no PARAM gives the laser's maximum range.
+DEFAULT_RANGE_MAX = 50.0
+#: SICK mm-mode error codes 0x7FF7..0x7FFF mm (32.759..32.767 m).
+MM16_ERROR_BAND = (32.759, 32.7675)
+ANGLE_CONVENTIONS = ("carmen", "ros")
+LASER_TYPES = ("FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2")
+_PARAM_MAX = {"FLASER": "robot_front_laser_max", "RLASER": "robot_rear_laser_max"}
+_GZIP_MAGIC = b"\x1f\x8b"
+_NS = Decimal(1_000_000_000)
+
+
+class _Bad(Exception):
+    """A malformed line (message without the file and line prefix)."""
+
+
+def beam_angles(n: int, convention: str = "carmen") -> np.ndarray:
+    """Return the bearings (rad) of an ``n``-beam FLASER line under a convention.
+
+    See the module docstring; the array is read-only (shared between scans).
+    """
+    if convention not in ANGLE_CONVENTIONS:
+        raise ParameterError(
+            f"unknown CARMEN angle convention {convention!r}; use one of "
+            f"{', '.join(ANGLE_CONVENTIONS)}"
+        )
+    return _beam_angles(n, convention).copy()
+
+
+_ANGLE_CACHE: dict[tuple[int, str], np.ndarray] = {}
+
+
+def _beam_angles(n: int, convention: str) -> np.ndarray:
+    key = (n, convention)
+    cached = _ANGLE_CACHE.get(key)
+    if cached is not None:
+        return cached
+    index = np.arange(n, dtype=np.float64)
+    if convention == "carmen" and n in (180, 181):
+        angles = np.deg2rad(-90.0 + index)
+    elif convention == "carmen" and n in (360, 361):
+        angles = np.deg2rad(-90.0 + 0.5 * index)
+    elif n == 1:
+        angles = np.zeros(1)
+    else:
+        angles = -math.pi / 2.0 + index * (math.pi / (n - 1))
+    angles.setflags(write=False)
+    _ANGLE_CACHE[key] = angles
+    return angles
+
+
+def _seconds_ns(text: str) -> int | None:
+    try:
+        value = Decimal(text)
+    except InvalidOperation:
+        return None
+    if not value.is_finite():
+        return None
+    return int((value * _NS).quantize(Decimal(1), rounding=ROUND_HALF_EVEN))
+
+
+def _float(text: str, what: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise _Bad(f"{what}: expected a number, got {text!r}") from None
+
+
+def _finite(text: str, what: str) -> float:
+    value = _float(text, what)
+    if not math.isfinite(value):
+        raise _Bad(f"{what}: expected a finite number, got {text!r}")
+    return value
+
+
+def _count(text: str, what: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise _Bad(f"{what}: expected a count, got {text!r}") from None
+    if value < 0:
+        raise _Bad(f"{what}: expected a count >= 0, got {value}")
+    return value
+
+
+def _ranges(fields: list[str], start: int, n: int) -> np.ndarray:
+    try:
+        return np.array(fields[start : start + n], dtype=np.float64)
+    except ValueError:
+        for i, text in enumerate(fields[start : start + n]):
+            _float(text, f"reading {i + 1}")
+        raise  # pragma: no cover - _float raised above
+
+
+class CarmenReader:
+    """Reader of CARMEN logs; see the module docstring for the line types and conventions."""
+
+    format_name: ClassVar[str] = "carmen"
+
+    def __init__(self, path: Path, options: ReadOptions) -> None:
+        self.path = Path(path)
+        self.options = options
+        self.stats = ReadStats()
+        if options.carmen_angles not in ANGLE_CONVENTIONS:
+            raise ParameterError(
+                f"unknown CARMEN angle convention {options.carmen_angles!r}; use one of "
+                f"{', '.join(ANGLE_CONVENTIONS)} (see gridmap_cli.readers.carmen_log)"
+            )
+        try:
+            with self.path.open("rb") as stream:
+                self._gzip = stream.read(2) == _GZIP_MAGIC
+        except OSError as err:
+            raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
+        self._wanted = {t.upper() for t in options.scan_topics}
+        self.params: dict[str, str] = {}
+
+    def __enter__(self) -> CarmenReader:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        return None
+
+    # -- reading ----------------------------------------------------------------------------
+
+    def _open(self) -> IO[str]:
+        try:
+            if self._gzip:
+                return gzip.open(self.path, "rt", encoding="latin-1", newline=None)
+            return self.path.open("r", encoding="latin-1", newline=None)
+        except OSError as err:
+            raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
+
+    def _lines(self) -> Iterator[tuple[int, str]]:
+        number = 0
+        with self._open() as stream:
+            try:
+                for number, line in enumerate(stream, start=1):
+                    yield number, line
+            except (OSError, EOFError, zlib.error) as err:
+                raise InputError(
+                    f"{self.path}: line {number + 1}: corrupt or truncated "
+                    f"{'gzip ' if self._gzip else ''}data: {err}"
+                ) from err
+
+    def events(self) -> Iterator[LogEvent]:
+        """Yield the scans (and ODOM poses with ``pose_source="odom"``) in file order."""
+        yield from self._events(all_lasers=False, counts=None)
+
+    def _events(self, all_lasers: bool, counts: Counter[str] | None) -> Iterator[LogEvent]:
+        self.params = {}
+        last_stamp: dict[str, int] = {}  # scans and ODOM lines count separately
+        chosen: str | None = None
+        skipped_other = Counter[str]()
+        want_odom = self.options.pose_source == "odom"
+        for number, line in self._lines():
+            fields = line.split()
+            if not fields:
+                continue
+            kind = fields[0]
+            if counts is not None:
+                counts[kind if not kind.startswith("#") else "#"] += 1
+            if kind.startswith("#"):
+                continue
+            try:
+                if kind == "PARAM":
+                    if len(fields) >= 3:
+                        self.params[fields[1]] = fields[2]
+                    continue
+                if kind in LASER_TYPES or kind == "ODOM":
+                    stamp_at = self._stamp_index(kind, fields)
+                    recorded = (
+                        _seconds_ns(fields[stamp_at])
+                        if stamp_at is not None and stamp_at < len(fields)
+                        else None
+                    )
+                    group = "ODOM" if kind == "ODOM" else "LASER"
+                    last = last_stamp.get(group)
+                    if recorded is not None and (last is None or recorded > last):
+                        stamp = recorded
+                    else:
+                        stamp = 0 if last is None else last + 1
+                    last_stamp[group] = stamp
+                    where = f"{self.path.name}: line {number}"
+                    if kind == "ODOM":
+                        if want_odom:
+                            yield self._odom(fields, stamp, where)
+                        continue
+                    if self._wanted:
+                        if kind not in self._wanted:
+                            continue
+                    elif not all_lasers:
+                        if chosen is None:
+                            chosen = kind
+                        elif kind != chosen:
+                            skipped_other[kind] += 1
+                            continue
+                    scan = self._laser(kind, fields, stamp, where)
+                    self.stats.records += 1
+                    yield scan
+            except _Bad as bad:
+                message = f"{self.path}: line {number}: {kind}: {bad}"
+                if not self.options.skip_bad:
+                    raise InputError(message) from None
+                self.stats.skipped_bad += 1
+                if len(self.stats.warnings) < 10:
+                    self.stats.warnings.append(message)
+        for kind, n in sorted(skipped_other.items()):
+            self.stats.warnings.append(
+                f"{self.path}: {n} {kind} lines skipped: reading only {chosen} "
+                f"(pass --scan-topic {kind} to read those)"
+            )
+
+    @staticmethod
+    def _stamp_index(kind: str, fields: list[str]) -> int | None:
+        """Index of the ipc timestamp field, or None when the line is too short to tell."""
+        try:
+            if kind in ("FLASER", "RLASER"):
+                return 2 + int(fields[1]) + 6
+            if kind == "ODOM":
+                return 7
+            n = int(fields[8])
+            m = int(fields[9 + n])
+            return 9 + n + 1 + m + 11
+        except (ValueError, IndexError):
+            return None  # the parser reports the malformed line
+
+    def _range_max(self, kind: str, ranges: np.ndarray) -> float:
+        value = DEFAULT_RANGE_MAX
+        param = self.params.get(_PARAM_MAX.get(kind, ""))
+        if param is not None:
+            try:
+                given = float(param)
+            except ValueError:
+                given = math.nan
+            if math.isfinite(given) and given > 0.0:
+                value = given
+        return self._error_band(value, ranges)
+
+    @staticmethod
+    def _error_band(value: float, ranges: np.ndarray) -> float:
+        low, high = MM16_ERROR_BAND
+        if value <= low or not bool(np.any((ranges >= low) & (ranges < high))):
+            return value
+        finite = ranges[np.isfinite(ranges)]
+        if finite.size and float(finite.max()) >= high:
+            return value  # readings beyond the band: not mm mode, the band values are real
+        return low
+
+    def _laser(self, kind: str, fields: list[str], stamp: int, where: str) -> Scan:
+        if kind in ("FLASER", "RLASER"):
+            if len(fields) < 2:
+                raise _Bad("missing the reading count")
+            n = _count(fields[1], "reading count")
+            need = 2 + n + 6
+            if len(fields) < need:
+                raise _Bad(
+                    f"expected {n} readings and 6 pose values ({need} fields), "
+                    f"got {len(fields)} fields"
+                )
+            ranges = _ranges(fields, 2, n)
+            return self._make(
+                kind, stamp, where, _beam_angles(n, self.options.carmen_angles), ranges,
+                self._range_max(kind, ranges), fields, 2 + n,
+            )
+        # ROBOTLASER1 / ROBOTLASER2
+        if len(fields) < 10:
+            raise _Bad(f"expected at least 10 fields, got {len(fields)}")
+        start = _finite(fields[2], "start_angle")
+        resolution = _finite(fields[4], "resolution")
+        max_range = _float(fields[5], "max_range")
+        n = _count(fields[8], "reading count")
+        if len(fields) < 9 + n + 1:
+            raise _Bad(f"expected {n} readings, got {len(fields) - 9}")
+        ranges = _ranges(fields, 9, n)
+        m = _count(fields[9 + n], "remission count")
+        pose_at = 9 + n + 1 + m
+        if len(fields) < pose_at + 11:
+            raise _Bad(
+                f"expected {n} readings, {m} remissions, 6 pose values and 5 more fields "
+                f"({pose_at + 11} fields), got {len(fields)} fields"
+            )
+        angles = start + np.arange(n, dtype=np.float64) * resolution
+        if math.isfinite(max_range) and max_range > 0.0:
+            range_max = self._error_band(max_range, ranges)
+        else:
+            range_max = self._range_max(kind, ranges)
+        return self._make(kind, stamp, where, angles, ranges, range_max, fields, pose_at)
+
+    @staticmethod
+    def _make(
+        kind: str, stamp: int, where: str, angles: np.ndarray, ranges: np.ndarray,
+        range_max: float, fields: list[str], pose_at: int,
+    ) -> Scan:
+        x = _finite(fields[pose_at], "laser x")
+        y = _finite(fields[pose_at + 1], "laser y")
+        theta = _finite(fields[pose_at + 2], "laser theta")
+        return Scan(
+            stamp_ns=stamp,
+            angles=angles,
+            ranges=ranges,
+            range_min=0.0,
+            range_max=range_max,
+            frame_id="",
+            pose=Pose2D(x, y, theta),
+            topic=kind,
+            where=where,
+        )
+
+    @staticmethod
+    def _odom(fields: list[str], stamp: int, where: str) -> PoseStamped:
+        if len(fields) < 4:
+            raise _Bad(f"expected x y theta, got {len(fields) - 1} fields")
+        pose = Pose2D(_finite(fields[1], "x"), _finite(fields[2], "y"), _finite(fields[3], "theta"))
+        return PoseStamped(stamp, "odom", "base_link", from_planar(pose), "ODOM", where)
+
+    # -- describe --------------------------------------------------------------------------
+
+    def describe(self) -> LogInfo:
+        """Line types with counts, beam counts, time span and the conventions used.
+
+        One streaming pass over the file (all laser line types are parsed).
+        """
+        saved = self.stats
+        self.stats = ReadStats()
+        counts: Counter[str] = Counter()
+        beams: dict[str, Counter[int]] = {}
+        range_max: dict[str, set[float]] = {}
+        start: int | None = None
+        end: int | None = None
+        try:
+            for event in self._events(all_lasers=True, counts=counts):
+                if isinstance(event, Scan):
+                    beams.setdefault(event.topic, Counter())[len(event.ranges)] += 1
+                    range_max.setdefault(event.topic, set()).add(event.range_max)
+                    start = event.stamp_ns if start is None else start
+                    end = event.stamp_ns
+            stats = self.stats
+        finally:
+            self.stats = saved
+        lasers = [k for k in counts if k in LASER_TYPES]
+        topics = [TopicInfo(name=k, msgtype=f"carmen/{k}", count=c) for k, c in counts.items()]
+        notes = [
+            "line types: " + ", ".join(f"{k} {c}" for k, c in sorted(counts.items())),
+        ]
+        for kind in lasers:
+            shape = ", ".join(f"{c}x{n}" for n, c in sorted(beams.get(kind, Counter()).items()))
+            rmax = ", ".join(f"{v:g}" for v in sorted(range_max.get(kind, ())))
+            notes.append(f"{kind}: scans x beams {shape}; range_max {rmax} m")
+        if any(k in ("FLASER", "RLASER") for k in lasers):
+            notes.append(
+                f"FLASER beam angles: {self.options.carmen_angles!r} convention "
+                "(--carmen-angles carmen|ros)"
+            )
+        for name in ("robot_frontlaser_offset", "robot_rearlaser_offset",
+                     "robot_front_laser_max", "robot_rear_laser_max"):
+            if name in self.params:
+                notes.append(f"PARAM {name} = {self.params[name]}")
+        if len(lasers) > 1 and not self._wanted:
+            notes.append(f"several laser line types; a build reads {lasers[0]} unless told")
+        notes.append("stamps: the lines' ipc_ts, forced strictly increasing in file order")
+        if stats.skipped_bad:
+            notes.append(f"{stats.skipped_bad} bad lines skipped")
+        notes.extend(stats.warnings)
+        return LogInfo(
+            path=self.path,
+            format=self.format_name,
+            topics=topics,
+            start_ns=start,
+            end_ns=end,
+            frames=[],
+            scan_topics=lasers,
+            pose_source="inline",
+            notes=notes,
+        )
