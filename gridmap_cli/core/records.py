@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Union
 
 import numpy as np
 from numpy.typing import NDArray
@@ -132,7 +131,7 @@ class PoseStamped:
     where: str = ""
 
 
-LogEvent = Union[Scan, TransformStamped, PoseStamped]
+LogEvent = Scan | TransformStamped | PoseStamped
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -191,7 +190,7 @@ class GridMap:
         return int(self.occupancy.shape[1])
 
     def world_to_cell(self, x: float, y: float) -> tuple[int, int]:
-        """Return the ``(col, row)`` of the cell containing world ``(x, y)`` (floor; may be outside)."""
+        """Return ``(col, row)`` of the cell holding world ``(x, y)`` (floor; may be outside)."""
         return (
             math.floor((x - self.origin[0]) / self.resolution),
             math.floor((y - self.origin[1]) / self.resolution),
