@@ -59,7 +59,12 @@ class TopicInfo:
 
 @dataclass
 class LogInfo:
-    """What a log holds, as :meth:`LogReader.describe` reports it (cheap: from indexes)."""
+    """What a log holds, as :meth:`LogReader.describe` reports it (cheap: from indexes).
+
+    ``frames`` is for people (``"base_link -> laser (static)"``); ``tf_edges`` holds the
+    same edges as ``(parent, child, static)`` for code. ``pose_topics`` lists the
+    odometry/pose topics, the one the reader would pick first.
+    """
 
     path: Path
     format: str
@@ -67,7 +72,9 @@ class LogInfo:
     start_ns: int | None = None
     end_ns: int | None = None
     frames: list[str] = field(default_factory=list)
+    tf_edges: list[tuple[str, str, bool]] = field(default_factory=list)
     scan_topics: list[str] = field(default_factory=list)
+    pose_topics: list[str] = field(default_factory=list)
     pose_source: str = ""
     notes: list[str] = field(default_factory=list)
 

@@ -362,7 +362,10 @@ class McapReader:
             if getattr(self, "_damage", None) is not None:
                 position, text = self._damage  # type: ignore[misc]
                 info.notes.append(f"damaged or truncated at byte {position}: {text}")
-        info.frames = self._frames(types, counts, info.notes)
+        info.tf_edges = self._frames(types, counts, info.notes)
+        info.frames = [f"{p} -> {c}" + (" (static)" if s else "") for p, c, s in info.tf_edges]
+        auto_topic = rm.auto_pose_topic(types)
+        info.pose_topics = sorted(rm.pose_topics_of(types), key=lambda t: t != auto_topic)
         parts = (["tf"] if info.frames else []) + (
             [f"odometry {auto}"] if (auto := rm.auto_pose_topic(types)) else []
         )
@@ -377,7 +380,9 @@ class McapReader:
             info.notes.append("several scan topics: choose with --scan-topic")
         return info
 
-    def _frames(self, types: dict[str, str], counts: dict[str, int], notes: list[str]) -> list[str]:
+    def _frames(
+        self, types: dict[str, str], counts: dict[str, int], notes: list[str]
+    ) -> list[tuple[str, str, bool]]:
         tf_topics = [t for t, m in types.items() if m in rm.TF_TYPES]
         if not tf_topics:
             return []
@@ -396,7 +401,7 @@ class McapReader:
         except InputError as err:
             notes.append(f"TF frames incomplete: {err}")
         self.stats.warnings[:] = warnings
-        return [f"{p} -> {c}" + (" (static)" if s else "") for (p, c), s in edges.items()]
+        return [(p, c, s) for (p, c), s in edges.items()]
 
 
 def _bind(function: Any, msgtype: str) -> Any:

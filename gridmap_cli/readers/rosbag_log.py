@@ -241,7 +241,10 @@ class _RosbagReaderBase:
             info.start_ns = int(reader.start_time)
             info.end_ns = int(reader.end_time) - 1  # rosbags' end_time is one past the last
         info.scan_topics = rm.scan_topics_of(types)
-        info.frames = self._frames(types, info.notes)
+        info.tf_edges = self._frames(types, info.notes)
+        info.frames = [f"{p} -> {c}" + (" (static)" if s else "") for p, c, s in info.tf_edges]
+        auto_topic = rm.auto_pose_topic(types)
+        info.pose_topics = sorted(rm.pose_topics_of(types), key=lambda t: t != auto_topic)
         info.pose_source = _pose_summary(types, info.frames)
         pose_topics = rm.pose_topics_of(types)
         if pose_topics:
@@ -256,7 +259,7 @@ class _RosbagReaderBase:
         info.notes.extend(getattr(reader, "index_notes", []))
         return info
 
-    def _frames(self, types: dict[str, str], notes: list[str]) -> list[str]:
+    def _frames(self, types: dict[str, str], notes: list[str]) -> list[tuple[str, str, bool]]:
         tf_topics = [t for t, m in types.items() if m in rm.TF_TYPES]
         if not tf_topics:
             return []
@@ -278,7 +281,7 @@ class _RosbagReaderBase:
                         edges[key] = edges.get(key, False) or record.static
         except InputError as err:
             notes.append(f"TF frames incomplete: {err}")
-        return [f"{p} -> {c}" + (" (static)" if s else "") for (p, c), s in edges.items()]
+        return [(p, c, s) for (p, c), s in edges.items()]
 
 
 def _pose_summary(types: dict[str, str], frames: list[str]) -> str:

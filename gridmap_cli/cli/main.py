@@ -1,0 +1,68 @@
+"""The ``gridmap`` command group and the one place where errors become exit codes.
+
+Every subcommand is a thin layer: it parses options, calls the library, and prints. A
+:class:`~gridmap_cli.errors.GridmapError` raised anywhere below becomes one line on
+stderr and its exit status (1 bad data, 2 bad usage); anything else is a bug and keeps
+its traceback. Heavy modules (numba, rosbags, mcap) are imported inside the commands,
+so ``gridmap --help`` and ``gridmap query`` start fast.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import click
+
+from gridmap_cli import __version__
+from gridmap_cli.errors import GridmapError
+
+
+class GridmapGroup(click.Group):
+    """A click group that turns gridmap's own errors into a one-line message and exit code."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        """Run the subcommand; report :class:`GridmapError` and Ctrl-C without a traceback."""
+        try:
+            return super().invoke(ctx)
+        except GridmapError as err:
+            click.echo(f"gridmap: error: {err}", err=True)
+            ctx.exit(err.exit_code)
+        except KeyboardInterrupt:
+            click.echo("gridmap: interrupted; no output was written or changed", err=True)
+            ctx.exit(130)
+
+
+@click.group(
+    cls=GridmapGroup,
+    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
+)
+@click.version_option(__version__, prog_name="gridmap")
+def cli() -> None:
+    """Build ROS/Nav2 occupancy-grid maps offline from laser-scan logs.
+
+    \b
+    Examples:
+      gridmap build sample_logs/building.csv -o /tmp/demo
+      gridmap query 1.0 0.5 --map /tmp/demo.yaml
+      gridmap render /tmp/demo.npy -o /tmp/demo_big.png --scale 4 --trajectory
+      gridmap info sample_logs/building.mcap
+    """
+
+
+def _register() -> None:
+    from gridmap_cli.cli.build import build
+    from gridmap_cli.cli.info import info
+    from gridmap_cli.cli.query import query
+    from gridmap_cli.cli.render import render
+
+    for command in (build, query, render, info):
+        cli.add_command(command)
+
+
+_register()
+
+
+def main() -> None:  # pragma: no cover - thin wrapper for entry points that want a function
+    """Run the command line (``sys.exit`` with its status)."""
+    sys.exit(cli.main(prog_name="gridmap"))

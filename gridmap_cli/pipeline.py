@@ -1,0 +1,401 @@
+"""The build: logs -> readers -> pose resolver -> grid, streaming, with its statistics.
+
+This is the library function behind ``gridmap build``: it knows no click and prints
+nothing (progress goes to a callback). Memory stays bounded by the grid plus the
+resolver's small buffer: scans are inserted as they stream out of the readers, and the
+trajectory (one pose per scan, 32 bytes each) is the only thing kept per scan.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gridmap_cli.core.records import GridMap, Pose2D, PosedScan
+from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.readers.base import LogReader, ReadOptions
+from gridmap_cli.readers.registry import open_log
+
+
+@dataclass(frozen=True)
+class PoseSettings:
+    """Where the poses of the scans come from (see :mod:`gridmap_cli.core.pose_resolver`)."""
+
+    source: str = "auto"
+    fixed_frame: str | None = None
+    trajectory: Path | None = None
+    fixed_pose: Pose2D | None = None
+    sensor_offset: Pose2D | None = None
+    max_gap_s: float = 0.5
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    """The sensor model and the range limits that override the log's own.
+
+    ``accuracy`` (the seed's symmetric Bayes rule, hit = -miss = logit(a)) wins over the
+    ``hit``/``miss`` probabilities when given. The default is OctoMap's 0.7/0.4: a hit
+    counts about twice a miss, so the thin walls of a building survive the rays that graze
+    them (with a symmetric 0.9 one grazing miss erases a wall cell's hit).
+    """
+
+    accuracy: float | None = None
+    hit: float = 0.7
+    miss: float = 0.4
+    topic_accuracy: dict[str, float] = field(default_factory=dict)
+    clamp: tuple[float, float] = (0.12, 0.97)
+    min_range: float | None = None
+    max_range: float | None = None
+    clear_no_return: float | None = None
+
+
+@dataclass(frozen=True)
+class Extents:
+    """Map extents: fitted to the data (``size`` None) or fixed (size in cells + origin)."""
+
+    size: tuple[int, int] | None = None
+    origin: tuple[float, float] | None = None
+    margin_cells: int = 5
+
+
+@dataclass
+class BuildStats:
+    """What a build did, for the one-line summary and ``--json``."""
+
+    logs: int = 0
+    scans_read: int = 0
+    scans_used: int = 0
+    skipped: dict[str, int] = field(default_factory=dict)
+    beams: int = 0
+    beams_dropped: int = 0
+    bad_records: int = 0
+    warnings: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def skip(self, reason: str, count: int = 1) -> None:
+        """Count ``count`` scans skipped for ``reason``."""
+        if count:
+            self.skipped[reason] = self.skipped.get(reason, 0) + count
+
+    @property
+    def scans_skipped(self) -> int:
+        """All scans skipped, whatever the reason."""
+        return sum(self.skipped.values())
+
+
+@dataclass
+class BuildResult:
+    """The map, the trajectory actually used (one base pose per scan) and the statistics."""
+
+    map: GridMap
+    trajectory: list[tuple[int, Pose2D]]
+    stats: BuildStats
+
+    def summary(self, written: Sequence[Path] = ()) -> dict[str, object]:
+        """The build as a JSON-ready dict (``gridmap build --json``)."""
+        m = self.map
+        s = self.stats
+        return {
+            "logs": s.logs,
+            "scans_read": s.scans_read,
+            "scans_used": s.scans_used,
+            "scans_skipped": s.scans_skipped,
+            "skipped_by_reason": dict(sorted(s.skipped.items())),
+            "bad_records_skipped": s.bad_records,
+            "beams": s.beams,
+            "beams_dropped": s.beams_dropped,
+            "map": {
+                "width": m.width,
+                "height": m.height,
+                "resolution": m.resolution,
+                "origin": [m.origin[0], m.origin[1], 0.0],
+                "size_m": [m.width * m.resolution, m.height * m.resolution],
+            },
+            "seconds": round(s.seconds, 3),
+            "files": [str(p) for p in written],
+            "warnings": list(s.warnings),
+        }
+
+    def summary_line(self, prefix: Path) -> str:
+        """One line for stderr: scans used and skipped, map size in cells and metres, time."""
+        m, s = self.map, self.stats
+        skipped = f"{s.scans_skipped} skipped"
+        if s.skipped:
+            reasons = ", ".join(f"{n} {r.replace('_', ' ')}" for r, n in sorted(s.skipped.items()))
+            skipped += f" ({reasons})"
+        bad = f", {s.bad_records} bad records skipped" if s.bad_records else ""
+        return (
+            f"gridmap: {prefix}.*: {s.scans_used} scans used, {skipped}{bad}; map "
+            f"{m.width} x {m.height} cells = {m.width * m.resolution:.2f} x "
+            f"{m.height * m.resolution:.2f} m at {m.resolution:g} m; {s.seconds:.2f} s"
+        )
+
+
+ProgressCallback = Callable[[BuildStats], None]
+INLINE_FORMATS = frozenset({"csv", "json", "carmen"})
+BATCH_SCANS = 64
+
+
+def build_map(
+    logs: Sequence[Path],
+    *,
+    format_name: str | None = None,
+    read_options: ReadOptions | None = None,
+    resolution: float = 0.05,
+    model: ModelSettings | None = None,
+    poses: PoseSettings | None = None,
+    extents: Extents | None = None,
+    on_progress: ProgressCallback | None = None,
+) -> BuildResult:
+    """Build one map from ``logs``, streaming each through its reader and the pose resolver.
+
+    Raises:
+        GridmapError: bad input (the message names the file and record), impossible
+            parameters, or no scan that could be placed.
+    """
+    from gridmap_cli.core.grid import OccupancyGrid
+    from gridmap_cli.core.sensor_model import SensorModel
+
+    read_options = read_options or ReadOptions()
+    model = model or ModelSettings()
+    poses = poses or PoseSettings()
+    extents = extents or Extents()
+    if not logs:
+        raise ParameterError("no log given")
+    started = time.perf_counter()
+    models = _sensor_models(SensorModel, model)
+    if extents.size is not None:
+        if extents.origin is None:
+            raise ParameterError("a fixed map size needs an origin (--origin X,Y)")
+        grid = OccupancyGrid.from_corner(
+            extents.size[0], extents.size[1], resolution, extents.origin, model=models[""]
+        )
+    else:
+        grid = OccupancyGrid.growing(resolution, model=models[""])
+    inserter = _Inserter(grid, models, model, on_progress)
+    stats = inserter.stats
+    for path in logs:
+        with open_log(Path(path), read_options, format_name) as reader:
+            resolver = _resolver_for(reader, poses, read_options)
+            scans = _count_scans(reader.events(), stats)
+            for posed in resolver.resolve(scans):
+                inserter.add(posed)
+            inserter.flush()
+            for reason, count in resolver.stats.items():
+                stats.skip(reason, count)
+            stats.bad_records += reader.stats.skipped_bad
+            stats.warnings.extend(reader.stats.warnings)
+            stats.logs += 1
+    if stats.scans_read == 0:
+        names = ", ".join(str(p) for p in logs)
+        raise InputError(f"{names}: no scans found (expected laser scans with ranges)")
+    if grid.observed_cells == 0:
+        raise InputError(
+            f"{', '.join(str(p) for p in logs)}: {stats.scans_used} scans placed, but not one "
+            "reading was valid (all NaN, below the minimum range, or no-returns); try "
+            "--clear-no-return or check --range-unit/--max-range"
+        )
+    result_map = grid.to_map(margin_cells=extents.margin_cells, crop=extents.size is None)
+    stats.seconds = time.perf_counter() - started
+    return BuildResult(result_map, inserter.trajectory, stats)
+
+
+def _sensor_models(sensor_model_cls: type, model: ModelSettings) -> dict[str, object]:
+    """The default sensor model (key '') and one per topic with its own accuracy."""
+    clamp = {"clamp_min": model.clamp[0], "clamp_max": model.clamp[1]}
+
+    def make(accuracy: float) -> object:
+        return sensor_model_cls.from_accuracy(
+            accuracy, clear_no_return=model.clear_no_return, **clamp
+        )
+
+    if model.accuracy is not None:
+        default = make(model.accuracy)
+    else:
+        default = sensor_model_cls.from_probabilities(
+            model.hit, model.miss, clear_no_return=model.clear_no_return, **clamp
+        )
+    models = {"": default}
+    for topic, accuracy in model.topic_accuracy.items():
+        models[topic] = make(accuracy)
+    return models
+
+
+def _count_scans(events: Iterator, stats: BuildStats) -> Iterator:
+    """Pass events through, counting the scans read."""
+    from gridmap_cli.core.records import Scan
+
+    for event in events:
+        if isinstance(event, Scan):
+            stats.scans_read += 1
+        yield event
+
+
+class _Inserter:
+    """Batches posed scans into kernel calls (one sensor model per batch), keeps the trajectory."""
+
+    def __init__(self, grid, models: dict[str, object], settings: ModelSettings,
+                 on_progress: ProgressCallback | None) -> None:
+        self.grid = grid
+        self.models = models
+        self.settings = settings
+        self.on_progress = on_progress
+        self.stats = BuildStats()
+        self.trajectory: list[tuple[int, Pose2D]] = []
+        self.batch: list[PosedScan] = []
+        self.batch_model: object | None = None
+
+    def add(self, scan: PosedScan) -> None:
+        model = self.models.get(scan.topic, self.models[""])
+        if self.batch and model is not self.batch_model:
+            self.flush()
+        self.batch_model = model
+        self.batch.append(scan)
+        self.trajectory.append((scan.stamp_ns, scan.base_pose))
+        if len(self.batch) >= BATCH_SCANS:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.batch:
+            return
+        batch, self.batch = self.batch, []
+        n = len(batch)
+        poses = np.empty((n, 3), dtype=np.float64)
+        range_min = np.empty(n, dtype=np.float64)
+        range_max = np.empty(n, dtype=np.float64)
+        for i, scan in enumerate(batch):
+            pose = scan.sensor_pose
+            poses[i] = (pose.x, pose.y, pose.yaw)
+            range_min[i] = _override(self.settings.min_range, scan.range_min, 0.0)
+            range_max[i] = _override(self.settings.max_range, scan.range_max, math.inf)
+        inserted = self.grid.insert_scans(
+            poses, [s.angles for s in batch], [s.ranges for s in batch],
+            range_min=range_min, range_max=range_max, model=self.batch_model,
+        )
+        self.stats.scans_used += n
+        self.stats.beams += inserted.beams
+        self.stats.beams_dropped += inserted.dropped_beams
+        if self.on_progress is not None:
+            self.on_progress(self.stats)
+
+
+def _override(user: float | None, logged: float, no_limit: float) -> float:
+    """The user's range limit when given, else the log's (NaN in a log means no limit)."""
+    if user is not None:
+        return user
+    return no_limit if math.isnan(logged) else logged
+
+
+def _resolver_for(reader: LogReader, poses: PoseSettings, options: ReadOptions):
+    """The pose resolver for one log: the source asked for, or the log's best one."""
+    from gridmap_cli.core.pose_resolver import PoseResolver, choose_pose_source
+
+    source, fixed_frame = poses.source, poses.fixed_frame
+    odom_topic = options.odom_topic
+    if source == "auto":
+        if reader.format_name in INLINE_FORMATS:
+            source = "inline"
+        else:
+            info = reader.describe()
+            source, chosen_frame = choose_pose_source(
+                scans_have_pose=False,
+                scan_frame=_first_scan_frame(reader.path, options, reader.format_name),
+                tf_edges=[(parent, child) for parent, child, _static in info.tf_edges],
+                odom_topics=info.pose_topics,
+                fixed_frame=fixed_frame,
+            )
+            fixed_frame = chosen_frame or fixed_frame
+            if source == "odom" and odom_topic is None and info.pose_topics:
+                odom_topic = info.pose_topics[0]
+    trajectory = None
+    if source == "trajectory":
+        if poses.trajectory is None:
+            raise ParameterError("--pose-source trajectory needs --trajectory FILE")
+        from gridmap_cli.readers.trajectory import read_trajectory
+
+        trajectory = read_trajectory(poses.trajectory)
+    return PoseResolver(
+        source,
+        fixed_frame=fixed_frame,
+        odom_topic=odom_topic,
+        trajectory=trajectory,
+        fixed_pose=poses.fixed_pose,
+        sensor_offset=poses.sensor_offset,
+        max_gap_ns=round(poses.max_gap_s * 1e9),
+    )
+
+
+def _first_scan_frame(path: Path, options: ReadOptions, format_name: str) -> str:
+    """The frame of the log's first scan ('' when it has none), read with a second reader."""
+    from gridmap_cli.core.records import Scan
+
+    with open_log(path, options, format_name) as reader:
+        for event in reader.events():
+            if isinstance(event, Scan):
+                return event.frame_id
+    return ""
+
+
+def inspect_log(
+    path: Path, options: ReadOptions, format_name: str | None = None, *, full: bool = True
+) -> dict[str, object]:
+    """Return what ``gridmap info LOG`` prints.
+
+    That is the reader's description, plus (unless ``full`` is false) one pass over the
+    scans and poses for counts, time span and pose extent.
+    """
+    with open_log(Path(path), options, format_name) as reader:
+        described = reader.describe()
+        facts: dict[str, object] = {
+            "kind": "log",
+            "path": str(path),
+            "format": described.format,
+            "topics": [f"{t.name} ({t.msgtype}): {t.count}" for t in described.topics if t.name],
+            "time_span_s": _span(described.start_ns, described.end_ns),
+            "tf_frames": described.frames,
+            "scan_topics": described.scan_topics,
+            "pose_topics": described.pose_topics,
+            "pose_sources_available": described.pose_source,
+            "notes": described.notes,
+        }
+        if not full:
+            return facts
+        resolver = _resolver_for(reader, PoseSettings(), options)
+        facts["pose_source"] = resolver.source + (
+            f" (fixed frame {resolver.fixed_frame})" if resolver.fixed_frame else ""
+        )
+        stats = BuildStats()
+        beams = 0
+        first = last = None
+        bounds = [math.inf, math.inf, -math.inf, -math.inf]
+        for posed in resolver.resolve(_count_scans(reader.events(), stats)):
+            stats.scans_used += 1
+            beams += posed.ranges.size
+            first = posed.stamp_ns if first is None else min(first, posed.stamp_ns)
+            last = posed.stamp_ns if last is None else max(last, posed.stamp_ns)
+            pose = posed.base_pose
+            bounds = [min(bounds[0], pose.x), min(bounds[1], pose.y),
+                      max(bounds[2], pose.x), max(bounds[3], pose.y)]
+        facts["scans"] = stats.scans_read
+        facts["scans_with_pose"] = stats.scans_used
+        facts["scans_skipped"] = dict(sorted(resolver.stats.items()))
+        facts["beams"] = beams
+        facts["scan_time_span_s"] = _span(first, last)
+        facts["pose_extent_m"] = (
+            {"x": [bounds[0], bounds[2]], "y": [bounds[1], bounds[3]]}
+            if stats.scans_used else None
+        )
+        if reader.stats.warnings:
+            facts["warnings"] = list(reader.stats.warnings)
+        return facts
+
+
+def _span(start_ns: int | None, end_ns: int | None) -> dict[str, float] | None:
+    if start_ns is None or end_ns is None:
+        return None
+    return {"start": start_ns / 1e9, "end": end_ns / 1e9, "duration": (end_ns - start_ns) / 1e9}
