@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
+import os
 import subprocess
 import sys
 import tempfile
@@ -48,12 +48,13 @@ print(n)
 
 def run(argv: list[str]) -> tuple[float, int]:
     """Run ``argv`` in a subprocess; return (seconds, peak RSS in KiB of that child)."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     start = time.perf_counter()
-    subprocess.run(argv, check=True, stdout=subprocess.DEVNULL)
+    child = subprocess.Popen(argv, stdout=subprocess.DEVNULL)
+    _pid, status, usage = os.wait4(child.pid, 0)
     seconds = time.perf_counter() - start
-    after = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return seconds, max(after, before)
+    if status != 0:
+        raise SystemExit(f"failed ({status}): {' '.join(argv)}")
+    return seconds, usage.ru_maxrss
 
 
 def best(argv: list[str], repeat: int) -> tuple[float, int]:

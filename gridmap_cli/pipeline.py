@@ -9,10 +9,14 @@ trajectory (one pose per scan, 32 bytes each) is the only thing kept per scan.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -138,7 +142,7 @@ class BuildResult:
 
 ProgressCallback = Callable[[BuildStats], None]
 INLINE_FORMATS = frozenset({"csv", "json", "carmen"})
-BATCH_SCANS = 64
+BATCH_SCANS = 256
 
 
 def build_map(
@@ -179,18 +183,25 @@ def build_map(
         grid = OccupancyGrid.growing(resolution, model=models[""])
     inserter = _Inserter(grid, models, model, on_progress)
     stats = inserter.stats
-    for path in logs:
-        with open_log(Path(path), read_options, format_name) as reader:
-            resolver = _resolver_for(reader, poses, read_options)
-            scans = _count_scans(reader.events(), stats)
-            for posed in resolver.resolve(scans):
-                inserter.add(posed)
-            inserter.flush()
-            for reason, count in resolver.stats.items():
-                stats.skip(reason, count)
-            stats.bad_records += reader.stats.skipped_bad
-            stats.warnings.extend(reader.stats.warnings)
-            stats.logs += 1
+    # The kernel thread must get the GIL back quickly after each compiled call, or it
+    # idles for the default 5 ms switch interval while the reader thread runs Python.
+    switch_interval = sys.getswitchinterval()
+    sys.setswitchinterval(min(switch_interval, 5e-5))
+    try:
+        for path in logs:
+            with open_log(Path(path), read_options, format_name) as reader:
+                reader.options, resolver = plan_log(reader, poses, read_options)
+                for posed in resolver.resolve(_count_scans(reader.events(), stats)):
+                    inserter.add(posed)
+                inserter.finish()
+                for reason, count in resolver.stats.items():
+                    stats.skip(reason, count)
+                stats.bad_records += reader.stats.skipped_bad
+                stats.warnings.extend(reader.stats.warnings)
+                stats.logs += 1
+    finally:
+        inserter.close()
+        sys.setswitchinterval(switch_interval)
     if stats.scans_read == 0:
         names = ", ".join(str(p) for p in logs)
         raise InputError(f"{names}: no scans found (expected laser scans with ranges)")
@@ -237,9 +248,17 @@ def _count_scans(events: Iterator, stats: BuildStats) -> Iterator:
 
 
 class _Inserter:
-    """Batches posed scans into kernel calls (one sensor model per batch), keeps the trajectory."""
+    """Batches posed scans into kernel calls on a worker thread, and keeps the trajectory.
 
-    def __init__(self, grid, models: dict[str, object], settings: ModelSettings,
+    The kernel releases the GIL, so ray casting of one batch overlaps the decoding and pose
+    resolution of the next: on two cores a build costs little more than reading the log.
+    At most ``MAX_IN_FLIGHT`` batches wait, so memory stays bounded. One sensor model per
+    batch (per scan topic when topics have their own accuracy).
+    """
+
+    MAX_IN_FLIGHT = 2
+
+    def __init__(self, grid: Any, models: dict[str, Any], settings: ModelSettings,
                  on_progress: ProgressCallback | None) -> None:
         self.grid = grid
         self.models = models
@@ -248,9 +267,15 @@ class _Inserter:
         self.stats = BuildStats()
         self.trajectory: list[tuple[int, Pose2D]] = []
         self.batch: list[PosedScan] = []
-        self.batch_model: object | None = None
+        self.batch_model: Any = None
+        self.worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gridmap-raycast")
+        self.in_flight: deque[Future[Any]] = deque()
+        from gridmap_cli.core import raycast
+
+        self.worker.submit(raycast.warm_up)  # overlaps opening the first log
 
     def add(self, scan: PosedScan) -> None:
+        """Queue one scan; a full batch (or a change of sensor model) goes to the kernel."""
         model = self.models.get(scan.topic, self.models[""])
         if self.batch and model is not self.batch_model:
             self.flush()
@@ -261,6 +286,7 @@ class _Inserter:
             self.flush()
 
     def flush(self) -> None:
+        """Hand the current batch to the worker (waiting while too many are in flight)."""
         if not self.batch:
             return
         batch, self.batch = self.batch, []
@@ -273,11 +299,29 @@ class _Inserter:
             poses[i] = (pose.x, pose.y, pose.yaw)
             range_min[i] = _override(self.settings.min_range, scan.range_min, 0.0)
             range_max[i] = _override(self.settings.max_range, scan.range_max, math.inf)
-        inserted = self.grid.insert_scans(
-            poses, [s.angles for s in batch], [s.ranges for s in batch],
-            range_min=range_min, range_max=range_max, model=self.batch_model,
-        )
-        self.stats.scans_used += n
+        while len(self.in_flight) >= self.MAX_IN_FLIGHT:
+            self._collect(self.in_flight.popleft())
+        self.in_flight.append(self.worker.submit(
+            self.grid.insert_scans, poses, [s.angles for s in batch],
+            [s.ranges for s in batch], range_min=range_min, range_max=range_max,
+            model=self.batch_model,
+        ))
+
+    def finish(self) -> None:
+        """Insert what is left and wait for the worker."""
+        self.flush()
+        while self.in_flight:
+            self._collect(self.in_flight.popleft())
+
+    def close(self) -> None:
+        """Stop the worker (after an error: drop what has not started)."""
+        for future in self.in_flight:
+            future.cancel()
+        self.worker.shutdown(wait=True)
+
+    def _collect(self, future: Future[Any]) -> None:
+        inserted = future.result()
+        self.stats.scans_used += inserted.scans
         self.stats.beams += inserted.beams
         self.stats.beams_dropped += inserted.dropped_beams
         if self.on_progress is not None:
@@ -291,27 +335,34 @@ def _override(user: float | None, logged: float, no_limit: float) -> float:
     return no_limit if math.isnan(logged) else logged
 
 
-def _resolver_for(reader: LogReader, poses: PoseSettings, options: ReadOptions):
-    """The pose resolver for one log: the source asked for, or the log's best one."""
+def plan_log(
+    reader: LogReader, poses: PoseSettings, options: ReadOptions
+) -> tuple[ReadOptions, Any]:
+    """Decide how to read one open log: the reader options and the pose resolver.
+
+    The pose source is the one asked for, or the log's best (inline poses, else TF,
+    else odometry). The returned options name the source, so the reader, given them
+    before :meth:`~LogReader.events`, decodes only the pose messages that source needs
+    (no odometry for a TF build).
+    """
     from gridmap_cli.core.pose_resolver import PoseResolver, choose_pose_source
 
     source, fixed_frame = poses.source, poses.fixed_frame
     odom_topic = options.odom_topic
-    if source == "auto":
-        if reader.format_name in INLINE_FORMATS:
-            source = "inline"
-        else:
-            info = reader.describe()
-            source, chosen_frame = choose_pose_source(
-                scans_have_pose=False,
-                scan_frame=_first_scan_frame(reader.path, options, reader.format_name),
-                tf_edges=[(parent, child) for parent, child, _static in info.tf_edges],
-                odom_topics=info.pose_topics,
-                fixed_frame=fixed_frame,
-            )
-            fixed_frame = chosen_frame or fixed_frame
-            if source == "odom" and odom_topic is None and info.pose_topics:
-                odom_topic = info.pose_topics[0]
+    if source == "auto" and reader.format_name in INLINE_FORMATS:
+        source = "inline"
+    elif source == "auto":
+        info = reader.describe()
+        source, chosen_frame = choose_pose_source(
+            scans_have_pose=False,
+            scan_frame=_first_scan_frame(reader),
+            tf_edges=[(parent, child) for parent, child, _static in info.tf_edges],
+            odom_topics=info.pose_topics,
+            fixed_frame=fixed_frame,
+        )
+        fixed_frame = chosen_frame or fixed_frame
+        if source == "odom" and odom_topic is None and info.pose_topics:
+            odom_topic = info.pose_topics[0]
     trajectory = None
     if source == "trajectory":
         if poses.trajectory is None:
@@ -319,7 +370,7 @@ def _resolver_for(reader: LogReader, poses: PoseSettings, options: ReadOptions):
         from gridmap_cli.readers.trajectory import read_trajectory
 
         trajectory = read_trajectory(poses.trajectory)
-    return PoseResolver(
+    resolver = PoseResolver(
         source,
         fixed_frame=fixed_frame,
         odom_topic=odom_topic,
@@ -328,16 +379,16 @@ def _resolver_for(reader: LogReader, poses: PoseSettings, options: ReadOptions):
         sensor_offset=poses.sensor_offset,
         max_gap_ns=round(poses.max_gap_s * 1e9),
     )
+    return replace(options, pose_source=source, odom_topic=odom_topic), resolver
 
 
-def _first_scan_frame(path: Path, options: ReadOptions, format_name: str) -> str:
-    """The frame of the log's first scan ('' when it has none), read with a second reader."""
+def _first_scan_frame(reader: LogReader) -> str:
+    """The frame of the log's first scan ('' when it has none)."""
     from gridmap_cli.core.records import Scan
 
-    with open_log(path, options, format_name) as reader:
-        for event in reader.events():
-            if isinstance(event, Scan):
-                return event.frame_id
+    for event in reader.events():
+        if isinstance(event, Scan):
+            return event.frame_id
     return ""
 
 
@@ -365,7 +416,7 @@ def inspect_log(
         }
         if not full:
             return facts
-        resolver = _resolver_for(reader, PoseSettings(), options)
+        reader.options, resolver = plan_log(reader, PoseSettings(), options)
         facts["pose_source"] = resolver.source + (
             f" (fixed frame {resolver.fixed_frame})" if resolver.fixed_frame else ""
         )

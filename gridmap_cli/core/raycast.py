@@ -84,7 +84,7 @@ _BIG = 1e100
 # --------------------------------------------------------------------------- walk
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _clip(x0, y0, x1, y1, xlo, ylo, xhi, yhi):
     """Start and end cells of the part of the segment inside a rectangle (lattice units).
 
@@ -138,7 +138,7 @@ def _clip(x0, y0, x1, y1, xlo, ylo, xhi, yhi):
     return True, ix, iy, ex, ey, in1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _prepare(x0, y0, x1, y1):
     dx = x1 - x0
     dy = y1 - y0
@@ -151,7 +151,7 @@ def _prepare(x0, y0, x1, y1):
     return adx, ady
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _update(lo, mark, sid, r, c, inc, cmin, cmax):
     """One cell update under the once-per-scan rule (used for hits; misses are inlined)."""
     if mark[r, c] == sid:
@@ -169,7 +169,7 @@ def _update(lo, mark, sid, r, c, inc, cmin, cmax):
     return 1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _trace(lo, mark, sid, x0, y0, x1, y1, include_end, kx, ky, inc, cmin, cmax, bounds, path):
     """Walk the segment ``(x0, y0) -> (x1, y1)`` (lattice units); the one hot loop.
 
@@ -284,7 +284,7 @@ def trace_cells(
 # --------------------------------------------------------------------------- scans
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _classify(poses, offsets, angles, ranges, rmin, rmax, clear, ex, ey, kind, counts, bbox):
     """Classify beams and compute their world endpoints (see the module docstring).
 
@@ -337,7 +337,7 @@ def _classify(poses, offsets, angles, ranges, rmin, rmax, clear, ex, ey, kind, c
             bbox[3] = max(bbox[3], py)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _insert(
     lo, mark, sid, sensors, offsets, ex, ey, kind, ax, ay, res, kx, ky, hit, miss, cmin, cmax, upd
 ):
@@ -583,3 +583,22 @@ def reference_insert(
             for cell in sorted(reference_cells(sensor[0], sensor[1], x, y)):
                 if k == KIND_CLEAR or cell != end:
                     apply(cell, miss)
+
+
+def warm_up() -> None:
+    """Load (or compile) the kernels now, on a 4 x 4 grid, so the first real scan does not wait.
+
+    Numba loads compiled code from its cache at the first call of each function; a build
+    calls this on its kernel thread while the main thread opens the log.
+    """
+    grid = np.full((4, 4), np.nan, dtype=np.float32)
+    mark = np.zeros((4, 4), dtype=MARK_DTYPE)
+    poses = np.array([[0.5, 0.5, 0.0]])
+    offsets = np.array([0, 1], dtype=np.int64)
+    ex, ey, kind, _counts, _bbox = classify_beams(
+        poses, offsets, np.zeros(1), np.array([2.0]), np.zeros(1), np.full(1, np.inf), None
+    )
+    insert_beams(
+        grid, mark, 0, np.ascontiguousarray(poses[:, :2]), offsets, ex, ey, kind,
+        (0.0, 0.0, 1.0, 0, 0), (0.85, -0.4, -2.0, 3.5),
+    )  # fmt: skip

@@ -218,6 +218,8 @@ class TfBuffer:
         self._dynamic: dict[str, TimeSeries[Transform3D]] = {}
         self._frames: set[str] = set()
         self.version = 0  # bumped whenever the tree's structure changes
+        self._chains: dict[tuple[str, str], tuple[list[str], list[str]]] = {}
+        self._chains_version = 0
         self.dynamic_samples_added = 0
 
     def _small(self, a: Transform3D, b: Transform3D) -> bool:
@@ -363,6 +365,18 @@ class TfBuffer:
         Raises:
             TfLookupError: the frames are not connected; the message names the break.
         """
+        if self._chains_version != self.version:
+            self._chains.clear()
+            self._chains_version = self.version
+        key = (fixed_frame, frame)
+        cached = self._chains.get(key)
+        if cached is not None:
+            return cached
+        found = self._chain(fixed_frame, frame)
+        self._chains[key] = found
+        return found
+
+    def _chain(self, fixed_frame: str, frame: str) -> tuple[list[str], list[str]]:
         fixed, target = frame_name(fixed_frame), frame_name(frame)
         head = f"no transform between {fixed!r} and {target!r}"
         for name in (fixed, target):

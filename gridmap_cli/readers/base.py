@@ -92,11 +92,14 @@ class LogReader(Protocol):
     """A log opened for reading; see the module docstring for the contract.
 
     Implementations take ``(path, options)`` in ``__init__`` and may read headers there
-    (to fail early with a clear message), but decode records only in :meth:`events`.
+    (to fail early with a clear message), but decode records only in :meth:`events`, and
+    read ``options`` only there: the pipeline may replace ``options`` after
+    :meth:`describe` (e.g. to say which pose source it chose) and before :meth:`events`.
     """
 
     format_name: ClassVar[str]
     path: Path
+    options: ReadOptions
     stats: ReadStats
 
     def __enter__(self) -> LogReader: ...

@@ -33,11 +33,13 @@ the rosbags typestore helper (:func:`build_typestore`).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from gridmap_cli.core.records import LogEvent, PoseStamped, Scan, Transform3D, TransformStamped
 from gridmap_cli.errors import InputError
@@ -100,12 +102,18 @@ def _transform3d(translation: Any, rotation: Any) -> Transform3D:
     )
 
 
+@functools.lru_cache(maxsize=64)
+def beam_angles(angle_min: float, angle_increment: float, count: int) -> NDArray[np.float64]:
+    """Bearings ``angle_min + i * angle_increment``, shared read-only by scans alike."""
+    angles = angle_min + np.arange(count, dtype=np.float64) * angle_increment
+    angles.flags.writeable = False
+    return angles
+
+
 def laser_scan_to_scan(msg: Any, topic: str, where: str) -> list[LogEvent]:
     """Convert a ``sensor_msgs/LaserScan`` to a :class:`Scan`."""
-    ranges = np.asarray(msg.ranges, dtype=np.float64).copy()
-    angles = float(msg.angle_min) + np.arange(ranges.size, dtype=np.float64) * float(
-        msg.angle_increment
-    )
+    ranges = np.array(msg.ranges, dtype=np.float64)
+    angles = beam_angles(float(msg.angle_min), float(msg.angle_increment), ranges.size)
     return [
         Scan(
             stamp_ns=_stamp_ns(msg.header.stamp),
