@@ -112,8 +112,8 @@ def _parse_scan_topics(values: tuple[str, ...]) -> tuple[tuple[str, ...], dict[s
 @click.option("-q", "--quiet", is_flag=True, help="No progress and no summary on stderr.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolution: float,
-          p_hit: float, p_miss: float, accuracy: float | None, clamp: tuple[float, float], min_range: float | None,
-          max_range: float | None, clear_no_return: float | None,
+          p_hit: float, p_miss: float, accuracy: float | None, clamp: tuple[float, float],
+          min_range: float | None, max_range: float | None, clear_no_return: float | None,
           size: tuple[int, int] | None, origin: tuple[float, float] | None, margin: int,
           mode: str, occupied_thresh: float, free_thresh: float, angle_unit: str,
           range_unit: str, sensor_offset: object, scan_topics: tuple[str, ...],
@@ -156,8 +156,8 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
         skip_bad=skip_bad,
     )
     model = ModelSettings(
-        accuracy=accuracy, hit=p_hit, miss=p_miss, topic_accuracy=topic_accuracy, clamp=clamp, min_range=min_range,
-        max_range=max_range, clear_no_return=clear_no_return,
+        accuracy=accuracy, hit=p_hit, miss=p_miss, topic_accuracy=topic_accuracy, clamp=clamp,
+        min_range=min_range, max_range=max_range, clear_no_return=clear_no_return,
     )
     poses = PoseSettings(
         source=pose_source, fixed_frame=fixed_frame, trajectory=trajectory,
