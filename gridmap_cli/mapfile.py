@@ -275,12 +275,15 @@ def _load_npy_map(path: Path) -> LoadedMap:
     yaml_path = prefix.with_name(prefix.name + ".yaml")
     if yaml_path.is_file():
         desc = parse_map_yaml(yaml_path)
+        # The .npy holds 0..100 values: classify them with the thresholds the image was
+        # drawn with (recorded by gridmap in a comment), not the trinary reload ones.
+        occupied, free = desc.saver_thresholds or (desc.occupied_thresh, desc.free_thresh)
         return LoadedMap(
             map=GridMap(occupancy, desc.resolution, desc.origin, log_odds),
             mode=desc.mode,
             negate=desc.negate,
-            occupied_thresh=desc.occupied_thresh,
-            free_thresh=desc.free_thresh,
+            occupied_thresh=occupied,
+            free_thresh=free,
             yaw=desc.yaw,
             yaml_path=desc.path,
             npy_path=path,

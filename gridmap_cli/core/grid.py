@@ -298,10 +298,12 @@ class OccupancyGrid:
         return self._corner_of(0, 0)
 
     def _corner_of(self, col: int, row: int) -> tuple[float, float]:
+        # Rounded to the nanometre so that -146 cells at 0.05 m is written -7.3, not
+        # -7.300000000000001; no cell moves by more than 1e-9 m.
         ax, ay = self._anchor
         return (
-            ax + (col - self._kx) * self.resolution,
-            ay + (row - self._ky) * self.resolution,
+            round(ax + (col - self._kx) * self.resolution, 9) + 0.0,
+            round(ay + (row - self._ky) * self.resolution, 9) + 0.0,
         )
 
     def world_to_grid(self, world_x: ArrayLike, world_y: ArrayLike):

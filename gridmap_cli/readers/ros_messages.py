@@ -477,6 +477,23 @@ def build_typestore(
     Raises:
         InputError: an embedded definition cannot be parsed, or a needed type is unknown.
     """
+    key = (tuple(definitions), frozenset(needed), ros_distro)
+    store = _TYPESTORES.get(key)
+    if store is None:
+        # Registering types generates code (about 0.1 s a type set): do it once a process.
+        store = _TYPESTORES[key] = _build_typestore(label, definitions, needed, ros_distro)
+    return store
+
+
+_TYPESTORES: dict[tuple[Any, ...], Any] = {}
+
+
+def _build_typestore(
+    label: str,
+    definitions: Sequence[tuple[str, str, str]],
+    needed: Iterable[str],
+    ros_distro: str | None,
+) -> Any:
     from rosbags.typesys import (
         Stores,
         TypesysError,

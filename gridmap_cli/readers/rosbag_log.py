@@ -149,15 +149,24 @@ class _RosbagReaderBase:
         return types
 
     def _typestore(self, connections: list[Any]) -> Any:
+        """Return one typestore for every convertible type of the bag.
+
+        ``describe`` and ``events`` then share it (``build_typestore`` caches it).
+        """
         from rosbags.interfaces import MessageDefinitionFormat
 
         fmt = {MessageDefinitionFormat.MSG: "msg", MessageDefinitionFormat.IDL: "idl"}
+        wanted = {rm.normalize_msgtype(c.msgtype) for c in connections}
+        convertible = [
+            c for c in self._require_open().connections
+            if rm.normalize_msgtype(c.msgtype) in rm.ROS_TYPES | wanted
+        ]
         definitions = [
             (rm.normalize_msgtype(c.msgtype), fmt[c.msgdef.format], c.msgdef.data)
-            for c in connections
+            for c in convertible
             if c.msgdef.format in fmt
         ]
-        needed = {rm.normalize_msgtype(c.msgtype) for c in connections}
+        needed = {rm.normalize_msgtype(c.msgtype) for c in convertible}
         return rm.build_typestore(self.path.name, definitions, needed, self._ros_distro())
 
     def _stream(

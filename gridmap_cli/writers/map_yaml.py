@@ -78,6 +78,24 @@ def _format_string(text: str) -> str:
     return json.dumps(text)  # a JSON string is a valid YAML double-quoted scalar
 
 
+SAVER_COMMENT = "# gridmap: image drawn with saver thresholds"
+_SAVER_RE = re.compile(
+    r"^# gridmap: image drawn with saver thresholds occupied_thresh=(\S+) free_thresh=(\S+)$",
+    re.MULTILINE,
+)
+
+
+def saver_thresholds(text: str) -> tuple[float, float] | None:
+    """The saver thresholds gridmap recorded in a YAML's comment, if any (else None)."""
+    match = _SAVER_RE.search(text)
+    if match is None:
+        return None
+    try:
+        return float(match.group(1)), float(match.group(2))
+    except ValueError:
+        return None
+
+
 def descriptor_thresholds(
     mode: str, occupied_thresh: float, free_thresh: float
 ) -> tuple[float, float]:
@@ -119,7 +137,7 @@ def format_map_yaml(
         raise ParameterError(f"resolution must be a positive number, got {resolution}")
     occ, free = descriptor_thresholds(name, occupied_thresh, free_thresh)
     x, y = origin
-    return (
+    text = (
         f"image: {_format_string(image)}\n"
         f"mode: {name}\n"
         f"resolution: {format_float(resolution)}\n"
@@ -128,6 +146,14 @@ def format_map_yaml(
         f"occupied_thresh: {format_float(occ)}\n"
         f"free_thresh: {format_float(free)}\n"
     )
+    if (occ, free) != (occupied_thresh, free_thresh):
+        # map_server ignores comments; gridmap reads this back to classify the .npy's
+        # 0..100 values exactly as the image was drawn.
+        text += (
+            f"{SAVER_COMMENT} occupied_thresh={format_float(occupied_thresh)} "
+            f"free_thresh={format_float(free_thresh)}\n"
+        )
+    return text
 
 
 @dataclass(frozen=True)
@@ -157,6 +183,7 @@ class MapDescriptor:
     negate: int
     occupied_thresh: float
     free_thresh: float
+    saver_thresholds: tuple[float, float] | None = None
 
 
 def expand_home(path: str | Path) -> Path:
@@ -266,4 +293,5 @@ def parse_map_yaml(path: str | Path) -> MapDescriptor:
         negate=_negate(yaml_path, doc["negate"]),
         occupied_thresh=_number(yaml_path, "occupied_thresh", doc["occupied_thresh"]),
         free_thresh=_number(yaml_path, "free_thresh", doc["free_thresh"]),
+        saver_thresholds=saver_thresholds(text),
     )

@@ -31,7 +31,31 @@ def test_trinary_descriptor_text():
         "negate: 0\n"
         "occupied_thresh: 0.65\n"
         "free_thresh: 0.196\n"
+        "# gridmap: image drawn with saver thresholds occupied_thresh=0.7 free_thresh=0.25\n"
     )
+    # map_server sees only the keys; gridmap reads the saver thresholds back
+    assert yaml.safe_load(text)["free_thresh"] == 0.196
+
+
+def test_saver_thresholds_read_back(tmp_path: Path):
+    path = tmp_path / "m.yaml"
+    path.write_text(
+        format_map_yaml(
+            "m.pgm", mode="trinary", resolution=0.1, origin=(0.0, 0.0),
+            occupied_thresh=0.65, free_thresh=0.25,
+        )
+    )
+    desc = parse_map_yaml(path)
+    assert (desc.occupied_thresh, desc.free_thresh) == (0.65, 0.196)
+    assert desc.saver_thresholds == (0.65, 0.25)
+
+
+def test_no_saver_comment_when_thresholds_are_the_descriptor_ones(tmp_path: Path):
+    text = format_map_yaml(
+        "m.pgm", mode="trinary", resolution=0.1, origin=(0.0, 0.0),
+        occupied_thresh=0.65, free_thresh=0.196,
+    )
+    assert "#" not in text
 
 
 def test_scale_and_raw_keep_user_thresholds():

@@ -241,3 +241,22 @@ def test_cell_at():
     assert cell_at(m, 2.05, 3.15) == (0, 1, 100)
     assert cell_at(m, 2.95, 3.95) == (9, 9, 0)
     assert cell_at(m, 1.99, 3.0)[2] is None
+
+
+def test_npy_classified_with_the_saver_thresholds_the_image_used(tmp_path: Path):
+    """A value of 22 is drawn free at the saver's 0.25; query/info on the .npy must agree."""
+    import numpy as np
+
+    from gridmap_cli.core.records import GridMap
+    from gridmap_cli.mapfile import classify, load_map
+    from gridmap_cli.writers.map_outputs import write_map
+
+    occupancy = np.array([[22, 70], [-1, 40]], dtype=np.int8)
+    write_map(GridMap(occupancy, 0.5, (0.0, 0.0)), tmp_path / "m", free_thresh=0.25)
+    from_npy = load_map(tmp_path / "m.npy")
+    from_yaml = load_map(tmp_path / "m.yaml")
+    assert classify(22, from_npy.thresholds) == "free"
+    assert classify(40, from_npy.thresholds) == "unknown"
+    assert classify(70, from_npy.thresholds) == "occupied"
+    # the image holds 254 for that cell, which reloads as free (value 0) from the YAML
+    assert from_yaml.map.occupancy[0, 0] == 0
