@@ -3,7 +3,8 @@
 This is the library function behind ``gridmap build``: it knows no click and prints
 nothing (progress goes to a callback). Memory stays bounded by the grid plus the
 resolver's small buffer: scans are inserted as they stream out of the readers, and the
-trajectory (one pose per scan, 32 bytes each) is the only thing kept per scan.
+trajectory (one pose per scan, 32 bytes each, see :class:`Trajectory`) is the only thing
+kept per scan.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from gridmap_cli.core.records import GridMap, Pose2D, PosedScan
 from gridmap_cli.errors import InputError, ParameterError
@@ -92,12 +94,63 @@ class BuildStats:
         return sum(self.skipped.values())
 
 
+class Trajectory:
+    """The base pose of every scan used, kept compactly: 32 bytes a scan in numpy chunks.
+
+    This is the one thing a build keeps per scan (an hour of 40 Hz scans is 4.6 MB).
+    Iterating yields ``(stamp_ns, Pose2D)`` pairs, as the trajectory writer takes them.
+    """
+
+    CHUNK = 4096
+
+    def __init__(self) -> None:
+        self._chunks: list[NDArray[np.float64]] = []
+        self._stamps: list[NDArray[np.int64]] = []
+        self._fill = self.CHUNK
+
+    def append(self, stamp_ns: int, pose: Pose2D) -> None:
+        """Add one pose."""
+        if self._fill == self.CHUNK:
+            self._chunks.append(np.empty((self.CHUNK, 3), dtype=np.float64))
+            self._stamps.append(np.empty(self.CHUNK, dtype=np.int64))
+            self._fill = 0
+        self._chunks[-1][self._fill] = (pose.x, pose.y, pose.yaw)
+        self._stamps[-1][self._fill] = stamp_ns
+        self._fill += 1
+
+    def __len__(self) -> int:
+        return max(0, len(self._chunks) - 1) * self.CHUNK + (self._fill if self._chunks else 0)
+
+    def arrays(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """``(stamps_ns, poses)``: an ``(N,)`` int64 and an ``(N, 3)`` x, y, yaw array."""
+        n = len(self)
+        if not n:
+            return np.empty(0, dtype=np.int64), np.empty((0, 3))
+        return np.concatenate(self._stamps)[:n], np.concatenate(self._chunks)[:n]
+
+    def __iter__(self) -> Iterator[tuple[int, Pose2D]]:
+        for k, (stamps, poses) in enumerate(zip(self._stamps, self._chunks, strict=True)):
+            count = self._fill if k == len(self._chunks) - 1 else self.CHUNK
+            for i in range(count):
+                x, y, yaw = poses[i]
+                yield int(stamps[i]), Pose2D(float(x), float(y), float(yaw))
+
+    def __getitem__(self, index: int) -> tuple[int, Pose2D]:
+        n = len(self)
+        if not -n <= index < n:
+            raise IndexError(index)
+        index %= n
+        chunk, i = divmod(index, self.CHUNK)
+        x, y, yaw = self._chunks[chunk][i]
+        return int(self._stamps[chunk][i]), Pose2D(float(x), float(y), float(yaw))
+
+
 @dataclass
 class BuildResult:
     """The map, the trajectory actually used (one base pose per scan) and the statistics."""
 
     map: GridMap
-    trajectory: list[tuple[int, Pose2D]]
+    trajectory: Trajectory
     stats: BuildStats
 
     def summary(self, written: Sequence[Path] = ()) -> dict[str, object]:
@@ -265,7 +318,7 @@ class _Inserter:
         self.settings = settings
         self.on_progress = on_progress
         self.stats = BuildStats()
-        self.trajectory: list[tuple[int, Pose2D]] = []
+        self.trajectory = Trajectory()
         self.batch: list[PosedScan] = []
         self.batch_model: Any = None
         self.worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gridmap-raycast")
@@ -281,7 +334,7 @@ class _Inserter:
             self.flush()
         self.batch_model = model
         self.batch.append(scan)
-        self.trajectory.append((scan.stamp_ns, scan.base_pose))
+        self.trajectory.append(scan.stamp_ns, scan.base_pose)
         if len(self.batch) >= BATCH_SCANS:
             self.flush()
 

@@ -1,4 +1,4 @@
-"""JSON scan logs: the seed project's ``scan_data`` and its robot's position records.
+"""JSON scan logs: the seed project's ``scan_data``, its robot's position records, CSM laser_data.
 
 Containers, told apart by the content (the first non-blank character) and the suffix:
 
@@ -23,6 +23,31 @@ Records:
   ``scan_results`` list): when the FIRST record is a beam, the whole file is ONE scan at
   time 0 and pose (0, 0, 0), exactly as the seed's integration example hard-codes
   ``robot_pose = (0.0, 0.0, 0.0)``; a warning says so.
+- **CSM laser_data** (Andrea Censi's scan matcher, ``ld_write_as_json``; recognised by
+  ``nrays`` AND ``readings``)::
+
+      {"nrays": 3, "min_theta": -1.57, "max_theta": 1.57, "theta": [-1.57, 0, 1.57],
+       "readings": [1.2, null, 3.4], "valid": [1, 0, 1],
+       "odometry": [x, y, theta], "estimate": [null, null, null], "true_pose": [...],
+       "timestamp": [sec, usec]}
+
+  ALWAYS radians and metres (CSM's contract), whatever ``ReadOptions`` say. Angles are
+  ``theta[]`` when it is present and complete (``nrays`` finite numbers), else
+  ``min_theta + i*(max_theta - min_theta)/(nrays - 1)`` (a warning says so when ``theta``
+  is there but has nulls). ``readings`` must hold ``nrays`` numbers or nulls; a reading
+  that is null or whose ``valid[i]`` is 0 becomes NaN (``valid`` absent: every reading
+  counts). Optional ``min_reading`` / ``max_reading`` become ``range_min`` / ``range_max``.
+  CSM writes NaN as null, so a pose ``[null, null, null]`` means "not set". Pose rule (no
+  option): the first of ``true_pose`` (ground truth), ``estimate`` (the scan matcher's
+  corrected pose), ``odometry`` that is set, chosen by the FIRST record that has one and
+  kept for the whole file, because the three live in different frames and switching
+  between them would tear the map; a later record that lacks the chosen source is a bad
+  record, and one that has a better source than the chosen one gets a warning. A record
+  with no pose at all is at (0, 0, 0) (a warning). ``timestamp`` ``[sec, usec]`` becomes
+  ``sec*10^9 + usec*1000`` ns exactly (``usec`` in 0..999999); a plain number of seconds
+  is also taken; missing, null, ``[null, null]`` or CSM's "unset" ``[-1, -1]`` makes the
+  record index the time, as below. Other keys (``cluster``, ``alpha``, ``cov_readings``...)
+  are ignored.
 
 Units: ``inertial_angle``/``base_distance`` are radians and metres by the seed's contract,
 which are also ``ReadOptions``' defaults; a user who overrides ``angle_unit`` /
@@ -35,6 +60,7 @@ to the pose heading, counter-clockwise (``world = x + d*cos(theta + angle)``).
 
 Optional fields: a missing or null ``pose`` is (0, 0, 0); a missing ``timestamp`` makes
 the record's 0-based index the time in seconds (record k at k s). Both add one warning.
+(CSM records: see above for their pose and timestamp fields.)
 ``timestamp`` (seconds, a number or a numeric string) is converted to integer ns exactly
 from its decimal text, never through a float. Ranges may be numbers, ``NaN``,
 ``Infinity``, ``-Infinity`` (Python's JSON extensions) or ``null`` (read as NaN); they are
@@ -72,7 +98,12 @@ from gridmap_cli.readers.csv_log import check_units, parse_seconds_ns
 
 _LINES_SUFFIXES = (".jsonl", ".ndjson")
 _WHITESPACE = " \t\n\r"
-_EXPECTED = "expected a JSON array of scans, JSON Lines, or the seed robot's position records"
+_EXPECTED = (
+    "expected a JSON array of scans, JSON Lines, the seed robot's position records, "
+    "or CSM laser_data records"
+)
+#: CSM pose fields, best first: ground truth, scan-matcher estimate, raw odometry.
+_CSM_POSES = ("true_pose", "estimate", "odometry")
 
 
 class _JsonNumber(str):
@@ -175,6 +206,8 @@ class JsonReader:
         self._streams: list[IO[str]] = []
         self._container = self._sniff()
         self._beam_layout = ""
+        self._csm_pose_key = ""  # the CSM pose source chosen by the first posed record
+        self._csm_pose_record = 0  # that record's 1-based number
 
     # -- context manager -------------------------------------------------------------
 
@@ -314,6 +347,7 @@ class JsonReader:
         """Yield the log's scans in file order (see the module docstring)."""
         stream = self._open()
         self._streams.append(stream)
+        self._csm_pose_key, self._csm_pose_record = "", 0
         try:
             if self._container == "lines":
                 values = self._line_values(stream)
@@ -368,7 +402,10 @@ class JsonReader:
                     continue
                 if is_beam:
                     raise _Bad("a bare beam record among scan objects")
-                scan = self._scan_object(value, index, line)
+                if "nrays" in value and "readings" in value:
+                    scan = self._csm_record(value, index, line)
+                else:
+                    scan = self._scan_object(value, index, line)
             except _Bad as bad:
                 if skip_bad:
                     self.stats.skipped_bad += 1
@@ -405,6 +442,11 @@ class JsonReader:
             raise _Bad("both 'scan' and 'scan_results'; give one list of beams")
         key = "scan" if "scan" in value else "scan_results"
         beams = value.get(key)
+        if beams is None and ("nrays" in value or "readings" in value):
+            missing = "readings" if "nrays" in value else "nrays"
+            raise _Bad(
+                f"{missing}: missing (a CSM laser_data record needs both 'nrays' and 'readings')"
+            )
         if beams is None:
             raise _Bad(
                 "expected a scan object with a 'scan' (or 'scan_results') list of beams, "
@@ -460,6 +502,115 @@ class JsonReader:
             range_max,
             f"{self.path}: record {index + 1} (line {line})",
         )
+
+    def _csm_record(self, value: dict[str, Any], index: int, line: int) -> Scan:
+        """A CSM ``laser_data`` record as a Scan (see the module docstring)."""
+        nrays = value["nrays"]
+        if isinstance(nrays, bool) or not isinstance(nrays, int) or nrays < 0:
+            raise _Bad(f"nrays: expected a non-negative integer, got {_short(nrays)}")
+        readings = _csm_list(value, "readings", nrays)
+        assert readings is not None
+        valid = _csm_list(value, "valid", nrays)
+        ranges = np.empty(nrays, dtype=np.float64)
+        for i, reading in enumerate(readings):
+            if valid is not None:
+                flag = valid[i]
+                if flag not in (0, 1) or not isinstance(flag, (int, bool)):
+                    raise _Bad(f"valid[{i}]: expected 0 or 1, got {_short(flag)}")
+            if reading is None:
+                ranges[i] = math.nan
+                continue
+            number = _to_float(reading)
+            if number is None:
+                raise _Bad(f"readings[{i}]: expected a number or null, got {_short(reading)}")
+            ranges[i] = number if valid is None or valid[i] else math.nan
+
+        angles = self._csm_angles(value, nrays)
+        range_min = _csm_limit(value, "min_reading", 0.0)
+        range_max = _csm_limit(value, "max_reading", math.inf)
+        pose = self._csm_pose(value, index)
+
+        stamp = value.get("timestamp")
+        if stamp is None or stamp == [-1, -1] or stamp == [None, None]:
+            stamp_ns = index * 1_000_000_000
+            self._warn(
+                f"{self.path}: records without 'timestamp': the record index is used as "
+                "the time in seconds"
+            )
+        elif isinstance(stamp, list):
+            stamp_ns = _csm_stamp_ns(stamp)
+        else:
+            stamp_ns = _stamp_ns(stamp)
+
+        if not self._beam_layout:
+            self._beam_layout = "csm"
+        return Scan(
+            stamp_ns=stamp_ns,
+            angles=angles,
+            ranges=ranges,
+            range_min=range_min,
+            range_max=range_max,
+            pose=pose,
+            where=f"{self.path}: record {index + 1} (line {line})",
+        )
+
+    def _csm_angles(self, value: dict[str, Any], nrays: int) -> np.ndarray:
+        theta = _csm_list(value, "theta", nrays)
+        if theta is not None:
+            angles = np.empty(nrays, dtype=np.float64)
+            complete = True
+            for i, item in enumerate(theta):
+                number = math.nan if item is None else _to_float(item)
+                if number is None:
+                    raise _Bad(f"theta[{i}]: expected a number or null, got {_short(item)}")
+                complete = complete and math.isfinite(number)
+                angles[i] = number
+            if complete:
+                return angles
+            self._warn(
+                f"{self.path}: CSM records whose 'theta' has nulls: beam angles are spread "
+                "evenly from min_theta to max_theta instead"
+            )
+        if nrays == 0:
+            return np.empty(0, dtype=np.float64)
+        why = "(needed when 'theta' is absent or incomplete)"
+        for key in ("min_theta", "max_theta"):
+            if value.get(key) is None:
+                raise _Bad(f"{key}: missing or null {why}")
+        min_theta = _finite(value, "min_theta", "")
+        max_theta = _finite(value, "max_theta", "")
+        if nrays == 1:
+            return np.array([min_theta], dtype=np.float64)
+        step = (max_theta - min_theta) / (nrays - 1)
+        return min_theta + np.arange(nrays, dtype=np.float64) * step
+
+    def _csm_pose(self, value: dict[str, Any], index: int) -> Pose2D:
+        """The pose by the file's CSM pose rule (see the module docstring)."""
+        poses = {key: _csm_pose_value(value, key) for key in _CSM_POSES}
+        available = [key for key in _CSM_POSES if poses[key] is not None]
+        chosen = self._csm_pose_key
+        if not chosen:
+            if not available:
+                self._warn(
+                    f"{self.path}: CSM records without a pose (true_pose, estimate and "
+                    "odometry all missing or null): the pose is (0, 0, 0)"
+                )
+                return IDENTITY_POSE
+            chosen = available[0]
+            self._csm_pose_key, self._csm_pose_record = chosen, index + 1
+        elif chosen not in available:
+            raise _Bad(
+                f"{chosen}: missing or null, but record {self._csm_pose_record} took its "
+                f"pose from '{chosen}' (poses from different fields are in different frames)"
+            )
+        elif available[0] != chosen:
+            self._warn(
+                f"{self.path}: some CSM records have '{available[0]}', but the poses come from "
+                f"'{chosen}' as in record {self._csm_pose_record} (one frame for the whole file)"
+            )
+        pose = poses[chosen]
+        assert pose is not None
+        return pose
 
     def _beam(self, beam: dict[str, Any], kind: str, path: str) -> tuple[float, float]:
         """Return the raw (angle, distance) of a beam, in its layout's units."""
@@ -556,6 +707,8 @@ class JsonReader:
         }[self._container]
         layout = {
             "robot": "seed-robot position records (angle deg, distance mm)",
+            "csm": "CSM laser_data records (rad, m; poses from "
+            f"{self._csm_pose_key or 'nowhere: (0, 0, 0)'})",
             "seed": "seed scan_data beams (inertial_angle "
             f"{self.options.angle_unit}, base_distance {self.options.range_unit})",
             "": "no beams",
@@ -643,3 +796,58 @@ def _stamp_ns(value: Any) -> int:
         except ValueError:
             pass
     raise _Bad(f"timestamp: expected a finite number of seconds, got {_short(value)}")
+
+
+# -- CSM laser_data helpers ------------------------------------------------------------
+
+
+def _csm_list(value: dict[str, Any], key: str, nrays: int) -> list[Any] | None:
+    """The per-ray list ``key`` (None when absent or null); its length must be ``nrays``."""
+    items = value.get(key)
+    if items is None:
+        return None
+    if not isinstance(items, list):
+        raise _Bad(f"{key}: expected a list of {nrays} values (nrays), got {_kind(items)}")
+    if len(items) != nrays:
+        raise _Bad(f"{key}: {len(items)} values, but nrays is {nrays}")
+    return items
+
+
+def _csm_limit(value: dict[str, Any], key: str, default: float) -> float:
+    if value.get(key) is None:
+        return default
+    number = _to_float(value[key])
+    if number is None or math.isnan(number):
+        raise _Bad(f"{key}: expected a number, got {_short(value[key])}")
+    return number
+
+
+def _csm_pose_value(value: dict[str, Any], key: str) -> Pose2D | None:
+    """The ``[x, y, theta]`` at ``key`` (metres, radians); None when absent or all null."""
+    items = value.get(key)
+    if items is None:
+        return None
+    if not isinstance(items, list) or len(items) != 3:
+        raise _Bad(f"{key}: expected [x, y, theta], got {_short(items)}")
+    if all(item is None for item in items):
+        return None
+    numbers = []
+    for i, item in enumerate(items):
+        number = _to_float(item)
+        if number is None or not math.isfinite(number):
+            raise _Bad(f"{key}[{i}]: expected a finite number, got {_short(item)}")
+        numbers.append(number)
+    return Pose2D(numbers[0], numbers[1], numbers[2])
+
+
+def _csm_stamp_ns(stamp: list[Any]) -> int:
+    """CSM's ``[sec, usec]`` (a ``struct timeval``) as integer ns."""
+    if len(stamp) != 2:
+        raise _Bad(f"timestamp: expected [sec, usec], got {_short(stamp)}")
+    for i, item in enumerate(stamp):
+        if isinstance(item, bool) or not isinstance(item, int):
+            raise _Bad(f"timestamp[{i}]: expected an integer, got {_short(item)}")
+    sec, usec = stamp
+    if not 0 <= usec < 1_000_000:
+        raise _Bad(f"timestamp[1]: microseconds must be 0..999999, got {usec}")
+    return sec * 1_000_000_000 + usec * 1_000

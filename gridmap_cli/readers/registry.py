@@ -36,7 +36,7 @@ FORMATS: dict[str, FormatSpec] = {
                    "one beam per row: timestamp,x,y,theta,angle,distance"),
         FormatSpec("json", "gridmap_cli.readers.json_log:JsonReader",
                    (".json", ".jsonl", ".ndjson"),
-                   "a list of scans, JSON Lines, or the seed robot's position records"),
+                   "scans as a list or JSON Lines, the seed robot's records, CSM laser_data"),
         FormatSpec("mcap", "gridmap_cli.readers.mcap_log:McapReader", (".mcap",),
                    "MCAP: ROS 2 CDR (ros2msg/ros2idl schemas) and Foxglove JSON"),
         FormatSpec("rosbag1", "gridmap_cli.readers.rosbag_log:Rosbag1Reader", (".bag",),
