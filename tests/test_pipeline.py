@@ -1,0 +1,153 @@
+"""The build pipeline: several scan topics fused (each in its own frame and accuracy),
+several logs into one map, and the compact trajectory.
+
+The bag is written with rosbags' own writer: a robot standing at (1, 0) in ``odom``, a
+front laser 0.2 m ahead looking +x and a rear laser 0.2 m behind it yawed 180 degrees
+(looking -x). Each laser has one beam, straight ahead, ending 1.25 m away: the front one at
+world x = 1 + 0.2 + 1.25 = 2.45, the rear one at x = 1 - 0.2 - 1.25 = -0.45 (y = 0.05):
+cell centres of a 0.1 m grid, so no endpoint sits on a cell border. Golden values follow from the sensor model's definition.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.rosbag1 import Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from gridmap_cli.core.records import Pose2D
+from gridmap_cli.errors import InputError
+from gridmap_cli.pipeline import ModelSettings, Trajectory, build_map
+from gridmap_cli.readers.base import ReadOptions
+
+STORE = get_typestore(Stores.EMPTY)
+STORE.register(get_typestore(Stores.ROS1_NOETIC).fielddefs)
+STORE.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
+                                  "tf2_msgs/msg/TFMessage"))  # not in rosbags' noetic store
+T = STORE.types
+T0 = 1_700_000_000 * 10**9
+RES = 0.1
+
+
+def _header(stamp_ns: int, frame: str):
+    stamp = T["builtin_interfaces/msg/Time"](sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+    return T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame)
+
+
+def _tf(stamp_ns: int, parent: str, child: str, x: float, yaw: float):
+    transform = T["geometry_msgs/msg/TransformStamped"](
+        header=_header(stamp_ns, parent), child_frame_id=child,
+        transform=T["geometry_msgs/msg/Transform"](
+            translation=T["geometry_msgs/msg/Vector3"](x=x, y=0.05, z=0.0),
+            rotation=T["geometry_msgs/msg/Quaternion"](
+                x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
+        ),
+    )
+    return T["tf2_msgs/msg/TFMessage"](transforms=[transform])
+
+
+def _scan(stamp_ns: int, frame: str, distance: float):
+    return T["sensor_msgs/msg/LaserScan"](
+        header=_header(stamp_ns, frame), angle_min=0.0, angle_max=0.0, angle_increment=0.01,
+        time_increment=0.0, scan_time=0.1, range_min=0.05, range_max=10.0,
+        ranges=np.array([distance], dtype=np.float32), intensities=np.zeros(0, np.float32),
+    )
+
+
+def write_two_laser_bag(path: Path, robot_x: float = 1.0) -> Path:
+    """One static /tf_static with both mounts, /tf odom->base_link, one scan per laser."""
+    messages = [("/tf_static", T0, "tf2_msgs/msg/TFMessage",
+                 _tf(T0, "base_link", "laser_front", 0.2, 0.0))]
+    messages.append(("/tf_static", T0, "tf2_msgs/msg/TFMessage",
+                     _tf(T0, "base_link", "laser_rear", -0.2, math.pi)))
+    for i in range(3):
+        stamp = T0 + i * 100_000_000
+        odom = _tf(stamp, "odom", "base_link", robot_x, 0.0)
+        odom.transforms[0].transform.translation.y = 0.0
+        messages.append(("/tf", stamp, "tf2_msgs/msg/TFMessage", odom))
+    stamp = T0 + 100_000_000
+    # y of the mounts is 0.05 so the beams run along the middle of cell row 0 (0..0.1 m)
+    messages.append(("/scan_front", stamp, "sensor_msgs/msg/LaserScan",
+                     _scan(stamp, "laser_front", 1.25)))
+    messages.append(("/scan_rear", stamp, "sensor_msgs/msg/LaserScan",
+                     _scan(stamp, "laser_rear", 1.25)))
+    with Writer(path) as writer:
+        conns: dict[str, object] = {}
+        for topic, stamp, msgtype, msg in sorted(messages, key=lambda m: m[1]):
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=STORE)
+            writer.write(conns[topic], stamp, STORE.serialize_ros1(msg, msgtype))
+    return path
+
+
+def _value_at(result, x: float, y: float) -> int:
+    col, row = result.map.world_to_cell(x, y)
+    assert result.map.contains(col, row), (x, y)
+    return int(result.map.occupancy[row, col])
+
+
+def test_several_scan_topics_need_a_choice(tmp_path: Path) -> None:
+    bag = write_two_laser_bag(tmp_path / "two.bag")
+    with pytest.raises(InputError, match="/scan_front") as err:
+        build_map([bag], resolution=RES)
+    assert "/scan_rear" in str(err.value)
+
+
+def test_scan_topics_fused_each_in_its_frame_and_accuracy(tmp_path: Path) -> None:
+    bag = write_two_laser_bag(tmp_path / "two.bag")
+    result = build_map(
+        [bag], resolution=RES,
+        read_options=ReadOptions(scan_topics=("/scan_front", "/scan_rear")),
+        model=ModelSettings(topic_accuracy={"/scan_rear": 0.6}),
+    )
+    assert result.stats.scans_used == 2
+    # front laser: one hit with the default hit probability 0.7 -> 70 percent
+    assert _value_at(result, 2.45, 0.05) == 70
+    # rear laser (yawed 180 degrees, so it looks along -x): its own accuracy 0.6 -> 60
+    assert _value_at(result, -0.45, 0.05) == 60
+    # between them, the robot's cells were passed by rays: one miss (0.4, or 1 - 0.6)
+    assert _value_at(result, 1.95, 0.05) == 40
+    assert _value_at(result, 0.15, 0.05) == 40
+
+
+def test_one_scan_topic_chosen(tmp_path: Path) -> None:
+    bag = write_two_laser_bag(tmp_path / "two.bag")
+    result = build_map([bag], resolution=RES,
+                       read_options=ReadOptions(scan_topics=("/scan_front",)))
+    assert result.stats.scans_used == 1
+    assert _value_at(result, 2.45, 0.05) == 70
+    col, row = result.map.world_to_cell(-0.45, 0.05)
+    assert not result.map.contains(col, row) or result.map.occupancy[row, col] == -1
+
+
+def test_several_logs_into_one_map(tmp_path: Path) -> None:
+    """A second log of the robot 3 m further: both walls land in the one map."""
+    first = write_two_laser_bag(tmp_path / "a.bag", robot_x=1.0)
+    second = write_two_laser_bag(tmp_path / "b.bag", robot_x=4.0)
+    options = ReadOptions(scan_topics=("/scan_front",))
+    result = build_map([first, second], resolution=RES, read_options=options)
+    assert result.stats.logs == 2 and result.stats.scans_used == 2
+    assert _value_at(result, 2.45, 0.05) == 70
+    assert _value_at(result, 5.45, 0.05) == 70
+    stamps = [stamp for stamp, _pose in result.trajectory]
+    assert stamps == [T0 + 100_000_000] * 2
+
+
+def test_trajectory_keeps_every_pose_in_order() -> None:
+    trajectory = Trajectory()
+    n = Trajectory.CHUNK * 2 + 3
+    for i in range(n):
+        trajectory.append(i * 10, Pose2D(i * 0.5, -i, 0.25))
+    assert len(trajectory) == n
+    items = list(trajectory)
+    assert items[0] == (0, Pose2D(0.0, 0.0, 0.25))
+    assert items[-1] == ((n - 1) * 10, Pose2D((n - 1) * 0.5, -(n - 1), 0.25))
+    assert trajectory[Trajectory.CHUNK] == (Trajectory.CHUNK * 10,
+                                            Pose2D(Trajectory.CHUNK * 0.5, -Trajectory.CHUNK,
+                                                   0.25))
+    stamps, poses = trajectory.arrays()
+    assert stamps.tolist() == [i * 10 for i in range(n)]
+    assert poses.shape == (n, 3)
