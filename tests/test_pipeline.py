@@ -5,7 +5,8 @@ The bag is written with rosbags' own writer: a robot standing at (1, 0) in ``odo
 front laser 0.2 m ahead looking +x and a rear laser 0.2 m behind it yawed 180 degrees
 (looking -x). Each laser has one beam, straight ahead, ending 1.25 m away: the front one at
 world x = 1 + 0.2 + 1.25 = 2.45, the rear one at x = 1 - 0.2 - 1.25 = -0.45 (y = 0.05):
-cell centres of a 0.1 m grid, so no endpoint sits on a cell border. Golden values follow from the sensor model's definition.
+cell centres of a 0.1 m grid, so no endpoint sits on a cell border. Golden values follow
+from the sensor model's definition.
 """
 
 from __future__ import annotations
