@@ -18,7 +18,10 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import ClassVar, Protocol
+from typing import TYPE_CHECKING, ClassVar, Protocol
+
+if TYPE_CHECKING:
+    from typing_extensions import Self
 
 from gridmap_cli.core.records import LogEvent
 
@@ -118,3 +121,21 @@ class LogReader(Protocol):
     def describe(self) -> LogInfo:
         """Return what the log holds (topics, time span, frames) without a full decode."""
         ...
+
+
+class ReaderBase:
+    """Context-manager plumbing shared by the readers: leaving ``with`` calls :meth:`close`."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the files the reader holds (this base holds none)."""

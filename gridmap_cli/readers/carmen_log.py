@@ -75,7 +75,6 @@ from collections import Counter
 from collections.abc import Iterator
 from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
 from pathlib import Path
-from types import TracebackType
 from typing import IO, ClassVar
 
 import numpy as np
@@ -83,7 +82,7 @@ import numpy as np
 from gridmap_cli.core.records import LogEvent, Pose2D, PoseStamped, Scan
 from gridmap_cli.core.transform3d import from_planar
 from gridmap_cli.errors import InputError, ParameterError
-from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats, TopicInfo
+from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats, TopicInfo
 
 #: range_max of FLASER/RLASER scans when no PARAM gives the laser's maximum range.
 DEFAULT_RANGE_MAX = 50.0
@@ -178,7 +177,7 @@ def _ranges(fields: list[str], start: int, n: int) -> np.ndarray:
         raise  # pragma: no cover - _float raised above
 
 
-class CarmenReader:
+class CarmenReader(ReaderBase):
     """Reader of CARMEN logs; see the module docstring for the line types and conventions."""
 
     format_name: ClassVar[str] = "carmen"
@@ -199,17 +198,6 @@ class CarmenReader:
             raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
         self._wanted = {t.upper() for t in options.scan_topics}
         self.params: dict[str, str] = {}
-
-    def __enter__(self) -> CarmenReader:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        return None
 
     # -- reading ----------------------------------------------------------------------------
 

@@ -48,14 +48,13 @@ import re
 from collections.abc import Callable, Iterator
 from decimal import ROUND_HALF_EVEN, Decimal, localcontext
 from pathlib import Path
-from types import TracebackType
 from typing import IO, ClassVar, TypeVar
 
 import numpy as np
 
 from gridmap_cli.core.records import LogEvent, Pose2D, Scan
 from gridmap_cli.errors import InputError, ParameterError
-from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats, TopicInfo
+from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats, TopicInfo
 
 COLUMNS: tuple[str, ...] = ("timestamp", "x", "y", "theta", "angle", "distance")
 HEADER = ",".join(COLUMNS)
@@ -139,7 +138,7 @@ class _Bad(Exception):
     """A malformed data row (message without the file/line prefix)."""
 
 
-class CsvReader:
+class CsvReader(ReaderBase):
     """Reader of CSV long-form scan logs; see the module docstring for the format."""
 
     format_name: ClassVar[str] = "csv"
@@ -160,15 +159,8 @@ class CsvReader:
 
     # -- context manager -------------------------------------------------------------
 
-    def __enter__(self) -> CsvReader:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def close(self) -> None:
+        """Close the streams that events() or describe() left open."""
         for stream in self._streams:
             stream.close()
         self._streams.clear()

@@ -86,14 +86,13 @@ import json
 import math
 from collections.abc import Iterator
 from pathlib import Path
-from types import TracebackType
 from typing import IO, Any, ClassVar
 
 import numpy as np
 
 from gridmap_cli.core.records import IDENTITY_POSE, LogEvent, Pose2D, Scan
 from gridmap_cli.errors import InputError
-from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats, TopicInfo
+from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats, TopicInfo
 from gridmap_cli.readers.csv_log import check_units, parse_seconds_ns
 
 _LINES_SUFFIXES = (".jsonl", ".ndjson")
@@ -191,7 +190,7 @@ class _ChunkScanner:
             return obj
 
 
-class JsonReader:
+class JsonReader(ReaderBase):
     """Reader of JSON / JSON Lines scan logs; see the module docstring for the layouts."""
 
     format_name: ClassVar[str] = "json"
@@ -211,15 +210,8 @@ class JsonReader:
 
     # -- context manager -------------------------------------------------------------
 
-    def __enter__(self) -> JsonReader:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def close(self) -> None:
+        """Close the streams that events() or describe() left open."""
         for stream in self._streams:
             stream.close()
         self._streams.clear()

@@ -21,13 +21,12 @@ import json
 import os
 from collections.abc import Iterator
 from pathlib import Path
-from types import TracebackType
 from typing import IO, Any, ClassVar
 
 from gridmap_cli.core.records import LogEvent, TransformStamped
 from gridmap_cli.errors import FormatError, InputError
 from gridmap_cli.readers import ros_messages as rm
-from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats, TopicInfo
+from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats, TopicInfo
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 DESCRIBE_TF_MESSAGES = 50
@@ -35,7 +34,7 @@ DESCRIBE_TF_MESSAGES = 50
 _SCHEMA_FORMATS = {"ros2msg": "msg", "ros2idl": "idl", "ros1msg": "msg"}
 
 
-class McapReader:
+class McapReader(ReaderBase):
     """A bare MCAP file (see the module docstring)."""
 
     format_name: ClassVar[str] = "mcap"
@@ -82,17 +81,6 @@ class McapReader:
         stream, self._stream = self._stream, None
         if stream is not None:
             stream.close()
-
-    def __enter__(self) -> McapReader:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def _file(self) -> IO[bytes]:
         if self._stream is None:

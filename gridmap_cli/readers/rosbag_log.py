@@ -21,13 +21,12 @@ from __future__ import annotations
 import struct
 from collections.abc import Iterator
 from pathlib import Path
-from types import TracebackType
 from typing import Any, ClassVar
 
 from gridmap_cli.core.records import LogEvent, TransformStamped
 from gridmap_cli.errors import FormatError, InputError
 from gridmap_cli.readers import ros_messages as rm
-from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats, TopicInfo
+from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats, TopicInfo
 
 #: How many messages of each non-static TF topic ``describe()`` reads to list frames.
 DESCRIBE_TF_MESSAGES = 50
@@ -80,7 +79,7 @@ def _tolerant_bag1_reader_class() -> type:
     return _TolerantBag1Reader
 
 
-class _RosbagReaderBase:
+class _RosbagReaderBase(ReaderBase):
     """What the ROS 1 and ROS 2 readers share: topic choice, decoding, describe()."""
 
     format_name: ClassVar[str] = ""
@@ -122,17 +121,6 @@ class _RosbagReaderBase:
                 reader.close()
             except Exception as err:
                 self.stats.warnings.append(f"{self.path.name}: error while closing: {err}")
-
-    def __enter__(self) -> _RosbagReaderBase:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # -- shared -----------------------------------------------------------------------------
 
