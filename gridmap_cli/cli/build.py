@@ -10,14 +10,15 @@ from pathlib import Path
 import click
 
 from gridmap_cli.cli.options import (
+    FORMAT_NAMES,
     FloatPairType,
     PoseType,
     SizeType,
+    non_negative_float,
     positive_float,
     probability_open,
 )
 
-FORMAT_NAMES = ["csv", "json", "mcap", "rosbag1", "rosbag2", "carmen"]
 POSE_SOURCES = ["auto", "inline", "tf", "odom", "trajectory", "fixed"]
 
 
@@ -60,7 +61,7 @@ def _parse_scan_topics(values: tuple[str, ...]) -> tuple[tuple[str, ...], dict[s
                    "a hit multiplies the odds by a/(1-a), a miss divides them; a in (0.5, 1).")
 @click.option("--clamp", type=FloatPairType("PMIN,PMAX"), default="0.12,0.97",
               help="Clamp cell probabilities to [PMIN, PMAX] so no cell ever locks (OctoMap).")
-@click.option("--min-range", type=float, default=None,
+@click.option("--min-range", type=float, default=None, callback=non_negative_float,
               help="Drop readings below this range (m); default: the log's range_min.")
 @click.option("--max-range", type=float, default=None, callback=positive_float,
               help="Readings at or beyond this range (m) are no-returns; default: the log's "
@@ -95,7 +96,8 @@ def _parse_scan_topics(values: tuple[str, ...]) -> tuple[tuple[str, ...], dict[s
 @click.option("--pose-source", type=click.Choice(POSE_SOURCES), default="auto",
               help="Where scan poses come from; auto: inline poses, else TF, else odometry.")
 @click.option("--fixed-frame", default=None,
-              help="TF frame the map is built in (default: map if present, else odom).")
+              help="TF frame the map is built in (default: map if present, else odom); "
+                   "implies --pose-source tf.")
 @click.option("--trajectory", type=click.Path(path_type=Path, dir_okay=False), default=None,
               help="Trajectory file replacing the log's poses (TUM, or a build's "
                    "PREFIX.trajectory.csv).")
@@ -135,7 +137,8 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
     """
     from gridmap_cli.pipeline import Extents, ModelSettings, PoseSettings, build_map
     from gridmap_cli.readers.base import ReadOptions
-    from gridmap_cli.writers.map_outputs import write_map
+    from gridmap_cli.writers.atomic import check_output_dir
+    from gridmap_cli.writers.map_outputs import output_prefix, write_map
 
     if free_thresh >= occupied_thresh:
         raise click.BadParameter(
@@ -144,10 +147,26 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
         )
     if (size is None) != (origin is None):
         raise click.UsageError("--size and --origin go together (a fixed map needs both)")
+    if min_range is not None and max_range is not None and min_range >= max_range:
+        raise click.BadParameter(
+            f"--min-range {min_range} must be below --max-range {max_range}",
+            param_hint="--min-range",
+        )
+    if prefix.is_dir():
+        raise click.BadParameter(
+            f"{str(prefix)!r} is a folder; give a file prefix, e.g. {str(prefix / 'map')!r}",
+            param_hint="-o/--output",
+        )
+    # Fail before a long build, not after it, when the output folder is wrong.
+    check_output_dir(output_prefix(prefix).parent)
     if fixed_pose is not None and pose_source == "auto":
         pose_source = "fixed"
     if trajectory is not None and pose_source == "auto":
         pose_source = "trajectory"
+    if fixed_frame is not None and pose_source == "auto":
+        # An explicit frame means TF: a frame missing from the tree is then an error,
+        # not a silent fall-back to odometry.
+        pose_source = "tf"
     topics, topic_accuracy = _parse_scan_topics(scan_topics)
 
     read_options = ReadOptions(
@@ -177,13 +196,12 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
         result.map, prefix, mode=mode, occupied_thresh=occupied_thresh,
         free_thresh=free_thresh, trajectory=result.trajectory,
     )
-    summary = result.summary(written)
     if as_json:
-        click.echo(json.dumps(summary, indent=2))
+        click.echo(json.dumps(result.summary(written), indent=2))
     if not quiet:
         for warning in result.stats.warnings:
             click.echo(f"gridmap: warning: {warning}", err=True)
-        click.echo(result.summary_line(prefix), err=True)
+        click.echo(result.summary_line(output_prefix(prefix)), err=True)
 
 
 class _Progress:

@@ -8,13 +8,15 @@ from typing import Any
 
 import click
 
+from gridmap_cli.cli.options import FORMAT_NAMES
+
 MAP_SUFFIXES = (".yaml", ".yml", ".npy")
 
 
 @click.command()
 @click.argument("path", type=click.Path(path_type=Path))
-@click.option("--format", "format_name", default=None,
-              help="Log format, when it cannot be detected (see gridmap build --help).")
+@click.option("--format", "format_name", type=click.Choice(FORMAT_NAMES), default=None,
+              help="Log format; detected from the file (magic bytes, suffix) when omitted.")
 @click.option("--scan-topic", "scan_topics", multiple=True, help="Scan topic(s) to inspect.")
 @click.option("--quick", is_flag=True,
               help="Logs: only what the index says (no pass over the scans and poses).")
@@ -31,6 +33,7 @@ def info(path: Path, format_name: str | None, scan_topics: tuple[str, ...], quic
     Examples:
       gridmap info /tmp/demo.yaml
       gridmap info sample_logs/building.bag --json
+      gridmap info big_run.mcap --quick
     """
     if path.suffix.lower() in MAP_SUFFIXES:
         facts = _map_facts(path)
@@ -47,7 +50,10 @@ def _map_facts(path: Path) -> dict[str, Any]:
 
     loaded = load_map(path)
     stats = map_stats(loaded.map, loaded.thresholds).as_dict()
-    return {"kind": "map", "path": str(path), "mode": loaded.mode, **stats}
+    facts: dict[str, Any] = {"kind": "map", "path": str(path), "mode": loaded.mode, **stats}
+    # A .npy without its YAML has no metres: resolution 1 and origin (0, 0) are placeholders.
+    facts["georeferenced"] = loaded.georeferenced
+    return facts
 
 
 def _log_facts(path: Path, format_name: str | None, scan_topics: tuple[str, ...],

@@ -22,15 +22,38 @@ class GridmapGroup(click.Group):
     """A click group that turns gridmap's own errors into a one-line message and exit code."""
 
     def invoke(self, ctx: click.Context) -> Any:
-        """Run the subcommand; report :class:`GridmapError` and Ctrl-C without a traceback."""
+        """Run the subcommand; report errors and Ctrl-C as one line, without a traceback.
+
+        :class:`GridmapError` (raised by the library) and click's own usage errors (a bad
+        option value, a missing argument) both become ``gridmap: error: MESSAGE`` on
+        stderr; usage errors add where to find help. Exit status: the error's own (1 bad
+        data, 2 bad usage), 130 for Ctrl-C.
+        """
         try:
             return super().invoke(ctx)
         except GridmapError as err:
-            click.echo(f"gridmap: error: {err}", err=True)
+            click.echo(f"gridmap: error: {_one_line(str(err))}", err=True)
+            ctx.exit(err.exit_code)
+        except click.UsageError as err:
+            command = err.ctx.command_path if err.ctx is not None else ctx.command_path
+            click.echo(
+                f"gridmap: error: {_one_line(err.format_message())} "
+                f"(see '{command} --help')",
+                err=True,
+            )
+            ctx.exit(err.exit_code)
+        except click.ClickException as err:
+            click.echo(f"gridmap: error: {_one_line(err.format_message())}", err=True)
             ctx.exit(err.exit_code)
         except KeyboardInterrupt:
-            click.echo("gridmap: interrupted; no output was written or changed", err=True)
+            # Map and picture files are replaced only once complete, so none is half-written.
+            click.echo("gridmap: interrupted; no output file was changed", err=True)
             ctx.exit(130)
+
+
+def _one_line(message: str) -> str:
+    """Join a message's lines, so every error is exactly one line on stderr."""
+    return " ".join(part.strip() for part in message.splitlines() if part.strip())
 
 
 @click.group(

@@ -7,7 +7,8 @@ from typing import Any
 
 import click
 
-from gridmap_cli.core.records import Pose2D
+FORMAT_NAMES = ["csv", "json", "mcap", "rosbag1", "rosbag2", "carmen"]
+"""Log formats ``--format`` accepts (build and info)."""
 
 
 def parse_angle(text: str) -> float:
@@ -27,6 +28,10 @@ class PoseType(click.ParamType):
 
     def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
         """Turn ``"x,y,yaw"`` into a :class:`Pose2D`; a malformed value is a usage error."""
+        # Imported here: the records module pulls in numpy, which ``gridmap --help`` and
+        # the other commands' start-up do not need.
+        from gridmap_cli.core.records import Pose2D
+
         if isinstance(value, Pose2D):
             return value
         parts = str(value).split(",")
@@ -82,6 +87,13 @@ def positive_float(ctx: click.Context, param: click.Parameter, value: float | No
     """Callback: the value, if given, must be a finite number > 0."""
     if value is not None and not (math.isfinite(value) and value > 0):
         raise click.BadParameter(f"must be a number > 0, not {value}")
+    return value
+
+
+def non_negative_float(ctx: click.Context, param: click.Parameter, value: float | None) -> Any:
+    """Callback: the value, if given, must be a finite number >= 0."""
+    if value is not None and not (math.isfinite(value) and value >= 0):
+        raise click.BadParameter(f"must be a number >= 0, not {value}")
     return value
 
 

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -23,24 +24,36 @@ def _points_from_stdin(stream: Any) -> Iterator[tuple[float, float, str]]:
         if len(text) != 2:
             raise InputError(f"<stdin>: line {number}: expected 'X Y', got {line.strip()!r}")
         try:
-            yield float(text[0]), float(text[1]), f"<stdin>: line {number}"
+            x, y = float(text[0]), float(text[1])
         except ValueError:
             raise InputError(
                 f"<stdin>: line {number}: expected two numbers 'X Y', got {line.strip()!r}"
             ) from None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise InputError(
+                f"<stdin>: line {number}: expected two finite numbers, got {line.strip()!r}"
+            )
+        yield x, y, f"<stdin>: line {number}"
 
 
-def _points_from_args(coords: tuple[str, ...]) -> Iterator[tuple[float, float, str]]:
-    if len(coords) % 2:
-        raise click.UsageError("coordinates come in pairs: X Y [X Y ...]")
+def _points_from_args(coords: tuple[str, ...]) -> list[tuple[float, float, str]]:
+    """Check every argument before the map is loaded: numbers, finite, in pairs."""
     values = []
     for text in coords:
         try:
-            values.append(float(text))
+            value = float(text)
         except ValueError:
+            if text.startswith("-"):  # options are passed through to allow negative numbers
+                raise click.NoSuchOption(text) from None
             raise click.BadParameter(f"{text!r} is not a number", param_hint="X Y") from None
-    for i in range(0, len(values), 2):
-        yield values[i], values[i + 1], "argument"
+        if not math.isfinite(value):
+            raise click.BadParameter(f"{text!r} is not a finite number", param_hint="X Y")
+        values.append(value)
+    if len(values) % 2:
+        raise click.UsageError(
+            f"coordinates come in pairs: X Y [X Y ...], got {len(values)} numbers"
+        )
+    return [(values[i], values[i + 1], "argument") for i in range(0, len(values), 2)]
 
 
 @click.command(context_settings={"ignore_unknown_options": True, "show_default": True})
@@ -58,7 +71,9 @@ def query(coords: tuple[str, ...], map_path: Path, from_stdin: bool, as_json: bo
 
     For each point: the cell (column, row; row 0 = lowest y), its value (-1 unknown,
     0..100 percent occupied), its state (free, occupied, unknown, or outside the map,
-    by the YAML's thresholds, as map_server reads them) and its occupancy probability.
+    by the YAML's thresholds, as map_server reads them) and its occupancy probability:
+    exact from PREFIX.logodds.npy beside the map when there is one (maps built by
+    gridmap), else value/100. Results go to stdout, one line per point.
 
     \b
     Examples:
@@ -70,15 +85,17 @@ def query(coords: tuple[str, ...], map_path: Path, from_stdin: bool, as_json: bo
 
     if not coords and not from_stdin and sys.stdin.isatty():
         raise click.UsageError("give X Y, or points on stdin (--stdin)")
+    points: Iterable[tuple[float, float, str]] = _points_from_args(coords)
+    if from_stdin or not coords:
+        points = itertools.chain(points, _points_from_stdin(click.get_text_stream("stdin")))
     loaded = load_map(map_path)
     grid = loaded.map
-    stdin = click.get_text_stream("stdin")
-    points = _points_from_args(coords) if coords else _points_from_stdin(stdin)
+    log_odds = grid.log_odds if grid.log_odds is not None else _log_odds_beside(loaded)
     for x, y, _where in points:
         col, row, value = cell_at(grid, x, y)
         inside = value is not None
         state = classify(value, loaded.thresholds) if inside else "outside"
-        probability = _probability(grid, col, row, value)
+        probability = _probability(log_odds, col, row, value)
         record: dict[str, Any] = {
             "x": x, "y": y, "cell": [col, row] if inside else None, "value": value,
             "state": state, "probability": probability,
@@ -92,12 +109,44 @@ def query(coords: tuple[str, ...], map_path: Path, from_stdin: bool, as_json: bo
             click.echo(f"{x:g} {y:g}: {cell}  value {shown}  {state}  p={p_text}")
 
 
-def _probability(grid: Any, col: int, row: int, value: int | None) -> float | None:
-    """Occupancy probability of a cell: exact from the log-odds when known, else value/100."""
-    if value is None or value < 0:
+def _log_odds_beside(loaded: Any) -> Any:
+    """The ``PREFIX.logodds.npy`` beside a map YAML written by gridmap, when it fits.
+
+    A YAML's image holds only what the saver drew (trinary: free, occupied, unknown); the
+    build's log-odds beside it hold the exact probabilities. They are used only when their
+    shape is the map's. (This belongs in :func:`gridmap_cli.mapfile.load_map`, which loads
+    them for a ``.npy`` but not for a YAML.)
+    """
+    if loaded.yaml_path is None:
         return None
-    if grid.log_odds is not None:
-        log_odds = float(grid.log_odds[row, col])
-        if math.isfinite(log_odds):
-            return 1.0 / (1.0 + math.exp(-log_odds))
-    return value / 100.0 if value <= 100 else None
+    from gridmap_cli.mapfile import load_map
+
+    prefix = loaded.yaml_path.with_suffix("")
+    npy_path = prefix.with_name(prefix.name + ".npy")
+    logodds_path = prefix.with_name(prefix.name + ".logodds.npy")
+    if not (npy_path.is_file() and logodds_path.is_file()):
+        return None
+    from gridmap_cli.errors import GridmapError
+
+    try:
+        beside = load_map(npy_path).map  # loads and checks PREFIX.logodds.npy too
+    except GridmapError as err:
+        click.echo(f"gridmap: warning: {err}; probabilities come from the image", err=True)
+        return None
+    if beside.log_odds is None or beside.occupancy.shape != loaded.map.occupancy.shape:
+        return None
+    return beside.log_odds
+
+
+def _probability(log_odds: Any, col: int, row: int, value: int | None) -> float | None:
+    """Occupancy probability of a cell: exact from the log-odds when known, else value/100.
+
+    With log-odds, a cell never observed (NaN) has no probability, and a cell the image
+    shows unknown (between the thresholds) still has its exact one.
+    """
+    if value is None:
+        return None
+    if log_odds is not None:
+        cell = float(log_odds[row, col])
+        return 1.0 / (1.0 + math.exp(-cell)) if math.isfinite(cell) else None
+    return value / 100.0 if 0 <= value <= 100 else None

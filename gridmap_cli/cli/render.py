@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -10,7 +11,8 @@ import click
 @click.command(context_settings={"show_default": True})
 @click.argument("map_path", metavar="MAP", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(path_type=Path), default=None,
-              help="Picture to write, PNG or PGM by its suffix (default: MAP with .render.png).")
+              help="Picture to write, PNG or PGM by its suffix (default: beside MAP, named "
+                   "PREFIX.render.png, so the map's own PREFIX.png is never replaced).")
 @click.option("--style", type=click.Choice(["trinary", "probability"]), default="trinary",
               help="trinary: free white, occupied black, unknown grey (by the map's "
                    "thresholds); probability: grey = 1 - p, unknown tinted.")
@@ -18,8 +20,8 @@ import click
               help="Pixels per cell (integer upscaling).")
 @click.option("--trajectory", "trajectory_opt", is_flag=False, flag_value="", default=None,
               metavar="[FILE]",
-              help="Draw the trajectory on top: the build's PREFIX.trajectory.csv beside the "
-                   "map when no FILE is given.")
+              help="Draw the trajectory on top: FILE (a build's trajectory CSV, or TUM), or "
+                   "the build's PREFIX.trajectory.csv beside the map when no FILE is given.")
 @click.option("--scale-bar/--no-scale-bar", default=True, help="Draw a scale bar in metres.")
 def render(map_path: Path, output: Path | None, style: str, scale: int,
            trajectory_opt: str | None, scale_bar: bool) -> None:
@@ -35,10 +37,9 @@ def render(map_path: Path, output: Path | None, style: str, scale: int,
     from gridmap_cli.errors import InputError
     from gridmap_cli.mapfile import load_map
     from gridmap_cli.render import picture_wants_color, render_map, save_picture
-    from gridmap_cli.writers.trajectory import read_trajectory_csv
 
     loaded = load_map(map_path)
-    out = output or map_path.with_name(map_path.name.split(".")[0] + ".render.png")
+    out = output or _default_output(map_path)
     trajectory = None
     if trajectory_opt is not None:
         path = Path(trajectory_opt) if trajectory_opt else loaded.trajectory_path
@@ -46,7 +47,7 @@ def render(map_path: Path, output: Path | None, style: str, scale: int,
             raise InputError(
                 f"{map_path}: no trajectory beside the map; pass --trajectory FILE"
             )
-        trajectory = list(read_trajectory_csv(path))
+        trajectory = _read_trajectory(path)
     picture = render_map(
         loaded.map, style=style, scale=scale, trajectory=trajectory,
         scale_bar=scale_bar and loaded.georeferenced, color=picture_wants_color(out),
@@ -54,3 +55,23 @@ def render(map_path: Path, output: Path | None, style: str, scale: int,
     )
     save_picture(picture, out)
     click.echo(str(out))
+
+
+def _default_output(map_path: Path) -> Path:
+    """``PREFIX.render.png`` beside the map: ``floor.v2.yaml`` -> ``floor.v2.render.png``."""
+    name = map_path.name
+    for suffix in (".yaml", ".yml", ".npy"):
+        if name.lower().endswith(suffix) and len(name) > len(suffix):
+            name = name[: -len(suffix)]
+            break
+    return map_path.with_name(name + ".render.png")
+
+
+def _read_trajectory(path: Path) -> list[Any]:
+    """Poses to draw: a gridmap trajectory CSV as it is, a TUM file as (x, y) points."""
+    from gridmap_cli.readers.trajectory import detect_trajectory_format, read_tum
+    from gridmap_cli.writers.trajectory import read_trajectory_csv
+
+    if detect_trajectory_format(path) == "csv":
+        return list(read_trajectory_csv(path))
+    return [(t.translation[0], t.translation[1]) for _stamp, t in read_tum(path)]

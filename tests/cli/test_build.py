@@ -1,0 +1,492 @@
+"""``gridmap build``: every sample format, the written files, the options and the errors."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from gridmap_cli.cli import build as build_module
+
+from .helpers import (
+    SAMPLES,
+    YAML_KEYS,
+    cell_value,
+    fails,
+    map_files,
+    ok,
+    read_yaml,
+    run,
+    snapshot,
+    truth_agreement,
+    write_csv_log,
+)
+
+# sample, scans it holds (all placed)
+SAMPLE_SCANS = [
+    ("building.csv", 60),
+    ("building.json", 30),
+    ("building.jsonl", 30),
+    ("seed_robot.json", 24),
+    ("building.mcap", 60),
+    ("building.bag", 60),
+    ("building_ros2", 60),
+    ("building.clf", 120),
+]
+
+
+def build_json(*args: object) -> dict:
+    """Run a quiet build with --json and return the summary."""
+    result = ok(run("build", *args, "--json", "-q"))
+    assert result.stderr == ""
+    return json.loads(result.stdout)
+
+
+# -- every format ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("sample", "scans"), SAMPLE_SCANS)
+def test_build_each_sample_format(tmp_path: Path, sample: str, scans: int) -> None:
+    prefix = tmp_path / "m"
+    summary = build_json(SAMPLES / sample, "-r", "0.1", "-o", prefix)
+    files = map_files(prefix)
+    assert summary["files"] == [str(p) for p in files.values()]
+    assert all(p.is_file() for p in files.values())
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in files.values())
+    assert summary["logs"] == 1
+    assert summary["scans_read"] == scans
+    assert summary["scans_used"] == scans
+    assert summary["scans_skipped"] == 0
+
+    meta = read_yaml(files[".yaml"])
+    assert set(meta) == YAML_KEYS
+    assert meta["image"] == "m.pgm"  # a basename, resolved against the YAML's folder
+    assert meta["mode"] == "trinary"
+    assert meta["resolution"] == 0.1
+    assert meta["negate"] == 0
+    assert meta["occupied_thresh"] == 0.65
+    assert meta["free_thresh"] == 0.196
+    x0, y0, yaw = meta["origin"]
+    assert yaw == 0.0
+
+    grid = np.load(files[".npy"])
+    assert grid.dtype == np.int8
+    height, width = grid.shape
+    assert summary["map"]["width"] == width and summary["map"]["height"] == height
+    assert summary["map"]["origin"] == [x0, y0, 0.0]
+    # the origin is the lower-left corner: the building [-7, 9] x [-4, 6] lies inside
+    assert x0 <= -7.0 and y0 <= -4.0
+    assert x0 + width * 0.1 >= 9.0 and y0 + height * 0.1 >= 6.0
+    # row 0 = lowest y: occupied cells sit on the walls; upside down they would not
+    assert truth_agreement(grid, 0.1, (x0, y0)) >= 0.99
+    assert truth_agreement(grid[::-1], 0.1, (x0, y0)) < 0.9
+
+    with Image.open(files[".pgm"]) as pgm:
+        assert pgm.size == (width, height)
+        pixels = np.asarray(pgm)
+    assert set(np.unique(pixels)) <= {0, 205, 254}
+    # the image is north up: its top row is the grid's last row
+    assert np.array_equal(pixels[::-1] == 0, grid >= 65)
+    with Image.open(files[".png"]) as png:
+        assert np.array_equal(np.asarray(png.convert("L")), pixels)
+
+    log_odds = np.load(files[".logodds.npy"])
+    assert log_odds.dtype == np.float32 and log_odds.shape == grid.shape
+    assert np.array_equal(np.isnan(log_odds), grid == -1)
+
+    lines = files[".trajectory.csv"].read_text().splitlines()
+    assert lines[0] == "stamp_ns,x,y,yaw"
+    assert len(lines) == 1 + scans
+
+
+def test_npy_row_zero_is_lowest_y_on_known_features(csv_map: Path) -> None:
+    """The two boxes tell north from south: room C's box (north-west) and room B's (south-east)."""
+    grid = np.load(map_files(csv_map)[".npy"])
+    meta = read_yaml(map_files(csv_map)[".yaml"])
+    res, origin = meta["resolution"], meta["origin"]
+    assert res == 0.05
+    assert origin[:2] == pytest.approx([-7.3, -4.3])
+    assert grid.shape == (212, 332)
+    def across(x: float, y: float) -> list[int]:  # the two cells either side of y
+        return [cell_value(grid, res, origin, x, y + d) for d in (-0.01, 0.01)]
+
+    # box C [-6.5, -5.9] x [5.0, 5.6]: its south face (y = 5.0) is seen from the room
+    assert max(across(-6.2, 5.0)) >= 65
+    # mirrored about the map's middle row (y = 1.0) it would be at y = -3.0, in room A
+    assert all(0 <= v <= 19 for v in across(-6.2, -3.0))
+    # box B [6.6, 7.4] x [-2.8, -2.0]: its north face, and its mirror at y = 4 in room E
+    assert max(across(7.0, -2.0)) >= 65
+    assert all(0 <= v <= 19 for v in across(7.0, 4.0))
+    # the south wall y = -4 lies on the border of rows 5 and 6 (floor(0.3 / 0.05) = 6):
+    # nearly every column of the building has a hit there, and none in the mirrored rows
+    south = np.count_nonzero(grid[5:7, 7:327] >= 65, axis=0)
+    assert np.mean(south >= 1) > 0.9
+
+
+def test_json_summary_fields(tmp_path: Path) -> None:
+    summary = build_json(SAMPLES / "building.csv", "-o", tmp_path / "m")
+    assert set(summary) == {
+        "logs", "scans_read", "scans_used", "scans_skipped", "skipped_by_reason",
+        "bad_records_skipped", "beams", "beams_dropped", "map", "seconds", "files", "warnings",
+    }
+    assert summary["beams"] == 60 * 180
+    assert summary["bad_records_skipped"] == 0
+    assert summary["skipped_by_reason"] == {}
+    assert summary["warnings"] == []
+    assert summary["map"]["width"] == 332 and summary["map"]["height"] == 212
+    assert summary["map"]["size_m"] == pytest.approx([16.6, 10.6])
+    assert summary["seconds"] >= 0
+
+
+def test_summary_line_on_stderr(tmp_path: Path) -> None:
+    result = ok(run("build", SAMPLES / "building.csv", "-o", tmp_path / "m.yaml"))
+    assert result.stdout == ""
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1
+    line = lines[0]
+    # the prefix without the .yaml the user typed
+    assert line.startswith(f"gridmap: {tmp_path / 'm'}.*: ")
+    assert "60 scans used, 0 skipped" in line
+    assert "332 x 212 cells = 16.60 x 10.60 m at 0.05 m" in line
+    assert "\r" not in result.stderr  # no progress line: stderr is not a terminal
+    assert (tmp_path / "m.yaml").is_file() and not (tmp_path / "m.yaml.yaml").exists()
+
+
+def test_quiet_prints_nothing(tmp_path: Path) -> None:
+    result = ok(run("build", SAMPLES / "building.csv", "-o", tmp_path / "m", "-q"))
+    assert result.stderr == "" and result.stdout == ""
+    assert (tmp_path / "m.yaml").is_file()
+
+
+def test_progress_only_on_a_terminal(monkeypatch: pytest.MonkeyPatch) -> None:
+    shown: list[str] = []
+    monkeypatch.setattr(build_module.click, "echo", lambda text, **kw: shown.append(text))
+
+    class Stats:
+        scans_used, scans_read = 3, 5
+
+    off = build_module._Progress(enabled=False)
+    off(Stats())
+    off.close()
+    assert shown == []
+    on = build_module._Progress(enabled=True)
+    on(Stats())
+    on.close()
+    assert shown[0].startswith("\r  scans 3/5 ")
+    assert shown[-1] == "\r\033[K"
+
+
+def test_several_logs_into_one_map(tmp_path: Path) -> None:
+    both = build_json(SAMPLES / "building.csv", SAMPLES / "building.json", "-o", tmp_path / "m")
+    assert both["logs"] == 2
+    assert both["scans_used"] == 60 + 30
+    lines = (tmp_path / "m.trajectory.csv").read_text().splitlines()
+    assert len(lines) == 1 + 90
+    grid = np.load(tmp_path / "m.npy")
+    meta = read_yaml(tmp_path / "m.yaml")
+    assert truth_agreement(grid, meta["resolution"], meta["origin"]) >= 0.99
+
+
+# -- usage errors (exit 2) and bad data (exit 1) ---------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("args", "fragments"),
+    [
+        (["-r", "0"], ["--resolution", "must be a number > 0"]),
+        (["-r", "-0.05"], ["--resolution", "must be a number > 0"]),
+        (["-r", "nan"], ["--resolution"]),
+        (["--free-thresh", "0.7"], ["--free-thresh 0.7 must be below --occupied-thresh 0.65"]),
+        (["--free-thresh", "0.65"], ["must be below"]),
+        (["--occupied-thresh", "1.5"], ["--occupied-thresh", "[0, 1]"]),
+        (["--size", "100x100"], ["--size and --origin go together"]),
+        (["--origin", "0,0"], ["--size and --origin go together"]),
+        (["--size", "0x10", "--origin", "0,0"], ["--size"]),
+        (["--accuracy", "1.2"], ["accuracy", "1.2"]),
+        (["--hit", "0.3"], ["hit", "0.3"]),
+        (["--miss", "0.6"], ["miss", "0.6"]),
+        (["--format", "xml"], ["--format", "'xml'"]),
+        (["--pose", "1,2"], ["--pose", "X,Y,YAW"]),
+        (["--sensor-offset", "a,b,c"], ["--sensor-offset"]),
+        (["--min-range", "-1"], ["--min-range", ">= 0"]),
+        (["--min-range", "3", "--max-range", "2"], ["--min-range 3.0 must be below"]),
+        (["--max-range", "0"], ["--max-range"]),
+        (["--clear-no-return", "-2"], ["--clear-no-return"]),
+        (["--mode", "fancy"], ["--mode"]),
+        (["--scan-topic", "=0.9"], ["--scan-topic", "empty topic"]),
+        (["--no-such-option"], ["--no-such-option"]),
+    ],
+)
+def test_bad_usage_exits_2_with_one_line(tmp_path: Path, args: list[str],
+                                         fragments: list[str]) -> None:
+    result = run("build", SAMPLES / "building.csv", "-o", tmp_path / "m", *args)
+    fails(result, 2, *fragments)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_no_log_is_usage_error(tmp_path: Path) -> None:
+    fails(run("build", "-o", tmp_path / "m"), 2, "Missing argument", "gridmap build --help")
+
+
+def test_output_prefix_that_is_a_folder(tmp_path: Path) -> None:
+    fails(run("build", SAMPLES / "building.csv", "-o", tmp_path), 2, "is a folder")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_nonexistent_log(tmp_path: Path) -> None:
+    missing = tmp_path / "nope.csv"
+    fails(run("build", missing, "-o", tmp_path / "m"), 1, str(missing), "no such file")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_output_into_missing_folder(tmp_path: Path) -> None:
+    target = tmp_path / "not_there" / "m"
+    line = fails(run("build", SAMPLES / "building.csv", "-o", target), 1)
+    assert line == f"gridmap: error: {tmp_path / 'not_there'}: output folder does not exist"
+    assert list(tmp_path.iterdir()) == []
+
+
+def bad_line_5(tmp_path: Path) -> Path:
+    """building.csv with its line 5 (the second data row) broken."""
+    lines = (SAMPLES / "building.csv").read_text().splitlines(keepends=True)
+    assert lines[2].startswith("timestamp,")
+    lines[4] = "1700000000.0,-6.2000,oops,0.000000,-3.106686,0.800\n"
+    path = tmp_path / "bad.csv"
+    path.write_text("".join(lines))
+    return path
+
+
+def test_malformed_csv_names_file_and_line(tmp_path: Path) -> None:
+    log = bad_line_5(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    fails(run("build", log, "-o", out / "m"), 1, str(log), "line 5", "'oops'")
+    assert list(out.iterdir()) == []
+
+
+def test_skip_bad_counts_the_bad_records(tmp_path: Path) -> None:
+    log = bad_line_5(tmp_path)
+    result = ok(run("build", log, "-o", tmp_path / "m", "--skip-bad", "--json"))
+    summary = json.loads(result.stdout)
+    assert summary["bad_records_skipped"] == 1
+    assert summary["scans_used"] == 60
+    assert summary["beams"] == 60 * 180 - 1
+    assert "1 bad records skipped" in result.stderr.splitlines()[-1]
+
+
+@pytest.mark.parametrize(
+    ("name", "content", "fragment"),
+    [
+        ("empty.csv", "", "empty file"),
+        ("header.csv", "timestamp,x,y,theta,angle,distance\n", "no data rows"),
+        ("empty.json", "[]", "no records"),
+        ("empty.clf", "# nothing here\n", ""),
+    ],
+)
+def test_empty_log(tmp_path: Path, name: str, content: str, fragment: str) -> None:
+    log = tmp_path / name
+    log.write_text(content)
+    fails(run("build", log, "-o", tmp_path / "m"), 1, str(log), fragment)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [name]
+
+
+def test_failed_build_leaves_previous_map_untouched(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    ok(run("build", SAMPLES / "building.json", "-o", out / "m", "-q"))
+    before = snapshot(out)
+    assert sorted(before) == sorted(p.name for p in map_files(out / "m").values())
+    # bad data: stops while reading
+    fails(run("build", bad_line_5(tmp_path), "-o", out / "m"), 1, "line 5")
+    assert snapshot(out) == before
+    # bad usage caught by the library (after the log is named)
+    fails(run("build", SAMPLES / "building.csv", "-o", out / "m", "--hit", "0.2"), 2)
+    assert snapshot(out) == before
+
+
+def test_failed_write_leaves_no_temporary_files(tmp_path: Path) -> None:
+    """A target that cannot be replaced (a folder named m.png) stops the whole set."""
+    out = tmp_path / "out"
+    out.mkdir()
+    ok(run("build", SAMPLES / "building.json", "-o", out / "m", "-q"))
+    (out / "m.png").unlink()
+    (out / "m.png").mkdir()
+    before = snapshot(out)
+    fails(run("build", SAMPLES / "building.csv", "-o", out / "m"), 1, "m.png")
+    assert snapshot(out) == before
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        p.name for p in map_files(out / "m").values()
+    )
+
+
+# -- options that change the map -------------------------------------------------------
+
+
+def test_pose_places_every_scan_at_one_pose(tmp_path: Path) -> None:
+    """--pose: one beam straight ahead, 1 m, from the fixed pose (1.05, 2.05, 90 deg)."""
+    log = write_csv_log(tmp_path / "two.csv", [
+        (1.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+        (2.0, 5.0, 5.0, 1.0, 0.0, 1.0),
+    ])
+    summary = build_json(log, "-o", tmp_path / "m", "-r", "0.1", "--pose", "1.05,2.05,90deg")
+    assert summary["scans_used"] == 2
+    rows = (tmp_path / "m.trajectory.csv").read_text().splitlines()[1:]
+    assert len(rows) == 2
+    for row in rows:
+        _stamp, x, y, yaw = (float(v) for v in row.split(","))
+        assert (x, y, yaw) == pytest.approx((1.05, 2.05, math.pi / 2))
+    grid = np.load(tmp_path / "m.npy")
+    meta = read_yaml(tmp_path / "m.yaml")
+    assert cell_value(grid, 0.1, meta["origin"], 1.05, 3.05) >= 65  # the hit, north
+    assert np.count_nonzero(grid >= 65) == 1
+    # a cell on the way: two misses at 0.4 -> odds (0.4/0.6)^2 -> p = 0.16/0.52 -> 31 %
+    assert cell_value(grid, 0.1, meta["origin"], 1.05, 2.55) == 31
+
+
+def test_sensor_offset_moves_the_beams_not_the_trajectory(tmp_path: Path) -> None:
+    """The robot at (0, 0.05) facing +x; a laser 0.5 m ahead sees the hit 1.05 m further."""
+    log = write_csv_log(tmp_path / "one.csv", [(1.0, 0.0, 0.05, 0.0, 0.0, 1.05)])
+    plain = tmp_path / "plain"
+    mounted = tmp_path / "mounted"
+    ok(run("build", log, "-o", plain, "-r", "0.1", "-q"))
+    ok(run("build", log, "-o", mounted, "-r", "0.1", "-q", "--sensor-offset", "0.5,0,0"))
+    for prefix, hit_x in ((plain, 1.1), (mounted, 1.6)):
+        grid = np.load(f"{prefix}.npy")
+        meta = read_yaml(Path(f"{prefix}.yaml"))
+        assert cell_value(grid, 0.1, meta["origin"], hit_x - 0.05, 0.05) >= 65, prefix
+        assert np.count_nonzero(grid >= 65) == 1
+    # the trajectory is the robot's pose, the same in both
+    assert (Path(f"{plain}.trajectory.csv").read_text()
+            == Path(f"{mounted}.trajectory.csv").read_text())
+    # rotated mount: yaw 90 deg sends the beam north from (0.5, 0.05)
+    ok(run("build", log, "-o", tmp_path / "turned", "-r", "0.1", "-q",
+           "--sensor-offset", "0.5,0,90deg"))
+    grid = np.load(tmp_path / "turned.npy")
+    meta = read_yaml(tmp_path / "turned.yaml")
+    assert cell_value(grid, 0.1, meta["origin"], 0.55, 1.15) >= 65
+
+
+def test_trajectory_refeed_gives_the_same_grid(tmp_path: Path, csv_map: Path) -> None:
+    trajectory = map_files(csv_map)[".trajectory.csv"]
+    summary = build_json(SAMPLES / "building.csv", "-o", tmp_path / "again",
+                         "--trajectory", trajectory)
+    assert summary["scans_used"] == 60
+    assert np.array_equal(np.load(tmp_path / "again.npy"), np.load(map_files(csv_map)[".npy"]))
+    assert np.array_equal(np.load(tmp_path / "again.logodds.npy"),
+                          np.load(map_files(csv_map)[".logodds.npy"]), equal_nan=True)
+    assert (tmp_path / "again.yaml").read_text().replace("again.pgm", "building.pgm") == (
+        map_files(csv_map)[".yaml"].read_text()
+    )
+    assert (tmp_path / "again.trajectory.csv").read_bytes() == trajectory.read_bytes()
+
+
+def test_missing_trajectory_file(tmp_path: Path) -> None:
+    missing = tmp_path / "poses.tum"
+    fails(run("build", SAMPLES / "building.csv", "-o", tmp_path / "m", "--trajectory", missing),
+          1, str(missing))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_clear_no_return_clears_out_of_the_door(tmp_path: Path, csv_map: Path) -> None:
+    """Beams through the open east door (x = 9, y in [0.4, 1.6]) return nothing."""
+    default = build_json(SAMPLES / "building.csv", "-o", tmp_path / "d")
+    cleared = build_json(SAMPLES / "building.csv", "-o", tmp_path / "c",
+                         "--clear-no-return", "8")
+    x_max = {}
+    for name, summary in (("d", default), ("c", cleared)):
+        m = summary["map"]
+        x_max[name] = m["origin"][0] + m["width"] * m["resolution"]
+    assert x_max["d"] < 9.5  # nothing observed past the east wall (+ margin)
+    assert x_max["c"] > 12.0  # a fan of free space out of the door
+    grid = np.load(tmp_path / "c.npy")
+    meta = read_yaml(tmp_path / "c.yaml")
+    assert 0 <= cell_value(grid, 0.05, meta["origin"], 10.0, 1.0) <= 19
+    # inside, the same walls as without clearing
+    assert truth_agreement(grid, 0.05, meta["origin"]) >= 0.99
+
+
+def test_max_range_limits_hits_to_the_range(tmp_path: Path) -> None:
+    full = build_json(SAMPLES / "building.csv", "-o", tmp_path / "full")
+    short = build_json(SAMPLES / "building.csv", "-o", tmp_path / "short", "--max-range", "2")
+    assert short["scans_used"] == full["scans_used"] == 60
+    grid = np.load(tmp_path / "short.npy")
+    meta = read_yaml(tmp_path / "short.yaml")
+    x0, y0 = meta["origin"][:2]
+    rows, cols = np.nonzero(grid >= 65)
+    centres = np.stack([x0 + (cols + 0.5) * 0.05, y0 + (rows + 0.5) * 0.05], axis=1)
+    poses = np.loadtxt(tmp_path / "short.trajectory.csv", delimiter=",", skiprows=1)[:, 1:3]
+    nearest = np.min(np.linalg.norm(centres[:, None, :] - poses[None, :, :], axis=2), axis=1)
+    assert len(nearest) > 100
+    assert nearest.max() < 2.0 + 0.05  # every wall seen lies within 2 m of a pose
+    assert np.count_nonzero(grid >= 65) < np.count_nonzero(np.load(tmp_path / "full.npy") >= 65)
+
+
+@pytest.mark.parametrize("mode", ["scale", "raw"])
+def test_modes(tmp_path: Path, mode: str) -> None:
+    ok(run("build", SAMPLES / "building.csv", "-o", tmp_path / "m", "--mode", mode, "-q",
+           "--free-thresh", "0.2", "--occupied-thresh", "0.7"))
+    meta = read_yaml(tmp_path / "m.yaml")
+    assert set(meta) == YAML_KEYS
+    assert meta["mode"] == mode
+    # scale and raw carry the user's thresholds (trinary always 0.65/0.196)
+    assert (meta["occupied_thresh"], meta["free_thresh"]) == (0.7, 0.2)
+    grid = np.load(tmp_path / "m.npy")
+    if mode == "scale":
+        assert meta["image"] == "m.png"  # only the PNG keeps unknown cells (transparent)
+        with Image.open(tmp_path / "m.png") as png:
+            rgba = np.asarray(png.convert("RGBA"))[::-1]
+        assert np.array_equal(rgba[..., 3] == 0, grid == -1)
+    else:
+        assert meta["image"] == "m.pgm"
+        with Image.open(tmp_path / "m.pgm") as pgm:
+            pixels = np.asarray(pgm)[::-1].astype(int)
+        assert np.array_equal(np.where(pixels == 255, -1, pixels), grid)
+
+
+def test_fixed_frame_means_tf(tmp_path: Path) -> None:
+    """An explicit --fixed-frame that the TF tree lacks is an error, not odometry instead."""
+    bag = SAMPLES / "building.bag"
+    fails(run("build", bag, "-o", tmp_path / "m", "--fixed-frame", "nope"), 1,
+          "'nope'", "not in the TF tree")
+    assert list(tmp_path.iterdir()) == []
+    summary = build_json(bag, "-o", tmp_path / "m", "--fixed-frame", "odom")
+    assert summary["scans_used"] == 60
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["--pose-source", "trajectory"], "--pose-source trajectory needs --trajectory"),
+        (["--scan-topic", "/scan=1.2"], "accuracy"),
+    ],
+)
+def test_bag_usage_errors(tmp_path: Path, args: list[str], fragment: str) -> None:
+    fails(run("build", SAMPLES / "building.bag", "-o", tmp_path / "m", *args), 2, fragment)
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["--scan-topic", "/nope"], "scan topic /nope is not in the log"),
+        (["--pose-source", "odom", "--odom-topic", "/nope"], "pose topic /nope"),
+        (["--pose-source", "inline"], "no pose"),
+        (["--format", "mcap"], "not an MCAP file"),
+    ],
+)
+def test_bag_data_errors(tmp_path: Path, args: list[str], fragment: str) -> None:
+    fails(run("build", SAMPLES / "building.bag", "-o", tmp_path / "m", *args), 1, fragment)
+
+
+def test_fixed_size_map(tmp_path: Path) -> None:
+    summary = build_json(SAMPLES / "building.csv", "-o", tmp_path / "m", "-r", "0.2",
+                         "--size", "100x80", "--origin", "-8,-5")
+    assert (summary["map"]["width"], summary["map"]["height"]) == (100, 80)
+    meta = read_yaml(tmp_path / "m.yaml")
+    assert meta["origin"] == [-8.0, -5.0, 0.0]
+    grid = np.load(tmp_path / "m.npy")
+    assert grid.shape == (80, 100)
+    assert truth_agreement(grid, 0.2, (-8.0, -5.0)) >= 0.99

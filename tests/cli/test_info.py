@@ -1,0 +1,149 @@
+"""``gridmap info``: maps and every sample log, as text and JSON."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from .helpers import SAMPLES, fails, map_files, ok, read_yaml, run
+
+ROS_TOPICS = [
+    "/odom (nav_msgs/msg/Odometry): 60",
+    "/scan (sensor_msgs/msg/LaserScan): 60",
+    "/tf (tf2_msgs/msg/TFMessage): 60",
+    "/tf_static (tf2_msgs/msg/TFMessage): 1",
+]
+# sample, format, scans, beams, pose source
+LOGS = [
+    ("building.csv", "csv", 60, 60 * 180, "inline"),
+    ("building.json", "json", 30, 30 * 180, "inline"),
+    ("building.jsonl", "json", 30, 30 * 180, "inline"),
+    ("seed_robot.json", "json", 24, None, "inline"),
+    ("building.mcap", "mcap", 60, 60 * 360, "tf (fixed frame odom)"),
+    ("building.bag", "rosbag1", 60, 60 * 360, "tf (fixed frame odom)"),
+    ("building_ros2", "rosbag2", 60, 60 * 360, "tf (fixed frame odom)"),
+    ("building.clf", "carmen", 120, 120 * 181, "inline"),
+]
+
+
+def info_json(*args: object) -> dict:
+    result = ok(run("info", *args, "--json"))
+    assert result.stderr == ""
+    return json.loads(result.stdout)
+
+
+@pytest.mark.parametrize("suffix", [".yaml", ".npy"])
+def test_info_on_a_map(csv_map: Path, suffix: str) -> None:
+    path = map_files(csv_map)[suffix]
+    facts = info_json(path)
+    grid = np.load(map_files(csv_map)[".npy"])
+    meta = read_yaml(map_files(csv_map)[".yaml"])
+    assert facts["kind"] == "map" and facts["path"] == str(path) and facts["mode"] == "trinary"
+    assert facts["georeferenced"] is True
+    assert (facts["width"], facts["height"]) == (332, 212) == grid.shape[::-1]
+    assert facts["cells"] == grid.size
+    assert facts["resolution"] == 0.05
+    assert facts["origin"] == meta["origin"][:2]
+    assert facts["extent_m"] == pytest.approx([16.6, 10.6])
+    assert facts["free_cells"] + facts["occupied_cells"] + facts["unknown_cells"] == grid.size
+    # the image's occupied cells are the grid's >= 65 ones, read either way
+    assert facts["occupied_cells"] == np.count_nonzero(grid >= 65)
+    assert facts["free_area_m2"] == pytest.approx(facts["free_cells"] * 0.0025)
+    # the building's inside is about 16 x 10 m, nearly all seen
+    assert 150 < facts["free_area_m2"] + facts["occupied_area_m2"] < 165
+
+
+def test_info_on_a_map_text(csv_map: Path) -> None:
+    result = ok(run("info", map_files(csv_map)[".yaml"]))
+    lines = result.stdout.splitlines()
+    assert "kind: map" in lines
+    assert "width: 332" in lines and "height: 212" in lines
+    assert "resolution: 0.05" in lines
+
+
+def test_info_on_a_map_from_another_tool(tmp_path: Path) -> None:
+    pixels = np.full((4, 6), 254, dtype=np.uint8)
+    pixels[0, :] = 0  # top row occupied
+    pixels[1, 0] = 205
+    (tmp_path / "t.pgm").write_bytes(b"P5\n6 4\n255\n" + pixels.tobytes())
+    (tmp_path / "t.yaml").write_text(
+        "image: t.pgm\nresolution: 0.5\norigin: [-1.0, -2.0, 0.0]\nnegate: 0\n"
+        "occupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    )
+    facts = info_json(tmp_path / "t.yaml")
+    assert (facts["width"], facts["height"]) == (6, 4)
+    assert (facts["occupied_cells"], facts["unknown_cells"], facts["free_cells"]) == (6, 1, 17)
+    assert facts["bounds"] == [-1.0, -2.0, 2.0, 0.0]
+
+
+@pytest.mark.parametrize(("sample", "fmt", "scans", "beams", "pose_source"), LOGS)
+def test_info_on_every_sample_log(sample: str, fmt: str, scans: int, beams: int | None,
+                                  pose_source: str) -> None:
+    facts = info_json(SAMPLES / sample)
+    assert facts["kind"] == "log"
+    assert facts["format"] == fmt
+    assert facts["scans"] == scans
+    assert facts["scans_with_pose"] == scans
+    assert facts["scans_skipped"] == {}
+    if beams is not None:
+        assert facts["beams"] == beams
+    assert facts["pose_source"] == pose_source
+    extent = facts["pose_extent_m"]
+    # the tour stays inside the building [-7, 9] x [-4, 6]
+    assert -7 < extent["x"][0] < extent["x"][1] < 9
+    assert -4 < extent["y"][0] < extent["y"][1] < 6
+    if fmt in ("mcap", "rosbag1", "rosbag2"):
+        assert facts["topics"] == ROS_TOPICS
+        assert facts["scan_topics"] == ["/scan"]
+        assert facts["pose_topics"] == ["/odom"]
+        assert facts["tf_frames"] == ["base_link -> laser (static)", "odom -> base_link"]
+        assert facts["scan_time_span_s"]["duration"] == pytest.approx(59 * 0.25)
+    elif fmt == "carmen":
+        assert facts["scan_topics"] == ["FLASER"]
+        assert "FLASER (carmen/FLASER): 120" in facts["topics"]
+    else:
+        assert facts["pose_sources_available"] == "inline"
+
+
+@pytest.mark.parametrize("sample", ["building.bag", "building.mcap", "building.csv"])
+def test_info_quick(sample: str) -> None:
+    full = info_json(SAMPLES / sample)
+    quick = info_json(SAMPLES / sample, "--quick")
+    # only the index: no pass over the scans
+    assert "scans" not in quick and "pose_source" not in quick and "beams" not in quick
+    for key in ("format", "topics", "scan_topics", "pose_topics", "tf_frames"):
+        assert quick[key] == full[key], key
+
+
+def test_info_log_text() -> None:
+    result = ok(run("info", SAMPLES / "building.bag"))
+    lines = result.stdout.splitlines()
+    assert "format: rosbag1" in lines
+    assert "scans: 60" in lines
+    assert "  - /scan (sensor_msgs/msg/LaserScan): 60" in lines
+
+
+def test_info_format_option(tmp_path: Path) -> None:
+    renamed = tmp_path / "scans.txt"
+    shutil.copy(SAMPLES / "building.csv", renamed)
+    assert info_json(renamed, "--format", "csv")["scans"] == 60
+    fails(run("info", renamed, "--format", "xml"), 2, "--format")
+
+
+def test_info_errors(tmp_path: Path) -> None:
+    fails(run("info", tmp_path / "none.bag"), 1, "none.bag")
+    fails(run("info", tmp_path / "none.yaml"), 1, "does not exist")
+    fails(run("info", tmp_path), 1, str(tmp_path))
+    fails(run("info"), 2, "Missing argument")
+
+
+def test_info_on_a_npy_without_yaml(tmp_path: Path, csv_map: Path) -> None:
+    shutil.copy(map_files(csv_map)[".npy"], tmp_path / "lone.npy")
+    facts = info_json(tmp_path / "lone.npy")
+    assert facts["georeferenced"] is False
+    assert (facts["resolution"], facts["origin"]) == (1.0, [0.0, 0.0])
+    assert (facts["width"], facts["height"]) == (332, 212)
