@@ -1,48 +1,48 @@
 """Whole-build benchmark: ``gridmap build`` against merely decoding the log.
 
-Measures, each in a fresh subprocess (so peak RSS is the run's own):
+Measures, for ``intel.orig.bag`` from ``../shared/real_logs`` (skipped when absent):
 
-* ``decode``: iterating and deserialising the scan and pose messages of a bag with
-  rosbags alone (what any Python tool must pay at least);
-* ``build``: ``gridmap build`` of the same bag, end to end (read, resolve poses, ray-cast,
-  write the map files);
+* **cold**, each run a fresh process, as a user runs it (best of ``--repeat``, with peak
+  RSS): ``decode`` = a Python process that iterates and deserialises the bag's scan and
+  pose messages (LaserScan, Odometry, TFMessage) with rosbags' AnyReader; ``build`` =
+  ``python -m gridmap_cli build`` of the same bag, end to end (read, resolve poses,
+  ray-cast, write the map files);
+* **warm**, in this process after one warm-up run (imports and the kernel's compiled code
+  loaded): the same decode loop against ``gridmap_cli.pipeline.build_map`` (no files
+  written): what a longer log costs per second of decoding;
 
-for ``intel.orig.bag`` from ``../shared/real_logs`` (skipped when absent), and ``build``
-for every bundled sample log. Reports wall time (best of ``--repeat``) and peak RSS.
+and ``build`` (cold) for every bundled sample log.
 
 Run from the project root::
 
-    python benchmarks/bench_build.py --repeat 3
+    python benchmarks/bench_build.py --repeat 5
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-REAL = ROOT.parent / "shared" / "real_logs"
+INTEL = ROOT.parent / "shared" / "real_logs" / "ros1_bags" / "intel.orig.bag"
+WANTED = ("sensor_msgs/msg/LaserScan", "nav_msgs/msg/Odometry", "tf2_msgs/msg/TFMessage")
 
 DECODE = r"""
 import sys
 from pathlib import Path
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
-path = Path(sys.argv[1])
 wanted = {"sensor_msgs/msg/LaserScan", "nav_msgs/msg/Odometry", "tf2_msgs/msg/TFMessage"}
-n = 0
-with AnyReader([path], default_typestore=get_typestore(Stores.ROS1_NOETIC)) as reader:
-    conns = [c for c in reader.connections if c.msgtype in wanted]
-    for conn, _t, raw in reader.messages(connections=conns):
-        reader.deserialize(raw, conn.msgtype)
-        n += 1
-print(n)
+with AnyReader([Path(sys.argv[1])], default_typestore=get_typestore(Stores.ROS1_NOETIC)) as r:
+    conns = [c for c in r.connections if c.msgtype in wanted]
+    for conn, _t, raw in r.messages(connections=conns):
+        r.deserialize(raw, conn.msgtype)
 """
 
 
@@ -57,14 +57,35 @@ def run(argv: list[str]) -> tuple[float, int]:
     return seconds, usage.ru_maxrss
 
 
-def best(argv: list[str], repeat: int) -> tuple[float, int]:
-    """Best wall time of ``repeat`` runs and the peak RSS seen."""
-    times, peaks = [], []
+def best_cold(argv: list[str], repeat: int) -> tuple[float, int]:
+    """Best wall time of ``repeat`` fresh processes, and the largest peak RSS seen."""
+    runs = [run(argv) for _ in range(repeat)]
+    return min(r[0] for r in runs), max(r[1] for r in runs)
+
+
+def best_warm(work: Callable[[], object], repeat: int) -> float:
+    """Best wall time of ``repeat`` calls in this process, after one warm-up call."""
+    work()
+    times = []
     for _ in range(repeat):
-        seconds, peak = run(argv)
-        times.append(seconds)
-        peaks.append(peak)
-    return min(times), max(peaks)
+        start = time.perf_counter()
+        work()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def decode_in_process(path: Path) -> int:
+    """The decode loop of DECODE, in this process; returns the messages decoded."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    count = 0
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS1_NOETIC)) as reader:
+        conns = [c for c in reader.connections if c.msgtype in WANTED]
+        for conn, _t, raw in reader.messages(connections=conns):
+            reader.deserialize(raw, conn.msgtype)
+            count += 1
+    return count
 
 
 def main() -> None:
@@ -72,30 +93,33 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
     gridmap = [sys.executable, "-m", "gridmap_cli", "build", "--quiet"]
-    rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        # Warm the kernel's compile cache once, so no run pays numba's compilation.
-        subprocess.run([*gridmap, str(ROOT / "sample_logs" / "building.csv"), "-o",
-                        f"{tmp}/warm"], check=True)
-        intel = REAL / "ros1_bags" / "intel.orig.bag"
-        if intel.exists():
-            dec = best([sys.executable, "-c", DECODE, str(intel)], args.repeat)
-            bld = best([*gridmap, str(intel), "-o", f"{tmp}/intel"], args.repeat)
-            rows.append(("intel.orig.bag: rosbags decode only", *dec))
-            rows.append(("intel.orig.bag: gridmap build", *bld))
-            rows.append(("intel.orig.bag: build / decode", bld[0] / dec[0], 0))
-        for sample in sorted((ROOT / "sample_logs").iterdir()):
-            if sample.name.startswith("building") and sample.suffix != ".py":
-                res = best([*gridmap, str(sample), "-o", f"{tmp}/{sample.stem}"], args.repeat)
-                rows.append((f"sample {sample.name}: gridmap build", *res))
-    width = max(len(r[0]) for r in rows)
-    for name, value, peak in rows:
-        if "/" in name.split(":")[-1]:
-            print(f"{name:<{width}}  {value:6.2f}x")
-        else:
-            print(f"{name:<{width}}  {value:6.2f} s  peak RSS {peak / 1024:6.1f} MiB")
-    print(json.dumps({r[0]: [round(r[1], 4), r[2]] for r in rows}), file=sys.stderr)
+        # Fill the kernel's compile cache once, so no run pays numba's compilation.
+        run([*gridmap, str(ROOT / "sample_logs" / "building.csv"), "-o", f"{tmp}/warm"])
+        # Cold runs first: a child forked from a process that has loaded numba would
+        # report the parent's memory as its own peak RSS.
+        samples = [
+            (sample.name, best_cold([*gridmap, str(sample), "-o", f"{tmp}/s"], args.repeat))
+            for sample in sorted((ROOT / "sample_logs").iterdir())
+            if sample.name.startswith("building") or sample.name == "seed_robot.json"
+        ]
+        if INTEL.exists():
+            dec, dec_rss = best_cold([sys.executable, "-c", DECODE, str(INTEL)], args.repeat)
+            bld, bld_rss = best_cold([*gridmap, str(INTEL), "-o", f"{tmp}/intel"], args.repeat)
+            from gridmap_cli.pipeline import build_map
 
+            warm_dec = best_warm(lambda: decode_in_process(INTEL), args.repeat)
+            warm_bld = best_warm(lambda: build_map([INTEL]), args.repeat)
+            print(f"{INTEL.name} ({decode_in_process(INTEL)} scan and pose messages)")
+            print(f"  cold  rosbags decode only  {dec:6.2f} s   peak RSS {dec_rss / 1024:6.1f} MiB")
+            print(f"  cold  gridmap build        {bld:6.2f} s   peak RSS {bld_rss / 1024:6.1f} MiB")
+            print(f"  cold  build / decode       {bld / dec:6.2f}x")
+            print(f"  warm  rosbags decode only  {warm_dec:6.2f} s")
+            print(f"  warm  build_map            {warm_bld:6.2f} s")
+            print(f"  warm  build / decode       {warm_bld / warm_dec:6.2f}x")
+        print("bundled samples, cold gridmap build:")
+        for name, (secs, rss) in samples:
+            print(f"  {name:<18} {secs:6.2f} s   peak RSS {rss / 1024:6.1f} MiB")
 
 if __name__ == "__main__":
     main()

@@ -100,6 +100,7 @@ class LoadedMap:
             no YAML beside it: resolution 1, origin (0, 0)).
         trajectory_path: ``PREFIX.trajectory.csv`` beside the map (same stem as the YAML or
             the ``.npy``), when it exists; ``render --trajectory`` can draw it.
+        notes: what was left out while loading (e.g. a log-odds file that does not fit).
     """
 
     map: GridMap
@@ -114,6 +115,7 @@ class LoadedMap:
     logodds_path: Path | None = None
     georeferenced: bool = True
     trajectory_path: Path | None = None
+    notes: tuple[str, ...] = ()
 
     @property
     def thresholds(self) -> Thresholds:
@@ -212,8 +214,10 @@ def _load_yaml_map(descriptor: MapDescriptor) -> LoadedMap:
         occupied_thresh=descriptor.occupied_thresh,
         free_thresh=descriptor.free_thresh,
     )
+    prefix = descriptor.path.with_suffix("")
+    log_odds, logodds_path, notes = _log_odds_beside(prefix, occupancy.shape)
     return LoadedMap(
-        map=GridMap(occupancy, descriptor.resolution, descriptor.origin),
+        map=GridMap(occupancy, descriptor.resolution, descriptor.origin, log_odds),
         mode=descriptor.mode,
         negate=descriptor.negate,
         occupied_thresh=descriptor.occupied_thresh,
@@ -221,8 +225,34 @@ def _load_yaml_map(descriptor: MapDescriptor) -> LoadedMap:
         yaw=descriptor.yaw,
         yaml_path=descriptor.path,
         image_path=image_path,
-        trajectory_path=_trajectory_beside(descriptor.path.with_suffix("")),
+        logodds_path=logodds_path,
+        trajectory_path=_trajectory_beside(prefix),
+        notes=notes,
     )
+
+
+def _log_odds_beside(
+    prefix: Path, shape: tuple[int, ...]
+) -> tuple[NDArray[np.float32] | None, Path | None, tuple[str, ...]]:
+    """The build's ``PREFIX.logodds.npy`` beside a YAML, when it fits the image.
+
+    A YAML's image holds only what the saver drew (trinary: free, occupied, unknown); the
+    log-odds beside it hold the exact probabilities. A file that does not fit is left out
+    with a note, never an error: the YAML and its image are the map.
+    """
+    path = prefix.with_name(prefix.name + LOGODDS_SUFFIX)
+    if not path.is_file():
+        return None, None, ()
+    try:
+        values = _read_npy(path)
+    except InputError as err:
+        return None, None, (f"{err}; probabilities come from the image",)
+    if values.shape != shape or not np.issubdtype(values.dtype, np.floating):
+        return None, None, (
+            f"{path}: float log-odds of shape {shape} expected, got {values.dtype} "
+            f"{values.shape}; probabilities come from the image",
+        )
+    return values.astype(np.float32), path, ()
 
 
 def _read_npy(path: Path) -> NDArray[np.generic]:

@@ -90,7 +90,9 @@ def query(coords: tuple[str, ...], map_path: Path, from_stdin: bool, as_json: bo
         points = itertools.chain(points, _points_from_stdin(click.get_text_stream("stdin")))
     loaded = load_map(map_path)
     grid = loaded.map
-    log_odds = grid.log_odds if grid.log_odds is not None else _log_odds_beside(loaded)
+    for note in loaded.notes:
+        click.echo(f"gridmap: warning: {note}", err=True)
+    log_odds = grid.log_odds
     for x, y, _where in points:
         col, row, value = cell_at(grid, x, y)
         inside = value is not None
@@ -107,35 +109,6 @@ def query(coords: tuple[str, ...], map_path: Path, from_stdin: bool, as_json: bo
             shown = "-" if value is None else str(value)
             p_text = "-" if probability is None else f"{probability:.3f}"
             click.echo(f"{x:g} {y:g}: {cell}  value {shown}  {state}  p={p_text}")
-
-
-def _log_odds_beside(loaded: Any) -> Any:
-    """The ``PREFIX.logodds.npy`` beside a map YAML written by gridmap, when it fits.
-
-    A YAML's image holds only what the saver drew (trinary: free, occupied, unknown); the
-    build's log-odds beside it hold the exact probabilities. They are used only when their
-    shape is the map's. (This belongs in :func:`gridmap_cli.mapfile.load_map`, which loads
-    them for a ``.npy`` but not for a YAML.)
-    """
-    if loaded.yaml_path is None:
-        return None
-    from gridmap_cli.mapfile import load_map
-
-    prefix = loaded.yaml_path.with_suffix("")
-    npy_path = prefix.with_name(prefix.name + ".npy")
-    logodds_path = prefix.with_name(prefix.name + ".logodds.npy")
-    if not (npy_path.is_file() and logodds_path.is_file()):
-        return None
-    from gridmap_cli.errors import GridmapError
-
-    try:
-        beside = load_map(npy_path).map  # loads and checks PREFIX.logodds.npy too
-    except GridmapError as err:
-        click.echo(f"gridmap: warning: {err}; probabilities come from the image", err=True)
-        return None
-    if beside.log_odds is None or beside.occupancy.shape != loaded.map.occupancy.shape:
-        return None
-    return beside.log_odds
 
 
 def _probability(log_odds: Any, col: int, row: int, value: int | None) -> float | None:

@@ -210,6 +210,9 @@ def choose_pose_source(
         )
     else:
         tf_reason = "the log has no TF data"
+    if fixed_frame:
+        # The user asked for this frame: building in another one silently would be wrong.
+        raise PoseError(f"no poses in the fixed frame {fixed!r}: {tf_reason}")
     if odom_topics:
         return "odom", None
     raise PoseError(

@@ -398,3 +398,19 @@ def test_interpolate_pose2d():
     assert (mid.x, mid.y) == (1.0, -1.0)
     assert abs(wrap_angle(mid.yaw - math.pi)) < 1e-12
     assert interpolate_pose2d(a, b, 0.0) is a and interpolate_pose2d(a, b, 1.0) is b
+
+
+def test_an_explicit_fixed_frame_that_tf_does_not_reach_is_an_error_not_odometry():
+    """Asking for 'map' on a log with only odom->base_link->laser must not build in odom."""
+    from gridmap_cli.core.pose_resolver import choose_pose_source
+    from gridmap_cli.errors import PoseError
+
+    edges = [("odom", "base_link"), ("base_link", "laser")]
+    assert choose_pose_source(
+        scans_have_pose=False, scan_frame="laser", tf_edges=edges, odom_topics=["/odom"]
+    ) == ("tf", "odom")
+    with pytest.raises(PoseError, match="'map'"):
+        choose_pose_source(
+            scans_have_pose=False, scan_frame="laser", tf_edges=edges, odom_topics=["/odom"],
+            fixed_frame="map",
+        )
