@@ -195,7 +195,7 @@ class BuildResult:
 
 ProgressCallback = Callable[[BuildStats], None]
 INLINE_FORMATS = frozenset({"csv", "json", "carmen"})
-BATCH_SCANS = 256
+BATCH_SCANS = 128
 
 
 def build_map(
