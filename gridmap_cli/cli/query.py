@@ -87,7 +87,7 @@ def query(coords: tuple[str, ...], map_path: Path, from_stdin: bool, as_json: bo
         raise click.UsageError("give X Y, or points on stdin (--stdin)")
     points: Iterable[tuple[float, float, str]] = _points_from_args(coords)
     if from_stdin or not coords:
-        points = itertools.chain(points, _points_from_stdin(click.get_text_stream("stdin")))
+        points = itertools.chain(points, _points_from_stdin(sys.stdin))
     loaded = load_map(map_path)
     grid = loaded.map
     for note in loaded.notes:
