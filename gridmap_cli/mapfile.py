@@ -57,6 +57,7 @@ from gridmap_cli.writers.npy import LOGODDS_SUFFIX
 from gridmap_cli.writers.raster import flip_rows
 
 TRAJECTORY_SUFFIX = ".trajectory.csv"
+MAX_MAP_PIXELS = 32767 * 32767  # Nav2's limit on a map side, squared
 CellClass = Literal["free", "occupied", "unknown"]
 
 
@@ -134,6 +135,9 @@ def read_image(path: Path) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None]
     Raises:
         InputError: the file is missing; FormatError: pillow cannot read it.
     """
+    # Maps up to Nav2's 32767 x 32767 are legitimate; pillow's default guard (179 M
+    # pixels) would refuse maps gridmap itself writes.
+    Image.MAX_IMAGE_PIXELS = max(Image.MAX_IMAGE_PIXELS or 0, MAX_MAP_PIXELS)
     try:
         with Image.open(path) as img:
             img.load()
@@ -158,7 +162,7 @@ def read_image(path: Path) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None]
         raise InputError(f"{path}: map image does not exist") from None
     except UnidentifiedImageError as err:
         raise FormatError(f"{path}: not an image format pillow can read") from err
-    except (OSError, ValueError) as err:
+    except (OSError, ValueError, Image.DecompressionBombError) as err:
         raise InputError(f"{path}: cannot read map image: {err}") from err
     if gray.ndim != 2 or gray.size == 0:
         raise InputError(f"{path}: map image is empty or not 2-D (shape {gray.shape})")

@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -23,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gridmap_cli.core.records import GridMap, Pose2D, PosedScan
-from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.errors import InputError, ParameterError, PoseError
 from gridmap_cli.readers.base import LogReader, ReadOptions
 from gridmap_cli.readers.registry import open_log
 
@@ -81,6 +83,7 @@ class BuildStats:
     beams_dropped: int = 0
     bad_records: int = 0
     warnings: list[str] = field(default_factory=list)
+    pose_sources: list[str] = field(default_factory=list)
     seconds: float = 0.0
 
     def skip(self, reason: str, count: int = 1) -> None:
@@ -164,6 +167,7 @@ class BuildResult:
             "scans_skipped": s.scans_skipped,
             "skipped_by_reason": dict(sorted(s.skipped.items())),
             "bad_records_skipped": s.bad_records,
+            "pose_sources": list(s.pose_sources),
             "beams": s.beams,
             "beams_dropped": s.beams_dropped,
             "map": {
@@ -186,8 +190,10 @@ class BuildResult:
             reasons = ", ".join(f"{n} {r.replace('_', ' ')}" for r, n in sorted(s.skipped.items()))
             skipped += f" ({reasons})"
         bad = f", {s.bad_records} bad records skipped" if s.bad_records else ""
+        sources = "; ".join(s.pose_sources)
         return (
-            f"gridmap: {prefix}.*: {s.scans_used} scans used, {skipped}{bad}; map "
+            f"gridmap: {prefix}.*: {s.scans_used} scans used, {skipped}{bad}; poses: "
+            f"{sources}; map "
             f"{m.width} x {m.height} cells = {m.width * m.resolution:.2f} x "
             f"{m.height * m.resolution:.2f} m at {m.resolution:g} m; {s.seconds:.2f} s"
         )
@@ -236,37 +242,74 @@ def build_map(
         grid = OccupancyGrid.growing(resolution, model=models[""])
     inserter = _Inserter(grid, models, model, on_progress)
     stats = inserter.stats
-    # The kernel thread must get the GIL back quickly after each compiled call, or it
-    # idles for the default 5 ms switch interval while the reader thread runs Python.
-    switch_interval = sys.getswitchinterval()
-    sys.setswitchinterval(min(switch_interval, 5e-5))
     try:
-        for path in logs:
-            with open_log(Path(path), read_options, format_name) as reader:
-                reader.options, resolver = plan_log(reader, poses, read_options)
-                for posed in resolver.resolve(_count_scans(reader.events(), stats)):
-                    inserter.add(posed)
-                inserter.finish()
-                for reason, count in resolver.stats.items():
-                    stats.skip(reason, count)
-                stats.bad_records += reader.stats.skipped_bad
-                stats.warnings.extend(reader.stats.warnings)
-                stats.logs += 1
+        with _short_switch_interval():
+            for path in logs:
+                with open_log(Path(path), read_options, format_name) as reader:
+                    reader.options, resolver = plan_log(reader, poses, read_options)
+                    stats.pose_sources.append(f"{Path(path).name}: {describe_source(resolver)}")
+                    for posed in resolver.resolve(_count_scans(reader.events(), stats)):
+                        inserter.add(posed)
+                    inserter.finish()
+                    for reason, count in resolver.stats.items():
+                        stats.skip(reason, count)
+                    stats.bad_records += reader.stats.skipped_bad
+                    stats.warnings.extend(reader.stats.warnings)
+                    stats.logs += 1
     finally:
         inserter.close()
-        sys.setswitchinterval(switch_interval)
+    names = ", ".join(str(p) for p in logs)
     if stats.scans_read == 0:
-        names = ", ".join(str(p) for p in logs)
         raise InputError(f"{names}: no scans found (expected laser scans with ranges)")
     if grid.observed_cells == 0:
+        if extents.size is not None and inserter.hit_beams:
+            raise InputError(
+                f"{names}: {inserter.hit_beams} readings, but none inside the fixed map "
+                f"(--size {extents.size[0]}x{extents.size[1]} at --origin "
+                f"{extents.origin[0]:g},{extents.origin[1]:g}); move or enlarge it"
+            )
         raise InputError(
-            f"{', '.join(str(p) for p in logs)}: {stats.scans_used} scans placed, but not one "
+            f"{names}: {stats.scans_used} scans placed, but not one "
             "reading was valid (all NaN, below the minimum range, or no-returns); try "
             "--clear-no-return or check --range-unit/--max-range"
         )
     result_map = grid.to_map(margin_cells=extents.margin_cells, crop=extents.size is None)
     stats.seconds = time.perf_counter() - started
     return BuildResult(result_map, inserter.trajectory, stats)
+
+
+_SWITCH_LOCK = threading.Lock()
+_SWITCH_USERS = [0, 0.005]  # builds running, the interval to restore when none is
+
+
+@contextmanager
+def _short_switch_interval() -> Iterator[None]:
+    """Lower the GIL switch interval while builds run (reference-counted, thread-safe).
+
+    The kernel thread must get the GIL back quickly after each compiled call, or it
+    idles for the default 5 ms while the reader thread runs Python.
+    """
+    with _SWITCH_LOCK:
+        if _SWITCH_USERS[0] == 0:
+            _SWITCH_USERS[1] = sys.getswitchinterval()
+            sys.setswitchinterval(min(_SWITCH_USERS[1], 5e-5))
+        _SWITCH_USERS[0] += 1
+    try:
+        yield
+    finally:
+        with _SWITCH_LOCK:
+            _SWITCH_USERS[0] -= 1
+            if _SWITCH_USERS[0] == 0:
+                sys.setswitchinterval(_SWITCH_USERS[1])
+
+
+def describe_source(resolver: Any) -> str:
+    """How a log's scans got their poses, for the summary: ``tf (fixed frame odom)``."""
+    if resolver.source == "tf" and resolver.fixed_frame:
+        return f"tf (fixed frame {resolver.fixed_frame})"
+    if resolver.source == "odom" and resolver.odom_topic:
+        return f"odom ({resolver.odom_topic})"
+    return str(resolver.source)
 
 
 def _sensor_models(sensor_model_cls: type, model: ModelSettings) -> dict[str, object]:
@@ -319,30 +362,31 @@ class _Inserter:
         self.on_progress = on_progress
         self.stats = BuildStats()
         self.trajectory = Trajectory()
-        self.batch: list[PosedScan] = []
-        self.batch_model: Any = None
+        self.batches: dict[int, list[PosedScan]] = {}  # one per sensor model (id)
+        self.hit_beams = 0
         self.worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gridmap-raycast")
-        self.in_flight: deque[Future[Any]] = deque()
+        self.in_flight: deque[tuple[Future[Any], str]] = deque()
         from gridmap_cli.core import raycast
 
         self.worker.submit(raycast.warm_up)  # overlaps opening the first log
 
     def add(self, scan: PosedScan) -> None:
-        """Queue one scan; a full batch (or a change of sensor model) goes to the kernel."""
+        """Queue one scan in its sensor model's batch; a full batch goes to the kernel."""
         model = self.models.get(scan.topic, self.models[""])
-        if self.batch and model is not self.batch_model:
-            self.flush()
-        self.batch_model = model
-        self.batch.append(scan)
+        batch = self.batches.setdefault(id(model), [])
+        batch.append(scan)
         self.trajectory.append(scan.stamp_ns, scan.base_pose)
-        if len(self.batch) >= BATCH_SCANS:
-            self.flush()
+        if len(batch) >= BATCH_SCANS:
+            self._submit(model, self.batches.pop(id(model)))
 
     def flush(self) -> None:
-        """Hand the current batch to the worker (waiting while too many are in flight)."""
-        if not self.batch:
-            return
-        batch, self.batch = self.batch, []
+        """Hand every partial batch to the worker."""
+        models = {id(m): m for m in self.models.values()}
+        for key in list(self.batches):
+            self._submit(models[key], self.batches.pop(key))
+
+    def _submit(self, model: Any, batch: list[PosedScan]) -> None:
+        """Send one batch to the worker (waiting while too many are in flight)."""
         n = len(batch)
         poses = np.empty((n, 3), dtype=np.float64)
         range_min = np.empty(n, dtype=np.float64)
@@ -353,27 +397,36 @@ class _Inserter:
             range_min[i] = _override(self.settings.min_range, scan.range_min, 0.0)
             range_max[i] = _override(self.settings.max_range, scan.range_max, math.inf)
         while len(self.in_flight) >= self.MAX_IN_FLIGHT:
-            self._collect(self.in_flight.popleft())
-        self.in_flight.append(self.worker.submit(
+            self._collect(*self.in_flight.popleft())
+        where = batch[0].where if n == 1 else f"{batch[0].where} .. {batch[-1].where}"
+        self.in_flight.append((self.worker.submit(
             self.grid.insert_scans, poses, [s.angles for s in batch],
             [s.ranges for s in batch], range_min=range_min, range_max=range_max,
-            model=self.batch_model,
-        ))
+            model=model,
+        ), where))
 
     def finish(self) -> None:
         """Insert what is left and wait for the worker."""
         self.flush()
         while self.in_flight:
-            self._collect(self.in_flight.popleft())
+            self._collect(*self.in_flight.popleft())
 
     def close(self) -> None:
         """Stop the worker (after an error: drop what has not started)."""
-        for future in self.in_flight:
+        for future, _where in self.in_flight:
             future.cancel()
         self.worker.shutdown(wait=True)
 
-    def _collect(self, future: Future[Any]) -> None:
-        inserted = future.result()
+    def _collect(self, future: Future[Any], where: str) -> None:
+        try:
+            inserted = future.result()
+        except ParameterError as err:
+            # Only growth can fail here: a reading far beyond the rest of the data.
+            raise InputError(
+                f"{where}: a reading lies so far away that {err}. Limit the ranges with "
+                "--max-range (or check --range-unit), or fix the extents with --size/--origin"
+            ) from err
+        self.hit_beams += inserted.hit_beams
         self.stats.scans_used += inserted.scans
         self.stats.beams += inserted.beams
         self.stats.beams_dropped += inserted.dropped_beams
@@ -404,18 +457,28 @@ def plan_log(
     odom_topic = options.odom_topic
     if source == "auto" and reader.format_name in INLINE_FORMATS:
         source = "inline"
-    elif source == "auto":
+    elif source in ("auto", "odom"):
         info = reader.describe()
-        source, chosen_frame = choose_pose_source(
-            scans_have_pose=False,
-            scan_frame=_first_scan_frame(reader),
-            tf_edges=[(parent, child) for parent, child, _static in info.tf_edges],
-            odom_topics=info.pose_topics,
-            fixed_frame=fixed_frame,
-        )
-        fixed_frame = chosen_frame or fixed_frame
-        if source == "odom" and odom_topic is None and info.pose_topics:
-            odom_topic = info.pose_topics[0]
+        if source == "auto":
+            scan_frame = _first_scan_frame(reader)
+            edges = [(parent, child) for parent, child, _static in info.tf_edges]
+            if SCAN_ORIGIN_TAG in scan_frame:
+                # A Foxglove LaserScan carrying its own pose: the reader turns that pose into
+                # a transform from the scan's frame_id, on the fly; plan with that edge too.
+                edges.append((scan_frame.split(SCAN_ORIGIN_TAG)[0], scan_frame))
+                fixed_frame = fixed_frame or _tree_root(edges, scan_frame)
+            source, chosen_frame = choose_pose_source(
+                scans_have_pose=False, scan_frame=scan_frame, tf_edges=edges,
+                odom_topics=info.pose_topics, fixed_frame=fixed_frame,
+            )
+            fixed_frame = chosen_frame or fixed_frame
+        if source == "odom" and odom_topic is None:
+            if len(info.pose_topics) > 1:  # as for several scan topics: say which
+                raise InputError(
+                    f"{reader.path}: several odometry/pose topics "
+                    f"({', '.join(info.pose_topics)}); choose one with --odom-topic"
+                )
+            odom_topic = info.pose_topics[0] if info.pose_topics else None
     trajectory = None
     if source == "trajectory":
         if poses.trajectory is None:
@@ -435,14 +498,38 @@ def plan_log(
     return replace(options, pose_source=source, odom_topic=odom_topic), resolver
 
 
+SCAN_ORIGIN_TAG = "/scan_origin:"
+
+
 def _first_scan_frame(reader: LogReader) -> str:
-    """The frame of the log's first scan ('' when it has none)."""
+    """The frame of the log's first scan ('' when it has none).
+
+    The peek is not part of the read: the warnings it adds are dropped (the real pass
+    adds them again) and its generator is closed.
+    """
     from gridmap_cli.core.records import Scan
 
-    for event in reader.events():
-        if isinstance(event, Scan):
-            return event.frame_id
-    return ""
+    warnings = list(reader.stats.warnings)
+    events = reader.events()
+    try:
+        for event in events:
+            if isinstance(event, Scan):
+                return event.frame_id
+        return ""
+    finally:
+        events.close()
+        reader.stats.warnings[:] = warnings
+
+
+def _tree_root(edges: Sequence[tuple[str, str]], frame: str) -> str:
+    """The top of ``frame``'s branch of a TF tree given as ``(parent, child)`` edges."""
+    parent_of = {child.lstrip("/"): parent.lstrip("/") for parent, child in edges}
+    seen = {frame.lstrip("/")}
+    current = frame.lstrip("/")
+    while current in parent_of and parent_of[current] not in seen:
+        current = parent_of[current]
+        seen.add(current)
+    return current
 
 
 def inspect_log(
@@ -469,10 +556,12 @@ def inspect_log(
         }
         if not full:
             return facts
-        reader.options, resolver = plan_log(reader, PoseSettings(), options)
-        facts["pose_source"] = resolver.source + (
-            f" (fixed frame {resolver.fixed_frame})" if resolver.fixed_frame else ""
-        )
+        try:
+            reader.options, resolver = plan_log(reader, PoseSettings(), options)
+        except (PoseError, ParameterError) as err:
+            facts["pose_source"] = f"none: {err}"
+            return facts
+        facts["pose_source"] = describe_source(resolver)
         stats = BuildStats()
         beams = 0
         first = last = None

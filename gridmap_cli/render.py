@@ -50,6 +50,7 @@ START_COLOR = (0, 160, 0)
 END_COLOR = (0, 70, 220)
 PICTURE_SUFFIXES: tuple[str, ...] = (".png", ".pgm")
 _PIXEL_LIMIT = 1 << 22
+MAX_PICTURE_PIXELS = 1 << 30  # 1 G pixels: 3 GiB as RGB, already more than is sensible
 
 
 def _xy(item: Any) -> tuple[float, float]:
@@ -161,6 +162,12 @@ def render_map(
     if isinstance(scale, bool) or int(scale) != scale or scale < 1:
         raise ParameterError(f"the upscaling factor must be an integer >= 1, got {scale!r}")
     scale = int(scale)
+    pixels = map.width * map.height * scale * scale
+    if pixels > MAX_PICTURE_PIXELS:
+        raise ParameterError(
+            f"a {map.width} x {map.height} map at --scale {scale} is {pixels:,} pixels, more "
+            f"than the {MAX_PICTURE_PIXELS:,} a picture may have; use a smaller --scale"
+        )
     points = [_xy(item) for item in trajectory] if trajectory is not None else []
 
     picture = _base_picture(map, name, color, occupied_thresh, free_thresh)

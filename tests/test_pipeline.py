@@ -152,3 +152,134 @@ def test_trajectory_keeps_every_pose_in_order() -> None:
     stamps, poses = trajectory.arrays()
     assert stamps.tolist() == [i * 10 for i in range(n)]
     assert poses.shape == (n, 3)
+
+
+def _write_bag(path: Path, messages: list) -> Path:
+    with Writer(path) as writer:
+        conns: dict[str, object] = {}
+        for topic, stamp, msgtype, msg in sorted(messages, key=lambda m: m[1]):
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=STORE)
+            writer.write(conns[topic], stamp, STORE.serialize_ros1(msg, msgtype))
+    return path
+
+
+def _static_laser_run(bad_tf: bool = False) -> list:
+    """A robot at (1, 0) with a front laser, three /tf samples; optionally one NaN sample."""
+    messages = [("/tf_static", T0, "tf2_msgs/msg/TFMessage",
+                 _tf(T0, "base_link", "laser_front", 0.2, 0.0))]
+    for i in range(3):
+        stamp = T0 + i * 100_000_000
+        odom = _tf(stamp, "odom", "base_link", 1.0, 0.0)
+        odom.transforms[0].transform.translation.y = 0.0
+        messages.append(("/tf", stamp, "tf2_msgs/msg/TFMessage", odom))
+    if bad_tf:
+        broken = _tf(T0 + 150_000_000, "odom", "base_link", float("nan"), 0.0)
+        messages.append(("/tf", T0 + 150_000_000, "tf2_msgs/msg/TFMessage", broken))
+    stamp = T0 + 100_000_000
+    messages.append(("/scan_front", stamp, "sensor_msgs/msg/LaserScan",
+                     _scan(stamp, "laser_front", 1.25)))
+    return messages
+
+
+def test_a_nan_transform_is_a_bad_record(tmp_path: Path) -> None:
+    """A NaN transform stops the build naming the message, or is skipped and counted."""
+    bag = _write_bag(tmp_path / "nan.bag", _static_laser_run(bad_tf=True))
+    with pytest.raises(InputError, match=r"nan.bag: /tf message 3.*non-finite"):
+        build_map([bag], resolution=RES)
+    result = build_map([bag], resolution=RES, read_options=ReadOptions(skip_bad=True))
+    assert result.stats.bad_records == 1
+    assert _value_at(result, 2.45, 0.05) == 70
+
+
+def test_a_far_outlier_names_the_scans_and_suggests_max_range(tmp_path: Path) -> None:
+    """One 3 km reading cannot grow a 5 cm map past 32767 cells: a data error, exit 1."""
+    log = tmp_path / "far.csv"
+    log.write_text("timestamp,x,y,theta,angle,distance\n0,0,0,0,0,2\n0,0,0,0,0.1,3000\n")
+    with pytest.raises(InputError, match=r"far.csv: line 2.*--max-range") as err:
+        build_map([log])
+    assert err.value.exit_code == 1
+    assert build_map([log], model=ModelSettings(max_range=10.0)).stats.scans_used == 1
+
+
+def test_fixed_extents_that_miss_the_data_say_so(tmp_path: Path) -> None:
+    from gridmap_cli.pipeline import Extents
+
+    log = tmp_path / "one.csv"
+    log.write_text("timestamp,x,y,theta,angle,distance\n0,0,0,0,0,2\n")
+    with pytest.raises(InputError, match="none inside the fixed map"):
+        build_map([log], extents=Extents(size=(10, 10), origin=(100.0, 100.0)))
+
+
+def test_several_odometry_topics_need_a_choice(tmp_path: Path) -> None:
+    from gridmap_cli.pipeline import PoseSettings
+
+    messages = [m for m in _static_laser_run() if m[0] != "/tf"]
+    for topic in ("/odom", "/odom_filtered"):
+        for i in range(3):
+            stamp = T0 + i * 100_000_000
+            pose = T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=1.0, y=0.0, z=0.0),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0))
+            twist = T["geometry_msgs/msg/Twist"](
+                linear=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+                angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0))
+            odom = T["nav_msgs/msg/Odometry"](
+                header=_header(stamp, "odom"), child_frame_id="base_link",
+                pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose,
+                                                               covariance=np.zeros(36)),
+                twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist,
+                                                                 covariance=np.zeros(36)))
+            messages.append((topic, stamp, "nav_msgs/msg/Odometry", odom))
+    bag = _write_bag(tmp_path / "odoms.bag", messages)
+    with pytest.raises(InputError, match="--odom-topic") as err:
+        build_map([bag], resolution=RES)
+    assert "/odom_filtered" in str(err.value)
+    chosen = build_map([bag], resolution=RES, read_options=ReadOptions(odom_topic="/odom"),
+                       poses=PoseSettings(source="odom"))
+    # odometry base pose (1, 0) + the /tf_static mount 0.2 m ahead + 1.25 m: x = 2.45
+    assert _value_at(chosen, 2.45, 0.05) == 70
+    assert chosen.stats.pose_sources == ["odoms.bag: odom (/odom)"]
+
+
+def test_info_of_a_log_without_poses_reports_why(tmp_path: Path) -> None:
+    from gridmap_cli.pipeline import inspect_log
+
+    messages = [m for m in _static_laser_run() if m[0] not in ("/tf", "/tf_static")]
+    bag = _write_bag(tmp_path / "scans_only.bag", messages)
+    facts = inspect_log(bag, ReadOptions())
+    assert str(facts["pose_source"]).startswith("none: no poses")
+    assert "--pose" in str(facts["pose_source"])
+
+
+def test_foxglove_scans_carrying_their_own_pose_build_by_default(tmp_path: Path) -> None:
+    """foxglove.LaserScan with its pose in 'world' and no other TF: the default finds it.
+
+    Three scans from (1, 0.05) looking +x, one beam of 1.45 m: the cell at x = 2.45 gets
+    three hits with p = 0.7: 0.7^3 / (0.7^3 + 0.3^3) = 0.927 -> 93.
+    """
+    import json
+
+    from mcap.writer import CompressionType
+    from mcap.writer import Writer as McapWriter
+
+    path = tmp_path / "fox.mcap"
+    with path.open("wb") as stream:
+        writer = McapWriter(stream, compression=CompressionType.ZSTD)
+        writer.start()
+        schema = writer.register_schema("foxglove.LaserScan", "jsonschema", b"{}")
+        channel = writer.register_channel("/lidar", "json", schema)
+        for i in range(3):
+            ns = T0 + i * 100_000_000
+            scan = {
+                "timestamp": {"sec": ns // 10**9, "nsec": ns % 10**9}, "frame_id": "world",
+                "pose": {"position": {"x": 1.0, "y": 0.05, "z": 0.0},
+                         "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                "start_angle": 0.0, "end_angle": 0.0, "ranges": [1.45], "intensities": [],
+            }
+            writer.add_message(channel, ns, json.dumps(scan).encode(), ns)
+        writer.finish()
+    result = build_map([path], resolution=RES)
+    assert result.stats.scans_used == 3
+    assert result.stats.pose_sources == ["fox.mcap: tf (fixed frame world)"]
+    assert _value_at(result, 2.45, 0.05) == 93

@@ -41,6 +41,36 @@ def _parse_scan_topics(values: tuple[str, ...]) -> tuple[tuple[str, ...], dict[s
     return tuple(topics), accuracy
 
 
+_SOURCE_OPTIONS = {
+    "fixed": "--pose", "trajectory": "--trajectory", "tf": "--fixed-frame", "odom": "--odom-topic",
+}
+
+
+def _pose_source_from_options(source: str, **given: bool) -> str:
+    """The pose source the options imply; options that contradict each other are refused.
+
+    ``--pose`` means ``fixed``, ``--trajectory`` ``trajectory``, ``--fixed-frame`` ``tf``
+    and ``--odom-topic`` ``odom``: an explicit choice is then an error when it cannot be
+    met, not a silent fall-back to another source.
+    """
+    implied = {
+        name for name, flag in (("fixed", "fixed_pose"), ("trajectory", "trajectory"),
+                                ("tf", "fixed_frame"), ("odom", "odom_topic"))
+        if given[flag]
+    }
+    if len(implied) > 1:
+        shown = " and ".join(sorted(_SOURCE_OPTIONS[name] for name in implied))
+        raise click.UsageError(f"{shown} choose different pose sources; give one")
+    if not implied:
+        return source
+    (wanted,) = implied
+    if source not in ("auto", wanted):
+        raise click.UsageError(
+            f"{_SOURCE_OPTIONS[wanted]} does not go with --pose-source {source}"
+        )
+    return wanted
+
+
 @click.command(context_settings={"show_default": True})
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("-o", "--output", "prefix", default="map", type=click.Path(path_type=Path),
@@ -159,14 +189,10 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
         )
     # Fail before a long build, not after it, when the output folder is wrong.
     check_output_dir(output_prefix(prefix).parent)
-    if fixed_pose is not None and pose_source == "auto":
-        pose_source = "fixed"
-    if trajectory is not None and pose_source == "auto":
-        pose_source = "trajectory"
-    if fixed_frame is not None and pose_source == "auto":
-        # An explicit frame means TF: a frame missing from the tree is then an error,
-        # not a silent fall-back to odometry.
-        pose_source = "tf"
+    pose_source = _pose_source_from_options(
+        pose_source, fixed_pose=fixed_pose is not None, trajectory=trajectory is not None,
+        fixed_frame=fixed_frame is not None, odom_topic=odom_topic is not None,
+    )
     topics, topic_accuracy = _parse_scan_topics(scan_topics)
 
     read_options = ReadOptions(

@@ -74,4 +74,13 @@ def _print_facts(facts: dict[str, Any], indent: str = "") -> None:
             for item in value:
                 click.echo(f"{indent}  - {item}")
         else:
-            click.echo(f"{indent}{key}: {value}")
+            click.echo(f"{indent}{key}: {_shown(value)}")
+
+
+def _shown(value: Any) -> Any:
+    """Show floats to 9 significant digits (10.600000000000001 -> 10.6); --json keeps all."""
+    if isinstance(value, float):
+        return f"{value:.9g}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(str(_shown(v)) for v in value) + "]"
+    return value

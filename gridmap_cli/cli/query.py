@@ -93,7 +93,9 @@ def query(coords: tuple[str, ...], map_path: Path, from_stdin: bool, as_json: bo
     for note in loaded.notes:
         click.echo(f"gridmap: warning: {note}", err=True)
     log_odds = grid.log_odds
+    answered = 0
     for x, y, _where in points:
+        answered += 1
         col, row, value = cell_at(grid, x, y)
         inside = value is not None
         state = classify(value, loaded.thresholds) if inside else "outside"
@@ -109,6 +111,8 @@ def query(coords: tuple[str, ...], map_path: Path, from_stdin: bool, as_json: bo
             shown = "-" if value is None else str(value)
             p_text = "-" if probability is None else f"{probability:.3f}"
             click.echo(f"{x:g} {y:g}: {cell}  value {shown}  {state}  p={p_text}")
+    if not answered:
+        raise click.UsageError("no points: give X Y, or 'X Y' lines on stdin")
 
 
 def _probability(log_odds: Any, col: int, row: int, value: int | None) -> float | None:

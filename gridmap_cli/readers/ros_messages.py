@@ -34,6 +34,7 @@ the rosbags typestore helper (:func:`build_typestore`).
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -328,10 +329,27 @@ def convert(msgtype: str, msg: Any, topic: str, where: str) -> list[LogEvent]:
     except KeyError:
         raise InputError(f"{where}: no conversion for message type {msgtype}") from None
     try:
-        return converter(msg, topic, where)
+        records = converter(msg, topic, where)
     except _CONVERSION_ERRORS as err:
         detail = f"missing field {err}" if isinstance(err, KeyError) else str(err)
         raise InputError(f"{where}: malformed {msgtype} message: {detail}") from err
+    for record in records:
+        if isinstance(record, (TransformStamped, PoseStamped)):
+            _check_transform(record.transform, f"{where}: {msgtype}")
+    return records
+
+
+def _check_transform(transform: Transform3D, where: str) -> None:
+    """Refuse a non-finite translation or a quaternion that is not a rotation.
+
+    Raised here, at the reader edge, such a message is a bad record like any other:
+    ``--skip-bad`` counts and skips it instead of the whole build stopping in the TF tree.
+    """
+    values = (*transform.translation, *transform.rotation)
+    if not all(math.isfinite(v) for v in values):
+        raise InputError(f"{where}: non-finite transform {values}")
+    if sum(q * q for q in transform.rotation) < 1e-12:
+        raise InputError(f"{where}: quaternion {transform.rotation} is zero, not a rotation")
 
 
 # --------------------------------------------------------------------------------------------

@@ -18,6 +18,7 @@ Quirks handled here:
 
 from __future__ import annotations
 
+import contextlib
 import struct
 from collections.abc import Iterator
 from pathlib import Path
@@ -328,6 +329,8 @@ class Rosbag1Reader(_RosbagReaderBase):
         try:
             reader.open()
         except Exception as err:
+            with contextlib.suppress(Exception):
+                reader.close()  # release the file rosbags opened before it failed
             text = str(err)
             if "not indexed" in text:
                 raise InputError(

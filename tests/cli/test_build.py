@@ -132,7 +132,9 @@ def test_json_summary_fields(tmp_path: Path) -> None:
     assert set(summary) == {
         "logs", "scans_read", "scans_used", "scans_skipped", "skipped_by_reason",
         "bad_records_skipped", "beams", "beams_dropped", "map", "seconds", "files", "warnings",
+        "pose_sources",
     }
+    assert summary["pose_sources"] == ["building.csv: inline"]
     assert summary["beams"] == 60 * 180
     assert summary["bad_records_skipped"] == 0
     assert summary["skipped_by_reason"] == {}
@@ -219,6 +221,10 @@ def test_several_logs_into_one_map(tmp_path: Path) -> None:
         (["--mode", "fancy"], ["--mode"]),
         (["--scan-topic", "=0.9"], ["--scan-topic", "empty topic"]),
         (["--no-such-option"], ["--no-such-option"]),
+        (["--pose", "0,0,0", "--trajectory", "t.csv"], ["--pose and --trajectory"]),
+        (["--fixed-frame", "map", "--odom-topic", "/odom"], ["--fixed-frame and --odom-topic"]),
+        (["--pose", "0,0,0", "--pose-source", "tf"], ["--pose does not go with --pose-source tf"]),
+        (["--odom-topic", "/odom", "--pose-source", "tf"], ["--odom-topic does not go with"]),
     ],
 )
 def test_bad_usage_exits_2_with_one_line(tmp_path: Path, args: list[str],
