@@ -114,9 +114,9 @@ def _pose_source_from_options(source: str, **given: bool) -> str:
 @click.option("--free-thresh", default=0.25, callback=probability_open,
               help="Saver threshold: probability at or below which a cell is drawn free.")
 @click.option("--angle-unit", type=click.Choice(["rad", "deg"]), default="rad",
-              help="Angle unit of CSV logs (theta and angle).")
+              help="Angle unit of CSV and JSON logs (theta and bearings).")
 @click.option("--range-unit", type=click.Choice(["m", "mm"]), default="m",
-              help="Range unit of CSV logs (distance).")
+              help="Range unit of CSV and JSON logs (distances).")
 @click.option("--sensor-offset", type=PoseType(), default=None,
               help="Mount of the laser on the robot, X,Y,YAW, for logs whose poses are the "
                    "robot's (CSV, JSON, odometry without TF).")

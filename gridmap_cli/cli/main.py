@@ -47,7 +47,7 @@ class GridmapGroup(click.Group):
             ctx.exit(err.exit_code)
         except KeyboardInterrupt:
             # Map and picture files are replaced only once complete, so none is half-written.
-            click.echo("gridmap: interrupted; no output file was changed", err=True)
+            click.echo("gridmap: interrupted; the map files were not replaced", err=True)
             ctx.exit(130)
 
 

@@ -3,7 +3,7 @@
 Pose sources (``source=``), and where the laser's mount on the robot comes from:
 
 ``inline``
-    ``Scan.pose`` as the log carries it (CSV, JSON, CARMEN, Foxglove). It is taken as
+    ``Scan.pose`` as the log carries it (CSV, JSON, CARMEN). It is taken as
     the robot base pose and ``sensor_offset`` (default: none) is applied after it; for
     CSV/JSON logs that is the user's ``--sensor-offset``. CARMEN's inline pose is already
     the *laser* pose: build such logs without a sensor offset (``base_pose`` then equals

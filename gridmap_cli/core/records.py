@@ -82,7 +82,7 @@ class Scan:
         range_max: the sensor's maximum range (m); readings at or beyond it never hit.
         frame_id: the sensor frame, for TF lookup ('' when the pose is inline).
         pose: planar pose, at ``stamp_ns``, of the frame the beams are measured in, when
-            the log carries it inline (CSV, JSON, CARMEN, Foxglove); ``None`` for logs whose
+            the log carries it inline (CSV, JSON, CARMEN); ``None`` for logs whose
             poses come from TF, odometry or a trajectory.
         topic: the topic or channel the scan came from ('' for single-stream logs).
         where: where the record is, for messages: ``"run.csv: line 12"``, ``"x.bag: /scan #3"``.

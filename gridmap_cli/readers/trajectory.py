@@ -8,7 +8,7 @@ Two formats, told apart by content (not by name):
   (``1305031102.175304`` is ``1305031102175304000`` ns; digits beyond the nanosecond are
   rounded half-even); ``#`` starts a comment line. Yields :class:`Transform3D` (unit
   quaternion).
-* **gridmap CSV** (what ``gridmap build --trajectory-out`` writes; header
+* **gridmap CSV** (the ``PREFIX.trajectory.csv`` that ``gridmap build`` writes; header
   ``stamp_ns,x,y,yaw``): read by :func:`gridmap_cli.writers.trajectory.read_trajectory_csv`.
   Yields :class:`Pose2D`.
 
