@@ -73,7 +73,6 @@ import math
 import zlib
 from collections import Counter
 from collections.abc import Iterator
-from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
 from pathlib import Path
 from typing import IO, ClassVar
 
@@ -83,6 +82,7 @@ from gridmap_cli.core.records import LogEvent, Pose2D, PoseStamped, Scan
 from gridmap_cli.core.transform3d import from_planar
 from gridmap_cli.errors import InputError, ParameterError
 from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats, TopicInfo
+from gridmap_cli.readers.text_values import parse_seconds_ns
 
 #: range_max of FLASER/RLASER scans when no PARAM gives the laser's maximum range.
 DEFAULT_RANGE_MAX = 50.0
@@ -92,9 +92,6 @@ ANGLE_CONVENTIONS = ("carmen", "ros")
 LASER_TYPES = ("FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2")
 _PARAM_MAX = {"FLASER": "robot_front_laser_max", "RLASER": "robot_rear_laser_max"}
 _GZIP_MAGIC = b"\x1f\x8b"
-_NS = Decimal(1_000_000_000)
-
-
 class _Bad(Exception):
     """A malformed line (message without the file and line prefix)."""
 
@@ -135,13 +132,11 @@ def _beam_angles(n: int, convention: str) -> np.ndarray:
 
 
 def _seconds_ns(text: str) -> int | None:
+    """Exact ns of a CARMEN timestamp field, or None when it is not a number."""
     try:
-        value = Decimal(text)
-    except InvalidOperation:
+        return parse_seconds_ns(text)
+    except ValueError:
         return None
-    if not value.is_finite():
-        return None
-    return int((value * _NS).quantize(Decimal(1), rounding=ROUND_HALF_EVEN))
 
 
 def _float(text: str, what: str) -> float:

@@ -44,59 +44,21 @@ from __future__ import annotations
 
 import csv
 import math
-import re
 from collections.abc import Callable, Iterator
-from decimal import ROUND_HALF_EVEN, Decimal, localcontext
 from pathlib import Path
 from typing import IO, ClassVar, TypeVar
 
 import numpy as np
 
 from gridmap_cli.core.records import LogEvent, Pose2D, Scan
-from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.errors import InputError
 from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats, TopicInfo
+from gridmap_cli.readers.text_values import check_units, parse_seconds_ns
 
 COLUMNS: tuple[str, ...] = ("timestamp", "x", "y", "theta", "angle", "distance")
 HEADER = ",".join(COLUMNS)
 
 T = TypeVar("T")
-
-_DECIMAL_RE = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d{1,3})?")
-
-
-def parse_seconds_ns(text: str) -> int:
-    """Convert a decimal number of seconds, as text, to integer nanoseconds exactly.
-
-    Digits below one nanosecond are rounded half to even. Accepts ``[+-]digits[.digits]``
-    with an optional exponent (``1.7e9``); not ``inf``/``nan``, not underscores.
-
-    Raises:
-        ValueError: the text is not such a number.
-    """
-    text = text.strip()
-    if len(text) > 80 or not _DECIMAL_RE.fullmatch(text):
-        raise ValueError(f"not a decimal number of seconds: {text!r}")
-    with localcontext() as ctx:
-        ctx.prec = 200
-        value = Decimal(text).scaleb(9)
-        return int(value.to_integral_value(rounding=ROUND_HALF_EVEN))
-
-
-def check_units(options: ReadOptions) -> tuple[float, float]:
-    """Return ``(angle_factor, range_divisor)``: radians = value * factor, m = value / divisor.
-
-    Raises:
-        ParameterError: an unknown unit name.
-    """
-    if options.angle_unit not in ("rad", "deg"):
-        raise ParameterError(f"unknown angle unit {options.angle_unit!r}; use 'rad' or 'deg'")
-    if options.range_unit not in ("m", "mm"):
-        raise ParameterError(f"unknown range unit {options.range_unit!r}; use 'm' or 'mm'")
-    return (
-        math.pi / 180.0 if options.angle_unit == "deg" else 1.0,
-        1000.0 if options.range_unit == "mm" else 1.0,
-    )
-
 
 def _open_text(path: Path) -> IO[str]:
     """Open ``path`` for reading as UTF-8 text (a BOM is skipped); tests spy on this."""

@@ -93,7 +93,7 @@ import numpy as np
 from gridmap_cli.core.records import IDENTITY_POSE, LogEvent, Pose2D, Scan
 from gridmap_cli.errors import InputError
 from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats, TopicInfo
-from gridmap_cli.readers.csv_log import check_units, parse_seconds_ns
+from gridmap_cli.readers.text_values import check_units, parse_seconds_ns
 
 _LINES_SUFFIXES = (".jsonl", ".ndjson")
 _WHITESPACE = " \t\n\r"

@@ -22,33 +22,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
 from pathlib import Path
 
 from gridmap_cli.core.records import Pose2D, Transform3D
 from gridmap_cli.core.transform3d import normalize
 from gridmap_cli.errors import InputError, PoseError
+from gridmap_cli.readers.text_values import parse_seconds_ns
 from gridmap_cli.writers.trajectory import HEADER as CSV_HEADER
 from gridmap_cli.writers.trajectory import read_trajectory_csv
 
 TrajectorySample = tuple[int, Pose2D | Transform3D]
 
-_NS = Decimal(1_000_000_000)
-
-
-def seconds_to_ns(text: str) -> int:
-    """Convert a decimal seconds string to integer nanoseconds, exactly.
-
-    Raises:
-        ValueError: not a finite decimal number.
-    """
-    try:
-        value = Decimal(text)
-    except InvalidOperation:
-        raise ValueError(text) from None
-    if not value.is_finite():
-        raise ValueError(text)
-    return int((value * _NS).quantize(Decimal(1), rounding=ROUND_HALF_EVEN))
+seconds_to_ns = parse_seconds_ns  # the one exact conversion of the text readers
 
 
 def _first_content_line(path: Path) -> str | None:
