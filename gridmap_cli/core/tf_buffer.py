@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from typing import Generic, TypeVar
 
 from gridmap_cli.core.records import Pose2D, Transform3D, TransformStamped, wrap_angle
@@ -264,11 +264,6 @@ class TfBuffer:
         newest = series.newest
         assert newest is not None
         series.prune(newest - self.window_ns)
-
-    def add_all(self, messages: Iterable[TransformStamped]) -> None:
-        """Add several transforms (e.g. the contents of one TF message)."""
-        for msg in messages:
-            self.add(msg)
 
     # -- inspection ------------------------------------------------------------------------
 

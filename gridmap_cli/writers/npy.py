@@ -13,14 +13,12 @@ Resolution and origin are not in the ``.npy``; they are in ``PREFIX.yaml`` besid
 from __future__ import annotations
 
 import io
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import ParameterError
-from gridmap_cli.writers.atomic import OutputSet
 
 LOGODDS_SUFFIX = ".logodds.npy"
 """What follows PREFIX in the log-odds file name."""
@@ -62,14 +60,3 @@ def npy_outputs(map_: GridMap) -> dict[str, bytes]:
     if map_.log_odds is not None:
         out[LOGODDS_SUFFIX] = encode_logodds_npy(map_.log_odds, map_.occupancy.shape)
     return out
-
-
-def write_npy(map_: GridMap, prefix: Path) -> list[Path]:
-    """Write ``PREFIX.npy`` (+ ``PREFIX.logodds.npy``) atomically as a set; return the paths."""
-    prefix = Path(prefix)
-    with OutputSet() as out:
-        paths = [
-            out.write_bytes(prefix.with_name(prefix.name + suffix), data)
-            for suffix, data in npy_outputs(map_).items()
-        ]
-    return paths

@@ -8,12 +8,10 @@ unless the caller explicitly accepts dropping the alpha.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 from numpy.typing import NDArray
 
-from gridmap_cli.errors import OutputError, ParameterError
+from gridmap_cli.errors import ParameterError
 from gridmap_cli.writers.raster import RasterImage
 
 
@@ -46,13 +44,3 @@ def encode_pgm(image: RasterImage, *, drop_alpha: bool = False) -> bytes:
             "write a PNG instead"
         )
     return encode_pgm_gray(image.gray)
-
-
-def write_pgm(path: Path, image: RasterImage, *, drop_alpha: bool = False) -> Path:
-    """Write ``image`` to ``path`` as PGM (directly, not atomically; see ``atomic``)."""
-    data = encode_pgm(image, drop_alpha=drop_alpha)
-    try:
-        Path(path).write_bytes(data)
-    except OSError as err:
-        raise OutputError(f"{path}: cannot write PGM: {err.strerror or err}") from err
-    return Path(path)

@@ -8,13 +8,12 @@ saved with GreyscaleMatte"), so every map_server version reads their transparenc
 from __future__ import annotations
 
 import io
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 from PIL import Image
 
-from gridmap_cli.errors import OutputError, ParameterError
+from gridmap_cli.errors import ParameterError
 from gridmap_cli.writers.raster import RasterImage
 
 
@@ -38,13 +37,3 @@ def encode_png(image: RasterImage) -> bytes:
         return encode_png_array(image.gray)
     rgba = np.stack([image.gray, image.gray, image.gray, image.alpha], axis=-1)
     return encode_png_array(rgba)
-
-
-def write_png(path: Path, image: RasterImage) -> Path:
-    """Write ``image`` to ``path`` as PNG (directly, not atomically; see ``atomic``)."""
-    data = encode_png(image)
-    try:
-        Path(path).write_bytes(data)
-    except OSError as err:
-        raise OutputError(f"{path}: cannot write PNG: {err.strerror or err}") from err
-    return Path(path)
