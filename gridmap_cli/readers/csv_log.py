@@ -52,8 +52,8 @@ import numpy as np
 
 from gridmap_cli.core.records import LogEvent, Pose2D, Scan
 from gridmap_cli.errors import InputError
-from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats, TopicInfo
-from gridmap_cli.readers.text_values import check_units, parse_seconds_ns
+from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats
+from gridmap_cli.readers.text_values import check_units, describe_by_reading, parse_seconds_ns
 
 COLUMNS: tuple[str, ...] = ("timestamp", "x", "y", "theta", "angle", "distance")
 HEADER = ",".join(COLUMNS)
@@ -300,38 +300,11 @@ class CsvReader(ReaderBase):
 
     def describe(self) -> LogInfo:
         """Return the time span and scan count (one streaming pass over the file)."""
-        saved = self.stats
-        self.stats = ReadStats()
-        count = beams = 0
-        start: int | None = None
-        end: int | None = None
-        try:
-            for scan in self.events():
-                assert isinstance(scan, Scan)
-                count += 1
-                beams += len(scan.ranges)
-                start = scan.stamp_ns if start is None else min(start, scan.stamp_ns)
-                end = scan.stamp_ns if end is None else max(end, scan.stamp_ns)
-            stats = self.stats
-        finally:
-            self.stats = saved
-        notes = [
-            f"{count} scans, {beams} beams (one beam per row)",
+        units = (
             f"units: theta/angle in {self.options.angle_unit}, distance in "
-            f"{self.options.range_unit}, x/y in m",
-        ]
-        if stats.skipped_bad:
-            notes.append(f"{stats.skipped_bad} bad rows skipped")
-        notes.extend(stats.warnings)
-        return LogInfo(
-            path=self.path,
-            format=self.format_name,
-            topics=[TopicInfo(name="", msgtype="scan", count=count)],
-            start_ns=start,
-            end_ns=end,
-            pose_source="inline",
-            notes=notes,
+            f"{self.options.range_unit}, x/y in m"
         )
+        return describe_by_reading(self, ["one beam per row", units], "rows")
 
 
 def _is_number(text: str) -> bool:

@@ -92,8 +92,8 @@ import numpy as np
 
 from gridmap_cli.core.records import IDENTITY_POSE, LogEvent, Pose2D, Scan
 from gridmap_cli.errors import InputError
-from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats, TopicInfo
-from gridmap_cli.readers.text_values import check_units, parse_seconds_ns
+from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats
+from gridmap_cli.readers.text_values import check_units, describe_by_reading, parse_seconds_ns
 
 _LINES_SUFFIXES = (".jsonl", ".ndjson")
 _WHITESPACE = " \t\n\r"
@@ -677,21 +677,8 @@ class JsonReader(ReaderBase):
 
     def describe(self) -> LogInfo:
         """Return the time span and scan count (one streaming pass over the file)."""
-        saved = self.stats
-        self.stats = ReadStats()
-        count = beams = 0
-        start: int | None = None
-        end: int | None = None
-        try:
-            for scan in self.events():
-                assert isinstance(scan, Scan)
-                count += 1
-                beams += len(scan.ranges)
-                start = scan.stamp_ns if start is None else min(start, scan.stamp_ns)
-                end = scan.stamp_ns if end is None else max(end, scan.stamp_ns)
-            stats = self.stats
-        finally:
-            self.stats = saved
+        # the pass detects the container and beam layout that the note names
+        info = describe_by_reading(self, [], "records")
         container = {
             "array": "a JSON array",
             "lines": "JSON Lines",
@@ -705,19 +692,8 @@ class JsonReader(ReaderBase):
             f"{self.options.angle_unit}, base_distance {self.options.range_unit})",
             "": "no beams",
         }[self._beam_layout]
-        notes = [f"{count} scans, {beams} beams", f"{container} of {layout}"]
-        if stats.skipped_bad:
-            notes.append(f"{stats.skipped_bad} bad records skipped")
-        notes.extend(stats.warnings)
-        return LogInfo(
-            path=self.path,
-            format=self.format_name,
-            topics=[TopicInfo(name="", msgtype="scan", count=count)],
-            start_ns=start,
-            end_ns=end,
-            pose_source="inline",
-            notes=notes,
-        )
+        info.notes.insert(1, f"{container} of {layout}")
+        return info
 
 
 # -- value helpers (raise _Bad with a JSON path) ---------------------------------------

@@ -6,8 +6,9 @@ import math
 import re
 from decimal import ROUND_HALF_EVEN, Decimal, localcontext
 
+from gridmap_cli.core.records import Scan
 from gridmap_cli.errors import ParameterError
-from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.base import LogInfo, LogReader, ReadOptions, ReadStats, TopicInfo
 
 _DECIMAL_RE = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d{1,3})?")
 
@@ -43,4 +44,41 @@ def check_units(options: ReadOptions) -> tuple[float, float]:
     return (
         math.pi / 180.0 if options.angle_unit == "deg" else 1.0,
         1000.0 if options.range_unit == "mm" else 1.0,
+    )
+
+
+def describe_by_reading(reader: LogReader, notes: list[str], unit: str) -> LogInfo:
+    """``describe()`` of a text log: one streaming pass counting scans, beams, time span.
+
+    The pass keeps its own statistics (the reader's are restored after it); its bad-record
+    count and warnings become notes. ``notes`` come first; ``unit`` names a bad record.
+    """
+    saved = reader.stats
+    reader.stats = ReadStats()
+    count = beams = 0
+    start: int | None = None
+    end: int | None = None
+    try:
+        for scan in reader.events():
+            if not isinstance(scan, Scan):
+                continue
+            count += 1
+            beams += len(scan.ranges)
+            start = scan.stamp_ns if start is None else min(start, scan.stamp_ns)
+            end = scan.stamp_ns if end is None else max(end, scan.stamp_ns)
+        stats = reader.stats
+    finally:
+        reader.stats = saved
+    notes = [f"{count} scans, {beams} beams", *notes]
+    if stats.skipped_bad:
+        notes.append(f"{stats.skipped_bad} bad {unit} skipped")
+    notes.extend(stats.warnings)
+    return LogInfo(
+        path=reader.path,
+        format=reader.format_name,
+        topics=[TopicInfo(name="", msgtype="scan", count=count)],
+        start_ns=start,
+        end_ns=end,
+        pose_source="inline",
+        notes=notes,
     )
