@@ -24,6 +24,7 @@ if TYPE_CHECKING:
     from typing_extensions import Self
 
 from gridmap_cli.core.records import LogEvent
+from gridmap_cli.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -124,7 +125,19 @@ class LogReader(Protocol):
 
 
 class ReaderBase:
-    """Context-manager plumbing shared by the readers: leaving ``with`` calls :meth:`close`."""
+    """Plumbing shared by the readers: ``with`` closes, bad records raise or are counted."""
+
+    options: ReadOptions
+    stats: ReadStats
+    NOTED_BAD_RECORDS = 5  # skipped records quoted in full in the warnings
+
+    def skip_or_raise(self, err: InputError) -> None:
+        """Raise ``err``, or with ``--skip-bad`` count it (quoting the first few)."""
+        if not self.options.skip_bad:
+            raise err
+        self.stats.skipped_bad += 1
+        if self.stats.skipped_bad <= self.NOTED_BAD_RECORDS:
+            self.stats.warnings.append(f"skipped: {err}")
 
     def __enter__(self) -> Self:
         return self

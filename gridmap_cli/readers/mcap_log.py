@@ -301,18 +301,12 @@ class McapReader(ReaderBase):
             try:
                 msg = decoder(message.data)
             except Exception as err:
-                self._bad(InputError(f"{where}: cannot decode {msgtype}: {_err_text(err)}"))
+                text = _err_text(err)
+                self.skip_or_raise(InputError(f"{where}: cannot decode {msgtype}: {text}"))
                 continue
             yield topic, msgtype, msg, where
             if limits is not None and all(counters.get(t, 0) >= n for t, n in limits.items()):
                 return
-
-    def _bad(self, err: InputError) -> None:
-        if not self.options.skip_bad:
-            raise err
-        self.stats.skipped_bad += 1
-        if self.stats.skipped_bad <= 5:
-            self.stats.warnings.append(f"skipped: {err}")
 
     # -- the LogReader interface ------------------------------------------------------------
 
@@ -327,7 +321,7 @@ class McapReader(ReaderBase):
             try:
                 records = rm.convert(msgtype, msg, topic, where)
             except InputError as err:
-                self._bad(err)
+                self.skip_or_raise(err)
                 continue
             self.stats.records += len(records)
             yield from records

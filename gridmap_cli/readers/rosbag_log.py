@@ -196,16 +196,10 @@ class _RosbagReaderBase(ReaderBase):
             try:
                 msg = self._deserialize(typestore, raw, conn.msgtype)
             except Exception as err:
-                self._bad(InputError(f"{where}: cannot decode {msgtype}: {_describe_err(err)}"))
+                text = _describe_err(err)
+                self.skip_or_raise(InputError(f"{where}: cannot decode {msgtype}: {text}"))
                 continue
             yield topic, msgtype, msg, where
-
-    def _bad(self, err: InputError) -> None:
-        if not self.options.skip_bad:
-            raise err
-        self.stats.skipped_bad += 1
-        if self.stats.skipped_bad <= 5:
-            self.stats.warnings.append(f"skipped: {err}")
 
     def events(self) -> Iterator[LogEvent]:
         """Yield scans, transforms and pose samples in log-time order."""
@@ -221,7 +215,7 @@ class _RosbagReaderBase(ReaderBase):
             try:
                 records = rm.convert(msgtype, msg, topic, where)
             except InputError as err:
-                self._bad(err)
+                self.skip_or_raise(err)
                 continue
             self.stats.records += len(records)
             yield from records
