@@ -455,6 +455,11 @@ def plan_log(
 
     source, fixed_frame = poses.source, poses.fixed_frame
     odom_topic = options.odom_topic
+    if options.scan_topics and reader.format_name in ("csv", "json"):
+        reader.stats.warnings.append(
+            f"{reader.path.name}: has one scan stream; --scan-topic "
+            f"{', '.join(options.scan_topics)} ignored"
+        )
     if source == "auto" and reader.format_name in INLINE_FORMATS:
         source = "inline"
     elif source in ("auto", "odom"):
