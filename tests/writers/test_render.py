@@ -131,3 +131,30 @@ def test_save_picture(tmp_path):
     with pytest.raises(ParameterError, match="format"):
         save_picture(grey, tmp_path / "b.jpg")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.PNG", "a.pgm", "b.png"]
+
+
+def test_render_refuses_a_picture_beyond_the_pixel_budget():
+    import numpy as np
+    import pytest
+
+    from gridmap_cli.core.records import GridMap
+    from gridmap_cli.errors import ParameterError
+    from gridmap_cli.render import MAX_PICTURE_PIXELS, render_map
+
+    side = 8192  # 8192^2 x 4^2 = 2^30 pixels: the budget exactly; x5 is over it
+    grid = GridMap(np.zeros((side, side), dtype=np.int8), 0.05, (0.0, 0.0))
+    assert side * side * 16 == MAX_PICTURE_PIXELS
+    with pytest.raises(ParameterError, match="smaller --scale"):
+        render_map(grid, scale=5)
+
+
+def test_map_images_up_to_nav2_size_are_not_refused_as_bombs(tmp_path):
+    from PIL import Image
+
+    from gridmap_cli.mapfile import MAX_MAP_PIXELS, read_image
+
+    path = tmp_path / "tiny.pgm"
+    Image.new("L", (3, 2), 254).save(path)
+    gray, alpha = read_image(path)
+    assert gray.shape == (2, 3) and alpha is None
+    assert Image.MAX_IMAGE_PIXELS >= MAX_MAP_PIXELS == 32767 * 32767
