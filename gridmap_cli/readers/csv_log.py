@@ -52,8 +52,13 @@ import numpy as np
 
 from gridmap_cli.core.records import LogEvent, Pose2D, Scan
 from gridmap_cli.errors import InputError
-from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats
-from gridmap_cli.readers.text_values import check_units, describe_by_reading, parse_seconds_ns
+from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats
+from gridmap_cli.readers.text_values import (
+    TextReaderBase,
+    check_units,
+    describe_by_reading,
+    parse_seconds_ns,
+)
 
 COLUMNS: tuple[str, ...] = ("timestamp", "x", "y", "theta", "angle", "distance")
 HEADER = ",".join(COLUMNS)
@@ -100,7 +105,7 @@ class _Bad(Exception):
     """A malformed data row (message without the file/line prefix)."""
 
 
-class CsvReader(ReaderBase):
+class CsvReader(TextReaderBase):
     """Reader of CSV long-form scan logs; see the module docstring for the format."""
 
     format_name: ClassVar[str] = "csv"
@@ -110,7 +115,7 @@ class CsvReader(ReaderBase):
         self.options = options
         self.stats = ReadStats()
         self._angle_factor, self._range_divisor = check_units(options)
-        self._streams: list[IO[str]] = []
+        super().__init__(lambda path: _open_text(path))  # looked up per call: tests spy on it
         # Fail early on a missing or broken header.
         stream = self._open()
         try:
@@ -121,19 +126,7 @@ class CsvReader(ReaderBase):
 
     # -- context manager -------------------------------------------------------------
 
-    def close(self) -> None:
-        """Close the streams that events() or describe() left open."""
-        for stream in self._streams:
-            stream.close()
-        self._streams.clear()
-
     # -- helpers -----------------------------------------------------------------------
-
-    def _open(self) -> IO[str]:
-        try:
-            return _open_text(self.path)
-        except OSError as err:
-            raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
 
     def _err(self, line: int, message: str) -> InputError:
         return InputError(f"{self.path}: line {line}: {message}")
@@ -179,9 +172,7 @@ class CsvReader(ReaderBase):
 
     def events(self) -> Iterator[LogEvent]:
         """Yield the log's scans in file order (see the module docstring)."""
-        stream = self._open()
-        self._streams.append(stream)
-        try:
+        with self._pass() as stream:
             lines = _Lines(stream)
             rows = csv.reader(lines)
             scans = self._scans(lines, rows)
@@ -191,10 +182,6 @@ class CsvReader(ReaderBase):
                     return
                 self.stats.records += 1
                 yield scan
-        finally:
-            stream.close()
-            if stream in self._streams:
-                self._streams.remove(stream)
 
     def _scans(self, lines: _Lines, rows: Iterator[list[str]]) -> Iterator[Scan]:
         index = self._read_header(lines, rows)

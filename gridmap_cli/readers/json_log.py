@@ -92,8 +92,13 @@ import numpy as np
 
 from gridmap_cli.core.records import IDENTITY_POSE, LogEvent, Pose2D, Scan
 from gridmap_cli.errors import InputError
-from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats
-from gridmap_cli.readers.text_values import check_units, describe_by_reading, parse_seconds_ns
+from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats
+from gridmap_cli.readers.text_values import (
+    TextReaderBase,
+    check_units,
+    describe_by_reading,
+    parse_seconds_ns,
+)
 
 _LINES_SUFFIXES = (".jsonl", ".ndjson")
 _WHITESPACE = " \t\n\r"
@@ -190,7 +195,7 @@ class _ChunkScanner:
             return obj
 
 
-class JsonReader(ReaderBase):
+class JsonReader(TextReaderBase):
     """Reader of JSON / JSON Lines scan logs; see the module docstring for the layouts."""
 
     format_name: ClassVar[str] = "json"
@@ -202,7 +207,7 @@ class JsonReader(ReaderBase):
         self.options = options
         self.stats = ReadStats()
         self._angle_factor, self._range_divisor = check_units(options)
-        self._streams: list[IO[str]] = []
+        super().__init__(lambda path: _open_text(path))  # looked up per call: tests spy on it
         self._container = self._sniff()
         self._beam_layout = ""
         self._csm_pose_key = ""  # the CSM pose source chosen by the first posed record
@@ -210,19 +215,7 @@ class JsonReader(ReaderBase):
 
     # -- context manager -------------------------------------------------------------
 
-    def close(self) -> None:
-        """Close the streams that events() or describe() left open."""
-        for stream in self._streams:
-            stream.close()
-        self._streams.clear()
-
     # -- helpers -----------------------------------------------------------------------
-
-    def _open(self) -> IO[str]:
-        try:
-            return _open_text(self.path)
-        except OSError as err:
-            raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
 
     def _sniff(self) -> str:
         """Return ``"array"``, ``"lines"`` or ``"values"`` from the first character."""
@@ -337,10 +330,8 @@ class JsonReader(ReaderBase):
 
     def events(self) -> Iterator[LogEvent]:
         """Yield the log's scans in file order (see the module docstring)."""
-        stream = self._open()
-        self._streams.append(stream)
         self._csm_pose_key, self._csm_pose_record = "", 0
-        try:
+        with self._pass() as stream:
             if self._container == "lines":
                 values = self._line_values(stream)
             else:
@@ -352,10 +343,6 @@ class JsonReader(ReaderBase):
             for scan in self._scans(values):
                 self.stats.records += 1
                 yield scan
-        finally:
-            stream.close()
-            if stream in self._streams:
-                self._streams.remove(stream)
 
     def _scans(self, values: Iterator[tuple[int, int, Any]]) -> Iterator[Scan]:
         skip_bad = self.options.skip_bad

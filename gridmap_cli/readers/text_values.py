@@ -4,11 +4,22 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from decimal import ROUND_HALF_EVEN, Decimal, localcontext
+from pathlib import Path
+from typing import IO
 
 from gridmap_cli.core.records import Scan
-from gridmap_cli.errors import ParameterError
-from gridmap_cli.readers.base import LogInfo, LogReader, ReadOptions, ReadStats, TopicInfo
+from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.readers.base import (
+    LogInfo,
+    LogReader,
+    ReaderBase,
+    ReadOptions,
+    ReadStats,
+    TopicInfo,
+)
 
 _DECIMAL_RE = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d{1,3})?")
 
@@ -82,3 +93,40 @@ def describe_by_reading(reader: LogReader, notes: list[str], unit: str) -> LogIn
         pose_source="inline",
         notes=notes,
     )
+
+
+class TextReaderBase(ReaderBase):
+    """A text-log reader: every pass opens its own stream; ``close`` ends those left open.
+
+    ``opener`` opens the file as text (a module-level function, so tests can spy on it).
+    """
+
+    path: Path
+
+    def __init__(self, opener: Callable[[Path], IO[str]]) -> None:
+        self._opener = opener
+        self._streams: list[IO[str]] = []
+
+    def close(self) -> None:
+        """Close the streams that events() or describe() left open."""
+        for stream in self._streams:
+            stream.close()
+        self._streams.clear()
+
+    def _open(self) -> IO[str]:
+        try:
+            return self._opener(self.path)
+        except OSError as err:
+            raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
+
+    @contextmanager
+    def _pass(self) -> Iterator[IO[str]]:
+        """A stream for one pass over the file, closed when the pass ends or is abandoned."""
+        stream = self._open()
+        self._streams.append(stream)
+        try:
+            yield stream
+        finally:
+            stream.close()
+            if stream in self._streams:
+                self._streams.remove(stream)
