@@ -36,6 +36,7 @@ class PoseSettings:
 
     source: str = "auto"
     fixed_frame: str | None = None
+    base_frame: str | None = None
     trajectory: Path | None = None
     fixed_pose: Pose2D | None = None
     sensor_offset: Pose2D | None = None
@@ -69,6 +70,19 @@ class Extents:
     size: tuple[int, int] | None = None
     origin: tuple[float, float] | None = None
     margin_cells: int = 5
+
+
+@dataclass(frozen=True)
+class TimeWindow:
+    """Scans to use by stamp: ``start_ns <= stamp < end_ns`` (None: no bound).
+
+    Bounds are either absolute (ns since the epoch) or, with ``relative``, counted from the
+    first scan of each log.
+    """
+
+    start_ns: int | None = None
+    end_ns: int | None = None
+    relative: bool = False
 
 
 @dataclass
@@ -213,6 +227,7 @@ def build_map(
     model: ModelSettings | None = None,
     poses: PoseSettings | None = None,
     extents: Extents | None = None,
+    window: TimeWindow | None = None,
     on_progress: ProgressCallback | None = None,
 ) -> BuildResult:
     """Build one map from ``logs``, streaming each through its reader and the pose resolver.
@@ -248,7 +263,8 @@ def build_map(
                 with open_log(Path(path), read_options, format_name) as reader:
                     reader.options, resolver = plan_log(reader, poses, read_options)
                     stats.pose_sources.append(f"{Path(path).name}: {describe_source(resolver)}")
-                    for posed in resolver.resolve(_count_scans(reader.events(), stats)):
+                    events = _count_scans(reader.events(), stats, window or TimeWindow())
+                    for posed in resolver.resolve(events):
                         inserter.add(posed)
                     inserter.finish()
                     for reason, count in resolver.stats.items():
@@ -333,13 +349,29 @@ def _sensor_models(sensor_model_cls: type, model: ModelSettings) -> dict[str, ob
     return models
 
 
-def _count_scans(events: Iterator, stats: BuildStats) -> Iterator:
-    """Pass events through, counting the scans read."""
+def _count_scans(
+    events: Iterator, stats: BuildStats, window: TimeWindow | None = None
+) -> Iterator:
+    """Pass events through, counting the scans read and dropping those outside ``window``.
+
+    Poses and transforms always pass: a scan just inside the window may need a pose
+    sample from just outside it.
+    """
     from gridmap_cli.core.records import Scan
 
+    window = window or TimeWindow()
+    offset: int | None = None if window.relative else 0
     for event in events:
         if isinstance(event, Scan):
             stats.scans_read += 1
+            if offset is None:
+                offset = event.stamp_ns
+            stamp = event.stamp_ns - offset
+            if (window.start_ns is not None and stamp < window.start_ns) or (
+                window.end_ns is not None and stamp >= window.end_ns
+            ):
+                stats.skip("outside_time_window")
+                continue
         yield event
 
 
@@ -494,6 +526,7 @@ def plan_log(
     resolver = PoseResolver(
         source,
         fixed_frame=fixed_frame,
+        base_frame=poses.base_frame,
         odom_topic=odom_topic,
         trajectory=trajectory,
         fixed_pose=poses.fixed_pose,

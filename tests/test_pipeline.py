@@ -283,3 +283,32 @@ def test_foxglove_scans_carrying_their_own_pose_build_by_default(tmp_path: Path)
     assert result.stats.scans_used == 3
     assert result.stats.pose_sources == ["fox.mcap: tf (fixed frame world)"]
     assert _value_at(result, 2.45, 0.05) == 93
+
+
+def test_time_window_counts_from_each_logs_first_scan() -> None:
+    """building.csv: 60 scans at 4 Hz from t0; [5 s, 10 s) holds t0 + 5.00 .. t0 + 9.75."""
+    from gridmap_cli.pipeline import TimeWindow
+
+    sample = Path(__file__).resolve().parents[1] / "sample_logs" / "building.csv"
+    window = TimeWindow(start_ns=5 * 10**9, end_ns=10 * 10**9, relative=True)
+    result = build_map([sample], window=window)
+    assert result.stats.scans_used == 20
+    assert result.stats.skipped == {"outside_time_window": 40}
+    stamps = [stamp for stamp, _pose in result.trajectory]
+    t0 = 1_700_000_000 * 10**9
+    assert stamps[0] == t0 + 5 * 10**9 and stamps[-1] == t0 + 9_750_000_000
+
+
+def test_base_frame_chooses_what_the_trajectory_records() -> None:
+    """The bag's laser sits 0.2 m ahead of base_link: recording 'laser' as the base moves
+    every trajectory pose 0.2 m along its heading, and leaves the map unchanged."""
+    from gridmap_cli.pipeline import PoseSettings
+
+    sample = Path(__file__).resolve().parents[1] / "sample_logs" / "building.bag"
+    default = build_map([sample])
+    laser = build_map([sample], poses=PoseSettings(base_frame="laser"))
+    assert np.array_equal(default.map.occupancy, laser.map.occupancy)
+    for (s1, p1), (s2, p2) in zip(default.trajectory, laser.trajectory, strict=True):
+        assert s1 == s2
+        assert p2.x - p1.x == pytest.approx(0.2 * math.cos(p1.yaw), abs=1e-9)
+        assert p2.y - p1.y == pytest.approx(0.2 * math.sin(p1.yaw), abs=1e-9)

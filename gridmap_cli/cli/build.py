@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -128,6 +129,13 @@ def _pose_source_from_options(source: str, **given: bool) -> str:
 @click.option("--fixed-frame", default=None,
               help="TF frame the map is built in (default: map if present, else odom); "
                    "implies --pose-source tf.")
+@click.option("--base-frame", default=None,
+              help="TF frame of the robot base, the frame the trajectory records (default: the "
+                   "top of the scan frame's static mounts, e.g. base_link).")
+@click.option("--start", "start_s", type=float, default=None, metavar="SECONDS",
+              help="Use scans from this many seconds after each log's first scan.")
+@click.option("--end", "end_s", type=float, default=None, metavar="SECONDS",
+              help="Use scans up to this many seconds after each log's first scan.")
 @click.option("--trajectory", type=click.Path(path_type=Path, dir_okay=False), default=None,
               help="Trajectory file replacing the log's poses (TUM, or a build's "
                    "PREFIX.trajectory.csv).")
@@ -150,6 +158,7 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
           mode: str, occupied_thresh: float, free_thresh: float, angle_unit: str,
           range_unit: str, sensor_offset: object, scan_topics: tuple[str, ...],
           odom_topic: str | None, pose_source: str, fixed_frame: str | None,
+          base_frame: str | None, start_s: float | None, end_s: float | None,
           trajectory: Path | None, fixed_pose: object, max_gap: float, carmen_angles: str,
           skip_bad: bool, quiet: bool, as_json: bool) -> None:
     """Build an occupancy-grid map from one or more laser-scan logs.
@@ -165,7 +174,7 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
       gridmap build robot.bag --scan-topic /scan -r 0.05 -o maps/floor1
       gridmap build run.mcap --trajectory slam_poses.tum -o clean
     """
-    from gridmap_cli.pipeline import Extents, ModelSettings, PoseSettings, build_map
+    from gridmap_cli.pipeline import Extents, ModelSettings, PoseSettings, TimeWindow, build_map
     from gridmap_cli.readers.base import ReadOptions
     from gridmap_cli.writers.atomic import check_output_dir
     from gridmap_cli.writers.map_outputs import output_prefix, write_map
@@ -205,16 +214,29 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
         min_range=min_range, max_range=max_range, clear_no_return=clear_no_return,
     )
     poses = PoseSettings(
-        source=pose_source, fixed_frame=fixed_frame, trajectory=trajectory,
+        source=pose_source, fixed_frame=fixed_frame, base_frame=base_frame,
+        trajectory=trajectory,
         fixed_pose=fixed_pose, sensor_offset=sensor_offset, max_gap_s=max_gap,  # type: ignore[arg-type]
     )
     extents = Extents(size=size, origin=origin, margin_cells=margin)
+    for name, value in (("--start", start_s), ("--end", end_s)):
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise click.BadParameter(f"must be a number of seconds >= 0, not {value}",
+                                     param_hint=name)
+    if start_s is not None and end_s is not None and start_s >= end_s:
+        raise click.BadParameter(f"--start {start_s} must be before --end {end_s}",
+                                 param_hint="--start")
+    window = TimeWindow(
+        start_ns=None if start_s is None else round(start_s * 1e9),
+        end_ns=None if end_s is None else round(end_s * 1e9),
+        relative=True,
+    )
     progress = _Progress(enabled=not quiet and sys.stderr.isatty())
     try:
         result = build_map(
             list(logs), format_name=format_name, read_options=read_options,
             resolution=resolution, model=model, poses=poses, extents=extents,
-            on_progress=progress,
+            window=window, on_progress=progress,
         )
     finally:
         progress.close()

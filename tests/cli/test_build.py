@@ -225,6 +225,9 @@ def test_several_logs_into_one_map(tmp_path: Path) -> None:
         (["--fixed-frame", "map", "--odom-topic", "/odom"], ["--fixed-frame and --odom-topic"]),
         (["--pose", "0,0,0", "--pose-source", "tf"], ["--pose does not go with --pose-source tf"]),
         (["--odom-topic", "/odom", "--pose-source", "tf"], ["--odom-topic does not go with"]),
+        (["--start", "5", "--end", "2"], ["--start 5.0 must be before --end 2.0"]),
+        (["--start", "-1"], ["--start", ">= 0"]),
+        (["--end", "nan"], ["--end", ">= 0"]),
     ],
 )
 def test_bad_usage_exits_2_with_one_line(tmp_path: Path, args: list[str],
