@@ -48,6 +48,12 @@ def render(map_path: Path, output: Path | None, style: str, scale: int,
                 f"{map_path}: no trajectory beside the map; pass --trajectory FILE"
             )
         trajectory = _read_trajectory(path)
+        if not loaded.georeferenced:
+            click.echo(
+                f"gridmap: warning: {map_path} has no YAML beside it, so its resolution and "
+                "origin are unknown (taken as 1 m and 0, 0): the trajectory may be misplaced",
+                err=True,
+            )
     picture = render_map(
         loaded.map, style=style, scale=scale, trajectory=trajectory,
         scale_bar=scale_bar and loaded.georeferenced, color=picture_wants_color(out),
