@@ -1,0 +1,199 @@
+"""Ray casting during a build: batches of posed scans go to the kernel on a worker thread.
+
+The kernel releases the GIL, so ray casting of one batch overlaps the decoding and pose
+resolution of the next. Also here: the compact per-scan trajectory a build keeps.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+from collections import deque
+from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gridmap_cli.core.records import Pose2D, PosedScan
+from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.settings import BuildStats, ModelSettings, ProgressCallback
+
+BATCH_SCANS = 128
+
+
+class Trajectory:
+    """The base pose of every scan used, kept compactly: 32 bytes a scan in numpy chunks.
+
+    This is the one thing a build keeps per scan (an hour of 40 Hz scans is 4.6 MB).
+    Iterating yields ``(stamp_ns, Pose2D)`` pairs, as the trajectory writer takes them.
+    """
+
+    CHUNK = 4096
+
+    def __init__(self) -> None:
+        self._chunks: list[NDArray[np.float64]] = []
+        self._stamps: list[NDArray[np.int64]] = []
+        self._fill = self.CHUNK
+
+    def append(self, stamp_ns: int, pose: Pose2D) -> None:
+        """Add one pose."""
+        if self._fill == self.CHUNK:
+            self._chunks.append(np.empty((self.CHUNK, 3), dtype=np.float64))
+            self._stamps.append(np.empty(self.CHUNK, dtype=np.int64))
+            self._fill = 0
+        self._chunks[-1][self._fill] = (pose.x, pose.y, pose.yaw)
+        self._stamps[-1][self._fill] = stamp_ns
+        self._fill += 1
+
+    def __len__(self) -> int:
+        return max(0, len(self._chunks) - 1) * self.CHUNK + (self._fill if self._chunks else 0)
+
+    def arrays(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """``(stamps_ns, poses)``: an ``(N,)`` int64 and an ``(N, 3)`` x, y, yaw array."""
+        n = len(self)
+        if not n:
+            return np.empty(0, dtype=np.int64), np.empty((0, 3))
+        return np.concatenate(self._stamps)[:n], np.concatenate(self._chunks)[:n]
+
+    def __iter__(self) -> Iterator[tuple[int, Pose2D]]:
+        for k, (stamps, poses) in enumerate(zip(self._stamps, self._chunks, strict=True)):
+            count = self._fill if k == len(self._chunks) - 1 else self.CHUNK
+            for i in range(count):
+                x, y, yaw = poses[i]
+                yield int(stamps[i]), Pose2D(float(x), float(y), float(yaw))
+
+    def __getitem__(self, index: int) -> tuple[int, Pose2D]:
+        n = len(self)
+        if not -n <= index < n:
+            raise IndexError(index)
+        index %= n
+        chunk, i = divmod(index, self.CHUNK)
+        x, y, yaw = self._chunks[chunk][i]
+        return int(self._stamps[chunk][i]), Pose2D(float(x), float(y), float(yaw))
+
+
+_SWITCH_LOCK = threading.Lock()
+_SWITCH_USERS = [0, 0.005]  # builds running, the interval to restore when none is
+
+
+@contextmanager
+def short_switch_interval() -> Iterator[None]:
+    """Lower the GIL switch interval while builds run (reference-counted, thread-safe).
+
+    The kernel thread must get the GIL back quickly after each compiled call, or it
+    idles for the default 5 ms while the reader thread runs Python.
+    """
+    with _SWITCH_LOCK:
+        if _SWITCH_USERS[0] == 0:
+            _SWITCH_USERS[1] = sys.getswitchinterval()
+            sys.setswitchinterval(min(_SWITCH_USERS[1], 5e-5))
+        _SWITCH_USERS[0] += 1
+    try:
+        yield
+    finally:
+        with _SWITCH_LOCK:
+            _SWITCH_USERS[0] -= 1
+            if _SWITCH_USERS[0] == 0:
+                sys.setswitchinterval(_SWITCH_USERS[1])
+
+
+class BatchInserter:
+    """Batches posed scans into kernel calls on a worker thread, and keeps the trajectory.
+
+    The kernel releases the GIL, so ray casting of one batch overlaps the decoding and pose
+    resolution of the next: on two cores a build costs little more than reading the log.
+    At most ``MAX_IN_FLIGHT`` batches wait, so memory stays bounded. One sensor model per
+    batch (per scan topic when topics have their own accuracy).
+    """
+
+    MAX_IN_FLIGHT = 2
+
+    def __init__(self, grid: Any, models: dict[str, Any], settings: ModelSettings,
+                 on_progress: ProgressCallback | None) -> None:
+        self.grid = grid
+        self.models = models
+        self.settings = settings
+        self.on_progress = on_progress
+        self.stats = BuildStats()
+        self.trajectory = Trajectory()
+        self.batches: dict[int, list[PosedScan]] = {}  # one per sensor model (id)
+        self.hit_beams = 0
+        self.worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gridmap-raycast")
+        self.in_flight: deque[tuple[Future[Any], str]] = deque()
+        from gridmap_cli.core import raycast
+
+        self.worker.submit(raycast.warm_up)  # overlaps opening the first log
+
+    def add(self, scan: PosedScan) -> None:
+        """Queue one scan in its sensor model's batch; a full batch goes to the kernel."""
+        model = self.models.get(scan.topic, self.models[""])
+        batch = self.batches.setdefault(id(model), [])
+        batch.append(scan)
+        self.trajectory.append(scan.stamp_ns, scan.base_pose)
+        if len(batch) >= BATCH_SCANS:
+            self._submit(model, self.batches.pop(id(model)))
+
+    def flush(self) -> None:
+        """Hand every partial batch to the worker."""
+        models = {id(m): m for m in self.models.values()}
+        for key in list(self.batches):
+            self._submit(models[key], self.batches.pop(key))
+
+    def _submit(self, model: Any, batch: list[PosedScan]) -> None:
+        """Send one batch to the worker (waiting while too many are in flight)."""
+        n = len(batch)
+        poses = np.empty((n, 3), dtype=np.float64)
+        range_min = np.empty(n, dtype=np.float64)
+        range_max = np.empty(n, dtype=np.float64)
+        for i, scan in enumerate(batch):
+            pose = scan.sensor_pose
+            poses[i] = (pose.x, pose.y, pose.yaw)
+            range_min[i] = _override(self.settings.min_range, scan.range_min, 0.0)
+            range_max[i] = _override(self.settings.max_range, scan.range_max, math.inf)
+        while len(self.in_flight) >= self.MAX_IN_FLIGHT:
+            self._collect(*self.in_flight.popleft())
+        where = batch[0].where if n == 1 else f"{batch[0].where} .. {batch[-1].where}"
+        self.in_flight.append((self.worker.submit(
+            self.grid.insert_scans, poses, [s.angles for s in batch],
+            [s.ranges for s in batch], range_min=range_min, range_max=range_max,
+            model=model,
+        ), where))
+
+    def finish(self) -> None:
+        """Insert what is left and wait for the worker."""
+        self.flush()
+        while self.in_flight:
+            self._collect(*self.in_flight.popleft())
+
+    def close(self) -> None:
+        """Stop the worker (after an error: drop what has not started)."""
+        for future, _where in self.in_flight:
+            future.cancel()
+        self.worker.shutdown(wait=True)
+
+    def _collect(self, future: Future[Any], where: str) -> None:
+        try:
+            inserted = future.result()
+        except ParameterError as err:
+            # Only growth can fail here: a reading far beyond the rest of the data.
+            raise InputError(
+                f"{where}: a reading lies so far away that {err}. Limit the ranges with "
+                "--max-range (or check --range-unit), or fix the extents with --size/--origin"
+            ) from err
+        self.hit_beams += inserted.hit_beams
+        self.stats.scans_used += inserted.scans
+        self.stats.beams += inserted.beams
+        self.stats.beams_dropped += inserted.dropped_beams
+        if self.on_progress is not None:
+            self.on_progress(self.stats)
+
+
+def _override(user: float | None, logged: float, no_limit: float) -> float:
+    """The user's range limit when given, else the log's (NaN in a log means no limit)."""
+    if user is not None:
+        return user
+    return no_limit if math.isnan(logged) else logged

@@ -1,0 +1,74 @@
+"""``gridmap info LOG``: what a log holds, described and (optionally) read through."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from gridmap_cli.errors import ParameterError, PoseError
+from gridmap_cli.planning import describe_source, plan_log, scan_filter
+from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.registry import open_log
+from gridmap_cli.settings import BuildStats, PoseSettings
+
+
+def inspect_log(
+    path: Path, options: ReadOptions, format_name: str | None = None, *, full: bool = True
+) -> dict[str, object]:
+    """Return what ``gridmap info LOG`` prints.
+
+    That is the reader's description, plus (unless ``full`` is false) one pass over the
+    scans and poses for counts, time span and pose extent.
+    """
+    with open_log(Path(path), options, format_name) as reader:
+        described = reader.describe()
+        facts: dict[str, object] = {
+            "kind": "log",
+            "path": str(path),
+            "format": described.format,
+            "topics": [f"{t.name} ({t.msgtype}): {t.count}" for t in described.topics if t.name],
+            "time_span_s": _span(described.start_ns, described.end_ns),
+            "tf_frames": described.frames,
+            "scan_topics": described.scan_topics,
+            "pose_topics": described.pose_topics,
+            "pose_sources_available": described.pose_source,
+            "notes": described.notes,
+        }
+        if not full:
+            return facts
+        try:
+            reader.options, resolver = plan_log(reader, PoseSettings(), options)
+        except (PoseError, ParameterError) as err:
+            facts["pose_source"] = f"none: {err}"
+            return facts
+        facts["pose_source"] = describe_source(resolver)
+        stats = BuildStats()
+        beams = 0
+        first = last = None
+        bounds = [math.inf, math.inf, -math.inf, -math.inf]
+        for posed in resolver.resolve(scan_filter(reader.events(), stats)):
+            stats.scans_used += 1
+            beams += posed.ranges.size
+            first = posed.stamp_ns if first is None else min(first, posed.stamp_ns)
+            last = posed.stamp_ns if last is None else max(last, posed.stamp_ns)
+            pose = posed.base_pose
+            bounds = [min(bounds[0], pose.x), min(bounds[1], pose.y),
+                      max(bounds[2], pose.x), max(bounds[3], pose.y)]
+        facts["scans"] = stats.scans_read
+        facts["scans_with_pose"] = stats.scans_used
+        facts["scans_skipped"] = dict(sorted(resolver.stats.items()))
+        facts["beams"] = beams
+        facts["scan_time_span_s"] = _span(first, last)
+        facts["pose_extent_m"] = (
+            {"x": [bounds[0], bounds[2]], "y": [bounds[1], bounds[3]]}
+            if stats.scans_used else None
+        )
+        if reader.stats.warnings:
+            facts["warnings"] = list(reader.stats.warnings)
+        return facts
+
+
+def _span(start_ns: int | None, end_ns: int | None) -> dict[str, float] | None:
+    if start_ns is None or end_ns is None:
+        return None
+    return {"start": start_ns / 1e9, "end": end_ns / 1e9, "duration": (end_ns - start_ns) / 1e9}
