@@ -317,14 +317,7 @@ class McapReader(ReaderBase):
         self.stats.warnings.extend(f"{self._name}: {note}" for note in plan.notes)
         if self._summary is None:
             self.stats.warnings.append(f"{self._name}: {self._summary_problem}; read linearly")
-        for topic, msgtype, msg, where in self._decoded(set(plan.all_topics)):
-            try:
-                records = rm.convert(msgtype, msg, topic, where)
-            except InputError as err:
-                self.skip_or_raise(err)
-                continue
-            self.stats.records += len(records)
-            yield from records
+        yield from rm.records(self, self._decoded(set(plan.all_topics)))
 
     def describe(self) -> LogInfo:
         """Topics, time span, TF edges and candidate scan/pose topics (from the summary)."""

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 
 from gridmap_cli.core.records import LogEvent, PoseStamped, Scan, Transform3D, TransformStamped
 from gridmap_cli.errors import InputError
-from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.base import ReaderBase, ReadOptions
 
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
 ODOMETRY = "nav_msgs/msg/Odometry"
@@ -337,6 +337,24 @@ def convert(msgtype: str, msg: Any, topic: str, where: str) -> list[LogEvent]:
         if isinstance(record, (TransformStamped, PoseStamped)):
             _check_transform(record.transform, f"{where}: {msgtype}")
     return records
+
+
+def records(
+    reader: ReaderBase, messages: Iterable[tuple[str, str, Any, str]]
+) -> Iterator[LogEvent]:
+    """Convert decoded ``(topic, msgtype, msg, where)`` to records, in order.
+
+    A message that does not convert is a bad record: raised, or counted with
+    ``--skip-bad`` (:meth:`~gridmap_cli.readers.base.ReaderBase.skip_or_raise`).
+    """
+    for topic, msgtype, msg, where in messages:
+        try:
+            converted = convert(msgtype, msg, topic, where)
+        except InputError as err:
+            reader.skip_or_raise(err)
+            continue
+        reader.stats.records += len(converted)
+        yield from converted
 
 
 def _check_transform(transform: Transform3D, where: str) -> None:

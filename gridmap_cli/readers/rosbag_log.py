@@ -201,6 +201,17 @@ class _RosbagReaderBase(ReaderBase):
                 continue
             yield topic, msgtype, msg, where
 
+    def _head(self, size: int) -> bytes:
+        """The file's first ``size`` bytes, to tell its format before rosbags opens it."""
+        try:
+            with self.path.open("rb") as stream:
+                head = stream.read(size)
+        except OSError as err:
+            raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
+        if not head:
+            raise InputError(f"{self.path}: empty file, not a {self.kind}")
+        return head
+
     def events(self) -> Iterator[LogEvent]:
         """Yield scans, transforms and pose samples in log-time order."""
         reader = self._require_open()
@@ -211,14 +222,7 @@ class _RosbagReaderBase(ReaderBase):
         )
         wanted = set(plan.all_topics)
         connections = [c for c in reader.connections if c.topic in wanted]
-        for topic, msgtype, msg, where in self._stream(connections):
-            try:
-                records = rm.convert(msgtype, msg, topic, where)
-            except InputError as err:
-                self.skip_or_raise(err)
-                continue
-            self.stats.records += len(records)
-            yield from records
+        yield from rm.records(self, self._stream(connections))
 
     def describe(self) -> LogInfo:
         """Topics, time span, TF edges and candidate scan/pose topics."""
@@ -300,13 +304,7 @@ class Rosbag1Reader(_RosbagReaderBase):
     kind: ClassVar[str] = "ROS 1 bag"
 
     def _open_reader(self) -> Any:
-        try:
-            with self.path.open("rb") as stream:
-                head = stream.readline(64)
-        except OSError as err:
-            raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
-        if not head:
-            raise InputError(f"{self.path}: empty file, not a ROS bag")
+        head = self._head(64)
         if head.startswith(b"#ROSRECORD V1.2"):
             raise FormatError(
                 f"{self.path}: ROS bag format 1.2 (#ROSRECORD V1.2) is not supported; "
@@ -353,13 +351,7 @@ class Rosbag2Reader(_RosbagReaderBase):
         from rosbags.rosbag2 import Reader
 
         if self.path.is_file():
-            try:
-                with self.path.open("rb") as stream:
-                    head = stream.read(16)
-            except OSError as err:
-                raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
-            if not head:
-                raise InputError(f"{self.path}: empty file, not a ROS 2 bag")
+            head = self._head(16)
             if head.startswith(b"\x89MCAP"):
                 raise FormatError(
                     f"{self.path}: a bare MCAP file; read it with --format mcap"
