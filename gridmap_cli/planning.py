@@ -38,6 +38,12 @@ def scan_filter(
     from gridmap_cli.core.records import Scan
 
     window = window or TimeWindow()
+    if window.start_ns is None and window.end_ns is None:
+        for event in events:
+            if isinstance(event, Scan):
+                stats.scans_read += 1
+            yield event
+        return
     offset: int | None = None if window.relative else 0
     for event in events:
         if isinstance(event, Scan):

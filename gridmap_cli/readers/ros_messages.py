@@ -363,10 +363,11 @@ def _check_transform(transform: Transform3D, where: str) -> None:
     Raised here, at the reader edge, such a message is a bad record like any other:
     ``--skip-bad`` counts and skips it instead of the whole build stopping in the TF tree.
     """
-    values = (*transform.translation, *transform.rotation)
-    if not all(math.isfinite(v) for v in values):
-        raise InputError(f"{where}: non-finite transform {values}")
-    if sum(q * q for q in transform.rotation) < 1e-12:
+    (tx, ty, tz), (qx, qy, qz, qw) = transform.translation, transform.rotation
+    # One sum per message (this runs for every TF sample): NaN and inf propagate into it.
+    if not math.isfinite(tx + ty + tz + qx + qy + qz + qw):
+        raise InputError(f"{where}: non-finite transform {transform}")
+    if qx * qx + qy * qy + qz * qz + qw * qw < 1e-12:
         raise InputError(f"{where}: quaternion {transform.rotation} is zero, not a rotation")
 
 
