@@ -564,21 +564,23 @@ def _build_typestore(
     if "roslib/msg/Header" in typs:
         # ROS 1 bags from before Diamondback define ``Header`` as roslib/Header.
         typs.setdefault("std_msgs/msg/Header", typs["roslib/msg/Header"])
-    builtin = get_typestore(getattr(Stores, default_store_name(ros_distro)))
     missing = needed_set - embedded
-    unknown = sorted(m for m in missing if m not in builtin.fielddefs)
-    if unknown:
-        raise InputError(
-            f"{label}: no message definition for {', '.join(unknown)} in the log, and rosbags "
-            "does not know the type"
-        )
-    if not embedded:
-        return builtin
-    store = get_typestore(Stores.EMPTY)
     if missing:
+        # Loading a built-in store costs 0.1-0.2 s (it imports every older distro's
+        # store), so it is done only when the log does not define what is needed.
+        builtin = get_typestore(getattr(Stores, default_store_name(ros_distro)))
+        unknown = sorted(m for m in missing if m not in builtin.fielddefs)
+        if unknown:
+            raise InputError(
+                f"{label}: no message definition for {', '.join(unknown)} in the log, and "
+                "rosbags does not know the type"
+            )
+        if not embedded:
+            return builtin
         # The built-in definitions fill whatever the embedded ones did not define.
         for name, fielddef in builtin.fielddefs.items():
             typs.setdefault(name, fielddef)
+    store = get_typestore(Stores.EMPTY)
     try:
         store.register(typs)
     except TypesysError as err:
