@@ -25,8 +25,14 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gridmap_cli.core import raycast
-from gridmap_cli.core.raycast import InsertStats
+from gridmap_cli.core.kernel_types import (
+    KIND_CLEAR,
+    KIND_DROPPED,
+    KIND_HIT,
+    KIND_NO_RETURN,
+    MARK_DTYPE,
+    InsertStats,
+)
 from gridmap_cli.core.records import GridMap, Pose2D, PosedScan
 from gridmap_cli.core.sensor_model import SensorModel
 from gridmap_cli.errors import ParameterError
@@ -183,7 +189,7 @@ class OccupancyGrid:
         check_size(width, height, self.resolution, self.max_cells)
         self._kx, self._ky = int(k[0]), int(k[1])
         self._lo = np.full((height, width), np.nan, dtype=np.float32)
-        self._mark = np.zeros((height, width), dtype=raycast.MARK_DTYPE)
+        self._mark = np.zeros((height, width), dtype=MARK_DTYPE)
         self._scan_id = 0
         self._cache: NDArray[np.int8] | None = None
 
@@ -584,13 +590,17 @@ class OccupancyGrid:
         )
 
     def _insert(self, poses, offsets, angles, ranges, rmin, rmax, model, sensor_accuracy):
+        # The kernel (and numba with it) loads at the first insertion, not with the grid:
+        # a process that only builds, exports or receives grids never pays for it.
+        from gridmap_cli.core import raycast
+
         m = self._model_for(model, sensor_accuracy)
         ex, ey, kind, counts, bbox = raycast.classify_beams(
             poses, offsets, angles, ranges, rmin, rmax, m.clear_no_return
         )
         if self.growable and bbox[0] <= bbox[2]:
             self.ensure_contains(*bbox)
-        n_ins = int(counts[raycast.KIND_HIT] + counts[raycast.KIND_CLEAR])
+        n_ins = int(counts[KIND_HIT] + counts[KIND_CLEAR])
         hits = misses = 0
         if n_ins and self._lo.size:
             self._scan_id, hits, misses = raycast.insert_beams(
@@ -603,10 +613,10 @@ class OccupancyGrid:
         return InsertStats(
             scans=int(poses.shape[0]),
             beams=int(ranges.size),
-            hit_beams=int(counts[raycast.KIND_HIT]),
-            no_return_beams=int(counts[raycast.KIND_CLEAR] + counts[raycast.KIND_NO_RETURN]),
-            cleared_beams=int(counts[raycast.KIND_CLEAR]),
-            dropped_beams=int(counts[raycast.KIND_DROPPED]),
+            hit_beams=int(counts[KIND_HIT]),
+            no_return_beams=int(counts[KIND_CLEAR] + counts[KIND_NO_RETURN]),
+            cleared_beams=int(counts[KIND_CLEAR]),
+            dropped_beams=int(counts[KIND_DROPPED]),
             hit_updates=hits,
             miss_updates=misses,
         )
@@ -683,7 +693,7 @@ class OccupancyGrid:
             ox, oy = cur[0] - lo_x, cur[1] - lo_y
             new_lo[oy : oy + h, ox : ox + w] = self._lo
         self._lo = new_lo
-        self._mark = np.zeros((nh, nw), dtype=raycast.MARK_DTYPE)
+        self._mark = np.zeros((nh, nw), dtype=MARK_DTYPE)
         self._kx, self._ky = -lo_x, -lo_y
         self._touch()
         return True

@@ -49,12 +49,20 @@ Beams
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
 from fractions import Fraction
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
+
+from gridmap_cli.core.kernel_types import (
+    KIND_CLEAR,
+    KIND_DROPPED,
+    KIND_HIT,
+    KIND_NO_RETURN,
+    MARK_DTYPE,
+    InsertStats,
+)
 
 __all__ = [
     "KIND_CLEAR",
@@ -70,13 +78,7 @@ __all__ = [
     "trace_cells",
 ]
 
-KIND_DROPPED = 0
-KIND_HIT = 1
-KIND_CLEAR = 2
-KIND_NO_RETURN = 3
-
-MARK_DTYPE = np.uint16
-_MARK_MAX = 65535
+_MARK_MAX = int(np.iinfo(MARK_DTYPE).max)
 _MARGIN = 2.0  # cells of margin around the grid kept when clipping rays
 _BIG = 1e100
 
@@ -169,77 +171,79 @@ def _update(lo, mark, sid, r, c, inc, cmin, cmax):
     return 1
 
 
-@numba.njit(cache=True, nogil=True)
-def _trace(lo, mark, sid, x0, y0, x1, y1, include_end, kx, ky, inc, cmin, cmax, bounds, path):
-    """Walk the segment ``(x0, y0) -> (x1, y1)`` (lattice units); the one hot loop.
+@numba.njit(cache=True, nogil=True, inline="always")
+def _step(ix, iy, ex, ey, sx, sy, x0, y0, adx, ady):
+    """One step of the walk from cell ``(ix, iy)`` toward the end cell ``(ex, ey)``.
 
-    Update mode (``path`` empty): apply ``inc`` to every in-grid cell not yet marked with
-    ``sid`` (marking it), the end cell only if ``include_end``; return how many. Record mode
-    (``path`` non-empty, for tests): store the lattice cells walked, in order, into ``path``
-    and return how many (the grid is not touched). ``bounds`` = ``(xlo, ylo, xhi, yhi)`` is
-    the clip rectangle (the grid plus a margin in update mode).
-
-    Each step compares the next x and y boundary crossings, ``t = |bx - x0| / |dx|`` and
+    Compares the next x and y boundary crossings, ``t = |bx - x0| / |dx|`` and
     ``|by - y0| / |dy|``, as cross products ``|bx - x0| * |dy|`` vs ``|by - y0| * |dx|``
     (no division, no accumulated increments). On an exact tie (a corner): same step signs ->
     diagonal step; mixed signs -> the axis moving in the positive direction first, since
     under floor its crossing is inclusive (the corner belongs to the cell above/right).
-    The walk only ever steps toward the end cell, so it always ends there, in at most
-    ``|ex - ix| + |ey - iy|`` steps. Everything is hand-inlined: numba does not inline small
-    jitted helpers here, and calling one per cell costs about 1.7x.
+    Inlined into the walks by numba (``inline="always"``): a call per cell costs 1.7x.
     """
-    h, w = lo.shape
+    if ix != ex and iy != ey:
+        bx = (ix + 1.0 - x0) if sx > 0 else (x0 - ix)
+        by = (iy + 1.0 - y0) if sy > 0 else (y0 - iy)
+        cx = bx * ady
+        cy = by * adx
+        if cx < cy:
+            ix += sx
+        elif cy < cx:
+            iy += sy
+        elif sx == sy:
+            ix += sx
+            iy += sy
+        elif sx > 0:
+            ix += sx
+        else:
+            iy += sy
+    elif ix != ex:
+        ix += sx
+    else:
+        iy += sy
+    return ix, iy
+
+
+@numba.njit(cache=True, nogil=True)
+def _walk_start(x0, y0, x1, y1, bounds):
+    """Clip the segment to ``bounds``; return where the walk starts and ends, and how it steps.
+
+    ``(ok, ix, iy, ex, ey, end_inside, sx, sy, adx, ady)``: start and end cells, step signs
+    and the ``|d|`` used by :func:`_step`.
+    """
     ok, ix, iy, ex, ey, end_inside = _clip(
         x0, y0, x1, y1, bounds[0], bounds[1], bounds[2], bounds[3]
     )
+    adx, ady = _prepare(x0, y0, x1, y1)
+    sx = 1 if ex >= ix else -1
+    sy = 1 if ey >= iy else -1
+    return ok, ix, iy, ex, ey, end_inside, sx, sy, adx, ady
+
+
+@numba.njit(cache=True, nogil=True)
+def _trace(lo, mark, sid, x0, y0, x1, y1, include_end, kx, ky, inc, cmin, cmax, bounds):
+    """Walk the segment ``(x0, y0) -> (x1, y1)`` (lattice units); the one hot loop.
+
+    Applies ``inc`` to every in-grid cell the segment passes through that is not yet marked
+    with ``sid`` (marking it), the end cell only if ``include_end``; returns how many.
+    ``bounds`` = ``(xlo, ylo, xhi, yhi)`` is the clip rectangle (the grid plus a margin).
+    The walk only ever steps toward the end cell, so it always ends there, in at most
+    ``|ex - ix| + |ey - iy|`` steps. The cell update is hand-inlined (numba does not
+    inline small jitted helpers here).
+    """
+    h, w = lo.shape
+    ok, ix, iy, ex, ey, end_inside, sx, sy, adx, ady = _walk_start(x0, y0, x1, y1, bounds)
     if not ok:
         return 0
     if not end_inside:
         include_end = True  # the clipped end is in the margin, outside the grid
-    adx, ady = _prepare(x0, y0, x1, y1)
-    sx = 1 if ex >= ix else -1
-    sy = 1 if ey >= iy else -1
     flo = lo.reshape(-1)
     fm = mark.reshape(-1)
-    record = path.shape[0] > 0
     n = 0
-    first = True
+    if not (include_end or ix != ex or iy != ey):
+        return 0
     while True:
-        if first:
-            first = False
-            if not (include_end or ix != ex or iy != ey):
-                break
-        else:
-            if ix == ex and iy == ey:
-                break
-            if ix != ex and iy != ey:
-                bx = (ix + 1.0 - x0) if sx > 0 else (x0 - ix)
-                by = (iy + 1.0 - y0) if sy > 0 else (y0 - iy)
-                cx = bx * ady
-                cy = by * adx
-                if cx < cy:
-                    ix += sx
-                elif cy < cx:
-                    iy += sy
-                elif sx == sy:
-                    ix += sx
-                    iy += sy
-                elif sx > 0:
-                    ix += sx
-                else:
-                    iy += sy
-            elif ix != ex:
-                ix += sx
-            else:
-                iy += sy
-            if not include_end and ix == ex and iy == ey:
-                break
-        if record:
-            if n < path.shape[0]:
-                path[n, 0] = ix
-                path[n, 1] = iy
-            n += 1
-            continue
         c = ix + kx
         r = iy + ky
         if 0 <= c < w and 0 <= r < h:
@@ -256,7 +260,32 @@ def _trace(lo, mark, sid, x0, y0, x1, y1, include_end, kx, ky, inc, cmin, cmax, 
                     v = cmax
                 flo[i] = v
                 n += 1
+        if ix == ex and iy == ey:
+            break
+        ix, iy = _step(ix, iy, ex, ey, sx, sy, x0, y0, adx, ady)
+        if not include_end and ix == ex and iy == ey:
+            break
     return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _record(x0, y0, x1, y1, bounds, path):
+    """Store the cells :func:`_trace` walks, both ends included, into ``path`` in order.
+
+    Returns how many there are (more than ``len(path)`` when it is too short).
+    """
+    ok, ix, iy, ex, ey, _inside, sx, sy, adx, ady = _walk_start(x0, y0, x1, y1, bounds)
+    if not ok:
+        return 0
+    n = 0
+    while True:
+        if n < path.shape[0]:
+            path[n, 0] = ix
+            path[n, 1] = iy
+        n += 1
+        if ix == ex and iy == ey:
+            return n
+        ix, iy = _step(ix, iy, ex, ey, sx, sy, x0, y0, adx, ady)
 
 
 def trace_cells(
@@ -273,11 +302,9 @@ def trace_cells(
     """
     n_max = 8 + 2 * int(min(abs(x1 - x0), 1e7) + min(abs(y1 - y0), 1e7))
     out = np.empty((n_max, 2), dtype=np.int64)
-    dummy = np.zeros((1, 1), dtype=np.float32)
-    n = _trace(
-        dummy, np.zeros((1, 1), dtype=MARK_DTYPE), 1, float(x0), float(y0), float(x1),
-        float(y1), True, 0, 0, 0.0, 0.0, 0.0, np.array(bounds, dtype=np.float64), out,
-    )  # fmt: skip
+    n = _record(
+        float(x0), float(y0), float(x1), float(y1), np.array(bounds, dtype=np.float64), out
+    )
     return out[:n].copy()
 
 
@@ -346,7 +373,6 @@ def _insert(
     ``upd`` gets ``[hit_updates, miss_updates]`` added.
     """
     h, w = lo.shape
-    nopath = np.empty((0, 2), dtype=np.int64)
     bounds = np.array([-kx - _MARGIN, -ky - _MARGIN, w - kx + _MARGIN, h - ky + _MARGIN])
     for s in range(sensors.shape[0]):
         sid += 1
@@ -372,46 +398,9 @@ def _insert(
                 y1 = (ey[b] - ay) / res
                 upd[1] += _trace(
                     lo, mark, sid, x0, y0, x1, y1, k == KIND_CLEAR, kx, ky, miss, cmin, cmax,
-                    bounds, nopath,
+                    bounds,
                 )  # fmt: skip
     return sid
-
-
-@dataclass(frozen=True, slots=True)
-class InsertStats:
-    """What an insertion did: beam counts by kind and cell updates applied.
-
-    Attributes:
-        scans: scans inserted.
-        beams: beams seen.
-        hit_beams: beams with a valid return (``range_min <= r < range_max``).
-        no_return_beams: beams with ``r >= range_max`` (``+inf`` included).
-        cleared_beams: no-return beams that cleared free space (``clear_no_return`` set).
-        dropped_beams: NaN, ``-inf``, ``<= 0``, ``< range_min`` readings, NaN bearings and
-            beams of scans with a non-finite pose.
-        hit_updates: cells that received a hit (at most one per cell per scan, in-grid).
-        miss_updates: cells that received a miss.
-    """
-
-    scans: int = 0
-    beams: int = 0
-    hit_beams: int = 0
-    no_return_beams: int = 0
-    cleared_beams: int = 0
-    dropped_beams: int = 0
-    hit_updates: int = 0
-    miss_updates: int = 0
-
-    def __add__(self, other: InsertStats) -> InsertStats:
-        """Sum two stats field by field."""
-        return InsertStats(
-            *(getattr(self, f.name) + getattr(other, f.name) for f in fields(InsertStats))
-        )
-
-    @property
-    def cell_updates(self) -> int:
-        """Hit plus miss updates."""
-        return self.hit_updates + self.miss_updates
 
 
 def classify_beams(
