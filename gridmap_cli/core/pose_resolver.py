@@ -90,6 +90,7 @@ from gridmap_cli.core.tf_buffer import (
     READY,
     STALE,
     WAIT,
+    ChainPlan,
     TfBuffer,
     TfLookupError,
     TimeSeries,
@@ -330,6 +331,8 @@ class PoseResolver:
         self._maybe_after_stamp = 0
         self._maybe_before = 0  # forced scans while no sample had come yet
         self._mount_cache: dict[tuple[str, str, int], tuple[Pose2D, bool]] = {}
+        self._plans: dict[str, tuple[int, tuple[ChainPlan, ChainPlan] | None]] = {}
+        self._static_mounts: dict[ChainPlan, tuple[Pose2D, bool]] = {}
         self.max_pending_seen = 0
 
     # -- public streaming API -------------------------------------------------------------
@@ -347,9 +350,16 @@ class PoseResolver:
         if isinstance(event, TransformStamped):
             if self.source == "inline":
                 return []  # inline poses use no TF
+            version = self.tf.version
             self.tf.add(event)
             if not event.static and self.source == "tf":
                 self._sample_arrived(event.stamp_ns)
+                pending = self._pending
+                if pending and stamp < pending[0].stamp_ns and self.tf.version == version:
+                    # The first waiting scan waits for a sample at or after its stamp (or
+                    # for the stream to move past it): an older one on a known edge
+                    # changes nothing for it, and later scans wait behind it.
+                    return []
         elif isinstance(event, PoseStamped):
             if self.source == "odom" and self._take_topic(event):
                 transform = normalize(event.transform, event.where)
@@ -518,20 +528,34 @@ class PoseResolver:
     def _state(self, scan: Scan, final: bool) -> str:
         if self.source == "odom":
             return self._series.status(scan.stamp_ns, self.max_gap_ns, final, self._small)
-        fixed = self._fixed()
-        frame = frame_name(scan.frame_id)
-        if fixed is None or not frame:
+        plans = self._tf_plans(scan.frame_id)
+        if plans is None:
             return NO_TRANSFORM if final else WAIT
-        if not self.tf.connected(fixed, frame):
-            return NO_TRANSFORM if final else WAIT
-        base = self._tf_base(frame)
-        first = self.tf.status(fixed, base, scan.stamp_ns, final=final)
+        gap = self.max_gap_ns
+        first = plans[0].status(scan.stamp_ns, gap, final)
         if first not in (READY, WAIT):
             return first
-        second = self.tf.status(base, frame, scan.stamp_ns, final=final)
+        second = plans[1].status(scan.stamp_ns, gap, final)
         if second != READY:
             return second
         return first
+
+    def _tf_plans(self, frame_id: str) -> tuple[ChainPlan, ChainPlan] | None:
+        """The TF paths fixed frame -> base and base -> scan frame (None: not connected).
+
+        Cached per frame name and tree version: this runs for every scan and TF sample.
+        """
+        cached = self._plans.get(frame_id)
+        if cached is not None and cached[0] == self.tf.version:
+            return cached[1]
+        fixed = self._fixed()
+        frame = frame_name(frame_id)
+        plans = None
+        if fixed is not None and frame and self.tf.connected(fixed, frame):
+            base = self._tf_base(frame)
+            plans = (self.tf.plan(fixed, base), self.tf.plan(base, frame))
+        self._plans[frame_id] = (self.tf.version, plans)
+        return plans
 
     def _explain(self, scan: Scan, state: str) -> str:
         where = scan.where or f"scan at {scan.stamp_ns / 1e9:.6f} s"
@@ -584,12 +608,19 @@ class PoseResolver:
             base = _series_pose(self._series, scan.stamp_ns)
             mount, mirrored = self._mount(scan.frame_id)
             return self._posed(scan, base, mount, mirrored)
-        fixed = self._fixed()
-        assert fixed is not None
-        frame = frame_name(scan.frame_id)
-        base_frame = self._tf_base(frame)
-        base = to_planar(self.tf.lookup(fixed, base_frame, scan.stamp_ns))[0]
-        mount, mirrored = to_planar(self.tf.lookup(base_frame, frame, scan.stamp_ns))
+        plans = self._tf_plans(scan.frame_id)
+        assert plans is not None
+        to_base, to_frame = plans
+        base = to_planar(to_base.lookup(scan.stamp_ns, self.max_gap_ns))[0]
+        if to_frame.dynamic:
+            mount, mirrored = to_planar(to_frame.lookup(scan.stamp_ns, self.max_gap_ns))
+        else:  # a static mount: the same for every scan of this tree version
+            mounts = self._static_mounts
+            if to_frame not in mounts:
+                if len(mounts) > 64:  # plans of older tree versions
+                    mounts.clear()
+                mounts[to_frame] = to_planar(to_frame.lookup(scan.stamp_ns, self.max_gap_ns))
+            mount, mirrored = mounts[to_frame]
         return self._posed(scan, base, mount, mirrored)
 
     def _posed(self, scan: Scan, base: Pose2D, mount: Pose2D, mirrored: bool) -> PosedScan:

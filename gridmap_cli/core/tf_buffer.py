@@ -217,8 +217,9 @@ class TfBuffer:
         self._static: dict[str, Transform3D] = {}
         self._dynamic: dict[str, TimeSeries[Transform3D]] = {}
         self._frames: set[str] = set()
-        self.version = 0  # bumped whenever the tree's structure changes
+        self.version = 0  # bumped whenever the tree's structure or a static edge changes
         self._chains: dict[tuple[str, str], tuple[list[str], list[str]]] = {}
+        self._plans: dict[tuple[str, str], ChainPlan] = {}
         self._chains_version = 0
         self.dynamic_samples_added = 0
 
@@ -250,7 +251,9 @@ class TfBuffer:
             if child in self._dynamic:
                 del self._dynamic[child]
                 self.version += 1
-            self._static[child] = transform
+            if self._static.get(child) != transform:
+                self._static[child] = transform
+                self.version += 1  # chain plans hold static transforms
             return
         if child in self._static:
             del self._static[child]
@@ -360,9 +363,7 @@ class TfBuffer:
         Raises:
             TfLookupError: the frames are not connected; the message names the break.
         """
-        if self._chains_version != self.version:
-            self._chains.clear()
-            self._chains_version = self.version
+        self._check_caches()
         key = (fixed_frame, frame)
         cached = self._chains.get(key)
         if cached is not None:
@@ -370,6 +371,26 @@ class TfBuffer:
         found = self._chain(fixed_frame, frame)
         self._chains[key] = found
         return found
+
+    def plan(self, fixed_frame: str, frame: str) -> ChainPlan:
+        """The edges between the two frames, resolved once per tree version (cached).
+
+        Raises:
+            TfLookupError: the frames are not connected (as :meth:`chain`).
+        """
+        self._check_caches()
+        key = (fixed_frame, frame)
+        plan = self._plans.get(key)
+        if plan is None:
+            up, down = self.chain(fixed_frame, frame)
+            plan = self._plans[key] = ChainPlan(self, up, down)
+        return plan
+
+    def _check_caches(self) -> None:
+        if self._chains_version != self.version:
+            self._chains.clear()
+            self._plans.clear()
+            self._chains_version = self.version
 
     def _chain(self, fixed_frame: str, frame: str) -> tuple[list[str], list[str]]:
         fixed, target = frame_name(fixed_frame), frame_name(frame)
@@ -394,9 +415,6 @@ class TfBuffer:
             NO_TRANSFORM,
         )
 
-    def _dynamic_on(self, up: list[str], down: list[str]) -> list[str]:
-        return [c for c in (*up, *down) if c in self._dynamic]
-
     def connected(self, fixed_frame: str, frame: str) -> bool:
         """Whether a chain of edges (static or dynamic) joins the two frames."""
         try:
@@ -412,11 +430,11 @@ class TfBuffer:
         sample at or after the stamp yet: a streaming caller waits for more events.
         """
         try:
-            up, down = self.chain(fixed_frame, frame)
+            plan = self.plan(fixed_frame, frame)
         except TfLookupError:
             return False
-        for child in self._dynamic_on(up, down):
-            newest = self._dynamic[child].newest
+        for series in plan.dynamic:
+            newest = series.newest
             if newest is None or newest < stamp_ns:
                 return False
         return True
@@ -430,19 +448,11 @@ class TfBuffer:
         With ``final`` (end of stream) WAIT becomes AFTER (or NO_TRANSFORM when the frames
         never connected). Not-yet-connected frames are WAIT until then.
         """
-        gap = self.max_gap_ns if max_gap_ns is None else max_gap_ns
         try:
-            up, down = self.chain(fixed_frame, frame)
+            plan = self.plan(fixed_frame, frame)
         except TfLookupError:
             return NO_TRANSFORM if final else WAIT
-        worst = READY
-        for child in self._dynamic_on(up, down):
-            state = self._dynamic[child].status(stamp_ns, gap, final, self._small)
-            if state in (BEFORE, STALE, GAP, NO_POSE):
-                return state
-            if state != READY:
-                worst = state
-        return worst
+        return plan.status(stamp_ns, self.max_gap_ns if max_gap_ns is None else max_gap_ns, final)
 
     def lookup(
         self, fixed_frame: str, frame: str, stamp_ns: int, *, max_gap_ns: int | None = None
@@ -456,21 +466,12 @@ class TfBuffer:
                 than the samples kept).
         """
         gap = self.max_gap_ns if max_gap_ns is None else max_gap_ns
-        up, down = self.chain(fixed_frame, frame)
-        t_anc_frame = self._down_chain(up, stamp_ns, gap)
-        if not down:
-            return t_anc_frame
-        t_anc_fixed = self._down_chain(down, stamp_ns, gap)
-        return compose(inverse(t_anc_fixed), t_anc_frame)
+        return self.plan(fixed_frame, frame).lookup(stamp_ns, gap)
 
-    def _edge(self, child: str, stamp_ns: int, gap: int) -> Transform3D:
-        static = self._static.get(child)
-        if static is not None:
-            return static
-        series = self._dynamic[child]
-        state = series.status(stamp_ns, gap, True, self._small)
-        if state == READY:
-            return _interpolated(series, stamp_ns)
+    def _edge_error(
+        self, child: str, series: TimeSeries[Transform3D], stamp_ns: int, gap: int, state: str
+    ) -> TfLookupError:
+        """The error for a dynamic edge that cannot be interpolated at ``stamp_ns``."""
         parent = self._parent[child]
         edge = f"transform {parent!r} -> {child!r}"
         sec = stamp_ns / 1e9
@@ -485,12 +486,60 @@ class TfBuffer:
             "of samples kept",
             NO_POSE: f"{edge}: no samples",
         }
-        raise TfLookupError(messages[state], state)
+        return TfLookupError(messages[state], state)
 
-    def _down_chain(self, up: list[str], stamp_ns: int, gap: int) -> Transform3D:
-        """Compose ``T_ancestor_first`` from the child->parent list ``up`` (first = bottom)."""
+
+class ChainPlan:
+    """The path between two frames of a :class:`TfBuffer` at one tree version.
+
+    Made by :meth:`TfBuffer.plan`, which caches it until the tree changes, so a lookup per
+    scan does not walk the tree again: the static transforms and the dynamic edges' sample
+    series are held directly. ``up`` lists the edges from the frame up to the common
+    ancestor, ``down`` those from the fixed frame up to it, as ``(child, static, series)``
+    (one of the two set); ``dynamic`` the series of every dynamic edge on the path.
+    """
+
+    def __init__(self, buffer: TfBuffer, up: list[str], down: list[str]) -> None:
+        self._buffer = buffer
+        self.up = [(c, buffer._static.get(c), buffer._dynamic.get(c)) for c in up]
+        self.down = [(c, buffer._static.get(c), buffer._dynamic.get(c)) for c in down]
+        self.dynamic = [series for _c, _s, series in (*self.up, *self.down) if series is not None]
+
+    def status(self, stamp_ns: int, gap: int, final: bool = False) -> str:
+        """READY, WAIT or the skip reason of a lookup at ``stamp_ns`` (:meth:`TfBuffer.status`)."""
+        worst = READY
+        small = self._buffer._small
+        for series in self.dynamic:
+            state = series.status(stamp_ns, gap, final, small)
+            if state in (BEFORE, STALE, GAP, NO_POSE):
+                return state
+            if state != READY:
+                worst = state
+        return worst
+
+    def lookup(self, stamp_ns: int, gap: int) -> Transform3D:
+        """The pose of the frame in the fixed frame at ``stamp_ns`` (:meth:`TfBuffer.lookup`)."""
+        t_anc_frame = self._compose(self.up, stamp_ns, gap)
+        if not self.down:
+            return t_anc_frame
+        return compose(inverse(self._compose(self.down, stamp_ns, gap)), t_anc_frame)
+
+    def _compose(
+        self,
+        edges: list[tuple[str, Transform3D | None, TimeSeries[Transform3D] | None]],
+        stamp_ns: int,
+        gap: int,
+    ) -> Transform3D:
+        """``T_ancestor_first`` from child->parent edges (first = bottom)."""
         result: Transform3D | None = None
-        for child in up:  # bottom to top: result = T_parent_child ∘ result
-            edge = self._edge(child, stamp_ns, gap)
+        for child, static, series in edges:  # bottom to top: result = T_parent_child ∘ result
+            if static is not None:
+                edge = static
+            else:
+                assert series is not None
+                state = series.status(stamp_ns, gap, True, self._buffer._small)
+                if state != READY:
+                    raise self._buffer._edge_error(child, series, stamp_ns, gap, state)
+                edge = _interpolated(series, stamp_ns)
             result = edge if result is None else compose(edge, result)
         return IDENTITY if result is None else result

@@ -45,18 +45,23 @@ def normalize_quaternion(q: Quaternion, where: str = "") -> Quaternion:
     Raises:
         PoseError: a component is NaN or infinite, or the quaternion is (nearly) zero.
     """
-    prefix = f"{where}: " if where else ""
-    if not all(math.isfinite(c) for c in q):
-        raise PoseError(f"{prefix}quaternion {tuple(q)} has non-finite components")
-    norm = math.sqrt(sum(c * c for c in q))
+    x, y, z, w = q
+    # One sum first (this runs for every TF sample): NaN and inf propagate into it.
+    if not math.isfinite(x + y + z + w) and not all(math.isfinite(c) for c in q):
+        raise PoseError(f"{_prefix(where)}quaternion {tuple(q)} has non-finite components")
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
     if norm < _MIN_QUAT_NORM:
         raise PoseError(
-            f"{prefix}quaternion {tuple(q)} has zero length: it describes no rotation "
+            f"{_prefix(where)}quaternion {tuple(q)} has zero length: it describes no rotation "
             "(the identity is (0, 0, 0, 1))"
         )
     if norm == 1.0:
-        return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
-    return (q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm)
+        return (float(x), float(y), float(z), float(w))
+    return (x / norm, y / norm, z / norm, w / norm)
+
+
+def _prefix(where: str) -> str:
+    return f"{where}: " if where else ""
 
 
 def normalize(t: Transform3D, where: str = "") -> Transform3D:
@@ -65,9 +70,11 @@ def normalize(t: Transform3D, where: str = "") -> Transform3D:
     Raises:
         PoseError: non-finite translation, or a non-finite or zero quaternion.
     """
-    if not all(math.isfinite(c) for c in t.translation):
-        prefix = f"{where}: " if where else ""
-        raise PoseError(f"{prefix}translation {tuple(t.translation)} has non-finite components")
+    tx, ty, tz = t.translation
+    if not math.isfinite(tx + ty + tz) and not all(math.isfinite(c) for c in t.translation):
+        raise PoseError(
+            f"{_prefix(where)}translation {tuple(t.translation)} has non-finite components"
+        )
     q = normalize_quaternion(t.rotation, where)
     if q == t.rotation:
         return t
@@ -218,13 +225,15 @@ def to_planar(t: Transform3D) -> tuple[Pose2D, bool]:
     projected heading; the heading then comes from its projected y axis (90 degrees left
     of the heading when upright, right when mirrored) instead of failing.
     """
-    m = rotation_matrix(t.rotation)
-    mirrored = bool(m[2, 2] < 0.0)
-    xx, xy = float(m[0, 0]), float(m[1, 0])
+    # The entries of rotation_matrix() that are needed, computed alike (no array: this
+    # runs twice per scan).
+    x, y, z, w = t.rotation
+    mirrored = 1.0 - 2.0 * (x * x + y * y) < 0.0
+    xx, xy = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + z * w)
     if math.hypot(xx, xy) > 1e-9:
         yaw = math.atan2(xy, xx)
     else:
-        yx, yy = float(m[0, 1]), float(m[1, 1])
+        yx, yy = 2.0 * (x * y - z * w), 1.0 - 2.0 * (x * x + z * z)
         # y axis = heading + 90 degrees (upright) or heading - 90 degrees (mirrored)
         yaw = math.atan2(yy, yx) + (math.pi / 2.0 if mirrored else -math.pi / 2.0)
     return Pose2D(float(t.translation[0]), float(t.translation[1]), _snap_yaw(yaw)), mirrored
