@@ -86,7 +86,7 @@ _BIG = 1e100
 # --------------------------------------------------------------------------- walk
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _clip(x0, y0, x1, y1, xlo, ylo, xhi, yhi):
     """Start and end cells of the part of the segment inside a rectangle (lattice units).
 
@@ -140,7 +140,7 @@ def _clip(x0, y0, x1, y1, xlo, ylo, xhi, yhi):
     return True, ix, iy, ex, ey, in1
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _prepare(x0, y0, x1, y1):
     dx = x1 - x0
     dy = y1 - y0
@@ -153,7 +153,7 @@ def _prepare(x0, y0, x1, y1):
     return adx, ady
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _update(lo, mark, sid, r, c, inc, cmin, cmax):
     """One cell update under the once-per-scan rule (used for hits; misses are inlined)."""
     if mark[r, c] == sid:
@@ -171,41 +171,37 @@ def _update(lo, mark, sid, r, c, inc, cmin, cmax):
     return 1
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _step(ix, iy, ex, ey, sx, sy, x0, y0, adx, ady):
-    """One step of the walk from cell ``(ix, iy)`` toward the end cell ``(ex, ey)``.
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _axes(ix, iy, ex, ey, sx, sy, dist_x, dist_y, adx, ady):
+    """Which axes the walk steps along next, from cell ``(ix, iy)`` toward ``(ex, ey)``.
 
-    Compares the next x and y boundary crossings, ``t = |bx - x0| / |dx|`` and
-    ``|by - y0| / |dy|``, as cross products ``|bx - x0| * |dy|`` vs ``|by - y0| * |dx|``
-    (no division, no accumulated increments). On an exact tie (a corner): same step signs ->
-    diagonal step; mixed signs -> the axis moving in the positive direction first, since
-    under floor its crossing is inclusive (the corner belongs to the cell above/right).
-    Inlined into the walks by numba (``inline="always"``): a call per cell costs 1.7x.
+    ``dist_x``, ``dist_y`` are the distances from the start to the next x and y boundary,
+    ``|bx - x0|`` and ``|by - y0|``. The crossings ``t = dist_x / |dx|`` and
+    ``dist_y / |dy|`` are compared as cross products ``dist_x * |dy|`` vs
+    ``dist_y * |dx|`` (no division, no accumulated increments). On an exact tie (a corner):
+    same step signs -> diagonal step; mixed signs -> the axis moving in the positive
+    direction first, since under floor its crossing is inclusive (the corner belongs to the
+    cell above/right). Returns ``(step_x, step_y)``, both False at the end cell. Inlined
+    into the walks by numba (``inline="always"``): a call per cell costs 1.7x.
     """
-    if ix != ex and iy != ey:
-        bx = (ix + 1.0 - x0) if sx > 0 else (x0 - ix)
-        by = (iy + 1.0 - y0) if sy > 0 else (y0 - iy)
-        cx = bx * ady
-        cy = by * adx
+    step_x = ix != ex
+    step_y = iy != ey
+    if step_x and step_y:
+        cx = dist_x * ady
+        cy = dist_y * adx
         if cx < cy:
-            ix += sx
+            step_y = False
         elif cy < cx:
-            iy += sy
-        elif sx == sy:
-            ix += sx
-            iy += sy
-        elif sx > 0:
-            ix += sx
-        else:
-            iy += sy
-    elif ix != ex:
-        ix += sx
-    else:
-        iy += sy
-    return ix, iy
+            step_x = False
+        elif sx != sy:
+            if sx > 0:
+                step_y = False
+            else:
+                step_x = False
+    return step_x, step_y
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _walk_start(x0, y0, x1, y1, bounds):
     """Clip the segment to ``bounds``; return where the walk starts and ends, and how it steps.
 
@@ -221,7 +217,7 @@ def _walk_start(x0, y0, x1, y1, bounds):
     return ok, ix, iy, ex, ey, end_inside, sx, sy, adx, ady
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _trace(lo, mark, sid, x0, y0, x1, y1, include_end, kx, ky, inc, cmin, cmax, bounds):
     """Walk the segment ``(x0, y0) -> (x1, y1)`` (lattice units); the one hot loop.
 
@@ -238,37 +234,56 @@ def _trace(lo, mark, sid, x0, y0, x1, y1, include_end, kx, ky, inc, cmin, cmax, 
         return 0
     if not end_inside:
         include_end = True  # the clipped end is in the margin, outside the grid
-    flo = lo.reshape(-1)
-    fm = mark.reshape(-1)
-    n = 0
     if not (include_end or ix != ex or iy != ey):
         return 0
+    flo = lo.reshape(-1)
+    fm = mark.reshape(-1)
+    # Storage column/row and flat index, stepped along with the lattice cell.
+    c = ix + kx
+    r = iy + ky
+    i = r * w + c
+    di = sy * w
+    # The next boundary crossed on each axis, as a float kept exact (whole numbers), and
+    # the signs that turn ``boundary - start`` into the distances |bx - x0|, |by - y0|.
+    nbx = ix + 1.0 if sx > 0 else ix + 0.0
+    nby = iy + 1.0 if sy > 0 else iy + 0.0
+    fsx = 1.0 if sx > 0 else -1.0
+    fsy = 1.0 if sy > 0 else -1.0
+    n = 0
     while True:
-        c = ix + kx
-        r = iy + ky
-        if 0 <= c < w and 0 <= r < h:
-            i = r * w + c
-            if fm[i] != sid:
-                fm[i] = sid
-                v = np.float64(flo[i])
-                if v != v:
-                    v = 0.0
-                v += inc
-                if v < cmin:
-                    v = cmin
-                elif v > cmax:
-                    v = cmax
-                flo[i] = v
-                n += 1
-        if ix == ex and iy == ey:
+        if 0 <= c < w and 0 <= r < h and fm[i] != sid:
+            fm[i] = sid
+            v = np.float64(flo[i])
+            if v != v:
+                v = 0.0
+            v += inc
+            if v < cmin:
+                v = cmin
+            elif v > cmax:
+                v = cmax
+            flo[i] = v
+            n += 1
+        step_x, step_y = _axes(
+            ix, iy, ex, ey, sx, sy, fsx * (nbx - x0), fsy * (nby - y0), adx, ady
+        )
+        if not (step_x or step_y):
             break
-        ix, iy = _step(ix, iy, ex, ey, sx, sy, x0, y0, adx, ady)
+        if step_x:
+            ix += sx
+            c += sx
+            i += sx
+            nbx += fsx
+        if step_y:
+            iy += sy
+            r += sy
+            i += di
+            nby += fsy
         if not include_end and ix == ex and iy == ey:
             break
     return n
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _record(x0, y0, x1, y1, bounds, path):
     """Store the cells :func:`_trace` walks, both ends included, into ``path`` in order.
 
@@ -277,15 +292,27 @@ def _record(x0, y0, x1, y1, bounds, path):
     ok, ix, iy, ex, ey, _inside, sx, sy, adx, ady = _walk_start(x0, y0, x1, y1, bounds)
     if not ok:
         return 0
+    nbx = ix + 1.0 if sx > 0 else ix + 0.0
+    nby = iy + 1.0 if sy > 0 else iy + 0.0
+    fsx = 1.0 if sx > 0 else -1.0
+    fsy = 1.0 if sy > 0 else -1.0
     n = 0
     while True:
         if n < path.shape[0]:
             path[n, 0] = ix
             path[n, 1] = iy
         n += 1
-        if ix == ex and iy == ey:
+        step_x, step_y = _axes(
+            ix, iy, ex, ey, sx, sy, fsx * (nbx - x0), fsy * (nby - y0), adx, ady
+        )
+        if not (step_x or step_y):
             return n
-        ix, iy = _step(ix, iy, ex, ey, sx, sy, x0, y0, adx, ady)
+        if step_x:
+            ix += sx
+            nbx += fsx
+        if step_y:
+            iy += sy
+            nby += fsy
 
 
 def trace_cells(
@@ -311,7 +338,7 @@ def trace_cells(
 # --------------------------------------------------------------------------- scans
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _classify(poses, offsets, angles, ranges, rmin, rmax, clear, ex, ey, kind, counts, bbox):
     """Classify beams and compute their world endpoints (see the module docstring).
 
@@ -364,7 +391,7 @@ def _classify(poses, offsets, angles, ranges, rmin, rmax, clear, ex, ey, kind, c
             bbox[3] = max(bbox[3], py)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _insert(
     lo, mark, sid, sensors, offsets, ex, ey, kind, ax, ay, res, kx, ky, hit, miss, cmin, cmax, upd
 ):
