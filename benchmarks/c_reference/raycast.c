@@ -7,7 +7,8 @@
  * marks), then an exact Amanatides-Woo walk per beam comparing |bx - x0|*|dy| with
  * |by - y0|*|dx| (corner ties: same signs diagonal, mixed signs positive axis first),
  * clipped to the grid plus a two-cell margin, misses on unmarked cells, float32 log-odds
- * (NaN = unknown) clamped after each update.
+ * (NaN = unknown) clamped after each update. The walk steps its storage index and its
+ * boundary distances incrementally, as the numba kernel does.
  *
  * Built by the benchmark at run time: cc -O2 -shared -fPIC raycast.c -lm (no build step
  * for users; gridmap itself never uses this file).
@@ -91,28 +92,35 @@ static int64_t trace(grid_t *g, double x0, double y0, double x1, double y1, int 
     double adx = fabs(x1 - x0), ady = fabs(y1 - y0);
     if (fmax(adx, ady) > 1e100) { adx *= 0x1p-400; ady *= 0x1p-400; }
     int64_t sx = ex >= ix ? 1 : -1, sy = ey >= iy ? 1 : -1;
+    if (!(include_end || ix != ex || iy != ey)) return 0;
     int64_t n = 0;
-    const int64_t kx = g->kx, ky = g->ky, w = g->w, h = g->h;
+    const int64_t w = g->w, h = g->h;
     const double inc = g->inc;
-    if (include_end || ix != ex || iy != ey) {
-        int64_t c = ix + kx, r = iy + ky;
-        if (0 <= c && c < w && 0 <= r && r < h) n += update(g, r, c, inc);
-    }
-    while (ix != ex || iy != ey) {
-        if (ix != ex && iy != ey) {
-            double bx = sx > 0 ? (ix + 1.0 - x0) : (x0 - ix);
-            double by = sy > 0 ? (iy + 1.0 - y0) : (y0 - iy);
-            double cx = bx * ady, cy = by * adx;
-            if (cx < cy) ix += sx;
-            else if (cy < cx) iy += sy;
-            else if (sx == sy) { ix += sx; iy += sy; }
-            else if (sx > 0) ix += sx;
-            else iy += sy;
-        } else if (ix != ex) ix += sx;
-        else iy += sy;
+    /* storage column/row and flat index stepped with the cell; exact boundary floats */
+    int64_t c = ix + g->kx, r = iy + g->ky, i = r * w + c, di = sy * w;
+    double nbx = sx > 0 ? ix + 1.0 : ix + 0.0, nby = sy > 0 ? iy + 1.0 : iy + 0.0;
+    double fsx = sx > 0 ? 1.0 : -1.0, fsy = sy > 0 ? 1.0 : -1.0;
+    for (;;) {
+        if (0 <= c && c < w && 0 <= r && r < h && g->mark[i] != g->sid) {
+            g->mark[i] = (uint16_t)g->sid;
+            double v = (double)g->lo[i];
+            if (v != v) v = 0.0;
+            v += inc;
+            if (v < g->cmin) v = g->cmin;
+            else if (v > g->cmax) v = g->cmax;
+            g->lo[i] = (float)v;
+            n++;
+        }
+        int step_x = ix != ex, step_y = iy != ey;
+        if (step_x && step_y) {
+            double cx = fsx * (nbx - x0) * ady, cy = fsy * (nby - y0) * adx;
+            if (cx < cy) step_y = 0;
+            else if (cy < cx) step_x = 0;
+            else if (sx != sy) { if (sx > 0) step_y = 0; else step_x = 0; }
+        } else if (!(step_x || step_y)) break;
+        if (step_x) { ix += sx; c += sx; i += sx; nbx += fsx; }
+        if (step_y) { iy += sy; r += sy; i += di; nby += fsy; }
         if (!include_end && ix == ex && iy == ey) break;
-        int64_t c = ix + kx, r = iy + ky;
-        if (0 <= c && c < w && 0 <= r && r < h) n += update(g, r, c, inc);
     }
     return n;
 }
