@@ -21,6 +21,9 @@ import operator
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
+import numpy as np
+from numpy.typing import NDArray
+
 from gridmap_cli.core.records import Pose2D
 from gridmap_cli.errors import InputError, OutputError
 from gridmap_cli.writers.atomic import write_file_atomic
@@ -32,10 +35,16 @@ COLUMNS: tuple[str, ...] = ("stamp_ns", "x", "y", "yaw")
 def format_trajectory_csv(poses: Iterable[tuple[int, Pose2D]]) -> str:
     """Return the CSV text for ``(stamp_ns, pose)`` pairs, header included.
 
+    A build's trajectory (anything with ``arrays()`` returning an ``(N,)`` int64 stamp and
+    an ``(N, 3)`` x, y, yaw array) is formatted from its columns, much faster.
+
     Raises:
         OutputError: a stamp is not an integer or a pose value is not finite (the file
             could not be read back).
     """
+    arrays = getattr(poses, "arrays", None)
+    if callable(arrays):
+        return _format_arrays(*arrays())
     lines = [HEADER]
     for index, item in enumerate(poses):
         try:
@@ -52,6 +61,22 @@ def format_trajectory_csv(poses: Iterable[tuple[int, Pose2D]]) -> str:
             raise OutputError(f"trajectory pose #{index} at {stamp_ns} ns is not finite: {pose}")
         lines.append(f"{stamp_ns},{values[0]!r},{values[1]!r},{values[2]!r}")
     return "\n".join(lines) + "\n"
+
+
+def _format_arrays(stamps: NDArray[np.int64], poses: NDArray[np.float64]) -> str:
+    """The CSV text of a build's trajectory given as arrays (``Trajectory.arrays()``).
+
+    Formatted from whole columns: a long build's trajectory has one line per scan.
+    """
+    finite = np.isfinite(poses).all(axis=1)
+    if not finite.all():
+        index = int(np.argmin(finite))
+        raise OutputError(
+            f"trajectory pose #{index} at {int(stamps[index])} ns is not finite: "
+            f"{tuple(poses[index].tolist())}"
+        )
+    rows = map("{},{!r},{!r},{!r}".format, stamps.tolist(), *poses.T.tolist())
+    return "\n".join([HEADER, *rows]) + "\n"
 
 
 def write_trajectory_csv(path: str | Path, poses: Iterable[tuple[int, Pose2D]]) -> Path:

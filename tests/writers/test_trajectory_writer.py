@@ -6,6 +6,7 @@ from hypothesis import strategies as st
 
 from gridmap_cli.core.records import Pose2D
 from gridmap_cli.errors import InputError, OutputError
+from gridmap_cli.insertion import Trajectory
 from gridmap_cli.writers.trajectory import (
     format_trajectory_csv,
     read_trajectory_csv,
@@ -29,6 +30,28 @@ def test_format_is_exact():
 def test_round_trip(tmp_path, items):
     path = write_trajectory_csv(tmp_path / "t.csv", items)
     assert list(read_trajectory_csv(path)) == items
+
+
+def _trajectory(items):
+    trajectory = Trajectory()
+    for stamp, pose in items:
+        trajectory.append(stamp, pose)
+    return trajectory
+
+
+@settings(max_examples=100)
+@given(items=poses)
+def test_a_builds_trajectory_is_formatted_from_its_columns_exactly(items):
+    # The column-wise path must give the very text of the pair-by-pair one.
+    text = format_trajectory_csv(_trajectory(items))
+    assert text == format_trajectory_csv(list(items))
+    assert text.count("\n") == len(items) + 1
+
+
+def test_a_builds_trajectory_with_a_non_finite_pose_is_refused():
+    trajectory = _trajectory([(5, Pose2D(1.0, 2.0, 0.0)), (7, Pose2D(0.0, float("inf"), 0.0))])
+    with pytest.raises(OutputError, match="#1 at 7 ns is not finite"):
+        format_trajectory_csv(trajectory)
 
 
 def test_writer_refuses_non_finite_and_non_integer_stamps(tmp_path):
