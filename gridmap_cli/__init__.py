@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 
 
 def __getattr__(name: str) -> Any:
-    """Import the grid (and with it the kernel compiler) only when it is first used."""
+    """Import the grid only when it is first used (the kernel compiler loads later still)."""
     if name == "OccupancyGrid":
         from gridmap_cli.core.grid import OccupancyGrid
 

@@ -1,7 +1,10 @@
 """Ray casting during a build: batches of posed scans go to the kernel on a worker thread.
 
 The kernel releases the GIL, so ray casting of one batch overlaps the decoding and pose
-resolution of the next. Also here: the compact per-scan trajectory a build keeps.
+resolution of the next. The worker thread either calls the kernel itself (``"thread"``)
+or drives a helper process that does (``"process"``, see
+:mod:`~gridmap_cli.kernel_process`): then the build's process never loads numba and
+shares no GIL with the kernel. Also here: the compact per-scan trajectory a build keeps.
 """
 
 from __future__ import annotations
@@ -106,15 +109,22 @@ class BatchInserter:
 
     The kernel releases the GIL, so ray casting of one batch overlaps the decoding and pose
     resolution of the next: on two cores a build costs little more than reading the log.
-    At most ``MAX_IN_FLIGHT`` batches wait, so memory stays bounded. One sensor model per
+    At most ``max_in_flight`` batches wait, so memory stays bounded. One sensor model per
     batch (per scan topic when topics have their own accuracy).
+
+    ``kernel`` is ``"thread"`` (the worker thread calls the kernel on ``grid``) or
+    ``"process"`` (it drives a :class:`~gridmap_cli.kernel_process.KernelProcess` holding
+    the grid; if no helper can be started, it falls back to ``"thread"``). Either way
+    :meth:`result` returns the grid with everything inserted.
     """
 
     MAX_IN_FLIGHT = 2
+    #: Batches queued for a helper process (~0.4 MB each): enough to cover its start-up.
+    MAX_IN_FLIGHT_PROCESS = 32
 
     def __init__(self, grid: Any, models: dict[str, Any], settings: ModelSettings,
-                 on_progress: ProgressCallback | None) -> None:
-        self.grid = grid
+                 on_progress: ProgressCallback | None, kernel: str = "thread") -> None:
+        self.grid = grid  # in-process only: a helper process holds its own
         self.models = models
         self.settings = settings
         self.on_progress = on_progress
@@ -124,9 +134,27 @@ class BatchInserter:
         self.hit_beams = 0
         self.worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gridmap-raycast")
         self.in_flight: deque[tuple[Future[Any], str]] = deque()
-        from gridmap_cli.core import raycast
+        self.helper: Any = None
+        if kernel == "process":
+            from gridmap_cli.kernel_process import KernelProcess
 
-        self.worker.submit(raycast.warm_up)  # overlaps opening the first log
+            try:
+                self.helper = KernelProcess()
+            except OSError:
+                kernel = "thread"
+        self.kernel = kernel
+        if self.helper is not None:
+            self.grid = None
+            self.max_in_flight = self.MAX_IN_FLIGHT_PROCESS
+            self._insert_scans = self.helper.insert_scans
+            # Sent from the worker thread: the helper reads it once its kernel is loaded.
+            self.worker.submit(self.helper.start, grid)
+        else:
+            from gridmap_cli.core import raycast
+
+            self.max_in_flight = self.MAX_IN_FLIGHT
+            self._insert_scans = grid.insert_scans
+            self.worker.submit(raycast.warm_up)  # overlaps opening the first log
 
     def add(self, scan: PosedScan) -> None:
         """Queue one scan in its sensor model's batch; a full batch goes to the kernel."""
@@ -154,11 +182,11 @@ class BatchInserter:
             poses[i] = (pose.x, pose.y, pose.yaw)
             range_min[i] = _override(self.settings.min_range, scan.range_min, 0.0)
             range_max[i] = _override(self.settings.max_range, scan.range_max, math.inf)
-        while len(self.in_flight) >= self.MAX_IN_FLIGHT:
+        while len(self.in_flight) >= self.max_in_flight:
             self._collect(*self.in_flight.popleft())
         where = batch[0].where if n == 1 else f"{batch[0].where} .. {batch[-1].where}"
         self.in_flight.append((self.worker.submit(
-            self.grid.insert_scans, poses, [s.angles for s in batch],
+            self._insert_scans, poses, [s.angles for s in batch],
             [s.ranges for s in batch], range_min=range_min, range_max=range_max,
             model=model,
         ), where))
@@ -169,11 +197,19 @@ class BatchInserter:
         while self.in_flight:
             self._collect(*self.in_flight.popleft())
 
+    def result(self) -> Any:
+        """The grid with every scan inserted (call after :meth:`finish`)."""
+        if self.helper is None:
+            return self.grid
+        return self.worker.submit(self.helper.grid).result()
+
     def close(self) -> None:
-        """Stop the worker (after an error: drop what has not started)."""
+        """Stop the worker and the helper (after an error: drop what has not started)."""
         for future, _where in self.in_flight:
             future.cancel()
         self.worker.shutdown(wait=True)
+        if self.helper is not None:
+            self.helper.close()
 
     def _collect(self, future: Future[Any], where: str) -> None:
         try:

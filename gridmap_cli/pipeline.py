@@ -11,6 +11,8 @@ kept per scan.
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -109,8 +111,15 @@ def build_map(
     extents: Extents | None = None,
     window: TimeWindow | None = None,
     on_progress: ProgressCallback | None = None,
+    kernel: str = "auto",
 ) -> BuildResult:
     """Build one map from ``logs``, streaming each through its reader and the pose resolver.
+
+    ``kernel`` says where ray casting runs: ``"thread"`` (a worker thread of this
+    process), ``"process"`` (a helper process, see :mod:`~gridmap_cli.kernel_process`) or
+    ``"auto"``: the value of the environment variable ``GRIDMAP_KERNEL`` when set, else
+    the helper when this process has not loaded the kernel yet and the logs are large
+    enough (:data:`HELPER_MIN_BYTES`) for its start-up to pay off. The map is the same.
 
     Raises:
         GridmapError: bad input (the message names the file and record), impossible
@@ -130,12 +139,14 @@ def build_map(
     if extents.size is not None:
         if extents.origin is None:
             raise ParameterError("a fixed map size needs an origin (--origin X,Y)")
-        grid = OccupancyGrid.from_corner(
+        empty = OccupancyGrid.from_corner(
             extents.size[0], extents.size[1], resolution, extents.origin, model=models[""]
         )
     else:
-        grid = OccupancyGrid.growing(resolution, model=models[""])
-    inserter = BatchInserter(grid, models, model, on_progress)
+        empty = OccupancyGrid.growing(resolution, model=models[""])
+    # No reference to the empty grid stays here: a helper process gets its own copy.
+    inserter = BatchInserter(empty, models, model, on_progress, _kernel_mode(kernel, logs))
+    del empty
     stats = inserter.stats
     try:
         with short_switch_interval():
@@ -152,6 +163,7 @@ def build_map(
                     stats.bad_records += reader.stats.skipped_bad
                     stats.warnings.extend(reader.stats.warnings)
                     stats.logs += 1
+        grid = inserter.result()
     finally:
         inserter.close()
     names = ", ".join(str(p) for p in logs)
@@ -172,6 +184,42 @@ def build_map(
     result_map = grid.to_map(margin_cells=extents.margin_cells, crop=extents.size is None)
     stats.seconds = time.perf_counter() - started
     return BuildResult(result_map, inserter.trajectory, stats)
+
+
+#: Logs of at least this many bytes in all are ray-cast by a helper process (``"auto"``):
+#: its start-up (0.4-0.5 s on the other core) then hides behind decoding.
+HELPER_MIN_BYTES = 1 << 20
+
+
+def _kernel_mode(kernel: str, logs: Sequence[Path]) -> str:
+    """Resolve ``build_map(kernel=...)`` to ``"thread"`` or ``"process"``."""
+    from gridmap_cli.kernel_process import can_start
+
+    if kernel == "auto":
+        kernel = os.environ.get("GRIDMAP_KERNEL", "").strip() or "auto"
+    if kernel not in ("auto", "thread", "process"):
+        raise ParameterError(
+            f"the kernel must be 'auto', 'thread' or 'process' (argument or GRIDMAP_KERNEL), "
+            f"got {kernel!r}"
+        )
+    if kernel != "auto":
+        return kernel
+    if "gridmap_cli.core.raycast" in sys.modules or not can_start():
+        return "thread"  # the kernel is loaded here already: nothing to gain
+    return "process" if _total_bytes(logs) >= HELPER_MIN_BYTES else "thread"
+
+
+def _total_bytes(logs: Sequence[Path]) -> int:
+    """Sizes of the log files (a directory counts its files); unreadable ones count 0."""
+    total = 0
+    for log in logs:
+        path = Path(log)
+        try:
+            files = path.iterdir() if path.is_dir() else [path]
+            total += sum(f.stat().st_size for f in files if f.is_file())
+        except OSError:
+            continue
+    return total
 
 
 def _sensor_models(sensor_model_cls: type, model: ModelSettings) -> dict[str, object]:

@@ -1,8 +1,10 @@
 """Ray casting: the compiled kernel that turns laser beams into cell updates.
 
-Importing this module imports numba; only the grid imports it, and only the ``build`` path
-of the command line imports the grid, so ``gridmap --help`` never pays for it. Kernels are
-compiled with ``cache=True`` and without ``fastmath``: results are exact IEEE arithmetic.
+Importing this module imports numba; only the grid imports it, at its first insertion, so
+``gridmap --help``, ``query`` and a build whose kernel runs in a helper process
+(:mod:`gridmap_cli.kernel_process`) never pay for it. Kernels are compiled with
+``cache=True`` and without ``fastmath`` (``error_model="numpy"``: no division here can
+fail): results are exact IEEE arithmetic.
 
 Coordinates
     The kernel works in *lattice* units: world ``x`` becomes ``u = (x - ax) / res`` for the

@@ -1,0 +1,168 @@
+"""Ray casting in a helper process: the kernel runs on the other core and shares no GIL.
+
+A build in a fresh process would otherwise import numba and load the compiled kernel
+(0.3-0.5 s) before the first scan, and its decoding thread would share one GIL with the
+ray-casting thread. :class:`KernelProcess` starts ``python`` on this module instead: the
+helper loads the kernel while the caller opens the log, receives the (empty) grid, inserts
+batches of scans into it and finally hands it back. The caller never imports numba.
+
+Requests and replies are pickles over the helper's stdin and stdout: a private pipe
+between two copies of this package, never data read from a file. The helper exits when its
+stdin closes, so it cannot outlive the caller. Errors the grid raises on purpose (a
+:class:`~gridmap_cli.errors.GridmapError`) come back as the same class and message; any
+other failure in the helper is a bug and comes back as a :class:`RuntimeError` with the
+helper's traceback.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pickle
+import subprocess
+import sys
+import traceback
+from pathlib import Path
+from typing import IO, Any
+
+from gridmap_cli import errors
+from gridmap_cli.errors import GridmapError
+
+__all__ = ["KernelProcess", "can_start"]
+
+# Import this package from the caller's own copy, wherever it was found (an installed
+# package, a source tree on sys.path), without changing the helper's sys.path.
+_BOOT = """\
+import importlib.util, sys
+spec = importlib.util.spec_from_file_location(
+    "gridmap_cli", sys.argv[1], submodule_search_locations=[sys.argv[2]])
+module = importlib.util.module_from_spec(spec)
+sys.modules["gridmap_cli"] = module
+spec.loader.exec_module(module)
+from gridmap_cli.kernel_process import serve_stdio
+serve_stdio()
+"""
+
+_PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def can_start() -> bool:
+    """Whether this interpreter can start a helper (not in a frozen or embedded app)."""
+    return bool(sys.executable) and not getattr(sys, "frozen", False)
+
+
+class KernelProcess:
+    """The client side: one helper process, driven from one thread at a time.
+
+    Call :meth:`start` with the grid, then :meth:`insert_scans` (the arguments of
+    :meth:`OccupancyGrid.insert_scans <gridmap_cli.core.grid.OccupancyGrid.insert_scans>`)
+    for each batch, :meth:`grid` for the result, and :meth:`close` at the end. Each call
+    waits for the helper's reply, so callers run them on a worker thread.
+
+    Raises:
+        OSError: the helper cannot be started (the caller then ray-casts in-process).
+    """
+
+    def __init__(self) -> None:
+        self._child = subprocess.Popen(
+            [sys.executable, "-c", _BOOT, str(_PACKAGE_DIR / "__init__.py"), str(_PACKAGE_DIR)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+        )
+        assert self._child.stdin is not None and self._child.stdout is not None
+        self._requests: IO[bytes] = self._child.stdin
+        self._replies: IO[bytes] = self._child.stdout
+
+    def start(self, grid: Any) -> None:
+        """Hand the helper the grid to insert into (waits until its kernel is loaded)."""
+        self._call("grid", grid)
+
+    def insert_scans(self, *args: Any, **kwargs: Any) -> Any:
+        """``grid.insert_scans(*args, **kwargs)`` in the helper; returns its InsertStats."""
+        return self._call("insert", args, kwargs)
+
+    def grid(self) -> Any:
+        """The helper's grid, with everything inserted so far."""
+        return self._call("grid?")
+
+    def close(self) -> None:
+        """End the helper (it exits when its stdin closes; killed if it does not)."""
+        for stream in (self._requests, self._replies):
+            with contextlib.suppress(OSError):  # a helper that died leaves a broken pipe
+                stream.close()
+        try:
+            self._child.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self._child.kill()
+            self._child.wait()
+
+    def _call(self, request: str, *args: Any) -> Any:
+        try:
+            pickle.dump((request, *args), self._requests, protocol=pickle.HIGHEST_PROTOCOL)
+            self._requests.flush()
+            status, value = pickle.load(self._replies)
+        except (OSError, EOFError, pickle.UnpicklingError) as err:
+            code = self._child.poll()
+            raise GridmapError(
+                "the ray-casting helper process ended unexpectedly"
+                + (f" (exit status {code})" if code is not None else "")
+                + f": {err or type(err).__name__}"
+            ) from err
+        if status == "ok":
+            return value
+        if status == "error":
+            name, message = value
+            cls = getattr(errors, name, GridmapError)
+            if not (isinstance(cls, type) and issubclass(cls, GridmapError)):
+                cls = GridmapError
+            raise cls(message)
+        raise RuntimeError(f"the ray-casting helper process failed:\n{value}")
+
+
+def serve(requests: IO[bytes], replies: IO[bytes]) -> None:
+    """The helper's loop: answer requests until ``requests`` ends."""
+    from gridmap_cli.core import raycast
+
+    raycast.warm_up()  # load the compiled kernel while the caller opens its log
+    grid: Any = None
+    while True:
+        try:
+            request, *args = pickle.load(requests)
+        except EOFError:
+            return
+        try:
+            if request == "grid":
+                grid = args[0]
+                reply: tuple[str, Any] = ("ok", None)
+            elif request == "insert":
+                reply = ("ok", grid.insert_scans(*args[0], **args[1]))
+            elif request == "grid?":
+                reply = ("ok", grid)
+            else:
+                raise ValueError(f"unknown request {request!r}")
+        except GridmapError as err:
+            reply = ("error", (type(err).__name__, str(err)))
+        except Exception:
+            reply = ("crash", traceback.format_exc())
+        pickle.dump(reply, replies, protocol=pickle.HIGHEST_PROTOCOL)
+        replies.flush()
+
+
+def serve_stdio() -> None:
+    """Entry point of the helper: requests on stdin, replies on (the original) stdout.
+
+    Anything else written to stdout (a stray print, a library's notice) goes to stderr, so
+    it cannot corrupt the replies.
+    """
+    replies = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)
+    sys.stdout = sys.stderr
+    try:
+        serve(sys.stdin.buffer, replies)
+    except (KeyboardInterrupt, BrokenPipeError):
+        # Ctrl-C reaches the whole process group; the caller reports it, not the helper.
+        os._exit(1)
+    # Every reply is flushed and nothing else is held: skip the interpreter's tear-down
+    # (0.1-0.2 s with LLVM loaded), which the caller would otherwise wait for.
+    sys.stderr.flush()
+    os._exit(0)

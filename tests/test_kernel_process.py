@@ -1,0 +1,202 @@
+"""Ray casting in a helper process: the same map as in-process, errors carried back.
+
+The helper (``gridmap_cli.kernel_process``) is a second Python that receives the grid and
+the batches over a pipe. What must hold: the grid it hands back is bit for bit the one
+the in-process kernel makes; the grid's own errors come back as the same class and
+message (a build then names the scans, as in-process); a helper that dies or fails is
+reported, never waited on forever; and the choice between the two follows its rule.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gridmap_cli import pipeline
+from gridmap_cli.core.grid import OccupancyGrid
+from gridmap_cli.core.kernel_types import InsertStats
+from gridmap_cli.errors import GridmapError, InputError, ParameterError
+from gridmap_cli.kernel_process import KernelProcess
+from gridmap_cli.pipeline import ModelSettings, build_map
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
+
+
+def _same_map(a, b) -> None:
+    assert (a.width, a.height, a.resolution, a.origin) == (b.width, b.height, b.resolution,
+                                                           b.origin)
+    assert np.array_equal(a.occupancy, b.occupancy)
+    assert np.array_equal(a.log_odds, b.log_odds, equal_nan=True)
+
+
+@pytest.mark.parametrize("name", ["building.bag", "building.csv", "building.clf"])
+def test_helper_and_thread_make_the_same_map(name: str) -> None:
+    log = SAMPLES / name
+    in_thread = build_map([log], kernel="thread")
+    in_helper = build_map([log], kernel="process")
+    _same_map(in_thread.map, in_helper.map)
+    assert in_helper.stats.scans_used == in_thread.stats.scans_used > 0
+    assert in_helper.stats.beams == in_thread.stats.beams
+    assert list(in_helper.trajectory) == list(in_thread.trajectory)
+
+
+def test_helper_inserts_into_the_grid_it_was_given() -> None:
+    """A fixed grid keeps its extent; the stats are the kernel's own counts."""
+    grid = OccupancyGrid.from_corner(40, 20, 0.1, (-1.0, -1.0))
+    helper = KernelProcess()
+    try:
+        helper.start(grid)
+        stats = helper.insert_scans(
+            np.array([[0.05, 0.05, 0.0]]), [np.array([0.0, 0.0])],
+            [np.array([1.0, math.inf])], range_max=np.array([30.0]),
+        )  # fmt: skip
+        back = helper.grid()
+    finally:
+        helper.close()
+    assert isinstance(stats, InsertStats)
+    assert (stats.scans, stats.beams, stats.hit_beams, stats.no_return_beams) == (1, 2, 1, 1)
+    assert (back.width, back.height) == (40, 20)
+    # the hit at x = 1.05 lands in column 20 (corner -1.0, 0.1 m cells), row 10
+    assert back.grid[10, 20] > 50
+    assert back.grid[10, 15] < 50  # passed by the ray: a miss
+    assert grid.observed_cells == 0  # the caller's copy is untouched
+
+
+def test_growth_error_comes_back_as_the_same_error() -> None:
+    helper = KernelProcess()
+    try:
+        helper.start(OccupancyGrid.growing(0.05))
+        with pytest.raises(ParameterError, match="32767"):
+            helper.insert_scans(np.array([[0.0, 0.0, 0.0]]), [np.array([0.0])],
+                                [np.array([3000.0])], range_max=np.array([math.inf]))
+    finally:
+        helper.close()
+
+
+def test_a_far_outlier_in_the_helper_names_the_scans(tmp_path: Path) -> None:
+    log = tmp_path / "far.csv"
+    log.write_text("timestamp,x,y,theta,angle,distance\n0,0,0,0,0,2\n0,0,0,0,0.1,3000\n")
+    with pytest.raises(InputError, match=r"far.csv: line 2.*--max-range"):
+        build_map([log], kernel="process")
+    result = build_map([log], kernel="process", model=ModelSettings(max_range=10.0))
+    assert result.stats.scans_used == 1
+
+
+def test_a_bug_in_the_helper_comes_back_with_its_traceback() -> None:
+    helper = KernelProcess()
+    try:
+        helper.start(OccupancyGrid.growing(0.05))
+        with pytest.raises(RuntimeError, match=r"(?s)helper process failed:.*Traceback.*TypeError"):
+            helper.insert_scans("not poses")
+    finally:
+        helper.close()
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
+def test_a_helper_that_dies_is_reported_not_waited_for() -> None:
+    helper = KernelProcess()
+    try:
+        helper.start(OccupancyGrid.growing(0.05))
+        os.kill(helper._child.pid, signal.SIGKILL)
+        helper._child.wait()
+        with pytest.raises(GridmapError, match=r"ended unexpectedly \(exit status -9\)"):
+            helper.insert_scans(np.zeros((1, 3)), [np.zeros(1)], [np.ones(1)])
+    finally:
+        helper.close()
+
+
+def test_the_helper_exits_when_the_caller_closes_it() -> None:
+    helper = KernelProcess()
+    helper.start(OccupancyGrid.growing(0.05))
+    helper.close()
+    assert helper._child.returncode == 0
+
+
+# -- which kernel "auto" chooses ---------------------------------------------------------
+
+
+@pytest.fixture
+def kernel_not_loaded(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delitem(sys.modules, "gridmap_cli.core.raycast", raising=False)
+    monkeypatch.delenv("GRIDMAP_KERNEL", raising=False)
+
+
+@pytest.mark.usefixtures("kernel_not_loaded")
+def test_auto_uses_the_helper_for_large_logs_only(tmp_path: Path) -> None:
+    small = tmp_path / "small.bag"
+    small.write_bytes(b"x" * 1000)
+    large = tmp_path / "large.bag"
+    large.write_bytes(b"x" * pipeline.HELPER_MIN_BYTES)
+    folder = tmp_path / "rosbag2"
+    folder.mkdir()
+    (folder / "a.db3").write_bytes(b"x" * (pipeline.HELPER_MIN_BYTES // 2))
+    (folder / "b.db3").write_bytes(b"x" * (pipeline.HELPER_MIN_BYTES // 2))
+    assert pipeline._kernel_mode("auto", [small]) == "thread"
+    assert pipeline._kernel_mode("auto", [large]) == "process"
+    assert pipeline._kernel_mode("auto", [small, small]) == "thread"
+    assert pipeline._kernel_mode("auto", [folder]) == "process"  # a directory's files count
+    assert pipeline._kernel_mode("auto", [tmp_path / "missing.bag"]) == "thread"
+
+
+def test_auto_keeps_a_kernel_already_loaded_here(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    import gridmap_cli.core.raycast  # noqa: F401  (loaded: nothing to gain from a helper)
+
+    monkeypatch.delenv("GRIDMAP_KERNEL", raising=False)
+    large = tmp_path / "large.bag"
+    large.write_bytes(b"x" * pipeline.HELPER_MIN_BYTES)
+    assert pipeline._kernel_mode("auto", [large]) == "thread"
+
+
+@pytest.mark.usefixtures("kernel_not_loaded")
+def test_environment_and_argument_choose_the_kernel(monkeypatch: pytest.MonkeyPatch,
+                                                    tmp_path: Path) -> None:
+    small = tmp_path / "small.csv"
+    small.write_text("x")
+    monkeypatch.setenv("GRIDMAP_KERNEL", "process")
+    assert pipeline._kernel_mode("auto", [small]) == "process"
+    assert pipeline._kernel_mode("thread", [small]) == "thread"  # the argument wins
+    monkeypatch.setenv("GRIDMAP_KERNEL", "gpu")
+    with pytest.raises(ParameterError, match=r"GRIDMAP_KERNEL.*'gpu'"):
+        pipeline._kernel_mode("auto", [small])
+    with pytest.raises(ParameterError, match="'fast'"):
+        pipeline._kernel_mode("fast", [small])
+
+
+BUILD_CHECK = """
+import sys
+from click.testing import CliRunner
+from gridmap_cli.cli.main import cli
+result = CliRunner().invoke(cli, ["build", "--quiet", sys.argv[1], "-o", sys.argv[2]])
+assert result.exit_code == 0, result.output
+print("numba" in sys.modules)
+"""
+
+
+def test_a_build_with_the_helper_never_loads_numba_itself(tmp_path: Path) -> None:
+    """The point of the helper: the build's process skips numba; the files are identical."""
+    import subprocess
+
+    outputs = {}
+    for kernel in ("process", "thread"):
+        prefix = tmp_path / kernel / "map"
+        prefix.parent.mkdir()
+        proc = subprocess.run(
+            [sys.executable, "-c", BUILD_CHECK, str(SAMPLES / "building.mcap"), str(prefix)],
+            capture_output=True, text=True, timeout=120,
+            env={**os.environ, "GRIDMAP_KERNEL": kernel},
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        outputs[kernel] = (proc.stdout.strip(), {
+            suffix: prefix.with_name("map" + suffix).read_bytes()
+            for suffix in (".pgm", ".npy", ".logodds.npy", ".trajectory.csv")
+        })  # fmt: skip
+    assert outputs["process"][0] == "False"
+    assert outputs["thread"][0] == "True"
+    assert outputs["process"][1] == outputs["thread"][1]
