@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import contextlib
 import struct
-from collections.abc import Iterator
+from collections import OrderedDict
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -31,6 +32,9 @@ from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats
 
 #: How many messages of each non-static TF topic ``describe()`` reads to list frames.
 DESCRIBE_TF_MESSAGES = 50
+#: Decompressed ROS 1 chunks kept for reuse: at most this many, and this many bytes.
+KEPT_CHUNKS = 8
+KEPT_CHUNK_BYTES = 64 << 20
 
 
 def _tolerant_bag1_reader_class() -> type:
@@ -51,10 +55,40 @@ def _tolerant_bag1_reader_class() -> type:
         """rosbags' ROS 1 reader, trusting an index record's entry count over its length.
 
         ROS's ``rosbag`` reads ``count`` entries of 12 bytes and ignores the declared data
-        length; rosbags asserts they agree. Everything else is rosbags' code.
+        length; rosbags asserts they agree. Also, the last few decompressed chunks are
+        kept (see :meth:`open`). Everything else is rosbags' code.
         """
 
         index_notes: list[str]
+
+        def open(self) -> None:
+            super().open()
+            # rosbags yields messages in time order across connections; where chunks
+            # overlap in time it switches back and forth between them and decompresses
+            # each again (intel.orig.bag: 68 bz2 decompressions of 45 chunks). The last
+            # few chunks used are kept, within a memory bound.
+            recent: OrderedDict[int, bytes] = OrderedDict()
+
+            def memoised(pos: int, decompress: Callable[[bytes], bytes]) -> Callable:
+                def run(data: bytes) -> bytes:
+                    raw = recent.get(pos)
+                    if raw is None:
+                        raw = recent[pos] = decompress(data)
+                        while len(recent) > 1 and (
+                            len(recent) > KEPT_CHUNKS
+                            or sum(map(len, recent.values())) > KEPT_CHUNK_BYTES
+                        ):
+                            recent.popitem(last=False)
+                    else:
+                        recent.move_to_end(pos)
+                    return raw
+
+                return run
+
+            self.chunks = {
+                pos: chunk._replace(decompressor=memoised(pos, chunk.decompressor))
+                for pos, chunk in self.chunks.items()
+            }
 
         def read_index_data(self, pos: int, indexes: dict[int, list[Any]]) -> None:
             assert self.bio

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import shutil
 import sqlite3
@@ -349,3 +350,42 @@ def test_robot_samples_are_deterministic_and_current(sample_logs: Path, tmp_path
         assert (tmp_path / name).stat().st_size < 1_000_000
         if (sample_logs / name).exists():
             assert (tmp_path / name).read_bytes() == (sample_logs / name).read_bytes(), name
+
+
+def test_chunks_overlapping_in_time_are_decompressed_once(tmp_path: Path, monkeypatch) -> None:
+    """Each scan is recorded after the next step's odometry and TF (a late driver), so
+    neighbouring chunks overlap in time: a time-ordered read switches back and forth
+    between them, and each chunk is still decompressed only once (as in intel.orig.bag)."""
+    import rosbags.rosbag1.reader as rosbags_reader
+
+    path = tmp_path / "overlap.bag"
+    writer = Writer1(path)
+    writer.set_compression(Writer1.CompressionFormat.BZ2)
+    writer.chunk_threshold = 1500
+    messages = simulated_messages(ROS1, n_scans=40)
+    late = [m for m in messages if m[0] == "/scan"]
+    on_time = [m for m in messages if m[0] != "/scan"]
+    recorded = on_time[:3]
+    for i, scan in enumerate(late):  # step i's scan after step i + 1's odom and TF
+        recorded += [*on_time[3 + 2 * i : 5 + 2 * i], scan]
+    with writer:
+        conns = {}
+        for topic, msgtype, stamp, msg in recorded:
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=ROS1)
+            writer.write(conns[topic], stamp, ROS1.serialize_ros1(msg, msgtype))
+    with rosbags_reader.Reader(path) as plain:
+        chunks = len(plain.chunk_infos)
+        order = [e.chunk_pos for e in sorted(x for c in plain.connections
+                                             for x in plain.indexes[c.id])]
+    plain_decompressions = 1 + sum(a != b for a, b in itertools.pairwise(order))
+    assert chunks >= 4 and plain_decompressions > chunks  # the case this is about
+    calls = []
+    real = rosbags_reader.decompressors["bz2"]
+    monkeypatch.setitem(rosbags_reader.decompressors, "bz2",
+                        lambda data: calls.append(1) or real(data))
+    events = read_all(Rosbag1Reader(path, ReadOptions()))
+    scans = [e for e in events if isinstance(e, Scan)]
+    assert [s.stamp_ns for s in scans] == [m[3].header.stamp.sec * 10**9
+                                           + m[3].header.stamp.nanosec for m in late]
+    assert len(calls) == chunks
