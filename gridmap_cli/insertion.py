@@ -139,7 +139,7 @@ class BatchInserter:
             from gridmap_cli.kernel_process import KernelProcess
 
             try:
-                self.helper = KernelProcess()
+                self.helper = KernelProcess.take()
             except OSError:
                 kernel = "thread"
         self.kernel = kernel

@@ -16,19 +16,25 @@ helper's traceback.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import pickle
 import subprocess
 import sys
 import traceback
+from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
 from gridmap_cli import errors
-from gridmap_cli.errors import GridmapError
+from gridmap_cli.errors import GridmapError, ParameterError
 
-__all__ = ["KernelProcess", "can_start"]
+__all__ = ["HELPER_MIN_BYTES", "KernelProcess", "can_start", "choose_kernel", "prestart"]
+
+#: Logs of at least this many bytes in all are ray-cast by a helper process (``"auto"``):
+#: its start-up (0.4-0.5 s on the other core) then hides behind decoding.
+HELPER_MIN_BYTES = 1 << 20
 
 # Import this package from the caller's own copy, wherever it was found (an installed
 # package, a source tree on sys.path), without changing the helper's sys.path.
@@ -49,6 +55,67 @@ _PACKAGE_DIR = Path(__file__).resolve().parent
 def can_start() -> bool:
     """Whether this interpreter can start a helper (not in a frozen or embedded app)."""
     return bool(sys.executable) and not getattr(sys, "frozen", False)
+
+
+def choose_kernel(kernel: str, logs: Sequence[str | Path]) -> str:
+    """Resolve ``build_map(kernel=...)`` to ``"thread"`` or ``"process"``.
+
+    ``"auto"`` takes ``GRIDMAP_KERNEL`` when set; else the helper when this process has
+    not loaded the kernel (nothing to gain otherwise) and the logs hold at least
+    :data:`HELPER_MIN_BYTES`.
+
+    Raises:
+        ParameterError: neither ``auto``, ``thread`` nor ``process``.
+    """
+    if kernel == "auto":
+        kernel = os.environ.get("GRIDMAP_KERNEL", "").strip() or "auto"
+    if kernel not in ("auto", "thread", "process"):
+        raise ParameterError(
+            f"the kernel must be 'auto', 'thread' or 'process' (argument or GRIDMAP_KERNEL), "
+            f"got {kernel!r}"
+        )
+    if kernel != "auto":
+        return kernel
+    if "gridmap_cli.core.raycast" in sys.modules or not can_start():
+        return "thread"
+    return "process" if _total_bytes(logs) >= HELPER_MIN_BYTES else "thread"
+
+
+def _total_bytes(logs: Sequence[str | Path]) -> int:
+    """Sizes of the log files (a directory counts its files); unreadable ones count 0."""
+    total = 0
+    for log in logs:
+        path = Path(log)
+        try:
+            files = path.iterdir() if path.is_dir() else [path]
+            total += sum(f.stat().st_size for f in files if f.is_file())
+        except OSError:
+            continue
+    return total
+
+
+_spare: list[KernelProcess] = []  # started by prestart(), taken by the next build
+
+
+def prestart() -> None:
+    """Start a helper now, for the next :meth:`KernelProcess.take` in this process.
+
+    ``gridmap build`` calls this before importing the build machinery, so the helper
+    loads its kernel while the build's own imports run. Nothing happens when a helper
+    cannot be started; an unused one is closed at exit.
+    """
+    if _spare:
+        return
+    try:
+        _spare.append(KernelProcess())
+    except OSError:
+        return
+    atexit.register(_close_spare)
+
+
+def _close_spare() -> None:
+    while _spare:
+        _spare.pop().close()
 
 
 class KernelProcess:
@@ -72,6 +139,11 @@ class KernelProcess:
         assert self._child.stdin is not None and self._child.stdout is not None
         self._requests: IO[bytes] = self._child.stdin
         self._replies: IO[bytes] = self._child.stdout
+
+    @classmethod
+    def take(cls) -> KernelProcess:
+        """The helper :func:`prestart` started, if any, else a new one."""
+        return _spare.pop() if _spare else cls()
 
     def start(self, grid: Any) -> None:
         """Hand the helper the grid to insert into (waits until its kernel is loaded)."""

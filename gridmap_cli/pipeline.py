@@ -11,8 +11,6 @@ kept per scan.
 
 from __future__ import annotations
 
-import os
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -22,6 +20,7 @@ from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import InputError, ParameterError
 from gridmap_cli.insertion import BatchInserter, Trajectory, short_switch_interval
 from gridmap_cli.inspection import inspect_log
+from gridmap_cli.kernel_process import choose_kernel
 from gridmap_cli.planning import describe_source, plan_log, scan_filter
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.registry import open_log
@@ -119,7 +118,8 @@ def build_map(
     process), ``"process"`` (a helper process, see :mod:`~gridmap_cli.kernel_process`) or
     ``"auto"``: the value of the environment variable ``GRIDMAP_KERNEL`` when set, else
     the helper when this process has not loaded the kernel yet and the logs are large
-    enough (:data:`HELPER_MIN_BYTES`) for its start-up to pay off. The map is the same.
+    enough (:data:`~gridmap_cli.kernel_process.HELPER_MIN_BYTES`) for its start-up to pay
+    off. The map is the same.
 
     Raises:
         GridmapError: bad input (the message names the file and record), impossible
@@ -145,7 +145,7 @@ def build_map(
     else:
         empty = OccupancyGrid.growing(resolution, model=models[""])
     # No reference to the empty grid stays here: a helper process gets its own copy.
-    inserter = BatchInserter(empty, models, model, on_progress, _kernel_mode(kernel, logs))
+    inserter = BatchInserter(empty, models, model, on_progress, choose_kernel(kernel, logs))
     del empty
     stats = inserter.stats
     try:
@@ -184,42 +184,6 @@ def build_map(
     result_map = grid.to_map(margin_cells=extents.margin_cells, crop=extents.size is None)
     stats.seconds = time.perf_counter() - started
     return BuildResult(result_map, inserter.trajectory, stats)
-
-
-#: Logs of at least this many bytes in all are ray-cast by a helper process (``"auto"``):
-#: its start-up (0.4-0.5 s on the other core) then hides behind decoding.
-HELPER_MIN_BYTES = 1 << 20
-
-
-def _kernel_mode(kernel: str, logs: Sequence[Path]) -> str:
-    """Resolve ``build_map(kernel=...)`` to ``"thread"`` or ``"process"``."""
-    from gridmap_cli.kernel_process import can_start
-
-    if kernel == "auto":
-        kernel = os.environ.get("GRIDMAP_KERNEL", "").strip() or "auto"
-    if kernel not in ("auto", "thread", "process"):
-        raise ParameterError(
-            f"the kernel must be 'auto', 'thread' or 'process' (argument or GRIDMAP_KERNEL), "
-            f"got {kernel!r}"
-        )
-    if kernel != "auto":
-        return kernel
-    if "gridmap_cli.core.raycast" in sys.modules or not can_start():
-        return "thread"  # the kernel is loaded here already: nothing to gain
-    return "process" if _total_bytes(logs) >= HELPER_MIN_BYTES else "thread"
-
-
-def _total_bytes(logs: Sequence[Path]) -> int:
-    """Sizes of the log files (a directory counts its files); unreadable ones count 0."""
-    total = 0
-    for log in logs:
-        path = Path(log)
-        try:
-            files = path.iterdir() if path.is_dir() else [path]
-            total += sum(f.stat().st_size for f in files if f.is_file())
-        except OSError:
-            continue
-    return total
 
 
 def _sensor_models(sensor_model_cls: type, model: ModelSettings) -> dict[str, object]:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridmap_cli import pipeline
+from gridmap_cli import kernel_process
 from gridmap_cli.core.grid import OccupancyGrid
 from gridmap_cli.core.kernel_types import InsertStats
 from gridmap_cli.errors import GridmapError, InputError, ParameterError
@@ -132,16 +132,16 @@ def test_auto_uses_the_helper_for_large_logs_only(tmp_path: Path) -> None:
     small = tmp_path / "small.bag"
     small.write_bytes(b"x" * 1000)
     large = tmp_path / "large.bag"
-    large.write_bytes(b"x" * pipeline.HELPER_MIN_BYTES)
+    large.write_bytes(b"x" * kernel_process.HELPER_MIN_BYTES)
     folder = tmp_path / "rosbag2"
     folder.mkdir()
-    (folder / "a.db3").write_bytes(b"x" * (pipeline.HELPER_MIN_BYTES // 2))
-    (folder / "b.db3").write_bytes(b"x" * (pipeline.HELPER_MIN_BYTES // 2))
-    assert pipeline._kernel_mode("auto", [small]) == "thread"
-    assert pipeline._kernel_mode("auto", [large]) == "process"
-    assert pipeline._kernel_mode("auto", [small, small]) == "thread"
-    assert pipeline._kernel_mode("auto", [folder]) == "process"  # a directory's files count
-    assert pipeline._kernel_mode("auto", [tmp_path / "missing.bag"]) == "thread"
+    (folder / "a.db3").write_bytes(b"x" * (kernel_process.HELPER_MIN_BYTES // 2))
+    (folder / "b.db3").write_bytes(b"x" * (kernel_process.HELPER_MIN_BYTES // 2))
+    assert kernel_process.choose_kernel("auto", [small]) == "thread"
+    assert kernel_process.choose_kernel("auto", [large]) == "process"
+    assert kernel_process.choose_kernel("auto", [small, small]) == "thread"
+    assert kernel_process.choose_kernel("auto", [folder]) == "process"  # a directory's files count
+    assert kernel_process.choose_kernel("auto", [tmp_path / "missing.bag"]) == "thread"
 
 
 def test_auto_keeps_a_kernel_already_loaded_here(tmp_path: Path,
@@ -150,8 +150,8 @@ def test_auto_keeps_a_kernel_already_loaded_here(tmp_path: Path,
 
     monkeypatch.delenv("GRIDMAP_KERNEL", raising=False)
     large = tmp_path / "large.bag"
-    large.write_bytes(b"x" * pipeline.HELPER_MIN_BYTES)
-    assert pipeline._kernel_mode("auto", [large]) == "thread"
+    large.write_bytes(b"x" * kernel_process.HELPER_MIN_BYTES)
+    assert kernel_process.choose_kernel("auto", [large]) == "thread"
 
 
 @pytest.mark.usefixtures("kernel_not_loaded")
@@ -160,13 +160,13 @@ def test_environment_and_argument_choose_the_kernel(monkeypatch: pytest.MonkeyPa
     small = tmp_path / "small.csv"
     small.write_text("x")
     monkeypatch.setenv("GRIDMAP_KERNEL", "process")
-    assert pipeline._kernel_mode("auto", [small]) == "process"
-    assert pipeline._kernel_mode("thread", [small]) == "thread"  # the argument wins
+    assert kernel_process.choose_kernel("auto", [small]) == "process"
+    assert kernel_process.choose_kernel("thread", [small]) == "thread"  # the argument wins
     monkeypatch.setenv("GRIDMAP_KERNEL", "gpu")
     with pytest.raises(ParameterError, match=r"GRIDMAP_KERNEL.*'gpu'"):
-        pipeline._kernel_mode("auto", [small])
+        kernel_process.choose_kernel("auto", [small])
     with pytest.raises(ParameterError, match="'fast'"):
-        pipeline._kernel_mode("fast", [small])
+        kernel_process.choose_kernel("fast", [small])
 
 
 BUILD_CHECK = """
