@@ -220,17 +220,18 @@ def _walk_start(x0, y0, x1, y1, bounds):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _trace(lo, mark, sid, x0, y0, x1, y1, include_end, kx, ky, inc, cmin, cmax, bounds):
+def _trace(flo, fm, h, w, sid, x0, y0, x1, y1, include_end, kx, ky, inc, cmin, cmax, bounds):
     """Walk the segment ``(x0, y0) -> (x1, y1)`` (lattice units); the one hot loop.
 
     Applies ``inc`` to every in-grid cell the segment passes through that is not yet marked
     with ``sid`` (marking it), the end cell only if ``include_end``; returns how many.
+    ``flo`` and ``fm`` are flat views of the ``h`` x ``w`` log-odds and mark arrays (made
+    once per batch: a view per beam costs 10 %).
     ``bounds`` = ``(xlo, ylo, xhi, yhi)`` is the clip rectangle (the grid plus a margin).
     The walk only ever steps toward the end cell, so it always ends there, in at most
     ``|ex - ix| + |ey - iy|`` steps. The cell update is hand-inlined (numba does not
     inline small jitted helpers here).
     """
-    h, w = lo.shape
     ok, ix, iy, ex, ey, end_inside, sx, sy, adx, ady = _walk_start(x0, y0, x1, y1, bounds)
     if not ok:
         return 0
@@ -238,8 +239,6 @@ def _trace(lo, mark, sid, x0, y0, x1, y1, include_end, kx, ky, inc, cmin, cmax, 
         include_end = True  # the clipped end is in the margin, outside the grid
     if not (include_end or ix != ex or iy != ey):
         return 0
-    flo = lo.reshape(-1)
-    fm = mark.reshape(-1)
     # Storage column/row and flat index, stepped along with the lattice cell.
     c = ix + kx
     r = iy + ky
@@ -402,6 +401,8 @@ def _insert(
     ``upd`` gets ``[hit_updates, miss_updates]`` added.
     """
     h, w = lo.shape
+    flo = lo.reshape(-1)
+    fm = mark.reshape(-1)
     bounds = np.array([-kx - _MARGIN, -ky - _MARGIN, w - kx + _MARGIN, h - ky + _MARGIN])
     for s in range(sensors.shape[0]):
         sid += 1
@@ -426,8 +427,8 @@ def _insert(
                 x1 = (ex[b] - ax) / res
                 y1 = (ey[b] - ay) / res
                 upd[1] += _trace(
-                    lo, mark, sid, x0, y0, x1, y1, k == KIND_CLEAR, kx, ky, miss, cmin, cmax,
-                    bounds,
+                    flo, fm, h, w, sid, x0, y0, x1, y1, k == KIND_CLEAR, kx, ky, miss, cmin,
+                    cmax, bounds,
                 )  # fmt: skip
     return sid
 
