@@ -109,8 +109,9 @@ class BatchInserter:
 
     The kernel releases the GIL, so ray casting of one batch overlaps the decoding and pose
     resolution of the next: on two cores a build costs little more than reading the log.
-    At most ``max_in_flight`` batches wait, so memory stays bounded. One sensor model per
-    batch (per scan topic when topics have their own accuracy).
+    At most ``max_in_flight`` batches (and, for a helper, ``MAX_IN_FLIGHT_BYTES`` of
+    ranges) wait, so memory stays bounded. One sensor model per batch (per scan topic when
+    topics have their own accuracy).
 
     ``kernel`` is ``"thread"`` (the worker thread calls the kernel on ``grid``) or
     ``"process"`` (it drives a :class:`~gridmap_cli.kernel_process.KernelProcess` holding
@@ -119,8 +120,10 @@ class BatchInserter:
     """
 
     MAX_IN_FLIGHT = 2
-    #: Batches queued for a helper process (~0.4 MB each): enough to cover its start-up.
+    #: Batches queued for a helper process: enough to cover its start-up (0.4 s of
+    #: decoding), within a bound on their ranges' bytes (angles are mostly shared).
     MAX_IN_FLIGHT_PROCESS = 32
+    MAX_IN_FLIGHT_BYTES = 16 << 20
 
     def __init__(self, grid: Any, models: dict[str, Any], settings: ModelSettings,
                  on_progress: ProgressCallback | None, kernel: str = "thread") -> None:
@@ -133,7 +136,8 @@ class BatchInserter:
         self.batches: dict[int, list[PosedScan]] = {}  # one per sensor model (id)
         self.hit_beams = 0
         self.worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gridmap-raycast")
-        self.in_flight: deque[tuple[Future[Any], str]] = deque()
+        self.in_flight: deque[tuple[Future[Any], str, int]] = deque()
+        self.in_flight_bytes = 0
         self.helper: Any = None
         if kernel == "process":
             from gridmap_cli.kernel_process import KernelProcess
@@ -182,20 +186,25 @@ class BatchInserter:
             poses[i] = (pose.x, pose.y, pose.yaw)
             range_min[i] = _override(self.settings.min_range, scan.range_min, 0.0)
             range_max[i] = _override(self.settings.max_range, scan.range_max, math.inf)
-        while len(self.in_flight) >= self.max_in_flight:
-            self._collect(*self.in_flight.popleft())
+        size = sum(s.ranges.nbytes for s in batch)
+        while self.in_flight and (
+            len(self.in_flight) >= self.max_in_flight
+            or self.in_flight_bytes + size > self.MAX_IN_FLIGHT_BYTES
+        ):
+            self._collect_oldest()
         where = batch[0].where if n == 1 else f"{batch[0].where} .. {batch[-1].where}"
         self.in_flight.append((self.worker.submit(
             self._insert_scans, poses, [s.angles for s in batch],
             [s.ranges for s in batch], range_min=range_min, range_max=range_max,
             model=model,
-        ), where))
+        ), where, size))
+        self.in_flight_bytes += size
 
     def finish(self) -> None:
         """Insert what is left and wait for the worker."""
         self.flush()
         while self.in_flight:
-            self._collect(*self.in_flight.popleft())
+            self._collect_oldest()
 
     def result(self) -> Any:
         """The grid with every scan inserted (call after :meth:`finish`)."""
@@ -205,11 +214,16 @@ class BatchInserter:
 
     def close(self) -> None:
         """Stop the worker and the helper (after an error: drop what has not started)."""
-        for future, _where in self.in_flight:
+        for future, _where, _size in self.in_flight:
             future.cancel()
         self.worker.shutdown(wait=True)
         if self.helper is not None:
             self.helper.close()
+
+    def _collect_oldest(self) -> None:
+        future, where, size = self.in_flight.popleft()
+        self.in_flight_bytes -= size
+        self._collect(future, where)
 
     def _collect(self, future: Future[Any], where: str) -> None:
         try:

@@ -1,0 +1,83 @@
+"""The batch inserter: scans reach the kernel in order, with bounded memory in flight."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from gridmap_cli.core.grid import OccupancyGrid
+from gridmap_cli.core.kernel_types import InsertStats
+from gridmap_cli.core.records import Pose2D, PosedScan
+from gridmap_cli.core.sensor_model import SensorModel
+from gridmap_cli.insertion import BATCH_SCANS, BatchInserter
+from gridmap_cli.settings import ModelSettings
+
+
+class _SlowGrid:
+    """Stands in for the grid: records each batch, and holds the first until released."""
+
+    def __init__(self) -> None:
+        self.release = threading.Event()
+        self.batches: list[list[float]] = []
+
+    def insert_scans(self, poses, angles, ranges, **_kw) -> InsertStats:
+        self.release.wait(timeout=30)
+        self.batches.append([float(r[0]) for r in ranges])
+        return InsertStats(scans=len(ranges), beams=sum(len(r) for r in ranges))
+
+
+def _scan(i: int, beams: int) -> PosedScan:
+    pose = Pose2D(0.0, 0.0, 0.0)
+    return PosedScan(i, pose, pose, np.zeros(beams), np.full(beams, float(i)), where=f"#{i}")
+
+
+def test_ranges_in_flight_stay_within_the_byte_bound(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the kernel stalled, the producer blocks once the bound is reached."""
+    grid = _SlowGrid()
+    inserter = BatchInserter(grid, {"": SensorModel.from_accuracy(0.9)}, ModelSettings(), None)
+    batch_bytes = BATCH_SCANS * 1000 * 8
+    inserter.max_in_flight = 100
+    monkeypatch.setattr(BatchInserter, "MAX_IN_FLIGHT_BYTES", 3 * batch_bytes)
+    seen: list[int] = []
+    done = threading.Event()
+
+    def produce() -> None:
+        for i in range(6 * BATCH_SCANS):
+            inserter.add(_scan(i, 1000))
+            seen.append(inserter.in_flight_bytes)
+        done.set()
+
+    producer = threading.Thread(target=produce)
+    producer.start()
+    try:
+        assert not done.wait(timeout=1.0)  # blocked: three batches wait for the kernel
+        assert max(seen) == 3 * batch_bytes
+        grid.release.set()
+        producer.join(timeout=30)
+        inserter.finish()
+    finally:
+        grid.release.set()
+        inserter.close()
+    assert max(seen) <= 3 * batch_bytes
+    assert inserter.in_flight_bytes == 0
+    # every scan arrived, in order
+    arrived = [r for batch in grid.batches for r in batch]
+    assert arrived == [float(i) for i in range(6 * BATCH_SCANS)]
+    assert inserter.stats.scans_used == 6 * BATCH_SCANS
+
+
+def test_thread_kernel_inserts_into_the_given_grid() -> None:
+    grid = OccupancyGrid.from_corner(40, 10, 0.1, (-1.0, -0.5))
+    inserter = BatchInserter(grid, {"": grid.model}, ModelSettings(), None)
+    try:
+        pose = Pose2D(0.05, 0.05, 0.0)
+        inserter.add(PosedScan(0, pose, pose, np.zeros(1), np.array([1.0])))
+        inserter.finish()
+        assert inserter.result() is grid
+    finally:
+        inserter.close()
+    # hit at x = 1.05: column floor((1.05 + 1.0) / 0.1) = 20, row floor(0.55 / 0.1) = 5
+    assert grid.grid[5, 20] > 50
+    assert inserter.stats.scans_used == 1
