@@ -6,7 +6,8 @@ Measures, for ``intel.orig.bag`` from ``../shared/real_logs`` (skipped when abse
   RSS): ``decode`` = a Python process that iterates and deserialises the bag's scan and
   pose messages (LaserScan, Odometry, TFMessage) with rosbags' AnyReader; ``build`` =
   ``python -m gridmap_cli build`` of the same bag, end to end (read, resolve poses,
-  ray-cast, write the map files);
+  ray-cast, write the map files). The build ray-casts in a helper process; its peak RSS
+  is the larger of the two processes', and one more run reports each;
 * **warm**, in this process after one warm-up run (imports and the kernel's compiled code
   loaded): the same decode loop against ``gridmap_cli.pipeline.build_map`` (no files
   written): what a longer log costs per second of decoding;
@@ -44,6 +45,25 @@ with AnyReader([Path(sys.argv[1])], default_typestore=get_typestore(Stores.ROS1_
     for conn, _t, raw in r.messages(connections=conns):
         r.deserialize(raw, conn.msgtype)
 """
+
+
+# ``gridmap build ARGS`` in this interpreter, then the peak RSS (KiB) of the build's own
+# process and of its children (the ray-casting helper, when it ran one), on stdout.
+SPLIT_RSS = r"""
+import resource, sys
+from gridmap_cli.cli.main import cli
+cli.main(sys.argv[1:], prog_name="gridmap", standalone_mode=False)
+own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+helper = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+print(own, helper)
+"""
+
+
+def split_rss(args: list[str]) -> tuple[int, int]:
+    """Peak RSS in KiB of a build's own process and of its helper process (0: none)."""
+    out = subprocess.run([sys.executable, "-c", SPLIT_RSS, *args], check=True,
+                         capture_output=True, text=True).stdout.split()
+    return int(out[-2]), int(out[-1])
 
 
 def run(argv: list[str]) -> tuple[float, int]:
@@ -106,6 +126,7 @@ def main() -> None:
         if INTEL.exists():
             dec, dec_rss = best_cold([sys.executable, "-c", DECODE, str(INTEL)], args.repeat)
             bld, bld_rss = best_cold([*gridmap, str(INTEL), "-o", f"{tmp}/intel"], args.repeat)
+            own_rss, helper_rss = split_rss(["build", "--quiet", str(INTEL), "-o", f"{tmp}/m"])
             from gridmap_cli.pipeline import build_map
 
             warm_dec = best_warm(lambda: decode_in_process(INTEL), args.repeat)
@@ -114,6 +135,8 @@ def main() -> None:
             print(f"  cold  rosbags decode only  {dec:6.2f} s   peak RSS {dec_rss / 1024:6.1f} MiB")
             print(f"  cold  gridmap build        {bld:6.2f} s   peak RSS {bld_rss / 1024:6.1f} MiB")
             print(f"  cold  build / decode       {bld / dec:6.2f}x")
+            print(f"  cold  build peak RSS: its own process {own_rss / 1024:.1f} MiB, "
+                  f"its ray-casting helper {helper_rss / 1024:.1f} MiB")
             print(f"  warm  rosbags decode only  {warm_dec:6.2f} s")
             print(f"  warm  build_map            {warm_bld:6.2f} s")
             print(f"  warm  build / decode       {warm_bld / warm_dec:6.2f}x")
