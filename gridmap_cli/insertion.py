@@ -146,7 +146,6 @@ class BatchInserter:
                 self.helper = KernelProcess.take()
             except OSError:
                 kernel = "thread"
-        self.kernel = kernel
         if self.helper is not None:
             self.grid = None
             self.max_in_flight = self.MAX_IN_FLIGHT_PROCESS

@@ -106,13 +106,11 @@ def prestart() -> None:
     """
     if _spare:
         return
-    try:
+    with contextlib.suppress(OSError):
         _spare.append(KernelProcess())
-    except OSError:
-        return
-    atexit.register(_close_spare)
 
 
+@atexit.register
 def _close_spare() -> None:
     while _spare:
         _spare.pop().close()

@@ -200,3 +200,26 @@ def test_a_build_with_the_helper_never_loads_numba_itself(tmp_path: Path) -> Non
     assert outputs["process"][0] == "False"
     assert outputs["thread"][0] == "True"
     assert outputs["process"][1] == outputs["thread"][1]
+
+
+def test_a_prestarted_helper_is_taken_by_the_next_build() -> None:
+    kernel_process.prestart()
+    (spare,) = kernel_process._spare
+    kernel_process.prestart()  # one spare at a time
+    assert kernel_process._spare == [spare]
+    try:
+        assert KernelProcess.take() is spare
+        assert kernel_process._spare == []
+        fresh = KernelProcess.take()  # none left: a new one
+        fresh.close()
+        assert fresh is not spare
+    finally:
+        spare.close()
+
+
+def test_an_unused_prestarted_helper_is_closed_at_exit() -> None:
+    kernel_process.prestart()
+    (spare,) = kernel_process._spare
+    kernel_process._close_spare()  # what atexit runs
+    assert kernel_process._spare == []
+    assert spare._child.returncode is not None
