@@ -11,7 +11,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import replace
 from typing import Any
 
-from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.errors import InputError, ParameterError, PoseError
 from gridmap_cli.readers.base import LogReader, ReadOptions
 from gridmap_cli.settings import BuildStats, PoseSettings, TimeWindow
 
@@ -90,10 +90,13 @@ def plan_log(
                 # a transform from the scan's frame_id, on the fly; plan with that edge too.
                 edges.append((scan_frame.split(SCAN_ORIGIN_TAG)[0], scan_frame))
                 fixed_frame = fixed_frame or _tree_root(edges, scan_frame)
-            source, chosen_frame = choose_pose_source(
-                scans_have_pose=False, scan_frame=scan_frame, tf_edges=edges,
-                odom_topics=info.pose_topics, fixed_frame=fixed_frame,
-            )
+            try:
+                source, chosen_frame = choose_pose_source(
+                    scans_have_pose=False, scan_frame=scan_frame, tf_edges=edges,
+                    odom_topics=info.pose_topics, fixed_frame=fixed_frame,
+                )
+            except PoseError as err:
+                raise PoseError(f"{reader.path}: {err}") from None
             fixed_frame = chosen_frame or fixed_frame
         if source == "odom" and odom_topic is None:
             if len(info.pose_topics) > 1:  # as for several scan topics: say which

@@ -12,6 +12,7 @@ from the sensor model's definition.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -248,8 +249,18 @@ def test_info_of_a_log_without_poses_reports_why(tmp_path: Path) -> None:
     messages = [m for m in _static_laser_run() if m[0] not in ("/tf", "/tf_static")]
     bag = _write_bag(tmp_path / "scans_only.bag", messages)
     facts = inspect_log(bag, ReadOptions())
-    assert str(facts["pose_source"]).startswith("none: no poses")
+    assert str(facts["pose_source"]).startswith(f"none: {bag}: no poses")
     assert "--pose" in str(facts["pose_source"])
+
+
+def test_a_build_refused_for_want_of_poses_names_the_log(tmp_path: Path) -> None:
+    from gridmap_cli.errors import PoseError
+
+    messages = [m for m in _static_laser_run() if m[0] not in ("/tf", "/tf_static")]
+    bag = _write_bag(tmp_path / "scans_only.bag", messages)
+    expected = rf"^{re.escape(str(bag))}: no poses for the scans.*--pose x,y,yaw"
+    with pytest.raises(PoseError, match=expected):
+        build_map([bag])
 
 
 def test_foxglove_scans_carrying_their_own_pose_build_by_default(tmp_path: Path) -> None:
