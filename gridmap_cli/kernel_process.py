@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import json
 import os
 import pickle
 import subprocess
@@ -36,10 +37,12 @@ __all__ = ["HELPER_MIN_BYTES", "KernelProcess", "can_start", "choose_kernel", "p
 #: its start-up (0.4-0.5 s on the other core) then hides behind decoding.
 HELPER_MIN_BYTES = 1 << 20
 
-# Import this package from the caller's own copy, wherever it was found (an installed
-# package, a source tree on sys.path), without changing the helper's sys.path.
+# The helper imports what the caller imported: its sys.path is the caller's (numba,
+# numpy found where the caller found them), and this package is the caller's own copy,
+# wherever that was found (an installed package, a source tree).
 _BOOT = """\
-import importlib.util, sys
+import importlib.util, json, sys
+sys.path[:] = json.loads(sys.argv[3])
 spec = importlib.util.spec_from_file_location(
     "gridmap_cli", sys.argv[1], submodule_search_locations=[sys.argv[2]])
 module = importlib.util.module_from_spec(spec)
@@ -130,10 +133,11 @@ class KernelProcess:
 
     def __init__(self) -> None:
         self._child = subprocess.Popen(
-            [sys.executable, "-c", _BOOT, str(_PACKAGE_DIR / "__init__.py"), str(_PACKAGE_DIR)],
+            [sys.executable, "-c", _BOOT, str(_PACKAGE_DIR / "__init__.py"), str(_PACKAGE_DIR),
+             json.dumps([os.path.abspath(p) for p in sys.path])],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
-        )
+        )  # fmt: skip
         assert self._child.stdin is not None and self._child.stdout is not None
         self._requests: IO[bytes] = self._child.stdin
         self._replies: IO[bytes] = self._child.stdout

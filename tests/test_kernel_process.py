@@ -223,3 +223,24 @@ def test_an_unused_prestarted_helper_is_closed_at_exit() -> None:
     kernel_process._close_spare()  # what atexit runs
     assert kernel_process._spare == []
     assert spare._child.returncode is not None
+
+
+def test_the_helper_imports_from_the_callers_sys_path(tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """A module the caller found through a sys.path entry added at run time is found by
+    the helper too (here: the class of the grid it receives)."""
+    (tmp_path / "grid_from_elsewhere.py").write_text(
+        "from gridmap_cli.core.kernel_types import InsertStats\n"
+        "class Grid:\n"
+        "    def insert_scans(self, *args, **kwargs):\n"
+        "        return InsertStats(scans=7)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    from grid_from_elsewhere import Grid  # type: ignore[import-not-found]
+
+    helper = KernelProcess()
+    try:
+        helper.start(Grid())
+        assert helper.insert_scans() == InsertStats(scans=7)
+    finally:
+        helper.close()
