@@ -64,8 +64,8 @@ def choose_kernel(kernel: str, logs: Sequence[str | Path]) -> str:
     """Resolve ``build_map(kernel=...)`` to ``"thread"`` or ``"process"``.
 
     ``"auto"`` takes ``GRIDMAP_KERNEL`` when set; else the helper when this process has
-    not loaded the kernel (nothing to gain otherwise) and the logs hold at least
-    :data:`HELPER_MIN_BYTES`.
+    not loaded the kernel (nothing to gain otherwise), may run on two CPUs or more, and
+    the logs hold at least :data:`HELPER_MIN_BYTES`.
 
     Raises:
         ParameterError: neither ``auto``, ``thread`` nor ``process``.
@@ -79,9 +79,17 @@ def choose_kernel(kernel: str, logs: Sequence[str | Path]) -> str:
         )
     if kernel != "auto":
         return kernel
-    if "gridmap_cli.core.raycast" in sys.modules or not can_start():
+    if "gridmap_cli.core.raycast" in sys.modules or not can_start() or _cpus() < 2:
         return "thread"
     return "process" if _total_bytes(logs) >= HELPER_MIN_BYTES else "thread"
+
+
+def _cpus() -> int:
+    """CPUs this process may run on (a helper gains nothing on one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
 
 
 def _total_bytes(logs: Sequence[str | Path]) -> int:
