@@ -129,48 +129,33 @@ def laser_scan_to_scan(msg: Any, topic: str, where: str) -> list[LogEvent]:
     ]
 
 
-def odometry_to_pose(msg: Any, topic: str, where: str) -> list[LogEvent]:
-    """Convert a ``nav_msgs/Odometry`` to a :class:`PoseStamped` (frame -> child_frame_id)."""
-    pose = msg.pose.pose
+def _pose_event(msg: Any, pose: Any, child_frame: str, topic: str, where: str) -> list[LogEvent]:
+    """A :class:`PoseStamped` of a stamped message's ``pose`` (position + orientation)."""
     return [
         PoseStamped(
             stamp_ns=_stamp_ns(msg.header.stamp),
             frame_id=str(msg.header.frame_id),
-            child_frame=str(msg.child_frame_id),
+            child_frame=child_frame,
             transform=_transform3d(pose.position, pose.orientation),
             topic=topic,
             where=where,
         )
     ]
+
+
+def odometry_to_pose(msg: Any, topic: str, where: str) -> list[LogEvent]:
+    """Convert a ``nav_msgs/Odometry`` to a :class:`PoseStamped` (frame -> child_frame_id)."""
+    return _pose_event(msg, msg.pose.pose, str(msg.child_frame_id), topic, where)
 
 
 def pose_stamped_to_pose(msg: Any, topic: str, where: str) -> list[LogEvent]:
     """Convert a ``geometry_msgs/PoseStamped`` to a :class:`PoseStamped` (child '')."""
-    return [
-        PoseStamped(
-            stamp_ns=_stamp_ns(msg.header.stamp),
-            frame_id=str(msg.header.frame_id),
-            child_frame="",
-            transform=_transform3d(msg.pose.position, msg.pose.orientation),
-            topic=topic,
-            where=where,
-        )
-    ]
+    return _pose_event(msg, msg.pose, "", topic, where)
 
 
 def pose_cov_stamped_to_pose(msg: Any, topic: str, where: str) -> list[LogEvent]:
     """Convert a ``geometry_msgs/PoseWithCovarianceStamped`` to a :class:`PoseStamped`."""
-    pose = msg.pose.pose
-    return [
-        PoseStamped(
-            stamp_ns=_stamp_ns(msg.header.stamp),
-            frame_id=str(msg.header.frame_id),
-            child_frame="",
-            transform=_transform3d(pose.position, pose.orientation),
-            topic=topic,
-            where=where,
-        )
-    ]
+    return _pose_event(msg, msg.pose.pose, "", topic, where)
 
 
 def tf_message_to_transforms(msg: Any, topic: str, where: str) -> list[LogEvent]:
