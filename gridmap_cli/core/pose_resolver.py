@@ -64,6 +64,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -236,6 +237,14 @@ def _series_pose(series: TimeSeries[Pose2D | Transform3D], stamp_ns: int) -> Pos
     return to_planar(interpolate(_as_transform(a), _as_transform(b), fraction))[0]
 
 
+class _TfRoute(NamedTuple):
+    """How a scan frame is posed from TF: the two paths, and the mount when static."""
+
+    to_base: ChainPlan  # fixed frame -> robot base
+    to_frame: ChainPlan  # robot base -> scan frame
+    mount: tuple[Pose2D, bool] | None  # planar (mount, mirrored) of a static to_frame
+
+
 class PoseResolver:
     """Streaming pose resolution; see the module docstring for sources and skip reasons.
 
@@ -331,8 +340,7 @@ class PoseResolver:
         self._maybe_after_stamp = 0
         self._maybe_before = 0  # forced scans while no sample had come yet
         self._mount_cache: dict[tuple[str, str, int], tuple[Pose2D, bool]] = {}
-        self._plans: dict[str, tuple[int, tuple[ChainPlan, ChainPlan] | None]] = {}
-        self._static_mounts: dict[ChainPlan, tuple[Pose2D, bool]] = {}
+        self._routes: dict[str, tuple[int, _TfRoute | None]] = {}
         self.max_pending_seen = 0
 
     # -- public streaming API -------------------------------------------------------------
@@ -528,34 +536,37 @@ class PoseResolver:
     def _state(self, scan: Scan, final: bool) -> str:
         if self.source == "odom":
             return self._series.status(scan.stamp_ns, self.max_gap_ns, final, self._small)
-        plans = self._tf_plans(scan.frame_id)
-        if plans is None:
+        route = self._tf_route(scan.frame_id)
+        if route is None:
             return NO_TRANSFORM if final else WAIT
         gap = self.max_gap_ns
-        first = plans[0].status(scan.stamp_ns, gap, final)
+        first = route.to_base.status(scan.stamp_ns, gap, final)
         if first not in (READY, WAIT):
             return first
-        second = plans[1].status(scan.stamp_ns, gap, final)
+        second = route.to_frame.status(scan.stamp_ns, gap, final)
         if second != READY:
             return second
         return first
 
-    def _tf_plans(self, frame_id: str) -> tuple[ChainPlan, ChainPlan] | None:
-        """The TF paths fixed frame -> base and base -> scan frame (None: not connected).
+    def _tf_route(self, frame_id: str) -> _TfRoute | None:
+        """The TF paths fixed frame -> base -> scan frame (None: not connected yet).
 
         Cached per frame name and tree version: this runs for every scan and TF sample.
         """
-        cached = self._plans.get(frame_id)
+        cached = self._routes.get(frame_id)
         if cached is not None and cached[0] == self.tf.version:
             return cached[1]
         fixed = self._fixed()
         frame = frame_name(frame_id)
-        plans = None
+        route = None
         if fixed is not None and frame and self.tf.connected(fixed, frame):
             base = self._tf_base(frame)
-            plans = (self.tf.plan(fixed, base), self.tf.plan(base, frame))
-        self._plans[frame_id] = (self.tf.version, plans)
-        return plans
+            to_frame = self.tf.plan(base, frame)
+            # A static mount is the same at every stamp: posed once per tree version.
+            mount = None if to_frame.dynamic else to_planar(to_frame.lookup(0, self.max_gap_ns))
+            route = _TfRoute(self.tf.plan(fixed, base), to_frame, mount)
+        self._routes[frame_id] = (self.tf.version, route)
+        return route
 
     def _explain(self, scan: Scan, state: str) -> str:
         where = scan.where or f"scan at {scan.stamp_ns / 1e9:.6f} s"
@@ -608,19 +619,12 @@ class PoseResolver:
             base = _series_pose(self._series, scan.stamp_ns)
             mount, mirrored = self._mount(scan.frame_id)
             return self._posed(scan, base, mount, mirrored)
-        plans = self._tf_plans(scan.frame_id)
-        assert plans is not None
-        to_base, to_frame = plans
-        base = to_planar(to_base.lookup(scan.stamp_ns, self.max_gap_ns))[0]
-        if to_frame.dynamic:
-            mount, mirrored = to_planar(to_frame.lookup(scan.stamp_ns, self.max_gap_ns))
-        else:  # a static mount: the same for every scan of this tree version
-            mounts = self._static_mounts
-            if to_frame not in mounts:
-                if len(mounts) > 64:  # plans of older tree versions
-                    mounts.clear()
-                mounts[to_frame] = to_planar(to_frame.lookup(scan.stamp_ns, self.max_gap_ns))
-            mount, mirrored = mounts[to_frame]
+        route = self._tf_route(scan.frame_id)
+        assert route is not None
+        base = to_planar(route.to_base.lookup(scan.stamp_ns, self.max_gap_ns))[0]
+        mount, mirrored = route.mount or to_planar(
+            route.to_frame.lookup(scan.stamp_ns, self.max_gap_ns)
+        )
         return self._posed(scan, base, mount, mirrored)
 
     def _posed(self, scan: Scan, base: Pose2D, mount: Pose2D, mirrored: bool) -> PosedScan:
