@@ -28,6 +28,8 @@ from sample_logs.simulator import (  # noqa: E402
     truth_grid,
 )
 
+from .numeric_text import assert_same_text  # noqa: E402
+
 TEXT_SAMPLES = ["building.csv", "building.json", "building.jsonl", "seed_robot.json"]
 
 
@@ -55,9 +57,9 @@ def distance_to_walls(px: np.ndarray, py: np.ndarray) -> np.ndarray:
 def test_samples_regenerate_identically(tmp_path: Path, sample_logs: Path) -> None:
     written = generate.generate(tmp_path)
     assert sorted(p.name for p in written) == sorted(TEXT_SAMPLES)
-    for name in TEXT_SAMPLES:
-        assert (tmp_path / name).read_bytes() == (sample_logs / name).read_bytes(), name
-    # and twice in a row
+    for name in TEXT_SAMPLES:  # content, not bytes: numpy's sin/cos vary in their last bits
+        assert_same_text((tmp_path / name).read_text(), (sample_logs / name).read_text(), name)
+    # and byte for byte twice in a row on one machine
     again = tmp_path / "again"
     generate.generate(again)
     for name in TEXT_SAMPLES:
@@ -266,3 +268,12 @@ def test_truth_grid_matches_cast_endpoints() -> None:
         cols = np.floor((ex - origin[0]) / res).astype(int)
         rows = np.floor((ey - origin[1]) / res).astype(int)
         assert occ[rows, cols].all()
+
+
+def test_text_comparison_tolerates_only_the_last_printed_digit() -> None:
+    assert_same_text("t 1.2345 9\n", "t 1.2346 9\n")
+    assert_same_text("0.30000000000000004", "0.3")
+    for a, b in (("t 1.2345", "t 1.2347"), ("t 1.2345", "u 1.2345"), ("1 2", "1 2 3"),
+                 ("a\nb", "a")):
+        with pytest.raises(AssertionError):
+            assert_same_text(a, b)

@@ -229,9 +229,11 @@ def test_sample_building_clf(sample_logs, tmp_path):
 
     sys.path.insert(0, str(sample_logs.parent))
     from sample_logs.make_carmen_sample import main
+    from tests.numeric_text import assert_same_text
 
     main(["--out", str(tmp_path)])
-    assert (tmp_path / "building.clf").read_bytes() == (sample_logs / "building.clf").read_bytes()
+    assert_same_text((tmp_path / "building.clf").read_text(),
+                     (sample_logs / "building.clf").read_text(), "building.clf")
     with open_log(sample_logs / "building.clf", ReadOptions()) as reader:
         scans = list(reader.events())
     assert len(scans) == 120 and {len(s.ranges) for s in scans} == {181}

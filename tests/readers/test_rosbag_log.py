@@ -337,8 +337,32 @@ def test_bundled_robot_samples_agree(sample_logs: Path) -> None:
     assert static[0][4].translation == (0.2, 0.0, 0.0)
 
 
+def _decoded(event) -> tuple[tuple, np.ndarray]:
+    """What a reader makes of one message: its exact fields, and its float values apart.
+
+    Floats are compared with a tolerance: the libraries' float formatting and the platform's
+    libm may change the last bits of a quaternion from one machine to the next.
+    """
+    if isinstance(event, Scan):
+        exact = ("S", event.stamp_ns, event.frame_id, event.angles.size)
+        values = np.concatenate([event.angles, event.ranges,
+                                 [event.range_min, event.range_max]])
+    else:
+        tf = event.transform
+        if isinstance(event, TransformStamped):
+            exact = ("T", event.stamp_ns, event.parent, event.child, event.static)
+        else:
+            exact = ("P", event.stamp_ns, event.frame_id, event.child_frame)
+        values = np.array([*tf.translation, *tf.rotation])
+    return exact, values
+
+
 def test_robot_samples_are_deterministic_and_current(sample_logs: Path, tmp_path: Path) -> None:
+    """Regenerating the robot samples gives the committed logs' messages (decoded content,
+    never bytes: compression and float bits depend on library versions and platform)."""
     import importlib.util
+
+    from gridmap_cli.readers.mcap_log import McapReader
 
     spec = importlib.util.spec_from_file_location("make_robot_logs",
                                                   sample_logs / "make_robot_logs.py")
@@ -346,10 +370,16 @@ def test_robot_samples_are_deterministic_and_current(sample_logs: Path, tmp_path
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     module.main(tmp_path)
-    for name in ("building.mcap", "building.bag", "building_ros2/building_ros2.db3"):
-        assert (tmp_path / name).stat().st_size < 1_000_000
-        if (sample_logs / name).exists():
-            assert (tmp_path / name).read_bytes() == (sample_logs / name).read_bytes(), name
+    for cls, name in ((McapReader, "building.mcap"), (Rosbag1Reader, "building.bag"),
+                      (Rosbag2Reader, "building_ros2")):
+        assert sum(f.stat().st_size for f in [tmp_path / name, *(tmp_path / name).glob("*")]
+                   if f.is_file()) < 1_000_000
+        fresh = [_decoded(e) for e in read_all(cls(tmp_path / name, ReadOptions()))]
+        committed = [_decoded(e) for e in read_all(cls(sample_logs / name, ReadOptions()))]
+        assert [f[0] for f in fresh] == [c[0] for c in committed], name
+        assert sum(f[0][0] == "S" for f in fresh) == 60, name
+        for (_, a), (_, b) in zip(fresh, committed, strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12, err_msg=name)
 
 
 def test_chunks_overlapping_in_time_are_decompressed_once(tmp_path: Path, monkeypatch) -> None:
