@@ -22,23 +22,20 @@ or two crossings (unknown-grey, not free).
 from __future__ import annotations
 
 import math
-import sys
 from functools import cache
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from gridmap_cli.build.pipeline import BuildResult, Extents, ModelSettings, PoseSettings, build_map
 from gridmap_cli.core.records import GridMap, Pose2D
-from gridmap_cli.pipeline import BuildResult, Extents, ModelSettings, PoseSettings, build_map
+from sample_logs.simulator import BOUNDS, truth_grid
 
 from .helpers_maps import dilate, free, known, occupied
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
-from sample_logs.simulator import BOUNDS, truth_grid  # noqa: E402
 
 SAMPLES = ROOT / "sample_logs"
 ALL_SAMPLES = [

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,13 +11,8 @@ import pytest
 from gridmap_cli.core.records import Scan
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.registry import detect_format, open_log
-
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from sample_logs import generate, simulator  # noqa: E402
-from sample_logs.simulator import (  # noqa: E402
+from sample_logs import generate, simulator
+from sample_logs.simulator import (
     BOUNDS,
     WALLS,
     cast,
@@ -28,7 +22,10 @@ from sample_logs.simulator import (  # noqa: E402
     truth_grid,
 )
 
-from .numeric_text import assert_same_text  # noqa: E402
+from .numeric_text import assert_same_text
+
+ROOT = Path(__file__).resolve().parents[1]
+
 
 TEXT_SAMPLES = ["building.csv", "building.json", "building.jsonl", "seed_robot.json"]
 

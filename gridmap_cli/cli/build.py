@@ -192,15 +192,21 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
             f"{str(prefix)!r} is a folder; give a file prefix, e.g. {str(prefix / 'map')!r}",
             param_hint="-o/--output",
         )
-    from gridmap_cli import kernel_process
+    from gridmap_cli.build import kernel_process
 
     if kernel_process.choose_kernel("auto", logs) == "process":
         # The helper loads numba and the kernel while the imports below run.
         kernel_process.prestart()
-    from gridmap_cli.pipeline import Extents, ModelSettings, PoseSettings, TimeWindow, build_map
+    from gridmap_cli.atomic import check_output_dir
+    from gridmap_cli.build.pipeline import (
+        Extents,
+        ModelSettings,
+        PoseSettings,
+        TimeWindow,
+        build_map,
+    )
+    from gridmap_cli.maps.outputs import output_prefix, write_map
     from gridmap_cli.readers.base import ReadOptions
-    from gridmap_cli.writers.atomic import check_output_dir
-    from gridmap_cli.writers.map_outputs import output_prefix, write_map
 
     # Fail before a long build, not after it, when the output folder is wrong.
     check_output_dir(output_prefix(prefix).parent)

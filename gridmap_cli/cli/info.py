@@ -46,7 +46,7 @@ def info(path: Path, format_name: str | None, scan_topics: tuple[str, ...], quic
 
 
 def _map_facts(path: Path) -> dict[str, Any]:
-    from gridmap_cli.mapfile import load_map, map_stats
+    from gridmap_cli.maps.loading import load_map, map_stats
 
     loaded = load_map(path)
     stats = map_stats(loaded.map, loaded.thresholds).as_dict()
@@ -58,7 +58,7 @@ def _map_facts(path: Path) -> dict[str, Any]:
 
 def _log_facts(path: Path, format_name: str | None, scan_topics: tuple[str, ...],
                quick: bool) -> dict[str, Any]:
-    from gridmap_cli.pipeline import inspect_log
+    from gridmap_cli.build.pipeline import inspect_log
     from gridmap_cli.readers.base import ReadOptions
 
     return inspect_log(path, ReadOptions(scan_topics=scan_topics), format_name, full=not quick)

@@ -81,7 +81,7 @@ def query(coords: tuple[str, ...], map_path: Path, from_stdin: bool, as_json: bo
       gridmap query -- -2.5 1 3 4 --map floor.yaml --json
       printf '0 0\\n1.5,2\\n' | gridmap query --map floor.yaml --json
     """
-    from gridmap_cli.mapfile import cell_at, classify, load_map
+    from gridmap_cli.maps.loading import cell_at, classify, load_map
 
     if not coords and not from_stdin and sys.stdin.isatty():
         raise click.UsageError("give X Y, or points on stdin (--stdin)")

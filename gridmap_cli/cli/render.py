@@ -35,8 +35,8 @@ def render(map_path: Path, output: Path | None, style: str, scale: int,
       gridmap render floor.yaml --style probability -o floor_p.png
     """
     from gridmap_cli.errors import InputError
-    from gridmap_cli.mapfile import load_map
-    from gridmap_cli.render import picture_wants_color, render_map, save_picture
+    from gridmap_cli.maps.loading import load_map
+    from gridmap_cli.maps.rendering import picture_wants_color, render_map, save_picture
 
     loaded = load_map(map_path)
     out = output or _default_output(map_path)
@@ -75,8 +75,7 @@ def _default_output(map_path: Path) -> Path:
 
 def _read_trajectory(path: Path) -> list[Any]:
     """Poses to draw: a gridmap trajectory CSV as it is, a TUM file as (x, y) points."""
-    from gridmap_cli.readers.trajectory import detect_trajectory_format, read_tum
-    from gridmap_cli.writers.trajectory import read_trajectory_csv
+    from gridmap_cli.trajectories import detect_trajectory_format, read_trajectory_csv, read_tum
 
     if detect_trajectory_format(path) == "csv":
         return list(read_trajectory_csv(path))

@@ -33,7 +33,7 @@ from gridmap_cli.core.kernel_types import (
     MARK_DTYPE,
     InsertStats,
 )
-from gridmap_cli.core.records import GridMap, Pose2D, PosedScan
+from gridmap_cli.core.records import MAX_CELLS_PER_SIDE, GridMap, Pose2D, PosedScan
 from gridmap_cli.core.sensor_model import SensorModel
 from gridmap_cli.errors import ParameterError
 
@@ -44,9 +44,6 @@ __all__ = [
     "OccupancyGrid",
     "check_size",
 ]
-
-MAX_CELLS_PER_SIDE = 32767
-"""Nav2's limit on map width and height (``nav2_map_server`` refuses larger maps)."""
 
 DEFAULT_MAX_CELLS = 2**28
 """Default cap on grid storage: 268,435,456 cells, about 1.5 GiB of working memory (float32

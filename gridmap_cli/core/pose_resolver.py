@@ -23,7 +23,7 @@ Pose sources (``source=``), and where the laser's mount on the robot comes from:
     identity); an explicit ``sensor_offset`` overrides the TF mount.
 ``trajectory``
     An external iterable of ``(stamp_ns, Pose2D | Transform3D)`` base poses, time-sorted
-    (see :mod:`gridmap_cli.readers.trajectory`); it replaces the log's poses and is read
+    (see :mod:`gridmap_cli.trajectories`); it replaces the log's poses and is read
     lazily. Mount as for ``odom``.
 
 For ``odom``, ``trajectory`` and ``fixed`` the static TF mount is the one known when the

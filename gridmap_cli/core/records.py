@@ -159,6 +159,10 @@ class PosedScan:
     where: str = ""
 
 
+MAX_CELLS_PER_SIDE = 32767
+"""Nav2's limit on map width and height (``nav2_map_server`` refuses larger maps)."""
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class GridMap:
     """A finished map, as writers write it and ``query``/``render``/``info`` read it.

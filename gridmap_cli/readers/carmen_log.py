@@ -79,10 +79,10 @@ from typing import IO, ClassVar
 import numpy as np
 
 from gridmap_cli.core.records import LogEvent, Pose2D, PoseStamped, Scan
+from gridmap_cli.core.timestamps import parse_seconds_ns
 from gridmap_cli.core.transform3d import from_planar
 from gridmap_cli.errors import InputError, ParameterError
 from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats, TopicInfo
-from gridmap_cli.readers.text_values import parse_seconds_ns
 
 #: range_max of FLASER/RLASER scans when no PARAM gives the laser's maximum range.
 DEFAULT_RANGE_MAX = 50.0

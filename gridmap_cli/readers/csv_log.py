@@ -51,14 +51,10 @@ from typing import IO, ClassVar, TypeVar
 import numpy as np
 
 from gridmap_cli.core.records import LogEvent, Pose2D, Scan
+from gridmap_cli.core.timestamps import parse_seconds_ns
 from gridmap_cli.errors import InputError
 from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats
-from gridmap_cli.readers.text_values import (
-    TextReaderBase,
-    check_units,
-    describe_by_reading,
-    parse_seconds_ns,
-)
+from gridmap_cli.readers.text_values import TextReaderBase, check_units, describe_by_reading
 
 COLUMNS: tuple[str, ...] = ("timestamp", "x", "y", "theta", "angle", "distance")
 HEADER = ",".join(COLUMNS)

@@ -91,14 +91,10 @@ from typing import IO, Any, ClassVar
 import numpy as np
 
 from gridmap_cli.core.records import IDENTITY_POSE, LogEvent, Pose2D, Scan
+from gridmap_cli.core.timestamps import parse_seconds_ns
 from gridmap_cli.errors import InputError
 from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats
-from gridmap_cli.readers.text_values import (
-    TextReaderBase,
-    check_units,
-    describe_by_reading,
-    parse_seconds_ns,
-)
+from gridmap_cli.readers.text_values import TextReaderBase, check_units, describe_by_reading
 
 _LINES_SUFFIXES = (".jsonl", ".ndjson")
 _WHITESPACE = " \t\n\r"

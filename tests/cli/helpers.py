@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -11,13 +10,11 @@ import yaml
 from click.testing import CliRunner, Result
 
 from gridmap_cli.cli.main import cli
+from sample_logs.simulator import truth_grid
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLES = ROOT / "sample_logs"
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
-from sample_logs.simulator import truth_grid  # noqa: E402
 
 MAP_SUFFIXES = (".pgm", ".png", ".yaml", ".npy", ".logodds.npy", ".trajectory.csv")
 YAML_KEYS = {"image", "mode", "resolution", "origin", "negate", "occupied_thresh", "free_thresh"}

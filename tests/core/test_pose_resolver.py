@@ -334,8 +334,7 @@ def test_trajectory_of_transforms_is_read_lazily():
 
 
 def test_rebuild_from_written_trajectory_gives_identical_poses(tmp_path):
-    from gridmap_cli.readers.trajectory import read_trajectory
-    from gridmap_cli.writers.trajectory import write_trajectory_csv
+    from gridmap_cli.trajectories import read_trajectory, write_trajectory_csv
 
     mount = tf("base_link", "laser", x=0.2, y=-0.05, yaw=0.1, static=True)
     first = list(PoseResolver("tf").resolve(bag_events(mount)))

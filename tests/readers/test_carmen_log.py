@@ -225,9 +225,7 @@ def test_missing_file(tmp_path):
 
 
 def test_sample_building_clf(sample_logs, tmp_path):
-    import sys
 
-    sys.path.insert(0, str(sample_logs.parent))
     from sample_logs.make_carmen_sample import main
     from tests.numeric_text import assert_same_text
 

@@ -7,9 +7,8 @@ import pytest
 from PIL import Image
 
 from gridmap_cli.errors import ParameterError
-from gridmap_cli.writers.pgm import encode_pgm
-from gridmap_cli.writers.png import encode_png
-from gridmap_cli.writers.raster import flip_rows, rasterize, validate_thresholds
+from gridmap_cli.maps.images import encode_pgm, encode_png
+from gridmap_cli.maps.raster import flip_rows, rasterize, validate_thresholds
 
 from .nav2_golden import NAV2_TESTMAP, nav2_testmap_pgm
 

@@ -3,7 +3,7 @@
 The kernel releases the GIL, so ray casting of one batch overlaps the decoding and pose
 resolution of the next. The worker thread either calls the kernel itself (``"thread"``)
 or drives a helper process that does (``"process"``, see
-:mod:`~gridmap_cli.kernel_process`): then the build's process never loads numba and
+:mod:`~gridmap_cli.build.kernel_process`): then the build's process never loads numba and
 shares no GIL with the kernel. Also here: the compact per-scan trajectory a build keeps.
 """
 
@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from gridmap_cli.build.settings import BuildStats, ModelSettings, ProgressCallback
 from gridmap_cli.core.records import Pose2D, PosedScan
 from gridmap_cli.errors import InputError, ParameterError
-from gridmap_cli.settings import BuildStats, ModelSettings, ProgressCallback
 
 BATCH_SCANS = 128
 
@@ -114,7 +114,7 @@ class BatchInserter:
     topics have their own accuracy).
 
     ``kernel`` is ``"thread"`` (the worker thread calls the kernel on ``grid``) or
-    ``"process"`` (it drives a :class:`~gridmap_cli.kernel_process.KernelProcess` holding
+    ``"process"`` (it drives a :class:`~gridmap_cli.build.kernel_process.KernelProcess` holding
     the grid; if no helper can be started, it falls back to ``"thread"``). Either way
     :meth:`result` returns the grid with everything inserted.
     """
@@ -140,7 +140,7 @@ class BatchInserter:
         self.in_flight_bytes = 0
         self.helper: Any = None
         if kernel == "process":
-            from gridmap_cli.kernel_process import KernelProcess
+            from gridmap_cli.build.kernel_process import KernelProcess
 
             try:
                 self.helper = KernelProcess.take()

@@ -7,7 +7,7 @@
   map has them. Merging maps means adding these.
 
 Resolution and origin are not in the ``.npy``; they are in ``PREFIX.yaml`` beside it, which
-:func:`gridmap_cli.mapfile.load_map` reads.
+:func:`gridmap_cli.maps.loading.load_map` reads.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The build: logs -> readers -> pose resolver -> grid, streaming, with its statistics.
 
 This is the library function behind ``gridmap build``: it knows no click and prints
-nothing (progress goes to a callback). Its parts: :mod:`~gridmap_cli.settings` (what to
-do), :mod:`~gridmap_cli.planning` (how to read each log), :mod:`~gridmap_cli.insertion`
+nothing (progress goes to a callback). Its parts: :mod:`~gridmap_cli.build.settings` (what to
+do), :mod:`~gridmap_cli.build.planning` (how to read each log), :mod:`~gridmap_cli.build.insertion`
 (ray casting on a worker thread). Memory stays bounded by the grid plus the
 resolver's small buffer: scans are inserted as they stream out of the readers, and the
 trajectory (one pose per scan, 32 bytes each, see :class:`Trajectory`) is the only thing
@@ -16,15 +16,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from gridmap_cli.core.records import GridMap
-from gridmap_cli.errors import InputError, ParameterError
-from gridmap_cli.insertion import BatchInserter, Trajectory, short_switch_interval
-from gridmap_cli.inspection import inspect_log
-from gridmap_cli.kernel_process import choose_kernel
-from gridmap_cli.planning import describe_source, plan_log, scan_filter
-from gridmap_cli.readers.base import ReadOptions
-from gridmap_cli.readers.registry import open_log
-from gridmap_cli.settings import (
+from gridmap_cli.build.insertion import BatchInserter, Trajectory, short_switch_interval
+from gridmap_cli.build.inspection import inspect_log
+from gridmap_cli.build.kernel_process import choose_kernel
+from gridmap_cli.build.planning import describe_source, plan_log, scan_filter
+from gridmap_cli.build.settings import (
     BuildStats,
     Extents,
     ModelSettings,
@@ -32,6 +28,10 @@ from gridmap_cli.settings import (
     ProgressCallback,
     TimeWindow,
 )
+from gridmap_cli.core.records import GridMap
+from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.registry import open_log
 
 __all__ = [
     "BuildResult",
@@ -115,10 +115,10 @@ def build_map(
     """Build one map from ``logs``, streaming each through its reader and the pose resolver.
 
     ``kernel`` says where ray casting runs: ``"thread"`` (a worker thread of this
-    process), ``"process"`` (a helper process, see :mod:`~gridmap_cli.kernel_process`) or
+    process), ``"process"`` (a helper process, see :mod:`~gridmap_cli.build.kernel_process`) or
     ``"auto"``: the value of the environment variable ``GRIDMAP_KERNEL`` when set, else
     the helper when this process has not loaded the kernel yet and the logs are large
-    enough (:data:`~gridmap_cli.kernel_process.HELPER_MIN_BYTES`) for its start-up to pay
+    enough (:data:`~gridmap_cli.build.kernel_process.HELPER_MIN_BYTES`) for its start-up to pay
     off. The map is the same.
 
     Raises:

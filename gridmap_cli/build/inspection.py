@@ -5,11 +5,11 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from gridmap_cli.build.planning import describe_source, plan_log, scan_filter
+from gridmap_cli.build.settings import BuildStats, PoseSettings
 from gridmap_cli.errors import ParameterError, PoseError
-from gridmap_cli.planning import describe_source, plan_log, scan_filter
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.registry import open_log
-from gridmap_cli.settings import BuildStats, PoseSettings
 
 
 def inspect_log(

@@ -1,6 +1,6 @@
 """Ray casting in a helper process: the same map as in-process, errors carried back.
 
-The helper (``gridmap_cli.kernel_process``) is a second Python that receives the grid and
+The helper (``gridmap_cli.build.kernel_process``) is a second Python that receives the grid and
 the batches over a pipe. What must hold: the grid it hands back is bit for bit the one
 the in-process kernel makes; the grid's own errors come back as the same class and
 message (a build then names the scans, as in-process); a helper that dies or fails is
@@ -18,14 +18,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridmap_cli import kernel_process
+from gridmap_cli.build import kernel_process
+from gridmap_cli.build.kernel_process import KernelProcess
+from gridmap_cli.build.pipeline import ModelSettings, build_map
 from gridmap_cli.core.grid import OccupancyGrid
 from gridmap_cli.core.kernel_types import InsertStats
 from gridmap_cli.errors import GridmapError, InputError, ParameterError
-from gridmap_cli.kernel_process import KernelProcess
-from gridmap_cli.pipeline import ModelSettings, build_map
 
-SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
+SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
 
 
 def _same_map(a, b) -> None:

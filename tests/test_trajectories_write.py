@@ -4,10 +4,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from gridmap_cli.build.insertion import Trajectory
 from gridmap_cli.core.records import Pose2D
 from gridmap_cli.errors import InputError, OutputError
-from gridmap_cli.insertion import Trajectory
-from gridmap_cli.writers.trajectory import (
+from gridmap_cli.trajectories import (
     format_trajectory_csv,
     read_trajectory_csv,
     write_trajectory_csv,

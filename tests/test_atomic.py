@@ -4,8 +4,8 @@ import os
 
 import pytest
 
+from gridmap_cli.atomic import OutputSet, write_file_atomic
 from gridmap_cli.errors import OutputError
-from gridmap_cli.writers.atomic import OutputSet, write_file_atomic
 
 
 def test_stage_and_write_bytes_commit_together(tmp_path):

@@ -6,7 +6,7 @@ from PIL import Image
 
 from gridmap_cli.core.records import GridMap, Pose2D
 from gridmap_cli.errors import ParameterError
-from gridmap_cli.render import (
+from gridmap_cli.maps.rendering import (
     END_COLOR,
     START_COLOR,
     TRAJECTORY_COLOR,
@@ -139,7 +139,7 @@ def test_render_refuses_a_picture_beyond_the_pixel_budget():
 
     from gridmap_cli.core.records import GridMap
     from gridmap_cli.errors import ParameterError
-    from gridmap_cli.render import MAX_PICTURE_PIXELS, render_map
+    from gridmap_cli.maps.rendering import MAX_PICTURE_PIXELS, render_map
 
     side = 8192  # 8192^2 x 4^2 = 2^30 pixels: the budget exactly; x5 is over it
     grid = GridMap(np.zeros((side, side), dtype=np.int8), 0.05, (0.0, 0.0))
@@ -151,7 +151,7 @@ def test_render_refuses_a_picture_beyond_the_pixel_budget():
 def test_map_images_up_to_nav2_size_are_not_refused_as_bombs(tmp_path):
     from PIL import Image
 
-    from gridmap_cli.mapfile import MAX_MAP_PIXELS, read_image
+    from gridmap_cli.maps.images import MAX_MAP_PIXELS, read_image
 
     path = tmp_path / "tiny.pgm"
     Image.new("L", (3, 2), 254).save(path)

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gridmap_cli.errors import InputError, ParameterError
-from gridmap_cli.writers.map_yaml import format_float, format_map_yaml, parse_map_yaml
+from gridmap_cli.maps.descriptor import format_float, format_map_yaml, parse_map_yaml
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 

@@ -1,7 +1,7 @@
 """Pictures of a map, for ``gridmap render``: pure functions returning numpy arrays.
 
 :func:`render_map` draws a :class:`~gridmap_cli.core.records.GridMap` north up (the grid's
-highest row at the top, through :func:`~gridmap_cli.writers.raster.flip_rows`):
+highest row at the top, through :func:`~gridmap_cli.maps.raster.flip_rows`):
 
 * style ``trinary``: the map_saver look: free 254, occupied 0, unknown 205 (saver
   thresholds, default 0.65 / 0.25);
@@ -29,12 +29,11 @@ import numpy as np
 from numpy.typing import NDArray
 from PIL import Image, ImageDraw, ImageFont
 
+from gridmap_cli.atomic import write_file_atomic
 from gridmap_cli.core.records import GridMap, Pose2D
 from gridmap_cli.errors import ParameterError
-from gridmap_cli.writers.atomic import write_file_atomic
-from gridmap_cli.writers.pgm import encode_pgm_gray
-from gridmap_cli.writers.png import encode_png_array
-from gridmap_cli.writers.raster import (
+from gridmap_cli.maps.images import encode_pgm_gray, encode_png_array
+from gridmap_cli.maps.raster import (
     DEFAULT_FREE_THRESH,
     DEFAULT_OCCUPIED_THRESH,
     UNKNOWN_PIXEL,

@@ -5,14 +5,14 @@ import math
 import pytest
 
 from gridmap_cli.core.records import Pose2D, Transform3D
+from gridmap_cli.core.timestamps import parse_seconds_ns as seconds_to_ns
 from gridmap_cli.errors import InputError
-from gridmap_cli.readers.trajectory import (
+from gridmap_cli.trajectories import (
     detect_trajectory_format,
     read_trajectory,
     read_tum,
-    seconds_to_ns,
+    write_trajectory_csv,
 )
-from gridmap_cli.writers.trajectory import write_trajectory_csv
 
 TUM = """# ground truth trajectory
 # timestamp tx ty tz qx qy qz qw

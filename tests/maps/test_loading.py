@@ -8,7 +8,7 @@ from PIL import Image
 
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import FormatError, InputError
-from gridmap_cli.mapfile import (
+from gridmap_cli.maps.loading import (
     SEED_THRESHOLDS,
     Thresholds,
     cell_at,
@@ -248,8 +248,8 @@ def test_npy_classified_with_the_saver_thresholds_the_image_used(tmp_path: Path)
     import numpy as np
 
     from gridmap_cli.core.records import GridMap
-    from gridmap_cli.mapfile import classify, load_map
-    from gridmap_cli.writers.map_outputs import write_map
+    from gridmap_cli.maps.loading import classify, load_map
+    from gridmap_cli.maps.outputs import write_map
 
     occupancy = np.array([[22, 70], [-1, 40]], dtype=np.int8)
     write_map(GridMap(occupancy, 0.5, (0.0, 0.0)), tmp_path / "m", free_thresh=0.25)

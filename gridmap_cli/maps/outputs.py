@@ -1,7 +1,7 @@
 """Write a finished map as the whole set of files, atomically.
 
 ``write_map(map, Path("out/lab"))`` writes, all together or not at all (see
-:mod:`gridmap_cli.writers.atomic`):
+:mod:`gridmap_cli.atomic`):
 
 =========================  ==============================================================
 ``lab.pgm``                the image (binary P5), the file ``lab.yaml`` points at by default
@@ -27,26 +27,22 @@ from pathlib import Path
 
 import numpy as np
 
-from gridmap_cli.core.records import GridMap, Pose2D
+from gridmap_cli.atomic import OutputSet
+from gridmap_cli.core.records import MAX_CELLS_PER_SIDE, GridMap, Pose2D
 from gridmap_cli.errors import ParameterError
-from gridmap_cli.writers.atomic import OutputSet
-from gridmap_cli.writers.map_yaml import format_map_yaml
-from gridmap_cli.writers.npy import npy_outputs
-from gridmap_cli.writers.pgm import encode_pgm
-from gridmap_cli.writers.png import encode_png
-from gridmap_cli.writers.raster import (
+from gridmap_cli.maps.descriptor import format_map_yaml
+from gridmap_cli.maps.images import encode_pgm, encode_png
+from gridmap_cli.maps.npy import npy_outputs
+from gridmap_cli.maps.raster import (
     DEFAULT_FREE_THRESH,
     DEFAULT_OCCUPIED_THRESH,
     normalize_mode,
     rasterize,
     validate_thresholds,
 )
-from gridmap_cli.writers.trajectory import format_trajectory_csv
+from gridmap_cli.trajectories import format_trajectory_csv
 
 log = logging.getLogger(__name__)
-
-NAV2_MAX_CELLS_PER_SIDE = 32767
-"""Nav2 (main/jazzy) rejects maps wider or taller than INT16_MAX cells."""
 
 OUTPUT_SUFFIXES: tuple[str, ...] = (".pgm", ".png", ".yaml", ".npy")
 """A prefix ending in one of these has it removed (``-o map.yaml`` means prefix ``map``)."""
@@ -119,12 +115,12 @@ def write_map(
             "scale mode needs transparency for unknown cells, which PGM cannot hold: "
             "point the YAML at the PNG"
         )
-    if map.height > NAV2_MAX_CELLS_PER_SIDE or map.width > NAV2_MAX_CELLS_PER_SIDE:
+    if map.height > MAX_CELLS_PER_SIDE or map.width > MAX_CELLS_PER_SIDE:
         log.warning(
             "map is %d x %d cells: Nav2 (jazzy and later) rejects maps over %d cells a side",
             map.width,
             map.height,
-            NAV2_MAX_CELLS_PER_SIDE,
+            MAX_CELLS_PER_SIDE,
         )
     if not np.issubdtype(np.asarray(map.occupancy).dtype, np.integer):
         raise ParameterError(f"map occupancy must be integers, got {map.occupancy.dtype}")

@@ -20,9 +20,9 @@ import pytest
 from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from gridmap_cli.build.pipeline import ModelSettings, Trajectory, build_map
 from gridmap_cli.core.records import Pose2D
 from gridmap_cli.errors import InputError
-from gridmap_cli.pipeline import ModelSettings, Trajectory, build_map
 from gridmap_cli.readers.base import ReadOptions
 
 STORE = get_typestore(Stores.EMPTY)
@@ -204,7 +204,7 @@ def test_a_far_outlier_names_the_scans_and_suggests_max_range(tmp_path: Path) ->
 
 
 def test_fixed_extents_that_miss_the_data_say_so(tmp_path: Path) -> None:
-    from gridmap_cli.pipeline import Extents
+    from gridmap_cli.build.pipeline import Extents
 
     log = tmp_path / "one.csv"
     log.write_text("timestamp,x,y,theta,angle,distance\n0,0,0,0,0,2\n")
@@ -213,7 +213,7 @@ def test_fixed_extents_that_miss_the_data_say_so(tmp_path: Path) -> None:
 
 
 def test_several_odometry_topics_need_a_choice(tmp_path: Path) -> None:
-    from gridmap_cli.pipeline import PoseSettings
+    from gridmap_cli.build.pipeline import PoseSettings
 
     messages = [m for m in _static_laser_run() if m[0] != "/tf"]
     for topic in ("/odom", "/odom_filtered"):
@@ -244,7 +244,7 @@ def test_several_odometry_topics_need_a_choice(tmp_path: Path) -> None:
 
 
 def test_info_of_a_log_without_poses_reports_why(tmp_path: Path) -> None:
-    from gridmap_cli.pipeline import inspect_log
+    from gridmap_cli.build.pipeline import inspect_log
 
     messages = [m for m in _static_laser_run() if m[0] not in ("/tf", "/tf_static")]
     bag = _write_bag(tmp_path / "scans_only.bag", messages)
@@ -298,9 +298,9 @@ def test_foxglove_scans_carrying_their_own_pose_build_by_default(tmp_path: Path)
 
 def test_time_window_counts_from_each_logs_first_scan() -> None:
     """building.csv: 60 scans at 4 Hz from t0; [5 s, 10 s) holds t0 + 5.00 .. t0 + 9.75."""
-    from gridmap_cli.pipeline import TimeWindow
+    from gridmap_cli.build.pipeline import TimeWindow
 
-    sample = Path(__file__).resolve().parents[1] / "sample_logs" / "building.csv"
+    sample = Path(__file__).resolve().parents[2] / "sample_logs" / "building.csv"
     window = TimeWindow(start_ns=5 * 10**9, end_ns=10 * 10**9, relative=True)
     result = build_map([sample], window=window)
     assert result.stats.scans_used == 20
@@ -313,9 +313,9 @@ def test_time_window_counts_from_each_logs_first_scan() -> None:
 def test_base_frame_chooses_what_the_trajectory_records() -> None:
     """The bag's laser sits 0.2 m ahead of base_link: recording 'laser' as the base moves
     every trajectory pose 0.2 m along its heading, and leaves the map unchanged."""
-    from gridmap_cli.pipeline import PoseSettings
+    from gridmap_cli.build.pipeline import PoseSettings
 
-    sample = Path(__file__).resolve().parents[1] / "sample_logs" / "building.bag"
+    sample = Path(__file__).resolve().parents[2] / "sample_logs" / "building.bag"
     default = build_map([sample])
     laser = build_map([sample], poses=PoseSettings(base_frame="laser"))
     assert np.array_equal(default.map.occupancy, laser.map.occupancy)

@@ -10,13 +10,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-import gridmap_cli.writers.map_outputs as map_outputs
+from gridmap_cli.atomic import OutputSet
 from gridmap_cli.core.records import GridMap, Pose2D
 from gridmap_cli.errors import OutputError, ParameterError
-from gridmap_cli.mapfile import load_map
-from gridmap_cli.writers.atomic import OutputSet
-from gridmap_cli.writers.map_outputs import map_output_paths, output_prefix, write_map
-from gridmap_cli.writers.trajectory import read_trajectory_csv
+from gridmap_cli.maps import outputs as map_outputs
+from gridmap_cli.maps.loading import load_map
+from gridmap_cli.maps.outputs import map_output_paths, output_prefix, write_map
+from gridmap_cli.trajectories import read_trajectory_csv
 
 from .nav2_golden import NAV2_TESTMAP, nav2_testmap_pgm
 

@@ -48,7 +48,7 @@ spec = importlib.util.spec_from_file_location(
 module = importlib.util.module_from_spec(spec)
 sys.modules["gridmap_cli"] = module
 spec.loader.exec_module(module)
-from gridmap_cli.kernel_process import serve_stdio
+from gridmap_cli.build.kernel_process import serve_stdio
 serve_stdio()
 """
 

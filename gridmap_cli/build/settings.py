@@ -1,7 +1,7 @@
 """What a build is asked to do, and the statistics it reports.
 
 Pose, sensor-model, extent and time-window settings: plain values shared by the
-pipeline modules (:mod:`~gridmap_cli.pipeline`, ``planning``, ``insertion``).
+pipeline modules (:mod:`~gridmap_cli.build.pipeline`, ``planning``, ``insertion``).
 """
 
 from __future__ import annotations

@@ -48,16 +48,15 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from PIL import Image, UnidentifiedImageError
 
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import FormatError, InputError
-from gridmap_cli.writers.map_yaml import MapDescriptor, expand_home, parse_map_yaml
-from gridmap_cli.writers.npy import LOGODDS_SUFFIX
-from gridmap_cli.writers.raster import flip_rows
+from gridmap_cli.maps.descriptor import MapDescriptor, expand_home, parse_map_yaml
+from gridmap_cli.maps.images import read_image
+from gridmap_cli.maps.npy import LOGODDS_SUFFIX
+from gridmap_cli.maps.raster import flip_rows
 
 TRAJECTORY_SUFFIX = ".trajectory.csv"
-MAX_MAP_PIXELS = 32767 * 32767  # Nav2's limit on a map side, squared
 CellClass = Literal["free", "occupied", "unknown"]
 
 
@@ -122,51 +121,6 @@ class LoadedMap:
     def thresholds(self) -> Thresholds:
         """The YAML thresholds, for :func:`classify` and :func:`map_stats`."""
         return Thresholds(self.occupied_thresh, self.free_thresh)
-
-
-# ---------------------------------------------------------------------------- images
-
-
-def read_image(path: Path) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None]:
-    """Read an image as 8-bit grey (luminance) and, when it has one, its alpha channel.
-
-    Both arrays are in image row order (row 0 = top). 16-bit images are scaled to 8 bits.
-
-    Raises:
-        InputError: the file is missing; FormatError: pillow cannot read it.
-    """
-    # Maps up to Nav2's 32767 x 32767 are legitimate; pillow's default guard (179 M
-    # pixels) would refuse maps gridmap itself writes.
-    Image.MAX_IMAGE_PIXELS = max(Image.MAX_IMAGE_PIXELS or 0, MAX_MAP_PIXELS)
-    try:
-        with Image.open(path) as img:
-            img.load()
-            has_alpha = img.mode in ("LA", "La", "RGBA", "RGBa", "PA") or (
-                "transparency" in img.info
-            )
-            alpha = None
-            if img.mode.startswith("I") or img.mode == "F":
-                values = np.asarray(img, dtype=np.float64)
-                if img.mode.startswith("I;16") or values.max(initial=0) > 255:
-                    values = values / 257.0
-                gray = np.clip(np.floor(values + 0.5), 0, 255).astype(np.uint8)
-            else:
-                if has_alpha:
-                    rgba = img.convert("RGBA")
-                    alpha = np.asarray(rgba.getchannel("A"), dtype=np.uint8).copy()
-                    source = rgba.convert("RGB")
-                else:
-                    source = img
-                gray = np.asarray(source.convert("L"), dtype=np.uint8).copy()
-    except FileNotFoundError:
-        raise InputError(f"{path}: map image does not exist") from None
-    except UnidentifiedImageError as err:
-        raise FormatError(f"{path}: not an image format pillow can read") from err
-    except (OSError, ValueError, Image.DecompressionBombError) as err:
-        raise InputError(f"{path}: cannot read map image: {err}") from err
-    if gray.ndim != 2 or gray.size == 0:
-        raise InputError(f"{path}: map image is empty or not 2-D (shape {gray.shape})")
-    return gray, alpha
 
 
 def pixels_to_occupancy(

@@ -11,9 +11,9 @@ from collections.abc import Iterator, Sequence
 from dataclasses import replace
 from typing import Any
 
+from gridmap_cli.build.settings import BuildStats, PoseSettings, TimeWindow
 from gridmap_cli.errors import InputError, ParameterError, PoseError
 from gridmap_cli.readers.base import LogReader, ReadOptions
-from gridmap_cli.settings import BuildStats, PoseSettings, TimeWindow
 
 INLINE_FORMATS = frozenset({"csv", "json", "carmen"})
 
@@ -109,7 +109,7 @@ def plan_log(
     if source == "trajectory":
         if poses.trajectory is None:
             raise ParameterError("--pose-source trajectory needs --trajectory FILE")
-        from gridmap_cli.readers.trajectory import read_trajectory
+        from gridmap_cli.trajectories import read_trajectory
 
         trajectory = read_trajectory(poses.trajectory)
     resolver = PoseResolver(

@@ -1,0 +1,1 @@
+"""Map files: the YAML descriptor, images, raster conversion, npy, loading and rendering."""
