@@ -184,8 +184,11 @@ class OccupancyGrid:
         self.growable = growable
         self._chunk = _check_positive_int("chunk_cells", chunk_cells)
         check_size(width, height, self.resolution, self.max_cells)
-        self._kx, self._ky = int(k[0]), int(k[1])
-        self._lo = np.full((height, width), np.nan, dtype=np.float32)
+        # storage (col, row) of the cell whose lower-left corner is the anchor; it moves
+        # when the grid grows left or down
+        self._anchor_col, self._anchor_row = int(k[0]), int(k[1])
+        # log-odds of every cell from the 0.5 prior, NaN = never observed
+        self._log_odds = np.full((height, width), np.nan, dtype=np.float32)
         self._mark = np.zeros((height, width), dtype=MARK_DTYPE)
         self._scan_id = 0
         self._cache: NDArray[np.int8] | None = None
@@ -278,17 +281,25 @@ class OccupancyGrid:
     @property
     def width(self) -> int:
         """Cells along x (columns) of the current storage."""
-        return int(self._lo.shape[1])
+        return int(self._log_odds.shape[1])
 
     @property
     def height(self) -> int:
         """Cells along y (rows) of the current storage."""
-        return int(self._lo.shape[0])
+        return int(self._log_odds.shape[0])
+
+    @property
+    def origin_cell(self) -> tuple[int, int]:
+        """Grid cell ``(gx, gy)`` holding world ``(0, 0)`` (may lie outside the grid).
+
+        Not the map YAML's ``origin``, which is a world point: that is :attr:`corner`.
+        """
+        return self.world_to_grid(0.0, 0.0)
 
     @property
     def origin(self) -> tuple[int, int]:
-        """Grid cell ``(gx, gy)`` holding world ``(0, 0)`` (may lie outside the grid)."""
-        return self.world_to_grid(0.0, 0.0)
+        """The original OccupancyGrid module's name for :attr:`origin_cell` (kept for its users)."""
+        return self.origin_cell
 
     @property
     def anchor(self) -> tuple[float, float]:
@@ -305,8 +316,8 @@ class OccupancyGrid:
         # -7.300000000000001; no cell moves by more than 1e-9 m.
         ax, ay = self._anchor
         return (
-            round(ax + (col - self._kx) * self.resolution, 9) + 0.0,
-            round(ay + (row - self._ky) * self.resolution, 9) + 0.0,
+            round(ax + (col - self._anchor_col) * self.resolution, 9) + 0.0,
+            round(ay + (row - self._anchor_row) * self.resolution, 9) + 0.0,
         )
 
     def world_to_grid(self, world_x: ArrayLike, world_y: ArrayLike):
@@ -320,12 +331,12 @@ class OccupancyGrid:
         res = self.resolution
         if np.ndim(world_x) == 0 and np.ndim(world_y) == 0:
             return (
-                math.floor((float(world_x) - ax) / res) + self._kx,  # type: ignore[arg-type]
-                math.floor((float(world_y) - ay) / res) + self._ky,  # type: ignore[arg-type]
+                math.floor((float(world_x) - ax) / res) + self._anchor_col,  # type: ignore[arg-type]
+                math.floor((float(world_y) - ay) / res) + self._anchor_row,  # type: ignore[arg-type]
             )
         gx = np.floor((np.asarray(world_x, dtype=np.float64) - ax) / res).astype(np.int64)
         gy = np.floor((np.asarray(world_y, dtype=np.float64) - ay) / res).astype(np.int64)
-        return gx + self._kx, gy + self._ky
+        return gx + self._anchor_col, gy + self._anchor_row
 
     def grid_to_world(self, grid_x: ArrayLike, grid_y: ArrayLike):
         """Return the world ``(x, y)`` of the centre of grid cell ``(gx, gy)``."""
@@ -333,12 +344,12 @@ class OccupancyGrid:
         res = self.resolution
         if np.ndim(grid_x) == 0 and np.ndim(grid_y) == 0:
             return (
-                ax + (operator.index(grid_x) - self._kx + 0.5) * res,  # type: ignore[arg-type]
-                ay + (operator.index(grid_y) - self._ky + 0.5) * res,  # type: ignore[arg-type]
+                ax + (operator.index(grid_x) - self._anchor_col + 0.5) * res,  # type: ignore[arg-type]
+                ay + (operator.index(grid_y) - self._anchor_row + 0.5) * res,  # type: ignore[arg-type]
             )
         gx = np.asarray(grid_x, dtype=np.int64)
         gy = np.asarray(grid_y, dtype=np.int64)
-        return ax + (gx - self._kx + 0.5) * res, ay + (gy - self._ky + 0.5) * res
+        return ax + (gx - self._anchor_col + 0.5) * res, ay + (gy - self._anchor_row + 0.5) * res
 
     def in_bounds(self, gx: int, gy: int) -> bool:
         """Whether grid cell ``(gx, gy)`` is stored."""
@@ -352,7 +363,7 @@ class OccupancyGrid:
 
         A live view: later insertions show through it; growth replaces the storage.
         """
-        view = self._lo.view()
+        view = self._log_odds.view()
         view.flags.writeable = False
         return view
 
@@ -364,18 +375,18 @@ class OccupancyGrid:
         use :meth:`update_cell` instead.
         """
         if self._cache is None:
-            self._cache = _percent(self._lo)
+            self._cache = _percent(self._log_odds)
             self._cache.flags.writeable = False
         return self._cache
 
     def probability(self) -> NDArray[np.float64]:
         """Return the occupancy probability of every cell, NaN where never observed."""
-        return 1.0 / (1.0 + np.exp(-self._lo.astype(np.float64)))
+        return 1.0 / (1.0 + np.exp(-self._log_odds.astype(np.float64)))
 
     @property
     def observed_cells(self) -> int:
         """How many cells have been observed at least once."""
-        return int(np.count_nonzero(~np.isnan(self._lo)))
+        return int(np.count_nonzero(~np.isnan(self._log_odds)))
 
     def _touch(self) -> None:
         self._cache = None
@@ -398,9 +409,9 @@ class OccupancyGrid:
         gx, gy = operator.index(x), operator.index(y)
         if not self.in_bounds(gx, gy):
             return
-        v = float(self._lo[gy, gx])
+        v = float(self._log_odds[gy, gx])
         v = (0.0 if math.isnan(v) else v) + (inc if occupied else -inc)
-        self._lo[gy, gx] = min(max(v, self.model.clamp_min), self.model.clamp_max)
+        self._log_odds[gy, gx] = min(max(v, self.model.clamp_min), self.model.clamp_max)
         self._touch()
 
     def update_from_scan(
@@ -442,7 +453,7 @@ class OccupancyGrid:
         rate = float(decay_rate)
         if not 0.0 <= rate <= 1.0:
             raise ParameterError(f"decay_rate must be in [0, 1], got {decay_rate!r}")
-        flat = self._lo.reshape(-1)
+        flat = self._log_odds.reshape(-1)
         for start in range(0, flat.size, _CONVERT_CHUNK):
             block = flat[start : start + _CONVERT_CHUNK].astype(np.float64)
             p = 1.0 / (1.0 + np.exp(-block))
@@ -599,11 +610,11 @@ class OccupancyGrid:
             self.ensure_contains(*bbox)
         n_ins = int(counts[KIND_HIT] + counts[KIND_CLEAR])
         hits = misses = 0
-        if n_ins and self._lo.size:
+        if n_ins and self._log_odds.size:
             self._scan_id, hits, misses = raycast.insert_beams(
-                self._lo, self._mark, self._scan_id, np.ascontiguousarray(poses[:, :2]),
+                self._log_odds, self._mark, self._scan_id, np.ascontiguousarray(poses[:, :2]),
                 offsets, ex, ey, kind,
-                (self._anchor[0], self._anchor[1], self.resolution, self._kx, self._ky),
+                (self._anchor[0], self._anchor[1], self.resolution, self._anchor_col, self._anchor_row),
                 (m.hit, m.miss, m.clamp_min, m.clamp_max),
             )  # fmt: skip
             self._touch()
@@ -646,9 +657,9 @@ class OccupancyGrid:
             math.floor((xmax - ax) / res),
             math.floor((ymax - ay) / res),
         )
-        h, w = self._lo.shape
-        empty = self._lo.size == 0
-        cur = (-self._kx, -self._ky, w - 1 - self._kx, h - 1 - self._ky)
+        h, w = self._log_odds.shape
+        empty = self._log_odds.size == 0
+        cur = (-self._anchor_col, -self._anchor_row, w - 1 - self._anchor_col, h - 1 - self._anchor_row)
         if not empty and (
             cur[0] <= need[0] and cur[1] <= need[1] and need[2] <= cur[2] and need[3] <= cur[3]
         ):
@@ -685,19 +696,19 @@ class OccupancyGrid:
         lo_y -= pads[1]
         nw += pads[0] + pads[2]
         nh += pads[1] + pads[3]
-        new_lo = np.full((nh, nw), np.nan, dtype=np.float32)
+        new_log_odds = np.full((nh, nw), np.nan, dtype=np.float32)
         if not empty:
             ox, oy = cur[0] - lo_x, cur[1] - lo_y
-            new_lo[oy : oy + h, ox : ox + w] = self._lo
-        self._lo = new_lo
+            new_log_odds[oy : oy + h, ox : ox + w] = self._log_odds
+        self._log_odds = new_log_odds
         self._mark = np.zeros((nh, nw), dtype=MARK_DTYPE)
-        self._kx, self._ky = -lo_x, -lo_y
+        self._anchor_col, self._anchor_row = -lo_x, -lo_y
         self._touch()
         return True
 
     def observed_bounds(self) -> tuple[int, int, int, int] | None:
         """Return ``(col_min, row_min, col_max, row_max)`` of observed cells, inclusive, or None."""
-        observed = ~np.isnan(self._lo)
+        observed = ~np.isnan(self._log_odds)
         rows = np.flatnonzero(observed.any(axis=1))
         if rows.size == 0:
             return None
@@ -723,7 +734,7 @@ class OccupancyGrid:
         m = _check_positive_int("margin_cells", margin_cells, minimum=0)
         bounds = self.observed_bounds() if crop else None
         if bounds is None:
-            lo = self._lo.copy()
+            lo = self._log_odds.copy()
             return GridMap(_percent(lo), self.resolution, self.corner, lo)
         c0, r0, c1, r1 = bounds[0] - m, bounds[1] - m, bounds[2] + m, bounds[3] + m
         w, h = c1 - c0 + 1, r1 - r0 + 1
@@ -731,7 +742,7 @@ class OccupancyGrid:
         lo = np.full((h, w), np.nan, dtype=np.float32)
         sc0, sr0 = max(c0, 0), max(r0, 0)
         sc1, sr1 = min(c1, self.width - 1), min(r1, self.height - 1)
-        lo[sr0 - r0 : sr1 - r0 + 1, sc0 - c0 : sc1 - c0 + 1] = self._lo[
+        lo[sr0 - r0 : sr1 - r0 + 1, sc0 - c0 : sc1 - c0 + 1] = self._log_odds[
             sr0 : sr1 + 1, sc0 : sc1 + 1
         ]
         return GridMap(_percent(lo), self.resolution, self._corner_of(c0, r0), lo)
