@@ -614,7 +614,7 @@ class OccupancyGrid:
             self._scan_id, hits, misses = raycast.insert_beams(
                 self._log_odds, self._mark, self._scan_id, np.ascontiguousarray(poses[:, :2]),
                 offsets, ex, ey, kind,
-                (self._anchor[0], self._anchor[1], self.resolution, self._anchor_col, self._anchor_row),
+                (*self._anchor, self.resolution, self._anchor_col, self._anchor_row),
                 (m.hit, m.miss, m.clamp_min, m.clamp_max),
             )  # fmt: skip
             self._touch()
@@ -659,7 +659,8 @@ class OccupancyGrid:
         )
         h, w = self._log_odds.shape
         empty = self._log_odds.size == 0
-        cur = (-self._anchor_col, -self._anchor_row, w - 1 - self._anchor_col, h - 1 - self._anchor_row)
+        kc, kr = self._anchor_col, self._anchor_row
+        cur = (-kc, -kr, w - 1 - kc, h - 1 - kr)
         if not empty and (
             cur[0] <= need[0] and cur[1] <= need[1] and need[2] <= cur[2] and need[3] <= cur[3]
         ):
