@@ -14,8 +14,7 @@ from typing import Any
 from gridmap_cli.build.settings import BuildStats, PoseSettings, TimeWindow
 from gridmap_cli.errors import InputError, ParameterError, PoseError
 from gridmap_cli.readers.base import LogReader, ReadOptions
-
-INLINE_FORMATS = frozenset({"csv", "json", "carmen"})
+from gridmap_cli.readers.registry import FORMATS
 
 
 def describe_source(resolver: Any) -> str:
@@ -78,7 +77,7 @@ def plan_log(
             f"{reader.path.name}: has one scan stream; --scan-topic "
             f"{', '.join(options.scan_topics)} ignored"
         )
-    if source == "auto" and reader.format_name in INLINE_FORMATS:
+    if source == "auto" and FORMATS[reader.format_name].inline_poses:
         source = "inline"
     elif source in ("auto", "odom"):
         info = reader.describe()

@@ -83,6 +83,20 @@ class LogInfo:
     notes: list[str] = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class ReadProgress:
+    """How far :meth:`LogReader.events` has got, for a progress line.
+
+    ``unit`` is ``"messages"`` (containers: ``total`` from the index, the messages the read
+    will visit) or ``"bytes"`` (text logs: ``total`` is the file size, ``done`` the bytes
+    consumed, compressed bytes for gzip). ``total`` is None when it cannot be known cheaply.
+    """
+
+    done: int
+    total: int | None
+    unit: str
+
+
 @dataclass
 class ReadStats:
     """Counts a reader keeps while streaming, for the build summary."""
@@ -123,6 +137,10 @@ class LogReader(Protocol):
         """Return what the log holds (topics, time span, frames) without a full decode."""
         ...
 
+    def progress(self) -> ReadProgress | None:
+        """How far :meth:`events` has got (cheap: called between records), or None."""
+        ...
+
 
 class ReaderBase:
     """Plumbing shared by the readers: ``with`` closes, bad records raise or are counted."""
@@ -149,6 +167,10 @@ class ReaderBase:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+    def progress(self) -> ReadProgress | None:
+        """How far :meth:`events` has got; readers that can tell override this."""
+        return None
 
     def close(self) -> None:
         """Release the files the reader holds (this base holds none)."""

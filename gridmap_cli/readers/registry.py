@@ -27,16 +27,18 @@ class FormatSpec:
     reader: str
     suffixes: tuple[str, ...]
     description: str
+    inline_poses: bool = False  # every scan carries the robot's pose (no TF or odometry)
 
 
 FORMATS: dict[str, FormatSpec] = {
     spec.name: spec
     for spec in (
         FormatSpec("csv", "gridmap_cli.readers.csv_log:CsvReader", (".csv",),
-                   "one beam per row: timestamp,x,y,theta,angle,distance"),
+                   "one beam per row: timestamp,x,y,theta,angle,distance", inline_poses=True),
         FormatSpec("json", "gridmap_cli.readers.json_log:JsonReader",
                    (".json", ".jsonl", ".ndjson"),
-                   "scans as a list or JSON Lines, the seed robot's records, CSM laser_data"),
+                   "scans as a list or JSON Lines, the seed robot's records, CSM laser_data",
+                   inline_poses=True),
         FormatSpec("mcap", "gridmap_cli.readers.mcap_log:McapReader", (".mcap",),
                    "MCAP: ROS 2 CDR (ros2msg/ros2idl schemas) and Foxglove JSON"),
         FormatSpec("rosbag1", "gridmap_cli.readers.rosbag_log:Rosbag1Reader", (".bag",),
@@ -45,7 +47,8 @@ FORMATS: dict[str, FormatSpec] = {
                    "ROS 2 bag: a rosbag2 directory (sqlite3 or mcap storage) or a bare .db3"),
         FormatSpec("carmen", "gridmap_cli.readers.carmen_log:CarmenReader",
                    (".clf", ".log", ".clf.gz", ".log.gz"),
-                   "CARMEN log: FLASER/RLASER, ROBOTLASER1, ODOM, PARAM lines (gzip too)"),
+                   "CARMEN log: FLASER/RLASER, ROBOTLASER1, ODOM, PARAM lines (gzip too)",
+                   inline_poses=True),
     )
 }
 
