@@ -1,0 +1,88 @@
+"""Composed updates: a chain of clamped additions, split anywhere, composes back exactly."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gridmap_cli.core.evidence import Evidence
+from gridmap_cli.errors import ParameterError
+
+CMIN, CMAX = math.log(0.12 / 0.88), math.log(0.97 / 0.03)
+HIT, MISS = math.log(0.7 / 0.3), math.log(0.4 / 0.6)
+
+
+def replay(x: float, chain: list[float]) -> float:
+    """The serial build's rule, one update at a time."""
+    for d in chain:
+        x = min(CMAX, max(CMIN, x + d))
+    return x
+
+
+def part_evidence(chain: list[float]) -> Evidence:
+    """A one-cell part from first principles: the chain applied to -inf, +inf and summed."""
+    one = lambda v: np.array([[v]], dtype=np.float32)  # noqa: E731
+    if not chain:
+        return Evidence.identity((1, 1))
+    return Evidence(one(sum(chain)), one(replay(-math.inf, chain)), one(replay(math.inf, chain)))
+
+
+chains = st.lists(st.sampled_from([HIT, MISS, 2 * HIT, 0.3 * MISS]), max_size=60)
+
+
+@settings(max_examples=300, deadline=None)
+@given(chains, st.lists(st.integers(0, 60), max_size=5), st.floats(-6, 6))
+def test_parts_composed_in_order_give_the_serial_value(chain, cuts, x):
+    bounds = [0, *sorted(min(c, len(chain)) for c in cuts), len(chain)]
+    parts = [part_evidence(chain[a:b]) for a, b in itertools.pairwise(bounds)]
+    total = parts[0]
+    for part in parts[1:]:
+        total = total.then(part)
+    if chain:
+        assert total.log_odds()[0, 0] == pytest.approx(replay(0.0, chain), abs=1e-4)
+        composed = min(total.high[0, 0], max(total.low[0, 0], x + total.shift[0, 0]))
+        assert composed == pytest.approx(replay(x, chain), abs=1e-4)
+    else:
+        assert np.isnan(total.log_odds()[0, 0]) and not total.observed()[0, 0]
+
+
+@settings(max_examples=100, deadline=None)
+@given(chains, chains, chains)
+def test_composition_is_associative(a, b, c):
+    ea, eb, ec = part_evidence(a), part_evidence(b), part_evidence(c)
+    left, right = ea.then(eb).then(ec), ea.then(eb.then(ec))
+    for name in ("shift", "low", "high"):
+        np.testing.assert_allclose(getattr(left, name), getattr(right, name), atol=1e-4)
+
+
+def test_saturation_is_kept_where_summing_clamped_values_is_not():
+    wall = [HIT] * 10  # saturates at CMAX
+    cleared = [MISS] * 10 + [HIT] * 3  # alone it saturates low before the hits
+    serial = replay(0.0, wall + cleared)
+    exact = part_evidence(wall).then(part_evidence(cleared)).log_odds()[0, 0]
+    naive = min(CMAX, max(CMIN, replay(0.0, wall) + replay(0.0, cleared)))
+    assert exact == pytest.approx(serial, abs=1e-5)
+    assert abs(naive - serial) > 0.5  # the naive rule loses the saturation
+
+
+def test_value_only_maps_compose_as_one_clamped_addition():
+    values = np.array([[np.nan, 1.0, -1.5]], dtype=np.float32)
+    ev = Evidence.from_log_odds(values, CMIN, CMAX)
+    assert ev.observed().tolist() == [[False, True, True]]
+    np.testing.assert_array_equal(ev.log_odds(), values)
+    later = Evidence.from_log_odds(np.array([[2.0, 3.0, np.nan]], dtype=np.float32), CMIN, CMAX)
+    merged = ev.then(later).log_odds()
+    np.testing.assert_allclose(merged, [[2.0, min(CMAX, 4.0), -1.5]], atol=1e-6)
+
+
+def test_shapes_must_agree():
+    with pytest.raises(ParameterError):
+        Evidence.identity((2, 2)).then(Evidence.identity((2, 3)))
+    with pytest.raises(ParameterError):
+        Evidence(np.zeros((2, 2), np.float32), np.zeros((2, 2), np.float32),
+                 np.zeros((1, 2), np.float32))
