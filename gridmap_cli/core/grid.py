@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import operator
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -50,6 +50,49 @@ DEFAULT_MAX_CELLS = 2**28
 log-odds plus a uint16 scratch array), e.g. 16384 x 16384 cells = 819 m square at 0.05 m."""
 
 DEFAULT_CHUNK_CELLS = 64
+
+
+class LogOddsStorage:
+    """Where grids allocate their log-odds array, and what pickling a grid sends for it.
+
+    This default keeps the array in the process's memory and pickles it as it is (an
+    unobserved array as its shape only). A process may install another storage with
+    :func:`use_storage` (the ray-casting helper process shares its grids' arrays with the
+    caller that way instead of copying them through a pipe).
+    """
+
+    def allocate(self, shape: tuple[int, int]) -> NDArray[np.float32]:
+        """A float32 array of ``shape`` filled with NaN (never observed)."""
+        return np.full(shape, np.nan, dtype=np.float32)
+
+    def export(self, log_odds: NDArray[np.float32]) -> object:
+        """What a pickled grid holds for ``log_odds`` (unpickles to an equal array)."""
+        if _any_observed(log_odds):
+            return log_odds
+        return _Unobserved(log_odds.shape)
+
+
+class _Unobserved:
+    """A never-observed log-odds array, pickled as its shape."""
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        self.shape = (int(shape[0]), int(shape[1]))
+
+    def __reduce__(self) -> tuple[object, tuple[object, ...]]:
+        return _allocate_unobserved, (self.shape,)
+
+
+def _allocate_unobserved(shape: tuple[int, int]) -> NDArray[np.float32]:
+    return _storage.allocate(shape)
+
+
+_storage = LogOddsStorage()
+
+
+def use_storage(storage: LogOddsStorage) -> None:
+    """Install where this process's grids allocate and pickle their log-odds arrays."""
+    global _storage
+    _storage = storage
 _CONVERT_CHUNK = 1 << 20  # cells per block when deriving percentages (bounds temporaries)
 
 PoseLike = Pose2D | Sequence[float]
@@ -188,8 +231,10 @@ class OccupancyGrid:
         # when the grid grows left or down
         self._anchor_col, self._anchor_row = int(k[0]), int(k[1])
         # log-odds of every cell from the 0.5 prior, NaN = never observed
-        self._log_odds = np.full((height, width), np.nan, dtype=np.float32)
-        self._mark = np.zeros((height, width), dtype=MARK_DTYPE)
+        self._log_odds = _storage.allocate((height, width))
+        # per-cell scan stamps for the once-per-scan rule: scratch, made at the first
+        # insertion and dropped by release_scratch()
+        self._mark: NDArray[np.generic] | None = None
         self._scan_id = 0
         self._cache: NDArray[np.int8] | None = None
 
@@ -386,10 +431,25 @@ class OccupancyGrid:
     @property
     def observed_cells(self) -> int:
         """How many cells have been observed at least once."""
-        return int(np.count_nonzero(~np.isnan(self._log_odds)))
+        return sum(int(np.count_nonzero(~np.isnan(block))) for block in _row_blocks(self._log_odds))
 
     def _touch(self) -> None:
         self._cache = None
+
+    def release_scratch(self) -> None:
+        """Free the per-scan stamps (2 bytes a cell) once no more scans will be inserted.
+
+        Inserting again afterwards works; it allocates them anew.
+        """
+        self._mark = None
+
+    def __getstate__(self) -> dict[str, object]:
+        """Pickle without scratch or cache, and the log-odds as the storage exports them."""
+        state = self.__dict__.copy()
+        state["_mark"] = None
+        state["_cache"] = None
+        state["_log_odds"] = _storage.export(self._log_odds)
+        return state
 
     # ------------------------------------------------------------------ seed contract
 
@@ -611,6 +671,8 @@ class OccupancyGrid:
         n_ins = int(counts[KIND_HIT] + counts[KIND_CLEAR])
         hits = misses = 0
         if n_ins and self._log_odds.size:
+            if self._mark is None:
+                self._mark = np.zeros(self._log_odds.shape, dtype=MARK_DTYPE)
             self._scan_id, hits, misses = raycast.insert_beams(
                 self._log_odds, self._mark, self._scan_id, np.ascontiguousarray(poses[:, :2]),
                 offsets, ex, ey, kind,
@@ -697,26 +759,33 @@ class OccupancyGrid:
         lo_y -= pads[1]
         nw += pads[0] + pads[2]
         nh += pads[1] + pads[3]
-        new_log_odds = np.full((nh, nw), np.nan, dtype=np.float32)
+        new_log_odds = _storage.allocate((nh, nw))
         if not empty:
             ox, oy = cur[0] - lo_x, cur[1] - lo_y
             new_log_odds[oy : oy + h, ox : ox + w] = self._log_odds
         self._log_odds = new_log_odds
-        self._mark = np.zeros((nh, nw), dtype=MARK_DTYPE)
+        self._mark = None
         self._anchor_col, self._anchor_row = -lo_x, -lo_y
         self._touch()
         return True
 
     def observed_bounds(self) -> tuple[int, int, int, int] | None:
         """Return ``(col_min, row_min, col_max, row_max)`` of observed cells, inclusive, or None."""
-        observed = ~np.isnan(self._log_odds)
-        rows = np.flatnonzero(observed.any(axis=1))
+        rows_seen = np.zeros(self._log_odds.shape[0], dtype=bool)
+        cols_seen = np.zeros(self._log_odds.shape[1], dtype=bool)
+        start = 0
+        for block in _row_blocks(self._log_odds):
+            observed = ~np.isnan(block)
+            rows_seen[start : start + block.shape[0]] = observed.any(axis=1)
+            cols_seen |= observed.any(axis=0)
+            start += block.shape[0]
+        rows = np.flatnonzero(rows_seen)
         if rows.size == 0:
             return None
-        cols = np.flatnonzero(observed.any(axis=0))
+        cols = np.flatnonzero(cols_seen)
         return int(cols[0]), int(rows[0]), int(cols[-1]), int(rows[-1])
 
-    def to_map(self, margin_cells: int = 1, crop: bool = True) -> GridMap:
+    def to_map(self, margin_cells: int = 1, crop: bool = True, share: bool = False) -> GridMap:
         """Export a :class:`GridMap` for the writers.
 
         Args:
@@ -724,10 +793,13 @@ class OccupancyGrid:
             crop: crop to the observed cells plus the margin (cells beyond the storage are
                 added as unknown); ``False`` exports the whole storage. A grid with no
                 observed cell is exported whole.
+            share: the map's ``log_odds`` is a view of this grid's storage where it can be
+                (no copy: for a grid that is discarded afterwards, as a build's is); inserting
+                into the grid later would then change the map.
 
         Returns:
             The map; ``origin`` is the world corner of its cell ``(0, 0)``, on this grid's
-            lattice; ``log_odds`` is a float32 copy.
+            lattice; ``log_odds`` is a float32 copy (a view with ``share``).
 
         Raises:
             ParameterError: negative margin, or a cropped map over 32767 cells a side.
@@ -735,11 +807,15 @@ class OccupancyGrid:
         m = _check_positive_int("margin_cells", margin_cells, minimum=0)
         bounds = self.observed_bounds() if crop else None
         if bounds is None:
-            lo = self._log_odds.copy()
+            lo = self._log_odds if share else self._log_odds.copy()
             return GridMap(_percent(lo), self.resolution, self.corner, lo)
         c0, r0, c1, r1 = bounds[0] - m, bounds[1] - m, bounds[2] + m, bounds[3] + m
         w, h = c1 - c0 + 1, r1 - r0 + 1
         check_size(w, h, self.resolution, max(self.max_cells, w * h))
+        inside = c0 >= 0 and r0 >= 0 and c1 < self.width and r1 < self.height
+        if share and inside:
+            view = self._log_odds[r0 : r1 + 1, c0 : c1 + 1]
+            return GridMap(_percent(view), self.resolution, self._corner_of(c0, r0), view)
         lo = np.full((h, w), np.nan, dtype=np.float32)
         sc0, sr0 = max(c0, 0), max(r0, 0)
         sc1, sr1 = min(c1, self.width - 1), min(r1, self.height - 1)
@@ -775,12 +851,23 @@ def _limits(value: ArrayLike, n: int) -> NDArray[np.float64]:
 
 
 def _percent(log_odds: NDArray[np.float32]) -> NDArray[np.int8]:
-    """int8 percent occupied, -1 where NaN; computed in blocks to bound temporaries."""
+    """int8 percent occupied, -1 where NaN; computed in row blocks to bound temporaries."""
     out = np.empty(log_odds.shape, dtype=np.int8)
-    src = log_odds.reshape(-1)
-    dst = out.reshape(-1)
-    for start in range(0, src.size, _CONVERT_CHUNK):
-        block = src[start : start + _CONVERT_CHUNK].astype(np.float64)
-        pct = np.rint(100.0 / (1.0 + np.exp(-block)))
-        dst[start : start + _CONVERT_CHUNK] = np.where(np.isnan(block), -1, pct).astype(np.int8)
+    start = 0
+    for block in _row_blocks(log_odds):
+        values = block.astype(np.float64)
+        pct = np.rint(100.0 / (1.0 + np.exp(-values)))
+        out[start : start + block.shape[0]] = np.where(np.isnan(values), -1, pct)
+        start += block.shape[0]
     return out
+
+
+def _row_blocks(array: NDArray[np.generic]) -> Iterator[NDArray[np.generic]]:
+    """Views of consecutive rows of ``array``, about :data:`_CONVERT_CHUNK` cells each."""
+    step = max(1, _CONVERT_CHUNK // max(1, array.shape[1]))
+    for start in range(0, array.shape[0], step):
+        yield array[start : start + step]
+
+
+def _any_observed(log_odds: NDArray[np.float32]) -> bool:
+    return any(not np.isnan(block).all() for block in _row_blocks(log_odds))
