@@ -254,3 +254,25 @@ def test_the_helper_imports_from_the_callers_sys_path(tmp_path: Path,
         assert helper.insert_scans() == InsertStats(scans=7)
     finally:
         helper.close()
+
+
+def test_the_helper_runs_the_callers_copy_of_the_package(tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The helper imports gridmap_cli from the very folder the caller's came from."""
+    import gridmap_cli
+
+    (tmp_path / "package_probe.py").write_text(
+        "import sys\n"
+        "class Grid:\n"
+        "    def insert_scans(self, *args, **kwargs):\n"
+        "        return sys.modules['gridmap_cli'].__file__\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    from package_probe import Grid  # type: ignore[import-not-found]
+
+    helper = KernelProcess()
+    try:
+        helper.start(Grid())
+        assert Path(helper.insert_scans()) == Path(gridmap_cli.__file__).resolve()
+    finally:
+        helper.close()
