@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 from types import TracebackType
 
@@ -108,10 +109,18 @@ class OutputSet:
 
     def write_bytes(self, name: str | Path, data: bytes) -> Path:
         """Stage ``name`` with ``data`` as content; return the final target path."""
+        return self.write_chunks(name, (data,))
+
+    def write_chunks(self, name: str | Path, chunks: Iterable[bytes]) -> Path:
+        """Stage ``name`` with the concatenated ``chunks``; return the final target path.
+
+        The chunks are written as they come, so a large file is never held whole.
+        """
         tmp = self.stage(name)
         try:
             with open(tmp, "wb") as handle:
-                handle.write(data)
+                for chunk in chunks:
+                    handle.write(chunk)
         except OSError as err:
             raise OutputError(f"{self._target(name)}: cannot write: {err}") from err
         return self._target(name)

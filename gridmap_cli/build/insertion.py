@@ -13,7 +13,7 @@ import math
 import sys
 import threading
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from typing import Any
@@ -125,9 +125,10 @@ class BatchInserter:
     MAX_IN_FLIGHT_PROCESS = 32
     MAX_IN_FLIGHT_BYTES = 16 << 20
 
-    def __init__(self, grid: Any, models: dict[str, Any], settings: ModelSettings,
-                 on_progress: ProgressCallback | None, kernel: str = "thread") -> None:
-        self.grid = grid  # in-process only: a helper process holds its own
+    def __init__(self, new_grid: Callable[[], Any], models: dict[str, Any],
+                 settings: ModelSettings, on_progress: ProgressCallback | None,
+                 kernel: str = "thread") -> None:
+        self.grid: Any = None  # in-process only: a helper process makes and holds its own
         self.models = models
         self.settings = settings
         self.on_progress = on_progress
@@ -151,12 +152,14 @@ class BatchInserter:
             self.max_in_flight = self.MAX_IN_FLIGHT_PROCESS
             self._insert_scans = self.helper.insert_scans
             # Sent from the worker thread: the helper reads it once its kernel is loaded.
-            self.worker.submit(self.helper.start, grid)
+            self.in_flight.append((self.worker.submit(self.helper.start, new_grid),
+                                   "the start of ray casting", 0))
         else:
             from gridmap_cli.core import raycast
 
+            self.grid = new_grid()
             self.max_in_flight = self.MAX_IN_FLIGHT
-            self._insert_scans = grid.insert_scans
+            self._insert_scans = self.grid.insert_scans
             self.worker.submit(raycast.warm_up)  # overlaps opening the first log
 
     def add(self, scan: PosedScan) -> None:
@@ -233,6 +236,8 @@ class BatchInserter:
                 f"{where}: a reading lies so far away that {err}. Limit the ranges with "
                 "--max-range (or check --range-unit), or fix the extents with --size/--origin"
             ) from err
+        if inserted is None:  # the helper took its grid
+            return
         self.hit_beams += inserted.hit_beams
         self.stats.scans_used += inserted.scans
         self.stats.beams += inserted.beams

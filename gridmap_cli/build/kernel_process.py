@@ -156,7 +156,10 @@ class KernelProcess:
         return _spare.pop() if _spare else cls()
 
     def start(self, grid: Any) -> None:
-        """Hand the helper the grid to insert into (waits until its kernel is loaded)."""
+        """Hand the helper the grid to insert into (waits until its kernel is loaded).
+
+        ``grid`` may be a picklable function that makes the grid in the helper instead.
+        """
         self._call("grid", grid)
 
     def insert_scans(self, *args: Any, **kwargs: Any) -> Any:
@@ -164,7 +167,11 @@ class KernelProcess:
         return self._call("insert", args, kwargs)
 
     def grid(self) -> Any:
-        """The helper's grid, with everything inserted so far."""
+        """The helper's grid with everything inserted, handed over (call it last).
+
+        The helper keeps no reference to it; its log-odds array arrives through a shared
+        file where the helper could allocate one (no copy through the pipe).
+        """
         return self._call("grid?")
 
     def close(self) -> None:
@@ -177,6 +184,9 @@ class KernelProcess:
         except subprocess.TimeoutExpired:
             self._child.kill()
             self._child.wait()
+        from gridmap_cli.build.shared_storage import remove_leftovers
+
+        remove_leftovers(self._child.pid)
 
     def _call(self, request: str, *args: Any) -> Any:
         try:
@@ -202,10 +212,26 @@ class KernelProcess:
 
 
 def serve(requests: IO[bytes], replies: IO[bytes]) -> None:
-    """The helper's loop: answer requests until ``requests`` ends."""
+    """The helper's loop: answer requests until ``requests`` ends.
+
+    Grids the helper holds keep their log-odds in shared files
+    (:mod:`~gridmap_cli.build.shared_storage`), so the reply to ``grid?`` carries a file
+    name, not the array; the scan stamps are dropped first (no more scans come).
+    """
+    from gridmap_cli.build.shared_storage import SharedFileStorage
+    from gridmap_cli.core import grid as grid_module
     from gridmap_cli.core import raycast
 
+    storage = SharedFileStorage()
+    grid_module.use_storage(storage)
     raycast.warm_up()  # load the compiled kernel while the caller opens its log
+    try:
+        _answer(requests, replies)
+    finally:
+        storage.close()
+
+
+def _answer(requests: IO[bytes], replies: IO[bytes]) -> None:
     grid: Any = None
     while True:
         try:
@@ -213,13 +239,15 @@ def serve(requests: IO[bytes], replies: IO[bytes]) -> None:
         except EOFError:
             return
         try:
-            if request == "grid":
-                grid = args[0]
+            if request == "grid":  # a grid, or a function that makes one here
+                grid = args[0]() if callable(args[0]) else args[0]
                 reply: tuple[str, Any] = ("ok", None)
             elif request == "insert":
                 reply = ("ok", grid.insert_scans(*args[0], **args[1]))
-            elif request == "grid?":
-                reply = ("ok", grid)
+            elif request == "grid?":  # handed over: the helper keeps no copy
+                if hasattr(grid, "release_scratch"):
+                    grid.release_scratch()
+                reply, grid = ("ok", grid), None
             else:
                 raise ValueError(f"unknown request {request!r}")
         except GridmapError as err:

@@ -11,6 +11,7 @@ kept per scan.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -125,7 +126,7 @@ def build_map(
         GridmapError: bad input (the message names the file and record), impossible
             parameters, or no scan that could be placed.
     """
-    from gridmap_cli.core.grid import OccupancyGrid
+    from gridmap_cli.core.grid import DEFAULT_MAX_CELLS, OccupancyGrid, check_size
     from gridmap_cli.core.sensor_model import SensorModel
 
     read_options = read_options or ReadOptions()
@@ -139,14 +140,16 @@ def build_map(
     if extents.size is not None:
         if extents.origin is None:
             raise ParameterError("a fixed map size needs an origin (--origin X,Y)")
-        empty = OccupancyGrid.from_corner(
-            extents.size[0], extents.size[1], resolution, extents.origin, model=models[""]
+        check_size(extents.size[0], extents.size[1], resolution, DEFAULT_MAX_CELLS)
+        new_grid = functools.partial(
+            OccupancyGrid.from_corner, extents.size[0], extents.size[1], resolution,
+            extents.origin, model=models[""],
         )
     else:
-        empty = OccupancyGrid.growing(resolution, model=models[""])
-    # No reference to the empty grid stays here: a helper process gets its own copy.
-    inserter = BatchInserter(empty, models, model, on_progress, choose_kernel(kernel, logs))
-    del empty
+        new_grid = functools.partial(OccupancyGrid.growing, resolution, model=models[""])
+    # The grid is made where ray casting runs: a helper process makes its own, so a fixed
+    # map's storage is never allocated here as well.
+    inserter = BatchInserter(new_grid, models, model, on_progress, choose_kernel(kernel, logs))
     stats = inserter.stats
     try:
         with short_switch_interval():
@@ -181,7 +184,10 @@ def build_map(
             "reading was valid (all NaN, below the minimum range, or no-returns); try "
             "--clear-no-return or check --range-unit/--max-range"
         )
-    result_map = grid.to_map(margin_cells=extents.margin_cells, crop=extents.size is None)
+    grid.release_scratch()
+    # the grid goes with this call: the map may share its storage instead of copying it
+    result_map = grid.to_map(margin_cells=extents.margin_cells, crop=extents.size is None,
+                             share=True)
     stats.seconds = time.perf_counter() - started
     return BuildResult(result_map, inserter.trajectory, stats)
 

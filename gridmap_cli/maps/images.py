@@ -13,7 +13,7 @@ r"""Map images: PGM (P5) and PNG encoding as Nav2's map_saver writes them, and d
 
 from __future__ import annotations
 
-import io
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +22,7 @@ from PIL import Image, UnidentifiedImageError
 
 from gridmap_cli.core.records import MAX_CELLS_PER_SIDE
 from gridmap_cli.errors import FormatError, InputError, ParameterError
+from gridmap_cli.maps import png
 from gridmap_cli.maps.raster import RasterImage
 
 MAX_MAP_PIXELS = MAX_CELLS_PER_SIDE * MAX_CELLS_PER_SIDE  # Nav2's largest map
@@ -37,6 +38,19 @@ def encode_pgm_gray(gray: NDArray[np.uint8]) -> bytes:
     height, width = pixels.shape
     header = f"P5\n{width} {height}\n255\n".encode("ascii")
     return header + np.ascontiguousarray(pixels).tobytes()
+
+
+def pgm_chunks(blocks: Iterable[RasterImage], width: int, height: int) -> Iterator[bytes]:
+    """Yield a PGM of ``blocks`` of rows (top first), block by block.
+
+    A ``scale`` image's alpha is dropped (its unknown cells read back as grey 128, as
+    map_saver writes them).
+    """
+    yield f"P5\n{width} {height}\n255\n".encode("ascii")
+    for image in blocks:
+        if image.gray.dtype != np.uint8 or image.gray.ndim != 2 or image.gray.shape[1] != width:
+            raise ParameterError(f"PGM rows must be uint8 of width {width}")
+        yield np.ascontiguousarray(image.gray).tobytes()
 
 
 def encode_pgm(image: RasterImage, *, drop_alpha: bool = False) -> bytes:
@@ -60,16 +74,10 @@ def encode_pgm(image: RasterImage, *, drop_alpha: bool = False) -> bytes:
 
 def encode_png_array(pixels: NDArray[np.uint8]) -> bytes:
     """Encode a uint8 picture as PNG: ``(H, W)`` → L, ``(H, W, 3)`` → RGB, ``(H, W, 4)`` → RGBA."""
-    array = np.ascontiguousarray(pixels)
-    if array.dtype != np.uint8:
-        raise ParameterError(f"a PNG picture must be uint8, got {array.dtype}")
-    if not (array.ndim == 2 or (array.ndim == 3 and array.shape[2] in (3, 4))):
-        raise ParameterError(f"cannot encode an array of shape {array.shape} as PNG")
-    if array.shape[0] == 0 or array.shape[1] == 0:
+    array = np.asarray(pixels)
+    if array.ndim >= 2 and (array.shape[0] == 0 or array.shape[1] == 0):
         raise ParameterError(f"cannot encode an empty picture (shape {array.shape})")
-    buffer = io.BytesIO()
-    Image.fromarray(array).save(buffer, format="PNG")
-    return buffer.getvalue()
+    return png.encode_png(array)
 
 
 def encode_png(image: RasterImage) -> bytes:

@@ -13,12 +13,15 @@ Resolution and origin are not in the ``.npy``; they are in ``PREFIX.yaml`` besid
 from __future__ import annotations
 
 import io
+from collections.abc import Iterator
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import ParameterError
+
+ROW_BLOCK_BYTES = 1 << 24  # bytes of array rows per chunk when streaming a .npy
 
 LOGODDS_SUFFIX = ".logodds.npy"
 """What follows PREFIX in the log-odds file name."""
@@ -52,6 +55,38 @@ def encode_logodds_npy(log_odds: NDArray[np.floating], shape: tuple[int, int]) -
     if values.shape != tuple(shape):
         raise ParameterError(f"log-odds shape {values.shape} differs from the grid's {shape}")
     return _encode(values.astype(np.float32))
+
+
+def npy_chunks(array: NDArray[np.generic]) -> Iterator[bytes]:
+    """Yield the bytes of ``array`` as a ``.npy`` file (what :func:`numpy.save` writes).
+
+    Row block by row block: a large array is neither copied nor held as bytes whole.
+    """
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(
+        np.empty((0,), dtype=array.dtype)) | {"shape": array.shape})
+    yield header.getvalue()
+    if array.ndim == 0 or array.shape[0] == 0:
+        return
+    step = max(1, ROW_BLOCK_BYTES // max(1, array[0].nbytes))
+    for start in range(0, array.shape[0], step):
+        yield np.ascontiguousarray(array[start : start + step]).tobytes()
+
+
+def check_occupancy_values(occupancy: NDArray[np.integer]) -> NDArray[np.int8]:
+    """The grid as int8 (no copy when it is int8 already).
+
+    Raises:
+        ParameterError: the grid is not 2-D or holds values outside -1..100.
+    """
+    grid = np.asarray(occupancy)
+    if grid.ndim != 2 or not np.issubdtype(grid.dtype, np.integer):
+        raise ParameterError(f"occupancy must be a 2-D integer grid, got {grid.dtype} {grid.shape}")
+    if grid.size and (int(grid.min()) < -1 or int(grid.max()) > 100):
+        raise ParameterError(
+            f"occupancy values must be -1 or 0..100, got {int(grid.min())}..{int(grid.max())}"
+        )
+    return np.asarray(grid, dtype=np.int8)
 
 
 def npy_outputs(map_: GridMap) -> dict[str, bytes]:

@@ -22,20 +22,23 @@ scale YAML that points at the PGM is refused.
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from gridmap_cli.atomic import OutputSet
 from gridmap_cli.core.records import MAX_CELLS_PER_SIDE, GridMap, Pose2D
 from gridmap_cli.errors import ParameterError
 from gridmap_cli.maps.descriptor import format_map_yaml
-from gridmap_cli.maps.images import encode_pgm, encode_png
-from gridmap_cli.maps.npy import npy_outputs
+from gridmap_cli.maps.images import pgm_chunks
+from gridmap_cli.maps.npy import check_occupancy_values, npy_chunks
+from gridmap_cli.maps.png import png_chunks
 from gridmap_cli.maps.raster import (
     DEFAULT_FREE_THRESH,
     DEFAULT_OCCUPIED_THRESH,
+    RasterImage,
     normalize_mode,
     rasterize,
     validate_thresholds,
@@ -126,9 +129,7 @@ def write_map(
         raise ParameterError(f"map occupancy must be integers, got {map.occupancy.dtype}")
 
     paths = map_output_paths(prefix)
-    image = rasterize(map.occupancy, name, occ, free)
-    pgm_bytes = encode_pgm(image, drop_alpha=True)
-    png_bytes = encode_png(image)
+    occupancy = check_occupancy_values(map.occupancy)
     yaml_text = format_map_yaml(
         paths[yaml_image].name,
         mode=name,
@@ -137,17 +138,48 @@ def write_map(
         occupied_thresh=occ,
         free_thresh=free,
     )
-    arrays = npy_outputs(map)
     csv_text = format_trajectory_csv(trajectory) if trajectory is not None else None
+    if map.log_odds is not None and map.log_odds.shape != occupancy.shape:
+        raise ParameterError(
+            f"log-odds shape {map.log_odds.shape} differs from the grid's {occupancy.shape}"
+        )
+    height, width = occupancy.shape
+
+    def blocks() -> Iterator[RasterImage]:
+        return _image_blocks(occupancy, name, occ, free)
 
     with OutputSet() as out:
-        out.write_bytes(paths["pgm"], pgm_bytes)
-        out.write_bytes(paths["png"], png_bytes)
+        out.write_chunks(paths["pgm"], pgm_chunks(blocks(), width, height))
+        channels = 1 if name != "scale" else 4
+        out.write_chunks(paths["png"], png_chunks(
+            (_png_rows(image) for image in blocks()), width, height, channels))
         out.write_text(paths["yaml"], yaml_text)
-        out.write_bytes(paths["npy"], arrays[".npy"])
-        if ".logodds.npy" in arrays:
-            out.write_bytes(paths["logodds"], arrays[".logodds.npy"])
+        out.write_chunks(paths["npy"], npy_chunks(occupancy))
+        if map.log_odds is not None:
+            out.write_chunks(paths["logodds"], npy_chunks(map.log_odds.astype(
+                np.float32, copy=False)))
         if csv_text is not None:
             out.write_text(paths["trajectory"], csv_text)
         written = out.targets
     return written
+
+
+ROW_BLOCK_CELLS = 1 << 22
+"""Cells rasterised at a time: the images are written in row blocks, never held whole."""
+
+
+def _image_blocks(occupancy: NDArray[np.int8], mode: str, occupied_thresh: float,
+                  free_thresh: float) -> Iterator[RasterImage]:
+    """The map's pixels in blocks of rows, top (highest y) first, each in image order."""
+    height, width = occupancy.shape
+    step = max(1, ROW_BLOCK_CELLS // max(1, width))
+    for top in range(height, 0, -step):
+        yield rasterize(occupancy[max(0, top - step) : top], mode, occupied_thresh,
+                        free_thresh)
+
+
+def _png_rows(image: RasterImage) -> NDArray[np.uint8]:
+    """A block's PNG rows: grey, or grey with alpha as RGBA (as Nav2 writes scale maps)."""
+    if image.alpha is None:
+        return image.gray
+    return np.stack([image.gray, image.gray, image.gray, image.alpha], axis=-1)

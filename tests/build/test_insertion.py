@@ -36,7 +36,8 @@ def _scan(i: int, beams: int) -> PosedScan:
 def test_ranges_in_flight_stay_within_the_byte_bound(monkeypatch: pytest.MonkeyPatch) -> None:
     """With the kernel stalled, the producer blocks once the bound is reached."""
     grid = _SlowGrid()
-    inserter = BatchInserter(grid, {"": SensorModel.from_accuracy(0.9)}, ModelSettings(), None)
+    inserter = BatchInserter(lambda: grid, {"": SensorModel.from_accuracy(0.9)}, ModelSettings(),
+                             None)
     batch_bytes = BATCH_SCANS * 1000 * 8
     inserter.max_in_flight = 100
     monkeypatch.setattr(BatchInserter, "MAX_IN_FLIGHT_BYTES", 3 * batch_bytes)
@@ -70,7 +71,7 @@ def test_ranges_in_flight_stay_within_the_byte_bound(monkeypatch: pytest.MonkeyP
 
 def test_thread_kernel_inserts_into_the_given_grid() -> None:
     grid = OccupancyGrid.from_corner(40, 10, 0.1, (-1.0, -0.5))
-    inserter = BatchInserter(grid, {"": grid.model}, ModelSettings(), None)
+    inserter = BatchInserter(lambda: grid, {"": grid.model}, ModelSettings(), None)
     try:
         pose = Pose2D(0.05, 0.05, 0.0)
         inserter.add(PosedScan(0, pose, pose, np.zeros(1), np.array([1.0])))

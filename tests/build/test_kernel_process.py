@@ -10,6 +10,7 @@ reported, never waited on forever; and the choice between the two follows its ru
 from __future__ import annotations
 
 import math
+import mmap
 import os
 import signal
 import sys
@@ -276,3 +277,32 @@ def test_the_helper_runs_the_callers_copy_of_the_package(tmp_path: Path,
         assert Path(helper.insert_scans()) == Path(gridmap_cli.__file__).resolve()
     finally:
         helper.close()
+
+
+def test_the_grid_comes_back_through_shared_memory_and_leaves_no_file() -> None:
+    from gridmap_cli.build import shared_storage
+
+    if not shared_storage.SHARED_DIRECTORY.is_dir():
+        pytest.skip("no /dev/shm on this machine")
+    grid = OccupancyGrid.from_corner(300, 200, 0.1, (-15.0, -10.0))
+    helper = KernelProcess()
+    try:
+        helper.start(grid)
+        helper.insert_scans(np.array([[0.05, 0.05, 0.0]]), [np.array([0.0, 1.0])],
+                            [np.array([5.0, 7.0])], range_max=np.array([30.0]))
+        mid = list(shared_storage.SHARED_DIRECTORY.glob(
+            shared_storage.file_prefix(helper._child.pid) + "*"))
+        back = helper.grid()
+    finally:
+        helper.close()
+    assert len(mid) == 1  # the helper's grid lived in one shared file
+    assert not mid[0].exists()  # the caller unlinked it when it took the array
+    base = back.to_map(crop=False, share=True).log_odds
+    while isinstance(base, np.ndarray):
+        base = base.base
+    # the caller maps the helper's pages: no copy
+    assert isinstance(base.obj if isinstance(base, memoryview) else base, mmap.mmap)
+    assert back.grid[100, 200] > 50  # the hit 5 m ahead of (0.05, 0.05): column 200, row 100
+    assert back.observed_cells > 40
+    back.insert_scans(np.array([[0.05, 0.05, 0.0]]), [np.array([0.0])], [np.array([5.0])],
+                      range_max=np.array([30.0]))  # the shared array is writable

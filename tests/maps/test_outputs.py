@@ -151,14 +151,14 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
 def test_failure_in_the_middle_leaves_previous_files_untouched(tmp_path, monkeypatch, exc):
     write_map(GridMap(NAV2_TESTMAP, 0.1, (2.0, 3.0)), tmp_path / "m", trajectory=[])
     before = _snapshot(tmp_path)
-    real = OutputSet.write_bytes
+    real = OutputSet.write_chunks
 
-    def failing(self, name, data):
+    def failing(self, name, chunks):
         if str(name).endswith(".npy"):  # after pgm, png and yaml were staged
             raise exc
-        return real(self, name, data)
+        return real(self, name, chunks)
 
-    monkeypatch.setattr(OutputSet, "write_bytes", failing)
+    monkeypatch.setattr(OutputSet, "write_chunks", failing)
     new_map = GridMap(np.zeros((4, 4), np.int8), 0.5, (9.0, 9.0))
     with pytest.raises(type(exc)):
         write_map(new_map, tmp_path / "m", trajectory=[])
@@ -169,10 +169,11 @@ def test_failure_in_an_encoder_leaves_previous_files_untouched(tmp_path, monkeyp
     write_map(GridMap(NAV2_TESTMAP, 0.1, (2.0, 3.0)), tmp_path / "m")
     before = _snapshot(tmp_path)
 
-    def broken(image):
+    def broken(rows, width, height, channels=1):
+        yield b"\x89PNG"
         raise RuntimeError("png encoder exploded")
 
-    monkeypatch.setattr(map_outputs, "encode_png", broken)
+    monkeypatch.setattr(map_outputs, "png_chunks", broken)
     with pytest.raises(RuntimeError):
         write_map(GridMap(np.zeros((2, 2), np.int8), 1.0, (0.0, 0.0)), tmp_path / "m")
     assert _snapshot(tmp_path) == before
