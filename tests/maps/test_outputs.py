@@ -222,3 +222,24 @@ def test_bad_parameters_write_nothing(tmp_path):
     with pytest.raises(ParameterError):
         write_map(m, tmp_path / "m", mode="fake_mode")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("mode", ["trinary", "scale", "raw"])
+def test_files_written_in_small_row_blocks_equal_one_block(tmp_path, monkeypatch, mode):
+    """The row blocks that bound memory change no pixel, no value and no .npy byte."""
+    rng = np.random.default_rng(3)
+    occupancy = rng.choice(np.array([-1, 0, 20, 50, 65, 100], np.int8), size=(37, 23))
+    log_odds = rng.normal(size=(37, 23)).astype(np.float32)
+    grid_map = GridMap(occupancy, 0.05, (-1.0, 2.0), log_odds)
+    write_map(grid_map, tmp_path / "whole", mode=mode)
+    monkeypatch.setattr(map_outputs, "ROW_BLOCK_CELLS", 50)  # 2 rows per block
+    write_map(grid_map, tmp_path / "blocks", mode=mode)
+    for suffix in (".pgm", ".npy", ".logodds.npy"):
+        assert (tmp_path / f"whole{suffix}").read_bytes() == \
+            (tmp_path / f"blocks{suffix}").read_bytes(), suffix
+    from PIL import Image
+
+    with Image.open(tmp_path / "whole.png") as a, Image.open(tmp_path / "blocks.png") as b:
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    np.testing.assert_array_equal(np.load(tmp_path / "blocks.npy"), occupancy)
+    np.testing.assert_array_equal(np.load(tmp_path / "blocks.logodds.npy"), log_odds)
