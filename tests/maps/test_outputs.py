@@ -151,14 +151,14 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
 def test_failure_in_the_middle_leaves_previous_files_untouched(tmp_path, monkeypatch, exc):
     write_map(GridMap(NAV2_TESTMAP, 0.1, (2.0, 3.0)), tmp_path / "m", trajectory=[])
     before = _snapshot(tmp_path)
-    real = OutputSet.write_bytes
+    real = OutputSet.write_chunks
 
-    def failing(self, name, data):
+    def failing(self, name, chunks):
         if str(name).endswith(".npy"):  # after pgm, png and yaml were staged
             raise exc
-        return real(self, name, data)
+        return real(self, name, chunks)
 
-    monkeypatch.setattr(OutputSet, "write_bytes", failing)
+    monkeypatch.setattr(OutputSet, "write_chunks", failing)
     new_map = GridMap(np.zeros((4, 4), np.int8), 0.5, (9.0, 9.0))
     with pytest.raises(type(exc)):
         write_map(new_map, tmp_path / "m", trajectory=[])
@@ -169,10 +169,11 @@ def test_failure_in_an_encoder_leaves_previous_files_untouched(tmp_path, monkeyp
     write_map(GridMap(NAV2_TESTMAP, 0.1, (2.0, 3.0)), tmp_path / "m")
     before = _snapshot(tmp_path)
 
-    def broken(image):
+    def broken(rows, width, height, channels=1):
+        yield b"\x89PNG"
         raise RuntimeError("png encoder exploded")
 
-    monkeypatch.setattr(map_outputs, "encode_png", broken)
+    monkeypatch.setattr(map_outputs, "png_chunks", broken)
     with pytest.raises(RuntimeError):
         write_map(GridMap(np.zeros((2, 2), np.int8), 1.0, (0.0, 0.0)), tmp_path / "m")
     assert _snapshot(tmp_path) == before
@@ -221,3 +222,24 @@ def test_bad_parameters_write_nothing(tmp_path):
     with pytest.raises(ParameterError):
         write_map(m, tmp_path / "m", mode="fake_mode")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("mode", ["trinary", "scale", "raw"])
+def test_files_written_in_small_row_blocks_equal_one_block(tmp_path, monkeypatch, mode):
+    """The row blocks that bound memory change no pixel, no value and no .npy byte."""
+    rng = np.random.default_rng(3)
+    occupancy = rng.choice(np.array([-1, 0, 20, 50, 65, 100], np.int8), size=(37, 23))
+    log_odds = rng.normal(size=(37, 23)).astype(np.float32)
+    grid_map = GridMap(occupancy, 0.05, (-1.0, 2.0), log_odds)
+    write_map(grid_map, tmp_path / "whole", mode=mode)
+    monkeypatch.setattr(map_outputs, "ROW_BLOCK_CELLS", 50)  # 2 rows per block
+    write_map(grid_map, tmp_path / "blocks", mode=mode)
+    for suffix in (".pgm", ".npy", ".logodds.npy"):
+        assert (tmp_path / f"whole{suffix}").read_bytes() == \
+            (tmp_path / f"blocks{suffix}").read_bytes(), suffix
+    from PIL import Image
+
+    with Image.open(tmp_path / "whole.png") as a, Image.open(tmp_path / "blocks.png") as b:
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    np.testing.assert_array_equal(np.load(tmp_path / "blocks.npy"), occupancy)
+    np.testing.assert_array_equal(np.load(tmp_path / "blocks.logodds.npy"), log_odds)
