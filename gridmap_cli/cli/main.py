@@ -75,11 +75,12 @@ def cli() -> None:
 
 def _register() -> None:
     from gridmap_cli.cli.build import build
+    from gridmap_cli.cli.diff import diff
     from gridmap_cli.cli.info import info
     from gridmap_cli.cli.query import query
     from gridmap_cli.cli.render import render
 
-    for command in (build, query, render, info):
+    for command in (build, query, render, info, diff):
         cli.add_command(command)
 
 

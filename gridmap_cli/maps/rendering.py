@@ -206,13 +206,18 @@ def render_map(
         draw.ellipse((sx - radius, sy - radius, sx + radius, sy + radius), fill=ink(START_COLOR))
 
     if scale_bar:
-        _draw_scale_bar(draw, image.size, map.resolution / scale, rgb)
+        draw_scale_bar(draw, image.size, map.resolution / scale, rgb)
     return np.asarray(image, dtype=np.uint8).copy()
 
 
-def _draw_scale_bar(
+def draw_scale_bar(
     draw: ImageDraw.ImageDraw, size: tuple[int, int], m_per_px: float, rgb: bool
 ) -> None:
+    """Draw a scale bar of a round length at the bottom left of a ``size`` picture.
+
+    At most a quarter of the width, labelled when pillow has a font; black on a white
+    border (``rgb`` says whether the picture is colour). Nothing on a tiny picture.
+    """
     width, height = size
     if width < 16 or height < 8:
         return  # no room for a readable bar
