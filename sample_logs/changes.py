@@ -72,13 +72,20 @@ def cast_boxes(
 
 
 def simulated_map(
-    boxes: Sequence[Box] = (), *, n_scans: int = BEFORE_SCANS, noise: float = NOISE_M, seed: int = 0
+    boxes: Sequence[Box] = (),
+    *,
+    n_scans: int = BEFORE_SCANS,
+    noise: float = NOISE_M,
+    pose_jitter: tuple[float, float] = (0.0, 0.0),
+    seed: int = 0,
 ) -> GridMap:
     """Build the map of one noisy run through the building with ``boxes`` added.
 
     Beams are cast from the exact poses; each scan's ranges get Gaussian noise of ``noise``
-    metres (seed ``seed + scan index``). Cells of :data:`RESOLUTION` on the lattice of the
-    world origin; the map is cropped to the observed cells plus one.
+    metres (seed ``seed + scan index``), and the scan is inserted at its pose plus Gaussian
+    ``pose_jitter`` (sigma metres along x and y, sigma radians of yaw: localisation error).
+    Cells of :data:`RESOLUTION` on the lattice of the world origin; the map is cropped to
+    the observed cells plus one.
     """
     from gridmap_cli.core.grid import OccupancyGrid
     from gridmap_cli.core.sensor_model import SensorModel
@@ -90,12 +97,15 @@ def simulated_map(
         model=SensorModel.from_probabilities(),
     )  # fmt: skip
     angles = scan_angles(BEAMS)
+    sigma_xy, sigma_yaw = pose_jitter
+    jitter = np.random.default_rng(seed).normal(size=(n_scans, 3)) * (sigma_xy, sigma_xy, sigma_yaw)
     for i, (_t, x, y, yaw) in enumerate(trajectory(n_scans)):
         ranges = np.minimum(cast(x, y, yaw, angles, np.inf), cast_boxes(x, y, yaw, angles, boxes))
         ranges[ranges > MAX_RANGE] = np.inf
         if noise:
             ranges = add_noise(ranges, noise, seed + i)
-        grid.insert_scan((x, y, yaw), angles, ranges, range_max=MAX_RANGE)
+        dx, dy, dyaw = jitter[i]
+        grid.insert_scan((x + dx, y + dy, yaw + dyaw), angles, ranges, range_max=MAX_RANGE)
     return grid.to_map()
 
 

@@ -78,13 +78,20 @@ def render_diff(
         )
     gray = render_map(
         new, style="trinary", occupied_thresh=occupied_thresh, free_thresh=free_thresh
-    ).astype(np.float32)
-    dimmed = 255.0 - DIM * (255.0 - gray)
-    rgb = np.repeat(dimmed[:, :, None], 3, axis=2)
+    )
+    # every grey level's dimmed colour, and its colour when newly observed: a lookup, not
+    # float arithmetic over every pixel of a large map
+    levels = 255.0 - DIM * (255.0 - np.arange(256, dtype=np.float64))
+    dimmed = np.repeat(levels[:, None], 3, axis=1)
+    tinted = (1 - NEWLY_OBSERVED_TINT) * dimmed + NEWLY_OBSERVED_TINT * np.asarray(
+        NEWLY_OBSERVED_COLOR, dtype=np.float64
+    )
+    dimmed_lut, tinted_lut = np.rint(dimmed).astype(np.uint8), np.rint(tinted).astype(np.uint8)
+    picture = np.empty((*gray.shape, 3), dtype=np.uint8)
+    for channel in range(3):  # one 1-D lookup per channel: the fastest way numpy has
+        picture[..., channel] = dimmed_lut[:, channel][gray]
     newly = flip_rows(diff.newly_observed)
-    tint = np.asarray(NEWLY_OBSERVED_COLOR, dtype=np.float32)
-    rgb[newly] = (1 - NEWLY_OBSERVED_TINT) * rgb[newly] + NEWLY_OBSERVED_TINT * tint
-    picture = np.rint(rgb).astype(np.uint8)
+    picture[newly] = tinted_lut[gray[newly]]
     for kind, colour in (("appeared", APPEARED_COLOR), ("vanished", VANISHED_COLOR)):
         picture[flip_rows(diff.region_cells[kind])] = colour
     if scale > 1:
