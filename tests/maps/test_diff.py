@@ -258,3 +258,23 @@ def test_two_runs_of_the_same_building_show_no_false_regions(pose_jitter, seeds)
     false_area = sum(r.area_m2 for r in d.regions)
     assert false_area < 0.05, d.regions  # "well under a quarter of a square metre"
     assert d.compared_cells * changes.RESOLUTION**2 > 150  # most of the 160 m² building
+
+
+def test_two_halves_of_a_real_run_show_little_false_change(real_logs) -> None:
+    """intel-corrected (SLAM-corrected poses): the first and second 1325 s of one run
+    through a static lab. What is found (people, doors, noise) stays under 0.25 m²."""
+    from gridmap_cli.build.pipeline import build_map
+    from gridmap_cli.build.settings import TimeWindow
+
+    log = real_logs / "carmen_corrected" / "intel-corrected.log.gz"
+    half = 1325 * 10**9
+    maps = [
+        build_map([log], window=TimeWindow(start, end, relative=True)).map
+        for start, end in ((None, half), (half, None))
+    ]
+    wrap = lambda m: LoadedMap(  # noqa: E731  (the saver thresholds the image is drawn with)
+        map=m, mode="trinary", negate=0, occupied_thresh=0.65, free_thresh=0.25
+    )
+    d = diff_maps(wrap(maps[0]), wrap(maps[1]))
+    assert d.compared_cells * 0.05**2 > 200  # the halves overlap over most of the lab
+    assert sum(r.area_m2 for r in d.regions) < 0.25, d.regions
