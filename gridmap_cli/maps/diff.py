@@ -1,7 +1,8 @@
 """What changed between two maps of the same place, for ``gridmap diff``.
 
 Both maps must share the resolution and the cell lattice (their origins a whole number of
-cells apart, within :data:`LATTICE_TOLERANCE` of a cell); their extents may differ. The
+cells apart, within :data:`LATTICE_TOLERANCE` of a cell, and the same origin yaw); their
+extents may differ. The
 comparison runs in the NEW map's frame: a cell of the old map outside the new one cannot
 have changed in a way the new map saw. Each map's cells are classified free, occupied or
 unknown by that map's own thresholds (:func:`~gridmap_cli.maps.loading.classify_array`),
@@ -38,7 +39,7 @@ from numpy.typing import NDArray
 
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import InputError, ParameterError
-from gridmap_cli.maps.loading import LoadedMap, Thresholds, classify_array
+from gridmap_cli.maps.loading import LoadedMap, classify_array
 from gridmap_cli.maps.regions import BoolArray, dilate, drop_isolated, label_regions
 
 LATTICE_TOLERANCE = 1e-6
@@ -158,7 +159,9 @@ def lattice_offset(old: GridMap, new: GridMap, names: tuple[str, str]) -> tuple[
     return offsets[0], offsets[1]
 
 
-def _in_frame(classes: NDArray[np.int8], offset: tuple[int, int], shape: tuple[int, ...]):
+def _in_frame(
+    classes: NDArray[np.int8], offset: tuple[int, int], shape: tuple[int, ...]
+) -> NDArray[np.int8]:
     """``classes`` of the old map placed on the new map's cells (-1 where it has none)."""
     out = np.full(shape, -1, dtype=np.int8)
     dc, dr = offset
@@ -186,26 +189,29 @@ def diff_maps(
         names: how error messages name the two maps (their paths).
 
     Raises:
-        InputError: the maps do not share resolution and lattice.
+        InputError: the maps do not share resolution and lattice (nor the origin's yaw).
         ParameterError: a negative or non-finite minimum area.
     """
     offset = lattice_offset(old.map, new.map, names)
+    if abs(float(old.yaw) - float(new.yaw)) > RESOLUTION_TOLERANCE:
+        raise InputError(
+            f"{names[0]}, {names[1]}: the origins' yaws differ ({old.yaw:g} and {new.yaw:g} "
+            "rad): the maps' cells do not line up"
+        )
     cell_area = float(new.map.resolution) ** 2
     if min_area_m2 is None:
         min_area_m2 = DEFAULT_MIN_CELLS * cell_area
     if not (math.isfinite(min_area_m2) and min_area_m2 >= 0):
         raise ParameterError(f"the minimum area must be >= 0 m2, got {min_area_m2}")
     return compare_classes(
-        _in_frame(_classes(old.map, old.thresholds), offset, new.map.occupancy.shape),
-        _classes(new.map, new.thresholds),
+        _in_frame(
+            classify_array(old.map.occupancy, old.thresholds), offset, new.map.occupancy.shape
+        ),
+        classify_array(new.map.occupancy, new.thresholds),
         new.map,
         offset,
         min_area_m2,
     )
-
-
-def _classes(map_: GridMap, thresholds: Thresholds) -> NDArray[np.int8]:
-    return classify_array(map_.occupancy, thresholds)
 
 
 def compare_classes(

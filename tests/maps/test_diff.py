@@ -166,6 +166,15 @@ def test_different_resolutions_are_refused() -> None:
         diff_maps(loaded(free_room(), res=0.05), loaded(free_room(), res=0.1))
 
 
+def test_origins_with_different_yaws_are_refused() -> None:
+    turned = LoadedMap(
+        map=GridMap(free_room(), RES, (0.0, 0.0)), mode="trinary", negate=0,
+        occupied_thresh=0.65, free_thresh=0.196, yaw=0.1,
+    )  # fmt: skip
+    with pytest.raises(InputError, match="yaws differ"):
+        diff_maps(turned, loaded(free_room()))
+
+
 def test_a_negative_minimum_area_is_a_usage_error() -> None:
     with pytest.raises(ParameterError, match="minimum area"):
         diff_maps(loaded(free_room()), loaded(free_room()), min_area_m2=-1.0)
