@@ -29,7 +29,7 @@ import tempfile
 from pathlib import Path
 from types import TracebackType
 
-from gridmap_cli.errors import OutputError
+from gridmap_cli.errors import OutputError, excerpt
 
 
 def _umask() -> int:
@@ -40,7 +40,11 @@ def _umask() -> int:
 
 def check_output_dir(directory: Path) -> None:
     """Raise :class:`OutputError` unless ``directory`` exists, is a folder and is writable."""
-    if not directory.exists():
+    try:
+        exists = directory.exists()
+    except OSError as err:  # e.g. a path too long for the file system
+        raise OutputError(f"{excerpt(str(directory))}: cannot write: {err.strerror}") from err
+    if not exists:
         raise OutputError(f"{directory}: output folder does not exist")
     if not directory.is_dir():
         raise OutputError(f"{directory}: output folder is not a folder")
@@ -90,7 +94,11 @@ class OutputSet:
         if parent not in self._checked:
             check_output_dir(parent)
             self._checked.add(parent)
-        if target.is_dir():
+        try:
+            is_folder = target.is_dir()
+        except OSError as err:  # e.g. a name too long for the file system
+            raise OutputError(f"{excerpt(str(target))}: cannot write: {err.strerror}") from err
+        if is_folder:
             raise OutputError(f"{target}: is a folder, cannot write a file there")
         try:
             fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)

@@ -39,3 +39,15 @@ class PoseError(InputError):
 
 class OutputError(GridmapError, OSError):
     """An output file could not be written."""
+
+
+def excerpt(text: str, limit: int = 80) -> str:
+    """``text`` cut to about ``limit`` characters (``...`` marks the cut), for messages.
+
+    Messages quote what they found, but never an unbounded piece of input (a whole
+    300 KB line, a file name of 300 characters).
+    """
+    if len(text) <= limit:
+        return text
+    keep = max(limit - 3, 2)
+    return f"{text[: keep - keep // 3]}...{text[len(text) - keep // 3 :]}"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 from gridmap_cli.build.planning import describe_source, plan_log, scan_filter
@@ -10,6 +11,8 @@ from gridmap_cli.build.settings import BuildStats, PoseSettings
 from gridmap_cli.errors import ParameterError, PoseError
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.registry import open_log
+
+_EPOCH = datetime(1970, 1, 1, tzinfo=timezone.utc)
 
 
 def inspect_log(
@@ -26,8 +29,12 @@ def inspect_log(
             "kind": "log",
             "path": str(path),
             "format": described.format,
-            "topics": [f"{t.name} ({t.msgtype}): {t.count}" for t in described.topics if t.name],
-            "time_span_s": _span(described.start_ns, described.end_ns),
+            "topics": [
+                {"name": t.name, "type": t.msgtype, "count": t.count}
+                for t in described.topics
+                if t.name
+            ],
+            "time_span": _span(described.start_ns, described.end_ns),
             "tf_frames": described.frames,
             "scan_topics": described.scan_topics,
             "pose_topics": described.pose_topics,
@@ -58,7 +65,7 @@ def inspect_log(
         facts["scans_with_pose"] = stats.scans_used
         facts["scans_skipped"] = dict(sorted(resolver.stats.items()))
         facts["beams"] = beams
-        facts["scan_time_span_s"] = _span(first, last)
+        facts["scan_time_span"] = _span(first, last)
         facts["pose_extent_m"] = (
             {"x": [bounds[0], bounds[2]], "y": [bounds[1], bounds[3]]}
             if stats.scans_used else None
@@ -68,7 +75,27 @@ def inspect_log(
         return facts
 
 
-def _span(start_ns: int | None, end_ns: int | None) -> dict[str, float] | None:
+def _span(start_ns: int | None, end_ns: int | None) -> dict[str, object] | None:
+    """Start and end as ISO 8601 UTC, and the duration in seconds, as ``ros2 bag info``."""
     if start_ns is None or end_ns is None:
         return None
-    return {"start": start_ns / 1e9, "end": end_ns / 1e9, "duration": (end_ns - start_ns) / 1e9}
+    return {
+        "start": iso_utc(start_ns),
+        "end": iso_utc(end_ns),
+        "duration_s": (end_ns - start_ns) / 1e9,
+    }
+
+
+def iso_utc(stamp_ns: int) -> str:
+    """``2023-11-14T22:13:20.25Z``: a time in nanoseconds since 1970 as ISO 8601 UTC.
+
+    The fraction keeps every nanosecond digit that is not a trailing zero. A time beyond
+    the years 1..9999 (a damaged stamp) is shown as its nanoseconds.
+    """
+    seconds, nanos = divmod(int(stamp_ns), 1_000_000_000)
+    try:
+        moment = _EPOCH + timedelta(seconds=seconds)
+    except OverflowError:
+        return f"{int(stamp_ns)} ns since 1970"
+    fraction = f".{nanos:09d}".rstrip("0") if nanos else ""
+    return f"{moment:%Y-%m-%dT%H:%M:%S}{fraction}Z"

@@ -3,14 +3,19 @@
 from __future__ import annotations
 
 import json
+import math
+import struct
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
+from gridmap_cli.cli.map_options import MAP_OPTION_NAMES, load_map_and_warn, map_reading_options
 from gridmap_cli.cli.options import FORMAT_NAMES
+from gridmap_cli.maps.conventions import MAP_SUFFIXES
 
-MAP_SUFFIXES = (".yaml", ".yml", ".npy")
+if TYPE_CHECKING:
+    from gridmap_cli.maps.loading import MapOverrides
 
 
 @click.command()
@@ -21,66 +26,117 @@ MAP_SUFFIXES = (".yaml", ".yml", ".npy")
 @click.option("--quick", is_flag=True,
               help="Logs: only what the index says (no pass over the scans and poses).")
 @click.option("--json", "as_json", is_flag=True, help="Print the facts as JSON on stdout.")
+@map_reading_options
 def info(path: Path, format_name: str | None, scan_topics: tuple[str, ...], quick: bool,
-         as_json: bool) -> None:
+         as_json: bool, overrides: MapOverrides) -> None:
     """Describe a map (YAML or .npy) or a log.
 
-    A map: size, resolution, origin, extent in metres, free/occupied/unknown areas.
-    A log: format, topics with types and counts, time span, TF frames, the scan and pose
-    sources that build would choose, and (unless --quick) the scans and the pose extent.
+    A map: size, resolution, origin, extent in metres, free/occupied/unknown areas (by the
+    map's thresholds, as map_server reads it; a warning says when they read its unknown
+    grey as free).
+    A log: format, topics with types and counts, time span (ISO 8601 UTC and duration),
+    TF frames, the scan and pose sources that build would choose, and (unless --quick)
+    the scans and the pose extent.
+
+    The examples read the map 'gridmap build sample_logs/building.csv -o /tmp/demo' writes.
 
     \b
     Examples:
       gridmap info /tmp/demo.yaml
+      gridmap info /tmp/demo.yaml --free-thresh 0.25 --json
       gridmap info sample_logs/building.bag --json
-      gridmap info big_run.mcap --quick
+      gridmap info sample_logs/building.mcap --quick
     """
     if path.suffix.lower() in MAP_SUFFIXES:
-        facts = _map_facts(path)
+        facts = _map_facts(path, overrides)
     else:
+        if not overrides.is_empty():
+            raise click.UsageError(f"{', '.join(MAP_OPTION_NAMES)} apply to maps only")
         facts = _log_facts(path, format_name, scan_topics, quick)
+    facts = _tidy(facts)
     if as_json:
         click.echo(json.dumps(facts, indent=2, default=str))
     else:
         _print_facts(facts)
 
 
-def _map_facts(path: Path) -> dict[str, Any]:
-    from gridmap_cli.maps.loading import load_map, map_stats
+def _map_facts(path: Path, overrides: MapOverrides) -> dict[str, Any]:
+    from gridmap_cli.maps.classify import map_stats
 
-    loaded = load_map(path)
+    loaded = load_map_and_warn(path, overrides)
     stats = map_stats(loaded.map, loaded.thresholds).as_dict()
     facts: dict[str, Any] = {"kind": "map", "path": str(path), "mode": loaded.mode, **stats}
-    # A .npy without its YAML has no metres: resolution 1 and origin (0, 0) are placeholders.
-    facts["georeferenced"] = loaded.georeferenced
+    if loaded.notes:
+        facts["warnings"] = list(loaded.notes)
     return facts
 
 
 def _log_facts(path: Path, format_name: str | None, scan_topics: tuple[str, ...],
                quick: bool) -> dict[str, Any]:
-    from gridmap_cli.build.pipeline import inspect_log
+    from gridmap_cli.build.inspection import inspect_log
     from gridmap_cli.readers.base import ReadOptions
 
     return inspect_log(path, ReadOptions(scan_topics=scan_topics), format_name, full=not quick)
 
 
+def shortest_float(value: float) -> float:
+    """``value``, or the shortest decimal that is the same float32 when ``value`` is one.
+
+    A float32 field (a LaserScan's range limits, a float32 pose) widened to a double shows
+    as ``0.11999999731779099``; what was recorded is ``0.12``. Other floats are kept (their
+    ``repr`` is already the shortest that reads back exactly).
+    """
+    if not math.isfinite(value):
+        return value
+    try:
+        single = struct.unpack("f", struct.pack("f", value))[0]
+    except OverflowError:
+        return value
+    if single != value:
+        return value
+    for digits in range(1, 10):
+        candidate = float(f"{value:.{digits}g}")
+        if struct.unpack("f", struct.pack("f", candidate))[0] == value:
+            return candidate
+    return value
+
+
+def _tidy(value: Any) -> Any:
+    """The facts with every float at its shortest exact form (:func:`shortest_float`)."""
+    if isinstance(value, float):
+        return shortest_float(value)
+    if isinstance(value, dict):
+        return {key: _tidy(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_tidy(item) for item in value]
+    return value
+
+
 def _print_facts(facts: dict[str, Any], indent: str = "") -> None:
     for key, value in facts.items():
-        if isinstance(value, dict):
+        if isinstance(value, dict) and not value:
+            click.echo(f"{indent}{key}: none")
+        elif isinstance(value, dict):
             click.echo(f"{indent}{key}:")
             _print_facts(value, indent + "  ")
         elif isinstance(value, list) and value and not isinstance(value[0], (int, float)):
             click.echo(f"{indent}{key}:")
             for item in value:
-                click.echo(f"{indent}  - {item}")
+                click.echo(f"{indent}  - {_shown_item(item)}")
         else:
             click.echo(f"{indent}{key}: {_shown(value)}")
 
 
-def _shown(value: Any) -> Any:
-    """Show floats to 9 significant digits (10.600000000000001 -> 10.6); --json keeps all."""
-    if isinstance(value, float):
-        return f"{value:.9g}"
+def _shown_item(item: Any) -> str:
+    """A list item: a topic as ``/scan (sensor_msgs/msg/LaserScan): 60``."""
+    if isinstance(item, dict) and set(item) == {"name", "type", "count"}:
+        return f"{item['name']} ({item['type']}): {item['count']}"
+    return str(item)
+
+
+def _shown(value: Any) -> str:
+    if value is None:
+        return "-"
     if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(str(_shown(v)) for v in value) + "]"
-    return value
+        return "[" + ", ".join(_shown(v) for v in value) + "]"
+    return str(value)

@@ -8,11 +8,15 @@ import math
 import sys
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
-from gridmap_cli.errors import InputError
+from gridmap_cli.cli.map_options import load_map_and_warn, map_reading_options
+from gridmap_cli.errors import InputError, excerpt
+
+if TYPE_CHECKING:
+    from gridmap_cli.maps.loading import MapOverrides
 
 
 def _points_from_stdin(stream: Any) -> Iterator[tuple[float, float, str]]:
@@ -21,18 +25,17 @@ def _points_from_stdin(stream: Any) -> Iterator[tuple[float, float, str]]:
         text = line.split("#", 1)[0].replace(",", " ").split()
         if not text:
             continue
+        got = excerpt(line.strip())
         if len(text) != 2:
-            raise InputError(f"<stdin>: line {number}: expected 'X Y', got {line.strip()!r}")
+            raise InputError(f"<stdin>: line {number}: expected 'X Y', got {got!r}")
         try:
             x, y = float(text[0]), float(text[1])
         except ValueError:
             raise InputError(
-                f"<stdin>: line {number}: expected two numbers 'X Y', got {line.strip()!r}"
+                f"<stdin>: line {number}: expected two numbers 'X Y', got {got!r}"
             ) from None
         if not (math.isfinite(x) and math.isfinite(y)):
-            raise InputError(
-                f"<stdin>: line {number}: expected two finite numbers, got {line.strip()!r}"
-            )
+            raise InputError(f"<stdin>: line {number}: expected two finite numbers, got {got!r}")
         yield x, y, f"<stdin>: line {number}"
 
 
@@ -44,10 +47,14 @@ def _points_from_args(coords: tuple[str, ...]) -> list[tuple[float, float, str]]
             value = float(text)
         except ValueError:
             if text.startswith("-"):  # options are passed through to allow negative numbers
-                raise click.NoSuchOption(text) from None
-            raise click.BadParameter(f"{text!r} is not a number", param_hint="X Y") from None
+                raise click.NoSuchOption(excerpt(text)) from None
+            raise click.BadParameter(
+                f"{excerpt(text)!r} is not a number", param_hint="X Y"
+            ) from None
         if not math.isfinite(value):
-            raise click.BadParameter(f"{text!r} is not a finite number", param_hint="X Y")
+            raise click.BadParameter(
+                f"{excerpt(text)!r} is not a finite number", param_hint="X Y"
+            )
         values.append(value)
     if len(values) % 2:
         raise click.UsageError(
@@ -66,32 +73,37 @@ def _points_from_args(coords: tuple[str, ...]) -> list[tuple[float, float, str]]
                    "are given and stdin is not a terminal).")
 @click.option("--json", "as_json", is_flag=True,
               help="One JSON object per point (JSON Lines) on stdout.")
-def query(coords: tuple[str, ...], map_path: Path, from_stdin: bool, as_json: bool) -> None:
+@map_reading_options
+def query(coords: tuple[str, ...], map_path: Path, from_stdin: bool, as_json: bool,
+          overrides: MapOverrides) -> None:
     """Tell what the map says at world positions X Y (metres, map frame).
 
     For each point: the cell (column, row; row 0 = lowest y), its value (-1 unknown,
     0..100 percent occupied), its state (free, occupied, unknown, or outside the map,
     by the YAML's thresholds, as map_server reads them) and its occupancy probability:
     exact from PREFIX.logodds.npy beside the map when there is one (maps built by
-    gridmap), else value/100. Results go to stdout, one line per point.
+    gridmap), else value/100. Results go to stdout, one line per point. A warning says
+    when the map's thresholds read its unknown grey as free (Nav2 Humble saves such maps):
+    --free-thresh 0.196 reads them as map_saver meant.
+
+    The examples read the map 'gridmap build sample_logs/building.csv -o /tmp/demo' writes.
 
     \b
     Examples:
       gridmap query 1.0 0.5 --map /tmp/demo.yaml
-      gridmap query -- -2.5 1 3 4 --map floor.yaml --json
-      printf '0 0\\n1.5,2\\n' | gridmap query --map floor.yaml --json
+      gridmap query -2.5 1 3 4 --map /tmp/demo.yaml --json
+      printf '0 0\\n1.5,2\\n' | gridmap query --map /tmp/demo.yaml --json
+      gridmap query 0 0 --map /tmp/demo.npy --free-thresh 0.25
     """
-    from gridmap_cli.maps.loading import cell_at, classify, load_map
+    from gridmap_cli.maps.classify import cell_at, classify
 
     if not coords and not from_stdin and sys.stdin.isatty():
         raise click.UsageError("give X Y, or points on stdin (--stdin)")
     points: Iterable[tuple[float, float, str]] = _points_from_args(coords)
     if from_stdin or not coords:
         points = itertools.chain(points, _points_from_stdin(sys.stdin))
-    loaded = load_map(map_path)
+    loaded = load_map_and_warn(map_path, overrides)
     grid = loaded.map
-    for note in loaded.notes:
-        click.echo(f"gridmap: warning: {note}", err=True)
     log_odds = grid.log_odds
     answered = 0
     for x, y, _where in points:

@@ -3,17 +3,23 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
+
+from gridmap_cli.cli.map_options import load_map_and_warn, map_reading_options
+from gridmap_cli.maps.conventions import MAP_SUFFIXES, RENDER_STYLES, RENDER_SUFFIX
+
+if TYPE_CHECKING:
+    from gridmap_cli.maps.loading import MapOverrides
 
 
 @click.command(context_settings={"show_default": True})
 @click.argument("map_path", metavar="MAP", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(path_type=Path), default=None,
-              help="Picture to write, PNG or PGM by its suffix (default: beside MAP, named "
-                   "PREFIX.render.png, so the map's own PREFIX.png is never replaced).")
-@click.option("--style", type=click.Choice(["trinary", "probability"]), default="trinary",
+              help=f"Picture to write, PNG or PGM by its suffix (default: beside MAP, named "
+                   f"PREFIX{RENDER_SUFFIX}, so the map's own PREFIX.png is never replaced).")
+@click.option("--style", type=click.Choice(RENDER_STYLES), default=RENDER_STYLES[0],
               help="trinary: free white, occupied black, unknown grey (by the map's "
                    "thresholds); probability: grey = 1 - p, unknown tinted.")
 @click.option("-s", "--scale", default=1, type=click.IntRange(1, 64),
@@ -23,22 +29,26 @@ import click
               help="Draw the trajectory on top: FILE (a build's trajectory CSV, or TUM), or "
                    "the build's PREFIX.trajectory.csv beside the map when no FILE is given.")
 @click.option("--scale-bar/--no-scale-bar", default=True, help="Draw a scale bar in metres.")
+@map_reading_options
 def render(map_path: Path, output: Path | None, style: str, scale: int,
-           trajectory_opt: str | None, scale_bar: bool) -> None:
+           trajectory_opt: str | None, scale_bar: bool, overrides: MapOverrides) -> None:
     """Draw a map (a .npy grid, or a map_server YAML) as a picture, north up.
 
-    Resolution and origin come from the YAML beside a .npy when present.
+    Resolution and origin come from the YAML beside a .npy; a .npy without one needs
+    --resolution and --origin. A warning says when the map's thresholds read its unknown
+    grey as free (Nav2 Humble saves such maps): --free-thresh 0.196 draws it unknown.
+
+    The examples read the map 'gridmap build sample_logs/building.csv -o /tmp/demo' writes.
 
     \b
     Examples:
       gridmap render /tmp/demo.npy -o /tmp/demo_big.png --scale 4 --trajectory
-      gridmap render floor.yaml --style probability -o floor_p.png
+      gridmap render /tmp/demo.yaml --style probability -o /tmp/demo_p.png
     """
     from gridmap_cli.errors import InputError
-    from gridmap_cli.maps.loading import load_map
     from gridmap_cli.maps.rendering import picture_wants_color, render_map, save_picture
 
-    loaded = load_map(map_path)
+    loaded = load_map_and_warn(map_path, overrides)
     out = output or _default_output(map_path)
     trajectory = None
     if trajectory_opt is not None:
@@ -48,16 +58,10 @@ def render(map_path: Path, output: Path | None, style: str, scale: int,
                 f"{map_path}: no trajectory beside the map; pass --trajectory FILE"
             )
         trajectory = _read_trajectory(path)
-        if not loaded.georeferenced:
-            click.echo(
-                f"gridmap: warning: {map_path} has no YAML beside it, so its resolution and "
-                "origin are unknown (taken as 1 m and 0, 0): the trajectory may be misplaced",
-                err=True,
-            )
     picture = render_map(
-        loaded.map, style=style, scale=scale, trajectory=trajectory,
-        scale_bar=scale_bar and loaded.georeferenced, color=picture_wants_color(out),
-        occupied_thresh=loaded.occupied_thresh, free_thresh=loaded.free_thresh,
+        loaded.map, style=style, scale=scale, trajectory=trajectory, scale_bar=scale_bar,
+        color=picture_wants_color(out), occupied_thresh=loaded.occupied_thresh,
+        free_thresh=loaded.free_thresh,
     )
     save_picture(picture, out)
     click.echo(str(out))
@@ -66,11 +70,11 @@ def render(map_path: Path, output: Path | None, style: str, scale: int,
 def _default_output(map_path: Path) -> Path:
     """``PREFIX.render.png`` beside the map: ``floor.v2.yaml`` -> ``floor.v2.render.png``."""
     name = map_path.name
-    for suffix in (".yaml", ".yml", ".npy"):
+    for suffix in MAP_SUFFIXES:
         if name.lower().endswith(suffix) and len(name) > len(suffix):
             name = name[: -len(suffix)]
             break
-    return map_path.with_name(name + ".render.png")
+    return map_path.with_name(name + RENDER_SUFFIX)
 
 
 def _read_trajectory(path: Path) -> list[Any]:

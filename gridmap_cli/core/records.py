@@ -162,6 +162,18 @@ class PosedScan:
 MAX_CELLS_PER_SIDE = 32767
 """Nav2's limit on map width and height (``nav2_map_server`` refuses larger maps)."""
 
+_FAR_INDEX = float(2**62)
+
+
+def floor_index(value: float) -> int:
+    """``floor(value)`` as a cell index, held within +/-2^62: far outside every map.
+
+    A finite world coordinate divided by the resolution can overflow to infinity
+    (``1e308 / 0.05``); such a point is outside the map, not an error. NaN raises
+    ``ValueError``.
+    """
+    return math.floor(min(max(value, -_FAR_INDEX), _FAR_INDEX))
+
 
 @dataclass(frozen=True, slots=True, eq=False)
 class GridMap:
@@ -196,8 +208,8 @@ class GridMap:
     def world_to_cell(self, x: float, y: float) -> tuple[int, int]:
         """Return ``(col, row)`` of the cell holding world ``(x, y)`` (floor; may be outside)."""
         return (
-            math.floor((x - self.origin[0]) / self.resolution),
-            math.floor((y - self.origin[1]) / self.resolution),
+            floor_index((x - self.origin[0]) / self.resolution),
+            floor_index((y - self.origin[1]) / self.resolution),
         )
 
     def contains(self, col: int, row: int) -> bool:

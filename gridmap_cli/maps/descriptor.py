@@ -34,7 +34,8 @@ from typing import Any
 import yaml
 
 from gridmap_cli.errors import InputError, ParameterError
-from gridmap_cli.maps.raster import MODES, normalize_mode, validate_thresholds
+from gridmap_cli.maps.conventions import MODES
+from gridmap_cli.maps.raster import normalize_mode, validate_thresholds
 
 TRINARY_OCCUPIED_THRESH = 0.65
 """The occupied threshold written for trinary maps."""

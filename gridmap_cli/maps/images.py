@@ -8,23 +8,29 @@ r"""Map images: PGM (P5) and PNG encoding as Nav2's map_saver writes them, and d
   as RGBA (grey in all three colour channels), as Nav2 does (``TrueColorMatte``:
   "GraphicsMagick seems to have trouble loading the alpha channel when saved with
   GreyscaleMatte"), so every map_server version reads their transparency.
-* **Decoding** (:func:`read_image`): any image pillow opens, as 8-bit grey plus alpha.
+* **Decoding** (:func:`open_map_image`, :func:`read_image`): any image pillow opens, as
+  8-bit grey plus alpha. The size comes from the header and is checked
+  (:mod:`.limits`: 32767 a side, the memory the read needs) before any pixel is decoded;
+  pixels are converted a strip of rows at a time, so reading a grey map holds pillow's
+  decoded image (1 byte a pixel) plus what the caller builds from it. Pillow's global
+  ``Image.MAX_IMAGE_PIXELS`` is left as the application set it.
 """
 
 from __future__ import annotations
 
 import io
+import struct
+from collections.abc import Iterator
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 from numpy.typing import NDArray
 from PIL import Image, UnidentifiedImageError
 
-from gridmap_cli.core.records import MAX_CELLS_PER_SIDE
-from gridmap_cli.errors import FormatError, InputError, ParameterError
+from gridmap_cli.errors import FormatError, InputError, ParameterError, excerpt
+from gridmap_cli.maps.limits import check_map_size, ensure_memory, memory_error
 from gridmap_cli.maps.raster import RasterImage
-
-MAX_MAP_PIXELS = MAX_CELLS_PER_SIDE * MAX_CELLS_PER_SIDE  # Nav2's largest map
 
 
 def encode_pgm_gray(gray: NDArray[np.uint8]) -> bytes:
@@ -80,43 +86,184 @@ def encode_png(image: RasterImage) -> bytes:
     return encode_png_array(rgba)
 
 
+# ---------------------------------------------------------------------------- decoding
+
+_STRIP_PIXELS = 1 << 20
+"""Pixels converted at a time: the conversion's own memory stays a few MB."""
+_PILLOW_BYTES_PER_PIXEL = {"1": 1, "L": 1, "P": 1, "I;16": 2, "I;16L": 2, "I;16B": 2, "I;16N": 2}
+"""Bytes a pixel takes in pillow's decoded image, by mode (4 for every other mode)."""
+_ALPHA_MODES = ("LA", "La", "RGBA", "RGBa", "PA")
+_PILLOW_ERRORS = (
+    OSError, ValueError, EOFError, SyntaxError, IndexError, TypeError, struct.error,
+    Image.DecompressionBombError,
+)
+"""What pillow raises on damaged files (several plugins let their parsing errors through)."""
+
+
+def _open_with_pillow(handle: BinaryIO, path: Path) -> Image.Image:
+    """Open (not decode) an image as ``Image.open`` does, without its global pixel limit.
+
+    ``Image.open`` refuses images over ``2 * PIL.Image.MAX_IMAGE_PIXELS``, a setting every
+    user of pillow in the process shares, and legitimate Nav2 maps are larger (up to 32767
+    x 32767). gridmap checks the size itself (:func:`~gridmap_cli.maps.limits.check_map_size`
+    and the memory check) and so opens through pillow's format registry (``Image.ID``,
+    ``Image.OPEN``: the same lookup ``Image.open`` does, pillow >= 10) and never changes
+    the setting. This is the one place gridmap relies on that registry.
+    """
+    prefix = handle.read(16)
+    Image.preinit()
+    for full_registry in (False, True):
+        if full_registry:
+            Image.init()
+        for name in list(Image.ID):
+            factory, accept = Image.OPEN[name]
+            if accept is not None:
+                accepted = accept(prefix)
+                if not accepted or isinstance(accepted, str):
+                    continue
+            handle.seek(0)
+            try:
+                return factory(handle, str(path))
+            except (SyntaxError, IndexError, TypeError, struct.error):
+                continue
+    raise UnidentifiedImageError(f"cannot identify image file {str(path)!r}")
+
+
+class MapImage:
+    """A map image opened and sized from its header, its pixels not yet decoded.
+
+    Use :func:`open_map_image` (a context manager); :meth:`strips` decodes.
+    """
+
+    def __init__(self, path: Path, handle: BinaryIO, image: Image.Image) -> None:
+        self.path = path
+        self._handle = handle
+        self._image = image
+
+    @property
+    def width(self) -> int:
+        """Pixels along x."""
+        return int(self._image.size[0])
+
+    @property
+    def height(self) -> int:
+        """Pixels along y."""
+        return int(self._image.size[1])
+
+    @property
+    def has_alpha(self) -> bool:
+        """Whether the image carries transparency (an alpha channel or a transparent colour)."""
+        return self._image.mode in _ALPHA_MODES or "transparency" in self._image.info
+
+    @property
+    def decoded_bytes(self) -> int:
+        """Bytes pillow holds once the image is decoded (1 a pixel for grey and palette)."""
+        per_pixel = _PILLOW_BYTES_PER_PIXEL.get(self._image.mode, 4)
+        return self.width * self.height * per_pixel
+
+    def close(self) -> None:
+        """Release the decoded pixels and the file."""
+        self._image.close()
+        self._handle.close()
+
+    def __enter__(self) -> MapImage:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def strips(self) -> Iterator[tuple[int, NDArray[np.uint8], NDArray[np.uint8] | None]]:
+        """Decode, and yield ``(top_row, grey, alpha)`` strips of whole rows, top first.
+
+        ``grey`` is 8-bit luminance (16-bit images scaled to 8 bits); ``alpha`` is None for
+        images without transparency. Only one strip is converted at a time, so the peak is
+        pillow's decoded image (:attr:`decoded_bytes`) plus what the caller keeps.
+
+        Raises:
+            InputError: the pixels cannot be decoded, or their memory cannot be had.
+        """
+        image = self._image
+        try:
+            image.load()
+            extrema = image.getextrema() if _is_wide(image.mode) else None
+        except MemoryError:
+            raise memory_error(f"{self.path}: map image", self.decoded_bytes) from None
+        except _PILLOW_ERRORS as err:
+            raise InputError(f"{self.path}: cannot read map image: {excerpt(str(err))}") from err
+        high = float(extrema[1]) if isinstance(extrema, tuple) else 0.0
+        scale16 = image.mode.startswith("I;16") or high > 255
+        rows = max(1, _STRIP_PIXELS // self.width)
+        for top in range(0, self.height, rows):
+            strip = image.crop((0, top, self.width, min(self.height, top + rows)))
+            yield (top, *_strip_pixels(strip, self.has_alpha, scale16))
+
+
+def _is_wide(mode: str) -> bool:
+    return mode.startswith("I") or mode == "F"
+
+
+def _strip_pixels(
+    strip: Image.Image, has_alpha: bool, scale16: bool
+) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None]:
+    if _is_wide(strip.mode):
+        values = np.asarray(strip, dtype=np.float64)
+        if scale16:
+            values = values / 257.0
+        return np.clip(np.floor(values + 0.5), 0, 255).astype(np.uint8), None
+    if has_alpha:
+        rgba = strip.convert("RGBA")
+        alpha = np.asarray(rgba.getchannel("A"), dtype=np.uint8)
+        return np.asarray(rgba.convert("L"), dtype=np.uint8), alpha
+    grey = strip if strip.mode == "L" else strip.convert("L")
+    return np.asarray(grey, dtype=np.uint8), None
+
+
+def open_map_image(path: Path) -> MapImage:
+    """Open a map image and check its size from the header, before any pixel is decoded.
+
+    Raises:
+        InputError: the file is missing or unreadable, or its size is no map's
+            (:func:`~gridmap_cli.maps.limits.check_map_size`).
+        FormatError: pillow cannot read the format.
+    """
+    try:
+        handle = open(path, "rb")  # noqa: SIM115 - MapImage closes it
+    except FileNotFoundError:
+        raise InputError(f"{path}: map image does not exist") from None
+    except OSError as err:
+        raise InputError(f"{path}: cannot read map image: {err.strerror or err}") from err
+    try:
+        image = _open_with_pillow(handle, path)
+        check_map_size(image.size[0], image.size[1], f"{path}: map image")
+    except UnidentifiedImageError as err:
+        handle.close()
+        raise FormatError(f"{path}: not an image format pillow can read") from err
+    except _PILLOW_ERRORS as err:
+        handle.close()
+        raise InputError(f"{path}: cannot read map image: {excerpt(str(err))}") from err
+    except BaseException:
+        handle.close()
+        raise
+    return MapImage(path, handle, image)
+
+
 def read_image(path: Path) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None]:
-    """Read an image as 8-bit grey (luminance) and, when it has one, its alpha channel.
+    """Read a whole image as 8-bit grey (luminance) and, when it has one, its alpha channel.
 
     Both arrays are in image row order (row 0 = top). 16-bit images are scaled to 8 bits.
 
     Raises:
-        InputError: the file is missing; FormatError: pillow cannot read it.
+        InputError: the file is missing, no map's size, undecodable or too big for the
+            memory; FormatError: pillow cannot read it.
     """
-    # Maps up to Nav2's 32767 x 32767 are legitimate; pillow's default guard (179 M
-    # pixels) would refuse maps gridmap itself writes.
-    Image.MAX_IMAGE_PIXELS = max(Image.MAX_IMAGE_PIXELS or 0, MAX_MAP_PIXELS)
-    try:
-        with Image.open(path) as img:
-            img.load()
-            has_alpha = img.mode in ("LA", "La", "RGBA", "RGBa", "PA") or (
-                "transparency" in img.info
-            )
-            alpha = None
-            if img.mode.startswith("I") or img.mode == "F":
-                values = np.asarray(img, dtype=np.float64)
-                if img.mode.startswith("I;16") or values.max(initial=0) > 255:
-                    values = values / 257.0
-                gray = np.clip(np.floor(values + 0.5), 0, 255).astype(np.uint8)
-            else:
-                if has_alpha:
-                    rgba = img.convert("RGBA")
-                    alpha = np.asarray(rgba.getchannel("A"), dtype=np.uint8).copy()
-                    source = rgba.convert("RGB")
-                else:
-                    source = img
-                gray = np.asarray(source.convert("L"), dtype=np.uint8).copy()
-    except FileNotFoundError:
-        raise InputError(f"{path}: map image does not exist") from None
-    except UnidentifiedImageError as err:
-        raise FormatError(f"{path}: not an image format pillow can read") from err
-    except (OSError, ValueError, Image.DecompressionBombError) as err:
-        raise InputError(f"{path}: cannot read map image: {err}") from err
-    if gray.ndim != 2 or gray.size == 0:
-        raise InputError(f"{path}: map image is empty or not 2-D (shape {gray.shape})")
+    with open_map_image(path) as image:
+        planes = 2 if image.has_alpha else 1
+        ensure_memory(image.decoded_bytes + planes * image.width * image.height,
+                      f"{path}: map image")
+        gray = np.empty((image.height, image.width), dtype=np.uint8)
+        alpha = np.empty_like(gray) if image.has_alpha else None
+        for top, grey_strip, alpha_strip in image.strips():
+            gray[top : top + grey_strip.shape[0]] = grey_strip
+            if alpha is not None and alpha_strip is not None:
+                alpha[top : top + alpha_strip.shape[0]] = alpha_strip
     return gray, alpha

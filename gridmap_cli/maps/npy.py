@@ -19,9 +19,7 @@ from numpy.typing import NDArray
 
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import ParameterError
-
-LOGODDS_SUFFIX = ".logodds.npy"
-"""What follows PREFIX in the log-odds file name."""
+from gridmap_cli.maps.conventions import LOGODDS_SUFFIX
 
 
 def _encode(array: NDArray[np.generic]) -> bytes:

@@ -30,6 +30,13 @@ import numpy as np
 from gridmap_cli.atomic import OutputSet
 from gridmap_cli.core.records import MAX_CELLS_PER_SIDE, GridMap, Pose2D
 from gridmap_cli.errors import ParameterError
+from gridmap_cli.maps.conventions import (
+    IMAGE_SUFFIXES,
+    LOGODDS_SUFFIX,
+    NPY_SUFFIX,
+    TRAJECTORY_SUFFIX,
+    YAML_SUFFIXES,
+)
 from gridmap_cli.maps.descriptor import format_map_yaml
 from gridmap_cli.maps.images import encode_pgm, encode_png
 from gridmap_cli.maps.npy import npy_outputs
@@ -44,7 +51,7 @@ from gridmap_cli.trajectories import format_trajectory_csv
 
 log = logging.getLogger(__name__)
 
-OUTPUT_SUFFIXES: tuple[str, ...] = (".pgm", ".png", ".yaml", ".npy")
+OUTPUT_SUFFIXES: tuple[str, ...] = (*IMAGE_SUFFIXES, YAML_SUFFIXES[0], NPY_SUFFIX)
 """A prefix ending in one of these has it removed (``-o map.yaml`` means prefix ``map``)."""
 
 
@@ -64,12 +71,11 @@ def map_output_paths(prefix: str | Path) -> dict[str, Path]:
         return base.with_name(base.name + suffix)
 
     return {
-        "pgm": named(".pgm"),
-        "png": named(".png"),
-        "yaml": named(".yaml"),
-        "npy": named(".npy"),
-        "logodds": named(".logodds.npy"),
-        "trajectory": named(".trajectory.csv"),
+        **{suffix.lstrip("."): named(suffix) for suffix in IMAGE_SUFFIXES},
+        "yaml": named(YAML_SUFFIXES[0]),
+        "npy": named(NPY_SUFFIX),
+        "logodds": named(LOGODDS_SUFFIX),
+        "trajectory": named(TRAJECTORY_SUFFIX),
     }
 
 
@@ -144,9 +150,9 @@ def write_map(
         out.write_bytes(paths["pgm"], pgm_bytes)
         out.write_bytes(paths["png"], png_bytes)
         out.write_text(paths["yaml"], yaml_text)
-        out.write_bytes(paths["npy"], arrays[".npy"])
-        if ".logodds.npy" in arrays:
-            out.write_bytes(paths["logodds"], arrays[".logodds.npy"])
+        out.write_bytes(paths["npy"], arrays[NPY_SUFFIX])
+        if LOGODDS_SUFFIX in arrays:
+            out.write_bytes(paths["logodds"], arrays[LOGODDS_SUFFIX])
         if csv_text is not None:
             out.write_text(paths["trajectory"], csv_text)
         written = out.targets

@@ -1,6 +1,7 @@
-"""Occupancy values to 8-bit map pixels, exactly as Nav2's ``map_saver`` writes them.
+"""Occupancy values to 8-bit map pixels and back, exactly as Nav2 writes and reads them.
 
-Three modes (``nav2_map_server/src/map_io.cpp::tryWriteMapToFile``), with
+**Writing** (:func:`rasterize`): three modes
+(``nav2_map_server/src/map_io.cpp::tryWriteMapToFile``), with
 ``free_int = rint(free_thresh * 100)`` and ``occ_int = rint(occupied_thresh * 100)``:
 
 ``trinary`` (default)
@@ -12,6 +13,20 @@ Three modes (``nav2_map_server/src/map_io.cpp::tryWriteMapToFile``), with
     (Nav2's ``ColorGray(0.5)``) with alpha 0. Only PNG holds the alpha channel.
 ``raw``
     the pixel is the value itself (0..100); unknown is 255.
+
+**Reading** (:func:`occupancy_lut`, :func:`pixels_to_occupancy`): **Nav2 main**
+(``nav2_map_server/src/map_io.cpp`` since PR #5071, the loader of Jazzy and Kilted). With
+``g`` the 8-bit grey level and ``p = g / 255``, ``occ = p`` if ``negate`` else ``1 - p``:
+
+* ``trinary``: ``occ >= occupied_thresh`` → 100, ``occ <= free_thresh`` → 0 (free wins
+  when both hold), else -1;
+* ``scale``: the same, and ``round((occ - free) / (occupied - free) * 100)`` strictly
+  between the thresholds;
+* trinary and scale: a pixel whose alpha is below 255 is -1;
+* ``raw``: the value is ``g`` if ``g <= 100``, else -1 (``negate`` is ignored).
+
+The value depends on the grey level alone, so reading is a 256-entry table applied to the
+pixels (one byte a cell, whatever the map's size).
 
 Row order: the grid's row 0 is the lowest y (``nav_msgs/OccupancyGrid``), the image's row
 0 is the top. :func:`flip_rows` is the one place that converts between the two; every
@@ -27,20 +42,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gridmap_cli.errors import ParameterError
-
-MODES: tuple[str, ...] = ("trinary", "scale", "raw")
-"""The map modes of map_server / Nav2, in the lower case both accept."""
+from gridmap_cli.maps.conventions import (
+    FREE_PIXEL,
+    MODES,
+    OCCUPIED_PIXEL,
+    RAW_UNKNOWN_PIXEL,
+    SCALE_UNKNOWN_GRAY,
+    UNKNOWN_PIXEL,
+)
 
 DEFAULT_OCCUPIED_THRESH = 0.65
 """map_saver's default occupied threshold (``occupied_thresh_default``)."""
 DEFAULT_FREE_THRESH = 0.25
 """map_saver's default free threshold (``free_thresh_default``)."""
-
-FREE_PIXEL = 254
-OCCUPIED_PIXEL = 0
-UNKNOWN_PIXEL = 205
-RAW_UNKNOWN_PIXEL = 255
-SCALE_UNKNOWN_GRAY = 128
 
 
 @dataclass(frozen=True)
@@ -132,6 +146,16 @@ def trinary_values(
     return out
 
 
+def scale_levels(occupancy: NDArray[np.integer]) -> NDArray[np.uint8]:
+    """Scale-mode grey of each value: ``round((100 - c) / 100 * 255)`` (c clipped to 0..100).
+
+    Rounds half up, as GraphicsMagick's quantum scaling does for these positive values.
+    Unknown cells get a level too (that of 0 or 100); callers mark them their own way.
+    """
+    grid = np.clip(np.asarray(occupancy, dtype=np.int16), 0, 100)
+    return np.floor((100 - grid) * 255.0 / 100.0 + 0.5).astype(np.uint8)
+
+
 def rasterize(
     occupancy: NDArray[np.integer],
     mode: str = "trinary",
@@ -161,9 +185,7 @@ def rasterize(
     if name == "trinary":
         gray = trinary_values(grid, occupied_thresh, free_thresh)
     elif name == "scale":
-        # round half up, as GraphicsMagick's quantum scaling does for these positive values
-        levels = np.floor((100 - np.clip(grid, 0, 100)) * 255.0 / 100.0 + 0.5).astype(np.uint8)
-        gray = np.where(known, levels, SCALE_UNKNOWN_GRAY).astype(np.uint8)
+        gray = np.where(known, scale_levels(grid), SCALE_UNKNOWN_GRAY).astype(np.uint8)
         alpha = np.where(known, 255, 0).astype(np.uint8)
     else:
         gray = np.where(known, grid, RAW_UNKNOWN_PIXEL).astype(np.uint8)
@@ -172,3 +194,45 @@ def rasterize(
         alpha=None if alpha is None else flip_rows(alpha),
         mode=name,
     )
+
+
+def occupancy_lut(
+    mode: str, negate: int, occupied_thresh: float, free_thresh: float
+) -> NDArray[np.int8]:
+    """The occupancy value (-1, 0..100) of each grey level 0..255, by Nav2 main's rules.
+
+    Alpha is not part of it: in ``trinary`` and ``scale`` a pixel with alpha below 255 is
+    -1 whatever its grey (see :func:`pixels_to_occupancy`).
+    """
+    levels = np.arange(256, dtype=np.int16)
+    if normalize_mode(mode) == "raw":
+        return np.where(levels <= 100, levels, -1).astype(np.int8)
+    normalized = levels.astype(np.float64) / 255.0
+    occ = normalized if negate else 1.0 - normalized
+    values = np.full(levels.shape, -1, dtype=np.int16)
+    if mode == "scale":
+        between = (occ > free_thresh) & (occ < occupied_thresh)
+        span = occupied_thresh - free_thresh
+        if between.any() and span > 0:
+            scaled = np.floor((occ[between] - free_thresh) / span * 100.0 + 0.5)
+            values[between] = scaled.astype(np.int16)
+    values[occ >= occupied_thresh] = 100
+    values[occ <= free_thresh] = 0
+    return values.astype(np.int8)
+
+
+def pixels_to_occupancy(
+    gray: NDArray[np.uint8],
+    alpha: NDArray[np.uint8] | None,
+    lut: NDArray[np.int8],
+    mode: str,
+) -> NDArray[np.int8]:
+    """Occupancy of image pixels by ``lut`` (:func:`occupancy_lut`), in the same row order.
+
+    In ``trinary`` and ``scale`` a pixel whose alpha is below 255 is -1; ``raw`` ignores
+    alpha. The caller flips rows (:func:`flip_rows`) when it needs grid order.
+    """
+    values = lut[np.asarray(gray, dtype=np.uint8)]
+    if alpha is not None and normalize_mode(mode) != "raw":
+        values[np.asarray(alpha) < 255] = -1
+    return values

@@ -30,18 +30,18 @@ from numpy.typing import NDArray
 from PIL import Image, ImageDraw, ImageFont
 
 from gridmap_cli.atomic import write_file_atomic
-from gridmap_cli.core.records import GridMap, Pose2D
+from gridmap_cli.core.records import GridMap, Pose2D, floor_index
 from gridmap_cli.errors import ParameterError
+from gridmap_cli.maps.conventions import RENDER_STYLES, UNKNOWN_PIXEL
 from gridmap_cli.maps.images import encode_pgm_gray, encode_png_array
 from gridmap_cli.maps.raster import (
     DEFAULT_FREE_THRESH,
     DEFAULT_OCCUPIED_THRESH,
-    UNKNOWN_PIXEL,
     flip_rows,
     rasterize,
+    scale_levels,
 )
 
-STYLES: tuple[str, ...] = ("trinary", "probability")
 UNKNOWN_COLOR = (160, 190, 220)
 """Unknown cells in the colour ``probability`` style: a light blue no grey level matches."""
 TRAJECTORY_COLOR = (220, 20, 60)
@@ -78,7 +78,7 @@ def world_to_pixel(map_: GridMap, x: float, y: float, scale: int = 1) -> tuple[i
     """
     col_f = (x - map_.origin[0]) / map_.resolution
     row_f = (y - map_.origin[1]) / map_.resolution
-    return math.floor(col_f * scale), map_.height * scale - 1 - math.floor(row_f * scale)
+    return floor_index(col_f * scale), map_.height * scale - 1 - floor_index(row_f * scale)
 
 
 def choose_scale_bar_length(max_length_m: float) -> float:
@@ -110,8 +110,7 @@ def _base_picture(
         return rasterize(map_.occupancy, "trinary", occupied_thresh, free_thresh).gray
     grid = np.asarray(map_.occupancy, dtype=np.int16)
     known = (grid >= 0) & (grid <= 100)
-    levels = np.floor((100 - np.clip(grid, 0, 100)) * 255.0 / 100.0 + 0.5).astype(np.uint8)
-    gray = flip_rows(np.where(known, levels, UNKNOWN_PIXEL).astype(np.uint8))
+    gray = flip_rows(np.where(known, scale_levels(grid), UNKNOWN_PIXEL).astype(np.uint8))
     if not color:
         return gray
     rgb = np.repeat(gray[:, :, None], 3, axis=2)
@@ -156,8 +155,10 @@ def render_map(
         ParameterError: unknown style, a scale below 1, bad thresholds or trajectory items.
     """
     name = str(style).strip().lower()
-    if name not in STYLES:
-        raise ParameterError(f"unknown render style {style!r}: expected one of {STYLES}")
+    if name not in RENDER_STYLES:
+        raise ParameterError(
+            f"unknown render style {style!r}: expected one of {', '.join(RENDER_STYLES)}"
+        )
     if isinstance(scale, bool) or int(scale) != scale or scale < 1:
         raise ParameterError(f"the upscaling factor must be an integer >= 1, got {scale!r}")
     scale = int(scale)

@@ -12,10 +12,10 @@ import pytest
 from .helpers import SAMPLES, fails, map_files, ok, read_yaml, run
 
 ROS_TOPICS = [
-    "/odom (nav_msgs/msg/Odometry): 60",
-    "/scan (sensor_msgs/msg/LaserScan): 60",
-    "/tf (tf2_msgs/msg/TFMessage): 60",
-    "/tf_static (tf2_msgs/msg/TFMessage): 1",
+    {"name": "/odom", "type": "nav_msgs/msg/Odometry", "count": 60},
+    {"name": "/scan", "type": "sensor_msgs/msg/LaserScan", "count": 60},
+    {"name": "/tf", "type": "tf2_msgs/msg/TFMessage", "count": 60},
+    {"name": "/tf_static", "type": "tf2_msgs/msg/TFMessage", "count": 1},
 ]
 # sample, format, scans, beams, pose source
 LOGS = [
@@ -43,12 +43,11 @@ def test_info_on_a_map(csv_map: Path, suffix: str) -> None:
     grid = np.load(map_files(csv_map)[".npy"])
     meta = read_yaml(map_files(csv_map)[".yaml"])
     assert facts["kind"] == "map" and facts["path"] == str(path) and facts["mode"] == "trinary"
-    assert facts["georeferenced"] is True
     assert (facts["width"], facts["height"]) == (332, 212) == grid.shape[::-1]
     assert facts["cells"] == grid.size
     assert facts["resolution"] == 0.05
     assert facts["origin"] == meta["origin"][:2]
-    assert facts["extent_m"] == pytest.approx([16.6, 10.6])
+    assert facts["extent_m"] == [16.6, 10.6]  # 332 x 0.05 and 212 x 0.05 in decimal
     assert facts["free_cells"] + facts["occupied_cells"] + facts["unknown_cells"] == grid.size
     # the image's occupied cells are the grid's >= 65 ones, read either way
     assert facts["occupied_cells"] == np.count_nonzero(grid >= 65)
@@ -101,10 +100,14 @@ def test_info_on_every_sample_log(sample: str, fmt: str, scans: int, beams: int 
         assert facts["scan_topics"] == ["/scan"]
         assert facts["pose_topics"] == ["/odom"]
         assert facts["tf_frames"] == ["base_link -> laser (static)", "odom -> base_link"]
-        assert facts["scan_time_span_s"]["duration"] == pytest.approx(59 * 0.25)
+        # the simulated scans: every 0.25 s from T0 = 1.7e9 s (sample_logs/simulator.py)
+        assert facts["scan_time_span"] == {
+            "start": "2023-11-14T22:13:20Z", "end": "2023-11-14T22:13:34.75Z",
+            "duration_s": 14.75,
+        }
     elif fmt == "carmen":
         assert facts["scan_topics"] == ["FLASER"]
-        assert "FLASER (carmen/FLASER): 120" in facts["topics"]
+        assert {"name": "FLASER", "type": "carmen/FLASER", "count": 120} in facts["topics"]
     else:
         assert facts["pose_sources_available"] == "inline"
 
@@ -143,7 +146,11 @@ def test_info_errors(tmp_path: Path) -> None:
 
 def test_info_on_a_npy_without_yaml(tmp_path: Path, csv_map: Path) -> None:
     shutil.copy(map_files(csv_map)[".npy"], tmp_path / "lone.npy")
-    facts = info_json(tmp_path / "lone.npy")
-    assert facts["georeferenced"] is False
-    assert (facts["resolution"], facts["origin"]) == (1.0, [0.0, 0.0])
+    # no silent 1 m and (0, 0): refused with what is missing, unless both are given
+    fails(run("info", tmp_path / "lone.npy"), 1, "no lone.yaml beside it",
+          "resolution and origin", "--resolution")
+    fails(run("info", tmp_path / "lone.npy", "--resolution", "0.1"), 1, "its origin is unknown")
+    facts = info_json(tmp_path / "lone.npy", "--resolution", "0.1", "--origin", "-2,3.5")
+    assert (facts["resolution"], facts["origin"]) == (0.1, [-2.0, 3.5])
     assert (facts["width"], facts["height"]) == (332, 212)
+    assert facts["bounds"] == [-2.0, 3.5, 31.2, 24.7]  # -2 + 332 x 0.1, 3.5 + 212 x 0.1

@@ -64,7 +64,7 @@ def test_info_on_a_real_ros2_bag(real_logs: Path) -> None:
     before = sorted(p.name for p in bag.iterdir())
     facts = json.loads(ok(run("info", bag, "--json")).stdout)
     assert facts["format"] == "rosbag2"
-    assert "/scan (sensor_msgs/msg/LaserScan): 357" in facts["topics"]
+    assert {"name": "/scan", "type": "sensor_msgs/msg/LaserScan", "count": 357} in facts["topics"]
     assert facts["scans"] == 357
     assert facts["scan_topics"] == ["/scan"]
     assert sorted(p.name for p in bag.iterdir()) == before  # no -wal/-shm left beside it

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from .helpers import fails, map_files, ok, run
+from .helpers import fails, map_files, ok, read_yaml, run
 
 
 def load_picture(path: Path) -> tuple[str, np.ndarray]:
@@ -123,20 +123,22 @@ def test_probability_style(tmp_path: Path, npy_map: tuple[np.ndarray, Path]) -> 
 def test_npy_without_yaml(tmp_path: Path, csv_map: Path) -> None:
     lone = tmp_path / "lone.npy"
     shutil.copy(map_files(csv_map)[".npy"], lone)
-    result = ok(run("render", lone))
+    # without a YAML there are no metres: refused, never drawn at a silent 1 m
+    fails(run("render", lone), 1, "no lone.yaml beside it", "--origin")
+    assert list(tmp_path.iterdir()) == [lone]
+    # with both given (and the saver's free threshold the YAML records), it is drawn like
+    # the map with its YAML
+    meta = read_yaml(map_files(csv_map)[".yaml"])
+    origin = ",".join(repr(v) for v in meta["origin"][:2])
+    result = ok(run("render", lone, "--resolution", meta["resolution"], "--origin", origin,
+                    "--free-thresh", "0.25"))
     out = tmp_path / "lone.render.png"
     assert result.stdout == f"{out}\n"
-    _, pixels = load_picture(out)
-    grid = np.load(lone)
-    assert pixels.shape[:2] == grid.shape
-    # without a YAML there are no metres: no scale bar is drawn
-    ok(run("render", lone, "-o", tmp_path / "bare.png", "--no-scale-bar"))
-    assert np.array_equal(load_picture(tmp_path / "bare.png")[1], pixels)
-    # with its YAML, the scale bar is drawn
-    ok(run("render", map_files(csv_map)[".npy"], "-o", tmp_path / "bar.png"))
-    assert not np.array_equal(load_picture(tmp_path / "bar.png")[1], pixels)
+    ok(run("render", map_files(csv_map)[".npy"], "-o", tmp_path / "with_yaml.png"))
+    assert np.array_equal(load_picture(out)[1], load_picture(tmp_path / "with_yaml.png")[1])
     # and no trajectory beside it
-    fails(run("render", lone, "--trajectory", "-o", tmp_path / "t.png"), 1, "no trajectory")
+    fails(run("render", lone, "--trajectory", "-o", tmp_path / "t.png", "-r", "0.05",
+              "--origin", origin), 1, "no trajectory")
 
 
 def test_default_output_name(tmp_path: Path, csv_map: Path) -> None:

@@ -8,14 +8,8 @@ from PIL import Image
 
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import FormatError, InputError
-from gridmap_cli.maps.loading import (
-    SEED_THRESHOLDS,
-    Thresholds,
-    cell_at,
-    classify,
-    load_map,
-    map_stats,
-)
+from gridmap_cli.maps.classify import SEED_THRESHOLDS, Thresholds, cell_at, classify, map_stats
+from gridmap_cli.maps.loading import MapOverrides, load_map
 
 from .nav2_golden import NAV2_OCCUPIED_CELLS, NAV2_TESTMAP, NAV2_TESTMAP_YAML, nav2_testmap_pgm
 
@@ -163,11 +157,16 @@ def test_unknown_suffix_and_missing_file(tmp_path):
 def test_npy_with_and_without_yaml(tmp_path):
     grid = np.array([[-1, 0], [50, 100]], dtype=np.int8)
     np.save(tmp_path / "m.npy", grid)
-    bare = load_map(tmp_path / "m.npy")
-    assert not bare.georeferenced
-    assert (bare.map.resolution, bare.map.origin) == (1.0, (0.0, 0.0))
+    # no YAML: the metres are unknown, never silently 1 m and (0, 0)
+    with pytest.raises(InputError, match=r"m\.npy: no m\.yaml beside it.*resolution and origin"):
+        load_map(tmp_path / "m.npy")
+    with pytest.raises(InputError, match=r"its origin is unknown"):
+        load_map(tmp_path / "m.npy", MapOverrides(resolution=0.5))
+    bare = load_map(tmp_path / "m.npy", MapOverrides(resolution=0.5, origin=(-1.0, 2.0)))
+    assert (bare.map.resolution, bare.map.origin) == (0.5, (-1.0, 2.0))
     assert bare.map.occupancy.tolist() == grid.tolist()
     assert bare.map.log_odds is None
+    assert (bare.occupied_thresh, bare.free_thresh) == (0.65, 0.196)
 
     (tmp_path / "m.yaml").write_text(
         "image: m.pgm\nmode: trinary\nresolution: 0.0125\norigin: [12345.123, -7.5, 0.0]\n"
@@ -176,7 +175,6 @@ def test_npy_with_and_without_yaml(tmp_path):
     lo = np.array([[np.nan, -2.0], [0.0, 3.5]], dtype=np.float32)
     np.save(tmp_path / "m.logodds.npy", lo)
     geo = load_map(tmp_path / "m.npy")
-    assert geo.georeferenced
     assert (geo.map.resolution, geo.map.origin) == (0.0125, (12345.123, -7.5))
     assert geo.yaml_path == tmp_path / "m.yaml"
     assert geo.logodds_path == tmp_path / "m.logodds.npy"
@@ -184,6 +182,11 @@ def test_npy_with_and_without_yaml(tmp_path):
 
 
 def test_bad_npy(tmp_path):
+    for stem in "frt":
+        (tmp_path / f"{stem}.yaml").write_text(
+            f"image: {stem}.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: 0\n"
+            "occupied_thresh: 0.65\nfree_thresh: 0.196\n"
+        )
     np.save(tmp_path / "f.npy", np.zeros((2, 2), dtype=np.float32))
     with pytest.raises(InputError, match="integer"):
         load_map(tmp_path / "f.npy")
@@ -248,7 +251,6 @@ def test_npy_classified_with_the_saver_thresholds_the_image_used(tmp_path: Path)
     import numpy as np
 
     from gridmap_cli.core.records import GridMap
-    from gridmap_cli.maps.loading import classify, load_map
     from gridmap_cli.maps.outputs import write_map
 
     occupancy = np.array([[22, 70], [-1, 40]], dtype=np.int8)

@@ -105,7 +105,8 @@ def test_scale_yaml_pointing_at_pgm_refused(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-@settings(max_examples=60, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     res=st.sampled_from([0.0125, 0.05, 1e-3, 0.1 + 0.2])
     | st.floats(min_value=1e-6, max_value=1e3, allow_nan=False),

@@ -146,15 +146,3 @@ def test_render_refuses_a_picture_beyond_the_pixel_budget():
     assert side * side * 16 == MAX_PICTURE_PIXELS
     with pytest.raises(ParameterError, match="smaller --scale"):
         render_map(grid, scale=5)
-
-
-def test_map_images_up_to_nav2_size_are_not_refused_as_bombs(tmp_path):
-    from PIL import Image
-
-    from gridmap_cli.maps.images import MAX_MAP_PIXELS, read_image
-
-    path = tmp_path / "tiny.pgm"
-    Image.new("L", (3, 2), 254).save(path)
-    gray, alpha = read_image(path)
-    assert gray.shape == (2, 3) and alpha is None
-    assert Image.MAX_IMAGE_PIXELS >= MAX_MAP_PIXELS == 32767 * 32767
