@@ -34,6 +34,7 @@ def info(path: Path, format_name: str | None, scan_topics: tuple[str, ...], quic
     A map: size, resolution, origin, extent in metres, free/occupied/unknown areas (by the
     map's thresholds, as map_server reads it; a warning says when they read its unknown
     grey as free).
+
     A log: format, topics with types and counts, time span (ISO 8601 UTC and duration),
     TF frames, the scan and pose sources that build would choose, and (unless --quick)
     the scans and the pose extent.

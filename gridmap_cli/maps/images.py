@@ -151,6 +151,11 @@ class MapImage:
         return int(self._image.size[1])
 
     @property
+    def description(self) -> str:
+        """``m.png: a 30000 x 30000 map image``, for messages."""
+        return f"{self.path}: a {self.width} x {self.height} map image"
+
+    @property
     def has_alpha(self) -> bool:
         """Whether the image carries transparency (an alpha channel or a transparent colour)."""
         return self._image.mode in _ALPHA_MODES or "transparency" in self._image.info
@@ -187,7 +192,7 @@ class MapImage:
             image.load()
             extrema = image.getextrema() if _is_wide(image.mode) else None
         except MemoryError:
-            raise memory_error(f"{self.path}: map image", self.decoded_bytes) from None
+            raise memory_error(self.description, self.decoded_bytes) from None
         except _PILLOW_ERRORS as err:
             raise InputError(f"{self.path}: cannot read map image: {excerpt(str(err))}") from err
         high = float(extrema[1]) if isinstance(extrema, tuple) else 0.0
@@ -238,6 +243,9 @@ def open_map_image(path: Path) -> MapImage:
     except UnidentifiedImageError as err:
         handle.close()
         raise FormatError(f"{path}: not an image format pillow can read") from err
+    except InputError:
+        handle.close()
+        raise
     except _PILLOW_ERRORS as err:
         handle.close()
         raise InputError(f"{path}: cannot read map image: {excerpt(str(err))}") from err
@@ -259,7 +267,7 @@ def read_image(path: Path) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None]
     with open_map_image(path) as image:
         planes = 2 if image.has_alpha else 1
         ensure_memory(image.decoded_bytes + planes * image.width * image.height,
-                      f"{path}: map image")
+                      image.description)
         gray = np.empty((image.height, image.width), dtype=np.uint8)
         alpha = np.empty_like(gray) if image.has_alpha else None
         for top, grey_strip, alpha_strip in image.strips():

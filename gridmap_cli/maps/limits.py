@@ -92,7 +92,7 @@ def memory_error(what: str, needed: int) -> InputError:
     """The error for a read of ``needed`` bytes that could not have its memory."""
     available = memory_available()
     have = f"; about {format_bytes(available)} is available" if available is not None else ""
-    return InputError(f"{what}: reading it needs about {format_bytes(needed)} of memory{have}")
+    return InputError(f"{what} needs about {format_bytes(needed)} of memory to read{have}")
 
 
 def ensure_memory(needed: int, what: str) -> None:

@@ -201,7 +201,7 @@ def _read_occupancy(
     misread = 0
     with open_map_image(descriptor.image_path) as image:
         width, height = image.width, image.height
-        ensure_memory(image.decoded_bytes + width * height, f"{descriptor.image_path}: map image")
+        ensure_memory(image.decoded_bytes + width * height, image.description)
         occupancy = np.empty((height, width), dtype=np.int8)
         for top, gray, alpha in image.strips():
             rows = gray.shape[0]

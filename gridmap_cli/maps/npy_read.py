@@ -108,11 +108,12 @@ def load_npy(
             f"{path}: truncated: the header claims {header.nbytes} bytes of data, the file "
             f"holds {max(0, header.file_size - header.data_offset)}"
         )
-    ensure_memory(header.nbytes, str(path))
+    description = f"{path}: a {width} x {height} {dtype} array"
+    ensure_memory(header.nbytes, description)
     try:
         with open(path, "rb") as handle:
             return np.lib.format.read_array(handle, allow_pickle=False)
     except MemoryError:
-        raise memory_error(str(path), header.nbytes) from None
+        raise memory_error(description, header.nbytes) from None
     except (OSError, ValueError, EOFError) as err:
         raise InputError(f"{path}: not a readable .npy file: {err}") from err

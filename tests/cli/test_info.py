@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.maps.crafted import humble_map
+
 from .helpers import SAMPLES, fails, map_files, ok, read_yaml, run
 
 ROS_TOPICS = [
@@ -154,3 +156,59 @@ def test_info_on_a_npy_without_yaml(tmp_path: Path, csv_map: Path) -> None:
     assert (facts["resolution"], facts["origin"]) == (0.1, [-2.0, 3.5])
     assert (facts["width"], facts["height"]) == (332, 212)
     assert facts["bounds"] == [-2.0, 3.5, 31.2, 24.7]  # -2 + 332 x 0.1, 3.5 + 212 x 0.1
+
+
+def test_info_warns_when_unknown_grey_reads_as_free(tmp_path: Path) -> None:
+    yaml_path = humble_map(tmp_path)
+    result = ok(run("info", yaml_path, "--json"))
+    facts = json.loads(result.stdout)
+    # as map_server reads it: the three grey-205 pixels count as free
+    assert (facts["free_cells"], facts["occupied_cells"], facts["unknown_cells"]) == (8, 4, 0)
+    assert "free_thresh 0.25" in result.stderr and "--free-thresh 0.196" in result.stderr
+    assert facts["warnings"] == result.stderr.replace("gridmap: warning: ", "").splitlines()
+    fixed = info_json(yaml_path, "--free-thresh", "0.196")
+    assert (fixed["free_cells"], fixed["occupied_cells"], fixed["unknown_cells"]) == (5, 4, 3)
+    assert (fixed["free_thresh"], fixed["occupied_thresh"]) == (0.196, 0.65)
+    assert "warnings" not in fixed
+
+
+def test_map_options_are_refused_for_logs() -> None:
+    fails(run("info", SAMPLES / "building.csv", "--free-thresh", "0.2"), 2, "apply to maps only")
+
+
+def test_info_log_text_shows_iso_times() -> None:
+    lines = ok(run("info", SAMPLES / "building.bag", "--quick")).stdout.splitlines()
+    assert "time_span:" in lines
+    assert "  start: 2023-11-14T22:13:20Z" in lines  # T0 = 1.7e9 s
+    assert "  duration_s: 14.755" in lines
+
+
+@pytest.mark.parametrize(("stamp_ns", "text"), [
+    (0, "1970-01-01T00:00:00Z"),
+    (1_700_000_000_250_000_000, "2023-11-14T22:13:20.25Z"),
+    (1_663_967_380_123_456_789, "2022-09-23T21:09:40.123456789Z"),
+    (-1, "1969-12-31T23:59:59.999999999Z"),
+    (10**28, "10000000000000000000000000000 ns since 1970"),
+])
+def test_iso_utc(stamp_ns: int, text: str) -> None:
+    from gridmap_cli.build.inspection import iso_utc
+
+    assert iso_utc(stamp_ns) == text
+
+
+@pytest.mark.parametrize(("value", "shown"), [
+    (float(np.float32(0.12)), 0.12),  # 0.11999999731779099 as a double
+    (float(np.float32(30.0)), 30.0),
+    (float(np.float32(0.0045)), 0.0045),
+    (0.12, 0.12),
+    (8.327470878535411, 8.327470878535411),  # a double stays as it is
+    (0.1 + 0.2, 0.30000000000000004),
+    (1e300, 1e300),
+    (float("inf"), float("inf")),
+])
+def test_shortest_float(value: float, shown: float) -> None:
+    from gridmap_cli.cli.info import shortest_float
+
+    assert repr(shortest_float(value)) == repr(shown)
+    if abs(value) < 3e38 and np.float32(value) == value:  # the float32 reads back the same
+        assert np.float32(shortest_float(value)) == np.float32(value)

@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.maps.crafted import humble_map, map_yaml
+
 from .helpers import fails, map_files, ok, read_yaml, run
 
 # Nav2's nav2_map_server/test: testmap (10 x 10, lower-left row first, 0/100 only)
@@ -260,3 +262,78 @@ def test_negate_and_alpha_maps_from_other_tools(tmp_path: Path) -> None:
         "free", "unknown", "occupied", "unknown",
     ]
     assert [r["value"] for r in alpha] == [-1, 0, -1, -1, 0, -1, 100, -1]
+
+
+# ------------------------------------------------ maps that would be misread, and odd input
+# The Humble trap (conventions doc §4.3): grey 205 has occupancy 1 - 205/255 = 0.19608,
+# unknown with free_thresh 0.196 but free with 0.25, which Nav2 Humble's saver writes.
+UNKNOWN_POINT = ("-0.75", "2.75")  # cell (0, 1) of the humble map: image grey 205
+
+
+def test_a_map_whose_thresholds_read_unknown_as_free_is_warned_about(tmp_path: Path) -> None:
+    yaml_path = humble_map(tmp_path)
+    result = ok(run("query", *UNKNOWN_POINT, "--map", yaml_path, "--json"))
+    assert records(result.stdout) == [{"x": -0.75, "y": 2.75, "cell": [0, 1], "value": 0,
+                                       "state": "free", "probability": 0.0}]
+    warning, = result.stderr.splitlines()
+    for fragment in ("gridmap: warning: ", "humble.yaml", "free_thresh 0.25", "grey 205",
+                     "map_server", "3 never-observed pixels", "--free-thresh 0.196"):
+        assert fragment in warning, fragment
+    # the override reads them as map_saver meant, and nothing needs saying
+    fixed = ok(run("query", *UNKNOWN_POINT, "--map", yaml_path, "--free-thresh", "0.196"))
+    assert fixed.stdout == "-0.75 2.75: cell (0, 1)  value -1  unknown  p=-\n"
+    assert fixed.stderr == ""
+
+
+def test_no_warning_when_no_pixel_is_the_unknown_grey(tmp_path: Path) -> None:
+    pixels = np.array([[0, 254], [254, 254]], dtype=np.uint8)
+    (tmp_path / "m.pgm").write_bytes(b"P5\n2 2\n255\n" + pixels.tobytes())
+    result = ok(run("query", "-0.75", "2.25", "--map",
+                    map_yaml(tmp_path, "m.pgm", free=0.25)))
+    assert result.stderr == "" and "free" in result.stdout
+
+
+def test_origin_yaw_is_warned_about_and_ignored(tmp_path: Path) -> None:
+    yaml_path = humble_map(tmp_path, free=0.196, yaw=0.5)
+    result = ok(run("query", *UNKNOWN_POINT, "--map", yaml_path))
+    assert result.stdout.startswith("-0.75 2.75: cell (0, 1)  value -1  unknown")  # unrotated
+    warning, = result.stderr.splitlines()
+    assert "origin yaw 0.5 rad is ignored" in warning and "map_server" in warning
+
+
+@pytest.mark.parametrize(("options", "fragment"), [
+    (["--free-thresh", "0.7"], "greater than the free threshold 0.7"),
+    (["--free-thresh", "1.5"], "--free-thresh"),
+    (["--occupied-thresh", "-0.1"], "--occupied-thresh"),
+    (["--resolution", "0"], "--resolution"),
+    (["--origin", "1"], "--origin"),
+])
+def test_bad_map_overrides_exit_2(tmp_path: Path, options: list[str], fragment: str) -> None:
+    fails(run("query", "0", "0", "--map", humble_map(tmp_path), *options), 2, fragment)
+
+
+def test_a_npy_without_yaml_needs_resolution_and_origin(tmp_path: Path) -> None:
+    np.save(tmp_path / "m.npy", np.array([[0, 100], [-1, 50]], dtype=np.int8))
+    fails(run("query", "0", "0", "--map", tmp_path / "m.npy"), 1,
+          "no m.yaml beside it", "resolution and origin are unknown")
+    result = ok(run("query", "1.5", "-0.5", "--map", tmp_path / "m.npy",
+                    "-r", "1", "--origin", "-1,-1", "--json"))
+    # cell (2, 0) is outside a 2-wide map; (1.5 - -1) / 1 = 2.5 -> col 2
+    assert records(result.stdout)[0]["state"] == "outside"
+    result = ok(run("query", "0.5", "-0.5", "--map", tmp_path / "m.npy",
+                    "-r", "1", "--origin", "-1,-1", "--json"))
+    assert records(result.stdout)[0]["cell"] == [1, 0] and records(result.stdout)[0]["value"] == 100
+
+
+@pytest.mark.parametrize("coords", [["1e308", "1e308"], ["-1e308", "5"], ["1", "-1.7e308"]])
+def test_huge_finite_coordinates_are_outside(nav2_map: Path, coords: list[str]) -> None:
+    result = ok(run("query", *coords, "--map", nav2_map, "--json"))
+    assert records(result.stdout)[0]["state"] == "outside"
+
+
+def test_a_huge_stdin_line_is_not_echoed_whole(tmp_path: Path) -> None:
+    line = "1 " * 150_000
+    yaml_path = humble_map(tmp_path, free=0.196)
+    error = fails(run("query", "--map", yaml_path, "--stdin", input=line + "\n"), 1,
+                  "<stdin>: line 1", "expected 'X Y'")
+    assert len(error) < 300

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from tests.maps.crafted import humble_map
+
 from .helpers import fails, map_files, ok, read_yaml, run
 
 
@@ -165,4 +167,23 @@ def test_render_errors(tmp_path: Path, csv_map: Path) -> None:
     fails(run("render", map_files(csv_map)[".yaml"], "--trajectory", tmp_path / "t.csv",
               "-o", tmp_path / "x.png"), 1, "t.csv")
     fails(run("render", map_files(csv_map)[".yaml"], "--style", "fancy"), 2, "--style")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_render_of_a_map_that_reads_unknown_as_free(tmp_path: Path) -> None:
+    yaml_path = humble_map(tmp_path)
+    result = ok(run("render", yaml_path, "-o", tmp_path / "as_read.png", "--no-scale-bar"))
+    assert "free_thresh 0.25" in result.stderr and "--free-thresh 0.196" in result.stderr
+    _, pixels = load_picture(tmp_path / "as_read.png")
+    assert pixels[1].tolist() == [254, 254, 254, 254]  # never observed, drawn free
+    ok(run("render", yaml_path, "-o", tmp_path / "fixed.png", "--no-scale-bar",
+           "--free-thresh", "0.196"))
+    _, pixels = load_picture(tmp_path / "fixed.png")
+    assert pixels.tolist() == [[0, 0, 0, 0], [205, 205, 205, 254], [254, 254, 254, 254]]
+
+
+def test_an_output_name_too_long_is_one_short_error(tmp_path: Path, csv_map: Path) -> None:
+    long_name = tmp_path / ("a" * 300 + ".png")
+    error = fails(run("render", map_files(csv_map)[".yaml"], "-o", long_name), 1, "too long")
+    assert len(error) < 200
     assert list(tmp_path.iterdir()) == []
