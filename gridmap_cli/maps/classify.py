@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.maps.descriptor import TRINARY_FREE_THRESH, TRINARY_OCCUPIED_THRESH
+from gridmap_cli.maps.raster import value_index
 
 CellClass = Literal["free", "occupied", "unknown"]
 
@@ -65,14 +66,6 @@ def _class_table(thresholds: Thresholds) -> NDArray[np.int8]:
     return table
 
 
-def _value_bytes(occupancy: NDArray[np.integer]) -> NDArray[np.uint8]:
-    """The grid as bytes of int8 values; values outside -1..100 become -1 (unknown)."""
-    grid = np.asarray(occupancy)
-    if grid.dtype != np.int8:
-        grid = np.where((grid >= 0) & (grid <= 100), grid, -1).astype(np.int8)
-    return grid.view(np.uint8)
-
-
 def _row_strips(shape: tuple[int, ...]) -> range:
     width = shape[1] if len(shape) > 1 and shape[1] else 1
     return range(0, shape[0], max(1, _STRIP_CELLS // width))
@@ -82,7 +75,7 @@ def classify_array(
     occupancy: NDArray[np.integer], thresholds: Thresholds = DEFAULT_THRESHOLDS
 ) -> NDArray[np.int8]:
     """Classify every cell: 0 free, 100 occupied, -1 unknown (see :func:`classify`)."""
-    return _class_table(thresholds)[_value_bytes(occupancy)]
+    return _class_table(thresholds)[value_index(occupancy)]
 
 
 def classify(value: int, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> CellClass:
@@ -159,7 +152,7 @@ def map_stats(map: GridMap, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> MapS
     Cells are classified by :func:`classify_array` with ``thresholds`` (pass
     :attr:`LoadedMap.thresholds` to use the map's YAML).
     """
-    grid = _value_bytes(map.occupancy)
+    grid = value_index(map.occupancy)
     counts = np.zeros(256, dtype=np.int64)
     strips = _row_strips(grid.shape)
     for top in strips:

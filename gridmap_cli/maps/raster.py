@@ -118,7 +118,7 @@ def flip_rows(array: NDArray[np.generic]) -> NDArray[np.generic]:
     return np.ascontiguousarray(array[::-1])
 
 
-def _check_occupancy(occupancy: NDArray[np.integer]) -> NDArray[np.int16]:
+def _check_occupancy(occupancy: NDArray[np.integer]) -> NDArray[np.integer]:
     grid = np.asarray(occupancy)
     if grid.ndim != 2:
         raise ParameterError(f"an occupancy grid must be 2-D, got shape {grid.shape}")
@@ -126,7 +126,30 @@ def _check_occupancy(occupancy: NDArray[np.integer]) -> NDArray[np.int16]:
         raise ParameterError(f"an occupancy grid must not be empty, got shape {grid.shape}")
     if not np.issubdtype(grid.dtype, np.integer):
         raise ParameterError(f"an occupancy grid must hold integers, got {grid.dtype}")
-    return grid.astype(np.int16)
+    return grid
+
+
+_INT8_VALUES = np.where(np.arange(256) > 127, np.arange(256) - 256, np.arange(256))
+"""The int8 value of each byte: tables indexed by :func:`value_index` hold one entry each."""
+_KNOWN_TABLE = (_INT8_VALUES >= 0) & (_INT8_VALUES <= 100)
+
+
+def value_index(occupancy: NDArray[np.integer]) -> NDArray[np.uint8]:
+    """The grid's values as table indexes: the bytes of its int8 values (-1 is 255).
+
+    An int8 grid is viewed, not copied; values of other integer types outside -1..100 become
+    -1 (unknown). Tables of 256 entries indexed by it map every cell in one pass, one byte a
+    cell (what lets 32767 x 32767 maps be read, drawn and written).
+    """
+    grid = np.asarray(occupancy)
+    if grid.dtype != np.int8:
+        grid = np.where((grid >= 0) & (grid <= 100), grid, -1).astype(np.int8)
+    return grid.view(np.uint8)
+
+
+def known_cells(occupancy: NDArray[np.integer]) -> NDArray[np.bool_]:
+    """Whether each cell holds a value 0..100 (anything else is unknown)."""
+    return _KNOWN_TABLE[value_index(occupancy)]
 
 
 def trinary_values(
@@ -136,14 +159,18 @@ def trinary_values(
 ) -> NDArray[np.uint8]:
     """Return trinary pixel values (254/0/205) in **grid** row order (no flip)."""
     occ, free = validate_thresholds(occupied_thresh, free_thresh)
-    grid = _check_occupancy(occupancy)
     free_int = int(np.rint(free * 100.0))
     occ_int = int(np.rint(occ * 100.0))
-    known = (grid >= 0) & (grid <= 100)
-    out = np.full(grid.shape, UNKNOWN_PIXEL, dtype=np.uint8)
-    out[known & (grid >= occ_int)] = OCCUPIED_PIXEL
-    out[known & (grid <= free_int)] = FREE_PIXEL  # Nav2 tests free first: free wins
-    return out
+    values = _INT8_VALUES
+    table = np.full(256, UNKNOWN_PIXEL, dtype=np.uint8)
+    table[_KNOWN_TABLE & (values >= occ_int)] = OCCUPIED_PIXEL
+    table[_KNOWN_TABLE & (values <= free_int)] = FREE_PIXEL  # Nav2 tests free first: free wins
+    return table[value_index(_check_occupancy(occupancy))]
+
+
+_SCALE_TABLE = np.floor(
+    (100 - np.clip(_INT8_VALUES, 0, 100)) * 255.0 / 100.0 + 0.5
+).astype(np.uint8)
 
 
 def scale_levels(occupancy: NDArray[np.integer]) -> NDArray[np.uint8]:
@@ -152,8 +179,10 @@ def scale_levels(occupancy: NDArray[np.integer]) -> NDArray[np.uint8]:
     Rounds half up, as GraphicsMagick's quantum scaling does for these positive values.
     Unknown cells get a level too (that of 0 or 100); callers mark them their own way.
     """
-    grid = np.clip(np.asarray(occupancy, dtype=np.int16), 0, 100)
-    return np.floor((100 - grid) * 255.0 / 100.0 + 0.5).astype(np.uint8)
+    grid = np.asarray(occupancy)
+    if grid.dtype != np.int8:
+        grid = np.clip(grid, -1, 100).astype(np.int8)
+    return _SCALE_TABLE[grid.view(np.uint8)]
 
 
 def rasterize(
@@ -179,16 +208,15 @@ def rasterize(
     """
     name = normalize_mode(mode)
     validate_thresholds(occupied_thresh, free_thresh)
-    grid = _check_occupancy(occupancy)
-    known = (grid >= 0) & (grid <= 100)
+    index = value_index(_check_occupancy(occupancy))
     alpha: NDArray[np.uint8] | None = None
     if name == "trinary":
-        gray = trinary_values(grid, occupied_thresh, free_thresh)
+        gray = trinary_values(index.view(np.int8), occupied_thresh, free_thresh)
     elif name == "scale":
-        gray = np.where(known, scale_levels(grid), SCALE_UNKNOWN_GRAY).astype(np.uint8)
-        alpha = np.where(known, 255, 0).astype(np.uint8)
+        gray = np.where(_KNOWN_TABLE, _SCALE_TABLE, SCALE_UNKNOWN_GRAY).astype(np.uint8)[index]
+        alpha = np.where(_KNOWN_TABLE, 255, 0).astype(np.uint8)[index]
     else:
-        gray = np.where(known, grid, RAW_UNKNOWN_PIXEL).astype(np.uint8)
+        gray = np.where(_KNOWN_TABLE, _INT8_VALUES, RAW_UNKNOWN_PIXEL).astype(np.uint8)[index]
     return RasterImage(
         gray=flip_rows(gray),
         alpha=None if alpha is None else flip_rows(alpha),

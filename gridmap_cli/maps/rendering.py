@@ -38,6 +38,7 @@ from gridmap_cli.maps.raster import (
     DEFAULT_FREE_THRESH,
     DEFAULT_OCCUPIED_THRESH,
     flip_rows,
+    known_cells,
     rasterize,
     scale_levels,
 )
@@ -108,13 +109,13 @@ def _base_picture(
 ) -> NDArray[np.uint8]:
     if style == "trinary":
         return rasterize(map_.occupancy, "trinary", occupied_thresh, free_thresh).gray
-    grid = np.asarray(map_.occupancy, dtype=np.int16)
-    known = (grid >= 0) & (grid <= 100)
-    gray = flip_rows(np.where(known, scale_levels(grid), UNKNOWN_PIXEL).astype(np.uint8))
+    unknown = flip_rows(~known_cells(map_.occupancy))
+    gray = flip_rows(scale_levels(map_.occupancy))
+    gray[unknown] = UNKNOWN_PIXEL
     if not color:
         return gray
     rgb = np.repeat(gray[:, :, None], 3, axis=2)
-    rgb[flip_rows(~known)] = UNKNOWN_COLOR
+    rgb[unknown] = UNKNOWN_COLOR
     return rgb
 
 
