@@ -240,17 +240,12 @@ def open_map_image(path: Path) -> MapImage:
     try:
         image = _open_with_pillow(handle, path)
         check_map_size(image.size[0], image.size[1], f"{path}: map image")
-    except UnidentifiedImageError as err:
+    except BaseException as err:
         handle.close()
-        raise FormatError(f"{path}: not an image format pillow can read") from err
-    except InputError:
-        handle.close()
-        raise
-    except _PILLOW_ERRORS as err:
-        handle.close()
-        raise InputError(f"{path}: cannot read map image: {excerpt(str(err))}") from err
-    except BaseException:
-        handle.close()
+        if isinstance(err, UnidentifiedImageError):
+            raise FormatError(f"{path}: not an image format pillow can read") from err
+        if isinstance(err, _PILLOW_ERRORS) and not isinstance(err, InputError):
+            raise InputError(f"{path}: cannot read map image: {excerpt(str(err))}") from err
         raise
     return MapImage(path, handle, image)
 

@@ -334,37 +334,29 @@ def _load_npy_map(path: Path, overrides: MapOverrides) -> LoadedMap:
         logodds_path = None
 
     if desc is None:
-        occupied, free = overrides.thresholds(DEFAULT_THRESHOLDS.occupied,
-                                              DEFAULT_THRESHOLDS.free)
-        resolution, origin = overrides.placement(1.0, (0.0, 0.0))  # both given: checked above
-        return LoadedMap(
-            map=GridMap(occupancy, resolution, origin, log_odds),
-            mode="trinary",
-            negate=0,
-            occupied_thresh=occupied,
-            free_thresh=free,
-            npy_path=path,
-            logodds_path=logodds_path,
-            trajectory_path=_trajectory_beside(prefix),
-        )
-    # The .npy holds 0..100 values: classify them with the thresholds the image was drawn
-    # with (recorded by gridmap in a comment), not the trinary reload ones.
-    occupied, free = overrides.thresholds(
-        *(desc.saver_thresholds or (desc.occupied_thresh, desc.free_thresh))
-    )
-    resolution, origin = overrides.placement(desc.resolution, desc.origin)
+        mode, negate, yaw, notes = "trinary", 0, 0.0, ()
+        drawn = (DEFAULT_THRESHOLDS.occupied, DEFAULT_THRESHOLDS.free)
+        placed: tuple[float, tuple[float, float]] = (1.0, (0.0, 0.0))  # both overridden
+    else:
+        mode, negate, yaw, notes = desc.mode, desc.negate, desc.yaw, _yaw_note(desc)
+        # The .npy holds 0..100 values: classify them with the thresholds the image was
+        # drawn with (recorded by gridmap in a comment), not the trinary reload ones.
+        drawn = desc.saver_thresholds or (desc.occupied_thresh, desc.free_thresh)
+        placed = (desc.resolution, desc.origin)
+    occupied, free = overrides.thresholds(*drawn)
+    resolution, origin = overrides.placement(*placed)
     return LoadedMap(
         map=GridMap(occupancy, resolution, origin, log_odds),
-        mode=desc.mode,
-        negate=desc.negate,
+        mode=mode,
+        negate=negate,
         occupied_thresh=occupied,
         free_thresh=free,
-        yaw=desc.yaw,
-        yaml_path=desc.path,
+        yaw=yaw,
+        yaml_path=None if desc is None else desc.path,
         npy_path=path,
         logodds_path=logodds_path,
         trajectory_path=_trajectory_beside(prefix),
-        notes=_yaw_note(desc),
+        notes=notes,
     )
 
 
