@@ -42,26 +42,20 @@ def diff(old_path: Path, new_path: Path, prefix: Path, min_area: float | None,
       gridmap diff /tmp/first.yaml /tmp/demo.yaml -o /tmp/changes
       gridmap diff /tmp/first.yaml /tmp/demo.npy -o /tmp/changes --min-area 0.05 --json
     """
+    from gridmap_cli.cli.map_options import load_map_and_warn
     from gridmap_cli.maps.diff import diff_maps
     from gridmap_cli.maps.diff_picture import render_diff
-    from gridmap_cli.maps.loading import load_map
+    from gridmap_cli.maps.loading import NO_OVERRIDES
     from gridmap_cli.maps.outputs import output_prefix
     from gridmap_cli.maps.rendering import save_picture
 
     picture_path = _picture_path(output_prefix(prefix))
-    old, new = load_map(old_path), load_map(new_path)
+    old, new = (load_map_and_warn(p, NO_OVERRIDES) for p in (old_path, new_path))
     _refuse_overwriting_inputs(picture_path, (old, new))
-    for path, loaded in ((old_path, old), (new_path, new)):
-        if not loaded.georeferenced:
-            click.echo(
-                f"gridmap: warning: {path} has no YAML beside it, so its resolution and "
-                "origin are unknown (taken as 1 m and 0, 0)",
-                err=True,
-            )
     changes = diff_maps(old, new, min_area_m2=min_area, names=(str(old_path), str(new_path)))
     picture = render_diff(
         changes, occupied_thresh=new.occupied_thresh, free_thresh=new.free_thresh,
-        scale=scale, scale_bar=new.georeferenced,
+        scale=scale,
     )  # fmt: skip
     save_picture(picture, picture_path)
     summary = {"old": str(old_path), "new": str(new_path), **changes.summary(),

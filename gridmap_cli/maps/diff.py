@@ -39,7 +39,8 @@ from numpy.typing import NDArray
 
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import InputError, ParameterError
-from gridmap_cli.maps.loading import LoadedMap, classify_array
+from gridmap_cli.maps.classify import classify_array
+from gridmap_cli.maps.loading import LoadedMap
 from gridmap_cli.maps.regions import BoolArray, dilate, drop_isolated, label_regions
 
 LATTICE_TOLERANCE = 1e-6

@@ -20,11 +20,9 @@ from numpy.typing import NDArray
 
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import ParameterError
+from gridmap_cli.maps.conventions import LOGODDS_SUFFIX
 
 ROW_BLOCK_BYTES = 1 << 24  # bytes of array rows per chunk when streaming a .npy
-
-LOGODDS_SUFFIX = ".logodds.npy"
-"""What follows PREFIX in the log-odds file name."""
 
 
 def _encode(array: NDArray[np.generic]) -> bytes:

@@ -31,6 +31,13 @@ from numpy.typing import NDArray
 from gridmap_cli.atomic import OutputSet
 from gridmap_cli.core.records import MAX_CELLS_PER_SIDE, GridMap, Pose2D
 from gridmap_cli.errors import ParameterError
+from gridmap_cli.maps.conventions import (
+    IMAGE_SUFFIXES,
+    LOGODDS_SUFFIX,
+    NPY_SUFFIX,
+    TRAJECTORY_SUFFIX,
+    YAML_SUFFIXES,
+)
 from gridmap_cli.maps.descriptor import format_map_yaml
 from gridmap_cli.maps.images import pgm_chunks
 from gridmap_cli.maps.npy import check_occupancy_values, npy_chunks
@@ -47,7 +54,7 @@ from gridmap_cli.trajectories import format_trajectory_csv
 
 log = logging.getLogger(__name__)
 
-OUTPUT_SUFFIXES: tuple[str, ...] = (".pgm", ".png", ".yaml", ".npy")
+OUTPUT_SUFFIXES: tuple[str, ...] = (*IMAGE_SUFFIXES, YAML_SUFFIXES[0], NPY_SUFFIX)
 """A prefix ending in one of these has it removed (``-o map.yaml`` means prefix ``map``)."""
 
 
@@ -67,12 +74,11 @@ def map_output_paths(prefix: str | Path) -> dict[str, Path]:
         return base.with_name(base.name + suffix)
 
     return {
-        "pgm": named(".pgm"),
-        "png": named(".png"),
-        "yaml": named(".yaml"),
-        "npy": named(".npy"),
-        "logodds": named(".logodds.npy"),
-        "trajectory": named(".trajectory.csv"),
+        **{suffix.lstrip("."): named(suffix) for suffix in IMAGE_SUFFIXES},
+        "yaml": named(YAML_SUFFIXES[0]),
+        "npy": named(NPY_SUFFIX),
+        "logodds": named(LOGODDS_SUFFIX),
+        "trajectory": named(TRAJECTORY_SUFFIX),
     }
 
 

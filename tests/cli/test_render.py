@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from .helpers import fails, map_files, ok, run
+from tests.maps.crafted import humble_map
+
+from .helpers import fails, map_files, ok, read_yaml, run
 
 
 def load_picture(path: Path) -> tuple[str, np.ndarray]:
@@ -123,20 +125,22 @@ def test_probability_style(tmp_path: Path, npy_map: tuple[np.ndarray, Path]) -> 
 def test_npy_without_yaml(tmp_path: Path, csv_map: Path) -> None:
     lone = tmp_path / "lone.npy"
     shutil.copy(map_files(csv_map)[".npy"], lone)
-    result = ok(run("render", lone))
+    # without a YAML there are no metres: refused, never drawn at a silent 1 m
+    fails(run("render", lone), 1, "no lone.yaml beside it", "--origin")
+    assert list(tmp_path.iterdir()) == [lone]
+    # with both given (and the saver's free threshold the YAML records), it is drawn like
+    # the map with its YAML
+    meta = read_yaml(map_files(csv_map)[".yaml"])
+    origin = ",".join(repr(v) for v in meta["origin"][:2])
+    result = ok(run("render", lone, "--resolution", meta["resolution"], "--origin", origin,
+                    "--free-thresh", "0.25"))
     out = tmp_path / "lone.render.png"
     assert result.stdout == f"{out}\n"
-    _, pixels = load_picture(out)
-    grid = np.load(lone)
-    assert pixels.shape[:2] == grid.shape
-    # without a YAML there are no metres: no scale bar is drawn
-    ok(run("render", lone, "-o", tmp_path / "bare.png", "--no-scale-bar"))
-    assert np.array_equal(load_picture(tmp_path / "bare.png")[1], pixels)
-    # with its YAML, the scale bar is drawn
-    ok(run("render", map_files(csv_map)[".npy"], "-o", tmp_path / "bar.png"))
-    assert not np.array_equal(load_picture(tmp_path / "bar.png")[1], pixels)
+    ok(run("render", map_files(csv_map)[".npy"], "-o", tmp_path / "with_yaml.png"))
+    assert np.array_equal(load_picture(out)[1], load_picture(tmp_path / "with_yaml.png")[1])
     # and no trajectory beside it
-    fails(run("render", lone, "--trajectory", "-o", tmp_path / "t.png"), 1, "no trajectory")
+    fails(run("render", lone, "--trajectory", "-o", tmp_path / "t.png", "-r", "0.05",
+              "--origin", origin), 1, "no trajectory")
 
 
 def test_default_output_name(tmp_path: Path, csv_map: Path) -> None:
@@ -163,4 +167,23 @@ def test_render_errors(tmp_path: Path, csv_map: Path) -> None:
     fails(run("render", map_files(csv_map)[".yaml"], "--trajectory", tmp_path / "t.csv",
               "-o", tmp_path / "x.png"), 1, "t.csv")
     fails(run("render", map_files(csv_map)[".yaml"], "--style", "fancy"), 2, "--style")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_render_of_a_map_that_reads_unknown_as_free(tmp_path: Path) -> None:
+    yaml_path = humble_map(tmp_path)
+    result = ok(run("render", yaml_path, "-o", tmp_path / "as_read.png", "--no-scale-bar"))
+    assert "free_thresh 0.25" in result.stderr and "--free-thresh 0.196" in result.stderr
+    _, pixels = load_picture(tmp_path / "as_read.png")
+    assert pixels[1].tolist() == [254, 254, 254, 254]  # never observed, drawn free
+    ok(run("render", yaml_path, "-o", tmp_path / "fixed.png", "--no-scale-bar",
+           "--free-thresh", "0.196"))
+    _, pixels = load_picture(tmp_path / "fixed.png")
+    assert pixels.tolist() == [[0, 0, 0, 0], [205, 205, 205, 254], [254, 254, 254, 254]]
+
+
+def test_an_output_name_too_long_is_one_short_error(tmp_path: Path, csv_map: Path) -> None:
+    long_name = tmp_path / ("a" * 300 + ".png")
+    error = fails(run("render", map_files(csv_map)[".yaml"], "-o", long_name), 1, "too long")
+    assert len(error) < 200
     assert list(tmp_path.iterdir()) == []
