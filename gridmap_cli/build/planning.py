@@ -14,6 +14,7 @@ from typing import Any
 from gridmap_cli.build.settings import BuildStats, PoseSettings, TimeWindow
 from gridmap_cli.errors import InputError, ParameterError, PoseError
 from gridmap_cli.readers.base import LogReader, ReadOptions
+from gridmap_cli.readers.foxglove_messages import SCAN_ORIGIN_TAG
 from gridmap_cli.readers.registry import FORMATS
 
 
@@ -122,9 +123,6 @@ def plan_log(
         max_gap_ns=round(poses.max_gap_s * 1e9),
     )
     return replace(options, pose_source=source, odom_topic=odom_topic), resolver
-
-
-SCAN_ORIGIN_TAG = "/scan_origin:"
 
 
 def _first_scan_frame(reader: LogReader) -> str:

@@ -419,7 +419,8 @@ class PoseResolver:
         return self.gap_motion is not None and small_motion(a, b, self.gap_motion)
 
     def _take_topic(self, event: PoseStamped) -> bool:
-        if self.odom_topic is None:
+        # ``--odom-topic odom`` names ``/odom``: the log's spelling is adopted, as for frames.
+        if self.odom_topic is None or event.topic.lstrip("/") == self.odom_topic.lstrip("/"):
             self.odom_topic = event.topic
         return event.topic == self.odom_topic
 

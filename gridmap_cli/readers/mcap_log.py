@@ -1,12 +1,14 @@
-"""Bare MCAP files: ROS 2 CDR (ros2msg / ros2idl schemas), ROS 1 and Foxglove JSON channels.
+"""MCAP files: ROS 2 CDR (ros2msg / ros2idl schemas), ROS 1 and Foxglove JSON channels.
 
-Reading uses the ``mcap`` library. With a readable summary section the indexed reader
-(:class:`mcap.reader.SeekingReader`) streams the chunks holding the wanted topics in log-time
-order. Without one (a file cut short, or written without a summary) the file is read
-linearly with :class:`mcap.stream_reader.StreamReader`, one chunk at a time; messages are
-re-ordered by log time through a small buffer flushed at each new chunk's start time (the
-library's own fallback would sort the whole file in memory). Damage stops the read: the
-messages before it are yielded and a warning in ``stats.warnings`` says where it stopped.
+:class:`McapFile` is the :class:`~gridmap_cli.readers.container.Container` of one MCAP file,
+bare (:class:`McapReader`) or inside a rosbag2 directory. Reading uses the ``mcap`` library.
+With a readable summary section the indexed reader streams the chunks holding the wanted
+topics in log-time order. Without one (a file cut short, or written without a summary) the
+file is read linearly, one chunk at a time, the same way inside a rosbag2 directory as bare;
+messages are re-ordered by log time through a small buffer flushed at each new chunk's start
+time (the library's own fallback would sort the whole file in memory). Every chunk's CRC is
+checked: a chunk that fails it is damage like a truncation (the read stops before it, with a
+warning).
 
 Decoding: CDR and ROS 1 messages with a rosbags typestore built from the embedded schemas
 (measured on the TurtleBot 4 MCAP, 2232 messages of /scan, /odom, /tf, /tf_static: rosbags
@@ -19,62 +21,70 @@ from __future__ import annotations
 import heapq
 import json
 import os
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from pathlib import Path
-from typing import IO, Any, ClassVar
+from typing import IO, Any, ClassVar, NamedTuple
 
-from gridmap_cli.core.records import LogEvent, TransformStamped
 from gridmap_cli.errors import FormatError, InputError
-from gridmap_cli.readers import ros_messages as rm
-from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats, TopicInfo
+from gridmap_cli.readers import dependency_internals as internals
+from gridmap_cli.readers.base import TopicInfo
+from gridmap_cli.readers.container import ContainerReader, MessageStream, describe_err
+from gridmap_cli.readers.message_types import normalize_msgtype
+from gridmap_cli.readers.typestore import bind, build_typestore
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-DESCRIBE_TF_MESSAGES = 50
 
 _SCHEMA_FORMATS = {"ros2msg": "msg", "ros2idl": "idl", "ros1msg": "msg"}
 
 
-class McapReader(ReaderBase):
-    """A bare MCAP file (see the module docstring)."""
+class McapDamage(Exception):
+    """Where a linear read of an MCAP file found it damaged or truncated."""
 
-    format_name: ClassVar[str] = "mcap"
 
-    def __init__(self, path: Path, options: ReadOptions | None = None) -> None:
-        self.path = Path(path)
-        self.options = options or ReadOptions()
-        self.stats = ReadStats()
-        self._name = self.path.name
+class _OlderComplete(NamedTuple):
+    """In a linear read: a chunk (or a message outside chunks) starts at ``log_time``.
+
+    The buffered messages older than that are released (a file written in time order has
+    no older message after this point).
+    """
+
+    log_time: int
+
+
+class McapFile:
+    """One MCAP file, opened: its summary (or a linear pass's), channels and messages.
+
+    ``label`` names it in messages; ``ros_distro`` chooses the built-in message store for
+    types the file does not define (a rosbag2 directory's metadata names it).
+    """
+
+    def __init__(self, path: Path, label: str, ros_distro: str | None = None) -> None:
+        self.path = path
+        self.label = label
+        self.ros_distro = ros_distro
+        self.notes: list[str] = []
+        self._damage: tuple[int, str] | None = None
+        self._channels: dict[int, Any] = {}
+        self._schemas: dict[int, Any] = {}
+        self._counts: dict[int, int] = {}
+        self._span: tuple[int, int] | None = None
         try:
-            self._stream: IO[bytes] | None = self.path.open("rb")
+            self._stream: IO[bytes] | None = path.open("rb")
         except OSError as err:
-            raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
+            raise InputError(f"{path}: cannot read: {err.strerror or err}") from err
         try:
             head = self._stream.read(len(MCAP_MAGIC))
             if not head:
-                raise InputError(f"{self.path}: empty file, not an MCAP file")
+                raise InputError(f"{path}: empty file, not an MCAP file")
             if head != MCAP_MAGIC:
-                raise FormatError(f"{self.path}: not an MCAP file (bad magic bytes)")
+                raise FormatError(f"{path}: not an MCAP file (bad magic bytes)")
             self._size = os.fstat(self._stream.fileno()).st_size
             self._summary = self._read_summary()
-            self._channels: dict[int, Any] = {}
-            self._schemas: dict[int, Any] = {}
-            self._counts: dict[int, int] | None = None
-            self._span: tuple[int, int] | None = None
-            if self._summary is not None:
-                self._channels = dict(self._summary.channels)
-                self._schemas = dict(self._summary.schemas)
-                if self._summary.statistics is not None:
-                    stats = self._summary.statistics
-                    self._counts = dict(stats.channel_message_counts)
-                    if stats.message_count:
-                        self._span = (stats.message_start_time, stats.message_end_time)
-            else:
+            if self._summary is None:
                 self._scan_linear()
         except BaseException:
             self.close()
             raise
-
-    # -- lifecycle --------------------------------------------------------------------------
 
     def close(self) -> None:
         """Close the file."""
@@ -87,7 +97,42 @@ class McapReader(ReaderBase):
             raise InputError(f"{self.path}: the reader is closed")
         return self._stream
 
-    # -- summary / linear index -------------------------------------------------------------
+    # -- the Container interface ------------------------------------------------------------
+
+    def topics(self) -> list[TopicInfo]:
+        """Every topic once (lowest channel id's type), counts summed over its channels."""
+        found: dict[str, TopicInfo] = {}
+        for channel in sorted(self._channels.values(), key=lambda c: c.id):
+            info = found.setdefault(
+                channel.topic, TopicInfo(channel.topic, self._channel_type(channel), 0)
+            )
+            info.count += self._counts.get(channel.id, 0)
+        return list(found.values())
+
+    def span(self) -> tuple[int, int] | None:
+        """Log times of the first and last message (summary statistics or the linear pass)."""
+        return self._span
+
+    def damage(self) -> str | None:
+        """Where the linear pass found the file damaged or truncated, or None."""
+        if self._damage is None:
+            return None
+        position, text = self._damage
+        return f"the file is damaged or truncated at byte {position} of {self._size} ({text})"
+
+    def messages(self, topics: Collection[str]) -> Iterator[tuple[MessageStream, bytes]]:
+        """Raw messages of ``topics`` in log-time order, each with its channel's decoder."""
+        streams = self._streams(topics)
+        if self._summary is not None:
+            for _schema, channel, message in internals.indexed_messages(
+                self._file(), self._summary, topics
+            ):
+                yield streams[channel.id], message.data
+        else:
+            for channel_id, message in self._linear_messages(topics):
+                yield streams[channel_id], message.data
+
+    # -- summary / linear pass --------------------------------------------------------------
 
     def _read_summary(self) -> Any:
         from mcap.reader import SeekingReader
@@ -97,295 +142,145 @@ class McapReader(ReaderBase):
             stream.seek(0)
             summary = SeekingReader(stream).get_summary()
         except Exception as err:
-            self._summary_problem = f"no readable summary section ({_err_text(err)})"
+            self.notes.append(f"no readable summary section ({describe_err(err)}); read linearly")
             return None
         if summary is None or not summary.chunk_indexes:
-            self._summary_problem = "no summary section or chunk index"
+            self.notes.append("no summary section or chunk index; read linearly")
             return None
+        self._channels = dict(summary.channels)
+        self._schemas = dict(summary.schemas)
+        if summary.statistics is not None:
+            stats = summary.statistics
+            self._counts = dict(stats.channel_message_counts)
+            if stats.message_count:
+                self._span = (stats.message_start_time, stats.message_end_time)
         return summary
 
-    def _linear_records(self) -> Iterator[tuple[str, Any]]:
-        """Yield ``("chunk", [records]) / ("record", record)`` in file order; stop at damage."""
-        from mcap.records import Chunk
-        from mcap.stream_reader import StreamReader, breakup_chunk
+    def _linear_records(self) -> Iterator[Any]:
+        """Yield the file's Schema, Channel and Message records in file order.
+
+        Chunks are split (their CRC checked). Before each chunk and each message outside a
+        chunk comes an :class:`_OlderComplete` with its first log time: the messages before
+        it that are older than that come before any that follow. Damage ends the records
+        and is kept in ``self._damage``.
+        """
+        from mcap.records import Chunk, Message
+        from mcap.stream_reader import StreamReader
 
         stream = self._file()
         stream.seek(0)
         reader = StreamReader(stream, emit_chunks=True, record_size_limit=self._size + 1)
         records = reader.records
+        self._damage = None
         while True:
             position = stream.tell()
             try:
                 record = next(records)
                 if isinstance(record, Chunk):
-                    yield "chunk", (record, breakup_chunk(record))
+                    inner = internals.chunk_records(record)
+                    yield _OlderComplete(record.message_start_time)
+                    yield from inner
                 else:
-                    yield "record", record
+                    if isinstance(record, Message):
+                        yield _OlderComplete(record.log_time)
+                    yield record
             except StopIteration:
                 return
             except Exception as err:
-                self._damage = (position, _err_text(err))
+                from mcap.exceptions import EndOfFile
+
+                text = "it ends inside a record" if isinstance(err, EndOfFile) else describe_err(err)
+                self._damage = (max(position, len(MCAP_MAGIC)), text)
                 return
 
     def _scan_linear(self) -> None:
         """Collect channels, schemas, counts and time span by reading the whole file once."""
         from mcap.records import Channel, Message, Schema
 
-        self._damage: tuple[int, str] | None = None
-        counts: dict[int, int] = {}
-        first, last = None, None
-
-        def visit(record: Any) -> None:
-            nonlocal first, last
-            if isinstance(record, Schema):
+        first = last = None
+        for record in self._linear_records():
+            if isinstance(record, Message):
+                self._counts[record.channel_id] = self._counts.get(record.channel_id, 0) + 1
+                first = record.log_time if first is None else min(first, record.log_time)
+                last = record.log_time if last is None else max(last, record.log_time)
+            elif isinstance(record, Schema):
                 self._schemas[record.id] = record
             elif isinstance(record, Channel):
                 self._channels[record.id] = record
-            elif isinstance(record, Message):
-                counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
-                first = record.log_time if first is None else min(first, record.log_time)
-                last = record.log_time if last is None else max(last, record.log_time)
-
-        for kind, payload in self._linear_records():
-            if kind == "chunk":
-                for record in payload[1]:
-                    visit(record)
-            else:
-                visit(payload)
-        self._counts = counts
         if first is not None and last is not None:
             self._span = (first, last)
 
-    # -- topics and decoding ----------------------------------------------------------------
+    def _linear_messages(self, topics: Collection[str]) -> Iterator[tuple[int, Any]]:
+        """``(channel id, message)`` of ``topics`` in log-time order, read linearly.
+
+        The channels are those of the linear pass at opening. Raises :class:`McapDamage`
+        after the messages before the damage.
+        """
+        from mcap.records import Message
+
+        wanted = {c.id for c in self._channels.values() if c.topic in topics}
+        heap: list[tuple[int, int, Any]] = []
+        order = 0
+        for record in self._linear_records():
+            if isinstance(record, Message):
+                if record.channel_id in wanted:
+                    heapq.heappush(heap, (record.log_time, order, record))
+                    order += 1
+            elif isinstance(record, _OlderComplete):
+                while heap and heap[0][0] < record.log_time:
+                    message = heapq.heappop(heap)[2]
+                    yield message.channel_id, message
+        while heap:
+            message = heapq.heappop(heap)[2]
+            yield message.channel_id, message
+        if (damage := self.damage()) is not None:
+            raise McapDamage(damage)
+
+    # -- decoding ---------------------------------------------------------------------------
 
     def _channel_type(self, channel: Any) -> str:
         schema = self._schemas.get(channel.schema_id)
         name = schema.name if schema is not None else ""
-        return rm.normalize_msgtype(name) if channel.message_encoding != "json" else name
+        return normalize_msgtype(name) if channel.message_encoding != "json" else name
 
-    def _types(self) -> dict[str, str]:
-        types: dict[str, str] = {}
-        for channel in sorted(self._channels.values(), key=lambda c: c.id):
-            types.setdefault(channel.topic, self._channel_type(channel))
-        return types
-
-    def _decoders(self, topics: set[str]) -> dict[int, Any]:
-        """A decode function per channel id of the wanted topics."""
+    def _streams(self, topics: Collection[str]) -> dict[int, MessageStream]:
+        """A :class:`MessageStream` per channel id of ``topics``."""
         channels = [c for c in self._channels.values() if c.topic in topics]
         definitions, needed = [], set()
         for channel in channels:
             schema = self._schemas.get(channel.schema_id)
             if channel.message_encoding in ("cdr", "ros1") and schema is not None:
-                msgtype = rm.normalize_msgtype(schema.name)
+                msgtype = normalize_msgtype(schema.name)
                 needed.add(msgtype)
                 fmt = _SCHEMA_FORMATS.get(schema.encoding)
                 if fmt is not None:
                     definitions.append((msgtype, fmt, schema.data.decode("utf-8", "replace")))
-        store = rm.build_typestore(self._name, definitions, needed) if needed else None
-        decoders: dict[int, Any] = {}
+        store = (
+            build_typestore(self.label, definitions, needed, self.ros_distro) if needed else None
+        )
+        streams: dict[int, MessageStream] = {}
         for channel in channels:
             encoding = channel.message_encoding
             msgtype = self._channel_type(channel)
             if encoding == "json":
-                decoders[channel.id] = json.loads
+                decode = json.loads
             elif encoding == "cdr" and store is not None:
-                decoders[channel.id] = _bind(store.deserialize_cdr, msgtype)
+                decode = bind(store.deserialize_cdr, msgtype)
             elif encoding == "ros1" and store is not None:
-                decoders[channel.id] = _bind(store.deserialize_ros1, msgtype)
+                decode = bind(store.deserialize_ros1, msgtype)
             else:
                 raise InputError(
-                    f"{self._name}: channel {channel.topic} uses message encoding "
+                    f"{self.label}: channel {channel.topic} uses message encoding "
                     f"{encoding!r}, which gridmap cannot decode (cdr, ros1 or json)"
                 )
-        return decoders
-
-    def _raw_messages(self, topics: set[str]) -> Iterator[tuple[Any, Any]]:
-        """Yield ``(channel, message)`` of ``topics`` in log-time order."""
-        if self._summary is not None:
-            yield from self._indexed_messages(topics)
-        else:
-            yield from self._linear_messages(topics)
-
-    def _indexed_messages(self, topics: set[str]) -> Iterator[tuple[Any, Any]]:
-        from mcap.reader import SeekingReader
-
-        stream = self._file()
-        stream.seek(0)
-        reader = SeekingReader(stream)
-        reader._summary = self._summary  # already read and checked in __init__
-        messages = reader.iter_messages(topics=sorted(topics), log_time_order=True)
-        count = 0
-        while True:
-            try:
-                _schema, channel, message = next(messages)
-            except StopIteration:
-                return
-            except Exception as err:
-                self.stats.warnings.append(
-                    f"{self._name}: stopped reading after {count} messages (a chunk is "
-                    f"damaged: {_err_text(err)})"
-                )
-                return
-            count += 1
-            yield channel, message
-
-    def _linear_messages(self, topics: set[str]) -> Iterator[tuple[Any, Any]]:
-        from mcap.records import Channel, Chunk, Message, Schema
-
-        self._damage = None
-        wanted = {c.id for c in self._channels.values() if c.topic in topics}
-        heap: list[tuple[int, int, int, Any]] = []
-        order = 0
-        count = 0
-
-        def register(record: Any) -> None:
-            if isinstance(record, Schema):
-                self._schemas.setdefault(record.id, record)
-            elif isinstance(record, Channel):
-                self._channels.setdefault(record.id, record)
-                if record.topic in topics:
-                    wanted.add(record.id)
-
-        def flush(before: int | None) -> Iterator[tuple[Any, Any]]:
-            nonlocal count
-            while heap and (before is None or heap[0][0] < before):
-                _, _, channel_id, message = heapq.heappop(heap)
-                count += 1
-                yield self._channels[channel_id], message
-
-        for kind, payload in self._linear_records():
-            if kind == "chunk":
-                chunk, records = payload
-                if isinstance(chunk, Chunk):
-                    yield from flush(chunk.message_start_time)
-                for record in records:
-                    if isinstance(record, Message):
-                        if record.channel_id in wanted:
-                            heapq.heappush(heap, (record.log_time, order, record.channel_id,
-                                                  record))
-                            order += 1
-                    else:
-                        register(record)
-            elif isinstance(payload, Message):
-                yield from flush(payload.log_time)
-                if payload.channel_id in wanted:
-                    heapq.heappush(heap, (payload.log_time, order, payload.channel_id, payload))
-                    order += 1
-            else:
-                register(payload)
-        yield from flush(None)
-        if self._damage is not None:
-            position, text = self._damage
-            self.stats.warnings.append(
-                f"{self._name}: the file is damaged or truncated at byte {position} of "
-                f"{self._size} ({text}); read the {count} wanted messages before it"
-            )
-
-    def _decoded(
-        self, topics: set[str], limits: dict[str, int] | None = None
-    ) -> Iterator[tuple[str, str, Any, str]]:
-        decoders = self._decoders(topics)
-        counters: dict[str, int] = {}
-        for channel, message in self._raw_messages(topics):
-            topic = channel.topic
-            index = counters.get(topic, 0) + 1
-            counters[topic] = index
-            if limits is not None and index > limits.get(topic, 1 << 62):
-                continue
-            where = f"{self._name}: {topic} message {index}"
-            msgtype = self._channel_type(channel)
-            decoder = decoders.get(channel.id)
-            if decoder is None:  # a channel first seen in a linear read
-                decoders.update(self._decoders({topic}))
-                decoder = decoders[channel.id]
-            try:
-                msg = decoder(message.data)
-            except Exception as err:
-                text = _err_text(err)
-                self.skip_or_raise(InputError(f"{where}: cannot decode {msgtype}: {text}"))
-                continue
-            yield topic, msgtype, msg, where
-            if limits is not None and all(counters.get(t, 0) >= n for t, n in limits.items()):
-                return
-
-    # -- the LogReader interface ------------------------------------------------------------
-
-    def events(self) -> Iterator[LogEvent]:
-        """Yield scans, transforms and pose samples in log-time order."""
-        self._file()
-        plan = rm.select_topics(self._name, self._types(), self.options)
-        self.stats.warnings.extend(f"{self._name}: {note}" for note in plan.notes)
-        if self._summary is None:
-            self.stats.warnings.append(f"{self._name}: {self._summary_problem}; read linearly")
-        yield from rm.records(self, self._decoded(set(plan.all_topics)))
-
-    def describe(self) -> LogInfo:
-        """Topics, time span, TF edges and candidate scan/pose topics (from the summary)."""
-        self._file()
-        types = self._types()
-        counts: dict[str, int] = {}
-        for channel in self._channels.values():
-            n = (self._counts or {}).get(channel.id, 0)
-            counts[channel.topic] = counts.get(channel.topic, 0) + n
-        info = LogInfo(path=self.path, format=self.format_name)
-        info.topics = [TopicInfo(t, types[t], counts.get(t, 0)) for t in sorted(types)]
-        if self._span is not None:
-            info.start_ns, info.end_ns = self._span
-        info.scan_topics = rm.scan_topics_of(types)
-        if self._summary is None:
-            info.notes.append(f"{self._summary_problem}; counts from a linear read")
-            if getattr(self, "_damage", None) is not None:
-                position, text = self._damage  # type: ignore[misc]
-                info.notes.append(f"damaged or truncated at byte {position}: {text}")
-        info.tf_edges = self._frames(types, counts, info.notes)
-        info.frames = [f"{p} -> {c}" + (" (static)" if s else "") for p, c, s in info.tf_edges]
-        auto_topic = rm.auto_pose_topic(types)
-        info.pose_topics = sorted(rm.pose_topics_of(types), key=lambda t: t != auto_topic)
-        parts = (["tf"] if info.frames else []) + (
-            [f"odometry {auto}"] if (auto := rm.auto_pose_topic(types)) else []
-        )
-        info.pose_source = " + ".join(parts) or rm.NO_POSE_HINT
-        if pose_topics := rm.pose_topics_of(types):
-            info.notes.append(
-                "odometry/pose topics: " + ", ".join(f"{t} ({types[t]})" for t in pose_topics)
-            )
-        if len(rm.odom_topics_of(types)) > 1:
-            info.notes.append("several odometry topics: choose one with --odom-topic")
-        if len(info.scan_topics) > 1:
-            info.notes.append("several scan topics: choose with --scan-topic")
-        return info
-
-    def _frames(
-        self, types: dict[str, str], counts: dict[str, int], notes: list[str]
-    ) -> list[tuple[str, str, bool]]:
-        tf_topics = [t for t, m in types.items() if m in rm.TF_TYPES]
-        if not tf_topics:
-            return []
-        limits = {
-            t: (counts.get(t) or 1 << 62) if rm.is_static_topic(t) else DESCRIBE_TF_MESSAGES
-            for t in tf_topics
-        }
-        edges: dict[tuple[str, str], bool] = {}
-        warnings = list(self.stats.warnings)
-        try:
-            for topic, msgtype, msg, where in self._decoded(set(tf_topics), limits):
-                for record in rm.convert(msgtype, msg, topic, where):
-                    if isinstance(record, TransformStamped):
-                        key = (record.parent, record.child)
-                        edges[key] = edges.get(key, False) or record.static
-        except InputError as err:
-            notes.append(f"TF frames incomplete: {err}")
-        self.stats.warnings[:] = warnings
-        return [(p, c, s) for (p, c), s in edges.items()]
+            streams[channel.id] = MessageStream(channel.topic, msgtype, decode)
+        return streams
 
 
-def _bind(function: Any, msgtype: str) -> Any:
-    def decode(data: bytes) -> Any:
-        return function(data, msgtype)
+class McapReader(ContainerReader):
+    """A bare MCAP file (see the module docstring)."""
 
-    return decode
+    format_name: ClassVar[str] = "mcap"
 
-
-def _err_text(err: BaseException) -> str:
-    text = str(err).strip()
-    return f"{type(err).__name__}: {text}" if text else type(err).__name__
+    def _open_container(self) -> McapFile:
+        return McapFile(self.path, self._name)

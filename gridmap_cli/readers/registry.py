@@ -1,9 +1,9 @@
 """Which reader reads a log: the format table, detection, and lazy opening.
 
 Precedence (as rasterio and imageio do it, without imageio's try-everything): an explicit
-format name first; then a directory is a rosbag2; then the file's first bytes (magic
-numbers are more reliable than names); then the lower-cased suffix. Anything else fails
-with the list of known formats and a hint to pass ``--format``.
+format name first; then a directory (or its ``metadata.yaml``) is a rosbag2; then the file's
+first bytes (magic numbers are more reliable than names); then the lower-cased suffix.
+Anything else fails with the list of known formats and a hint to pass ``--format``.
 
 The table stores module paths, not classes, so that ``gridmap --help`` imports neither
 rosbags nor mcap.
@@ -17,6 +17,7 @@ from pathlib import Path
 
 from gridmap_cli.errors import FormatError, InputError, ParameterError
 from gridmap_cli.readers.base import LogReader, ReadOptions
+from gridmap_cli.readers.rosbag2_metadata import METADATA_FILE as ROSBAG2_METADATA
 
 
 @dataclass(frozen=True)
@@ -67,7 +68,7 @@ def detect_format(path: Path) -> str:
         InputError: the path does not exist or cannot be read.
         FormatError: nothing identifies the format.
     """
-    if path.is_dir():
+    if path.is_dir() or path.name == ROSBAG2_METADATA:
         return "rosbag2"
     try:
         with path.open("rb") as stream:

@@ -14,8 +14,8 @@ from rosbags.typesys import Stores, get_typestore
 from gridmap_cli.core.records import PoseStamped, Scan, TransformStamped
 from gridmap_cli.errors import FormatError, InputError
 from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.foxglove_messages import scan_origin_frame
 from gridmap_cli.readers.mcap_log import McapReader
-from gridmap_cli.readers.ros_messages import scan_origin_frame
 
 ROS2 = get_typestore(Stores.ROS2_HUMBLE)
 T0 = 1_700_000_000 * 10**9
@@ -148,7 +148,7 @@ def test_garbage_and_empty(tmp_path: Path) -> None:
     header_only = tmp_path / "short.mcap"
     header_only.write_bytes(write_cdr_mcap(tmp_path / "x.mcap").read_bytes()[:9])
     with McapReader(header_only, ReadOptions()) as reader, pytest.raises(
-        InputError, match="no LaserScan topic"
+        InputError, match="truncated at byte 8 of 9 .*before any channel"
     ):
         list(reader.events())
 

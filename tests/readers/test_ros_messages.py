@@ -1,3 +1,5 @@
+"""Decoded ROS and Foxglove messages to records (readers.ros_messages.convert)."""
+
 from __future__ import annotations
 
 import math
@@ -8,8 +10,9 @@ import pytest
 
 from gridmap_cli.core.records import PoseStamped, Scan, TransformStamped
 from gridmap_cli.errors import InputError
+from gridmap_cli.readers import message_types as mt
 from gridmap_cli.readers import ros_messages as rm
-from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.foxglove_messages import scan_origin_frame
 
 
 def header(sec: int, nsec: int, frame: str) -> NS:
@@ -37,7 +40,7 @@ def quat(x=0.0, y=0.0, z=0.0, w=1.0) -> NS:
 
 
 def test_laser_scan_angles_from_min_and_increment() -> None:
-    (scan,) = rm.convert(rm.LASER_SCAN, laser(5, -1.0, 0.5), "/scan", "x.bag: /scan message 1")
+    (scan,) = rm.convert(mt.LASER_SCAN, laser(5, -1.0, 0.5), "/scan", "x.bag: /scan message 1")
     assert isinstance(scan, Scan)
     np.testing.assert_allclose(scan.angles, [-1.0, -0.5, 0.0, 0.5, 1.0])
     np.testing.assert_array_equal(scan.ranges, [0.5, 1.5, 2.5, 3.5, 4.5])
@@ -51,7 +54,7 @@ def test_laser_scan_angles_from_min_and_increment() -> None:
 def test_laser_scan_keeps_nan_inf_and_copies() -> None:
     msg = laser(3)
     msg.ranges = np.array([math.inf, math.nan, 0.0], dtype=np.float32)
-    (scan,) = rm.convert(rm.LASER_SCAN, msg, "/scan", "w")
+    (scan,) = rm.convert(mt.LASER_SCAN, msg, "/scan", "w")
     assert math.isinf(scan.ranges[0]) and math.isnan(scan.ranges[1]) and scan.ranges[2] == 0
     msg.ranges[2] = 5
     assert scan.ranges[2] == 0
@@ -60,14 +63,14 @@ def test_laser_scan_keeps_nan_inf_and_copies() -> None:
 def test_odometry_and_pose_messages() -> None:
     pose = NS(position=vec(1, 2, 3), orientation=quat(0, 0, 0.6, 0.8))
     odom = NS(header=header(1, 2, "odom"), child_frame_id="base_link", pose=NS(pose=pose))
-    (p,) = rm.convert(rm.ODOMETRY, odom, "/odom", "w")
+    (p,) = rm.convert(mt.ODOMETRY, odom, "/odom", "w")
     assert isinstance(p, PoseStamped)
     assert (p.stamp_ns, p.frame_id, p.child_frame) == (1_000_000_002, "odom", "base_link")
     assert p.transform.translation == (1, 2, 3) and p.transform.rotation == (0, 0, 0.6, 0.8)
-    (q,) = rm.convert(rm.POSE_STAMPED, NS(header=header(1, 0, "map"), pose=pose), "/p", "w")
+    (q,) = rm.convert(mt.POSE_STAMPED, NS(header=header(1, 0, "map"), pose=pose), "/p", "w")
     assert (q.frame_id, q.child_frame, q.topic) == ("map", "", "/p")
     (c,) = rm.convert(
-        rm.POSE_COV_STAMPED, NS(header=header(1, 0, "map"), pose=NS(pose=pose)), "/amcl", "w"
+        mt.POSE_COV_STAMPED, NS(header=header(1, 0, "map"), pose=NS(pose=pose)), "/amcl", "w"
     )
     assert c.child_frame == "" and c.transform.translation == (1, 2, 3)
 
@@ -87,13 +90,13 @@ def tf_msg(*items: tuple[str, str, float]) -> NS:
 
 def test_tf_message_static_flag_and_slashes_kept() -> None:
     msg = tf_msg(("/odom", "/base_link", 1.0), ("base_link", "laser", 0.2))
-    dyn = rm.convert(rm.TF_MESSAGE, msg, "/tf", "b.bag: /tf message 4")
+    dyn = rm.convert(mt.TF_MESSAGE, msg, "/tf", "b.bag: /tf message 4")
     assert all(isinstance(t, TransformStamped) and not t.static for t in dyn)
     assert (dyn[0].parent, dyn[0].child) == ("/odom", "/base_link")
     assert dyn[1].where == "b.bag: /tf message 4 transform 2"
-    static = rm.convert(rm.TF_MESSAGE, msg, "/tf_static", "w")
+    static = rm.convert(mt.TF_MESSAGE, msg, "/tf_static", "w")
     assert all(t.static for t in static)
-    assert rm.convert(rm.TF1_MESSAGE, msg, "/robot/tf_static", "w")[0].static
+    assert rm.convert(mt.TF1_MESSAGE, msg, "/robot/tf_static", "w")[0].static
 
 
 def fox_ts(sec: int, nsec: int) -> dict:
@@ -110,7 +113,7 @@ def test_foxglove_laser_scan_identity_pose() -> None:
         "end_angle": 1.0,
         "ranges": [1.0, None, 3.0, 4.0, 5.0],
     }
-    (scan,) = rm.convert(rm.FOX_SCAN, msg, "/scan", "w")
+    (scan,) = rm.convert(mt.FOX_SCAN, msg, "/scan", "w")
     np.testing.assert_allclose(scan.angles, [-1.0, -0.5, 0.0, 0.5, 1.0])
     assert math.isnan(scan.ranges[1])
     assert scan.frame_id == "laser" and scan.stamp_ns == 5_000_000_007
@@ -127,9 +130,9 @@ def test_foxglove_laser_scan_with_pose_emits_transform_to_synthetic_frame() -> N
         "end_angle": 0.0,
         "ranges": [1.0],
     }
-    tf, scan = rm.convert(rm.FOX_SCAN, msg, "/fox/scan", "w")
+    tf, scan = rm.convert(mt.FOX_SCAN, msg, "/fox/scan", "w")
     assert isinstance(tf, TransformStamped) and isinstance(scan, Scan)
-    assert tf.parent == "map" and tf.child == scan.frame_id == rm.scan_origin_frame("map",
+    assert tf.parent == "map" and tf.child == scan.frame_id == scan_origin_frame("map",
                                                                                    "/fox/scan")
     assert tf.stamp_ns == scan.stamp_ns and not tf.static
     assert tf.transform.translation == (2, 3, 0)
@@ -139,85 +142,30 @@ def test_foxglove_laser_scan_with_pose_emits_transform_to_synthetic_frame() -> N
 def test_foxglove_transforms_and_poses() -> None:
     item = {"timestamp": fox_ts(1, 0), "parent_frame_id": "odom", "child_frame_id": "base",
             "translation": {"x": 1, "y": 0, "z": 0}, "rotation": {"x": 0, "y": 0, "z": 0, "w": 1}}
-    (one,) = rm.convert(rm.FOX_TRANSFORM, item, "/tf", "w")
+    (one,) = rm.convert(mt.FOX_TRANSFORM, item, "/tf", "w")
     assert (one.parent, one.child, one.static) == ("odom", "base", False)
-    two = rm.convert(rm.FOX_TRANSFORMS, {"transforms": [item, item]}, "/tf_static", "w")
+    two = rm.convert(mt.FOX_TRANSFORMS, {"transforms": [item, item]}, "/tf_static", "w")
     assert len(two) == 2 and all(t.static for t in two)
     pose = {"position": {"x": 1, "y": 2, "z": 0}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}}
-    (p,) = rm.convert(rm.FOX_POSE, {"timestamp": fox_ts(2, 0), "frame_id": "map", "pose": pose},
+    (p,) = rm.convert(mt.FOX_POSE, {"timestamp": fox_ts(2, 0), "frame_id": "map", "pose": pose},
                       "/pose", "w")
     assert (p.frame_id, p.child_frame, p.stamp_ns) == ("map", "", 2_000_000_000)
-    (q,) = rm.convert(rm.FOX_POSES, {"timestamp": fox_ts(2, 0), "frame_id": "map",
+    (q,) = rm.convert(mt.FOX_POSES, {"timestamp": fox_ts(2, 0), "frame_id": "map",
                                      "poses": [pose]}, "/poses", "w")
     assert q.transform.translation == (1, 2, 0)
     with pytest.raises(InputError, match="path"):
-        rm.convert(rm.FOX_POSES, {"timestamp": fox_ts(2, 0), "frame_id": "map",
+        rm.convert(mt.FOX_POSES, {"timestamp": fox_ts(2, 0), "frame_id": "map",
                                   "poses": [pose, pose]}, "/poses", "w")
 
 
 def test_malformed_messages_raise_input_error_with_where() -> None:
     with pytest.raises(InputError, match=r"f.mcap: /scan message 3: malformed foxglove.LaserScan"):
-        rm.convert(rm.FOX_SCAN, {"frame_id": "x"}, "/scan", "f.mcap: /scan message 3")
+        rm.convert(mt.FOX_SCAN, {"frame_id": "x"}, "/scan", "f.mcap: /scan message 3")
     with pytest.raises(InputError, match="malformed sensor_msgs/msg/LaserScan"):
-        rm.convert(rm.LASER_SCAN, NS(header=None), "/scan", "w")
+        rm.convert(mt.LASER_SCAN, NS(header=None), "/scan", "w")
 
 
 def test_normalize_msgtype() -> None:
-    assert rm.normalize_msgtype("sensor_msgs/LaserScan") == rm.LASER_SCAN
-    assert rm.normalize_msgtype(rm.LASER_SCAN) == rm.LASER_SCAN
-    assert rm.normalize_msgtype("foxglove.LaserScan") == "foxglove.LaserScan"
-
-
-TYPES = {
-    "/scan": rm.LASER_SCAN,
-    "/odom": rm.ODOMETRY,
-    "/tf": rm.TF_MESSAGE,
-    "/tf_static": rm.TF_MESSAGE,
-    "/cmd_vel": "geometry_msgs/msg/Twist",
-}
-
-
-def test_select_topics_single_scan_and_odom() -> None:
-    plan = rm.select_topics("x.bag", TYPES, ReadOptions())
-    assert plan.scan_topics == ["/scan"]
-    assert plan.tf_topics == ["/tf", "/tf_static"]
-    assert plan.pose_topics == ["/odom"]
-    assert rm.select_topics("x.bag", TYPES, ReadOptions(pose_source="tf")).pose_topics == []
-
-
-def test_select_topics_several_scans() -> None:
-    types = {**TYPES, "/scan2": rm.LASER_SCAN, "/fox": rm.FOX_SCAN}
-    with pytest.raises(InputError, match=r"several laser scan topics \(/fox, /scan, /scan2\)"):
-        rm.select_topics("x.bag", types, ReadOptions())
-    plan = rm.select_topics("x.bag", types, ReadOptions(scan_topics=("/scan2", "/scan")))
-    assert plan.scan_topics == ["/scan2", "/scan"]
-
-
-def test_select_topics_missing_or_wrong() -> None:
-    with pytest.raises(InputError, match=r"/nope is not in the log; scan topics present: /scan"):
-        rm.select_topics("x.bag", TYPES, ReadOptions(scan_topics=("/nope",)))
-    with pytest.raises(InputError, match="is nav_msgs/msg/Odometry, not a laser scan"):
-        rm.select_topics("x.bag", TYPES, ReadOptions(scan_topics=("/odom",)))
-    with pytest.raises(InputError, match="no LaserScan topic"):
-        rm.select_topics("x.bag", {"/odom": rm.ODOMETRY}, ReadOptions())
-    with pytest.raises(InputError, match="pose topic /p is not in the log"):
-        rm.select_topics("x.bag", TYPES, ReadOptions(odom_topic="/p"))
-
-
-def test_select_topics_several_odometry_topics_picks_none() -> None:
-    types = {**TYPES, "/odom2": rm.ODOMETRY}
-    plan = rm.select_topics("x.bag", types, ReadOptions())
-    assert plan.pose_topics == [] and "several odometry topics" in plan.notes[0]
-    assert rm.select_topics("x.bag", types, ReadOptions(odom_topic="/odom2")).pose_topics == [
-        "/odom2"
-    ]
-
-
-def test_build_typestore_builtin_and_embedded() -> None:
-    store = rm.build_typestore("x.db3", [], [rm.LASER_SCAN])
-    assert rm.LASER_SCAN in store.fielddefs
-    with pytest.raises(InputError, match="no message definition for my_msgs/msg/Thing"):
-        rm.build_typestore("x.db3", [], ["my_msgs/msg/Thing"])
-    with pytest.raises(InputError, match="cannot be parsed"):
-        rm.build_typestore("x.mcap", [("my_msgs/msg/Thing", "msg", "int32 [[[ x")],
-                           ["my_msgs/msg/Thing"])
+    assert mt.normalize_msgtype("sensor_msgs/LaserScan") == mt.LASER_SCAN
+    assert mt.normalize_msgtype(mt.LASER_SCAN) == mt.LASER_SCAN
+    assert mt.normalize_msgtype("foxglove.LaserScan") == "foxglove.LaserScan"

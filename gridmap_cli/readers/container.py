@@ -1,0 +1,252 @@
+"""What the MCAP and ROS bag readers share: describe, TF frame listing, the decode loop, progress.
+
+A container log (a ROS 1 bag, a rosbag2 bag, an MCAP file) indexes its messages by topic.
+:class:`ContainerReader` implements the :class:`~gridmap_cli.readers.base.LogReader`
+interface once on top of a :class:`Container`, which knows one storage: its topics with
+types and counts, its time span, and its raw messages in log-time order, each with the
+function that decodes it. The readers only open the right container.
+
+Damage inside the messages stops the read: the messages before it are yielded and a
+warning in ``stats.warnings`` says after which message it stopped. A log damaged before
+its first channel or connection record is refused as truncated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Collection, Iterator
+from pathlib import Path
+from typing import Any, ClassVar, NamedTuple, Protocol
+
+from gridmap_cli.core.records import LogEvent, TransformStamped
+from gridmap_cli.errors import InputError
+from gridmap_cli.readers import topic_choice as tc
+from gridmap_cli.readers.base import (
+    LogInfo,
+    ReaderBase,
+    ReadOptions,
+    ReadProgress,
+    ReadStats,
+    TopicInfo,
+    shorten,
+)
+from gridmap_cli.readers.message_types import TF_TYPES, is_static_topic
+from gridmap_cli.readers.ros_messages import convert, records
+
+#: How many messages of each non-static TF topic ``describe()`` reads to list frames.
+DESCRIBE_TF_MESSAGES = 50
+#: What ``describe()`` says when a log holds no TF and no odometry.
+NO_POSE_HINT = "none in the log (use a trajectory or --pose-source fixed)"
+
+_UNBOUNDED = 1 << 62
+
+
+class MessageStream(NamedTuple):
+    """One connection or channel of a container: its topic, normalized type, and decoder."""
+
+    topic: str
+    msgtype: str
+    decode: Callable[[bytes], Any]
+
+
+class Container(Protocol):
+    """One opened storage of a container log (see the module docstring).
+
+    ``notes`` says what is odd about it (a repaired index, a missing summary); they go to
+    ``describe()``'s notes and to the read's warnings.
+    """
+
+    notes: list[str]
+
+    def topics(self) -> list[TopicInfo]:
+        """Every topic once (first connection's type, normalized), counts summed."""
+        ...
+
+    def span(self) -> tuple[int, int] | None:
+        """Log times of the first and last message, or None when it holds none."""
+        ...
+
+    def messages(self, topics: Collection[str]) -> Iterator[tuple[MessageStream, bytes]]:
+        """Raw messages of ``topics`` in log-time order; raises where the file is damaged."""
+        ...
+
+    def damage(self) -> str | None:
+        """Where the file is known to be damaged or truncated (from opening it), or None."""
+        ...
+
+    def close(self) -> None:
+        """Release the files."""
+        ...
+
+
+def describe_err(err: BaseException) -> str:
+    """A library's exception as one short line (its type when it says nothing useful)."""
+    text = str(err).strip()
+    if isinstance(err, AssertionError) or not text:
+        return f"{type(err).__name__} inside the library (the file looks damaged)"
+    return shorten(" ".join(text.split()))
+
+
+class ContainerReader(ReaderBase):
+    """A container log read through a :class:`Container`; subclasses open the container."""
+
+    format_name: ClassVar[str] = ""
+
+    def __init__(self, path: Path, options: ReadOptions | None = None) -> None:
+        self.path = Path(path)
+        self.options = options or ReadOptions()
+        self.stats = ReadStats()
+        self._name = self.path.name
+        self._done = 0
+        self._total: int | None = None
+        self._container: Container | None = self._open_container()
+
+    def _open_container(self) -> Container:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Close the container's files."""
+        container, self._container = self._container, None
+        if container is not None:
+            try:
+                container.close()
+            except Exception as err:
+                self.stats.warnings.append(f"{self._name}: error while closing: {err}")
+
+    def _opened(self) -> Container:
+        if self._container is None:
+            raise InputError(f"{self.path}: the reader is closed")
+        return self._container
+
+    # -- the LogReader interface ------------------------------------------------------------
+
+    def events(self) -> Iterator[LogEvent]:
+        """Yield scans, transforms and pose samples in log-time order."""
+        container = self._opened()
+        plan = self._plan()
+        self.stats.warnings.extend(f"{self._name}: {note}" for note in plan.notes)
+        self.stats.warnings.extend(f"{self._name}: {note}" for note in container.notes)
+        topics = set(plan.all_topics)
+        self._done, self._total = 0, self._count(topics)
+        yield from records(self, self._decoded(topics, counted=True))
+
+    def progress(self) -> ReadProgress:
+        """Messages visited by :meth:`events` so far, of those it will visit (the index's)."""
+        if self._total is None:
+            try:
+                self._total = self._count(set(self._plan().all_topics))
+            except InputError:
+                return ReadProgress(self._done, None, "messages")
+        return ReadProgress(self._done, max(self._total, self._done), "messages")
+
+    def describe(self) -> LogInfo:
+        """Topics, time span, TF edges and candidate scan/pose topics (from the index)."""
+        container = self._opened()
+        topics = container.topics()
+        types = {t.name: t.msgtype for t in topics}
+        counts = {t.name: t.count for t in topics}
+        info = LogInfo(path=self.path, format=self.format_name)
+        info.topics = sorted(topics, key=lambda t: t.name)
+        info.start_ns, info.end_ns = container.span() or (None, None)
+        info.notes.extend(container.notes)
+        if damage := container.damage():
+            info.notes.append(damage)
+        info.scan_topics = tc.scan_topics_of(types)
+        info.tf_edges = self._tf_edges(types, counts, info.notes)
+        info.frames = [f"{p} -> {c}" + (" (static)" if s else "") for p, c, s in info.tf_edges]
+        auto = tc.auto_pose_topic(types)
+        info.pose_topics = sorted(tc.pose_topics_of(types), key=lambda t: t != auto)
+        sources = (["tf"] if info.tf_edges else []) + ([f"odometry {auto}"] if auto else [])
+        info.pose_source = " + ".join(sources) or NO_POSE_HINT
+        if len(tc.odom_topics_of(types)) > 1:
+            info.notes.append("several odometry topics: choose one with --odom-topic")
+        if len(info.scan_topics) > 1:
+            info.notes.append("several scan topics: choose with --scan-topic")
+        return info
+
+    # -- shared -----------------------------------------------------------------------------
+
+    def _plan(self) -> tc.TopicPlan:
+        """The topics :meth:`events` decodes; a log damaged before any topic is truncated."""
+        container = self._opened()
+        types = {t.name: t.msgtype for t in container.topics()}
+        damage = container.damage()
+        if not types and damage:
+            raise InputError(f"{self.path}: {damage}, before any channel or topic")
+        try:
+            return tc.select_topics(self._name, types, self.options)
+        except InputError as err:
+            if damage:
+                raise InputError(f"{err} ({damage}: topics after it are unknown)") from err
+            raise
+
+    def _count(self, topics: set[str]) -> int:
+        """How many messages a read of ``topics`` visits, from the index or summary."""
+        return sum(t.count for t in self._opened().topics() if t.name in topics)
+
+    def _decoded(
+        self, topics: set[str], limits: dict[str, int] | None = None, counted: bool = False
+    ) -> Iterator[tuple[str, str, Any, str]]:
+        """Yield ``(topic, msgtype, decoded message, where)`` in log order, errors wrapped.
+
+        ``limits`` caps the messages of each topic (the read stops when all are reached);
+        ``counted`` advances :meth:`progress`.
+        """
+        if not topics:
+            return
+        messages = self._opened().messages(topics)
+        counters: dict[str, int] = {}
+        last = "the first message"
+        while True:
+            try:
+                stream, raw = next(messages)
+            except StopIteration:
+                return
+            except Exception as err:  # the library's, on a damaged file
+                self.stats.warnings.append(
+                    f"{self._name}: stopped reading after {last}: {describe_err(err)}"
+                )
+                return
+            if counted:
+                self._done += 1
+            topic = stream.topic
+            index = counters[topic] = counters.get(topic, 0) + 1
+            last = f"{topic} message {index}"
+            if limits is None or index <= limits.get(topic, _UNBOUNDED):
+                where = f"{self._name}: {last}"
+                try:
+                    msg = stream.decode(raw)
+                except Exception as err:
+                    self.skip_or_raise(InputError(
+                        f"{where}: cannot decode {stream.msgtype}: {describe_err(err)}"
+                    ))
+                else:
+                    yield topic, stream.msgtype, msg, where
+            if limits is not None and all(counters.get(t, 0) >= n for t, n in limits.items()):
+                return
+
+    def _tf_edges(
+        self, types: dict[str, str], counts: dict[str, int], notes: list[str]
+    ) -> list[tuple[str, str, bool]]:
+        """The TF edges ``(parent, child, static)`` of the first TF messages.
+
+        That is every static message and the first few of each non-static topic: a peek,
+        whose warnings are not the read's.
+        """
+        tf_topics = [t for t, m in types.items() if m in TF_TYPES]
+        limits = {}
+        for topic in tf_topics:
+            count = counts.get(topic) or _UNBOUNDED
+            limits[topic] = count if is_static_topic(topic) else min(count, DESCRIBE_TF_MESSAGES)
+        edges: dict[tuple[str, str], bool] = {}
+        warnings = list(self.stats.warnings)
+        try:
+            for topic, msgtype, msg, where in self._decoded(set(tf_topics), limits):
+                for record in convert(msgtype, msg, topic, where):
+                    if isinstance(record, TransformStamped):
+                        key = (record.parent, record.child)
+                        edges[key] = edges.get(key, False) or record.static
+        except InputError as err:
+            notes.append(f"TF frames incomplete: {err}")
+        finally:
+            self.stats.warnings[:] = warnings
+        return [(p, c, s) for (p, c), s in edges.items()]
