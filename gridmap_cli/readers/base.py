@@ -31,10 +31,13 @@ QUOTED_CHARS = 120
 
 
 def shorten(text: str, limit: int = QUOTED_CHARS) -> str:
-    """``text`` cut to ``limit`` characters (with ``...`` and the full length), for messages.
+    """``text`` on one line, cut to ``limit`` characters (with ``...`` and the full length).
 
     Messages quote what a log holds; a damaged log may hold kilobytes where a name belongs.
     """
+    if len(text) <= limit and "\n" not in text:
+        return text
+    text = " ".join(text.split())
     if len(text) <= limit:
         return text
     return f"{text[:limit]}... ({len(text)} characters)"

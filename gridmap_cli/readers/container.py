@@ -83,7 +83,7 @@ def describe_err(err: BaseException) -> str:
     text = str(err).strip()
     if isinstance(err, AssertionError) or not text:
         return f"{type(err).__name__} inside the library (the file looks damaged)"
-    return shorten(" ".join(text.split()))
+    return shorten(text)
 
 
 class ContainerReader(ReaderBase):

@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -70,6 +71,8 @@ def fox_laser_scan(msg: Any, topic: str, where: str) -> list[LogEvent]:
     frame_id = str(msg["frame_id"])
     ranges = np.array(msg["ranges"], dtype=np.float64).reshape(-1)
     start, end = float(msg["start_angle"]), float(msg["end_angle"])
+    if not math.isfinite(start + end):  # a damaged message: no bearing is known
+        raise ValueError(f"beam angles not finite (start_angle {start}, end_angle {end})")
     count = ranges.size
     step = (end - start) / (count - 1) if count > 1 else 0.0
     angles = start + np.arange(count, dtype=np.float64) * step

@@ -27,7 +27,7 @@ from typing import IO, Any, ClassVar, NamedTuple
 
 from gridmap_cli.errors import FormatError, InputError
 from gridmap_cli.readers import dependency_internals as internals
-from gridmap_cli.readers.base import TopicInfo
+from gridmap_cli.readers.base import TopicInfo, shorten
 from gridmap_cli.readers.container import ContainerReader, MessageStream, describe_err
 from gridmap_cli.readers.message_types import normalize_msgtype
 from gridmap_cli.readers.typestore import bind, build_typestore
@@ -138,6 +138,11 @@ class McapFile:
         from mcap.reader import SeekingReader
 
         stream = self._file()
+        stream.seek(-len(MCAP_MAGIC), os.SEEK_END)
+        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            self.notes.append("no summary: the file does not end with the MCAP magic bytes "
+                              "(was it cut short?); read linearly")
+            return None
         try:
             stream.seek(0)
             summary = SeekingReader(stream).get_summary()
@@ -189,7 +194,8 @@ class McapFile:
             except Exception as err:
                 from mcap.exceptions import EndOfFile
 
-                text = "it ends inside a record" if isinstance(err, EndOfFile) else describe_err(err)
+                ends = isinstance(err, EndOfFile)
+                text = "it ends inside a record" if ends else describe_err(err)
                 self._damage = (max(position, len(MCAP_MAGIC)), text)
                 return
 
@@ -270,8 +276,8 @@ class McapFile:
                 decode = bind(store.deserialize_ros1, msgtype)
             else:
                 raise InputError(
-                    f"{self.label}: channel {channel.topic} uses message encoding "
-                    f"{encoding!r}, which gridmap cannot decode (cdr, ros1 or json)"
+                    f"{self.label}: channel {shorten(channel.topic)} uses message encoding "
+                    f"{shorten(repr(encoding))}, which gridmap cannot decode (cdr, ros1 or json)"
                 )
             streams[channel.id] = MessageStream(channel.topic, msgtype, decode)
         return streams

@@ -58,7 +58,11 @@ def beam_angles(angle_min: float, angle_increment: float, count: int) -> NDArray
 def laser_scan_to_scan(msg: Any, topic: str, where: str) -> list[LogEvent]:
     """Convert a ``sensor_msgs/LaserScan`` to a :class:`Scan`."""
     ranges = np.array(msg.ranges, dtype=np.float64)
-    angles = beam_angles(float(msg.angle_min), float(msg.angle_increment), ranges.size)
+    angle_min, increment = float(msg.angle_min), float(msg.angle_increment)
+    if not math.isfinite(angle_min + increment):  # a damaged message: no bearing is known
+        raise ValueError(f"beam angles not finite (angle_min {angle_min}, "
+                         f"angle_increment {increment})")
+    angles = beam_angles(angle_min, increment, ranges.size)
     return [
         Scan(
             stamp_ns=_stamp_ns(msg.header.stamp),

@@ -127,7 +127,7 @@ def select_topics(label: str, types: dict[str, str], options: ReadOptions) -> To
     elif not present_scans:
         raise InputError(
             f"{label}: no LaserScan topic in the log; topics: "
-            f"{_listing(f'{t} ({shorten(m)})' for t, m in types.items())}"
+            f"{_listing(f'{t} ({m})' for t, m in types.items())}"
         )
     elif len(present_scans) > 1:
         raise InputError(

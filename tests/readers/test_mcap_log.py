@@ -148,7 +148,7 @@ def test_garbage_and_empty(tmp_path: Path) -> None:
     header_only = tmp_path / "short.mcap"
     header_only.write_bytes(write_cdr_mcap(tmp_path / "x.mcap").read_bytes()[:9])
     with McapReader(header_only, ReadOptions()) as reader, pytest.raises(
-        InputError, match="truncated at byte 8 of 9 .*before any channel"
+        InputError, match=r"truncated at byte 8 of 9 .*before any channel"
     ):
         list(reader.events())
 
@@ -248,3 +248,93 @@ def test_foxglove_json_channels(tmp_path: Path) -> None:
     assert info.scan_topics == ["/lidar"]
     assert {t.name: t.msgtype for t in info.topics}["/lidar"] == "foxglove.LaserScan"
     assert "base -> lidar (static)" in info.frames
+
+
+def _chunk_offsets(path: Path) -> list[int]:
+    from mcap.reader import SeekingReader
+
+    with path.open("rb") as stream:
+        return [c.chunk_start_offset for c in SeekingReader(stream).get_summary().chunk_indexes]
+
+
+def with_bad_crc(path: Path, chunk: int) -> Path:
+    """A copy of ``path`` whose chunk number ``chunk`` has a wrong CRC (its data intact)."""
+    data = bytearray(path.read_bytes())
+    # opcode, record length, message start and end time, uncompressed size: then the CRC
+    data[_chunk_offsets(path)[chunk] + 1 + 8 + 8 + 8 + 8] ^= 0x5A
+    bad = path.with_name(f"crc{chunk}-{path.name}")
+    bad.write_bytes(bytes(data))
+    return bad
+
+
+@pytest.mark.parametrize("summary", [True, False])
+def test_chunk_with_a_wrong_crc_stops_the_read_with_a_warning(tmp_path: Path,
+                                                              summary: bool) -> None:
+    path = write_cdr_mcap(tmp_path / "run.mcap", n=40, chunk_size=2000)
+    offsets = _chunk_offsets(path)
+    assert len(offsets) >= 4
+    bad = with_bad_crc(path, 2)
+    if not summary:  # the same damage, in a file whose summary is cut off
+        bad.write_bytes(bad.read_bytes()[: offsets[-1] + 10])
+    with McapReader(bad, ReadOptions()) as reader:
+        events = list(reader.events())
+    scans = [e for e in events if isinstance(e, Scan)]
+    assert 0 < len(scans) < 40  # the scans of the chunks before the bad one
+    assert [s.stamp_ns for s in scans] == [T0 + i * 100_000_000 + 3 for i in range(len(scans))]
+    (warning,) = [w for w in reader.stats.warnings if "stopped reading" in w]
+    assert "crc validation failed" in warning and warning.startswith(bad.name)
+
+
+def test_wrong_crc_of_the_only_chunk_refuses_the_file(tmp_path: Path) -> None:
+    bad = with_bad_crc(write_cdr_mcap(tmp_path / "run.mcap", chunk_size=1 << 20), 0)
+    with McapReader(bad, ReadOptions()) as reader:
+        assert list(reader.events()) == []
+    assert any("crc validation failed" in w for w in reader.stats.warnings)
+
+
+@pytest.mark.parametrize("keep", ["header", "half of its only chunk"])
+def test_file_cut_before_its_channels_is_truncated(tmp_path: Path, keep: str) -> None:
+    path = write_cdr_mcap(tmp_path / "run.mcap", chunk_size=1 << 20)
+    (chunk_at,) = _chunk_offsets(path)
+    data = path.read_bytes()
+    size = chunk_at if keep == "header" else chunk_at + 200
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:size])
+    with McapReader(cut, ReadOptions()) as reader:
+        with pytest.raises(InputError, match=rf"cut\.mcap: the file is damaged or truncated at "
+                                             rf"byte {chunk_at} of {size} .*before any channel"):
+            list(reader.events())
+        info = reader.describe()
+    assert info.topics == [] and any("truncated at byte" in note for note in info.notes)
+
+
+def test_error_lines_cut_a_long_schema_name(tmp_path: Path) -> None:
+    path = tmp_path / "long.mcap"
+    name = "pkg/msg/" + "X" * 2400
+    with path.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="ros2")
+        schema = writer.register_schema(name, "ros2msg", b"int32 x")
+        writer.add_message(writer.register_channel("/odd", "cdr", schema), T0, b"\0" * 8, T0)
+        writer.finish()
+    with McapReader(path, ReadOptions()) as reader, pytest.raises(InputError) as err:
+        list(reader.events())
+    assert "no LaserScan topic" in str(err.value) and len(str(err.value)) < 300
+    assert f"/odd ({name[:40]}" in str(err.value)  # the name cut, its length told
+    assert f"({len('/odd ()') + len(name)} characters)" in str(err.value)
+
+
+def test_progress_counts_the_messages_the_read_visits(tmp_path: Path) -> None:
+    for summary in (True, False):
+        path = write_cdr_mcap(tmp_path / f"run-{summary}.mcap", n=12, chunk_size=1500,
+                              summary=summary, extra_scan="/other")
+        with McapReader(path, ReadOptions(scan_topics=("/scan",))) as reader:
+            events = reader.events()
+            first = reader.progress()
+            seen = [(reader.progress().done, reader.progress().total) for _ in events]
+            last = reader.progress()
+        # /tf_static 1 + /tf 12 + /scan 12; the 12 messages of /other are not visited
+        assert (first.done, first.total, first.unit) == (0, 25, "messages")
+        assert {total for _, total in seen} == {25}
+        assert [done for done, _ in seen] == sorted(done for done, _ in seen)
+        assert (last.done, last.total) == (25, 25)
