@@ -419,3 +419,100 @@ def test_chunks_overlapping_in_time_are_decompressed_once(tmp_path: Path, monkey
     assert [s.stamp_ns for s in scans] == [m[3].header.stamp.sec * 10**9
                                            + m[3].header.stamp.nanosec for m in late]
     assert len(calls) == chunks
+
+
+def test_metadata_yaml_names_its_directory(tmp_path: Path) -> None:
+    from gridmap_cli.readers.registry import detect_format, open_log
+
+    bag = write_bag2(tmp_path / "run")
+    meta = bag / "metadata.yaml"
+    assert detect_format(meta) == "rosbag2"
+    with open_log(meta, ReadOptions()) as reader:
+        assert reader.path == bag
+        check_stream(list(reader.events()))
+
+
+def _mcap_in(bag: Path) -> Path:
+    (file,) = bag.glob("*.mcap")
+    return file
+
+
+def _without_name(warnings: list[str], name: str) -> list[str]:
+    """The warnings, the log's name at their start replaced."""
+    return [w.replace(f"{name}: ", "NAME: ", 1) for w in warnings]
+
+
+@pytest.mark.parametrize("damage", ["cut before the summary", "wrong chunk CRC"])
+def test_damaged_mcap_reads_alike_bare_and_in_a_rosbag2_directory(tmp_path: Path,
+                                                                  damage: str) -> None:
+    from gridmap_cli.readers.mcap_log import McapReader
+    from tests.readers.test_mcap_log import with_bad_crc
+
+    bag = write_bag2(tmp_path / "run", "mcap", n_scans=6)
+    file = _mcap_in(bag)
+    if damage == "cut before the summary":
+        file.write_bytes(file.read_bytes()[:-300])
+    else:
+        shutil.move(with_bad_crc(file, 0), file)
+    bare = tmp_path / "bare.mcap"
+    shutil.copy(file, bare)
+    with Rosbag2Reader(bag, ReadOptions()) as in_dir, McapReader(bare, ReadOptions()) as alone:
+        dir_events, bare_events = list(in_dir.events()), list(alone.events())
+        assert _without_name(in_dir.stats.warnings, "run") == _without_name(
+            alone.stats.warnings, "bare.mcap"
+        )
+        assert in_dir.describe().notes == alone.describe().notes
+    assert [(type(e), e.stamp_ns) for e in dir_events] == [
+        (type(e), e.stamp_ns) for e in bare_events
+    ]
+    if damage == "cut before the summary":
+        check_stream(dir_events)
+        assert any("read linearly" in w for w in in_dir.stats.warnings)
+    else:
+        assert any("crc validation failed" in w for w in in_dir.stats.warnings)
+
+
+@pytest.mark.parametrize("kind", ["rosbag1", "sqlite3", "mcap"])
+def test_progress_counts_the_messages_the_read_visits(tmp_path: Path, kind: str) -> None:
+    if kind == "rosbag1":
+        reader = Rosbag1Reader(write_bag1(tmp_path / "run.bag", "bz2", n_scans=9),
+                               ReadOptions(pose_source="tf"))
+    else:
+        reader = Rosbag2Reader(write_bag2(tmp_path / "run", kind, n_scans=9),
+                               ReadOptions(pose_source="tf"))
+    with reader:
+        before = reader.progress()
+        events = reader.events()
+        done = [reader.progress().done for _ in events]
+        after = reader.progress()
+    # /tf_static 1, /tf 9, /scan 9; /odom is not read for a TF build
+    assert (before.done, before.total, before.unit) == (0, 19, "messages")
+    assert done == sorted(done) and done[-1] == 19
+    assert (after.done, after.total) == (19, 19)
+
+
+def test_topics_match_with_or_without_the_leading_slash(tmp_path: Path) -> None:
+    bag = write_bag1(tmp_path / "run.bag")
+    events = read_all(Rosbag1Reader(bag, ReadOptions(scan_topics=("scan",), odom_topic="odom")))
+    check_stream(events)
+    with pytest.raises(InputError, match=r"scan topic /scna is not in the log \(did you mean "
+                                         r"/scan\?\)"):
+        read_all(Rosbag1Reader(bag, ReadOptions(scan_topics=("/scna",))))
+    with pytest.raises(InputError, match=r"pose topic odon is not in the log \(did you mean "
+                                         r"/odom\?\)"):
+        read_all(Rosbag1Reader(bag, ReadOptions(odom_topic="odon")))
+
+
+def test_odom_topic_without_slash_poses_the_scans(tmp_path: Path) -> None:
+    from gridmap_cli.build.pipeline import build_map
+    from gridmap_cli.build.settings import PoseSettings
+
+    bag = write_bag1(tmp_path / "run.bag")
+    poses = PoseSettings(source="odom")
+    results = [
+        build_map([bag], read_options=ReadOptions(odom_topic=topic), poses=poses,
+                  kernel="thread")
+        for topic in ("/odom", "odom")
+    ]
+    assert results[0].stats.scans_used == results[1].stats.scans_used == 6
+    np.testing.assert_array_equal(results[0].map.occupancy, results[1].map.occupancy)

@@ -1,0 +1,79 @@
+"""A rosbag2 directory's metadata.yaml, checked before rosbags reads it."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from gridmap_cli.errors import InputError
+from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.rosbag_log import Rosbag2Reader
+from tests.readers.test_rosbag_log import write_bag2
+
+TOPICS = "rosbag2_bagfile_information.topics_with_message_count"
+
+
+def edited(tmp_path: Path, pattern: str, replacement: str, count: int = 1) -> Path:
+    bag = write_bag2(tmp_path / "run")
+    meta = bag / "metadata.yaml"
+    text, n = re.subn(pattern, replacement, meta.read_text(), count=count, flags=re.M)
+    assert n == count, "the metadata.yaml this test edits has changed"
+    meta.write_text(text)
+    return bag
+
+
+def first_topic_index(bag: Path, name: str) -> int:
+    names = re.findall(r"^\s+name: (\S+)", (bag / "metadata.yaml").read_text(), flags=re.M)
+    return names.index(name)
+
+
+@pytest.mark.parametrize(
+    ("pattern", "replacement", "message"),
+    [
+        (r"^(  )message_count: \d+", r"\1message_count: [12", r"line \d+: not valid YAML"),
+        (r"^(  )message_count: \d+", r"\1message_count: abc",
+         r"rosbag2_bagfile_information\.message_count: expected a whole number >= 0, got 'abc'"),
+        (r"^(  - )message_count: \d+", r"\1message_count: abc",
+         re.escape(f"{TOPICS}[0].message_count") + ": expected a whole number >= 0, got 'abc'"),
+        (r"^(  - )message_count: \d+", r"\1message_count: null",
+         re.escape(f"{TOPICS}[0].message_count") + ": expected a whole number >= 0, got nothing"),
+        (r"^(  - )message_count: \d+", r"\1message_count: -3",
+         re.escape(f"{TOPICS}[0].message_count") + ": expected a whole number >= 0, got -3"),
+        (r"^(\s+)name: /odom", r"\1name: null",
+         r"topic_metadata\.name: expected a name, got nothing"),
+        (r"^(\s+)type: nav_msgs/msg/Odometry", r"\1type: 12",
+         r"topic_metadata\.type: expected a name, got 12"),
+        (r"^(\s+)nanoseconds_since_epoch: \d+\n(\s+storage)", r"\1nanoseconds_since_epoch: x\n\2",
+         r"starting_time\.nanoseconds_since_epoch: expected a whole number, got 'x'"),
+        (r"^  storage_identifier: .*", "", r"storage_identifier: missing"),
+        (r"^(  relative_file_paths:\n  - ).*", r"\1gone.db3",
+         r"relative_file_paths\[0\]: names gone\.db3, which is missing"),
+    ],
+)
+def test_bad_metadata_is_one_line_naming_the_file_and_key(
+    tmp_path: Path, pattern: str, replacement: str, message: str
+) -> None:
+    bag = edited(tmp_path, pattern, replacement)
+    with pytest.raises(InputError) as err:
+        Rosbag2Reader(bag, ReadOptions())
+    text = str(err.value)
+    assert text.startswith(f"{bag / 'metadata.yaml'}: ") and "\n" not in text
+    assert re.search(message, text), text
+
+
+def test_a_topic_named_null_is_located(tmp_path: Path) -> None:
+    bag = write_bag2(tmp_path / "run")
+    index = first_topic_index(bag, "/odom")
+    meta = bag / "metadata.yaml"
+    meta.write_text(meta.read_text().replace("name: /odom", "name: null"))
+    with pytest.raises(InputError, match=re.escape(f"{TOPICS}[{index}].topic_metadata.name")):
+        Rosbag2Reader(bag, ReadOptions())
+
+
+def test_not_a_mapping(tmp_path: Path) -> None:
+    bag = write_bag2(tmp_path / "run")
+    (bag / "metadata.yaml").write_text("- 1\n- 2\n")
+    with pytest.raises(InputError, match="the document: expected a mapping of keys, got"):
+        Rosbag2Reader(bag, ReadOptions())
