@@ -516,3 +516,21 @@ def test_odom_topic_without_slash_poses_the_scans(tmp_path: Path) -> None:
     ]
     assert results[0].stats.scans_used == results[1].stats.scans_used == 6
     np.testing.assert_array_equal(results[0].map.occupancy, results[1].map.occupancy)
+
+
+def test_rosbag2_mcap_split_into_files_is_read_file_after_file(tmp_path: Path) -> None:
+    bag = write_bag2(tmp_path / "run", "mcap", n_scans=6)
+    file = _mcap_in(bag)
+    shutil.copy(file, bag / "run_1.mcap")  # a second split file (here: the same messages)
+    meta = bag / "metadata.yaml"
+    meta.write_text(meta.read_text().replace(
+        f"relative_file_paths:\n  - {file.name}",
+        f"relative_file_paths:\n  - {file.name}\n  - run_1.mcap",
+    ))
+    with Rosbag2Reader(bag, ReadOptions(pose_source="tf")) as reader:
+        counts = {t.name: t.count for t in reader.describe().topics}
+        scans = [e for e in reader.events() if isinstance(e, Scan)]
+        progress = reader.progress()
+    assert counts == {"/tf_static": 2, "/odom": 12, "/tf": 12, "/scan": 12}
+    assert [s.ranges.size for s in scans] == [10, 11, 12, 13, 14, 15] * 2
+    assert (progress.done, progress.total) == (26, 26)
