@@ -288,3 +288,238 @@ def test_insert_stats_add():
     a = InsertStats(1, 2, 3, 4, 5, 6, 7, 8)
     assert a + a == InsertStats(2, 4, 6, 8, 10, 12, 14, 16)
     assert a.cell_updates == 15
+
+
+# --------------------------------------------------------------------------- frozen kernel
+#
+# A pure-Python transcription, operation for operation, of the kernel as it was before the
+# walk was specialised for speed (commit 376add8: ``_clip``, ``_prepare``, ``_axes``,
+# ``_trace`` and ``_insert``). Python floats are IEEE doubles and numpy's float32 stores
+# round to nearest as numba's do, so any rewrite of the kernel must give the same cells and
+# the same log-odds bit for bit as this. It is the oracle, never the code under test.
+
+
+def _frozen_clip(x0, y0, x1, y1, xlo, ylo, xhi, yhi):
+    in0 = xlo <= x0 <= xhi and ylo <= y0 <= yhi
+    in1 = xlo <= x1 <= xhi and ylo <= y1 <= yhi
+    if in0 and in1:
+        return True, math.floor(x0), math.floor(y0), math.floor(x1), math.floor(y1), True
+    dx = x1 - x0
+    dy = y1 - y0
+    t0, t1 = 0.0, 1.0
+    for p, q in ((-dx, x0 - xlo), (dx, xhi - x0), (-dy, y0 - ylo), (dy, yhi - y0)):
+        if p == 0.0:
+            if q < 0.0:
+                return False, 0, 0, 0, 0, False
+        else:
+            r = q / p
+            if p < 0.0:
+                t0 = max(t0, r)
+            else:
+                t1 = min(t1, r)
+    if not t0 <= t1:
+        return False, 0, 0, 0, 0, False
+    if in0:
+        ix, iy = math.floor(x0), math.floor(y0)
+    else:
+        ix = math.floor(min(max(x0 + t0 * dx, xlo), xhi))
+        iy = math.floor(min(max(y0 + t0 * dy, ylo), yhi))
+    if in1:
+        ex, ey = math.floor(x1), math.floor(y1)
+    else:
+        ex = math.floor(min(max(x0 + t1 * dx, xlo), xhi))
+        ey = math.floor(min(max(y0 + t1 * dy, ylo), yhi))
+    return True, ix, iy, ex, ey, in1
+
+
+def _frozen_update(flo, fm, i, sid, inc, cmin, cmax):
+    if fm[i] == sid:
+        return 0
+    fm[i] = sid
+    v = float(flo[i])
+    if v != v:
+        v = 0.0
+    v += inc
+    if v < cmin:
+        v = cmin
+    elif v > cmax:
+        v = cmax
+    flo[i] = v  # numpy rounds to the nearest float32, as numba's store does
+    return 1
+
+
+def _frozen_trace(flo, fm, h, w, sid, x0, y0, x1, y1, include_end, kx, ky, inc, cmin, cmax, bnd):
+    ok, ix, iy, ex, ey, end_inside = _frozen_clip(x0, y0, x1, y1, *bnd)
+    if not ok:
+        return 0
+    adx, ady = abs(x1 - x0), abs(y1 - y0)
+    if max(adx, ady) > 1e100:
+        adx *= 2.0**-400
+        ady *= 2.0**-400
+    sx = 1 if ex >= ix else -1
+    sy = 1 if ey >= iy else -1
+    if not end_inside:
+        include_end = True
+    if not (include_end or ix != ex or iy != ey):
+        return 0
+    c, r = ix + kx, iy + ky
+    nbx = ix + 1.0 if sx > 0 else ix + 0.0
+    nby = iy + 1.0 if sy > 0 else iy + 0.0
+    fsx = 1.0 if sx > 0 else -1.0
+    fsy = 1.0 if sy > 0 else -1.0
+    n = 0
+    while True:
+        if 0 <= c < w and 0 <= r < h:
+            n += _frozen_update(flo, fm, r * w + c, sid, inc, cmin, cmax)
+        step_x, step_y = ix != ex, iy != ey
+        if step_x and step_y:
+            cx = fsx * (nbx - x0) * ady
+            cy = fsy * (nby - y0) * adx
+            if cx < cy:
+                step_y = False
+            elif cy < cx:
+                step_x = False
+            elif sx != sy:
+                if sx > 0:
+                    step_y = False
+                else:
+                    step_x = False
+        if not (step_x or step_y):
+            break
+        if step_x:
+            ix += sx
+            c += sx
+            nbx += fsx
+        if step_y:
+            iy += sy
+            r += sy
+            nby += fsy
+        if not include_end and ix == ex and iy == ey:
+            break
+    return n
+
+
+def _frozen_insert(lo, mark, sid, sensors, offsets, ex, ey, kind, lattice, model):
+    """The frozen kernel's ``insert_beams``: ``(scan_id, hit_updates, miss_updates)``."""
+    ax, ay, res, kx, ky = lattice
+    hit, miss, cmin, cmax = model
+    h, w = lo.shape
+    flo, fm = lo.reshape(-1), mark.reshape(-1)
+    bnd = (-kx - 2.0, -ky - 2.0, w - kx + 2.0, h - ky + 2.0)
+    hits = misses = 0
+    for s in range(sensors.shape[0]):
+        sid += 1
+        if sid > 65535:
+            mark[:, :] = 0
+            sid = 1
+        x0 = (float(sensors[s, 0]) - ax) / res
+        y0 = (float(sensors[s, 1]) - ay) / res
+        beams = range(int(offsets[s]), int(offsets[s + 1]))
+        for b in beams:
+            if kind[b] == KIND_HIT:
+                fx = math.floor((float(ex[b]) - ax) / res) + kx
+                fy = math.floor((float(ey[b]) - ay) / res) + ky
+                if 0 <= fx < w and 0 <= fy < h:
+                    hits += _frozen_update(flo, fm, fy * w + fx, sid, hit, cmin, cmax)
+        for b in beams:
+            k = kind[b]
+            if k in (KIND_HIT, KIND_CLEAR):
+                x1 = (float(ex[b]) - ax) / res
+                y1 = (float(ey[b]) - ay) / res
+                misses += _frozen_trace(
+                    flo, fm, h, w, sid, x0, y0, x1, y1, k == KIND_CLEAR, kx, ky, miss, cmin,
+                    cmax, bnd,
+                )  # fmt: skip
+    return sid, hits, misses
+
+
+def _random_scans(rng, n_scans, n_beams, h, w, spread):
+    """Lattice-unit scans on an ``h`` x ``w`` grid: general floats, sensors in and out of it."""
+    sensors = np.column_stack(
+        [rng.uniform(-spread, w + spread, n_scans), rng.uniform(-spread, h + spread, n_scans)]
+    )
+    a = rng.uniform(-math.pi, math.pi, (n_scans, n_beams))
+    r = rng.uniform(0.0, max(h, w), (n_scans, n_beams))
+    ex = (sensors[:, :1] + r * np.cos(a)).reshape(-1)
+    ey = (sensors[:, 1:] + r * np.sin(a)).reshape(-1)
+    kind = rng.choice(
+        np.array([KIND_HIT, KIND_HIT, KIND_HIT, KIND_CLEAR, KIND_NO_RETURN], dtype=np.uint8),
+        ex.size,
+    )
+    offsets = np.arange(n_scans + 1, dtype=np.int64) * n_beams
+    return sensors, offsets, ex, ey, kind
+
+
+def _same_bits(a, b):
+    np.testing.assert_array_equal(a.view(np.uint32), b.view(np.uint32))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_kernel_bit_identical_to_frozen_kernel_on_random_scans(seed):
+    rng = np.random.default_rng(seed)
+    h, w = 37, 53
+    lattice = (0.25, -0.75, 0.5, 3, 5)  # anchor, resolution, storage offset
+    model = (0.85, -0.41, -2.0, 3.5)
+    lo = np.where(rng.random((h, w)) < 0.3, np.float32(np.nan), rng.uniform(-2, 3.5, (h, w)))
+    lo = lo.astype(np.float32)
+    mark = np.zeros((h, w), dtype=rc.MARK_DTYPE)
+    lo_ref, mark_ref = lo.copy(), mark.copy()
+    sid = sid_ref = 65530 if seed == 3 else 0  # seed 3 wraps the scan ids
+    for _ in range(3):  # several batches on the same grid: misses meet earlier updates
+        sensors, offsets, ex, ey, kind = _random_scans(rng, 6, 40, h, w, spread=8.0)
+        sensors = sensors * lattice[2] + lattice[:2]  # to world units
+        ex, ey = ex * lattice[2] + lattice[0], ey * lattice[2] + lattice[1]
+        got = rc.insert_beams(lo, mark, sid, sensors, offsets, ex, ey, kind, lattice, model)
+        want = _frozen_insert(
+            lo_ref, mark_ref, sid_ref, sensors, offsets, ex, ey, kind, lattice, model
+        )
+        assert got == want and got[1] > 0 and got[2] > 0
+        sid, sid_ref = got[0], want[0]
+        _same_bits(lo, lo_ref)
+
+
+def test_kernel_bit_identical_to_frozen_kernel_on_lattice_corners():
+    # integer and half-integer geometry: exact ties, beams along boundaries, zero lengths
+    rng = np.random.default_rng(7)
+    h, w = 24, 24
+    lattice = (0.0, 0.0, 1.0, 2, 2)
+    model = (1.0, -0.5, -2.0, 3.5)
+    lo, mark = _grid(h, w)
+    lo_ref, mark_ref = lo.copy(), mark.copy()
+    n_scans, n_beams = 20, 30
+    sensors = rng.integers(-6, 26, (n_scans, 2)) + rng.choice([0.0, 0.5], (n_scans, 2))
+    ex = (np.repeat(sensors[:, 0], n_beams) + rng.integers(-12, 13, n_scans * n_beams)).astype(
+        np.float64
+    )
+    ey = (np.repeat(sensors[:, 1], n_beams) + rng.integers(-12, 13, n_scans * n_beams)).astype(
+        np.float64
+    )
+    kind = rng.choice(np.array([KIND_HIT, KIND_CLEAR], dtype=np.uint8), ex.size)
+    offsets = np.arange(n_scans + 1, dtype=np.int64) * n_beams
+    got = rc.insert_beams(lo, mark, 0, sensors, offsets, ex, ey, kind, lattice, model)
+    want = _frozen_insert(lo_ref, mark_ref, 0, sensors, offsets, ex, ey, kind, lattice, model)
+    assert got == want
+    _same_bits(lo, lo_ref)
+
+
+def test_kernel_bit_identical_to_frozen_kernel_on_a_room_sweep():
+    # long beams from inside a larger grid, most walks wholly inside it (the fast path)
+    rng = np.random.default_rng(11)
+    h, w = 160, 220
+    lattice = (-3.0, -2.0, 0.05, 0, 0)
+    model = (math.log(0.7 / 0.3), math.log(0.4 / 0.6), -2.0, 3.5)
+    lo, mark = _grid(h, w)
+    lo_ref, mark_ref = lo.copy(), mark.copy()
+    n_scans, n_beams = 12, 90
+    sensors = np.column_stack([rng.uniform(-2.5, 7.5, n_scans), rng.uniform(-1.5, 5.5, n_scans)])
+    a = np.tile(np.linspace(-math.pi, math.pi, n_beams, endpoint=False), n_scans)
+    r = rng.uniform(0.1, 9.0, a.size)
+    ex = np.repeat(sensors[:, 0], n_beams) + r * np.cos(a)
+    ey = np.repeat(sensors[:, 1], n_beams) + r * np.sin(a)
+    kind = np.full(a.size, KIND_HIT, dtype=np.uint8)
+    kind[::17] = KIND_CLEAR
+    offsets = np.arange(n_scans + 1, dtype=np.int64) * n_beams
+    got = rc.insert_beams(lo, mark, 0, sensors, offsets, ex, ey, kind, lattice, model)
+    want = _frozen_insert(lo_ref, mark_ref, 0, sensors, offsets, ex, ey, kind, lattice, model)
+    assert got == want
+    _same_bits(lo, lo_ref)
