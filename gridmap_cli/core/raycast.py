@@ -155,165 +155,95 @@ def _prepare(x0, y0, x1, y1):
     return adx, ady
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _update(lo, mark, sid, r, c, inc, cmin, cmax):
-    """One cell update under the once-per-scan rule (used for hits; misses are inlined)."""
-    if mark[r, c] == sid:
-        return 0
-    mark[r, c] = sid
-    v = np.float64(lo[r, c])
-    if v != v:
-        v = 0.0
-    v += inc
-    if v < cmin:
-        v = cmin
-    elif v > cmax:
-        v = cmax
-    lo[r, c] = v
-    return 1
-
-
 @numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def _axes(ix, iy, ex, ey, sx, sy, dist_x, dist_y, adx, ady):
-    """Which axes the walk steps along next, from cell ``(ix, iy)`` toward ``(ex, ey)``.
+def _walk_start(x0, y0, x1, y1, xlo, ylo, xhi, yhi):
+    """Clip the segment to the rectangle; return where the walk starts and how it steps.
 
-    ``dist_x``, ``dist_y`` are the distances from the start to the next x and y boundary,
-    ``|bx - x0|`` and ``|by - y0|``. The crossings ``t = dist_x / |dx|`` and
-    ``dist_y / |dy|`` are compared as cross products ``dist_x * |dy|`` vs
-    ``dist_y * |dx|`` (no division, no accumulated increments). On an exact tie (a corner):
-    same step signs -> diagonal step; mixed signs -> the axis moving in the positive
-    direction first, since under floor its crossing is inclusive (the corner belongs to the
-    cell above/right). Returns ``(step_x, step_y)``, both False at the end cell. Inlined
-    into the walks by numba (``inline="always"``): a call per cell costs 1.7x.
+    ``(ok, ix, iy, ex, ey, end_inside, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady, tie_x,
+    tie_y)``: start and end cells, step signs, steps to take on each axis (a diagonal step
+    counts on both), the start and the next boundaries *mirrored* so that both axes count
+    upward (``x0m = sx * x0``, ``nbx = sx * next x boundary``, so ``nbx - x0m`` is
+    ``|bx - x0|`` exactly: negation is exact and rounding symmetric), ``|dx|``, ``|dy|``
+    and which axes an exact corner tie steps (see :func:`_step`). Scalars only, so numba
+    inlines it without reference counting.
     """
-    step_x = ix != ex
-    step_y = iy != ey
-    if step_x and step_y:
-        cx = dist_x * ady
-        cy = dist_y * adx
-        if cx < cy:
-            step_y = False
-        elif cy < cx:
-            step_x = False
-        elif sx != sy:
-            if sx > 0:
-                step_y = False
-            else:
-                step_x = False
-    return step_x, step_y
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _walk_start(x0, y0, x1, y1, bounds):
-    """Clip the segment to ``bounds``; return where the walk starts and ends, and how it steps.
-
-    ``(ok, ix, iy, ex, ey, end_inside, sx, sy, adx, ady)``: start and end cells, step signs
-    and the ``|d|`` used by :func:`_step`.
-    """
-    ok, ix, iy, ex, ey, end_inside = _clip(
-        x0, y0, x1, y1, bounds[0], bounds[1], bounds[2], bounds[3]
-    )
+    ok, ix, iy, ex, ey, end_inside = _clip(x0, y0, x1, y1, xlo, ylo, xhi, yhi)
     adx, ady = _prepare(x0, y0, x1, y1)
     sx = 1 if ex >= ix else -1
     sy = 1 if ey >= iy else -1
-    return ok, ix, iy, ex, ey, end_inside, sx, sy, adx, ady
+    if sx > 0:
+        x0m = x0
+        nbx = ix + 1.0
+    else:
+        x0m = -x0
+        nbx = -(ix + 0.0)
+    if sy > 0:
+        y0m = y0
+        nby = iy + 1.0
+    else:
+        y0m = -y0
+        nby = -(iy + 0.0)
+    # Same signs: diagonal step; mixed: the axis moving in the positive direction first.
+    tie_x = sx == sy or sx > 0
+    tie_y = sx == sy or sy > 0
+    rx = abs(ex - ix)
+    ry = abs(ey - iy)
+    return (ok, ix, iy, ex, ey, end_inside, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady,
+            tie_x, tie_y)  # fmt: skip
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _trace(flo, fm, h, w, sid, x0, y0, x1, y1, include_end, kx, ky, inc, cmin, cmax, bounds):
-    """Walk the segment ``(x0, y0) -> (x1, y1)`` (lattice units); the one hot loop.
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _step(nbx, nby, x0m, y0m, adx, ady, tie_x, tie_y):
+    """Which axes the walk steps along next, while both still have steps to take.
 
-    Applies ``inc`` to every in-grid cell the segment passes through that is not yet marked
-    with ``sid`` (marking it), the end cell only if ``include_end``; returns how many.
-    ``flo`` and ``fm`` are flat views of the ``h`` x ``w`` log-odds and mark arrays (made
-    once per batch: a view per beam costs 10 %).
-    ``bounds`` = ``(xlo, ylo, xhi, yhi)`` is the clip rectangle (the grid plus a margin).
-    The walk only ever steps toward the end cell, so it always ends there, in at most
-    ``|ex - ix| + |ey - iy|`` steps. The cell update is hand-inlined (numba does not
-    inline small jitted helpers here).
+    The crossings ``t = |bx - x0| / |dx|`` and ``|by - y0| / |dy|`` of the next x and y
+    boundaries are compared as cross products ``|bx - x0| * |dy|`` vs ``|by - y0| * |dx|``
+    (no division, no accumulated increments). On an exact tie (a corner): same step signs
+    -> diagonal step; mixed signs -> the axis moving in the positive direction first, since
+    under floor its crossing is inclusive (the corner belongs to the cell above/right):
+    ``tie_x``, ``tie_y`` from :func:`_walk_start`. Returns ``(step_x, step_y)``.
     """
-    ok, ix, iy, ex, ey, end_inside, sx, sy, adx, ady = _walk_start(x0, y0, x1, y1, bounds)
-    if not ok:
-        return 0
-    if not end_inside:
-        include_end = True  # the clipped end is in the margin, outside the grid
-    if not (include_end or ix != ex or iy != ey):
-        return 0
-    # Storage column/row and flat index, stepped along with the lattice cell.
-    c = ix + kx
-    r = iy + ky
-    i = r * w + c
-    di = sy * w
-    # The next boundary crossed on each axis, as a float kept exact (whole numbers), and
-    # the signs that turn ``boundary - start`` into the distances |bx - x0|, |by - y0|.
-    nbx = ix + 1.0 if sx > 0 else ix + 0.0
-    nby = iy + 1.0 if sy > 0 else iy + 0.0
-    fsx = 1.0 if sx > 0 else -1.0
-    fsy = 1.0 if sy > 0 else -1.0
-    n = 0
-    while True:
-        if 0 <= c < w and 0 <= r < h and fm[i] != sid:
-            fm[i] = sid
-            v = np.float64(flo[i])
-            if v != v:
-                v = 0.0
-            v += inc
-            if v < cmin:
-                v = cmin
-            elif v > cmax:
-                v = cmax
-            flo[i] = v
-            n += 1
-        step_x, step_y = _axes(
-            ix, iy, ex, ey, sx, sy, fsx * (nbx - x0), fsy * (nby - y0), adx, ady
-        )
-        if not (step_x or step_y):
-            break
-        if step_x:
-            ix += sx
-            c += sx
-            i += sx
-            nbx += fsx
-        if step_y:
-            iy += sy
-            r += sy
-            i += di
-            nby += fsy
-        if not include_end and ix == ex and iy == ey:
-            break
-    return n
+    cx = (nbx - x0m) * ady
+    cy = (nby - y0m) * adx
+    if cx < cy:
+        return True, False
+    if cy < cx:
+        return False, True
+    return tie_x, tie_y
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _record(x0, y0, x1, y1, bounds, path):
-    """Store the cells :func:`_trace` walks, both ends included, into ``path`` in order.
+    """Store the cells the kernel walks, both ends included, into ``path`` in order.
 
-    Returns how many there are (more than ``len(path)`` when it is too short).
+    The walk of :func:`_insert` (same start, same steps) without the grid. Returns how many
+    cells there are (more than ``len(path)`` when it is too short).
     """
-    ok, ix, iy, ex, ey, _inside, sx, sy, adx, ady = _walk_start(x0, y0, x1, y1, bounds)
+    (ok, ix, iy, _ex, _ey, _inside, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady, tie_x,
+     tie_y) = _walk_start(x0, y0, x1, y1, bounds[0], bounds[1], bounds[2], bounds[3])  # fmt: skip
     if not ok:
         return 0
-    nbx = ix + 1.0 if sx > 0 else ix + 0.0
-    nby = iy + 1.0 if sy > 0 else iy + 0.0
-    fsx = 1.0 if sx > 0 else -1.0
-    fsy = 1.0 if sy > 0 else -1.0
     n = 0
     while True:
         if n < path.shape[0]:
             path[n, 0] = ix
             path[n, 1] = iy
         n += 1
-        step_x, step_y = _axes(
-            ix, iy, ex, ey, sx, sy, fsx * (nbx - x0), fsy * (nby - y0), adx, ady
-        )
-        if not (step_x or step_y):
+        if rx > 0 and ry > 0:
+            step_x, step_y = _step(nbx, nby, x0m, y0m, adx, ady, tie_x, tie_y)
+        elif rx > 0 or ry > 0:
+            step_x = rx > 0
+            step_y = ry > 0
+        else:
             return n
         if step_x:
             ix += sx
-            nbx += fsx
+            nbx += 1.0
+            rx -= 1
         if step_y:
             iy += sy
-            nby += fsy
+            nby += 1.0
+            ry -= 1
 
 
 def trace_cells(
@@ -398,12 +328,29 @@ def _insert(
 ):
     """Insert scans whose beams are classified; return the last scan id used.
 
-    ``upd`` gets ``[hit_updates, miss_updates]`` added.
+    ``upd`` gets ``[hit_updates, miss_updates]`` added. The whole batch is one function
+    with the walk written out in it: numba reference-counts every array passed to a jitted
+    call (atomic operations, even when the callee is inlined), which cost about 150 ns a
+    beam, a quarter of the time, when the walk was a function called per beam. A cell
+    update is therefore spelled out at each place it happens (hit, walk, tail, checked
+    walk); all four are the same code.
+
+    The walk of each beam (clipped to the grid plus a margin by :func:`_walk_start`) takes
+    exactly ``rx`` x steps and ``ry`` y steps to the end cell, so it is counted down rather
+    than tested against the end cell. When both end cells are in the grid, every cell
+    between them is (the grid is convex), and the walk runs without bounds tests: a loop
+    while both axes have steps left (one unpredictable branch a cell, the step), then a
+    straight tail along the remaining axis. Otherwise each cell is tested.
     """
     h, w = lo.shape
     flo = lo.reshape(-1)
     fm = mark.reshape(-1)
-    bounds = np.array([-kx - _MARGIN, -ky - _MARGIN, w - kx + _MARGIN, h - ky + _MARGIN])
+    xlo = -kx - _MARGIN
+    ylo = -ky - _MARGIN
+    xhi = w - kx + _MARGIN
+    yhi = h - ky + _MARGIN
+    n_hit = 0
+    n_miss = 0
     for s in range(sensors.shape[0]):
         sid += 1
         if sid > _MARK_MAX:
@@ -419,17 +366,121 @@ def _insert(
                 fx = np.floor((ex[b] - ax) / res) + kx
                 fy = np.floor((ey[b] - ay) / res) + ky
                 if 0.0 <= fx < w and 0.0 <= fy < h:
-                    upd[0] += _update(lo, mark, sid, int(fy), int(fx), hit, cmin, cmax)
+                    j = int(fy) * w + int(fx)
+                    if fm[j] != sid:
+                        fm[j] = sid
+                        v = np.float64(flo[j])
+                        v = 0.0 if v != v else v
+                        v += hit
+                        v = cmin if v < cmin else v  # cmin < 0 < cmax (SensorModel)
+                        v = cmax if v > cmax else v
+                        flo[j] = v
+                        n_hit += 1
         # 2. misses along every beam, on cells not yet updated in this scan
         for b in range(b0, b1):
             k = kind[b]
-            if k == KIND_HIT or k == KIND_CLEAR:  # noqa: SIM109 (numba)
-                x1 = (ex[b] - ax) / res
-                y1 = (ey[b] - ay) / res
-                upd[1] += _trace(
-                    flo, fm, h, w, sid, x0, y0, x1, y1, k == KIND_CLEAR, kx, ky, miss, cmin,
-                    cmax, bounds,
-                )  # fmt: skip
+            if k != KIND_HIT and k != KIND_CLEAR:
+                continue
+            x1 = (ex[b] - ax) / res
+            y1 = (ey[b] - ay) / res
+            (ok, ix, iy, jx, jy, end_inside, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady,
+             tie_x, tie_y) = _walk_start(x0, y0, x1, y1, xlo, ylo, xhi, yhi)  # fmt: skip
+            if not ok:
+                continue
+            # a clipped end is in the margin, outside the grid: "include" it (no update)
+            include_end = k == KIND_CLEAR or not end_inside
+            # storage column/row and flat index, stepped along with the lattice cell
+            c = ix + kx
+            r = iy + ky
+            i = r * w + c
+            dix = sx
+            diy = sy * w
+            if 0 <= c < w and 0 <= r < h and 0 <= jx + kx < w and 0 <= jy + ky < h:
+                if rx > 0 and ry > 0:
+                    while True:
+                        j = np.uint64(i)  # non-negative here: no wraparound test
+                        if fm[j] != sid:
+                            fm[j] = sid
+                            v = np.float64(flo[j])
+                            v = 0.0 if v != v else v
+                            v += miss
+                            v = cmin if v < cmin else v
+                            v = cmax if v > cmax else v
+                            flo[j] = v
+                            n_miss += 1
+                        cx = (nbx - x0m) * ady  # _step, spelled out
+                        cy = (nby - y0m) * adx
+                        if cx < cy:
+                            i += dix
+                            nbx += 1.0
+                            rx -= 1
+                            if rx == 0:
+                                break
+                        elif cy < cx:
+                            i += diy
+                            nby += 1.0
+                            ry -= 1
+                            if ry == 0:
+                                break
+                        else:
+                            if tie_x:
+                                i += dix
+                                nbx += 1.0
+                                rx -= 1
+                            if tie_y:
+                                i += diy
+                                nby += 1.0
+                                ry -= 1
+                            if rx == 0 or ry == 0:
+                                break
+                # straight on along one axis to the end cell, updated if include_end
+                d = dix if rx > 0 else diy
+                for _ in range(rx + ry + (1 if include_end else 0)):
+                    j = np.uint64(i)
+                    if fm[j] != sid:
+                        fm[j] = sid
+                        v = np.float64(flo[j])
+                        v = 0.0 if v != v else v
+                        v += miss
+                        v = cmin if v < cmin else v
+                        v = cmax if v > cmax else v
+                        flo[j] = v
+                        n_miss += 1
+                    i += d
+                continue
+            while True:
+                if rx > 0 and ry > 0:
+                    step_x, step_y = _step(nbx, nby, x0m, y0m, adx, ady, tie_x, tie_y)
+                elif rx > 0 or ry > 0:
+                    step_x = rx > 0
+                    step_y = ry > 0
+                elif include_end:
+                    step_x = step_y = False
+                else:
+                    break
+                if 0 <= c < w and 0 <= r < h and fm[i] != sid:
+                    fm[i] = sid
+                    v = np.float64(flo[i])
+                    v = 0.0 if v != v else v
+                    v += miss
+                    v = cmin if v < cmin else v
+                    v = cmax if v > cmax else v
+                    flo[i] = v
+                    n_miss += 1
+                if step_x:
+                    c += dix
+                    i += dix
+                    nbx += 1.0
+                    rx -= 1
+                if step_y:
+                    r += sy
+                    i += diy
+                    nby += 1.0
+                    ry -= 1
+                if not (step_x or step_y):
+                    break
+    upd[0] += n_hit
+    upd[1] += n_miss
     return sid
 
 
