@@ -55,6 +55,8 @@ from fractions import Fraction
 
 import numba
 import numpy as np
+from numba import types
+from numba.extending import intrinsic
 from numpy.typing import NDArray
 
 from gridmap_cli.core.kernel_types import (
@@ -83,6 +85,73 @@ __all__ = [
 _MARK_MAX = int(np.iinfo(MARK_DTYPE).max)
 _MARGIN = 2.0  # cells of margin around the grid kept when clipping rays
 _BIG = 1e100
+
+
+# --------------------------------------------------------------------------- pointers
+
+
+@intrinsic
+def _data(typingctx, arr):
+    """A raw pointer to a contiguous array's data (borrowed: valid while ``arr`` lives).
+
+    Numba reference-counts every array passed to a jitted function, with atomic operations
+    that the inliner does not remove: the walk took ~150 ns more a beam, and ~1.7x a cell
+    when the cell update was a helper, for those alone. Pointers are plain values, so the
+    walk and the cell update below are ordinary (inlined) functions at no cost. Indexing a
+    pointer is a bare load/store: callers guarantee the index is in the array.
+    """
+    if not isinstance(arr, types.Array) or arr.layout != "C":
+        return None
+    sig = types.CPointer(arr.dtype)(arr)
+
+    def codegen(context, builder, signature, args):
+        return context.make_array(signature.args[0])(context, builder, args[0]).data
+
+    return sig, codegen
+
+
+@intrinsic
+def _select(typingctx, cond, a, b):
+    """``a if cond else b`` as an LLVM ``select`` marked unpredictable, so never a branch.
+
+    LLVM otherwise turns the selects of :func:`_update` (on a loaded value) back into
+    branches, which mispredict on unknown-vs-known and new-vs-marked cells.
+    """
+    if a != b or not isinstance(a, (types.Float, types.Integer)):
+        return None
+    sig = a(cond, a, b)
+
+    def codegen(context, builder, signature, args):
+        c = context.cast(builder, args[0], signature.args[0], types.boolean)
+        v = builder.select(c, args[1], args[2])
+        v.set_metadata("unpredictable", builder.module.add_metadata([]))
+        return v
+
+    return sig, codegen
+
+
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _update(plo, pmark, j, sid, inc, cmin, cmax):
+    """Apply ``inc`` to flat cell ``j`` unless it is marked ``sid``; 1 if applied, else 0.
+
+    The update of one cell under the once-per-scan rule: NaN (unknown) counts as 0, the
+    sum is clamped to ``[cmin, cmax]`` (``cmin < cmax``, as a :class:`SensorModel` has
+    it) and rounded to float32. Branch-free: whether a cell is new to the scan, and
+    whether it is still unknown, are unpredictable (they flip along a beam near the
+    sensor and the edge of the known area), so the updated value is always computed and
+    the cell always stored, with its old bits when it was already marked. Which of the two
+    is stored is decided by a float32 compare and an unpredictable select (see
+    :func:`_select`); with an integer compare LLVM branches.
+    """
+    m = pmark[j]
+    pmark[j] = sid
+    f = plo[j]
+    v = np.float64(_select(f != f, np.float32(0.0), f)) + inc
+    v = cmin if v < cmin else v
+    v = cmax if v > cmax else v
+    fresh = np.float32(m) - np.float32(sid) != np.float32(0.0)  # exact: both < 2**24
+    plo[j] = _select(fresh, np.float32(v), f)
+    return 1 if m != sid else 0
 
 
 # --------------------------------------------------------------------------- walk
@@ -323,28 +392,105 @@ def _classify(poses, offsets, angles, ranges, rmin, rmax, clear, ex, ey, kind, c
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
+def _walk_inside(
+    plo, pmark, sid, i, dix, diy, rx, ry, x0m, y0m, nbx, nby, adx, ady, tie_x, tie_y,
+    include_end, inc, cmin, cmax,
+):  # fmt: skip
+    """The walk of one beam whose every cell is in the grid; returns the cells updated.
+
+    From flat cell ``i``, ``rx`` steps of ``dix`` and ``ry`` steps of ``diy`` in the order
+    of :func:`_step` (``x0m`` ... ``tie_y`` from :func:`_walk_start`), updating each cell
+    with :func:`_update` and the end cell only if ``include_end``. While both axes have
+    steps left there is one unpredictable branch a cell, the step; then a straight tail
+    along the remaining axis. No bounds tests: the caller checked both end cells.
+    """
+    n = 0
+    if rx > 0 and ry > 0:
+        while True:
+            n += _update(plo, pmark, i, sid, inc, cmin, cmax)
+            cx = (nbx - x0m) * ady  # _step, spelled out to exit on the axis that ran out
+            cy = (nby - y0m) * adx
+            if cx < cy:
+                i += dix
+                nbx += 1.0
+                rx -= 1
+                if rx == 0:
+                    break
+            elif cy < cx:
+                i += diy
+                nby += 1.0
+                ry -= 1
+                if ry == 0:
+                    break
+            else:
+                if tie_x:
+                    i += dix
+                    nbx += 1.0
+                    rx -= 1
+                if tie_y:
+                    i += diy
+                    nby += 1.0
+                    ry -= 1
+                if rx == 0 or ry == 0:
+                    break
+    d = dix if rx > 0 else diy
+    for _ in range(rx + ry + (1 if include_end else 0)):
+        n += _update(plo, pmark, i, sid, inc, cmin, cmax)
+        i += d
+    return n
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _walk_checked(
+    plo, pmark, h, w, sid, c, r, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady, tie_x, tie_y,
+    include_end, inc, cmin, cmax,
+):  # fmt: skip
+    """The walk of :func:`_walk_inside` from storage cell ``(c, r)``, testing each cell.
+
+    For beams with an end cell outside the grid (a sensor outside it, an end clipped to
+    the margin): only the cells in the ``h`` x ``w`` grid are updated.
+    """
+    n = 0
+    while True:
+        if rx > 0 and ry > 0:
+            step_x, step_y = _step(nbx, nby, x0m, y0m, adx, ady, tie_x, tie_y)
+        elif rx > 0 or ry > 0:
+            step_x = rx > 0
+            step_y = ry > 0
+        elif include_end:
+            step_x = step_y = False
+        else:
+            break
+        if 0 <= c < w and 0 <= r < h:
+            n += _update(plo, pmark, r * w + c, sid, inc, cmin, cmax)
+        if step_x:
+            c += sx
+            nbx += 1.0
+            rx -= 1
+        if step_y:
+            r += sy
+            nby += 1.0
+            ry -= 1
+        if not (step_x or step_y):
+            break
+    return n
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _insert(
     lo, mark, sid, sensors, offsets, ex, ey, kind, ax, ay, res, kx, ky, hit, miss, cmin, cmax, upd
 ):
     """Insert scans whose beams are classified; return the last scan id used.
 
-    ``upd`` gets ``[hit_updates, miss_updates]`` added. The whole batch is one function
-    with the walk written out in it: numba reference-counts every array passed to a jitted
-    call (atomic operations, even when the callee is inlined), which cost about 150 ns a
-    beam, a quarter of the time, when the walk was a function called per beam. A cell
-    update is therefore spelled out at each place it happens (hit, walk, tail, checked
-    walk); all four are the same code.
-
-    The walk of each beam (clipped to the grid plus a margin by :func:`_walk_start`) takes
-    exactly ``rx`` x steps and ``ry`` y steps to the end cell, so it is counted down rather
-    than tested against the end cell. When both end cells are in the grid, every cell
-    between them is (the grid is convex), and the walk runs without bounds tests: a loop
-    while both axes have steps left (one unpredictable branch a cell, the step), then a
-    straight tail along the remaining axis. Otherwise each cell is tested.
+    ``upd`` gets ``[hit_updates, miss_updates]`` added. Each beam's walk (clipped to the
+    grid plus a margin by :func:`_walk_start`) takes exactly ``rx`` x steps and ``ry`` y
+    steps to its end cell, so it is counted down rather than tested against the end cell.
+    When both end cells are in the grid, every cell between them is (the grid is convex):
+    :func:`_walk_inside`, without bounds tests; otherwise :func:`_walk_checked`.
     """
     h, w = lo.shape
-    flo = lo.reshape(-1)
-    fm = mark.reshape(-1)
+    plo = _data(lo)
+    pmark = _data(mark)
     xlo = -kx - _MARGIN
     ylo = -ky - _MARGIN
     xhi = w - kx + _MARGIN
@@ -366,16 +512,7 @@ def _insert(
                 fx = np.floor((ex[b] - ax) / res) + kx
                 fy = np.floor((ey[b] - ay) / res) + ky
                 if 0.0 <= fx < w and 0.0 <= fy < h:
-                    j = int(fy) * w + int(fx)
-                    if fm[j] != sid:
-                        fm[j] = sid
-                        v = np.float64(flo[j])
-                        v = 0.0 if v != v else v
-                        v += hit
-                        v = cmin if v < cmin else v  # cmin < 0 < cmax (SensorModel)
-                        v = cmax if v > cmax else v
-                        flo[j] = v
-                        n_hit += 1
+                    n_hit += _update(plo, pmark, int(fy) * w + int(fx), sid, hit, cmin, cmax)
         # 2. misses along every beam, on cells not yet updated in this scan
         for b in range(b0, b1):
             k = kind[b]
@@ -389,96 +526,18 @@ def _insert(
                 continue
             # a clipped end is in the margin, outside the grid: "include" it (no update)
             include_end = k == KIND_CLEAR or not end_inside
-            # storage column/row and flat index, stepped along with the lattice cell
-            c = ix + kx
+            c = ix + kx  # storage column and row
             r = iy + ky
-            i = r * w + c
-            dix = sx
-            diy = sy * w
             if 0 <= c < w and 0 <= r < h and 0 <= jx + kx < w and 0 <= jy + ky < h:
-                if rx > 0 and ry > 0:
-                    while True:
-                        j = np.uint64(i)  # non-negative here: no wraparound test
-                        if fm[j] != sid:
-                            fm[j] = sid
-                            v = np.float64(flo[j])
-                            v = 0.0 if v != v else v
-                            v += miss
-                            v = cmin if v < cmin else v
-                            v = cmax if v > cmax else v
-                            flo[j] = v
-                            n_miss += 1
-                        cx = (nbx - x0m) * ady  # _step, spelled out
-                        cy = (nby - y0m) * adx
-                        if cx < cy:
-                            i += dix
-                            nbx += 1.0
-                            rx -= 1
-                            if rx == 0:
-                                break
-                        elif cy < cx:
-                            i += diy
-                            nby += 1.0
-                            ry -= 1
-                            if ry == 0:
-                                break
-                        else:
-                            if tie_x:
-                                i += dix
-                                nbx += 1.0
-                                rx -= 1
-                            if tie_y:
-                                i += diy
-                                nby += 1.0
-                                ry -= 1
-                            if rx == 0 or ry == 0:
-                                break
-                # straight on along one axis to the end cell, updated if include_end
-                d = dix if rx > 0 else diy
-                for _ in range(rx + ry + (1 if include_end else 0)):
-                    j = np.uint64(i)
-                    if fm[j] != sid:
-                        fm[j] = sid
-                        v = np.float64(flo[j])
-                        v = 0.0 if v != v else v
-                        v += miss
-                        v = cmin if v < cmin else v
-                        v = cmax if v > cmax else v
-                        flo[j] = v
-                        n_miss += 1
-                    i += d
-                continue
-            while True:
-                if rx > 0 and ry > 0:
-                    step_x, step_y = _step(nbx, nby, x0m, y0m, adx, ady, tie_x, tie_y)
-                elif rx > 0 or ry > 0:
-                    step_x = rx > 0
-                    step_y = ry > 0
-                elif include_end:
-                    step_x = step_y = False
-                else:
-                    break
-                if 0 <= c < w and 0 <= r < h and fm[i] != sid:
-                    fm[i] = sid
-                    v = np.float64(flo[i])
-                    v = 0.0 if v != v else v
-                    v += miss
-                    v = cmin if v < cmin else v
-                    v = cmax if v > cmax else v
-                    flo[i] = v
-                    n_miss += 1
-                if step_x:
-                    c += dix
-                    i += dix
-                    nbx += 1.0
-                    rx -= 1
-                if step_y:
-                    r += sy
-                    i += diy
-                    nby += 1.0
-                    ry -= 1
-                if not (step_x or step_y):
-                    break
+                n_miss += _walk_inside(
+                    plo, pmark, sid, r * w + c, sx, sy * w, rx, ry, x0m, y0m, nbx, nby, adx,
+                    ady, tie_x, tie_y, include_end, miss, cmin, cmax,
+                )  # fmt: skip
+            else:
+                n_miss += _walk_checked(
+                    plo, pmark, h, w, sid, c, r, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady,
+                    tie_x, tie_y, include_end, miss, cmin, cmax,
+                )  # fmt: skip
     upd[0] += n_hit
     upd[1] += n_miss
     return sid
