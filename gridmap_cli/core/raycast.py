@@ -339,12 +339,20 @@ def trace_cells(
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _classify(poses, offsets, angles, ranges, rmin, rmax, clear, ex, ey, kind, counts, bbox):
+def _classify(poses, offsets, angles, ranges, rmin, rmax, clear):
     """Classify beams and compute their world endpoints (see the module docstring).
 
-    ``counts`` gets ``[dropped, hit, clear, no_return]`` added; ``bbox`` (xmin, ymin, xmax,
-    ymax) is widened by the sensor and the endpoints of each scan with a hit/clear beam.
+    Returns ``(ex, ey, kind, counts, bbox)`` as :func:`classify_beams`; ``bbox`` spans the
+    sensor and the endpoints of each scan with a hit/clear beam. The arrays are made here,
+    not by the caller: for one scan a call, every numpy allocation and argument counts.
     """
+    n = ranges.shape[0]
+    ex = np.empty(n, dtype=np.float64)
+    ey = np.empty(n, dtype=np.float64)
+    kind = np.empty(n, dtype=np.uint8)
+    counts = np.zeros(4, dtype=np.int64)
+    xmin = ymin = np.inf
+    xmax = ymax = -np.inf
     for s in range(poses.shape[0]):
         px = poses[s, 0]
         py = poses[s, 1]
@@ -376,19 +384,20 @@ def _classify(poses, offsets, angles, ranges, rmin, rmax, clear, ex, ey, kind, c
                     ex[b] = x
                     ey[b] = y
                     used = True
-                    bbox[0] = min(bbox[0], x)
-                    bbox[1] = min(bbox[1], y)
-                    bbox[2] = max(bbox[2], x)
-                    bbox[3] = max(bbox[3], y)
+                    xmin = min(xmin, x)
+                    ymin = min(ymin, y)
+                    xmax = max(xmax, x)
+                    ymax = max(ymax, y)
                 else:
                     k = KIND_DROPPED
             kind[b] = k
             counts[k] += 1
         if used:
-            bbox[0] = min(bbox[0], px)
-            bbox[1] = min(bbox[1], py)
-            bbox[2] = max(bbox[2], px)
-            bbox[3] = max(bbox[3], py)
+            xmin = min(xmin, px)
+            ymin = min(ymin, py)
+            xmax = max(xmax, px)
+            ymax = max(ymax, py)
+    return ex, ey, kind, counts, (xmin, ymin, xmax, ymax)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -478,11 +487,11 @@ def _walk_checked(
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _insert(
-    lo, mark, sid, sensors, offsets, ex, ey, kind, ax, ay, res, kx, ky, hit, miss, cmin, cmax, upd
+    lo, mark, sid, sensors, offsets, ex, ey, kind, ax, ay, res, kx, ky, hit, miss, cmin, cmax
 ):
-    """Insert scans whose beams are classified; return the last scan id used.
+    """Insert scans whose beams are classified: ``(last scan id, hit updates, miss updates)``.
 
-    ``upd`` gets ``[hit_updates, miss_updates]`` added. Each beam's walk (clipped to the
+    Each beam's walk (clipped to the
     grid plus a margin by :func:`_walk_start`) takes exactly ``rx`` x steps and ``ry`` y
     steps to its end cell, so it is counted down rather than tested against the end cell.
     When both end cells are in the grid, every cell between them is (the grid is convex):
@@ -538,9 +547,7 @@ def _insert(
                     plo, pmark, h, w, sid, c, r, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady,
                     tie_x, tie_y, include_end, miss, cmin, cmax,
                 )  # fmt: skip
-    upd[0] += n_hit
-    upd[1] += n_miss
-    return sid
+    return sid, n_hit, n_miss
 
 
 def classify_beams(
@@ -570,17 +577,8 @@ def classify_beams(
         ``(xmin, ymin, xmax, ymax)`` of sensors and endpoints (``+inf, +inf, -inf, -inf``
         when nothing is to be inserted).
     """
-    n = ranges.shape[0]
-    ex = np.empty(n, dtype=np.float64)
-    ey = np.empty(n, dtype=np.float64)
-    kind = np.empty(n, dtype=np.uint8)
-    counts = np.zeros(4, dtype=np.int64)
-    bbox = np.array([np.inf, np.inf, -np.inf, -np.inf])
     clear = -1.0 if clear_no_return is None else float(clear_no_return)
-    _classify(
-        poses, offsets, angles, ranges, range_min, range_max, clear, ex, ey, kind, counts, bbox
-    )
-    return ex, ey, kind, counts, (float(bbox[0]), float(bbox[1]), float(bbox[2]), float(bbox[3]))
+    return _classify(poses, offsets, angles, ranges, range_min, range_max, clear)
 
 
 def insert_beams(
@@ -615,13 +613,11 @@ def insert_beams(
     """
     ax, ay, res, kx, ky = lattice
     hit, miss, cmin, cmax = model
-    upd = np.zeros(2, dtype=np.int64)
-    sid = _insert(
+    return _insert(
         log_odds, mark, int(scan_id), sensors, offsets, ex, ey, kind,
         float(ax), float(ay), float(res), int(kx), int(ky),
-        float(hit), float(miss), float(cmin), float(cmax), upd,
+        float(hit), float(miss), float(cmin), float(cmax),
     )  # fmt: skip
-    return int(sid), int(upd[0]), int(upd[1])
 
 
 # --------------------------------------------------------------------------- references
