@@ -415,19 +415,28 @@ def _walk_inside(
     """
     n = 0
     if rx > 0 and ry > 0:
+        # _step, spelled out: the cross products for the current boundaries (cx, cy) and
+        # for the ones after (qx, qy), computed one step ahead so that after a mispredicted
+        # step the next comparison is ready at once (same values as computing them then)
+        cx = (nbx - x0m) * ady
+        cy = (nby - y0m) * adx
+        qx = (nbx + 1.0 - x0m) * ady
+        qy = (nby + 1.0 - y0m) * adx
         while True:
             n += _update(plo, pmark, i, sid, inc, cmin, cmax)
-            cx = (nbx - x0m) * ady  # _step, spelled out to exit on the axis that ran out
-            cy = (nby - y0m) * adx
             if cx < cy:
                 i += dix
                 nbx += 1.0
+                cx = qx
+                qx = (nbx + 1.0 - x0m) * ady
                 rx -= 1
                 if rx == 0:
                     break
             elif cy < cx:
                 i += diy
                 nby += 1.0
+                cy = qy
+                qy = (nby + 1.0 - y0m) * adx
                 ry -= 1
                 if ry == 0:
                     break
@@ -435,10 +444,14 @@ def _walk_inside(
                 if tie_x:
                     i += dix
                     nbx += 1.0
+                    cx = qx
+                    qx = (nbx + 1.0 - x0m) * ady
                     rx -= 1
                 if tie_y:
                     i += diy
                     nby += 1.0
+                    cy = qy
+                    qy = (nby + 1.0 - y0m) * adx
                     ry -= 1
                 if rx == 0 or ry == 0:
                     break
