@@ -401,25 +401,29 @@ def _classify(poses, offsets, angles, ranges, rmin, rmax, clear):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _walk_inside(
-    plo, pmark, sid, i, dix, diy, rx, ry, x0m, y0m, nbx, nby, adx, ady, tie_x, tie_y,
-    include_end, inc, cmin, cmax,
+def _walk(
+    plo, pmark, sid, i, dix, diy, rx, ry, cut_x, cut_y, x0m, y0m, nbx, nby, adx, ady, tie_x,
+    tie_y, include_end, inc, cmin, cmax,
 ):  # fmt: skip
-    """The walk of one beam whose every cell is in the grid; returns the cells updated.
+    """The walk of one beam that starts in the grid; returns the cells updated.
 
-    From flat cell ``i``, ``rx`` steps of ``dix`` and ``ry`` steps of ``diy`` in the order
-    of :func:`_step` (``x0m`` ... ``tie_y`` from :func:`_walk_start`), updating each cell
-    with :func:`_update` and the end cell only if ``include_end``. While both axes have
-    steps left there is one unpredictable branch a cell, the step; then a straight tail
-    along the remaining axis. No bounds tests: the caller checked both end cells.
+    From flat cell ``i`` (in the grid), ``rx`` steps of ``dix`` and ``ry`` steps of
+    ``diy`` in the order of :func:`_step` (``x0m`` ... ``tie_y`` from
+    :func:`_walk_start`), updating each cell with :func:`_update`, the end cell only if
+    ``include_end``. No bounds tests: the cells of a segment in the grid are a contiguous
+    part of its walk (the grid is convex), here its beginning, so the caller passes the
+    steps each axis can take without leaving the grid, and ``cut_x`` / ``cut_y`` when that
+    is fewer than the walk's (the next step along that axis would leave the grid: the walk
+    stops there). While both axes have steps left there is one unpredictable branch a cell,
+    the step; then a straight tail along the remaining axis.
     """
     n = 0
+    # _step, spelled out: the cross products for the current boundaries (cx, cy) and for
+    # the ones after (qx, qy), computed one step ahead so that after a mispredicted step
+    # the next comparison is ready at once (the same values as computing them then)
+    cx = (nbx - x0m) * ady
+    cy = (nby - y0m) * adx
     if rx > 0 and ry > 0:
-        # _step, spelled out: the cross products for the current boundaries (cx, cy) and
-        # for the ones after (qx, qy), computed one step ahead so that after a mispredicted
-        # step the next comparison is ready at once (same values as computing them then)
-        cx = (nbx - x0m) * ady
-        cy = (nby - y0m) * adx
         qx = (nbx + 1.0 - x0m) * ady
         qy = (nby + 1.0 - y0m) * adx
         while True:
@@ -455,8 +459,33 @@ def _walk_inside(
                     ry -= 1
                 if rx == 0 or ry == 0:
                     break
+    if (rx == 0 and cut_x) or (ry == 0 and cut_y):
+        # The next step along the exhausted axis leaves the grid: only steps along the
+        # other one that come before it remain in the grid.
+        while True:
+            n += _update(plo, pmark, i, sid, inc, cmin, cmax)
+            if rx > 0 and not (cx < cy or (cx == cy and tie_x and not tie_y)):
+                break  # y (or diagonal) first: out
+            if ry > 0 and not (cy < cx or (cx == cy and tie_y and not tie_x)):
+                break
+            if rx > 0:
+                i += dix
+                nbx += 1.0
+                cx = (nbx - x0m) * ady
+                rx -= 1
+            elif ry > 0:
+                i += diy
+                nby += 1.0
+                cy = (nby - y0m) * adx
+                ry -= 1
+            else:
+                break
+        return n
+    # Straight on along one axis: to the end cell (updated if include_end), or to the
+    # edge of the grid (updated: its next step would leave).
     d = dix if rx > 0 else diy
-    for _ in range(rx + ry + (1 if include_end else 0)):
+    last = 1 if include_end or cut_x or cut_y else 0
+    for _ in range(rx + ry + last):
         n += _update(plo, pmark, i, sid, inc, cmin, cmax)
         i += d
     return n
@@ -467,10 +496,10 @@ def _walk_checked(
     plo, pmark, h, w, sid, c, r, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady, tie_x, tie_y,
     include_end, inc, cmin, cmax,
 ):  # fmt: skip
-    """The walk of :func:`_walk_inside` from storage cell ``(c, r)``, testing each cell.
+    """The walk of :func:`_walk` from storage cell ``(c, r)``, testing each cell.
 
-    For beams with an end cell outside the grid (a sensor outside it, an end clipped to
-    the margin): only the cells in the ``h`` x ``w`` grid are updated.
+    For beams that start outside the grid (a sensor outside it): only the cells in the
+    ``h`` x ``w`` grid are updated.
     """
     n = 0
     while True:
@@ -507,8 +536,8 @@ def _insert(
     Each beam's walk (clipped to the
     grid plus a margin by :func:`_walk_start`) takes exactly ``rx`` x steps and ``ry`` y
     steps to its end cell, so it is counted down rather than tested against the end cell.
-    When both end cells are in the grid, every cell between them is (the grid is convex):
-    :func:`_walk_inside`, without bounds tests; otherwise :func:`_walk_checked`.
+    Beams that start in the grid walk without bounds tests (:func:`_walk`), others test
+    each cell (:func:`_walk_checked`).
     """
     h, w = lo.shape
     plo = _data(lo)
@@ -542,7 +571,7 @@ def _insert(
                 continue
             x1 = (ex[b] - ax) / res
             y1 = (ey[b] - ay) / res
-            (ok, ix, iy, jx, jy, end_inside, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady,
+            (ok, ix, iy, _jx, _jy, end_inside, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady,
              tie_x, tie_y) = _walk_start(x0, y0, x1, y1, xlo, ylo, xhi, yhi)  # fmt: skip
             if not ok:
                 continue
@@ -550,10 +579,13 @@ def _insert(
             include_end = k == KIND_CLEAR or not end_inside
             c = ix + kx  # storage column and row
             r = iy + ky
-            if 0 <= c < w and 0 <= r < h and 0 <= jx + kx < w and 0 <= jy + ky < h:
-                n_miss += _walk_inside(
-                    plo, pmark, sid, r * w + c, sx, sy * w, rx, ry, x0m, y0m, nbx, nby, adx,
-                    ady, tie_x, tie_y, include_end, miss, cmin, cmax,
+            if 0 <= c < w and 0 <= r < h:
+                # steps each axis can take without leaving the grid
+                lx = min(rx, w - 1 - c if sx > 0 else c)
+                ly = min(ry, h - 1 - r if sy > 0 else r)
+                n_miss += _walk(
+                    plo, pmark, sid, r * w + c, sx, sy * w, lx, ly, lx < rx, ly < ry, x0m, y0m,
+                    nbx, nby, adx, ady, tie_x, tie_y, include_end, miss, cmin, cmax,
                 )  # fmt: skip
             else:
                 n_miss += _walk_checked(

@@ -523,3 +523,40 @@ def test_kernel_bit_identical_to_frozen_kernel_on_a_room_sweep():
     want = _frozen_insert(lo_ref, mark_ref, 0, sensors, offsets, ex, ey, kind, lattice, model)
     assert got == want
     _same_bits(lo, lo_ref)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_kernel_bit_identical_to_frozen_kernel_on_small_grids(seed):
+    # tiny grids, storage offsets, sensors in and around them, coordinates on a 1/q lattice:
+    # walks that leave the grid at a corner or along an edge, start on its boundary, etc.
+    rng = np.random.default_rng(100 + seed)
+    model = (0.9, -0.4, -2.0, 3.5)
+    for _ in range(60):
+        h, w = (int(v) for v in rng.integers(1, 14, 2))
+        kx, ky = (int(v) for v in rng.integers(-3, 4, 2))
+        q = int(rng.choice([1, 2, 4, 8, 0]))  # 0: general floats
+
+        def pts(n, lo, hi, q=q):
+            v = rng.uniform(lo, hi, n)
+            return np.round(v * q) / q if q else v
+
+        n_scans, n_beams = 3, 12
+        sensors = np.column_stack(
+            [pts(n_scans, -kx - 4, w - kx + 4), pts(n_scans, -ky - 4, h - ky + 4)]
+        )
+        ex = pts(n_scans * n_beams, -kx - 6, w - kx + 6)
+        ey = pts(n_scans * n_beams, -ky - 6, h - ky + 6)
+        kinds = np.array([KIND_HIT, KIND_HIT, KIND_CLEAR, KIND_NO_RETURN], dtype=np.uint8)
+        kind = rng.choice(kinds, ex.size)
+        offsets = np.arange(n_scans + 1, dtype=np.int64) * n_beams
+        lo = np.where(rng.random((h, w)) < 0.5, np.nan, rng.uniform(-2, 3.5, (h, w)))
+        lo = lo.astype(np.float32)
+        mark = np.zeros((h, w), dtype=rc.MARK_DTYPE)
+        lo_ref, mark_ref = lo.copy(), mark.copy()
+        lattice = (0.0, 0.0, 1.0, kx, ky)
+        got = rc.insert_beams(lo, mark, 0, sensors, offsets, ex, ey, kind, lattice, model)
+        want = _frozen_insert(
+            lo_ref, mark_ref, 0, sensors, offsets, ex, ey, kind, lattice, model
+        )
+        assert got == want
+        _same_bits(lo, lo_ref)
