@@ -7,9 +7,11 @@ pillar, the robot driving an ellipse around it; ranges are exact ray-wall distan
 * numba kernel, batch: ``raycast.classify_beams`` + ``raycast.insert_beams`` on all scans;
 * ``OccupancyGrid.insert_scans`` (batch, fixed grid and growing grid) and
   ``OccupancyGrid.insert_scan`` called once per scan (Python overhead included);
-* ``c_reference/raycast.c``, the same algorithm in C, compiled here with ``cc -O2`` into a
-  temporary directory and loaded with ctypes; its log-odds are checked bit-for-bit against
-  numba's;
+* ``c_reference/raycast.c``, the same algorithm in C, compiled here with
+  ``-O3 -march=native -ffp-contract=off`` (the best flags on this machine; no FMA
+  contraction, which numba does not do either and which would round the clipping
+  differently) into a temporary directory and loaded with ctypes; its log-odds are
+  checked bit-for-bit against numba's;
 * the seed's per-cell Python ``OccupancyGrid`` (its code, with only the array shape fixed
   so a non-square grid works) on the first scans, extrapolated.
 
@@ -46,6 +48,8 @@ ROOM = (0.0, 0.0, 16.0, 10.0)
 PILLAR = (8.0, 5.0, 1.0)
 RES = 0.05
 RANGE_MAX = 30.0
+#: C flags for the reference: the fastest on this machine, without FMA contraction
+CFLAGS = ["-O3", "-march=native", "-ffp-contract=off"]
 
 
 def make_workload(n_scans: int, n_beams: int = 360, seed: int = 0):
@@ -101,7 +105,7 @@ def build_c(tmp: Path):
     so = tmp / "raycast_ref.so"
     cmd = [
         cc,
-        "-O2",
+        *CFLAGS,
         "-shared",
         "-fPIC",
         "-o",
@@ -120,7 +124,7 @@ def build_c(tmp: Path):
     version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout.splitlines()[
         0
     ]
-    return f, f"{' '.join(cmd[:2])} ({version})"
+    return f, f"{' '.join(cmd[: 1 + len(CFLAGS)])} ({version})"
 
 
 def run_c(f, grid: OccupancyGrid, poses, angles, ranges):
@@ -337,7 +341,7 @@ def main() -> None:
             assert counts[4] + counts[5] == upd, (counts, upd)
             diff = int(np.count_nonzero(~((lo_c == lo_k) | (np.isnan(lo_c) & np.isnan(lo_k)))))
             print(f"C reference: {cc}; cells differing from numba: {diff}")
-            rows.append(("C reference (-O2)", t_c))
+            rows.append(("C reference (-O3 -march=native)", t_c))
         else:
             t_c = None
             print(f"C reference skipped: {cc}")
