@@ -46,6 +46,21 @@ Beams
     Cells outside the grid are ignored; rays that leave the grid (or start outside it) are
     clipped to the grid plus a two-cell margin before walking, so a 10 km reading costs no
     more than one crossing the map.
+
+How the walk is made fast (same cells, same log-odds bit for bit as the straightforward
+loop: ``tests/core/test_raycast.py`` checks it against a frozen pure-Python copy of it)
+    * One compiled function per batch; the grid is reached through raw pointers
+      (:func:`_data`), since numba reference-counts arrays passed to jitted functions with
+      atomic operations, per beam or per cell when the walk or the update is a function.
+    * A walk takes exactly ``rx`` x steps and ``ry`` y steps: counted down, not compared
+      with the end cell. A beam starting in the grid is walked without bounds tests (its
+      in-grid cells are the beginning of its walk: each axis counts the steps it has
+      before the edge); only beams starting outside the grid test each cell.
+    * While both axes have steps left the one unpredictable branch a cell is the step, and
+      the cross product deciding the next step is computed one step ahead; then a straight
+      tail along the remaining axis.
+    * The cell update is branch-free (unpredictable selects for unknown cells and for cells
+      already updated in the scan, see :func:`_update`).
 """
 
 from __future__ import annotations
@@ -213,6 +228,7 @@ def _clip(x0, y0, x1, y1, xlo, ylo, xhi, yhi):
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _prepare(x0, y0, x1, y1):
+    """``(|dx|, |dy|)`` of the segment, scaled by a power of two when absurdly long."""
     dx = x1 - x0
     dy = y1 - y0
     adx = abs(dx)
