@@ -15,8 +15,9 @@ pillar, the robot driving an ellipse around it; ranges are exact ray-wall distan
 * the seed's per-cell Python ``OccupancyGrid`` (its code, with only the array shape fixed
   so a non-square grid works) on the first scans, extrapolated.
 
-Numba compile time is measured apart, in a subprocess with an empty ``NUMBA_CACHE_DIR``.
-Single-threaded; BLAS thread settings play no part.
+Times are the least CPU time of the timing thread over the repeats (see :func:`best_of`).
+Numba compile time is measured apart, in a subprocess with an empty ``NUMBA_CACHE_DIR``
+(wall time). Single-threaded; BLAS thread settings play no part.
 
 Run from the repository root::
 
@@ -87,11 +88,17 @@ def fixed_grid() -> OccupancyGrid:
 
 
 def best_of(fn, repeat: int):
+    """Run ``fn`` ``repeat`` times: (least CPU time of this thread, last result).
+
+    CPU time, not wall time: everything timed here is single-threaded and in this thread
+    (the C reference through ctypes too), and the machine is shared, so other processes
+    inflate wall times by up to several times while CPU time moves by 10-20 %.
+    """
     times, result = [], None
     for _ in range(repeat):
-        t = time.perf_counter()
+        t = time.thread_time()
         result = fn()
-        times.append(time.perf_counter() - t)
+        times.append(time.thread_time() - t)
     return min(times), result
 
 
@@ -353,7 +360,8 @@ def main() -> None:
           f"-> {seed_total:.0f} s for {args.scans} scans (extrapolated)")  # fmt: skip
 
     print()
-    print(f"| implementation | time for {args.scans} scans | scans/s | cell updates/s | vs C |")
+    print(f"load average {os.getloadavg()[0]:.1f}; CPU times, best of {args.repeat}")
+    print(f"| implementation | CPU time for {args.scans} scans | scans/s | cell updates/s | vs C |")
     print("|---|---|---|---|---|")
     for name, t in rows:
         ratio = f"{t / t_c:.2f}x" if t_c else "-"
