@@ -110,8 +110,8 @@ def _data(typingctx, arr):
     """A raw pointer to a contiguous array's data (borrowed: valid while ``arr`` lives).
 
     Numba reference-counts every array passed to a jitted function, with atomic operations
-    that the inliner does not remove: the walk took ~150 ns more a beam, and ~1.7x a cell
-    when the cell update was a helper, for those alone. Pointers are plain values, so the
+    that its inliner keeps: a walk called per beam cost ~100 ns a beam, and a cell update
+    written as a helper 1.5x, for those alone. Pointers are plain values, so the
     walk and the cell update below are ordinary (inlined) functions at no cost. Indexing a
     pointer is a bare load/store: callers guarantee the index is in the array.
     """
