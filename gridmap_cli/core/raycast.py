@@ -46,6 +46,21 @@ Beams
     Cells outside the grid are ignored; rays that leave the grid (or start outside it) are
     clipped to the grid plus a two-cell margin before walking, so a 10 km reading costs no
     more than one crossing the map.
+
+How the walk is made fast (same cells, same log-odds bit for bit as the straightforward
+loop: ``tests/core/test_raycast.py`` checks it against a frozen pure-Python copy of it)
+    * One compiled function per batch; the grid is reached through raw pointers
+      (:func:`_data`), since numba reference-counts arrays passed to jitted functions with
+      atomic operations, per beam or per cell when the walk or the update is a function.
+    * A walk takes exactly ``rx`` x steps and ``ry`` y steps: counted down, not compared
+      with the end cell. A beam starting in the grid is walked without bounds tests (its
+      in-grid cells are the beginning of its walk: each axis counts the steps it has
+      before the edge); only beams starting outside the grid test each cell.
+    * While both axes have steps left the one unpredictable branch a cell is the step, and
+      the cross product deciding the next step is computed one step ahead; then a straight
+      tail along the remaining axis.
+    * The cell update is branch-free (unpredictable selects for unknown cells and for cells
+      already updated in the scan, see :func:`_update`).
 """
 
 from __future__ import annotations
@@ -55,6 +70,8 @@ from fractions import Fraction
 
 import numba
 import numpy as np
+from numba import types
+from numba.extending import intrinsic
 from numpy.typing import NDArray
 
 from gridmap_cli.core.kernel_types import (
@@ -83,6 +100,73 @@ __all__ = [
 _MARK_MAX = int(np.iinfo(MARK_DTYPE).max)
 _MARGIN = 2.0  # cells of margin around the grid kept when clipping rays
 _BIG = 1e100
+
+
+# --------------------------------------------------------------------------- pointers
+
+
+@intrinsic
+def _data(typingctx, arr):
+    """A raw pointer to a contiguous array's data (borrowed: valid while ``arr`` lives).
+
+    Numba reference-counts every array passed to a jitted function, with atomic operations
+    that its inliner keeps: a walk called per beam cost ~100 ns a beam, and a cell update
+    written as a helper 1.5x, for those alone. Pointers are plain values, so the
+    walk and the cell update below are ordinary (inlined) functions at no cost. Indexing a
+    pointer is a bare load/store: callers guarantee the index is in the array.
+    """
+    if not isinstance(arr, types.Array) or arr.layout != "C":
+        return None
+    sig = types.CPointer(arr.dtype)(arr)
+
+    def codegen(context, builder, signature, args):
+        return context.make_array(signature.args[0])(context, builder, args[0]).data
+
+    return sig, codegen
+
+
+@intrinsic
+def _select(typingctx, cond, a, b):
+    """``a if cond else b`` as an LLVM ``select`` marked unpredictable, so never a branch.
+
+    LLVM otherwise turns the selects of :func:`_update` (on a loaded value) back into
+    branches, which mispredict on unknown-vs-known and new-vs-marked cells.
+    """
+    if a != b or not isinstance(a, (types.Float, types.Integer)):
+        return None
+    sig = a(cond, a, b)
+
+    def codegen(context, builder, signature, args):
+        c = context.cast(builder, args[0], signature.args[0], types.boolean)
+        v = builder.select(c, args[1], args[2])
+        v.set_metadata("unpredictable", builder.module.add_metadata([]))
+        return v
+
+    return sig, codegen
+
+
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _update(plo, pmark, j, sid, inc, cmin, cmax):
+    """Apply ``inc`` to flat cell ``j`` unless it is marked ``sid``; 1 if applied, else 0.
+
+    The update of one cell under the once-per-scan rule: NaN (unknown) counts as 0, the
+    sum is clamped to ``[cmin, cmax]`` (``cmin < cmax``, as a :class:`SensorModel` has
+    it) and rounded to float32. Branch-free: whether a cell is new to the scan, and
+    whether it is still unknown, are unpredictable (they flip along a beam near the
+    sensor and the edge of the known area), so the updated value is always computed and
+    the cell always stored, with its old bits when it was already marked. Which of the two
+    is stored is decided by a float32 compare and an unpredictable select (see
+    :func:`_select`); with an integer compare LLVM branches.
+    """
+    m = pmark[j]
+    pmark[j] = sid
+    f = plo[j]
+    v = np.float64(_select(f != f, np.float32(0.0), f)) + inc
+    v = cmin if v < cmin else v
+    v = cmax if v > cmax else v
+    fresh = np.float32(m) - np.float32(sid) != np.float32(0.0)  # exact: both < 2**24
+    plo[j] = _select(fresh, np.float32(v), f)
+    return 1 if m != sid else 0
 
 
 # --------------------------------------------------------------------------- walk
@@ -144,6 +228,7 @@ def _clip(x0, y0, x1, y1, xlo, ylo, xhi, yhi):
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _prepare(x0, y0, x1, y1):
+    """``(|dx|, |dy|)`` of the segment, scaled by a power of two when absurdly long."""
     dx = x1 - x0
     dy = y1 - y0
     adx = abs(dx)
@@ -155,165 +240,95 @@ def _prepare(x0, y0, x1, y1):
     return adx, ady
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _update(lo, mark, sid, r, c, inc, cmin, cmax):
-    """One cell update under the once-per-scan rule (used for hits; misses are inlined)."""
-    if mark[r, c] == sid:
-        return 0
-    mark[r, c] = sid
-    v = np.float64(lo[r, c])
-    if v != v:
-        v = 0.0
-    v += inc
-    if v < cmin:
-        v = cmin
-    elif v > cmax:
-        v = cmax
-    lo[r, c] = v
-    return 1
-
-
 @numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def _axes(ix, iy, ex, ey, sx, sy, dist_x, dist_y, adx, ady):
-    """Which axes the walk steps along next, from cell ``(ix, iy)`` toward ``(ex, ey)``.
+def _walk_start(x0, y0, x1, y1, xlo, ylo, xhi, yhi):
+    """Clip the segment to the rectangle; return where the walk starts and how it steps.
 
-    ``dist_x``, ``dist_y`` are the distances from the start to the next x and y boundary,
-    ``|bx - x0|`` and ``|by - y0|``. The crossings ``t = dist_x / |dx|`` and
-    ``dist_y / |dy|`` are compared as cross products ``dist_x * |dy|`` vs
-    ``dist_y * |dx|`` (no division, no accumulated increments). On an exact tie (a corner):
-    same step signs -> diagonal step; mixed signs -> the axis moving in the positive
-    direction first, since under floor its crossing is inclusive (the corner belongs to the
-    cell above/right). Returns ``(step_x, step_y)``, both False at the end cell. Inlined
-    into the walks by numba (``inline="always"``): a call per cell costs 1.7x.
+    ``(ok, ix, iy, ex, ey, end_inside, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady, tie_x,
+    tie_y)``: start and end cells, step signs, steps to take on each axis (a diagonal step
+    counts on both), the start and the next boundaries *mirrored* so that both axes count
+    upward (``x0m = sx * x0``, ``nbx = sx * next x boundary``, so ``nbx - x0m`` is
+    ``|bx - x0|`` exactly: negation is exact and rounding symmetric), ``|dx|``, ``|dy|``
+    and which axes an exact corner tie steps (see :func:`_step`). Scalars only, so numba
+    inlines it without reference counting.
     """
-    step_x = ix != ex
-    step_y = iy != ey
-    if step_x and step_y:
-        cx = dist_x * ady
-        cy = dist_y * adx
-        if cx < cy:
-            step_y = False
-        elif cy < cx:
-            step_x = False
-        elif sx != sy:
-            if sx > 0:
-                step_y = False
-            else:
-                step_x = False
-    return step_x, step_y
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _walk_start(x0, y0, x1, y1, bounds):
-    """Clip the segment to ``bounds``; return where the walk starts and ends, and how it steps.
-
-    ``(ok, ix, iy, ex, ey, end_inside, sx, sy, adx, ady)``: start and end cells, step signs
-    and the ``|d|`` used by :func:`_step`.
-    """
-    ok, ix, iy, ex, ey, end_inside = _clip(
-        x0, y0, x1, y1, bounds[0], bounds[1], bounds[2], bounds[3]
-    )
+    ok, ix, iy, ex, ey, end_inside = _clip(x0, y0, x1, y1, xlo, ylo, xhi, yhi)
     adx, ady = _prepare(x0, y0, x1, y1)
     sx = 1 if ex >= ix else -1
     sy = 1 if ey >= iy else -1
-    return ok, ix, iy, ex, ey, end_inside, sx, sy, adx, ady
+    if sx > 0:
+        x0m = x0
+        nbx = ix + 1.0
+    else:
+        x0m = -x0
+        nbx = -(ix + 0.0)
+    if sy > 0:
+        y0m = y0
+        nby = iy + 1.0
+    else:
+        y0m = -y0
+        nby = -(iy + 0.0)
+    # Same signs: diagonal step; mixed: the axis moving in the positive direction first.
+    tie_x = sx == sy or sx > 0
+    tie_y = sx == sy or sy > 0
+    rx = abs(ex - ix)
+    ry = abs(ey - iy)
+    return (ok, ix, iy, ex, ey, end_inside, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady,
+            tie_x, tie_y)  # fmt: skip
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _trace(flo, fm, h, w, sid, x0, y0, x1, y1, include_end, kx, ky, inc, cmin, cmax, bounds):
-    """Walk the segment ``(x0, y0) -> (x1, y1)`` (lattice units); the one hot loop.
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _step(nbx, nby, x0m, y0m, adx, ady, tie_x, tie_y):
+    """Which axes the walk steps along next, while both still have steps to take.
 
-    Applies ``inc`` to every in-grid cell the segment passes through that is not yet marked
-    with ``sid`` (marking it), the end cell only if ``include_end``; returns how many.
-    ``flo`` and ``fm`` are flat views of the ``h`` x ``w`` log-odds and mark arrays (made
-    once per batch: a view per beam costs 10 %).
-    ``bounds`` = ``(xlo, ylo, xhi, yhi)`` is the clip rectangle (the grid plus a margin).
-    The walk only ever steps toward the end cell, so it always ends there, in at most
-    ``|ex - ix| + |ey - iy|`` steps. The cell update is hand-inlined (numba does not
-    inline small jitted helpers here).
+    The crossings ``t = |bx - x0| / |dx|`` and ``|by - y0| / |dy|`` of the next x and y
+    boundaries are compared as cross products ``|bx - x0| * |dy|`` vs ``|by - y0| * |dx|``
+    (no division, no accumulated increments). On an exact tie (a corner): same step signs
+    -> diagonal step; mixed signs -> the axis moving in the positive direction first, since
+    under floor its crossing is inclusive (the corner belongs to the cell above/right):
+    ``tie_x``, ``tie_y`` from :func:`_walk_start`. Returns ``(step_x, step_y)``.
     """
-    ok, ix, iy, ex, ey, end_inside, sx, sy, adx, ady = _walk_start(x0, y0, x1, y1, bounds)
-    if not ok:
-        return 0
-    if not end_inside:
-        include_end = True  # the clipped end is in the margin, outside the grid
-    if not (include_end or ix != ex or iy != ey):
-        return 0
-    # Storage column/row and flat index, stepped along with the lattice cell.
-    c = ix + kx
-    r = iy + ky
-    i = r * w + c
-    di = sy * w
-    # The next boundary crossed on each axis, as a float kept exact (whole numbers), and
-    # the signs that turn ``boundary - start`` into the distances |bx - x0|, |by - y0|.
-    nbx = ix + 1.0 if sx > 0 else ix + 0.0
-    nby = iy + 1.0 if sy > 0 else iy + 0.0
-    fsx = 1.0 if sx > 0 else -1.0
-    fsy = 1.0 if sy > 0 else -1.0
-    n = 0
-    while True:
-        if 0 <= c < w and 0 <= r < h and fm[i] != sid:
-            fm[i] = sid
-            v = np.float64(flo[i])
-            if v != v:
-                v = 0.0
-            v += inc
-            if v < cmin:
-                v = cmin
-            elif v > cmax:
-                v = cmax
-            flo[i] = v
-            n += 1
-        step_x, step_y = _axes(
-            ix, iy, ex, ey, sx, sy, fsx * (nbx - x0), fsy * (nby - y0), adx, ady
-        )
-        if not (step_x or step_y):
-            break
-        if step_x:
-            ix += sx
-            c += sx
-            i += sx
-            nbx += fsx
-        if step_y:
-            iy += sy
-            r += sy
-            i += di
-            nby += fsy
-        if not include_end and ix == ex and iy == ey:
-            break
-    return n
+    cx = (nbx - x0m) * ady
+    cy = (nby - y0m) * adx
+    if cx < cy:
+        return True, False
+    if cy < cx:
+        return False, True
+    return tie_x, tie_y
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _record(x0, y0, x1, y1, bounds, path):
-    """Store the cells :func:`_trace` walks, both ends included, into ``path`` in order.
+    """Store the cells the kernel walks, both ends included, into ``path`` in order.
 
-    Returns how many there are (more than ``len(path)`` when it is too short).
+    The walk of :func:`_insert` (same start, same steps) without the grid. Returns how many
+    cells there are (more than ``len(path)`` when it is too short).
     """
-    ok, ix, iy, ex, ey, _inside, sx, sy, adx, ady = _walk_start(x0, y0, x1, y1, bounds)
+    (ok, ix, iy, _ex, _ey, _inside, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady, tie_x,
+     tie_y) = _walk_start(x0, y0, x1, y1, bounds[0], bounds[1], bounds[2], bounds[3])  # fmt: skip
     if not ok:
         return 0
-    nbx = ix + 1.0 if sx > 0 else ix + 0.0
-    nby = iy + 1.0 if sy > 0 else iy + 0.0
-    fsx = 1.0 if sx > 0 else -1.0
-    fsy = 1.0 if sy > 0 else -1.0
     n = 0
     while True:
         if n < path.shape[0]:
             path[n, 0] = ix
             path[n, 1] = iy
         n += 1
-        step_x, step_y = _axes(
-            ix, iy, ex, ey, sx, sy, fsx * (nbx - x0), fsy * (nby - y0), adx, ady
-        )
-        if not (step_x or step_y):
+        if rx > 0 and ry > 0:
+            step_x, step_y = _step(nbx, nby, x0m, y0m, adx, ady, tie_x, tie_y)
+        elif rx > 0 or ry > 0:
+            step_x = rx > 0
+            step_y = ry > 0
+        else:
             return n
         if step_x:
             ix += sx
-            nbx += fsx
+            nbx += 1.0
+            rx -= 1
         if step_y:
             iy += sy
-            nby += fsy
+            nby += 1.0
+            ry -= 1
 
 
 def trace_cells(
@@ -340,12 +355,20 @@ def trace_cells(
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _classify(poses, offsets, angles, ranges, rmin, rmax, clear, ex, ey, kind, counts, bbox):
+def _classify(poses, offsets, angles, ranges, rmin, rmax, clear):
     """Classify beams and compute their world endpoints (see the module docstring).
 
-    ``counts`` gets ``[dropped, hit, clear, no_return]`` added; ``bbox`` (xmin, ymin, xmax,
-    ymax) is widened by the sensor and the endpoints of each scan with a hit/clear beam.
+    Returns ``(ex, ey, kind, counts, bbox)`` as :func:`classify_beams`; ``bbox`` spans the
+    sensor and the endpoints of each scan with a hit/clear beam. The arrays are made here,
+    not by the caller: for one scan a call, every numpy allocation and argument counts.
     """
+    n = ranges.shape[0]
+    ex = np.empty(n, dtype=np.float64)
+    ey = np.empty(n, dtype=np.float64)
+    kind = np.empty(n, dtype=np.uint8)
+    counts = np.zeros(4, dtype=np.int64)
+    xmin = ymin = np.inf
+    xmax = ymax = -np.inf
     for s in range(poses.shape[0]):
         px = poses[s, 0]
         py = poses[s, 1]
@@ -377,33 +400,170 @@ def _classify(poses, offsets, angles, ranges, rmin, rmax, clear, ex, ey, kind, c
                     ex[b] = x
                     ey[b] = y
                     used = True
-                    bbox[0] = min(bbox[0], x)
-                    bbox[1] = min(bbox[1], y)
-                    bbox[2] = max(bbox[2], x)
-                    bbox[3] = max(bbox[3], y)
+                    xmin = min(xmin, x)
+                    ymin = min(ymin, y)
+                    xmax = max(xmax, x)
+                    ymax = max(ymax, y)
                 else:
                     k = KIND_DROPPED
             kind[b] = k
             counts[k] += 1
         if used:
-            bbox[0] = min(bbox[0], px)
-            bbox[1] = min(bbox[1], py)
-            bbox[2] = max(bbox[2], px)
-            bbox[3] = max(bbox[3], py)
+            xmin = min(xmin, px)
+            ymin = min(ymin, py)
+            xmax = max(xmax, px)
+            ymax = max(ymax, py)
+    return ex, ey, kind, counts, (xmin, ymin, xmax, ymax)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _walk(
+    plo, pmark, sid, i, dix, diy, rx, ry, cut_x, cut_y, x0m, y0m, nbx, nby, adx, ady, tie_x,
+    tie_y, include_end, inc, cmin, cmax,
+):  # fmt: skip
+    """The walk of one beam that starts in the grid; returns the cells updated.
+
+    From flat cell ``i`` (in the grid), ``rx`` steps of ``dix`` and ``ry`` steps of
+    ``diy`` in the order of :func:`_step` (``x0m`` ... ``tie_y`` from
+    :func:`_walk_start`), updating each cell with :func:`_update`, the end cell only if
+    ``include_end``. No bounds tests: the cells of a segment in the grid are a contiguous
+    part of its walk (the grid is convex), here its beginning, so the caller passes the
+    steps each axis can take without leaving the grid, and ``cut_x`` / ``cut_y`` when that
+    is fewer than the walk's (the next step along that axis would leave the grid: the walk
+    stops there). While both axes have steps left there is one unpredictable branch a cell,
+    the step; then a straight tail along the remaining axis.
+    """
+    n = 0
+    # _step, spelled out: the cross products for the current boundaries (cx, cy) and for
+    # the ones after (qx, qy), computed one step ahead so that after a mispredicted step
+    # the next comparison is ready at once (the same values as computing them then)
+    cx = (nbx - x0m) * ady
+    cy = (nby - y0m) * adx
+    if rx > 0 and ry > 0:
+        qx = (nbx + 1.0 - x0m) * ady
+        qy = (nby + 1.0 - y0m) * adx
+        while True:
+            n += _update(plo, pmark, i, sid, inc, cmin, cmax)
+            if cx < cy:
+                i += dix
+                nbx += 1.0
+                cx = qx
+                qx = (nbx + 1.0 - x0m) * ady
+                rx -= 1
+                if rx == 0:
+                    break
+            elif cy < cx:
+                i += diy
+                nby += 1.0
+                cy = qy
+                qy = (nby + 1.0 - y0m) * adx
+                ry -= 1
+                if ry == 0:
+                    break
+            else:
+                if tie_x:
+                    i += dix
+                    nbx += 1.0
+                    cx = qx
+                    qx = (nbx + 1.0 - x0m) * ady
+                    rx -= 1
+                if tie_y:
+                    i += diy
+                    nby += 1.0
+                    cy = qy
+                    qy = (nby + 1.0 - y0m) * adx
+                    ry -= 1
+                if rx == 0 or ry == 0:
+                    break
+    if (rx == 0 and cut_x) or (ry == 0 and cut_y):
+        # The next step along the exhausted axis leaves the grid: only steps along the
+        # other one that come before it remain in the grid.
+        while True:
+            n += _update(plo, pmark, i, sid, inc, cmin, cmax)
+            if rx > 0 and not (cx < cy or (cx == cy and tie_x and not tie_y)):
+                break  # y (or diagonal) first: out
+            if ry > 0 and not (cy < cx or (cx == cy and tie_y and not tie_x)):
+                break
+            if rx > 0:
+                i += dix
+                nbx += 1.0
+                cx = (nbx - x0m) * ady
+                rx -= 1
+            elif ry > 0:
+                i += diy
+                nby += 1.0
+                cy = (nby - y0m) * adx
+                ry -= 1
+            else:
+                break
+        return n
+    # Straight on along one axis: to the end cell (updated if include_end), or to the
+    # edge of the grid (updated: its next step would leave).
+    d = dix if rx > 0 else diy
+    last = 1 if include_end or cut_x or cut_y else 0
+    for _ in range(rx + ry + last):
+        n += _update(plo, pmark, i, sid, inc, cmin, cmax)
+        i += d
+    return n
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _walk_checked(
+    plo, pmark, h, w, sid, c, r, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady, tie_x, tie_y,
+    include_end, inc, cmin, cmax,
+):  # fmt: skip
+    """The walk of :func:`_walk` from storage cell ``(c, r)``, testing each cell.
+
+    For beams that start outside the grid (a sensor outside it): only the cells in the
+    ``h`` x ``w`` grid are updated.
+    """
+    n = 0
+    while True:
+        if rx > 0 and ry > 0:
+            step_x, step_y = _step(nbx, nby, x0m, y0m, adx, ady, tie_x, tie_y)
+        elif rx > 0 or ry > 0:
+            step_x = rx > 0
+            step_y = ry > 0
+        elif include_end:
+            step_x = step_y = False
+        else:
+            break
+        if 0 <= c < w and 0 <= r < h:
+            n += _update(plo, pmark, r * w + c, sid, inc, cmin, cmax)
+        if step_x:
+            c += sx
+            nbx += 1.0
+            rx -= 1
+        if step_y:
+            r += sy
+            nby += 1.0
+            ry -= 1
+        if not (step_x or step_y):
+            break
+    return n
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _insert(
-    lo, mark, sid, sensors, offsets, ex, ey, kind, ax, ay, res, kx, ky, hit, miss, cmin, cmax, upd
+    lo, mark, sid, sensors, offsets, ex, ey, kind, ax, ay, res, kx, ky, hit, miss, cmin, cmax
 ):
-    """Insert scans whose beams are classified; return the last scan id used.
+    """Insert scans whose beams are classified: ``(last scan id, hit updates, miss updates)``.
 
-    ``upd`` gets ``[hit_updates, miss_updates]`` added.
+    Each beam's walk (clipped to the
+    grid plus a margin by :func:`_walk_start`) takes exactly ``rx`` x steps and ``ry`` y
+    steps to its end cell, so it is counted down rather than tested against the end cell.
+    Beams that start in the grid walk without bounds tests (:func:`_walk`), others test
+    each cell (:func:`_walk_checked`).
     """
     h, w = lo.shape
-    flo = lo.reshape(-1)
-    fm = mark.reshape(-1)
-    bounds = np.array([-kx - _MARGIN, -ky - _MARGIN, w - kx + _MARGIN, h - ky + _MARGIN])
+    plo = _data(lo)
+    pmark = _data(mark)
+    xlo = -kx - _MARGIN
+    ylo = -ky - _MARGIN
+    xhi = w - kx + _MARGIN
+    yhi = h - ky + _MARGIN
+    n_hit = 0
+    n_miss = 0
     for s in range(sensors.shape[0]):
         sid += 1
         if sid > _MARK_MAX:
@@ -419,18 +579,36 @@ def _insert(
                 fx = np.floor((ex[b] - ax) / res) + kx
                 fy = np.floor((ey[b] - ay) / res) + ky
                 if 0.0 <= fx < w and 0.0 <= fy < h:
-                    upd[0] += _update(lo, mark, sid, int(fy), int(fx), hit, cmin, cmax)
+                    n_hit += _update(plo, pmark, int(fy) * w + int(fx), sid, hit, cmin, cmax)
         # 2. misses along every beam, on cells not yet updated in this scan
         for b in range(b0, b1):
             k = kind[b]
-            if k == KIND_HIT or k == KIND_CLEAR:  # noqa: SIM109 (numba)
-                x1 = (ex[b] - ax) / res
-                y1 = (ey[b] - ay) / res
-                upd[1] += _trace(
-                    flo, fm, h, w, sid, x0, y0, x1, y1, k == KIND_CLEAR, kx, ky, miss, cmin,
-                    cmax, bounds,
+            if k != KIND_HIT and k != KIND_CLEAR:
+                continue
+            x1 = (ex[b] - ax) / res
+            y1 = (ey[b] - ay) / res
+            (ok, ix, iy, _jx, _jy, end_inside, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady,
+             tie_x, tie_y) = _walk_start(x0, y0, x1, y1, xlo, ylo, xhi, yhi)  # fmt: skip
+            if not ok:
+                continue
+            # a clipped end is in the margin, outside the grid: "include" it (no update)
+            include_end = k == KIND_CLEAR or not end_inside
+            c = ix + kx  # storage column and row
+            r = iy + ky
+            if 0 <= c < w and 0 <= r < h:
+                # steps each axis can take without leaving the grid
+                lx = min(rx, w - 1 - c if sx > 0 else c)
+                ly = min(ry, h - 1 - r if sy > 0 else r)
+                n_miss += _walk(
+                    plo, pmark, sid, r * w + c, sx, sy * w, lx, ly, lx < rx, ly < ry, x0m, y0m,
+                    nbx, nby, adx, ady, tie_x, tie_y, include_end, miss, cmin, cmax,
                 )  # fmt: skip
-    return sid
+            else:
+                n_miss += _walk_checked(
+                    plo, pmark, h, w, sid, c, r, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady,
+                    tie_x, tie_y, include_end, miss, cmin, cmax,
+                )  # fmt: skip
+    return sid, n_hit, n_miss
 
 
 def classify_beams(
@@ -460,17 +638,8 @@ def classify_beams(
         ``(xmin, ymin, xmax, ymax)`` of sensors and endpoints (``+inf, +inf, -inf, -inf``
         when nothing is to be inserted).
     """
-    n = ranges.shape[0]
-    ex = np.empty(n, dtype=np.float64)
-    ey = np.empty(n, dtype=np.float64)
-    kind = np.empty(n, dtype=np.uint8)
-    counts = np.zeros(4, dtype=np.int64)
-    bbox = np.array([np.inf, np.inf, -np.inf, -np.inf])
     clear = -1.0 if clear_no_return is None else float(clear_no_return)
-    _classify(
-        poses, offsets, angles, ranges, range_min, range_max, clear, ex, ey, kind, counts, bbox
-    )
-    return ex, ey, kind, counts, (float(bbox[0]), float(bbox[1]), float(bbox[2]), float(bbox[3]))
+    return _classify(poses, offsets, angles, ranges, range_min, range_max, clear)
 
 
 def insert_beams(
@@ -505,13 +674,11 @@ def insert_beams(
     """
     ax, ay, res, kx, ky = lattice
     hit, miss, cmin, cmax = model
-    upd = np.zeros(2, dtype=np.int64)
-    sid = _insert(
+    return _insert(
         log_odds, mark, int(scan_id), sensors, offsets, ex, ey, kind,
         float(ax), float(ay), float(res), int(kx), int(ky),
-        float(hit), float(miss), float(cmin), float(cmax), upd,
+        float(hit), float(miss), float(cmin), float(cmax),
     )  # fmt: skip
-    return int(sid), int(upd[0]), int(upd[1])
 
 
 # --------------------------------------------------------------------------- references
