@@ -29,6 +29,21 @@ class InputError(GridmapError, ValueError):
     """A log or map file whose content is malformed, truncated or inconsistent."""
 
 
+class RecordError(InputError):
+    """One record of a log (a line, a JSON value, a message) is malformed; the rest may be good.
+
+    The only error ``--skip-bad`` skips (see ``ReaderBase.skip_or_raise``). Value parsers
+    raise it with what is wrong (``"column 'x': expected a number, got 'a'"``); the reader
+    puts the file and record in front with :meth:`at`.
+    """
+
+    def at(self, where: str) -> RecordError:
+        """The same error with ``where`` (``"run.csv: line 12"``) in front of the message."""
+        located = RecordError(f"{where}: {self}")
+        located.__cause__ = self.__cause__
+        return located
+
+
 class FormatError(InputError):
     """A file whose format is unknown or unsupported (or a format name nobody knows)."""
 

@@ -1,49 +1,13 @@
-"""CSV long-form scan logs: one beam per row.
+"""CSV long-form scan logs, one beam per row (``timestamp,x,y,theta,angle,distance``).
 
-Layout::
-
-    # comment lines (first non-blank character '#') and blank lines are ignored
-    timestamp,x,y,theta,angle,distance
-    1700000000.25,-6.2,1.0,0.0,-3.141593,0.8
-    1700000000.25,-6.2,1.0,0.0,-3.106686,0.801
-    ...
-
-- ``timestamp``: seconds (any decimal notation, e.g. Unix time). Converted to integer
-  nanoseconds EXACTLY from the decimal text (``"1700000000.123456789"`` gives
-  ``1700000000123456789``; digits below 1 ns are rounded half to even), never through a
-  float.
-- ``x``, ``y``: robot position in metres (ALWAYS metres: ``range_unit`` does not apply).
-- ``theta``: robot heading; ``angle``: beam bearing relative to that heading,
-  counter-clockwise. Both in ``ReadOptions.angle_unit`` (``"rad"``, the default, or
-  ``"deg"``).
-- ``distance``: measured range in ``ReadOptions.range_unit`` (``"m"``, the default, or
-  ``"mm"``). ``inf``, ``nan`` (any spelling Python's ``float`` accepts) are legal readings
-  and kept as they are, like zeros and negative values: the sensor model decides.
-
-The header is required (it may also be written as a comment, ``#timestamp,x,...``); its
-columns may come in any order, matched by name (case and surrounding spaces ignored), but
-all six must be there and no others.
-
-Consecutive rows with the same timestamp (compared as nanoseconds) form one scan, whose
-pose is the pose of its rows: rows of one scan that disagree on ``x``, ``y`` or ``theta``
-are an error naming the line (the file is probably two interleaved sensors or broken), or
-are skipped with ``skip_bad``. A timestamp that comes back later starts a new scan (and
-adds one warning when time goes backwards). Scans are yielded in file order with
-``where = "FILE: line N"``, N being the line of their first row.
-
-With ``ReadOptions.skip_bad``, malformed data rows (wrong column count, a field that is
-not a number, a pose that disagrees with its scan) are skipped and counted in
-``stats.skipped_bad``; a broken header always fails. ``stats.records`` counts the scans
-yielded.
-
-Streaming: the file is read line by line through :mod:`csv`; only the current scan's rows
-are held in memory.
+Consecutive rows with the same timestamp form one scan, streamed line by line through
+:mod:`csv` (only the current scan's rows are held). The layout, units, value ranges and
+``--skip-bad`` rules are in ``docs/formats.md`` (CSV).
 """
 
 from __future__ import annotations
 
 import csv
-import math
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, ClassVar, TypeVar
@@ -51,15 +15,24 @@ from typing import IO, ClassVar, TypeVar
 import numpy as np
 
 from gridmap_cli.core.records import LogEvent, Pose2D, Scan
-from gridmap_cli.core.timestamps import parse_seconds_ns
-from gridmap_cli.errors import InputError
+from gridmap_cli.errors import InputError, RecordError
 from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats
-from gridmap_cli.readers.text_values import TextReaderBase, check_units, describe_by_reading
+from gridmap_cli.readers.text_base import TextReaderBase, describe_by_reading
+from gridmap_cli.readers.text_values import (
+    check_reading,
+    check_units,
+    excerpt,
+    parse_coordinate,
+    parse_finite,
+    parse_number,
+    parse_stamp_ns,
+)
 
 COLUMNS: tuple[str, ...] = ("timestamp", "x", "y", "theta", "angle", "distance")
 HEADER = ",".join(COLUMNS)
 
 T = TypeVar("T")
+
 
 def _open_text(path: Path) -> IO[str]:
     """Open ``path`` for reading as UTF-8 text (a BOM is skipped); tests spy on this."""
@@ -97,10 +70,6 @@ class _Lines:
             yield line
 
 
-class _Bad(Exception):
-    """A malformed data row (message without the file/line prefix)."""
-
-
 class CsvReader(TextReaderBase):
     """Reader of CSV long-form scan logs; see the module docstring for the format."""
 
@@ -119,8 +88,6 @@ class CsvReader(TextReaderBase):
             self._wrap_io(lambda: self._read_header(lines, csv.reader(lines)), lines)
         finally:
             stream.close()
-
-    # -- context manager -------------------------------------------------------------
 
     # -- helpers -----------------------------------------------------------------------
 
@@ -159,7 +126,7 @@ class CsvReader(TextReaderBase):
         if problems:
             raise self._err(
                 lines.lineno,
-                f"bad header {','.join(names)!r}: {'; '.join(problems)}; "
+                f"bad header {excerpt(','.join(names))}: {excerpt('; '.join(problems))}; "
                 f"{expected} (columns in any order)",
             )
         return {name: i for i, name in enumerate(names)}
@@ -185,7 +152,7 @@ class CsvReader(TextReaderBase):
         header_text = ",".join(sorted(index, key=index.__getitem__))
         i_t, i_x, i_y, i_th, i_a, i_d = (index[name] for name in COLUMNS)
         n_columns = len(COLUMNS)
-        skip_bad = self.options.skip_bad
+        divisor = self._range_divisor
 
         cur_ns: int | None = None
         cur_text = ""
@@ -200,36 +167,32 @@ class CsvReader(TextReaderBase):
             line = lines.lineno
             try:
                 if len(row) != n_columns:
-                    raise _Bad(f"expected {n_columns} columns ({header_text}), got {len(row)}")
+                    raise RecordError(
+                        f"expected {n_columns} columns ({header_text}), got {len(row)}"
+                    )
                 t_text = row[i_t]
                 if t_text == cur_text and cur_ns is not None:
                     ns = cur_ns
                 else:
-                    try:
-                        ns = parse_seconds_ns(t_text)
-                    except ValueError:
-                        raise _Bad(
-                            f"column 'timestamp': expected a decimal number of seconds, "
-                            f"got {t_text!r}"
-                        ) from None
+                    ns = parse_stamp_ns(t_text, "column 'timestamp'")
                 pose = (
-                    _finite(row[i_x], "x"),
-                    _finite(row[i_y], "y"),
-                    _finite(row[i_th], "theta"),
+                    parse_coordinate(row[i_x], "column 'x'"),
+                    parse_coordinate(row[i_y], "column 'y'"),
+                    parse_finite(row[i_th], "column 'theta'"),
                 )
-                angle = _finite(row[i_a], "angle")
-                distance = _number(row[i_d], "distance")
+                angle = parse_finite(row[i_a], "column 'angle'")
+                distance = check_reading(
+                    parse_number(row[i_d], "column 'distance'"), "column 'distance'", divisor
+                )
                 if ns == cur_ns and pose != cur_pose:
-                    raise _Bad(
+                    raise RecordError(
                         f"pose (x, y, theta) = {_fmt(pose)} differs from {_fmt(cur_pose)} of "
                         f"the scan with the same timestamp that starts at line {first_line}; "
                         "the rows of one scan must share one pose"
                     )
-            except _Bad as bad:
-                if skip_bad:
-                    self.stats.skipped_bad += 1
-                    continue
-                raise self._err(line, str(bad)) from None
+            except RecordError as bad:
+                self.skip_or_raise(bad.at(f"{self.path}: line {line}"))
+                continue
             n_rows += 1
             if ns != cur_ns:
                 if angles:
@@ -296,20 +259,6 @@ def _is_number(text: str) -> bool:
     except ValueError:
         return False
     return True
-
-
-def _number(text: str, column: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise _Bad(f"column {column!r}: expected a number, got {text!r}") from None
-
-
-def _finite(text: str, column: str) -> float:
-    value = _number(text, column)
-    if not math.isfinite(value):
-        raise _Bad(f"column {column!r}: expected a finite number, got {text!r}")
-    return value
 
 
 def _fmt(pose: tuple[float, float, float]) -> str:

@@ -1,23 +1,142 @@
-"""Values shared by the text-log readers: exact decimal timestamps and the unit options."""
+"""The numbers of text logs (CSV, JSON, CARMEN): parsed, range-checked, quoted briefly.
+
+Every value enters here, so every text reader refuses the same things with the same words:
+a field that is not a number, a coordinate or a reading that is not finite or lies beyond
+:data:`COORDINATE_LIMIT_M`, a time that does not fit :data:`STAMP_LIMIT_NS`. The failures
+are :class:`~gridmap_cli.errors.RecordError` (``--skip-bad`` skips them) whose message says
+what was expected and quotes at most :data:`EXCERPT_CHARS` characters of the input. The
+bounds are documented in ``docs/formats.md``.
+"""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from pathlib import Path
-from typing import IO
 
-from gridmap_cli.core.records import Scan
-from gridmap_cli.errors import InputError, ParameterError
-from gridmap_cli.readers.base import (
-    LogInfo,
-    LogReader,
-    ReaderBase,
-    ReadOptions,
-    ReadStats,
-    TopicInfo,
-)
+from gridmap_cli.core.timestamps import parse_seconds_ns
+from gridmap_cli.errors import ParameterError, RecordError
+from gridmap_cli.readers.base import ReadOptions
+
+#: Largest |x|, |y| of a pose and |r| of a finite range reading, in metres: 10,000 km,
+#: beyond any robot's map, small enough that world-to-cell arithmetic never overflows.
+COORDINATE_LIMIT_M = 1e7
+#: Largest |t| of a timestamp in nanoseconds (2^62 ns, about 146 years either side of
+#: 1970): the difference of any two stamps fits a signed 64-bit integer, and every ROS
+#: time (uint32 seconds) is inside.
+STAMP_LIMIT_NS = 1 << 62
+#: Longest quote of the input in an error message (characters).
+EXCERPT_CHARS = 80
+
+_SECONDS_LIMIT = f"{STAMP_LIMIT_NS // 1_000_000_000} s"
+
+
+def excerpt(text: str) -> str:
+    """``repr(text)``, cut to about :data:`EXCERPT_CHARS` characters (``'abc'...``)."""
+    if len(text) <= EXCERPT_CHARS - 2:
+        return repr(text)
+    return repr(text[: EXCERPT_CHARS - 5]) + "..."
+
+
+def parse_number(text: str, what: str) -> float:
+    """The float of ``text`` (``inf`` and ``nan`` included), else a RecordError."""
+    try:
+        return float(text)
+    except ValueError:
+        raise RecordError(f"{what}: expected a number, got {excerpt(text)}") from None
+
+
+def parse_finite(text: str, what: str) -> float:
+    """The float of ``text``, which must be finite (angles, headings)."""
+    value = parse_number(text, what)
+    if not math.isfinite(value):
+        raise RecordError(f"{what}: expected a finite number, got {excerpt(text)}")
+    return value
+
+
+def parse_count(text: str, what: str) -> int:
+    """The non-negative integer of ``text`` (beam counts)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise RecordError(f"{what}: expected a count, got {excerpt(text)}") from None
+    if value < 0:
+        raise RecordError(f"{what}: expected a count >= 0, got {value}")
+    return value
+
+
+def check_finite(value: float, what: str) -> float:
+    """``value``, which must be finite."""
+    if not math.isfinite(value):
+        raise RecordError(f"{what}: expected a finite number, got {value}")
+    return value
+
+
+def check_coordinate(value: float, what: str) -> float:
+    """``value`` (metres), which must be finite and within :data:`COORDINATE_LIMIT_M`."""
+    if -COORDINATE_LIMIT_M <= value <= COORDINATE_LIMIT_M:  # False for NaN too
+        return value
+    if not math.isfinite(value):
+        raise RecordError(f"{what}: expected a finite number, got {value}")
+    raise RecordError(f"{what}: {value:g} m is beyond the {COORDINATE_LIMIT_M:g} m gridmap accepts")
+
+
+def parse_coordinate(text: str, what: str) -> float:
+    """The float of ``text`` as :func:`check_coordinate` accepts it (x, y in metres)."""
+    value = parse_number(text, what)
+    if -COORDINATE_LIMIT_M <= value <= COORDINATE_LIMIT_M:
+        return value
+    if not math.isfinite(value):
+        raise RecordError(f"{what}: expected a finite number, got {excerpt(text)}")
+    return check_coordinate(value, what)
+
+
+def check_reading(value: float, what: str, divisor: float = 1.0) -> float:
+    """``value``, a range reading in units of ``1/divisor`` m.
+
+    NaN and +-inf pass (the sensor model decides); finite readings must lie within
+    :data:`COORDINATE_LIMIT_M` metres.
+    """
+    if -COORDINATE_LIMIT_M * divisor <= value <= COORDINATE_LIMIT_M * divisor:
+        return value
+    if not math.isfinite(value):
+        return value
+    raise RecordError(
+        f"{what}: a reading of {value / divisor:g} m is beyond the {COORDINATE_LIMIT_M:g} m "
+        "gridmap accepts (inf and nan are taken as no return)"
+    )
+
+
+def check_readings(values: list[float], what: str, divisor: float = 1.0) -> None:
+    """:func:`check_reading` of each value, fast when all are within bounds."""
+    limit = COORDINATE_LIMIT_M * divisor
+    for i, value in enumerate(values):
+        if not -limit <= value <= limit:
+            check_reading(value, f"{what} {i + 1}", divisor)
+
+
+def check_stamp_ns(ns: int, what: str) -> int:
+    """``ns``, which must be within :data:`STAMP_LIMIT_NS` of 0."""
+    if -STAMP_LIMIT_NS <= ns <= STAMP_LIMIT_NS:
+        return ns
+    if abs(ns) < 10**30:
+        given = f"{ns / 1e9:.6g} s"
+    else:  # too long for a float (or for str() beyond 4300 digits)
+        exponent = int((ns.bit_length() - 1) * math.log10(2)) - 9
+        given = f"about {'-' if ns < 0 else ''}1e{exponent} s"
+    raise RecordError(
+        f"{what}: {given} is out of range; gridmap takes times within "
+        f"+-{_SECONDS_LIMIT} (2^62 ns)"
+    )
+
+
+def parse_stamp_ns(text: str, what: str) -> int:
+    """Exact integer nanoseconds of a decimal number of seconds, range-checked."""
+    try:
+        ns = parse_seconds_ns(text)
+    except ValueError:
+        raise RecordError(
+            f"{what}: expected a decimal number of seconds, got {excerpt(text)}"
+        ) from None
+    return check_stamp_ns(ns, what)
 
 
 def check_units(options: ReadOptions) -> tuple[float, float]:
@@ -34,77 +153,3 @@ def check_units(options: ReadOptions) -> tuple[float, float]:
         math.pi / 180.0 if options.angle_unit == "deg" else 1.0,
         1000.0 if options.range_unit == "mm" else 1.0,
     )
-
-
-def describe_by_reading(reader: LogReader, notes: list[str], unit: str) -> LogInfo:
-    """``describe()`` of a text log: one streaming pass counting scans, beams, time span.
-
-    The pass keeps its own statistics (the reader's are restored after it); its bad-record
-    count and warnings become notes. ``notes`` come first; ``unit`` names a bad record.
-    """
-    saved = reader.stats
-    reader.stats = ReadStats()
-    count = beams = 0
-    start: int | None = None
-    end: int | None = None
-    try:
-        for scan in reader.events():
-            if not isinstance(scan, Scan):
-                continue
-            count += 1
-            beams += len(scan.ranges)
-            start = scan.stamp_ns if start is None else min(start, scan.stamp_ns)
-            end = scan.stamp_ns if end is None else max(end, scan.stamp_ns)
-        stats = reader.stats
-    finally:
-        reader.stats = saved
-    notes = [f"{count} scans, {beams} beams", *notes]
-    if stats.skipped_bad:
-        notes.append(f"{stats.skipped_bad} bad {unit} skipped")
-    notes.extend(stats.warnings)
-    return LogInfo(
-        path=reader.path,
-        format=reader.format_name,
-        topics=[TopicInfo(name="", msgtype="scan", count=count)],
-        start_ns=start,
-        end_ns=end,
-        pose_source="inline",
-        notes=notes,
-    )
-
-
-class TextReaderBase(ReaderBase):
-    """A text-log reader: every pass opens its own stream; ``close`` ends those left open.
-
-    ``opener`` opens the file as text (a module-level function, so tests can spy on it).
-    """
-
-    path: Path
-
-    def __init__(self, opener: Callable[[Path], IO[str]]) -> None:
-        self._opener = opener
-        self._streams: list[IO[str]] = []
-
-    def close(self) -> None:
-        """Close the streams that events() or describe() left open."""
-        for stream in self._streams:
-            stream.close()
-        self._streams.clear()
-
-    def _open(self) -> IO[str]:
-        try:
-            return self._opener(self.path)
-        except OSError as err:
-            raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
-
-    @contextmanager
-    def _pass(self) -> Iterator[IO[str]]:
-        """A stream for one pass over the file, closed when the pass ends or is abandoned."""
-        stream = self._open()
-        self._streams.append(stream)
-        try:
-            yield stream
-        finally:
-            stream.close()
-            if stream in self._streams:
-                self._streams.remove(stream)

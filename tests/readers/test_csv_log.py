@@ -12,11 +12,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gridmap_cli.core.records import Scan
+from gridmap_cli.core.timestamps import parse_seconds_ns
 from gridmap_cli.errors import InputError, ParameterError
 from gridmap_cli.readers import csv_log
 from gridmap_cli.readers.base import ReadOptions
-from gridmap_cli.readers.csv_log import CsvReader, parse_seconds_ns
+from gridmap_cli.readers.csv_log import CsvReader
 from gridmap_cli.readers.registry import open_log
+from gridmap_cli.readers.text_values import COORDINATE_LIMIT_M, STAMP_LIMIT_NS
 
 HEADER = "timestamp,x,y,theta,angle,distance"
 
@@ -45,10 +47,11 @@ def fmt(value: float) -> str:
 # -- round trips ---------------------------------------------------------------------------
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
-ranges_st = st.one_of(finite, st.just(math.inf), st.just(-math.inf), st.just(math.nan))
+metres = st.floats(-COORDINATE_LIMIT_M, COORDINATE_LIMIT_M)  # the bound docs/formats.md sets
+ranges_st = st.one_of(metres, st.just(math.inf), st.just(-math.inf), st.just(math.nan))
 scan_st = st.tuples(
-    st.integers(0, 4_000_000_000_000_000_000),
-    st.tuples(finite, finite, finite),
+    st.integers(0, STAMP_LIMIT_NS),
+    st.tuples(metres, metres, finite),
     st.lists(st.tuples(finite, ranges_st), min_size=1, max_size=6),
 )
 
@@ -94,7 +97,7 @@ def test_round_trip_exact(tmp_path: Path, scans: list) -> None:
 @given(
     scans=st.lists(
         st.tuples(
-            st.integers(0, 10**19),
+            st.integers(0, STAMP_LIMIT_NS),
             st.tuples(st.floats(-1e3, 1e3), st.floats(-1e3, 1e3), st.floats(-720, 720)),
             st.lists(st.tuples(st.floats(-360, 360), st.floats(0, 1e5)), min_size=1, max_size=4),
         ),

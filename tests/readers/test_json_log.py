@@ -20,6 +20,7 @@ from gridmap_cli.readers import json_log
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.json_log import JsonReader
 from gridmap_cli.readers.registry import detect_format, open_log
+from gridmap_cli.readers.text_values import COORDINATE_LIMIT_M, STAMP_LIMIT_NS
 
 FIXTURE_SETTINGS = settings(
     deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
@@ -83,11 +84,12 @@ def expected_range(value: float | None) -> float:
 # -- round trips ---------------------------------------------------------------------------
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
-range_st = st.one_of(finite, st.just(math.inf), st.just(-math.inf), st.just(math.nan), st.none())
+metres = st.floats(-COORDINATE_LIMIT_M, COORDINATE_LIMIT_M)  # the bound docs/formats.md sets
+range_st = st.one_of(metres, st.just(math.inf), st.just(-math.inf), st.just(math.nan), st.none())
 scans_st = st.lists(
     st.tuples(
-        st.integers(0, 10**19),
-        st.tuples(finite, finite, finite),
+        st.integers(0, STAMP_LIMIT_NS),
+        st.tuples(metres, metres, finite),
         st.lists(st.tuples(finite, range_st), max_size=5),
     ),
     min_size=1,
@@ -119,8 +121,8 @@ def test_round_trip_seed_layout(
 @given(
     scans=st.lists(
         st.tuples(
-            st.integers(0, 10**19),
-            st.tuples(finite, finite, st.floats(-10, 10)),
+            st.integers(0, STAMP_LIMIT_NS),
+            st.tuples(metres, metres, st.floats(-10, 10)),
             st.lists(
                 st.tuples(
                     st.one_of(st.integers(0, 359), st.floats(-720, 720)),
@@ -247,7 +249,8 @@ def test_missing_timestamp_and_pose(tmp_path: Path) -> None:
         ("1700000000", 1700000000000000000),
         ("1.7e9", 1700000000000000000),
         ('"1700000000.000000001"', 1700000000000000001),
-        ("12345678901234567890", 12345678901234567890 * 10**9),
+        ("4611686018", 4611686018 * 10**9),  # the largest whole second within 2^62 ns
+        ("-4611686018.427387904", -(2**62)),
     ],
 )
 def test_timestamps_exact(tmp_path: Path, stamp: str, ns: int) -> None:
