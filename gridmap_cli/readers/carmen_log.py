@@ -1,69 +1,9 @@
 """CARMEN text logs (``.clf``, ``.log``, gzip-compressed or not), read line by line.
 
-Line types read (whitespace-separated fields; ``[...]`` may be missing entirely):
-
-``FLASER n r1..rn x y theta odom_x odom_y odom_theta [ipc_ts host logger_ts]``
-    Front laser (``RLASER``: rear laser, same layout). The first pose is the *laser* pose
-    (the second, the robot odometry, is not used).
-``ROBOTLASER1 type start_angle fov resolution max_range accuracy remission_mode n r1..rn
-m rem1..remm laser_x laser_y laser_theta robot_x robot_y robot_theta tv rv fwd_safety
-side_safety turn_axis [ipc_ts host logger_ts]`` (and ``ROBOTLASER2``)
-    Beam ``i`` is at ``start_angle + i * resolution`` (the fov field is n*resolution in
-    real logs, so the resolution field is the step); ``max_range`` is the range_max.
-``ODOM x y theta tv rv accel [ipc_ts host logger_ts]``
-    Robot odometry; yielded as :class:`PoseStamped` (frame ``odom``, child ``base_link``)
-    only with ``ReadOptions.pose_source == "odom"``.
-``PARAM name value [host ts]``
-    ``robot_front_laser_max`` / ``robot_rear_laser_max`` set the range_max of later
-    FLASER / RLASER scans; ``robot_frontlaser_offset`` and the others are reported by
-    :meth:`CarmenReader.describe` only.
-
-Everything else (``NEFF``, ``TRUEPOS``, ``SYNC``, ``RAWLASER*``, ``#`` comments, ...) is
-counted and ignored.
-
-**Beam angles of FLASER/RLASER** (the lines carry none), ``ReadOptions.carmen_angles``:
-
-* ``"carmen"`` (default): CARMEN's own convention: the first beam at -90 degrees, step 1
-  degree for 180 and 181 beams, 0.5 degree for 360 and 361 beams. So 180 beams span
-  -90..+89 degrees and 360 beams -90..+89.5 degrees (the last beam of the sensor's 181/361
-  is dropped); other beam counts use the ``ros`` layout.
-* ``"ros"``: -90..+90 degrees inclusive, step pi/(n-1), as the CARMEN-to-ROS bag
-  converters write it.
-
-The two agree for 181 and 361 beams; for 180/360 they differ by up to one step.
-
-**No-return readings and range_max.** These logs write the laser's maximum or an error
-code for "no return" (81.83 and 81.91 m: SICK cm-mode error codes 8183/8191; 50.0 or
-about 51.1 m in converted logs; 32.759..32.767 m: the SICK mm-mode error codes
-0x7FF7..0x7FFF). The sensor model treats a reading ``r >= range_max`` as no return, so
-each scan's ``range_max`` is:
-
-1. ROBOTLASER lines: their ``max_range`` field;
-2. otherwise ``PARAM robot_front_laser_max`` (FLASER) / ``robot_rear_laser_max``
-   (RLASER) when the file set it before the scan;
-3. otherwise :data:`DEFAULT_RANGE_MAX` (50 m: above every real indoor hit in these logs,
-   at or below every cm-mode and converted no-return value);
-4. and in any case no more than 32.759 m in a scan that holds a reading in the mm-mode
-   error band and none beyond it (such a scan was measured in the SICK mm mode, whose
-   real readings stay below the band).
-
-Readings are kept as recorded (``nan`` too); ``range_min`` is 0.
-
-**Stamps.** Timestamps in these logs are unreliable (negative, wrapped, all zero, printed
-with 6 significant digits, or missing). ``stamp_ns`` is the line's first trailing
-timestamp (``ipc_ts``, seconds, converted exactly) when it is later than the previous
-scan's stamp, else the previous scan's stamp + 1 ns (0 for a first line without one):
-scan stamps strictly increase in file order, so every scan has its own stamp and a
-trajectory written by a build can be fed back. ODOM lines follow the same rule among
-themselves (laser lines are often logged after later ODOM lines). File order is the
-truth; ``where`` names the line.
-
-**Poses.** ``Scan.pose`` is the laser pose, ``frame_id`` is empty: the pose is inline and
-already includes the laser mount, so build these logs without a sensor offset.
-
-**Scan streams.** ``ReadOptions.scan_topics`` selects line types (``FLASER``, ``RLASER``,
-``ROBOTLASER1``...; ``Scan.topic`` is the line type); by default the first laser line type
-of the file is read and the others are skipped with a warning.
+FLASER/RLASER and ROBOTLASER1/2 lines become scans with the laser's inline pose, ODOM lines
+poses (with ``pose_source="odom"``), PARAM lines set the range limits; everything else is
+counted and ignored. The line layouts, beam-angle conventions, range_max and stamp rules
+are in ``docs/formats.md`` (CARMEN).
 """
 
 from __future__ import annotations
@@ -81,8 +21,18 @@ import numpy as np
 from gridmap_cli.core.records import LogEvent, Pose2D, PoseStamped, Scan
 from gridmap_cli.core.timestamps import parse_seconds_ns
 from gridmap_cli.core.transform3d import from_planar
-from gridmap_cli.errors import InputError, ParameterError
-from gridmap_cli.readers.base import LogInfo, ReaderBase, ReadOptions, ReadStats, TopicInfo
+from gridmap_cli.errors import InputError, ParameterError, RecordError
+from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats, TopicInfo
+from gridmap_cli.readers.text_base import TextReaderBase
+from gridmap_cli.readers.text_values import (
+    STAMP_LIMIT_NS,
+    check_reading_array,
+    check_stamp_ns,
+    parse_coordinate,
+    parse_count,
+    parse_finite,
+    parse_number,
+)
 
 #: range_max of FLASER/RLASER scans when no PARAM gives the laser's maximum range.
 DEFAULT_RANGE_MAX = 50.0
@@ -92,14 +42,15 @@ ANGLE_CONVENTIONS = ("carmen", "ros")
 LASER_TYPES = ("FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2")
 _PARAM_MAX = {"FLASER": "robot_front_laser_max", "RLASER": "robot_rear_laser_max"}
 _GZIP_MAGIC = b"\x1f\x8b"
-class _Bad(Exception):
-    """A malformed line (message without the file and line prefix)."""
+#: Distinct line types ``describe`` counts by name; the rest are counted together.
+_MAX_LINE_TYPES = 64
+_OTHER_TYPES = "(other)"
 
 
 def beam_angles(n: int, convention: str = "carmen") -> np.ndarray:
     """Return the bearings (rad) of an ``n``-beam FLASER line under a convention.
 
-    See the module docstring; the array is read-only (shared between scans).
+    The conventions are in docs/formats.md (CARMEN); the array is a copy.
     """
     if convention not in ANGLE_CONVENTIONS:
         raise ParameterError(
@@ -132,48 +83,39 @@ def _beam_angles(n: int, convention: str) -> np.ndarray:
 
 
 def _seconds_ns(text: str) -> int | None:
-    """Exact ns of a CARMEN timestamp field, or None when it is not a number."""
+    """Exact ns of a CARMEN timestamp field, or None when it is not a usable time."""
     try:
-        return parse_seconds_ns(text)
+        ns = parse_seconds_ns(text)
     except ValueError:
         return None
-
-
-def _float(text: str, what: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise _Bad(f"{what}: expected a number, got {text!r}") from None
-
-
-def _finite(text: str, what: str) -> float:
-    value = _float(text, what)
-    if not math.isfinite(value):
-        raise _Bad(f"{what}: expected a finite number, got {text!r}")
-    return value
-
-
-def _count(text: str, what: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise _Bad(f"{what}: expected a count, got {text!r}") from None
-    if value < 0:
-        raise _Bad(f"{what}: expected a count >= 0, got {value}")
-    return value
+    return ns if -STAMP_LIMIT_NS <= ns <= STAMP_LIMIT_NS else None
 
 
 def _ranges(fields: list[str], start: int, n: int) -> np.ndarray:
     try:
-        return np.array(fields[start : start + n], dtype=np.float64)
+        ranges = np.array(fields[start : start + n], dtype=np.float64)
     except ValueError:
         for i, text in enumerate(fields[start : start + n]):
-            _float(text, f"reading {i + 1}")
-        raise  # pragma: no cover - _float raised above
+            parse_number(text, f"reading {i + 1}")
+        raise  # pragma: no cover - parse_number raised above
+    check_reading_array(ranges, "reading")
+    return ranges
 
 
-class CarmenReader(ReaderBase):
-    """Reader of CARMEN logs; see the module docstring for the line types and conventions."""
+def _open_text(path: Path, compressed: bool) -> IO[str]:
+    """Open a CARMEN log as Latin-1 text, through gzip when ``compressed``."""
+    if compressed:
+        return gzip.open(path, "rt", encoding="latin-1", newline=None)
+    return open(path, encoding="latin-1", newline=None)
+
+
+def _line_type(kind: str) -> str:
+    """A line type as ``describe`` names it (cut: the first word may be any text)."""
+    return kind if len(kind) <= 40 else kind[:37] + "..."
+
+
+class CarmenReader(TextReaderBase):
+    """Reader of CARMEN logs; line types and conventions in docs/formats.md (CARMEN)."""
 
     format_name: ClassVar[str] = "carmen"
 
@@ -191,22 +133,15 @@ class CarmenReader(ReaderBase):
                 self._gzip = stream.read(2) == _GZIP_MAGIC
         except OSError as err:
             raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
+        super().__init__(lambda path: _open_text(path, self._gzip))
         self._wanted = {t.upper() for t in options.scan_topics}
         self.params: dict[str, str] = {}
 
     # -- reading ----------------------------------------------------------------------------
 
-    def _open(self) -> IO[str]:
-        try:
-            if self._gzip:
-                return gzip.open(self.path, "rt", encoding="latin-1", newline=None)
-            return self.path.open("r", encoding="latin-1", newline=None)
-        except OSError as err:
-            raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
-
     def _lines(self) -> Iterator[tuple[int, str]]:
         number = 0
-        with self._open() as stream:
+        with self._pass() as stream:
             try:
                 for number, line in enumerate(stream, start=1):
                     yield number, line
@@ -220,7 +155,9 @@ class CarmenReader(ReaderBase):
         """Yield the scans (and ODOM poses with ``pose_source="odom"``) in file order."""
         yield from self._events(all_lasers=False, counts=None)
 
-    def _events(self, all_lasers: bool, counts: Counter[str] | None) -> Iterator[LogEvent]:
+    def _events(
+        self, all_lasers: bool, counts: Counter[str] | None, comments: list[int] | None = None
+    ) -> Iterator[LogEvent]:
         self.params = {}
         last_stamp: dict[str, int] = {}  # scans and ODOM lines count separately
         chosen: str | None = None
@@ -231,10 +168,15 @@ class CarmenReader(ReaderBase):
             if not fields:
                 continue
             kind = fields[0]
-            if counts is not None:
-                counts[kind if not kind.startswith("#") else "#"] += 1
             if kind.startswith("#"):
+                if comments is not None:
+                    comments[0] += 1
                 continue
+            if counts is not None:
+                name = _line_type(kind)
+                if name not in counts and len(counts) >= _MAX_LINE_TYPES:
+                    name = _OTHER_TYPES
+                counts[name] += 1
             try:
                 if kind == "PARAM":
                     if len(fields) >= 3:
@@ -252,7 +194,7 @@ class CarmenReader(ReaderBase):
                     if recorded is not None and (last is None or recorded > last):
                         stamp = recorded
                     else:
-                        stamp = 0 if last is None else last + 1
+                        stamp = 0 if last is None else check_stamp_ns(last + 1, "timestamp")
                     last_stamp[group] = stamp
                     where = f"{self.path.name}: line {number}"
                     if kind == "ODOM":
@@ -271,13 +213,8 @@ class CarmenReader(ReaderBase):
                     scan = self._laser(kind, fields, stamp, where)
                     self.stats.records += 1
                     yield scan
-            except _Bad as bad:
-                message = f"{self.path}: line {number}: {kind}: {bad}"
-                if not self.options.skip_bad:
-                    raise InputError(message) from None
-                self.stats.skipped_bad += 1
-                if len(self.stats.warnings) < 10:
-                    self.stats.warnings.append(message)
+            except RecordError as bad:
+                self.skip_or_raise(bad.at(f"{self.path}: line {number}: {kind}"))
         for kind, n in sorted(skipped_other.items()):
             self.stats.warnings.append(
                 f"{self.path}: {n} {kind} lines skipped: reading only {chosen} "
@@ -323,11 +260,11 @@ class CarmenReader(ReaderBase):
     def _laser(self, kind: str, fields: list[str], stamp: int, where: str) -> Scan:
         if kind in ("FLASER", "RLASER"):
             if len(fields) < 2:
-                raise _Bad("missing the reading count")
-            n = _count(fields[1], "reading count")
+                raise RecordError("missing the reading count")
+            n = parse_count(fields[1], "reading count")
             need = 2 + n + 6
             if len(fields) < need:
-                raise _Bad(
+                raise RecordError(
                     f"expected {n} readings and 6 pose values ({need} fields), "
                     f"got {len(fields)} fields"
                 )
@@ -338,18 +275,18 @@ class CarmenReader(ReaderBase):
             )
         # ROBOTLASER1 / ROBOTLASER2
         if len(fields) < 10:
-            raise _Bad(f"expected at least 10 fields, got {len(fields)}")
-        start = _finite(fields[2], "start_angle")
-        resolution = _finite(fields[4], "resolution")
-        max_range = _float(fields[5], "max_range")
-        n = _count(fields[8], "reading count")
+            raise RecordError(f"expected at least 10 fields, got {len(fields)}")
+        start = parse_finite(fields[2], "start_angle")
+        resolution = parse_finite(fields[4], "resolution")
+        max_range = parse_number(fields[5], "max_range")
+        n = parse_count(fields[8], "reading count")
         if len(fields) < 9 + n + 1:
-            raise _Bad(f"expected {n} readings, got {len(fields) - 9}")
+            raise RecordError(f"expected {n} readings, got {len(fields) - 9}")
         ranges = _ranges(fields, 9, n)
-        m = _count(fields[9 + n], "remission count")
+        m = parse_count(fields[9 + n], "remission count")
         pose_at = 9 + n + 1 + m
         if len(fields) < pose_at + 11:
-            raise _Bad(
+            raise RecordError(
                 f"expected {n} readings, {m} remissions, 6 pose values and 5 more fields "
                 f"({pose_at + 11} fields), got {len(fields)} fields"
             )
@@ -365,9 +302,9 @@ class CarmenReader(ReaderBase):
         kind: str, stamp: int, where: str, angles: np.ndarray, ranges: np.ndarray,
         range_max: float, fields: list[str], pose_at: int,
     ) -> Scan:
-        x = _finite(fields[pose_at], "laser x")
-        y = _finite(fields[pose_at + 1], "laser y")
-        theta = _finite(fields[pose_at + 2], "laser theta")
+        x = parse_coordinate(fields[pose_at], "laser x")
+        y = parse_coordinate(fields[pose_at + 1], "laser y")
+        theta = parse_finite(fields[pose_at + 2], "laser theta")
         return Scan(
             stamp_ns=stamp,
             angles=angles,
@@ -383,8 +320,12 @@ class CarmenReader(ReaderBase):
     @staticmethod
     def _odom(fields: list[str], stamp: int, where: str) -> PoseStamped:
         if len(fields) < 4:
-            raise _Bad(f"expected x y theta, got {len(fields) - 1} fields")
-        pose = Pose2D(_finite(fields[1], "x"), _finite(fields[2], "y"), _finite(fields[3], "theta"))
+            raise RecordError(f"expected x y theta, got {len(fields) - 1} fields")
+        pose = Pose2D(
+            parse_coordinate(fields[1], "x"),
+            parse_coordinate(fields[2], "y"),
+            parse_finite(fields[3], "theta"),
+        )
         return PoseStamped(stamp, "odom", "base_link", from_planar(pose), "ODOM", where)
 
     # -- describe --------------------------------------------------------------------------
@@ -397,12 +338,13 @@ class CarmenReader(ReaderBase):
         saved = self.stats
         self.stats = ReadStats()
         counts: Counter[str] = Counter()
+        comments = [0]
         beams: dict[str, Counter[int]] = {}
         range_max: dict[str, set[float]] = {}
         start: int | None = None
         end: int | None = None
         try:
-            for event in self._events(all_lasers=True, counts=counts):
+            for event in self._events(all_lasers=True, counts=counts, comments=comments):
                 if isinstance(event, Scan):
                     beams.setdefault(event.topic, Counter())[len(event.ranges)] += 1
                     range_max.setdefault(event.topic, set()).add(event.range_max)
@@ -413,9 +355,10 @@ class CarmenReader(ReaderBase):
             self.stats = saved
         lasers = [k for k in counts if k in LASER_TYPES]
         topics = [TopicInfo(name=k, msgtype=f"carmen/{k}", count=c) for k, c in counts.items()]
-        notes = [
-            "line types: " + ", ".join(f"{k} {c}" for k, c in sorted(counts.items())),
-        ]
+        line_types = ", ".join(f"{k} {c}" for k, c in sorted(counts.items())) or "none"
+        notes = [f"line types: {line_types}"]
+        if comments[0]:
+            notes[0] += f"; {comments[0]} comment lines"
         for kind in lasers:
             shape = ", ".join(f"{c}x{n}" for n, c in sorted(beams.get(kind, Counter()).items()))
             rmax = ", ".join(f"{v:g}" for v in sorted(range_max.get(kind, ())))

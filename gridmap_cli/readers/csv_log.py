@@ -71,7 +71,7 @@ class _Lines:
 
 
 class CsvReader(TextReaderBase):
-    """Reader of CSV long-form scan logs; see the module docstring for the format."""
+    """Reader of CSV long-form scan logs; the format is in docs/formats.md (CSV)."""
 
     format_name: ClassVar[str] = "csv"
 
@@ -134,7 +134,7 @@ class CsvReader(TextReaderBase):
     # -- reading -----------------------------------------------------------------------
 
     def events(self) -> Iterator[LogEvent]:
-        """Yield the log's scans in file order (see the module docstring)."""
+        """Yield the log's scans in file order."""
         with self._pass() as stream:
             lines = _Lines(stream)
             rows = csv.reader(lines)

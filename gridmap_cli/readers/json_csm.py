@@ -130,7 +130,7 @@ class CsmRecords:
         return min_theta + np.arange(nrays, dtype=np.float64) * step
 
     def _pose(self, value: dict[str, Any], index: int) -> Pose2D:
-        """The pose by the file's CSM pose rule (see the module docstring)."""
+        """The pose by the file's CSM pose rule (the module docstring)."""
         poses = {key: _pose_value(value, key) for key in CSM_POSES}
         available = [key for key in CSM_POSES if poses[key] is not None]
         chosen = self.pose_key

@@ -12,6 +12,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+from numpy.typing import NDArray
+
 from gridmap_cli.core.timestamps import parse_seconds_ns
 from gridmap_cli.errors import ParameterError, RecordError
 from gridmap_cli.readers.base import ReadOptions
@@ -105,12 +108,19 @@ def check_reading(value: float, what: str, divisor: float = 1.0) -> float:
     )
 
 
-def check_readings(values: list[float], what: str, divisor: float = 1.0) -> None:
-    """:func:`check_reading` of each value, fast when all are within bounds."""
-    limit = COORDINATE_LIMIT_M * divisor
-    for i, value in enumerate(values):
-        if not -limit <= value <= limit:
-            check_reading(value, f"{what} {i + 1}", divisor)
+def check_reading_array(values: NDArray[np.float64], what: str) -> None:
+    """:func:`check_reading` of each of an array of readings in metres (one pass when good).
+
+    The message names the first bad one, 1-based (``"reading 5: ..."``).
+    """
+    if values.size == 0:
+        return
+    with np.errstate(invalid="ignore"):
+        peak = float(np.abs(values).max())  # NaN or inf when any is: then look closer
+    if peak <= COORDINATE_LIMIT_M:
+        return
+    for i, value in enumerate(values.tolist()):
+        check_reading(value, f"{what} {i + 1}")
 
 
 def check_stamp_ns(ns: int, what: str) -> int:
@@ -120,7 +130,7 @@ def check_stamp_ns(ns: int, what: str) -> int:
     if abs(ns) < 10**30:
         given = f"{ns / 1e9:.6g} s"
     else:  # too long for a float (or for str() beyond 4300 digits)
-        exponent = int((ns.bit_length() - 1) * math.log10(2)) - 9
+        exponent = math.floor(math.log10(abs(ns))) - 9  # log10 takes ints of any size
         given = f"about {'-' if ns < 0 else ''}1e{exponent} s"
     raise RecordError(
         f"{what}: {given} is out of range; gridmap takes times within "

@@ -202,12 +202,15 @@ def test_one_laser_type_by_default(tmp_path):
 def test_describe(tmp_path):
     path = tmp_path / "d.clf"
     path.write_text("\n".join(["# c", "PARAM robot_frontlaser_offset 0.1 h 0", "NEFF 1 2",
-                               flaser(180), flaser(180, tail=" 13.5 h 1"), "ODOM 0 0 0 0 0 0"])
+                               flaser(180), "#another", flaser(180, tail=" 13.5 h 1"),
+                               "ODOM 0 0 0 0 0 0"])
                     + "\n")
     info = CarmenReader(path, ReadOptions()).describe()
     assert info.format == "carmen"
+    # comments are not a line type: not a topic, counted in the notes
     assert {t.name: t.count for t in info.topics} == {
-        "#": 1, "PARAM": 1, "NEFF": 1, "FLASER": 2, "ODOM": 1}
+        "PARAM": 1, "NEFF": 1, "FLASER": 2, "ODOM": 1}
+    assert info.notes[0] == "line types: FLASER 2, NEFF 1, ODOM 1, PARAM 1; 2 comment lines"
     assert info.scan_topics == ["FLASER"]
     assert (info.start_ns, info.end_ns) == (12_500_000_000, 13_500_000_000)
     assert info.pose_source == "inline"
