@@ -30,9 +30,9 @@ def test_bounds_are_the_documented_ones() -> None:
     assert COORDINATE_LIMIT_M == 10_000_000.0  # 10,000 km (docs/formats.md)
     assert STAMP_LIMIT_NS == 4_611_686_018_427_387_904  # 2^62 ns
     # any difference of two stamps within the bound fits a signed 64-bit integer
-    assert 2 * STAMP_LIMIT_NS <= np.iinfo(np.int64).max + 1
+    assert np.iinfo(np.int64).max + 1 >= 2 * STAMP_LIMIT_NS
     # every ROS 1 time (uint32 seconds, uint32 nanoseconds) is inside
-    assert (2**32 - 1) * 10**9 + 999_999_999 < STAMP_LIMIT_NS
+    assert STAMP_LIMIT_NS > (2**32 - 1) * 10**9 + 999_999_999
 
 
 def test_record_error_is_an_input_error_located_once() -> None:
@@ -120,9 +120,9 @@ def test_readings_no_return_values_pass() -> None:
 def test_readings_bound_applies_in_metres() -> None:
     # 2e9 mm = 2000 km: within the bound; the same number in metres is not
     assert check_reading(2e9, "distance", 1000.0) == 2e9
-    with pytest.raises(RecordError, match="a reading of 2e\\+09 m is beyond"):
+    with pytest.raises(RecordError, match=r"a reading of 2e\+09 m is beyond"):
         check_reading(2e9, "distance")
-    with pytest.raises(RecordError, match="a reading of 1.797e\\+308 m is beyond"):
+    with pytest.raises(RecordError, match=r"a reading of 1\.797e\+308 m is beyond"):
         check_reading(1.797e308, "distance")
 
 
