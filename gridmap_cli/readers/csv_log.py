@@ -19,12 +19,11 @@ from gridmap_cli.errors import InputError, RecordError
 from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats
 from gridmap_cli.readers.text_base import TextReaderBase, describe_by_reading
 from gridmap_cli.readers.text_values import (
-    check_reading,
     check_units,
     excerpt,
     parse_coordinate,
     parse_finite,
-    parse_number,
+    parse_reading,
     parse_stamp_ns,
 )
 
@@ -162,6 +161,9 @@ class CsvReader(TextReaderBase):
         ranges: list[float] = []
         n_rows = 0
         warned_backwards = False
+        # the pose text last parsed, and its values
+        parsed_pose_text: tuple[str, str, str] | None = None
+        parsed_pose = cur_pose
 
         for row in rows:
             line = lines.lineno
@@ -175,15 +177,17 @@ class CsvReader(TextReaderBase):
                     ns = cur_ns
                 else:
                     ns = parse_stamp_ns(t_text, "column 'timestamp'")
-                pose = (
-                    parse_coordinate(row[i_x], "column 'x'"),
-                    parse_coordinate(row[i_y], "column 'y'"),
-                    parse_finite(row[i_th], "column 'theta'"),
-                )
+                pose_text = (row[i_x], row[i_y], row[i_th])
+                if pose_text != parsed_pose_text:  # the rows of a scan repeat their pose
+                    parsed_pose = (
+                        parse_coordinate(row[i_x], "column 'x'"),
+                        parse_coordinate(row[i_y], "column 'y'"),
+                        parse_finite(row[i_th], "column 'theta'"),
+                    )
+                    parsed_pose_text = pose_text
+                pose = parsed_pose
                 angle = parse_finite(row[i_a], "column 'angle'")
-                distance = check_reading(
-                    parse_number(row[i_d], "column 'distance'"), "column 'distance'", divisor
-                )
+                distance = parse_reading(row[i_d], "column 'distance'", divisor)
                 if ns == cur_ns and pose != cur_pose:
                     raise RecordError(
                         f"pose (x, y, theta) = {_fmt(pose)} differs from {_fmt(cur_pose)} of "

@@ -22,6 +22,7 @@ from gridmap_cli.core.timestamps import parse_seconds_ns
 from gridmap_cli.errors import RecordError
 from gridmap_cli.readers.json_scanner import JsonNumber
 from gridmap_cli.readers.text_values import (
+    COORDINATE_LIMIT_M,
     EXCERPT_CHARS,
     check_coordinate,
     check_reading,
@@ -84,7 +85,10 @@ def finite(obj: dict[str, Any], key: str, path: str) -> float:
     """The finite number at ``obj[key]``; ``path`` leads to ``obj`` in the record."""
     if key not in obj:
         raise RecordError(f"{path}{key}: missing")
-    return finite_number(obj[key], f"{path}{key}")
+    number = to_float(obj[key])  # finite_number(), inlined: called for every beam
+    if number is None or not math.isfinite(number):
+        raise RecordError(f"{path}{key}: expected a finite number, got {short(obj[key])}")
+    return number
 
 
 def coordinate(value: Any, what: str) -> float:
@@ -102,6 +106,8 @@ def reading(obj: dict[str, Any], key: str, path: str, divisor: float) -> float:
     number = to_float(value)
     if number is None:
         raise RecordError(f"{path}{key}: expected a number or null, got {short(value)}")
+    if -COORDINATE_LIMIT_M * divisor <= number <= COORDINATE_LIMIT_M * divisor:
+        return number  # the common case, without a call
     return check_reading(number, f"{path}{key}", divisor)
 
 

@@ -108,6 +108,17 @@ def check_reading(value: float, what: str, divisor: float = 1.0) -> float:
     )
 
 
+def parse_reading(text: str, what: str, divisor: float = 1.0) -> float:
+    """The float of ``text`` as :func:`check_reading` accepts it (one call per CSV row)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise RecordError(f"{what}: expected a number, got {excerpt(text)}") from None
+    if -COORDINATE_LIMIT_M * divisor <= value <= COORDINATE_LIMIT_M * divisor:
+        return value
+    return check_reading(value, what, divisor)
+
+
 def check_reading_array(values: NDArray[np.float64], what: str) -> None:
     """:func:`check_reading` of each of an array of readings in metres (one pass when good).
 

@@ -275,6 +275,8 @@ def error(path: Path, **options: object) -> str:
         (f"{HEADER}\nnow,0,0,0,0,1\n", 2, "column 'timestamp'"),
         (f"{HEADER}\n1,0,0,0,0,1\n\n1,0,0,0,0,\n", 4, "column 'distance'"),
         (f"{HEADER}\n1,0,0,0,0,1\n1,0,0.5,0,0.1,1\n", 3, "starts at line 2"),
+        (f"{HEADER}\n1,,,,0,1\n", 2, "column 'x': expected a number, got ''"),
+        (f"{HEADER}\n1,0,0,0,0,1\n1,0,,0,0,1\n", 3, "column 'y': expected a number, got ''"),
     ],
 )
 def test_errors_name_file_and_line(tmp_path: Path, text: str, line: int, needle: str) -> None:
@@ -326,6 +328,9 @@ def test_skip_bad_counts_rows(tmp_path: Path) -> None:
     path = write(tmp_path, text)
     scans, reader = read(path, skip_bad=True)
     assert reader.stats.skipped_bad == 4
+    # the first five skipped rows are quoted, naming their lines
+    skipped = [w for w in reader.stats.warnings if w.startswith("skipped: ")]
+    assert [w.split(": line ")[1].split(":")[0] for w in skipped] == ["3", "4", "5", "7"]
     assert [len(s.ranges) for s in scans] == [2, 1]
     np.testing.assert_array_equal(scans[0].ranges, [1.0, 2.0])
 
