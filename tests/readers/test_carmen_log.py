@@ -303,3 +303,17 @@ def test_real_zaragoza_has_no_stamps(real_logs):
     with open_log(real_logs / "carmen_raw/zaragoza-laserazosSM3.log", ReadOptions()) as r:
         stamps = [e.stamp_ns for e in r.events()]
     assert stamps == list(range(778))
+
+
+def test_describe_counts_unknown_line_types_boundedly(tmp_path):
+    # the first word of a line may be anything: describe names at most 64 line types
+    path = tmp_path / "junk.clf"
+    junk = [f"JUNK{i} 1 2" for i in range(200)] + ["Z" * 10_000 + " 1"]
+    path.write_text("\n".join([flaser(180), *junk]) + "\n")
+    info = CarmenReader(path, ReadOptions()).describe()
+    counts = {t.name: t.count for t in info.topics}
+    assert len(counts) == 65  # 64 by name, the rest together
+    assert counts["FLASER"] == 1
+    assert counts["(other)"] == 201 - 63
+    assert sum(counts.values()) == 202
+    assert max(len(name) for name in counts) <= 40
