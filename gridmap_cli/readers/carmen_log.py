@@ -23,7 +23,7 @@ from gridmap_cli.core.timestamps import parse_seconds_ns
 from gridmap_cli.core.transform3d import from_planar
 from gridmap_cli.errors import InputError, ParameterError, RecordError
 from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats, TopicInfo
-from gridmap_cli.readers.text_base import TextReaderBase
+from gridmap_cli.readers.text_base import TextReaderBase, skipped_notes
 from gridmap_cli.readers.text_values import (
     STAMP_LIMIT_NS,
     check_reading_array,
@@ -335,24 +335,19 @@ class CarmenReader(TextReaderBase):
 
         One streaming pass over the file (all laser line types are parsed).
         """
-        saved = self.stats
-        self.stats = ReadStats()
         counts: Counter[str] = Counter()
         comments = [0]
         beams: dict[str, Counter[int]] = {}
         range_max: dict[str, set[float]] = {}
         start: int | None = None
         end: int | None = None
-        try:
+        with self._own_stats() as stats:
             for event in self._events(all_lasers=True, counts=counts, comments=comments):
                 if isinstance(event, Scan):
                     beams.setdefault(event.topic, Counter())[len(event.ranges)] += 1
                     range_max.setdefault(event.topic, set()).add(event.range_max)
                     start = event.stamp_ns if start is None else start
                     end = event.stamp_ns
-            stats = self.stats
-        finally:
-            self.stats = saved
         lasers = [k for k in counts if k in LASER_TYPES]
         topics = [TopicInfo(name=k, msgtype=f"carmen/{k}", count=c) for k, c in counts.items()]
         line_types = ", ".join(f"{k} {c}" for k, c in sorted(counts.items())) or "none"
@@ -375,9 +370,7 @@ class CarmenReader(TextReaderBase):
         if len(lasers) > 1 and not self._wanted:
             notes.append(f"several laser line types; a build reads {lasers[0]} unless told")
         notes.append("stamps: the lines' ipc_ts, forced strictly increasing in file order")
-        if stats.skipped_bad:
-            notes.append(f"{stats.skipped_bad} bad lines skipped")
-        notes.extend(stats.warnings)
+        notes.extend(skipped_notes(stats, "lines"))
         return LogInfo(
             path=self.path,
             format=self.format_name,

@@ -17,7 +17,7 @@ import numpy as np
 from gridmap_cli.core.records import LogEvent, Pose2D, Scan
 from gridmap_cli.errors import InputError, RecordError
 from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats
-from gridmap_cli.readers.text_base import TextReaderBase, describe_by_reading
+from gridmap_cli.readers.text_base import TextReaderBase
 from gridmap_cli.readers.text_values import (
     check_units,
     excerpt,
@@ -254,7 +254,7 @@ class CsvReader(TextReaderBase):
             f"units: theta/angle in {self.options.angle_unit}, distance in "
             f"{self.options.range_unit}, x/y in m"
         )
-        return describe_by_reading(self, ["one beam per row", units], "rows")
+        return self._describe_by_reading(["one beam per row", units], "rows")
 
 
 def _is_number(text: str) -> bool:

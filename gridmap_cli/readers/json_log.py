@@ -24,7 +24,7 @@ from gridmap_cli.readers.json_scanner import (
     concatenated_values,
     line_values,
 )
-from gridmap_cli.readers.text_base import TextReaderBase, describe_by_reading
+from gridmap_cli.readers.text_base import TextReaderBase
 from gridmap_cli.readers.text_values import check_units
 
 _LINES_SUFFIXES = (".jsonl", ".ndjson")
@@ -176,7 +176,7 @@ class JsonReader(TextReaderBase):
     def describe(self) -> LogInfo:
         """Return the time span and scan count (one streaming pass over the file)."""
         # the pass detects the container and beam layout that the note names
-        info = describe_by_reading(self, [], "records")
+        info = self._describe_by_reading([], "records")
         container = {
             "array": "a JSON array",
             "lines": "JSON Lines",

@@ -107,6 +107,14 @@ def _prefix(path: Path, number: int, line: int) -> str:
     return f"{path}: record {number} (line {line})"
 
 
+def _value(path: Path, scanner: ChunkScanner, index: int, line: int) -> Any:
+    """The next value of a container that cannot resynchronise: invalid JSON ends the read."""
+    try:
+        return scanner.value()
+    except JsonSyntaxError as err:
+        raise InputError(f"{_prefix(path, index + 1, line)}: {err}") from None
+
+
 def array_values(path: Path, scanner: ChunkScanner) -> Iterator[tuple[int, int, Any]]:
     """The values of a JSON array (the scanner stands before its ``[``)."""
     scanner.peek()
@@ -128,11 +136,7 @@ def array_values(path: Path, scanner: ChunkScanner) -> Iterator[tuple[int, int, 
                     f"{_prefix(path, index + 1, line)}: expected a value, got ']' "
                     "(a comma before the closing bracket)"
                 )
-            try:
-                value = scanner.value()
-            except JsonSyntaxError as err:
-                raise InputError(f"{_prefix(path, index + 1, line)}: {err}") from None
-            yield index, line, value
+            yield index, line, _value(path, scanner, index, line)
             index += 1
             c = scanner.peek()
             if c == ",":
@@ -156,11 +160,7 @@ def concatenated_values(path: Path, scanner: ChunkScanner) -> Iterator[tuple[int
     index = 0
     while scanner.peek() != "":
         line = scanner.line_at(scanner.pos)
-        try:
-            value = scanner.value()
-        except JsonSyntaxError as err:
-            raise InputError(f"{_prefix(path, index + 1, line)}: {err}") from None
-        yield index, line, value
+        yield index, line, _value(path, scanner, index, line)
         index += 1
 
 

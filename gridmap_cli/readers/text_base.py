@@ -11,13 +11,12 @@ import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO
+from typing import IO, ClassVar
 
-from gridmap_cli.core.records import Scan
+from gridmap_cli.core.records import LogEvent, Scan
 from gridmap_cli.errors import InputError
 from gridmap_cli.readers.base import (
     LogInfo,
-    LogReader,
     ReaderBase,
     ReadProgress,
     ReadStats,
@@ -25,41 +24,10 @@ from gridmap_cli.readers.base import (
 )
 
 
-def describe_by_reading(reader: LogReader, notes: list[str], unit: str) -> LogInfo:
-    """``describe()`` of a text log: one streaming pass counting scans, beams, time span.
-
-    The pass keeps its own statistics (the reader's are restored after it); its bad-record
-    count and warnings become notes. ``notes`` come first; ``unit`` names a bad record.
-    """
-    saved = reader.stats
-    reader.stats = ReadStats()
-    count = beams = 0
-    start: int | None = None
-    end: int | None = None
-    try:
-        for scan in reader.events():
-            if not isinstance(scan, Scan):
-                continue
-            count += 1
-            beams += len(scan.ranges)
-            start = scan.stamp_ns if start is None else min(start, scan.stamp_ns)
-            end = scan.stamp_ns if end is None else max(end, scan.stamp_ns)
-        stats = reader.stats
-    finally:
-        reader.stats = saved
-    notes = [f"{count} scans, {beams} beams", *notes]
-    if stats.skipped_bad:
-        notes.append(f"{stats.skipped_bad} bad {unit} skipped")
-    notes.extend(stats.warnings)
-    return LogInfo(
-        path=reader.path,
-        format=reader.format_name,
-        topics=[TopicInfo(name="", msgtype="scan", count=count)],
-        start_ns=start,
-        end_ns=end,
-        pose_source="inline",
-        notes=notes,
-    )
+def skipped_notes(stats: ReadStats, unit: str) -> list[str]:
+    """The notes on a describe pass's skipped records (``unit`` names one), and its warnings."""
+    notes = [f"{stats.skipped_bad} bad {unit} skipped"] if stats.skipped_bad else []
+    return notes + stats.warnings
 
 
 def _byte_position(stream: IO[str]) -> Callable[[], int] | None:
@@ -81,6 +49,7 @@ class TextReaderBase(ReaderBase):
     """
 
     path: Path
+    format_name: ClassVar[str]
 
     def __init__(self, opener: Callable[[Path], IO[str]]) -> None:
         self._opener = opener
@@ -106,6 +75,45 @@ class TextReaderBase(ReaderBase):
             except (OSError, ValueError):  # closed under us: keep the last figure
                 self._tell = None
         return ReadProgress(done=self._done, total=self._size, unit="bytes")
+
+    def events(self) -> Iterator[LogEvent]:
+        """Yield the log's events (each text reader defines its own)."""
+        raise NotImplementedError
+
+    @contextmanager
+    def _own_stats(self) -> Iterator[ReadStats]:
+        """Statistics for a ``describe`` pass, kept apart from (and not added to) the reader's."""
+        saved, self.stats = self.stats, ReadStats()
+        try:
+            yield self.stats
+        finally:
+            self.stats = saved
+
+    def _describe_by_reading(self, notes: list[str], unit: str) -> LogInfo:
+        """``describe()`` of a text log: one streaming pass counting scans, beams, time span.
+
+        The pass's bad-record count and warnings become notes, after ``notes``.
+        """
+        count = beams = 0
+        start: int | None = None
+        end: int | None = None
+        with self._own_stats() as stats:
+            for scan in self.events():
+                if not isinstance(scan, Scan):
+                    continue
+                count += 1
+                beams += len(scan.ranges)
+                start = scan.stamp_ns if start is None else min(start, scan.stamp_ns)
+                end = scan.stamp_ns if end is None else max(end, scan.stamp_ns)
+        return LogInfo(
+            path=self.path,
+            format=self.format_name,
+            topics=[TopicInfo(name="", msgtype="scan", count=count)],
+            start_ns=start,
+            end_ns=end,
+            pose_source="inline",
+            notes=[f"{count} scans, {beams} beams", *notes, *skipped_notes(stats, unit)],
+        )
 
     def _open(self) -> IO[str]:
         try:
