@@ -202,12 +202,15 @@ def test_one_laser_type_by_default(tmp_path):
 def test_describe(tmp_path):
     path = tmp_path / "d.clf"
     path.write_text("\n".join(["# c", "PARAM robot_frontlaser_offset 0.1 h 0", "NEFF 1 2",
-                               flaser(180), flaser(180, tail=" 13.5 h 1"), "ODOM 0 0 0 0 0 0"])
+                               flaser(180), "#another", flaser(180, tail=" 13.5 h 1"),
+                               "ODOM 0 0 0 0 0 0"])
                     + "\n")
     info = CarmenReader(path, ReadOptions()).describe()
     assert info.format == "carmen"
+    # comments are not a line type: not a topic, counted in the notes
     assert {t.name: t.count for t in info.topics} == {
-        "#": 1, "PARAM": 1, "NEFF": 1, "FLASER": 2, "ODOM": 1}
+        "PARAM": 1, "NEFF": 1, "FLASER": 2, "ODOM": 1}
+    assert info.notes[0] == "line types: FLASER 2, NEFF 1, ODOM 1, PARAM 1; 2 comment lines"
     assert info.scan_topics == ["FLASER"]
     assert (info.start_ns, info.end_ns) == (12_500_000_000, 13_500_000_000)
     assert info.pose_source == "inline"
@@ -300,3 +303,17 @@ def test_real_zaragoza_has_no_stamps(real_logs):
     with open_log(real_logs / "carmen_raw/zaragoza-laserazosSM3.log", ReadOptions()) as r:
         stamps = [e.stamp_ns for e in r.events()]
     assert stamps == list(range(778))
+
+
+def test_describe_counts_unknown_line_types_boundedly(tmp_path):
+    # the first word of a line may be anything: describe names at most 64 line types
+    path = tmp_path / "junk.clf"
+    junk = [f"JUNK{i} 1 2" for i in range(200)] + ["Z" * 10_000 + " 1"]
+    path.write_text("\n".join([flaser(180), *junk]) + "\n")
+    info = CarmenReader(path, ReadOptions()).describe()
+    counts = {t.name: t.count for t in info.topics}
+    assert len(counts) == 65  # 64 by name, the rest together
+    assert counts["FLASER"] == 1
+    assert counts["(other)"] == 201 - 63
+    assert sum(counts.values()) == 202
+    assert max(len(name) for name in counts) <= 40
