@@ -21,6 +21,7 @@ import math
 import operator
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import replace
+from types import ModuleType
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -658,10 +659,7 @@ class OccupancyGrid:
         )
 
     def _insert(self, poses, offsets, angles, ranges, rmin, rmax, model, sensor_accuracy):
-        # The kernel (and numba with it) loads at the first insertion, not with the grid:
-        # a process that only builds, exports or receives grids never pays for it.
-        from gridmap_cli.core import raycast
-
+        raycast = _kernel()
         m = self._model_for(model, sensor_accuracy)
         ex, ey, kind, counts, bbox = raycast.classify_beams(
             poses, offsets, angles, ranges, rmin, rmax, m.clear_no_return
@@ -834,11 +832,28 @@ class OccupancyGrid:
         )
 
 
+def _kernel() -> ModuleType:
+    """The ray-casting kernel module, imported at the first insertion.
+
+    Not with the grid: a process that only builds, exports or receives grids never loads
+    numba.
+    """
+    global _raycast
+    if _raycast is None:
+        from gridmap_cli.core import raycast
+
+        _raycast = raycast
+    return _raycast
+
+
+_raycast: ModuleType | None = None
+
+
 def _limits(value: ArrayLike, n: int) -> NDArray[np.float64]:
     if isinstance(value, (float, int)):  # the per-scan fast path
         if value != value:
             raise ParameterError("range_min and range_max must be numbers, not NaN")
-        return np.full(n, float(value))
+        return np.array((float(value),)) if n == 1 else np.full(n, float(value))
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
