@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
 
@@ -38,14 +39,70 @@ def _umask() -> int:
     return mask
 
 
-def check_output_dir(directory: Path) -> None:
-    """Raise :class:`OutputError` unless ``directory`` exists, is a folder and is writable."""
+def check_output_dir(directory: Path, *, missing_ok: bool = False) -> None:
+    """Raise :class:`OutputError` unless ``directory`` exists, is a folder and is writable.
+
+    With ``missing_ok``, a folder that does not exist yet passes when it can be made: the
+    nearest existing folder above it is writable and no file stands in the way.
+    """
+    directory = Path(directory)
+    if missing_ok:
+        existing = directory
+        while not existing.exists() and existing != existing.parent:
+            existing = existing.parent
+        if existing != directory:
+            if not existing.is_dir():
+                raise OutputError(f"{directory}: cannot make the output folder: {existing} "
+                                  "is a file")
+            if not os.access(existing, os.W_OK | os.X_OK):
+                raise OutputError(f"{directory}: cannot make the output folder: {existing} "
+                                  "is not writable")
+            return
     if not directory.exists():
         raise OutputError(f"{directory}: output folder does not exist")
     if not directory.is_dir():
         raise OutputError(f"{directory}: output folder is not a folder")
     if not os.access(directory, os.W_OK | os.X_OK):
         raise OutputError(f"{directory}: output folder is not writable")
+
+
+@contextlib.contextmanager
+def output_dir(directory: Path) -> Iterator[Path]:
+    """Make ``directory`` and its missing parents (as ``mkdir -p``) for the ``with`` block.
+
+    The folders made here are removed again when the block raises, so a failed write
+    leaves nothing behind.
+
+    Raises:
+        OutputError: a folder cannot be made.
+    """
+    directory = Path(directory)
+    made: list[Path] = []
+    missing = directory
+    while not missing.exists() and missing != missing.parent:
+        made.append(missing)
+        missing = missing.parent
+    for folder in reversed(made):
+        try:
+            folder.mkdir()
+        except FileExistsError:
+            continue
+        except OSError as err:
+            _remove_folders(made)
+            raise OutputError(f"{folder}: cannot make the output folder: "
+                              f"{err.strerror or err}") from err
+    try:
+        yield directory
+    except BaseException:
+        _remove_folders(made)
+        raise
+
+
+def _remove_folders(folders: list[Path]) -> None:
+    """Remove the empty folders of ``folders`` (deepest first), ignoring the rest."""
+    for folder in folders:
+        with contextlib.suppress(OSError):
+            folder.rmdir()
 
 
 class OutputSet:

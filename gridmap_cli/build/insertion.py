@@ -26,6 +26,8 @@ from gridmap_cli.core.records import Pose2D, PosedScan
 from gridmap_cli.errors import InputError, ParameterError
 
 BATCH_SCANS = 128
+STAMP_RANGE_NS = (-(2**63), 2**63 - 1)
+"""Stamps a trajectory can hold (int64 nanoseconds: the years 1677 to 2262)."""
 
 
 class Trajectory:
@@ -161,6 +163,11 @@ class BatchInserter:
 
     def add(self, scan: PosedScan) -> None:
         """Queue one scan in its sensor model's batch; a full batch goes to the kernel."""
+        if not STAMP_RANGE_NS[0] <= scan.stamp_ns <= STAMP_RANGE_NS[1]:
+            raise InputError(
+                f"{scan.where or 'a scan'}: stamp {scan.stamp_ns / 1e9:.6g} s lies outside the "
+                "years 1677-2262 that nanosecond stamps can hold"
+            )
         model = self.models.get(scan.topic, self.models[""])
         batch = self.batches.setdefault(id(model), [])
         batch.append(scan)

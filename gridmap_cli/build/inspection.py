@@ -3,22 +3,25 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 
-from gridmap_cli.build.planning import describe_source, plan_log, scan_filter
+from gridmap_cli.build.planning import describe_source, plan_log, reporting, scan_filter
 from gridmap_cli.build.settings import BuildStats, PoseSettings
 from gridmap_cli.errors import ParameterError, PoseError
-from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.base import ReadOptions, ReadProgress
 from gridmap_cli.readers.registry import open_log
 
 
 def inspect_log(
-    path: Path, options: ReadOptions, format_name: str | None = None, *, full: bool = True
+    path: Path, options: ReadOptions, format_name: str | None = None, *, full: bool = True,
+    on_progress: Callable[[ReadProgress | None], None] | None = None,
 ) -> dict[str, object]:
     """Return what ``gridmap info LOG`` prints.
 
     That is the reader's description, plus (unless ``full`` is false) one pass over the
-    scans and poses for counts, time span and pose extent.
+    scans and poses for counts, time span and pose extent, during which ``on_progress``
+    is told how far the reader has got.
     """
     with open_log(Path(path), options, format_name) as reader:
         described = reader.describe()
@@ -46,7 +49,10 @@ def inspect_log(
         beams = 0
         first = last = None
         bounds = [math.inf, math.inf, -math.inf, -math.inf]
-        for posed in resolver.resolve(scan_filter(reader.events(), stats)):
+        events = reader.events()
+        if on_progress is not None:
+            events = reporting(events, reader, on_progress)
+        for posed in resolver.resolve(scan_filter(events, stats)):
             stats.scans_used += 1
             beams += posed.ranges.size
             first = posed.stamp_ns if first is None else min(first, posed.stamp_ns)

@@ -52,7 +52,7 @@ from gridmap_cli.build.kernel_process import serve_stdio
 serve_stdio()
 """
 
-_PACKAGE_DIR = Path(__file__).resolve().parent
+_PACKAGE_DIR = Path(__file__).resolve().parents[1]  # gridmap_cli/, not build/
 
 
 def can_start() -> bool:

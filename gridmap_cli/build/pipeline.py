@@ -11,6 +11,7 @@ kept per scan.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -19,7 +20,8 @@ from pathlib import Path
 from gridmap_cli.build.insertion import BatchInserter, Trajectory, short_switch_interval
 from gridmap_cli.build.inspection import inspect_log
 from gridmap_cli.build.kernel_process import choose_kernel
-from gridmap_cli.build.planning import describe_source, plan_log, scan_filter
+from gridmap_cli.build.memory import check_map_memory, growth_budget
+from gridmap_cli.build.planning import describe_source, plan_log, reporting, scan_filter
 from gridmap_cli.build.settings import (
     BuildStats,
     Extents,
@@ -27,9 +29,11 @@ from gridmap_cli.build.settings import (
     PoseSettings,
     ProgressCallback,
     TimeWindow,
+    check_resolution,
 )
 from gridmap_cli.core.records import GridMap
-from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.errors import InputError, ParameterError, PoseError
+from gridmap_cli.maps.raster import DEFAULT_FREE_THRESH, DEFAULT_OCCUPIED_THRESH
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.registry import open_log
 
@@ -46,14 +50,50 @@ __all__ = [
     "plan_log",
 ]
 
+LogPaths = str | os.PathLike[str] | Sequence[str | os.PathLike[str]]
+"""One log or several: ``"run.bag"``, ``Path("run.bag")`` or a list of them."""
+
 
 @dataclass
 class BuildResult:
-    """The map, the trajectory actually used (one base pose per scan) and the statistics."""
+    """The map, the trajectory actually used (one base pose per scan) and the statistics.
+
+    :meth:`write` writes the map files; :meth:`summary` and :meth:`summary_line` describe
+    the build.
+    """
 
     map: GridMap
     trajectory: Trajectory
     stats: BuildStats
+
+    def write(
+        self,
+        prefix: str | os.PathLike[str],
+        *,
+        mode: str = "trinary",
+        occupied_thresh: float = DEFAULT_OCCUPIED_THRESH,
+        free_thresh: float = DEFAULT_FREE_THRESH,
+    ) -> list[Path]:
+        """Write PREFIX.pgm, .png, .yaml, .npy, .logodds.npy and .trajectory.csv, all or none.
+
+        A trailing ``.yaml``/``.pgm``/``.png``/``.npy`` on ``prefix`` is dropped, and a missing
+        folder is made (as ``mkdir -p``; removed again if the writing fails). The image
+        ``mode`` and saver thresholds are those of Nav2's map_saver
+        (:func:`~gridmap_cli.maps.outputs.write_map`).
+
+        Returns:
+            The paths written.
+
+        Raises:
+            ParameterError: a bad mode or thresholds (nothing is written).
+            OutputError: a file or folder could not be written (existing files are kept).
+        """
+        from gridmap_cli.atomic import output_dir
+        from gridmap_cli.maps.outputs import output_prefix, write_map
+
+        with output_dir(output_prefix(prefix).parent):
+            return write_map(self.map, Path(prefix), mode=mode, occupied_thresh=occupied_thresh,
+                             free_thresh=free_thresh, trajectory=self.trajectory)
 
     def summary(self, written: Sequence[Path] = ()) -> dict[str, object]:
         """The build as a JSON-ready dict (``gridmap build --json``)."""
@@ -100,7 +140,7 @@ class BuildResult:
 
 
 def build_map(
-    logs: Sequence[Path],
+    logs: LogPaths,
     *,
     format_name: str | None = None,
     read_options: ReadOptions | None = None,
@@ -113,6 +153,10 @@ def build_map(
     kernel: str = "auto",
 ) -> BuildResult:
     """Build one map from ``logs``, streaming each through its reader and the pose resolver.
+
+    ``logs`` is one path (``str`` or ``Path``) or a sequence of them. ``on_progress`` is
+    called with the statistics now and then (which log, how far its reader has got); the
+    result's :meth:`~BuildResult.write` writes the map files.
 
     ``kernel`` says where ray casting runs: ``"thread"`` (a worker thread of this
     process), ``"process"`` (a helper process, see :mod:`~gridmap_cli.build.kernel_process`) or
@@ -132,36 +176,55 @@ def build_map(
     model = model or ModelSettings()
     poses = poses or PoseSettings()
     extents = extents or Extents()
+    window = window or TimeWindow()
+    check_resolution(resolution)
+    logs = [Path(logs)] if isinstance(logs, (str, os.PathLike)) else [Path(p) for p in logs]
     if not logs:
         raise ParameterError("no log given")
     started = time.perf_counter()
     models = _sensor_models(SensorModel, model)
     if extents.size is not None:
-        if extents.origin is None:
-            raise ParameterError("a fixed map size needs an origin (--origin X,Y)")
+        assert extents.origin is not None  # Extents refuses one without the other
+        check_map_memory(extents.size[0], extents.size[1], resolution)
         empty = OccupancyGrid.from_corner(
             extents.size[0], extents.size[1], resolution, extents.origin, model=models[""]
         )
     else:
-        empty = OccupancyGrid.growing(resolution, model=models[""])
+        empty = OccupancyGrid.growing(resolution, model=models[""], max_cells=growth_budget())
     # No reference to the empty grid stays here: a helper process gets its own copy.
     inserter = BatchInserter(empty, models, model, on_progress, choose_kernel(kernel, logs))
     del empty
     stats = inserter.stats
+    stats.log_count = len(logs)
+
+    def report(progress: object) -> None:
+        stats.read = progress  # type: ignore[assignment]
+        if on_progress is not None:
+            on_progress(stats)
+
     try:
         with short_switch_interval():
-            for path in logs:
-                with open_log(Path(path), read_options, format_name) as reader:
+            for number, path in enumerate(logs, start=1):
+                stats.log_name, stats.log_number, stats.read = path.name, number, None
+                with open_log(path, read_options, format_name) as reader:
                     reader.options, resolver = plan_log(reader, poses, read_options)
-                    stats.pose_sources.append(f"{Path(path).name}: {describe_source(resolver)}")
-                    events = scan_filter(reader.events(), stats, window or TimeWindow())
-                    for posed in resolver.resolve(events):
-                        inserter.add(posed)
+                    stats.pose_sources.append(f"{path.name}: {describe_source(resolver)}")
+                    events = scan_filter(reporting(reader.events(), reader, report), stats,
+                                         window, name=str(path))
+                    try:
+                        for posed in resolver.resolve(events):
+                            inserter.add(posed)
+                    except PoseError as err:
+                        raise PoseError(f"{path}: {err}") from None
+                    stats.stage = "ray casting the last scans"
+                    report(stats.read)
                     inserter.finish()
+                    stats.stage = "reading"
                     for reason, count in resolver.stats.items():
                         stats.skip(reason, count)
                     stats.bad_records += reader.stats.skipped_bad
                     stats.warnings.extend(reader.stats.warnings)
+                    stats.warnings.extend(f"{path.name}: {w}" for w in resolver.warnings)
                     stats.logs += 1
         grid = inserter.result()
     finally:
@@ -169,6 +232,8 @@ def build_map(
     names = ", ".join(str(p) for p in logs)
     if stats.scans_read == 0:
         raise InputError(f"{names}: no scans found (expected laser scans with ranges)")
+    if stats.skipped.get("outside_time_window", 0) == stats.scans_read:
+        raise InputError(_empty_window(window, stats))
     if grid.observed_cells == 0:
         if extents.size is not None and inserter.hit_beams:
             raise InputError(
@@ -181,9 +246,31 @@ def build_map(
             "reading was valid (all NaN, below the minimum range, or no-returns); try "
             "--clear-no-return or check --range-unit/--max-range"
         )
+    stats.stage = "cropping the map"
+    report(stats.read)
     result_map = grid.to_map(margin_cells=extents.margin_cells, crop=extents.size is None)
     stats.seconds = time.perf_counter() - started
     return BuildResult(result_map, inserter.trajectory, stats)
+
+
+def _empty_window(window: TimeWindow, stats: BuildStats) -> str:
+    """No scan inside the window: say where the window is and where the scans are."""
+    bounds = ", ".join(f"{name} {_seconds(ns)} s" for name, ns in
+                       (("--start", window.start_ns), ("--end", window.end_ns)) if ns is not None)
+    spans = [(Path(name).name, f"{_seconds(first)}-{_seconds(last)} s")
+             for name, (first, last) in stats.scan_spans.items()]
+    if len(spans) == 1:
+        where = f"the log's scans span {spans[0][1]}"
+    else:
+        where = "the logs' scans span " + "; ".join(f"{name}: {span}" for name, span in spans)
+    if window.relative:
+        where += " (counted from each log's first scan)"
+    return f"no scans in the window ({bounds}); {where}"
+
+
+def _seconds(ns: int) -> str:
+    """Nanoseconds as seconds to the millisecond, without trailing zeros."""
+    return f"{ns / 1e9:.3f}".rstrip("0").rstrip(".")
 
 
 def _sensor_models(sensor_model_cls: type, model: ModelSettings) -> dict[str, object]:

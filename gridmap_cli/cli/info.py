@@ -3,20 +3,20 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
 import click
 
-from gridmap_cli.cli.options import FORMAT_NAMES
+from gridmap_cli.cli.options import format_option
 
 MAP_SUFFIXES = (".yaml", ".yml", ".npy")
 
 
 @click.command()
 @click.argument("path", type=click.Path(path_type=Path))
-@click.option("--format", "format_name", type=click.Choice(FORMAT_NAMES), default=None,
-              help="Log format; detected from the file (magic bytes, suffix) when omitted.")
+@format_option
 @click.option("--scan-topic", "scan_topics", multiple=True, help="Scan topic(s) to inspect.")
 @click.option("--quick", is_flag=True,
               help="Logs: only what the index says (no pass over the scans and poses).")
@@ -58,10 +58,13 @@ def _map_facts(path: Path) -> dict[str, Any]:
 
 def _log_facts(path: Path, format_name: str | None, scan_topics: tuple[str, ...],
                quick: bool) -> dict[str, Any]:
-    from gridmap_cli.build.pipeline import inspect_log
+    from gridmap_cli.build.inspection import inspect_log
+    from gridmap_cli.cli.progress import ProgressLine
     from gridmap_cli.readers.base import ReadOptions
 
-    return inspect_log(path, ReadOptions(scan_topics=scan_topics), format_name, full=not quick)
+    with ProgressLine(enabled=sys.stderr.isatty()) as progress:
+        return inspect_log(path, ReadOptions(scan_topics=scan_topics), format_name,
+                           full=not quick, on_progress=progress.read)
 
 
 def _print_facts(facts: dict[str, Any], indent: str = "") -> None:

@@ -45,6 +45,11 @@ class GridmapGroup(click.Group):
         except click.ClickException as err:
             click.echo(f"gridmap: error: {_one_line(err.format_message())}", err=True)
             ctx.exit(err.exit_code)
+        except MemoryError:
+            # The last resort: builds estimate their memory before they allocate.
+            click.echo("gridmap: error: out of memory: the map or the log needs more memory "
+                       "than this machine has available", err=True)
+            ctx.exit(1)
         except KeyboardInterrupt:
             # Map and picture files are replaced only once complete, so none is half-written.
             click.echo("gridmap: interrupted; the map files were not replaced", err=True)

@@ -1,14 +1,63 @@
-"""Option types and option groups shared by several commands."""
+"""Option types, callbacks and option decorators shared by the commands.
+
+Choice lists come from where the choices live (the reader registry, the build settings,
+the map modes) and are read only when click needs them (help, parsing), so that
+``import gridmap_cli.cli.main`` stays free of numpy. Single values are checked in
+callbacks here; checks that join several options live in the library's settings.
+"""
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any, TypeVar
 
 import click
 
-FORMAT_NAMES = ["csv", "json", "mcap", "rosbag1", "rosbag2", "carmen"]
-"""Log formats ``--format`` accepts (build and info)."""
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+class LazyChoice(click.Choice):  # type: ignore[type-arg]
+    """A :class:`click.Choice` whose choices are computed on first use."""
+
+    def __init__(self, choices: Callable[[], Iterable[str]]) -> None:
+        self._load = choices
+        self._choices: tuple[str, ...] | None = None
+        self.case_sensitive = True
+
+    @property  # type: ignore[override]
+    def choices(self) -> tuple[str, ...]:
+        """The choices, from their home module (imported on first use)."""
+        if self._choices is None:
+            self._choices = tuple(self._load())
+        return self._choices
+
+
+def _format_names() -> Iterable[str]:
+    from gridmap_cli.readers.registry import FORMATS
+
+    return FORMATS
+
+
+def _map_modes() -> Iterable[str]:
+    from gridmap_cli.maps.raster import MODES
+
+    return MODES
+
+
+def _pose_sources() -> Iterable[str]:
+    from gridmap_cli.build.settings import POSE_SOURCE_CHOICES
+
+    return POSE_SOURCE_CHOICES
+
+
+FORMAT_CHOICE = LazyChoice(_format_names)
+"""Log formats (``--format``), from the reader registry."""
+MODE_CHOICE = LazyChoice(_map_modes)
+"""Map image modes (``--mode``), from :mod:`gridmap_cli.maps.raster`."""
+POSE_SOURCE_CHOICE = LazyChoice(_pose_sources)
+"""Pose sources (``--pose-source``): ``auto`` and the pose resolver's sources."""
 
 
 def parse_angle(text: str) -> float:
@@ -83,6 +132,9 @@ class SizeType(click.ParamType):
         return (width, height)
 
 
+# -- callbacks -------------------------------------------------------------------------
+
+
 def positive_float(ctx: click.Context, param: click.Parameter, value: float | None) -> Any:
     """Callback: the value, if given, must be a finite number > 0."""
     if value is not None and not (math.isfinite(value) and value > 0):
@@ -97,8 +149,111 @@ def non_negative_float(ctx: click.Context, param: click.Parameter, value: float 
     return value
 
 
-def probability_open(ctx: click.Context, param: click.Parameter, value: float | None) -> Any:
-    """Callback: a threshold in [0, 1]."""
-    if value is not None and not (0.0 <= value <= 1.0):
+def _threshold(ctx: click.Context, param: click.Parameter, value: float | None) -> Any:
+    """Callback of ``--occupied-thresh``/``--free-thresh``: in [0, 1], free below occupied.
+
+    Whichever of the two click processes second checks the pair with the map writer's own
+    rule (:func:`gridmap_cli.maps.raster.validate_thresholds`).
+    """
+    if value is None:
+        return value
+    if not (0.0 <= value <= 1.0):
         raise click.BadParameter(f"must lie in [0, 1], not {value}")
+    other = "free_thresh" if param.name == "occupied_thresh" else "occupied_thresh"
+    if ctx.params.get(other) is not None:
+        from gridmap_cli.errors import ParameterError
+        from gridmap_cli.maps.raster import validate_thresholds
+
+        pair = {param.name: value, other: ctx.params[other]}
+        try:
+            validate_thresholds(pair["occupied_thresh"], pair["free_thresh"])
+        except ParameterError as err:
+            raise click.BadParameter(
+                str(err), param_hint="--occupied-thresh/--free-thresh"
+            ) from None
     return value
+
+
+# -- option decorators -----------------------------------------------------------------
+
+
+def option_group(*options: Callable[[F], F]) -> Callable[[F], F]:
+    """One decorator for several options, listed in the order ``--help`` shows them."""
+
+    def decorate(f: F) -> F:
+        for option in reversed(options):
+            f = option(f)
+        return f
+
+    return decorate
+
+
+def format_option(f: F) -> F:
+    """``--format NAME``: force the log format (detected when omitted)."""
+    return click.option(
+        "--format", "format_name", type=FORMAT_CHOICE, default=None,
+        help="Log format; detected from the file (magic bytes, suffix) when omitted.",
+    )(f)
+
+
+def json_option(help: str = "Print the result as JSON on stdout.") -> Callable[[F], F]:
+    """``--json``: machine-readable output on stdout (parameter ``as_json``)."""
+    return click.option("--json", "as_json", is_flag=True, help=help)
+
+
+def quiet_option(f: F) -> F:
+    """``-q/--quiet``: no progress and no summary on stderr."""
+    return click.option("-q", "--quiet", is_flag=True,
+                        help="No progress and no summary on stderr.")(f)
+
+
+def scan_topic_option(help: str = "Scan topic to use (repeat for several).",
+                      metavar: str = "TOPIC", callback: Callable[..., Any] | None = None,
+                      ) -> Callable[[F], F]:
+    """``--scan-topic TOPIC`` (repeatable; parameter ``scan_topics``)."""
+    return click.option("--scan-topic", "scan_topics", multiple=True, metavar=metavar,
+                        callback=callback, help=help)
+
+
+def mode_option(f: F) -> F:
+    """``--mode``: the map image mode, as Nav2's map_saver writes it."""
+    return click.option("--mode", type=MODE_CHOICE, default="trinary",
+                        help="Image mode, as Nav2's map_saver writes it.")(f)
+
+
+def threshold_options(occupied: float | None = None, free: float | None = None,
+                      occupied_help: str = "Probability at or above which a cell is occupied.",
+                      free_help: str = "Probability at or below which a cell is free.",
+                      ) -> Callable[[F], F]:
+    """``--occupied-thresh`` and ``--free-thresh`` (defaults None: the map's own)."""
+
+    def decorate(f: F) -> F:
+        f = click.option("--free-thresh", default=free, type=float, callback=_threshold,
+                         help=free_help)(f)
+        return click.option("--occupied-thresh", default=occupied, type=float,
+                            callback=_threshold, help=occupied_help)(f)
+
+    return decorate
+
+
+def _output_prefix(ctx: click.Context, param: click.Parameter, value: str | None) -> Any:
+    """Callback of ``-o PREFIX``: a file prefix (a Path) whose folder exists or can be made."""
+    if value is None:
+        return value
+    from gridmap_cli.atomic import check_output_dir
+
+    prefix = Path(value)
+    if prefix.is_dir() or value.endswith(("/", "\\")):
+        raise click.BadParameter(
+            f"{str(prefix)!r} is a folder; give a file prefix, e.g. {str(prefix / 'map')!r}"
+        )
+    # Fail now, not after a long run, when the folder cannot be written.
+    check_output_dir(prefix.parent, missing_ok=True)
+    return prefix
+
+
+def output_prefix_option(default: str | None = "map", help: str = "Output prefix.",
+                         ) -> Callable[[F], F]:
+    """``-o/--output PREFIX`` (parameter ``prefix``): a missing folder is made at writing."""
+    return click.option("-o", "--output", "prefix", default=default, type=click.Path(),
+                        callback=_output_prefix, help=help)

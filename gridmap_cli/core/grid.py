@@ -110,6 +110,10 @@ def _check_resolution(resolution: object) -> float:
     return r
 
 
+_LARGEST_CELL_INDEX = 2.0**52
+"""Cells further than this from the anchor cannot be indexed exactly in float64."""
+
+
 class OccupancyGrid:
     """A 2-D occupancy grid of float32 log-odds cells.
 
@@ -651,12 +655,13 @@ class OccupancyGrid:
             raise ParameterError(f"cannot fit the map to the box {vals!r}")
         res = self.resolution
         ax, ay = self._anchor
-        need = (
-            math.floor((xmin - ax) / res),
-            math.floor((ymin - ay) / res),
-            math.floor((xmax - ax) / res),
-            math.floor((ymax - ay) / res),
-        )
+        cells = ((xmin - ax) / res, (ymin - ay) / res, (xmax - ax) / res, (ymax - ay) / res)
+        if not all(abs(c) < _LARGEST_CELL_INDEX for c in cells):  # also catches overflow
+            raise ParameterError(
+                f"the box {vals!r} lies more than {_LARGEST_CELL_INDEX:.3g} cells of "
+                f"{res:g} m from the grid's anchor {self._anchor}"
+            )
+        need = tuple(math.floor(c) for c in cells)
         h, w = self._log_odds.shape
         empty = self._log_odds.size == 0
         kc, kr = self._anchor_col, self._anchor_row

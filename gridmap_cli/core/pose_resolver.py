@@ -1,62 +1,9 @@
-"""Give every scan a pose: turn a reader's :data:`LogEvent` stream into :class:`PosedScan`.
+"""Give every scan a pose: a reader's :data:`LogEvent` stream in, :class:`PosedScan` out.
 
-Pose sources (``source=``), and where the laser's mount on the robot comes from:
-
-``inline``
-    ``Scan.pose`` as the log carries it (CSV, JSON, CARMEN). It is taken as
-    the robot base pose and ``sensor_offset`` (default: none) is applied after it; for
-    CSV/JSON logs that is the user's ``--sensor-offset``. CARMEN's inline pose is already
-    the *laser* pose: build such logs without a sensor offset (``base_pose`` then equals
-    ``sensor_pose``).
-``tf``
-    The TF tree: the base pose is ``fixed_frame -> base`` and the mount is
-    ``base -> scan.frame_id``, both looked up at the scan stamp. ``base`` is the highest
-    frame reached from the scan frame along static edges (``laser -static-> base_link
-    -dynamic-> odom`` gives ``base_link``), or ``base_frame`` when given. The mount comes
-    from TF, so ``sensor_offset`` is refused. ``fixed_frame`` defaults to ``map`` when
-    the tree has it, else ``odom`` (decided at the first scan that needs it).
-``odom``
-    PoseStamped samples (odometry or pose topic ``odom_topic``; by default the first
-    topic that sends any): the base pose in the samples' frame. The mount is the static TF
-    chain from the samples' child frame (or ``base_frame``, or the static root of the scan
-    frame) to the scan frame when the log has one, else ``sensor_offset`` (default
-    identity); an explicit ``sensor_offset`` overrides the TF mount.
-``trajectory``
-    An external iterable of ``(stamp_ns, Pose2D | Transform3D)`` base poses, time-sorted
-    (see :mod:`gridmap_cli.trajectories`); it replaces the log's poses and is read
-    lazily. Mount as for ``odom``.
-
-For ``odom``, ``trajectory`` and ``fixed`` the static TF mount is the one known when the
-scan is posed: bags record ``/tf_static`` first, so that is the mount for every scan.
-``fixed``
-    One ``fixed_pose`` (base pose) for every scan: a scanner on a tripod. Mount as for
-    ``odom`` (a static TF mount when the log has one, e.g. an upside-down safety scanner,
-    else ``sensor_offset``).
-
-The planar composition is ``sensor_pose = base_pose ∘ mount`` with both projected to the
-plane (exact for a level robot base). A mount whose z axis points down (an upside-down
-lidar) mirrors the scan: ``PosedScan.angles`` are the negated bearings. ``base_pose`` is
-what a build writes as its trajectory; feeding that file back as the ``trajectory`` source
-gives every scan exactly the same pose (exact sample stamps are used as is, with no
-interpolation and no gap test).
-
-Interpolation between samples: linear position, shortest-arc heading (slerp in 3-D).
-A scan is skipped, and counted in :attr:`PoseResolver.stats` by reason, when its stamp is:
-
-* ``before_first_pose`` / ``after_last_pose``: outside the pose samples;
-* ``pose_gap``: between two samples more than ``max_gap_ns`` apart (default 0.5 s: at
-  the usual 10-50 Hz odometry a gap that long is a dropout, and a robot turning at
-  1 rad/s would already be 0.5 rad off by then), unless the pose moved less than
-  ``gap_motion`` (default 0.1 m and 0.1 rad) across the gap: robots standing still or
-  creeping publish odometry irregularly (the Intel Lab bag has 1964 such gaps, most
-  under 3 cm), and interpolating those is harmless;
-* ``stale``: older than the samples still kept (``window_ns``, 10 s, behind the newest);
-* ``no_transform``: no TF chain joins the fixed frame and the scan frame;
-* ``no_pose``: no pose sample ever came (or an inline scan has no pose).
-
-Streaming: ``tf`` and ``odom`` scans wait in a bounded queue only until samples at or
-after their stamp have arrived, or until the stream has moved ``wait_ns`` (2 s) past them,
-or the queue holds ``max_pending`` scans; output keeps scan order.
+The pose sources (inline, TF, odometry, a trajectory, one fixed pose), where the laser's
+mount comes from, interpolation and the reasons a scan is skipped are described in
+``docs/poses.md``. :func:`choose_pose_source` picks a log's default source;
+:class:`PoseResolver` streams, holding scans only as long as their poses may still come.
 """
 
 from __future__ import annotations
@@ -165,11 +112,47 @@ def choose_fixed_frame(frames: Iterable[str]) -> str | None:
     return None
 
 
+def _edge_tree(tf_edges: Iterable[tuple[str, str] | tuple[str, str, bool]]) -> TfBuffer:
+    """A TF tree of identity transforms with the given edges (static unless told otherwise)."""
+    tree = TfBuffer()
+    identity = from_planar(IDENTITY_POSE)
+    for parent, child, *static in tf_edges:
+        tree.add(TransformStamped(0, parent, child, identity, static=static[0] if static else True))
+    return tree
+
+
+def static_tree_root(tree: TfBuffer, frame: str) -> str | None:
+    """The root of ``frame``'s tree when only static edges lead up to it, else None.
+
+    That root is the fixed frame of a scanner standing still: every transform above the
+    scan frame is a mount.
+    """
+    if not frame or not tree.has_frame(frame):
+        return None
+    root = tree.static_root(frame)
+    return root if tree.parent(root) is None else None
+
+
+def _no_fixed_frame(tree: TfBuffer, frame: str) -> str:
+    """Why no fixed frame was found, naming the frame that would work."""
+    known = f"frames known: {', '.join(tree.frames()) or 'none'}"
+    if frame and tree.has_frame(frame):
+        top = frame_name(frame)
+        seen = {top}
+        while (parent := tree.parent(top)) is not None and parent not in seen:
+            top = parent
+            seen.add(top)
+        return (f"the TF tree has neither a 'map' nor an 'odom' frame ({known}); pass "
+                f"--fixed-frame, e.g. --fixed-frame {top} (the root above the scan frame "
+                f"{frame_name(frame)!r})")
+    return f"the TF tree has neither a 'map' nor an 'odom' frame ({known}); pass --fixed-frame"
+
+
 def choose_pose_source(
     *,
     scans_have_pose: bool,
     scan_frame: str = "",
-    tf_edges: Iterable[tuple[str, str]] = (),
+    tf_edges: Iterable[tuple[str, str] | tuple[str, str, bool]] = (),
     odom_topics: Sequence[str] = (),
     fixed_frame: str | None = None,
 ) -> tuple[str, str | None]:
@@ -178,9 +161,11 @@ def choose_pose_source(
     Args:
         scans_have_pose: the scans carry inline poses.
         scan_frame: the scans' ``frame_id``.
-        tf_edges: ``(parent, child)`` of every TF edge the log has (static or dynamic).
+        tf_edges: ``(parent, child)`` or ``(parent, child, static)`` of every TF edge the
+            log has (static when not told).
         odom_topics: odometry / pose topics of the log.
-        fixed_frame: the user's fixed frame (None: ``map``, else ``odom``, as present).
+        fixed_frame: the user's fixed frame (None: ``map``, else ``odom``, as present, else
+            the root of the scan frame's tree when every edge up to it is static).
 
     Returns:
         ``(source, fixed_frame)``: ``("inline", None)``, ``("tf", frame)`` or
@@ -191,10 +176,10 @@ def choose_pose_source(
     """
     if scans_have_pose:
         return "inline", None
-    tree = TfBuffer()
-    for parent, child in tf_edges:
-        tree.add(TransformStamped(0, parent, child, from_planar(IDENTITY_POSE), static=True))
+    tree = _edge_tree(tf_edges)
     fixed = frame_name(fixed_frame) if fixed_frame else choose_fixed_frame(tree.frames())
+    if fixed is None and not odom_topics:
+        fixed = static_tree_root(tree, scan_frame)
     tf_reason = ""
     if fixed and scan_frame:
         try:
@@ -206,10 +191,7 @@ def choose_pose_source(
     elif not scan_frame:
         tf_reason = "the scans name no frame"
     elif tree.frames():
-        tf_reason = (
-            "the TF tree has neither a 'map' nor an 'odom' frame (frames known: "
-            f"{', '.join(tree.frames())}); pass --fixed-frame"
-        )
+        tf_reason = _no_fixed_frame(tree, scan_frame)
     else:
         tf_reason = "the log has no TF data"
     if fixed_frame:
@@ -246,16 +228,15 @@ class _TfRoute(NamedTuple):
 
 
 class PoseResolver:
-    """Streaming pose resolution; see the module docstring for sources and skip reasons.
+    """Streaming pose resolution (sources and skip reasons: ``docs/poses.md``).
 
-    Use::
+    :meth:`resolve` turns an event stream into posed scans (or call :meth:`feed` per event
+    and :meth:`finish` at the end); :attr:`stats` counts the scans skipped, by reason.
 
-        resolver = PoseResolver("tf")                      # or "odom", "inline", ...
-        for posed in resolver.resolve(reader.events()):    # feed + finish
-            grid.insert(posed)
-        resolver.stats                                     # {"pose_gap": 3, ...}
-
-    or call :meth:`feed` per event and :meth:`finish` at the end.
+    Static transforms hold at all times, whatever the source: a scan whose frame hangs
+    below static edges that the log's index lists (``log_edges``) but that have not arrived
+    yet waits for them (``/tf_static`` may come after the first scans), at most
+    ``max_pending`` scans.
 
     Args:
         source: one of :data:`SOURCES`.
@@ -272,6 +253,7 @@ class PoseResolver:
         wait_ns: how far the stream may pass a waiting scan before it is decided.
         max_pending: most scans held while waiting.
         window_ns: how long pose and TF samples are kept behind the newest.
+        log_edges: ``(parent, child, static)`` of the TF edges the log's index lists.
 
     Raises:
         ParameterError: an unknown source, or a source without what it needs.
@@ -292,6 +274,7 @@ class PoseResolver:
         wait_ns: int = DEFAULT_WAIT_NS,
         max_pending: int = DEFAULT_MAX_PENDING,
         window_ns: int = DEFAULT_WINDOW_NS,
+        log_edges: Iterable[tuple[str, str, bool]] = (),
     ) -> None:
         if source not in SOURCES:
             raise ParameterError(
@@ -342,6 +325,12 @@ class PoseResolver:
         self._mount_cache: dict[tuple[str, str, int], tuple[Pose2D, bool]] = {}
         self._routes: dict[str, tuple[int, _TfRoute | None]] = {}
         self.max_pending_seen = 0
+        self.note = ""  # how the source was chosen, for the summary (set by the planner)
+        self.warnings: list[str] = []
+        self._log_parent = {frame_name(c): (frame_name(p), bool(st)) for p, c, st in log_edges}
+        self._held: deque[Scan] = deque()  # scans waiting for their static mounts
+        self._awaiting: dict[str, tuple[int, str | None]] = {}
+        self._unmounted = 0  # scans let go before their static mounts came
 
     # -- public streaming API -------------------------------------------------------------
 
@@ -355,6 +344,16 @@ class PoseResolver:
         stamp = event.stamp_ns
         if self._now is None or stamp > self._now:
             self._now = stamp
+        if isinstance(event, Scan):
+            self.scans += 1
+            if self._held or (self.source != "inline" and self._missing_mount(event.frame_id)):
+                self._held.append(event)
+                return self._let_go(final=False)
+            return self._scan(event)
+        if self._held and isinstance(event, TransformStamped) and event.static:
+            self.tf.add(event)
+            out = self._let_go(final=False)
+            return out + self._release(final=False) if self._pending else out
         if isinstance(event, TransformStamped):
             if self.source == "inline":
                 return []  # inline poses use no TF
@@ -375,9 +374,6 @@ class PoseResolver:
                 self._child_frame = frame_name(event.child_frame)
                 self.pose_frame = frame_name(event.frame_id)
                 self._sample_arrived(event.stamp_ns)
-        elif isinstance(event, Scan):
-            self.scans += 1
-            return self._scan(event)
         else:  # pragma: no cover - the LogEvent union is closed
             raise TypeError(f"not a log event: {event!r}")
         return self._release(final=False) if self._pending else []
@@ -389,7 +385,14 @@ class PoseResolver:
             PoseError: scans came but not one of them could be given a pose (the message
                 gives the reasons, with the first explanation of the commonest).
         """
-        out = self._release(final=True)
+        out = self._let_go(final=True)
+        out += self._release(final=True)
+        if self._unmounted:
+            self.warnings.append(
+                f"{self._unmounted} scans were placed before the static transforms above "
+                "their frame arrived, without their mount (the log records /tf_static late)"
+            )
+            self._unmounted = 0
         if self._maybe_after:
             self._count(AFTER, self._maybe_after, "")
             self._maybe_after = 0
@@ -414,6 +417,42 @@ class PoseResolver:
         return "; ".join(parts)
 
     # -- internals ----------------------------------------------------------------------
+
+    def _missing_mount(self, frame_id: str) -> str | None:
+        """The first static edge above ``frame_id`` that the index lists but TF lacks yet.
+
+        Cached per frame and tree version: this runs for every scan.
+        """
+        cached = self._awaiting.get(frame_id)
+        if cached is not None and cached[0] == self.tf.version:
+            return cached[1]
+        missing = None
+        frame, seen = frame_name(frame_id), set()
+        while frame in self._log_parent and frame not in seen:
+            seen.add(frame)
+            parent, static = self._log_parent[frame]
+            if not static:
+                break
+            if not self.tf.is_static(frame) or self.tf.parent(frame) != parent:
+                missing = f"{parent} -> {frame}"
+                break
+            frame = parent
+        self._awaiting[frame_id] = (self.tf.version, missing)
+        return missing
+
+    def _let_go(self, final: bool) -> list[PosedScan]:
+        """Pass on the held scans whose mounts are known (all of them when ``final``)."""
+        out: list[PosedScan] = []
+        held = self._held
+        while held:
+            scan = held[0]
+            if self._missing_mount(scan.frame_id):
+                if not final and len(held) <= self.max_pending:
+                    break
+                self._unmounted += 1
+            held.popleft()
+            out += self._scan(scan)
+        return out
 
     def _small(self, a: Pose2D | Transform3D, b: Pose2D | Transform3D) -> bool:
         return self.gap_motion is not None and small_motion(a, b, self.gap_motion)
@@ -529,9 +568,43 @@ class PoseResolver:
         return self.fixed_frame
 
     def _tf_base(self, frame: str) -> str:
+        """The robot base of a scan frame: the user's, or the top of its static mounts.
+
+        When the fixed frame itself sits above the scan frame on static edges (a scanner
+        standing still), the base is the fixed frame: the whole chain is the mount.
+        """
         if self.base_frame is not None:
+            self._check_base(frame)
             return self.base_frame
-        return self.tf.static_root(frame, stop=self._fixed())
+        fixed = self._fixed()
+        if fixed is not None and self.tf.static_chain(fixed, frame) is not None:
+            return fixed
+        return self.tf.static_root(frame, stop=fixed)
+
+    def _check_base(self, frame: str) -> None:
+        """Refuse a ``base_frame`` that static transforms do not join to the scan frame."""
+        assert self.base_frame is not None
+        base = self.base_frame
+        if self.tf.static_chain(base, frame) is not None:
+            return
+        mounts, top = [], frame_name(frame)
+        while self.tf.is_static(top):
+            top = self.tf.parent(top) or ""
+            if not top or top in mounts:
+                break
+            mounts.append(top)
+        above = (f"the frames mounted statically above it: {', '.join(mounts)}" if mounts
+                 else "no frame is mounted statically above it")
+        parent, static = self._log_parent.get(base, (self.tf.parent(base), self.tf.is_static(base)))
+        if parent is None and not self.tf.has_frame(base):
+            why = f"the log has no TF frame {base!r}"
+        elif parent is not None and not static:
+            why = (f"{base!r} is joined to {parent!r} by /tf, which changes over time, not to "
+                   f"the scan frame {frame_name(frame)!r} by static transforms")
+        else:
+            why = (f"{base!r} is not joined to the scan frame {frame_name(frame)!r} by static "
+                   "transforms")
+        raise PoseError(f"--base-frame {base} cannot be the robot base: {why}; {above}")
 
     def _state(self, scan: Scan, final: bool) -> str:
         if self.source == "odom":
@@ -574,10 +647,7 @@ class PoseResolver:
             fixed = self._fixed()
             frame = frame_name(scan.frame_id)
             if fixed is None:
-                return (
-                    f"{where}: the TF tree has neither a 'map' nor an 'odom' frame (frames "
-                    f"known: {', '.join(self.tf.frames()) or 'none'}); pass --fixed-frame"
-                )
+                return f"{where}: {_no_fixed_frame(self.tf, frame)}"
             if not frame:
                 return f"{where}: the scan names no frame to look up in TF"
             try:
@@ -597,6 +667,8 @@ class PoseResolver:
         if self.sensor_offset is not None:
             return self.sensor_offset, False
         frame = frame_name(scan_frame)
+        if self.base_frame is not None and frame and self.tf.has_frame(frame):
+            self._check_base(frame)
         hint = self.base_frame or self._child_frame
         key = (frame, hint, self.tf.version)
         cached = self._mount_cache.get(key)

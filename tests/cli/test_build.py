@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
-
-from gridmap_cli.cli import build as build_module
 
 from .helpers import (
     SAMPLES,
@@ -164,24 +165,6 @@ def test_quiet_prints_nothing(tmp_path: Path) -> None:
     assert (tmp_path / "m.yaml").is_file()
 
 
-def test_progress_only_on_a_terminal(monkeypatch: pytest.MonkeyPatch) -> None:
-    shown: list[str] = []
-    monkeypatch.setattr(build_module.click, "echo", lambda text, **kw: shown.append(text))
-
-    class Stats:
-        scans_used, scans_read = 3, 5
-
-    off = build_module._Progress(enabled=False)
-    off(Stats())
-    off.close()
-    assert shown == []
-    on = build_module._Progress(enabled=True)
-    on(Stats())
-    on.close()
-    assert shown[0].startswith("\r  scans 3/5 ")
-    assert shown[-1] == "\r\033[K"
-
-
 def test_several_logs_into_one_map(tmp_path: Path) -> None:
     both = build_json(SAMPLES / "building.csv", SAMPLES / "building.json", "-o", tmp_path / "m")
     assert both["logs"] == 2
@@ -202,8 +185,12 @@ def test_several_logs_into_one_map(tmp_path: Path) -> None:
         (["-r", "0"], ["--resolution", "must be a number > 0"]),
         (["-r", "-0.05"], ["--resolution", "must be a number > 0"]),
         (["-r", "nan"], ["--resolution"]),
-        (["--free-thresh", "0.7"], ["--free-thresh 0.7 must be below --occupied-thresh 0.65"]),
-        (["--free-thresh", "0.65"], ["must be below"]),
+        (["--free-thresh", "0.7"], ["--occupied-thresh/--free-thresh",
+                                    "occupied threshold 0.65 must be greater than the free "
+                                    "threshold 0.7"]),
+        (["--free-thresh", "0.65"], ["must be greater than"]),
+        (["--free-thresh", "0.7", "--occupied-thresh", "0.6"], ["must be greater than"]),
+        (["--occupied-thresh", "0.2"], ["0.2 must be greater than the free threshold 0.25"]),
         (["--occupied-thresh", "1.5"], ["--occupied-thresh", "[0, 1]"]),
         (["--size", "100x100"], ["--size and --origin go together"]),
         (["--origin", "0,0"], ["--size and --origin go together"]),
@@ -215,7 +202,7 @@ def test_several_logs_into_one_map(tmp_path: Path) -> None:
         (["--pose", "1,2"], ["--pose", "X,Y,YAW"]),
         (["--sensor-offset", "a,b,c"], ["--sensor-offset"]),
         (["--min-range", "-1"], ["--min-range", ">= 0"]),
-        (["--min-range", "3", "--max-range", "2"], ["--min-range 3.0 must be below"]),
+        (["--min-range", "3", "--max-range", "2"], ["--min-range 3 must be below --max-range 2"]),
         (["--max-range", "0"], ["--max-range"]),
         (["--clear-no-return", "-2"], ["--clear-no-return"]),
         (["--mode", "fancy"], ["--mode"]),
@@ -225,9 +212,22 @@ def test_several_logs_into_one_map(tmp_path: Path) -> None:
         (["--fixed-frame", "map", "--odom-topic", "/odom"], ["--fixed-frame and --odom-topic"]),
         (["--pose", "0,0,0", "--pose-source", "tf"], ["--pose does not go with --pose-source tf"]),
         (["--odom-topic", "/odom", "--pose-source", "tf"], ["--odom-topic does not go with"]),
-        (["--start", "5", "--end", "2"], ["--start 5.0 must be before --end 2.0"]),
+        (["--start", "5", "--end", "2"], ["--start 5 must be before --end 2"]),
         (["--start", "-1"], ["--start", ">= 0"]),
         (["--end", "nan"], ["--end", ">= 0"]),
+        # finite but huge: refused where they enter, never a traceback
+        (["-r", "1e-320"], ["the resolution (-r)", ">= 1e-06"]),
+        (["-r", "1e300"], ["the resolution (-r)", "<= 1e+09"]),
+        (["--pose", "1e308,0,0"], ["--pose", "beyond 1e+09 m"]),
+        (["--sensor-offset", "0,-1e12,0"], ["--sensor-offset", "beyond 1e+09 m"]),
+        (["--start", "1e308"], ["--start", "<= 9e+09"]),
+        (["--end", "1e308"], ["--end", "<= 9e+09"]),
+        (["--clear-no-return", "1e308"], ["--clear-no-return", "<= 1e+09"]),
+        (["--max-range", "1e308"], ["--max-range", "<= 1e+09"]),
+        (["--min-range", "1e308"], ["--min-range", "<= 1e+09"]),
+        (["--max-gap", "1e308"], ["--max-gap", "<= 9e+09"]),
+        (["--max-gap", "0"], ["--max-gap", "> 0"]),
+        (["--size", "10x10", "--origin", "1e308,0"], ["--origin", "beyond 1e+09 m"]),
     ],
 )
 def test_bad_usage_exits_2_with_one_line(tmp_path: Path, args: list[str],
@@ -244,6 +244,11 @@ def test_no_log_is_usage_error(tmp_path: Path) -> None:
 def test_output_prefix_that_is_a_folder(tmp_path: Path) -> None:
     fails(run("build", SAMPLES / "building.csv", "-o", tmp_path), 2, "is a folder")
     assert list(tmp_path.iterdir()) == []
+    # a name ending in a slash is a folder too, whether it exists or not
+    fails(run("build", SAMPLES / "building.csv", "-o", f"{tmp_path}/new/"), 2,
+          f"{str(tmp_path / 'new')!r} is a folder; give a file prefix, e.g. "
+          f"{str(tmp_path / 'new' / 'map')!r}")
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_nonexistent_log(tmp_path: Path) -> None:
@@ -252,10 +257,70 @@ def test_nonexistent_log(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
-def test_output_into_missing_folder(tmp_path: Path) -> None:
-    target = tmp_path / "not_there" / "m"
-    line = fails(run("build", SAMPLES / "building.csv", "-o", target), 1)
-    assert line == f"gridmap: error: {tmp_path / 'not_there'}: output folder does not exist"
+def test_output_into_missing_folders_makes_them(tmp_path: Path) -> None:
+    """``-o maps/floor1/m`` makes the folders, as ``mkdir -p`` would."""
+    target = tmp_path / "maps" / "floor1" / "m"
+    ok(run("build", SAMPLES / "building.csv", "-o", target, "-q"))
+    assert sorted(p.name for p in target.parent.iterdir()) == sorted(
+        p.name for p in map_files(target).values()
+    )
+
+
+def test_failed_build_makes_no_folder(tmp_path: Path) -> None:
+    fails(run("build", bad_line_5(tmp_path), "-o", tmp_path / "new" / "m"), 1, "line 5")
+    assert not (tmp_path / "new").exists()
+
+
+def test_output_below_a_file(tmp_path: Path) -> None:
+    (tmp_path / "plain").write_text("not a folder")
+    line = fails(run("build", SAMPLES / "building.csv", "-o", tmp_path / "plain" / "sub" / "m"),
+                 1)
+    assert line == (f"gridmap: error: {tmp_path / 'plain' / 'sub'}: cannot make the output "
+                    f"folder: {tmp_path / 'plain'} is a file")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plain"]
+
+
+def test_csv_stamp_beyond_int64_nanoseconds(tmp_path: Path) -> None:
+    """1e19 s is beyond 2^63 ns (9.2e9 s): refused with the line, not a traceback."""
+    log = write_csv_log(tmp_path / "far.csv", [(1e19, 0.0, 0.0, 0.0, 0.0, 1.0),
+                                               (1e19, 0.0, 0.0, 0.0, 0.1, 1.0)])
+    fails(run("build", log, "-o", tmp_path / "m"), 1, "far.csv: line 2",
+          "outside the years 1677-2262")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["far.csv"]
+
+
+def test_window_beyond_the_log_says_where_the_scans_are(tmp_path: Path) -> None:
+    """building.csv's scans are 0.25 s apart, 60 of them: 0 to 14.75 s after the first."""
+    stamps = sorted({float(line.split(",")[0])
+                     for line in (SAMPLES / "building.csv").read_text().splitlines()
+                     if line[:1].isdigit()})
+    assert len(stamps) == 60
+    span = stamps[-1] - stamps[0]
+    fails(run("build", SAMPLES / "building.csv", "-o", tmp_path / "m", "--start", "1000"), 1,
+          f"no scans in the window (--start 1000 s); the log's scans span 0-{span:g} s")
+
+
+MEMORY_LIMIT = """
+import resource, sys
+resource.setrlimit(resource.RLIMIT_AS, (int(sys.argv[1]), int(sys.argv[1])))
+from gridmap_cli.cli.main import cli
+cli.main(sys.argv[2:], prog_name="gridmap")
+"""
+
+
+def test_map_too_large_for_the_memory_is_refused_with_the_figure(tmp_path: Path) -> None:
+    """16000 x 16000 cells under a 1.5 GiB address space: refused before allocating."""
+    limit = 3 << 29
+    proc = subprocess.run(
+        [sys.executable, "-c", MEMORY_LIMIT, str(limit), "build", str(SAMPLES / "building.csv"),
+         "-o", str(tmp_path / "m"), "--size", "16000x16000", "--origin", "0,0"],
+        capture_output=True, text=True, timeout=120,
+        env={**os.environ, "GRIDMAP_KERNEL": "thread"},
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr and len(proc.stderr.splitlines()) == 1
+    assert proc.stderr.startswith("gridmap: error: a map of 16000 x 16000 cells (800 x 800 m")
+    assert "GiB are available" in proc.stderr
     assert list(tmp_path.iterdir()) == []
 
 
