@@ -593,8 +593,8 @@ class PoseResolver:
             if not top or top in mounts:
                 break
             mounts.append(top)
-        above = (f"the frames mounted statically above it: {', '.join(mounts)}" if mounts
-                 else "no frame is mounted statically above it")
+        above = (f"the scan frame is mounted statically on {', '.join(mounts)}" if mounts
+                 else "the scan frame has no static mount")
         parent, static = self._log_parent.get(base, (self.tf.parent(base), self.tf.is_static(base)))
         if parent is None and not self.tf.has_frame(base):
             why = f"the log has no TF frame {base!r}"

@@ -413,3 +413,124 @@ def test_an_explicit_fixed_frame_that_tf_does_not_reach_is_an_error_not_odometry
             scans_have_pose=False, scan_frame="laser", tf_edges=edges, odom_topics=["/odom"],
             fixed_frame="map",
         )
+
+
+# -- static mounts that arrive after the first scans --------------------------------------
+
+
+LIDAR_MOUNT = tf("base_link", "laser", x=0.1, yaw=math.pi / 2, static=True)
+LOG_EDGES = [("base_link", "laser", True), ("odom", "base_link", False)]
+
+
+def late_mount_events():
+    """Like the TurtleBot 4 bags: the first scan comes 21 ms before /tf_static."""
+    events = [tf("odom", "base_link", x=1.0, stamp=0), scan(10 * MS)]
+    events.append(TransformStamped(31 * MS, LIDAR_MOUNT.parent, LIDAR_MOUNT.child,
+                                   LIDAR_MOUNT.transform, static=True))
+    for i in range(1, 12):
+        events.append(tf("odom", "base_link", x=1.0, stamp=i * 100 * MS))
+        events.append(scan(i * 100 * MS + 10 * MS))
+    return events
+
+
+@pytest.mark.parametrize("source", ["tf", "odom", "trajectory", "fixed"])
+def test_a_late_static_mount_holds_for_the_first_scans_in_every_mode(source):
+    """Base (1, 0, 0) and the mount x 0.1, yaw 90 deg: every scan at (1.1, 0), facing +y."""
+    events = late_mount_events()
+    if source == "odom":
+        events = [odom(e.stamp_ns, 1.0) if isinstance(e, TransformStamped) and not e.static
+                  else e for e in events]
+    resolver = PoseResolver(source, log_edges=LOG_EDGES, fixed_pose=(
+        Pose2D(1.0, 0.0, 0.0) if source == "fixed" else None), trajectory=(
+        [(i * 10 * MS, Pose2D(1.0, 0.0, 0.0)) for i in range(200)]
+        if source == "trajectory" else None))
+    out = list(resolver.resolve(events))
+    assert len(out) == 11 + (source != "tf" and source != "odom")  # tf/odom: last is after
+    assert out[0].stamp_ns == 10 * MS
+    for posed in out:
+        assert (posed.sensor_pose.x, posed.sensor_pose.y) == pytest.approx((1.1, 0.0))
+        assert posed.sensor_pose.yaw == pytest.approx(math.pi / 2)
+    assert resolver.warnings == []
+
+
+def test_without_the_index_a_late_mount_misses_the_first_scan():
+    """What the index is for: told nothing, the resolver cannot know a mount will come."""
+    out = list(PoseResolver("fixed", fixed_pose=Pose2D(1.0, 0.0, 0.0)).resolve(
+        late_mount_events()))
+    assert out[0].sensor_pose == Pose2D(1.0, 0.0, 0.0)
+    assert out[1].sensor_pose.yaw == pytest.approx(math.pi / 2)
+
+
+def test_a_static_mount_that_never_comes_lets_scans_go_with_a_warning():
+    events = [scan(i * 100 * MS) for i in range(5)]
+    resolver = PoseResolver("fixed", fixed_pose=Pose2D(0.0, 0.0, 0.0), log_edges=LOG_EDGES,
+                            max_pending=2)
+    out = list(resolver.resolve(events))
+    assert [p.stamp_ns for p in out] == [i * 100 * MS for i in range(5)]  # in order
+    assert all(p.sensor_pose == Pose2D(0.0, 0.0, 0.0) for p in out)
+    assert resolver.warnings == [
+        "5 scans were placed before the static transforms above their frame arrived, "
+        "without their mount (the log records /tf_static late)"
+    ]
+
+
+# -- a scanner standing still: an all-static tree ------------------------------------------
+
+
+PILZ_EDGES = [("laser_mount_link", "laser", True), ("laser", "laser_scan", True)]
+
+
+def test_an_all_static_tree_is_posed_in_its_root():
+    assert choose_pose_source(scans_have_pose=False, scan_frame="laser_scan",
+                              tf_edges=PILZ_EDGES) == ("tf", "laser_mount_link")
+    # odometry, when the log has it, still wins over standing still
+    assert choose_pose_source(scans_have_pose=False, scan_frame="laser_scan",
+                              tf_edges=PILZ_EDGES, odom_topics=["/odom"]) == ("odom", None)
+
+
+def test_no_fixed_frame_names_the_root_that_would_work():
+    edges = [("world", "base", False), ("base", "laser", True)]
+    with pytest.raises(PoseError, match="pass --fixed-frame, e.g. --fixed-frame world "
+                                        r"\(the root above the scan frame 'laser'\)"):
+        choose_pose_source(scans_have_pose=False, scan_frame="laser", tf_edges=edges)
+
+
+def test_tf_in_a_static_root_equals_a_fixed_pose_at_the_origin():
+    """Upside down like the Pilz bag: the whole static chain is the mount, base at 0."""
+    events = [tf("laser_mount_link", "laser", x=0.05, static=True),
+              tf("laser", "laser_scan", static=True, rotation=(1.0, 0.0, 0.0, 0.0)),
+              scan(0, frame="laser_scan"), scan(S, frame="laser_scan")]
+    tf_out = list(PoseResolver("tf", fixed_frame="laser_mount_link").resolve(events))
+    fixed_out = list(PoseResolver("fixed", fixed_pose=Pose2D(0.0, 0.0, 0.0)).resolve(events))
+    assert len(tf_out) == 2
+    for a, b in zip(tf_out, fixed_out, strict=True):
+        assert a.base_pose == b.base_pose == Pose2D(0.0, 0.0, 0.0)
+        assert a.sensor_pose == b.sensor_pose == Pose2D(0.05, 0.0, 0.0)
+        np.testing.assert_array_equal(a.angles, -ANGLES)
+        np.testing.assert_array_equal(b.angles, -ANGLES)
+
+
+# -- a base frame the mounts do not reach ---------------------------------------------------
+
+
+def test_a_base_frame_on_a_dynamic_edge_is_refused_with_the_reason():
+    events = [tf("base_link", "laser", static=True), tf("odom", "base_link", stamp=0),
+              tf("odom", "base_footprint", stamp=0), tf("odom", "base_link", stamp=T),
+              tf("odom", "base_footprint", stamp=T), scan(T // 2)]
+    for source, extra in (("tf", {}), ("fixed", {"fixed_pose": Pose2D(0.0, 0.0, 0.0)})):
+        resolver = PoseResolver(source, base_frame="base_footprint", **extra)
+        with pytest.raises(PoseError) as info:
+            list(resolver.resolve(events))
+        assert str(info.value) == (
+            "--base-frame base_footprint cannot be the robot base: 'base_footprint' is joined "
+            "to 'odom' by /tf, which changes over time, not to the scan frame 'laser' by "
+            "static transforms; the scan frame is mounted statically on base_link"
+        )
+
+
+def test_an_unknown_base_frame_is_refused():
+    events = [tf("base_link", "laser", static=True), scan(0)]
+    resolver = PoseResolver("fixed", fixed_pose=Pose2D(0.0, 0.0, 0.0), base_frame="nope")
+    with pytest.raises(PoseError, match="the log has no TF frame 'nope'; the scan frame is "
+                                        "mounted statically on base_link"):
+        list(resolver.resolve(events))
