@@ -118,7 +118,8 @@ class ProgressLine:
             parts.append(f"about {left:.0f} s left")
         return "  " + ", ".join(part for part in parts if part)
 
-    def _draw(self) -> None:
+    def draw(self) -> None:
+        """Redraw the line now (the timer thread calls this)."""
         width = shutil.get_terminal_size((80, 24)).columns - 1
         self.stream.write("\r\033[K" + self.text()[:width])
         self.stream.flush()
@@ -126,7 +127,7 @@ class ProgressLine:
 
     def _run(self) -> None:
         while not self._stop.wait(REDRAW_SECONDS):
-            self._draw()
+            self.draw()
 
     def close(self) -> None:
         """Stop redrawing and clear the line."""

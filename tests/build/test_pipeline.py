@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +22,9 @@ from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from gridmap_cli.build.pipeline import ModelSettings, Trajectory, build_map
-from gridmap_cli.core.records import Pose2D
+from gridmap_cli.core.records import Pose2D, Scan
 from gridmap_cli.errors import InputError
-from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.base import ReadOptions, ReadProgress
 
 STORE = get_typestore(Stores.EMPTY)
 STORE.register(get_typestore(Stores.ROS1_NOETIC).fielddefs)
@@ -323,3 +324,89 @@ def test_base_frame_chooses_what_the_trajectory_records() -> None:
         assert s1 == s2
         assert p2.x - p1.x == pytest.approx(0.2 * math.cos(p1.yaw), abs=1e-9)
         assert p2.y - p1.y == pytest.approx(0.2 * math.sin(p1.yaw), abs=1e-9)
+
+
+# -- the library's own conveniences: one path, writing, progress -------------------------
+
+
+SAMPLE_CSV = Path(__file__).resolve().parents[2] / "sample_logs" / "building.csv"
+
+
+@pytest.mark.parametrize("given", [str(SAMPLE_CSV), SAMPLE_CSV, [str(SAMPLE_CSV)]])
+def test_one_log_as_a_string_or_a_path(given: object) -> None:
+    result = build_map(given)  # type: ignore[arg-type]
+    assert result.stats.logs == 1 and result.stats.scans_used == 60
+    assert result.stats.pose_sources == ["building.csv: inline"]
+
+
+def test_result_write_makes_the_folder_and_every_file(tmp_path: Path) -> None:
+    result = build_map(SAMPLE_CSV)
+    written = result.write(tmp_path / "maps" / "floor1.yaml", mode="raw")
+    names = ["floor1.pgm", "floor1.png", "floor1.yaml", "floor1.npy", "floor1.logodds.npy",
+             "floor1.trajectory.csv"]
+    assert written == [tmp_path / "maps" / name for name in names]
+    assert sorted(p.name for p in (tmp_path / "maps").iterdir()) == sorted(names)
+    assert np.array_equal(np.load(tmp_path / "maps" / "floor1.npy"), result.map.occupancy)
+    assert "mode: raw" in (tmp_path / "maps" / "floor1.yaml").read_text()
+
+
+def test_a_failed_write_removes_the_folders_it_made(tmp_path: Path) -> None:
+    from gridmap_cli.errors import ParameterError
+
+    result = build_map(SAMPLE_CSV)
+    with pytest.raises(ParameterError, match="unknown map mode"):
+        result.write(tmp_path / "a" / "b" / "m", mode="fancy")
+    assert list(tmp_path.iterdir()) == []
+
+
+class _CountingReader:
+    """A reader of ``n`` posed scans that reports its progress as a bag reader would."""
+
+    format_name = "csv"  # a format whose scans carry their poses
+
+    def __init__(self, path: Path, n: int) -> None:
+        from gridmap_cli.readers.base import ReadStats
+
+        self.path, self.options, self.stats, self.n, self.done = path, ReadOptions(), \
+            ReadStats(), n, 0
+
+    def __enter__(self) -> _CountingReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+    def events(self) -> Iterator[Scan]:
+        for i in range(self.n):
+            self.done = i + 1
+            yield Scan(i * 10**8, np.array([0.0]), np.array([1.0]), 0.0, 10.0,
+                       pose=Pose2D(0.0, 0.0, 0.0), where=f"{self.path.name}: scan {i}")
+
+    def progress(self) -> ReadProgress:
+        return ReadProgress(self.done, self.n, "messages")
+
+
+def test_progress_reports_the_readers_position_and_the_stages(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from gridmap_cli.build import pipeline
+
+    monkeypatch.setattr(pipeline, "open_log",
+                        lambda path, options, format_name: _CountingReader(path, 600))
+    seen: list[tuple[str, str, int, object]] = []
+
+    def on_progress(stats: object) -> None:
+        seen.append((stats.log_name, stats.stage,  # type: ignore[attr-defined]
+                     stats.log_number, stats.read))  # type: ignore[attr-defined]
+
+    result = build_map([tmp_path / "a.bag", tmp_path / "b.bag"], on_progress=on_progress)
+    assert result.stats.scans_used == 1200
+    # batches done call back too: the distinct positions, at the start, every 256 events
+    # and at the end, for each log in turn
+    reads = list(dict.fromkeys((name, read.done, read.total) for name, stage, _n, read in seen
+                               if stage == "reading" and read is not None))
+    assert reads == [(name, done, 600) for name in ("a.bag", "b.bag")
+                     for done in (0, 256, 512, 600)]
+    stages = [stage for _name, stage, _n, _read in seen]
+    assert "ray casting the last scans" in stages
+    assert stages[-1] == "cropping the map"
+    assert {number for name, _s, number, _r in seen if name == "b.bag"} == {2}
