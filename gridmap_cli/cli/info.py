@@ -33,7 +33,7 @@ def info(path: Path, format_name: str | None, scan_topics: tuple[str, ...], quic
     Examples:
       gridmap info /tmp/demo.yaml
       gridmap info sample_logs/building.bag --json
-      gridmap info big_run.mcap --quick
+      gridmap info sample_logs/building.mcap --quick
     """
     if path.suffix.lower() in MAP_SUFFIXES:
         facts = _map_facts(path)
