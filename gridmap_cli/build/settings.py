@@ -89,6 +89,8 @@ class PoseSettings:
     odom_topic: str | None = None
 
     def __post_init__(self) -> None:
+        if self.trajectory is not None:
+            object.__setattr__(self, "trajectory", Path(self.trajectory))
         if self.source not in POSE_SOURCE_CHOICES:
             raise ParameterError(f"unknown pose source {self.source!r}; known sources: "
                                  f"{', '.join(POSE_SOURCE_CHOICES)}")

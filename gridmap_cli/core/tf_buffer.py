@@ -1,26 +1,9 @@
-"""A streaming TF buffer: the frame tree of a log, its static and dynamic edges.
+"""A streaming TF buffer: a log's frame tree, its static and dynamic edges, and lookups.
 
-Edges come from :class:`~gridmap_cli.core.records.TransformStamped` events, each the pose
-of ``child`` in ``parent``. TF is a tree: every child has one parent (a later message
-naming another parent re-parents the child).
-
-* Static edges (``/tf_static``) hold for all times. Several static messages merge; a later
-  one for the same child overrides the earlier one.
-* Dynamic edges (``/tf``) keep time-sorted samples, pruned to a sliding window of
-  ``window_ns`` behind the newest sample of that edge (one older sample is kept so that a
-  stamp just inside the window stays bracketed), so memory stays bounded on long logs.
-* Frame names match with and without a leading ``/`` (``/laser`` is ``laser``).
-
-:meth:`TfBuffer.lookup` chains through the tree up to the common ancestor and down again,
-interpolating each dynamic edge at the stamp (linear translation, shortest-arc slerp).
-A stamp between two samples further apart than ``max_gap_ns`` is refused (unless the edge
-moved less than ``gap_motion`` across the gap), as is a stamp outside the samples.
-:meth:`TfBuffer.ready` tells a streaming caller whether a lookup can
-already be answered (every dynamic edge on the chain has a sample at or after the stamp)
-or must wait for later samples.
-
-:class:`TimeSeries` is the sorted sample store behind each dynamic edge; the pose resolver
-reuses it for odometry and trajectory samples.
+:class:`TfBuffer` is fed :class:`~gridmap_cli.core.records.TransformStamped` events and
+chains transforms between two frames at a stamp, interpolating the dynamic edges and
+refusing stamps it cannot answer (``docs/poses.md``, "The TF tree"); :class:`TimeSeries`
+is the sorted sample store behind each dynamic edge, reused for odometry and trajectories.
 """
 
 from __future__ import annotations
