@@ -410,3 +410,24 @@ def test_progress_reports_the_readers_position_and_the_stages(
     assert "ray casting the last scans" in stages
     assert stages[-1] == "cropping the map"
     assert {number for name, _s, number, _r in seen if name == "b.bag"} == {2}
+
+
+def test_info_reports_the_readers_progress(monkeypatch: pytest.MonkeyPatch,
+                                           tmp_path: Path) -> None:
+    from gridmap_cli.build import inspection
+
+    monkeypatch.setattr(inspection, "open_log",
+                        lambda path, options, format_name: _CountingReader(path, 300))
+    monkeypatch.setattr(_CountingReader, "describe", lambda self: _described(self.path),
+                        raising=False)
+    seen: list[tuple[int, int | None]] = []
+    facts = inspection.inspect_log(tmp_path / "a.bag", ReadOptions(),
+                                   on_progress=lambda read: seen.append((read.done, read.total)))
+    assert facts["scans"] == 300
+    assert list(dict.fromkeys(seen)) == [(0, 300), (256, 300), (300, 300)]
+
+
+def _described(path: Path) -> object:
+    from gridmap_cli.readers.base import LogInfo
+
+    return LogInfo(path=path, format="csv")

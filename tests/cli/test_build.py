@@ -564,3 +564,29 @@ def test_fixed_size_map(tmp_path: Path) -> None:
     grid = np.load(tmp_path / "m.npy")
     assert grid.shape == (80, 100)
     assert truth_agreement(grid, 0.2, (-8.0, -5.0)) >= 0.99
+
+
+@pytest.mark.parametrize(
+    ("frame", "why"),
+    [
+        ("odom", "'odom' is not joined to the scan frame 'laser' by static transforms"),
+        ("nope", "the log has no TF frame 'nope'"),
+    ],
+)
+def test_a_base_frame_the_mounts_do_not_reach_says_why(tmp_path: Path, frame: str,
+                                                       why: str) -> None:
+    """building.bag: base_link -static-> laser, odom -> base_link by /tf."""
+    bag = SAMPLES / "building.bag"
+    fails(run("build", bag, "-o", tmp_path / "m", "--base-frame", frame), 1,
+          f"{bag}: --base-frame {frame} cannot be the robot base: {why}; the scan frame is "
+          "mounted statically on base_link")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_turtlebot_base_footprint_is_refused_for_its_dynamic_edge(tmp_path: Path,
+                                                                  real_logs: Path) -> None:
+    """``info`` lists odom -> base_footprint: a /tf edge, not a mount of rplidar_link."""
+    bag = real_logs / "ros2_bags" / "turtlebot4-mcap"
+    fails(run("build", bag, "-o", tmp_path / "m", "--base-frame", "base_footprint"), 1,
+          "'base_footprint' is joined to 'odom' by /tf, which changes over time, not to the "
+          "scan frame 'rplidar_link' by static transforms")
