@@ -82,8 +82,9 @@ BUILDS: dict[str, tuple[PoseSettings, float, float]] = {
     "ros1_bags/mit-csail.orig.bag": (PoseSettings(), 1.0, 3.0),
     # no poses at all: a scanner standing still, as the refusal suggests (--pose)
     "ros1_bags/hokuyo-scan-only-bad-index.bag": (TRIPOD, 1.0, 1.0),
-    # a stationary safety scanner; its mount comes from /tf_static (upside down)
-    "ros1_bags/pilz-upside-down-fragments.bag": (TRIPOD, 1.0, 3.0),
+    # a stationary safety scanner, all-static TF: built in its static tree's root, as with
+    # --pose 0,0,0; its mount comes from /tf_static (upside down)
+    "ros1_bags/pilz-upside-down-fragments.bag": (PoseSettings(), 1.0, 3.0),
     # the CSM scan matcher's laser_data JSON: two scans with their odometry
     "carmen_raw/stallo2-csm-laserdata.json": (PoseSettings(), 1.0, 0.0),
     TB4_SQLITE: (PoseSettings(), 0.99, 3.0),
@@ -95,7 +96,6 @@ BUILDS: dict[str, tuple[PoseSettings, float, float]] = {
 REFUSED: dict[str, tuple[type[GridmapError], tuple[str, ...]]] = {
     "ros1_bags/hokuyo-format-1.2.bag": (FormatError, ("format 1.2", "not supported", "rosbag")),
     "ros1_bags/hokuyo-scan-only-bad-index.bag": (PoseError, ("no poses", "--pose")),
-    "ros1_bags/pilz-upside-down-fragments.bag": (PoseError, ("no poses", "--pose")),
 }
 
 
