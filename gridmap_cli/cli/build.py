@@ -178,7 +178,7 @@ def build(logs: tuple[Path, ...], prefix: Path, quiet: bool, as_json: bool,
       gridmap build sample_logs/building.csv -o /tmp/demo
       gridmap build sample_logs/building.bag --scan-topic /scan -r 0.05 -o maps/floor1
       gridmap build sample_logs/building.mcap --trajectory floor.trajectory.csv -o clean
-      gridmap build sample_logs/building.bag --start 2 --end 4 --pose 0,0,90deg -o still
+      gridmap build sample_logs/building.bag --start 2 --end 8 -r 0.1 -o part
     """
     from gridmap_cli.build import kernel_process
 

@@ -256,4 +256,4 @@ def output_prefix_option(default: str | None = "map", help: str = "Output prefix
                          ) -> Callable[[F], F]:
     """``-o/--output PREFIX`` (parameter ``prefix``): a missing folder is made at writing."""
     return click.option("-o", "--output", "prefix", default=default, type=click.Path(),
-                        callback=_output_prefix, help=help)
+                        metavar="PREFIX", callback=_output_prefix, help=help)
