@@ -5,13 +5,14 @@ from __future__ import annotations
 import json
 import math
 import struct
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import click
 
 from gridmap_cli.cli.map_options import MAP_OPTION_NAMES, load_map_and_warn, map_reading_options
-from gridmap_cli.cli.options import FORMAT_NAMES
+from gridmap_cli.cli.options import format_option
 from gridmap_cli.maps.conventions import MAP_SUFFIXES
 
 if TYPE_CHECKING:
@@ -20,8 +21,7 @@ if TYPE_CHECKING:
 
 @click.command()
 @click.argument("path", type=click.Path(path_type=Path))
-@click.option("--format", "format_name", type=click.Choice(FORMAT_NAMES), default=None,
-              help="Log format; detected from the file (magic bytes, suffix) when omitted.")
+@format_option
 @click.option("--scan-topic", "scan_topics", multiple=True, help="Scan topic(s) to inspect.")
 @click.option("--quick", is_flag=True,
               help="Logs: only what the index says (no pass over the scans and poses).")
@@ -48,7 +48,8 @@ def info(path: Path, format_name: str | None, scan_topics: tuple[str, ...], quic
       gridmap info sample_logs/building.bag --json
       gridmap info sample_logs/building.mcap --quick
     """
-    if path.suffix.lower() in MAP_SUFFIXES:
+    # a rosbag2 directory's metadata.yaml names the bag, not a map
+    if path.suffix.lower() in MAP_SUFFIXES and path.name != "metadata.yaml":
         facts = _map_facts(path, overrides)
     else:
         if not overrides.is_empty():
@@ -75,9 +76,12 @@ def _map_facts(path: Path, overrides: MapOverrides) -> dict[str, Any]:
 def _log_facts(path: Path, format_name: str | None, scan_topics: tuple[str, ...],
                quick: bool) -> dict[str, Any]:
     from gridmap_cli.build.inspection import inspect_log
+    from gridmap_cli.cli.progress import ProgressLine
     from gridmap_cli.readers.base import ReadOptions
 
-    return inspect_log(path, ReadOptions(scan_topics=scan_topics), format_name, full=not quick)
+    with ProgressLine(enabled=sys.stderr.isatty()) as progress:
+        return inspect_log(path, ReadOptions(scan_topics=scan_topics), format_name,
+                           full=not quick, on_progress=progress.read)
 
 
 def shortest_float(value: float) -> float:

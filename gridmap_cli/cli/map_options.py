@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from gridmap_cli.cli.options import FloatPairType, positive_float, probability_open
+from gridmap_cli.cli.options import FloatPairType, positive_float, threshold_options
 
 if TYPE_CHECKING:  # numpy behind it: imported when a command runs, not for --help
     from gridmap_cli.maps.loading import LoadedMap, MapOverrides
@@ -36,11 +36,11 @@ def map_reading_options(command: Callable[..., Any]) -> Callable[..., Any]:
         return command(*args, overrides=overrides, **kwargs)
 
     options = [
-        click.option("--occupied-thresh", type=float, default=None, callback=probability_open,
-                     help="Read the map with this occupied threshold instead of its YAML's."),
-        click.option("--free-thresh", type=float, default=None, callback=probability_open,
-                     help="Read the map with this free threshold instead of its YAML's (0.196 "
-                          "for a map saved with 0.25, which reads unknown grey 205 as free)."),
+        threshold_options(
+            occupied_help="Read the map with this occupied threshold instead of its YAML's.",
+            free_help="Read the map with this free threshold instead of its YAML's (0.196 "
+                      "for a map saved with 0.25, which reads unknown grey 205 as free).",
+        ),
         click.option("-r", "--resolution", type=float, default=None, callback=positive_float,
                      help="Metres per cell instead of the YAML's (with --origin: a .npy "
                           "with no YAML beside it)."),
