@@ -11,15 +11,26 @@ wall that saturated in one part and was seen free in the next comes out wrong).
 Composition is associative, so parts may be combined by a tree reduction, but it is not
 commutative: the order is the order of the logs, then time. A never-observed cell holds the
 identity (``shift`` 0, ``low`` -inf, ``high`` +inf).
+
+:class:`EvidenceGrid` collects a part's evidence with the ray-casting kernel unchanged: it
+runs the kernel into three channels, one started at NaN with the clamp disabled (the
+shift: the plain sum), one at -inf and one at +inf with the model's clamp (``low`` and
+``high``: the chain applied to -inf and +inf). Because every clamped float32 update is
+monotone, the serial value is exactly ``min(high, max(low, shift))`` (see
+docs/parallel.md), so a one-part build equals the serial map bit for bit.
+:class:`PlacedEvidence` is evidence at its place on the map's cell lattice, so parts of
+different extents compose over the union of their windows.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
+from gridmap_cli.core.grid import OccupancyGrid
+from gridmap_cli.core.sensor_model import SensorModel
 from gridmap_cli.errors import ParameterError
 
 FloatArray = NDArray[np.float32]
@@ -99,3 +110,122 @@ class Evidence:
         """The cells' log-odds from the 0.5 prior (the update applied to 0); NaN if unseen."""
         value = np.minimum(self.high, np.maximum(self.low, self.shift))
         return np.where(self.observed(), value, np.float32(np.nan)).astype(np.float32)
+
+    def window(self, col: int, row: int, width: int, height: int) -> Evidence:
+        """The evidence of the cells ``[row:row+height, col:col+width]`` (identity outside)."""
+        out = Evidence.identity((height, width))
+        h, w = self.shape
+        c0, r0 = max(col, 0), max(row, 0)
+        c1, r1 = min(col + width, w), min(row + height, h)
+        if c0 < c1 and r0 < r1:
+            dst = (slice(r0 - row, r1 - row), slice(c0 - col, c1 - col))
+            src = (slice(r0, r1), slice(c0, c1))
+            for mine, theirs in zip(out.channels(), self.channels(), strict=True):
+                mine[dst] = theirs[src]
+        return out
+
+    def channels(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(shift, low, high)``."""
+        return (self.shift, self.low, self.high)
+
+
+@dataclass(frozen=True, eq=False)
+class PlacedEvidence:
+    """Evidence over a window of the map's cell lattice.
+
+    Attributes:
+        evidence: the window's composed updates.
+        col: lattice column of the window's cell ``[0, 0]`` (lattice cell 0 has its
+            lower-left corner at the grid's anchor).
+        row: lattice row of that cell.
+    """
+
+    evidence: Evidence
+    col: int
+    row: int
+
+    def then(self, later: PlacedEvidence) -> PlacedEvidence:
+        """``self`` followed by ``later``, over the union of both windows."""
+        (h1, w1), (h2, w2) = self.evidence.shape, later.evidence.shape
+        col, row = min(self.col, later.col), min(self.row, later.row)
+        width = max(self.col + w1, later.col + w2) - col
+        height = max(self.row + h1, later.row + h2) - row
+        out = self.evidence.window(col - self.col, row - self.row, width, height)
+        cells = (slice(later.row - row, later.row - row + h2),
+                 slice(later.col - col, later.col - col + w2))
+        before = Evidence(out.shift[cells], out.low[cells], out.high[cells])
+        after = before.then(later.evidence)
+        for mine, theirs in zip(out.channels(), after.channels(), strict=True):
+            mine[cells] = theirs
+        return PlacedEvidence(out, col, row)
+
+
+class EvidenceGrid(OccupancyGrid):
+    """An occupancy grid that keeps, per cell, the composed update of what it was given.
+
+    Built like :class:`OccupancyGrid` (``growing``, ``from_corner``) and fed through
+    ``insert_scans``; the kernel runs three times per batch (shift, low, high, see the
+    module docstring), so insertion costs about three times as much. The grid's own
+    log-odds storage is the shift channel (NaN = never observed).
+    """
+
+    def _setup(self, width: int, height: int, *args: object, **kwargs: object) -> None:
+        super()._setup(width, height, *args, **kwargs)  # type: ignore[arg-type]
+        self._low = np.full((height, width), -np.inf, dtype=np.float32)
+        self._high = np.full((height, width), np.inf, dtype=np.float32)
+
+    def _insert(self, poses, offsets, angles, ranges, rmin, rmax, model, sensor_accuracy):
+        """Insert into the three channels; the first call grows the grid when it must."""
+        m = self._model_for(model, sensor_accuracy)
+        unclamped = replace(m, clamp_min=-_NO_CLAMP, clamp_max=_NO_CLAMP)
+        stats = super()._insert(poses, offsets, angles, ranges, rmin, rmax, unclamped, None)
+        shift = self._log_odds
+        try:
+            for channel in (self._low, self._high):
+                self._log_odds = channel
+                super()._insert(poses, offsets, angles, ranges, rmin, rmax, m, None)
+        finally:
+            self._log_odds = shift
+        return stats
+
+    def ensure_contains(self, xmin: float, ymin: float, xmax: float, ymax: float) -> bool:
+        """Grow as :meth:`OccupancyGrid.ensure_contains`, the low and high channels too."""
+        before = (self._anchor_col, self._anchor_row, self._low.shape)
+        grew = super().ensure_contains(xmin, ymin, xmax, ymax)
+        if grew:
+            ox, oy = self._anchor_col - before[0], self._anchor_row - before[1]
+            h, w = before[2]
+            for name, fill in (("_low", -np.inf), ("_high", np.inf)):
+                grown = np.full(self._log_odds.shape, fill, dtype=np.float32)
+                grown[oy : oy + h, ox : ox + w] = getattr(self, name)
+                setattr(self, name, grown)
+        return grew
+
+    def placed(self) -> PlacedEvidence | None:
+        """The evidence of the observed cells' bounding box, on the lattice; None if none."""
+        bounds = self.observed_bounds()
+        if bounds is None:
+            return None
+        c0, r0, c1, r1 = bounds
+        cells = (slice(r0, r1 + 1), slice(c0, c1 + 1))
+        shift = self._log_odds[cells]
+        evidence = Evidence(np.where(np.isnan(shift), np.float32(0), shift).astype(np.float32),
+                            self._low[cells].copy(), self._high[cells].copy())
+        return PlacedEvidence(evidence, c0 - self._anchor_col, r0 - self._anchor_row)
+
+    @classmethod
+    def values_grid(cls, placed: PlacedEvidence, resolution: float,
+                    anchor: tuple[float, float], model: SensorModel | None = None,
+                    ) -> OccupancyGrid:
+        """A plain grid holding the log-odds of ``placed`` (its window, on the lattice)."""
+        h, w = placed.evidence.shape
+        grid = OccupancyGrid.from_corner(w, h, resolution, anchor, model=model,
+                                         max_cells=max(w * h, 1))
+        # the window's cells keep their lattice indices, so corners come out as serially
+        grid._anchor_col, grid._anchor_row = -placed.col, -placed.row
+        grid._log_odds = placed.evidence.log_odds()
+        grid._touch()
+        return grid
+
+
+_NO_CLAMP = 1e300  # finite (the sensor model wants it) and far beyond any sum of updates

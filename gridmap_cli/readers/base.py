@@ -41,6 +41,11 @@ class ReadOptions:
             ``"trajectory"`` or ``"fixed"``; a reader skips decoding what is not needed.
         carmen_angles: beam-angle convention for CARMEN FLASER lines (see carmen_log).
         skip_bad: count and skip malformed records instead of stopping at the first one.
+        log_window_ns: read only the messages whose log (receive) time is in
+            ``[start, stop)``, plus every static transform of the log (``/tf_static``
+            holds for all times); None reads everything. Bags and indexed MCAP seek to
+            it; other readers ignore it (a parallel build's time windows, see
+            :mod:`gridmap_cli.build.parts`).
     """
 
     angle_unit: str = "rad"
@@ -50,6 +55,7 @@ class ReadOptions:
     pose_source: str = "auto"
     carmen_angles: str = "carmen"
     skip_bad: bool = False
+    log_window_ns: tuple[int, int] | None = None
 
 
 @dataclass

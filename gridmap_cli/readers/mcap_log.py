@@ -199,21 +199,27 @@ class McapReader(ReaderBase):
                 )
         return decoders
 
-    def _raw_messages(self, topics: set[str]) -> Iterator[tuple[Any, Any]]:
-        """Yield ``(channel, message)`` of ``topics`` in log-time order."""
+    def _raw_messages(
+        self, topics: set[str], window: tuple[int, int] | None = None
+    ) -> Iterator[tuple[Any, Any]]:
+        """Yield ``(channel, message)`` of ``topics`` in log-time order (within ``window``)."""
         if self._summary is not None:
-            yield from self._indexed_messages(topics)
+            yield from self._indexed_messages(topics, window)
         else:
             yield from self._linear_messages(topics)
 
-    def _indexed_messages(self, topics: set[str]) -> Iterator[tuple[Any, Any]]:
+    def _indexed_messages(
+        self, topics: set[str], window: tuple[int, int] | None = None
+    ) -> Iterator[tuple[Any, Any]]:
         from mcap.reader import SeekingReader
 
         stream = self._file()
         stream.seek(0)
         reader = SeekingReader(stream)
         reader._summary = self._summary  # already read and checked in __init__
-        messages = reader.iter_messages(topics=sorted(topics), log_time_order=True)
+        start, end = window or (None, None)
+        messages = reader.iter_messages(topics=sorted(topics), start_time=start, end_time=end,
+                                        log_time_order=True)
         count = 0
         while True:
             try:
@@ -282,11 +288,12 @@ class McapReader(ReaderBase):
             )
 
     def _decoded(
-        self, topics: set[str], limits: dict[str, int] | None = None
+        self, topics: set[str], limits: dict[str, int] | None = None,
+        window: tuple[int, int] | None = None,
     ) -> Iterator[tuple[str, str, Any, str]]:
         decoders = self._decoders(topics)
         counters: dict[str, int] = {}
-        for channel, message in self._raw_messages(topics):
+        for channel, message in self._raw_messages(topics, window):
             topic = channel.topic
             index = counters.get(topic, 0) + 1
             counters[topic] = index
@@ -317,7 +324,15 @@ class McapReader(ReaderBase):
         self.stats.warnings.extend(f"{self._name}: {note}" for note in plan.notes)
         if self._summary is None:
             self.stats.warnings.append(f"{self._name}: {self._summary_problem}; read linearly")
-        yield from rm.records(self, self._decoded(set(plan.all_topics)))
+        topics = set(plan.all_topics)
+        window = self.options.log_window_ns
+        if window is None:
+            yield from rm.records(self, self._decoded(topics))
+            return
+        static = {topic for topic in topics if rm.is_static_topic(topic)}
+        if static:
+            yield from rm.records(self, self._decoded(static))
+        yield from rm.records(self, self._decoded(topics - static, window=window))
 
     def describe(self) -> LogInfo:
         """Topics, time span, TF edges and candidate scan/pose topics (from the summary)."""

@@ -193,7 +193,8 @@ class _RosbagReaderBase(ReaderBase):
         return rm.build_typestore(self.path.name, definitions, needed, self._ros_distro())
 
     def _stream(
-        self, connections: list[Any], limit_per_topic: dict[str, int] | None = None
+        self, connections: list[Any], limit_per_topic: dict[str, int] | None = None,
+        window: tuple[int, int] | None = None,
     ) -> Iterator[tuple[str, str, Any, str]]:
         """Yield ``(topic, msgtype, decoded message, where)`` in log order, errors wrapped."""
         reader = self._require_open()
@@ -203,7 +204,8 @@ class _RosbagReaderBase(ReaderBase):
         counters: dict[str, int] = {}
         name = self.path.name
         last = "the first message"
-        messages = reader.messages(connections=connections)
+        start, stop = window or (None, None)
+        messages = reader.messages(connections=connections, start=start, stop=stop)
         done = False
         while not done:
             try:
@@ -256,7 +258,14 @@ class _RosbagReaderBase(ReaderBase):
         )
         wanted = set(plan.all_topics)
         connections = [c for c in reader.connections if c.topic in wanted]
-        yield from rm.records(self, self._stream(connections))
+        window = self.options.log_window_ns
+        if window is None:
+            yield from rm.records(self, self._stream(connections))
+            return
+        static = [c for c in connections if rm.is_static_topic(c.topic)]
+        yield from rm.records(self, self._stream(static))
+        others = [c for c in connections if not rm.is_static_topic(c.topic)]
+        yield from rm.records(self, self._stream(others, window=window))
 
     def describe(self) -> LogInfo:
         """Topics, time span, TF edges and candidate scan/pose topics."""
