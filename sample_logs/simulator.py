@@ -236,7 +236,8 @@ _WALL_ARRAY = np.asarray(WALLS, dtype=np.float64)
 
 
 def cast(
-    x: float, y: float, yaw: float, angles: NDArray[np.float64], max_range: float
+    x: float, y: float, yaw: float, angles: NDArray[np.float64], max_range: float,
+    walls: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     """Cast beams from ``(x, y)`` and return the distance to the nearest wall of each.
 
@@ -246,17 +247,20 @@ def cast(
         yaw: sensor heading, radians.
         angles: beam bearings relative to ``yaw``, radians.
         max_range: the sensor's range; a hit farther than this is reported as no return.
+        walls: ``(K, 4)`` segments ``x1, y1, x2, y2`` to cast against instead of
+            :data:`WALLS` (another building, e.g. ``make_fleet.py``'s warehouse).
 
     Returns:
         float64 ranges, one per angle: the exact distance along the beam to the first wall
         segment it meets (segment end points included), or ``+inf`` when the beam meets
         nothing within ``max_range`` (it leaves through the open door, or is too long).
     """
+    segments = _WALL_ARRAY if walls is None else np.asarray(walls, dtype=np.float64)
     ang = np.asarray(angles, dtype=np.float64) + yaw
     dx, dy = np.cos(ang)[:, None], np.sin(ang)[:, None]
-    px, py = _WALL_ARRAY[:, 0] - x, _WALL_ARRAY[:, 1] - y
-    ex = _WALL_ARRAY[:, 2] - _WALL_ARRAY[:, 0]
-    ey = _WALL_ARRAY[:, 3] - _WALL_ARRAY[:, 1]
+    px, py = segments[:, 0] - x, segments[:, 1] - y
+    ex = segments[:, 2] - segments[:, 0]
+    ey = segments[:, 3] - segments[:, 1]
     denom = dx * ey - dy * ex
     with np.errstate(divide="ignore", invalid="ignore"):
         r = (px * ey - py * ex) / denom

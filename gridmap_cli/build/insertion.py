@@ -42,6 +42,19 @@ class Trajectory:
         self._stamps: list[NDArray[np.int64]] = []
         self._fill = self.CHUNK
 
+    @classmethod
+    def from_arrays(cls, stamps: NDArray[np.int64], poses: NDArray[np.float64]) -> Trajectory:
+        """The trajectory of ``(N,)`` stamps and ``(N, 3)`` poses (as :meth:`arrays` gives)."""
+        trajectory = cls()
+        for start in range(0, len(stamps), cls.CHUNK):
+            count = min(cls.CHUNK, len(stamps) - start)
+            trajectory._chunks.append(np.empty((cls.CHUNK, 3), dtype=np.float64))
+            trajectory._stamps.append(np.empty(cls.CHUNK, dtype=np.int64))
+            trajectory._chunks[-1][:count] = poses[start : start + count]
+            trajectory._stamps[-1][:count] = stamps[start : start + count]
+            trajectory._fill = count
+        return trajectory
+
     def append(self, stamp_ns: int, pose: Pose2D) -> None:
         """Add one pose."""
         if self._fill == self.CHUNK:

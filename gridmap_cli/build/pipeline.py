@@ -166,13 +166,22 @@ def build_map(
         grid = inserter.result()
     finally:
         inserter.close()
+    check_observed(logs, stats, grid.observed_cells, inserter.hit_beams, extents)
+    result_map = grid.to_map(margin_cells=extents.margin_cells, crop=extents.size is None)
+    stats.seconds = time.perf_counter() - started
+    return BuildResult(result_map, inserter.trajectory, stats)
+
+
+def check_observed(logs: Sequence[Path], stats: BuildStats, observed_cells: int,
+                   hit_beams: int, extents: Extents) -> None:
+    """Refuse a build that read no scan, or whose scans observed no cell (what to try)."""
     names = ", ".join(str(p) for p in logs)
     if stats.scans_read == 0:
         raise InputError(f"{names}: no scans found (expected laser scans with ranges)")
-    if grid.observed_cells == 0:
-        if extents.size is not None and inserter.hit_beams:
+    if observed_cells == 0:
+        if extents.size is not None and extents.origin is not None and hit_beams:
             raise InputError(
-                f"{names}: {inserter.hit_beams} readings, but none inside the fixed map "
+                f"{names}: {hit_beams} readings, but none inside the fixed map "
                 f"(--size {extents.size[0]}x{extents.size[1]} at --origin "
                 f"{extents.origin[0]:g},{extents.origin[1]:g}); move or enlarge it"
             )
@@ -181,9 +190,6 @@ def build_map(
             "reading was valid (all NaN, below the minimum range, or no-returns); try "
             "--clear-no-return or check --range-unit/--max-range"
         )
-    result_map = grid.to_map(margin_cells=extents.margin_cells, crop=extents.size is None)
-    stats.seconds = time.perf_counter() - started
-    return BuildResult(result_map, inserter.trajectory, stats)
 
 
 def _sensor_models(sensor_model_cls: type, model: ModelSettings) -> dict[str, object]:

@@ -12,10 +12,10 @@ Composition is associative, so parts may be combined by a tree reduction, but it
 commutative: the order is the order of the logs, then time. A never-observed cell holds the
 identity (``shift`` 0, ``low`` -inf, ``high`` +inf).
 
-:class:`EvidenceGrid` collects a part's evidence with the ray-casting kernel unchanged: it
-runs the kernel into three channels, one started at NaN with the clamp disabled (the
-shift: the plain sum), one at -inf and one at +inf with the model's clamp (``low`` and
-``high``: the chain applied to -inf and +inf). Because every clamped float32 update is
+:class:`EvidenceGrid` collects a part's evidence in three channels: the chain of updates
+applied to NaN with the clamp disabled (the shift: the plain sum), and to -inf and +inf
+with the model's clamp (``low`` and ``high``), as three runs of the ray-casting kernel
+would give them, in one pass (:mod:`~gridmap_cli.core.evidence_kernel`). Because every clamped float32 update is
 monotone, the serial value is exactly ``min(high, max(low, shift))`` (see
 docs/parallel.md), so a one-part build equals the serial map bit for bit.
 :class:`PlacedEvidence` is evidence at its place on the map's cell lattice, so parts of
@@ -24,12 +24,19 @@ different extents compose over the union of their windows.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gridmap_cli.core.grid import OccupancyGrid
+from gridmap_cli.core.kernel_types import (
+    KIND_CLEAR,
+    KIND_DROPPED,
+    KIND_HIT,
+    KIND_NO_RETURN,
+    InsertStats,
+)
 from gridmap_cli.core.sensor_model import SensorModel
 from gridmap_cli.errors import ParameterError
 
@@ -164,9 +171,9 @@ class EvidenceGrid(OccupancyGrid):
     """An occupancy grid that keeps, per cell, the composed update of what it was given.
 
     Built like :class:`OccupancyGrid` (``growing``, ``from_corner``) and fed through
-    ``insert_scans``; the kernel runs three times per batch (shift, low, high, see the
-    module docstring), so insertion costs about three times as much. The grid's own
-    log-odds storage is the shift channel (NaN = never observed).
+    ``insert_scans``; :mod:`~gridmap_cli.core.evidence_kernel` walks each beam once and
+    updates the three channels (shift, low, high, see the module docstring). The grid's
+    own log-odds storage is the shift channel (NaN = never observed).
     """
 
     def _setup(self, width: int, height: int, *args: object, **kwargs: object) -> None:
@@ -175,18 +182,31 @@ class EvidenceGrid(OccupancyGrid):
         self._high = np.full((height, width), np.inf, dtype=np.float32)
 
     def _insert(self, poses, offsets, angles, ranges, rmin, rmax, model, sensor_accuracy):
-        """Insert into the three channels; the first call grows the grid when it must."""
+        """Insert classified beams into the three channels in one pass (evidence_kernel)."""
+        from gridmap_cli.core import raycast
+        from gridmap_cli.core.evidence_kernel import insert_evidence
+
         m = self._model_for(model, sensor_accuracy)
-        unclamped = replace(m, clamp_min=-_NO_CLAMP, clamp_max=_NO_CLAMP)
-        stats = super()._insert(poses, offsets, angles, ranges, rmin, rmax, unclamped, None)
-        shift = self._log_odds
-        try:
-            for channel in (self._low, self._high):
-                self._log_odds = channel
-                super()._insert(poses, offsets, angles, ranges, rmin, rmax, m, None)
-        finally:
-            self._log_odds = shift
-        return stats
+        ex, ey, kind, counts, bbox = raycast.classify_beams(
+            poses, offsets, angles, ranges, rmin, rmax, m.clear_no_return
+        )
+        if self.growable and bbox[0] <= bbox[2]:
+            self.ensure_contains(*bbox)
+        hits = misses = 0
+        if int(counts[KIND_HIT] + counts[KIND_CLEAR]) and self._log_odds.size:
+            self._scan_id, hits, misses = insert_evidence(
+                (self._log_odds, self._low, self._high), self._mark, self._scan_id,
+                np.ascontiguousarray(poses[:, :2]), offsets, ex, ey, kind,
+                (*self._anchor, self.resolution, self._anchor_col, self._anchor_row),
+                (m.hit, m.miss, m.clamp_min, m.clamp_max),
+            )  # fmt: skip
+            self._touch()
+        return InsertStats(
+            scans=int(poses.shape[0]), beams=int(ranges.size), hit_beams=int(counts[KIND_HIT]),
+            no_return_beams=int(counts[KIND_CLEAR] + counts[KIND_NO_RETURN]),
+            cleared_beams=int(counts[KIND_CLEAR]), dropped_beams=int(counts[KIND_DROPPED]),
+            hit_updates=hits, miss_updates=misses,
+        )
 
     def ensure_contains(self, xmin: float, ymin: float, xmax: float, ymax: float) -> bool:
         """Grow as :meth:`OccupancyGrid.ensure_contains`, the low and high channels too."""
@@ -228,4 +248,3 @@ class EvidenceGrid(OccupancyGrid):
         return grid
 
 
-_NO_CLAMP = 1e300  # finite (the sensor model wants it) and far beyond any sum of updates

@@ -1,0 +1,236 @@
+"""Parallel builds: the parts of a build on a Dask cluster, reduced as a tree into one map.
+
+:func:`build_parallel` is :func:`~gridmap_cli.build.pipeline.build_map` on several
+processes. It cuts the logs into parts (:mod:`~gridmap_cli.build.parts`), runs them on a
+local cluster of ``workers`` processes (one thread each, on 127.0.0.1) or on the existing
+cluster at ``scheduler``, and composes the partial grids pairwise, neighbours with
+neighbours, in the order of the logs and then time, so the composition is the serial
+one (see :mod:`gridmap_cli.core.evidence`). With neither, the parts run one after the
+other in this process (``gridmap build --keep-evidence``). Dask (``distributed``) is
+imported only here, and only for a cluster: ``pip install 'gridmap-cli[dask]'``.
+
+A part that stops on bad input fails the build with its log named and nothing written;
+any other failure is retried once by Dask (a worker that dies too: its parts move to
+another worker), and a part that fails twice fails the build.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from gridmap_cli.build.insertion import Trajectory
+from gridmap_cli.build.parts import BuildJob, Part, PartResult, combine, plan_parts, raise_failure
+from gridmap_cli.build.pipeline import BuildResult, check_observed
+from gridmap_cli.core.evidence import Evidence
+from gridmap_cli.errors import GridmapError, InputError, ParameterError
+
+INSTALL_HINT = "parallel builds need Dask: pip install 'gridmap-cli[dask]'"
+PartsCallback = Callable[[int, int, int], None]
+"""``on_parts(parts_done, parts_total, scans_used)``, called as parts finish."""
+
+
+@dataclass
+class ParallelBuildResult(BuildResult):
+    """A :class:`BuildResult` with the map's composed updates and who built it.
+
+    Attributes:
+        evidence: the composed update of every cell of ``map`` (same window), for the
+            log-odds sidecar: later merges with it are exact.
+        parts: how many parts ran.
+        workers: the address of every worker that ran a part (``local`` in-process).
+    """
+
+    evidence: Evidence | None = None
+    parts: int = 1
+    workers: tuple[str, ...] = ()
+
+    def summary(self, written: Sequence[Path] = ()) -> dict[str, object]:
+        """The serial summary plus ``parts`` and ``workers``."""
+        return {**super().summary(written), "parts": self.parts, "workers": list(self.workers)}
+
+    def summary_line(self, prefix: Path) -> str:
+        """The serial line with ``N parts on M workers`` before the time."""
+        head, _, seconds = super().summary_line(prefix).rpartition("; ")
+        return f"{head}; {_plural(self.parts, 'part')} on {_plural(len(self.workers), 'worker')}; {seconds}"
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
+def dask_available() -> bool:
+    """Whether ``distributed`` can be imported (without importing it)."""
+    import importlib.util
+
+    return importlib.util.find_spec("distributed") is not None
+
+
+def build_parallel(
+    logs: Sequence[Path],
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    on_parts: PartsCallback | None = None,
+    **settings: Any,
+) -> ParallelBuildResult:
+    """Build one map from ``logs`` in parts; ``settings`` are those of ``build_map``.
+
+    Args:
+        logs: the logs, in the order their scans compose.
+        workers: start a local cluster of this many worker processes.
+        scheduler: address of an existing Dask scheduler (``tcp://host:8786``).
+        on_parts: progress callback (see :data:`PartsCallback`).
+        **settings: ``format_name``, ``read_options``, ``resolution``, ``model``,
+            ``poses``, ``extents``, ``window`` as for ``build_map``.
+
+    Raises:
+        ParameterError: Dask is missing, or bad settings.
+        GridmapError: bad input in a part (named), or a part that failed twice.
+    """
+    if not logs:
+        raise ParameterError("no log given")
+    if workers is not None and workers < 1:
+        raise ParameterError(f"--workers must be at least 1, got {workers}")
+    started = time.perf_counter()
+    job = BuildJob(**{k: v for k, v in settings.items() if v is not None})
+    paths = [Path(p) for p in logs]
+    if workers is None and scheduler is None:
+        parts = plan_parts(paths, job, 1)
+        result = _run_inline(parts, job, on_parts)
+    else:
+        with _cluster(workers, scheduler) as client:
+            count = workers or max(1, len(client.scheduler_info().get("workers", {})))
+            parts = plan_parts(paths, job, count)
+            result = _run_dask(client, parts, job, on_parts)
+    raise_failure(result)
+    return _finish(result, job, paths, started)
+
+
+def _run_inline(parts: list[Part], job: BuildJob, on_parts: PartsCallback | None) -> PartResult:
+    from gridmap_cli.build.parts import run_part
+
+    total: PartResult | None = None
+    for done, part in enumerate(parts, start=1):
+        result = run_part(part, job)
+        raise_failure(result)
+        total = result if total is None else combine(total, result)
+        if on_parts is not None:
+            on_parts(done, len(parts), total.stats.scans_used)
+    assert total is not None
+    return total
+
+
+def _scans_or_failure(result: PartResult) -> tuple[int, tuple[str, str] | None]:
+    """What the client needs of a finished part for progress, without its grid."""
+    return result.stats.scans_used, result.failure
+
+
+def _run_dask(client: Any, parts: list[Part], job: BuildJob,
+              on_parts: PartsCallback | None) -> PartResult:
+    from distributed import as_completed
+
+    from gridmap_cli.build.parts import run_part
+
+    futures = [client.submit(run_part, part, job, pure=False, retries=1,
+                             key=f"gridmap-part-{part.index}-{time.time_ns()}")
+               for part in parts]
+    probes = {client.submit(_scans_or_failure, future, pure=False): part
+              for future, part in zip(futures, parts, strict=True)}
+    level = futures
+    while len(level) > 1:  # neighbours with neighbours: the order of the parts is kept
+        level = [client.submit(combine, level[i], level[i + 1], pure=False)
+                 if i + 1 < len(level) else level[i] for i in range(0, len(level), 2)]
+    done = scans = 0
+    try:
+        for probe in as_completed(list(probes)):
+            part = probes[probe]
+            try:
+                used, failure = probe.result()
+            except Exception as err:
+                raise InputError(
+                    f"{part.label()}: the part failed twice on the workers "
+                    f"({type(err).__name__}: {str(err)[:200]})"
+                ) from None
+            if failure is not None:
+                raise_failure(PartResult(failure=failure))
+            done += 1
+            scans += used
+            if on_parts is not None:
+                on_parts(done, len(parts), scans)
+        return level[0].result()
+    except BaseException:
+        client.cancel([*futures, *probes, *level])
+        raise
+
+
+class _cluster:
+    """A Dask client on a new local cluster or an existing scheduler, closed on exit."""
+
+    def __init__(self, workers: int | None, scheduler: str | None) -> None:
+        self.workers, self.scheduler = workers, scheduler
+        self.client: Any = None
+        self.local: Any = None
+
+    def __enter__(self) -> Any:
+        try:
+            import dask
+            import distributed
+        except ImportError:
+            raise ParameterError(INSTALL_HINT) from None
+        logging.getLogger("distributed").setLevel(logging.ERROR)
+        with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+            if self.scheduler is not None:
+                try:
+                    self.client = distributed.Client(self.scheduler, timeout="10s")
+                except (OSError, TimeoutError, ValueError) as err:
+                    raise GridmapError(
+                        f"cannot reach the Dask scheduler at {self.scheduler}: "
+                        f"{str(err)[:200]}"
+                    ) from None
+            else:
+                self.local = distributed.LocalCluster(
+                    n_workers=self.workers, threads_per_worker=1, processes=True,
+                    host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR,
+                    scheduler_kwargs={"dashboard": False},
+                )
+                self.client = distributed.Client(self.local)
+        return self.client
+
+    def __exit__(self, *exc: object) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self.local is not None:
+            self.local.close()
+
+
+def _finish(result: PartResult, job: BuildJob, logs: list[Path],
+            started: float) -> ParallelBuildResult:
+    from gridmap_cli.core.evidence import EvidenceGrid, PlacedEvidence
+
+    stats, extents = result.stats, job.extents
+    check_observed(logs, stats, 0 if result.evidence is None else 1, result.hit_beams, extents)
+    placed = result.evidence
+    assert placed is not None
+    fixed = extents.size is not None and extents.origin is not None
+    if fixed:
+        width, height = extents.size  # type: ignore[misc]
+        placed = PlacedEvidence(placed.evidence.window(-placed.col, -placed.row, width, height),
+                                0, 0)
+        anchor = extents.origin
+    else:
+        anchor = (0.0, 0.0)
+    grid = EvidenceGrid.values_grid(placed, job.resolution, anchor)  # type: ignore[arg-type]
+    result_map = grid.to_map(margin_cells=extents.margin_cells, crop=not fixed)
+    col = round((result_map.origin[0] - grid.corner[0]) / job.resolution)
+    row = round((result_map.origin[1] - grid.corner[1]) / job.resolution)
+    evidence = placed.evidence.window(col, row, result_map.width, result_map.height)
+    stats.seconds = time.perf_counter() - started
+    return ParallelBuildResult(
+        result_map, Trajectory.from_arrays(result.stamps, result.poses), stats,
+        evidence=evidence, parts=result.parts, workers=result.workers,
+    )
