@@ -17,7 +17,9 @@ another worker), and a part that fails twice fails the build.
 from __future__ import annotations
 
 import logging
+import multiprocessing
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,7 +58,8 @@ class ParallelBuildResult(BuildResult):
     def summary_line(self, prefix: Path) -> str:
         """The serial line with ``N parts on M workers`` before the time."""
         head, _, seconds = super().summary_line(prefix).rpartition("; ")
-        return f"{head}; {_plural(self.parts, 'part')} on {_plural(len(self.workers), 'worker')}; {seconds}"
+        ran = f"{_plural(self.parts, 'part')} on {_plural(len(self.workers), 'worker')}"
+        return f"{head}; {ran}; {seconds}"
 
 
 def _plural(n: int, word: str) -> str:
@@ -183,7 +186,13 @@ class _cluster:
         except ImportError:
             raise ParameterError(INSTALL_HINT) from None
         logging.getLogger("distributed").setLevel(logging.ERROR)
-        with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+        config = {"distributed.scheduler.allowed-failures": 1}
+        if "fork" in multiprocessing.get_all_start_methods():
+            # Workers forked from this process start in 0.8 s instead of 8 s: they need not
+            # import Python, numpy and distributed again.
+            config["distributed.worker.multiprocessing-method"] = "fork"
+        with dask.config.set(config), warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "port 8787 in use" and the like
             if self.scheduler is not None:
                 try:
                     self.client = distributed.Client(self.scheduler, timeout="10s")
@@ -195,8 +204,7 @@ class _cluster:
             else:
                 self.local = distributed.LocalCluster(
                     n_workers=self.workers, threads_per_worker=1, processes=True,
-                    host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR,
-                    scheduler_kwargs={"dashboard": False},
+                    host="127.0.0.1", dashboard_address=":0", silence_logs=logging.CRITICAL,
                 )
                 self.client = distributed.Client(self.local)
         return self.client

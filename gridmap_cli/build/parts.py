@@ -50,7 +50,7 @@ _END_OF_TIME = 2**63 - 1
 
 @dataclass(frozen=True)
 class BuildJob:
-    """What every part of one build shares: the settings of :func:`~gridmap_cli.build.pipeline.build_map`."""
+    """What every part of one build shares: the settings of ``build_map``."""
 
     format_name: str | None = None
     read_options: ReadOptions = field(default_factory=ReadOptions)

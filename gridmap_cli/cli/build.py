@@ -19,6 +19,7 @@ from gridmap_cli.cli.options import (
     positive_float,
     probability_open,
 )
+from gridmap_cli.cli.parallel_options import Parallel, parallel_options, run_build
 
 POSE_SOURCES = ["auto", "inline", "tf", "odom", "trajectory", "fixed"]
 
@@ -75,7 +76,7 @@ def _pose_source_from_options(source: str, **given: bool) -> str:
 @click.command(context_settings={"show_default": True})
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("-o", "--output", "prefix", default="map", type=click.Path(path_type=Path),
-              help="Output prefix: writes PREFIX.pgm, .png, .yaml, .npy, .logodds.npy and "
+              help="Output prefix: writes PREFIX.pgm, .png, .yaml, .npy, .logodds.npz and "
                    ".trajectory.csv. Existing files are replaced only when the whole build "
                    "succeeds (each is written to a temporary file, then renamed); a failed or "
                    "interrupted build leaves them untouched.")
@@ -151,6 +152,7 @@ def _pose_source_from_options(source: str, **given: bool) -> str:
               help="Skip malformed records (counted in the summary) instead of stopping.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress and no summary on stderr.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
+@parallel_options
 def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolution: float,
           p_hit: float, p_miss: float, accuracy: float | None, clamp: tuple[float, float],
           min_range: float | None, max_range: float | None, clear_no_return: float | None,
@@ -160,7 +162,7 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
           odom_topic: str | None, pose_source: str, fixed_frame: str | None,
           base_frame: str | None, start_s: float | None, end_s: float | None,
           trajectory: Path | None, fixed_pose: object, max_gap: float, carmen_angles: str,
-          skip_bad: bool, quiet: bool, as_json: bool) -> None:
+          skip_bad: bool, quiet: bool, as_json: bool, parallel: Parallel) -> None:
     """Build an occupancy-grid map from one or more laser-scan logs.
 
     Reads CSV, JSON/JSON Lines, MCAP, ROS 1 bags, ROS 2 bags (directory, .db3) and
@@ -174,6 +176,7 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
       gridmap build sample_logs/building.csv -o /tmp/demo
       gridmap build robot.bag --scan-topic /scan -r 0.05 -o maps/floor1
       gridmap build run.mcap --trajectory slam_poses.tum -o clean
+      gridmap build sample_logs/building.mcap sample_logs/building.bag --workers 2 -o /tmp/two
     """
     if free_thresh >= occupied_thresh:
         raise click.BadParameter(
@@ -194,7 +197,7 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
         )
     from gridmap_cli.build import kernel_process
 
-    if kernel_process.choose_kernel("auto", logs) == "process":
+    if not parallel.wanted and kernel_process.choose_kernel("auto", logs) == "process":
         # The helper loads numba and the kernel while the imports below run.
         kernel_process.prestart()
     from gridmap_cli.atomic import check_output_dir
@@ -245,8 +248,8 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
     )
     progress = _Progress(enabled=not quiet and sys.stderr.isatty())
     try:
-        result = build_map(
-            list(logs), format_name=format_name, read_options=read_options,
+        result = run_build(
+            build_map, list(logs), parallel, quiet, format_name=format_name, read_options=read_options,
             resolution=resolution, model=model, poses=poses, extents=extents,
             window=window, on_progress=progress,
         )
@@ -255,6 +258,7 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
     written = write_map(
         result.map, prefix, mode=mode, occupied_thresh=occupied_thresh,
         free_thresh=free_thresh, trajectory=result.trajectory,
+        evidence=getattr(result, "evidence", None),
     )
     if as_json:
         click.echo(json.dumps(result.summary(written), indent=2))

@@ -15,8 +15,8 @@ identity (``shift`` 0, ``low`` -inf, ``high`` +inf).
 :class:`EvidenceGrid` collects a part's evidence in three channels: the chain of updates
 applied to NaN with the clamp disabled (the shift: the plain sum), and to -inf and +inf
 with the model's clamp (``low`` and ``high``), as three runs of the ray-casting kernel
-would give them, in one pass (:mod:`~gridmap_cli.core.evidence_kernel`). Because every clamped float32 update is
-monotone, the serial value is exactly ``min(high, max(low, shift))`` (see
+would give them, in one pass (:mod:`~gridmap_cli.core.evidence_kernel`). Because every
+clamped float32 update is monotone, the serial value is exactly ``min(high, max(low, shift))`` (see
 docs/parallel.md), so a one-part build equals the serial map bit for bit.
 :class:`PlacedEvidence` is evidence at its place on the map's cell lattice, so parts of
 different extents compose over the union of their windows.

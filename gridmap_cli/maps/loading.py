@@ -8,7 +8,8 @@
 * a gridmap **.npy** (the int8 grid, row 0 = lowest y). Resolution, origin and thresholds
   come from the YAML with the same stem beside it (``lab.npy`` → ``lab.yaml``) when there
   is one; else resolution 1 m and origin (0, 0), and ``LoadedMap.georeferenced`` is false.
-  A ``PREFIX.logodds.npy`` beside it is loaded too.
+  The log-odds sidecar beside it (``PREFIX.logodds.npz``, or an older build's
+  ``PREFIX.logodds.npy``) is loaded too.
 
 Pixel rules: **Nav2 main** (``nav2_map_server/src/map_io.cpp`` since PR #5071, the loader
 of Jazzy and Kilted). With ``g`` the 8-bit grey level (luminance for colour images) and
@@ -53,7 +54,7 @@ from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import FormatError, InputError
 from gridmap_cli.maps.descriptor import MapDescriptor, expand_home, parse_map_yaml
 from gridmap_cli.maps.images import read_image
-from gridmap_cli.maps.npy import LOGODDS_SUFFIX
+from gridmap_cli.maps.npy import LEGACY_LOGODDS_SUFFIX, LOGODDS_SUFFIX, read_sidecar
 from gridmap_cli.maps.raster import flip_rows
 
 TRAJECTORY_SUFFIX = ".trajectory.csv"
@@ -95,7 +96,9 @@ class LoadedMap:
         yaml_path: the YAML read, if any.
         image_path: the image read, if any.
         npy_path: the ``.npy`` read, if any.
-        logodds_path: the ``.logodds.npy`` read, if any.
+        logodds_path: the log-odds sidecar read (``.logodds.npz``, or an older
+            ``.logodds.npy``), if any; :func:`~gridmap_cli.maps.npy.read_sidecar` reads
+            its composed updates, when it kept them.
         georeferenced: false when resolution and origin are placeholders (a ``.npy`` with
             no YAML beside it: resolution 1, origin (0, 0)).
         trajectory_path: ``PREFIX.trajectory.csv`` beside the map (same stem as the YAML or
@@ -192,25 +195,29 @@ def _load_yaml_map(descriptor: MapDescriptor) -> LoadedMap:
 def _log_odds_beside(
     prefix: Path, shape: tuple[int, ...]
 ) -> tuple[NDArray[np.float32] | None, Path | None, tuple[str, ...]]:
-    """The build's ``PREFIX.logodds.npy`` beside a YAML, when it fits the image.
+    """The build's log-odds sidecar beside a YAML, when it fits the image.
 
     A YAML's image holds only what the saver drew (trinary: free, occupied, unknown); the
     log-odds beside it hold the exact probabilities. A file that does not fit is left out
     with a note, never an error: the YAML and its image are the map.
     """
-    path = prefix.with_name(prefix.name + LOGODDS_SUFFIX)
-    if not path.is_file():
+    path = sidecar_beside(prefix)
+    if path is None:
         return None, None, ()
     try:
-        values = _read_npy(path)
+        values = read_sidecar(path, shape).log_odds
     except InputError as err:
         return None, None, (f"{err}; probabilities come from the image",)
-    if values.shape != shape or not np.issubdtype(values.dtype, np.floating):
-        return None, None, (
-            f"{path}: float log-odds of shape {shape} expected, got {values.dtype} "
-            f"{values.shape}; probabilities come from the image",
-        )
-    return values.astype(np.float32), path, ()
+    return values, path, ()
+
+
+def sidecar_beside(prefix: Path) -> Path | None:
+    """``PREFIX.logodds.npz``, else an older build's ``PREFIX.logodds.npy``, if there is one."""
+    for suffix in (LOGODDS_SUFFIX, LEGACY_LOGODDS_SUFFIX):
+        path = prefix.with_name(prefix.name + suffix)
+        if path.is_file():
+            return path
+    return None
 
 
 def _read_npy(path: Path) -> NDArray[np.generic]:
@@ -233,7 +240,7 @@ def _prefix_of(npy_path: Path) -> Path:
 
 
 def _load_npy_map(path: Path) -> LoadedMap:
-    if path.name.lower().endswith(LOGODDS_SUFFIX):
+    if path.name.lower().endswith(LEGACY_LOGODDS_SUFFIX):
         raise InputError(f"{path}: this is a log-odds file; load the occupancy PREFIX.npy")
     grid = _read_npy(path)
     if grid.ndim != 2 or grid.size == 0 or not np.issubdtype(grid.dtype, np.integer):
@@ -247,18 +254,10 @@ def _load_npy_map(path: Path) -> LoadedMap:
     occupancy = grid.astype(np.int8)
 
     prefix = _prefix_of(path)
-    logodds_path: Path | None = prefix.with_name(prefix.name + LOGODDS_SUFFIX)
+    logodds_path = sidecar_beside(prefix)
     log_odds = None
-    if logodds_path is not None and logodds_path.is_file():
-        values = _read_npy(logodds_path)
-        if values.shape != occupancy.shape or not np.issubdtype(values.dtype, np.floating):
-            raise InputError(
-                f"{logodds_path}: expected float log-odds of shape {occupancy.shape}, "
-                f"got {values.dtype} {values.shape}"
-            )
-        log_odds = values.astype(np.float32)
-    else:
-        logodds_path = None
+    if logodds_path is not None:
+        log_odds = read_sidecar(logodds_path, occupancy.shape).log_odds
 
     yaml_path = prefix.with_name(prefix.name + ".yaml")
     if yaml_path.is_file():

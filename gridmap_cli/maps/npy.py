@@ -13,15 +13,25 @@ Resolution and origin are not in the ``.npy``; they are in ``PREFIX.yaml`` besid
 from __future__ import annotations
 
 import io
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
+from gridmap_cli.core.evidence import Evidence
 from gridmap_cli.core.records import GridMap
-from gridmap_cli.errors import ParameterError
+from gridmap_cli.errors import InputError, ParameterError
 
-LOGODDS_SUFFIX = ".logodds.npy"
-"""What follows PREFIX in the log-odds file name."""
+LOGODDS_SUFFIX = ".logodds.npz"
+"""What follows PREFIX in the log-odds sidecar's name."""
+LEGACY_LOGODDS_SUFFIX = ".logodds.npy"
+"""The plain float32 sidecar of older builds (read, no longer written)."""
+SIDECAR_VERSION = 2
+_VALUES = ("log_odds",)
+_EVIDENCE = ("shift", "low", "high")
+_DEFLATE_LEVEL = 1  # 4x faster than the default 6, and a few per cent larger
 
 
 def _encode(array: NDArray[np.generic]) -> bytes:
@@ -46,17 +56,91 @@ def encode_occupancy_npy(occupancy: NDArray[np.integer]) -> bytes:
     return _encode(grid.astype(np.int8))
 
 
-def encode_logodds_npy(log_odds: NDArray[np.floating], shape: tuple[int, int]) -> bytes:
-    """Return the ``.npy`` bytes of a float32 log-odds grid of the given ``shape``."""
-    values = np.asarray(log_odds)
-    if values.shape != tuple(shape):
-        raise ParameterError(f"log-odds shape {values.shape} differs from the grid's {shape}")
-    return _encode(values.astype(np.float32))
+def encode_sidecar(log_odds: NDArray[np.floating] | None, shape: tuple[int, int],
+                   evidence: Evidence | None = None) -> bytes:
+    """Return the bytes of a ``.logodds.npz`` sidecar: the evidence if given, else values."""
+    if evidence is not None:
+        if evidence.shape != tuple(shape):
+            raise ParameterError(f"evidence shape {evidence.shape} differs from the grid's {shape}")
+        members = dict(zip(_EVIDENCE, evidence.channels(), strict=True))
+    elif log_odds is not None:
+        if np.shape(log_odds) != tuple(shape):
+            raise ParameterError(f"log-odds shape {np.shape(log_odds)} differs from the grid's "
+                                 f"{shape}")
+        members = {"log_odds": np.asarray(log_odds, dtype=np.float32)}
+    else:
+        raise ParameterError("a sidecar needs log-odds or evidence")
+    members["version"] = np.array(SIDECAR_VERSION, dtype=np.int64)
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED, compresslevel=_DEFLATE_LEVEL) as zf:
+        for name, array in members.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.ascontiguousarray(array),
+                                          allow_pickle=False)
+    return buffer.getvalue()
 
 
-def npy_outputs(map_: GridMap) -> dict[str, bytes]:
-    """Return ``{suffix: bytes}`` for ``.npy`` and, when known, ``.logodds.npy``."""
+def npy_outputs(map_: GridMap, evidence: Evidence | None = None) -> dict[str, bytes]:
+    """Return ``{suffix: bytes}`` for ``.npy`` and, when known, the ``.logodds.npz`` sidecar."""
     out = {".npy": encode_occupancy_npy(map_.occupancy)}
-    if map_.log_odds is not None:
-        out[LOGODDS_SUFFIX] = encode_logodds_npy(map_.log_odds, map_.occupancy.shape)
+    if map_.log_odds is not None or evidence is not None:
+        out[LOGODDS_SUFFIX] = encode_sidecar(map_.log_odds, map_.occupancy.shape, evidence)
     return out
+
+
+@dataclass(frozen=True)
+class Sidecar:
+    """A log-odds sidecar as read: the values, and the composed updates when it kept them."""
+
+    log_odds: NDArray[np.float32]
+    evidence: Evidence | None = None
+
+
+def read_sidecar(path: Path, shape: tuple[int, ...]) -> Sidecar:
+    """Read a ``.logodds.npz`` (or an older plain ``.logodds.npy``) of the given shape.
+
+    Headers are checked against ``shape`` before any array is read, so a file claiming a
+    huge array costs nothing.
+
+    Raises:
+        InputError: not a sidecar, or one of another shape or dtype.
+    """
+    try:
+        if zipfile.is_zipfile(path):
+            with zipfile.ZipFile(path) as zf:
+                names = {n.removesuffix(".npy") for n in zf.namelist()}
+                wanted = _EVIDENCE if set(_EVIDENCE) <= names else _VALUES
+                if not set(wanted) <= names:
+                    raise InputError(f"{path}: a log-odds sidecar holds log_odds or "
+                                     f"shift/low/high, found {sorted(names)[:8]}")
+                arrays = []
+                for name in wanted:
+                    with zf.open(f"{name}.npy") as member:
+                        arrays.append(_read_float_array(member, path, name, shape))
+            if wanted == _VALUES:
+                return Sidecar(arrays[0])
+            evidence = Evidence(*arrays)
+            return Sidecar(evidence.log_odds(), evidence)
+        with path.open("rb") as stream:
+            return Sidecar(_read_float_array(stream, path, "log-odds", shape))
+    except FileNotFoundError:
+        raise InputError(f"{path}: file does not exist") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+        raise InputError(f"{path}: not a readable log-odds sidecar: {err}") from None
+
+
+def _read_float_array(stream, path: Path, name: str, shape: tuple[int, ...]):
+    version = np.lib.format.read_magic(stream)
+    header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+              else np.lib.format.read_array_header_2_0)
+    got, fortran, dtype = header(stream)
+    if tuple(got) != tuple(shape) or fortran or not np.issubdtype(dtype, np.floating) or (
+            dtype.itemsize > 8):
+        raise InputError(f"{path}: {name}: float log-odds of shape {tuple(shape)} expected, "
+                         f"got {dtype} {tuple(got)}{' (Fortran order)' if fortran else ''}")
+    count = int(np.prod(shape))
+    data = stream.read(count * dtype.itemsize)
+    if len(data) != count * dtype.itemsize:
+        raise InputError(f"{path}: {name}: truncated ({len(data)} of "
+                         f"{count * dtype.itemsize} bytes)")
+    return np.frombuffer(data, dtype=dtype).reshape(shape).astype(np.float32)

@@ -8,7 +8,7 @@
 ``lab.png``                the same pixels as PNG (RGBA with transparency in ``scale`` mode)
 ``lab.yaml``               the map_server / Nav2 descriptor (:mod:`.map_yaml`)
 ``lab.npy``                the int8 grid, row 0 = lowest y (:mod:`.npy`)
-``lab.logodds.npy``        the float32 log-odds, when the map has them
+``lab.logodds.npz``        the evidence: log-odds, or composed updates (:mod:`.npy`)
 ``lab.trajectory.csv``     the trajectory, when one is given (:mod:`.trajectory`)
 =========================  ==============================================================
 
@@ -28,11 +28,12 @@ from pathlib import Path
 import numpy as np
 
 from gridmap_cli.atomic import OutputSet
+from gridmap_cli.core.evidence import Evidence
 from gridmap_cli.core.records import MAX_CELLS_PER_SIDE, GridMap, Pose2D
 from gridmap_cli.errors import ParameterError
 from gridmap_cli.maps.descriptor import format_map_yaml
 from gridmap_cli.maps.images import encode_pgm, encode_png
-from gridmap_cli.maps.npy import npy_outputs
+from gridmap_cli.maps.npy import LOGODDS_SUFFIX, npy_outputs
 from gridmap_cli.maps.raster import (
     DEFAULT_FREE_THRESH,
     DEFAULT_OCCUPIED_THRESH,
@@ -68,7 +69,7 @@ def map_output_paths(prefix: str | Path) -> dict[str, Path]:
         "png": named(".png"),
         "yaml": named(".yaml"),
         "npy": named(".npy"),
-        "logodds": named(".logodds.npy"),
+        "logodds": named(LOGODDS_SUFFIX),
         "trajectory": named(".trajectory.csv"),
     }
 
@@ -82,8 +83,9 @@ def write_map(
     free_thresh: float = DEFAULT_FREE_THRESH,
     trajectory: Iterable[tuple[int, Pose2D]] | None = None,
     yaml_image: str | None = None,
+    evidence: Evidence | None = None,
 ) -> list[Path]:
-    """Write PREFIX.pgm, .png, .yaml, .npy (+ .logodds.npy, + .trajectory.csv) as one set.
+    """Write PREFIX.pgm, .png, .yaml, .npy (+ .logodds.npz, + .trajectory.csv) as one set.
 
     Args:
         map: the finished map.
@@ -95,6 +97,8 @@ def write_map(
         trajectory: ``(stamp_ns, Pose2D)`` pairs to write as PREFIX.trajectory.csv.
         yaml_image: ``"pgm"`` or ``"png"``: the image the YAML points at. Default: the PGM
             for trinary and raw (as map_saver), the PNG for scale.
+        evidence: the map's composed updates (same window), kept in the sidecar instead of
+            its values, so that later merges are exact.
 
     Returns:
         The paths written, in the order pgm, png, yaml, npy, [logodds], [trajectory].
@@ -137,7 +141,7 @@ def write_map(
         occupied_thresh=occ,
         free_thresh=free,
     )
-    arrays = npy_outputs(map)
+    arrays = npy_outputs(map, evidence)
     csv_text = format_trajectory_csv(trajectory) if trajectory is not None else None
 
     with OutputSet() as out:
@@ -145,8 +149,8 @@ def write_map(
         out.write_bytes(paths["png"], png_bytes)
         out.write_text(paths["yaml"], yaml_text)
         out.write_bytes(paths["npy"], arrays[".npy"])
-        if ".logodds.npy" in arrays:
-            out.write_bytes(paths["logodds"], arrays[".logodds.npy"])
+        if LOGODDS_SUFFIX in arrays:
+            out.write_bytes(paths["logodds"], arrays[LOGODDS_SUFFIX])
         if csv_text is not None:
             out.write_text(paths["trajectory"], csv_text)
         written = out.targets
