@@ -76,10 +76,11 @@ def cli() -> None:
 def _register() -> None:
     from gridmap_cli.cli.build import build
     from gridmap_cli.cli.info import info
+    from gridmap_cli.cli.merge import merge
     from gridmap_cli.cli.query import query
     from gridmap_cli.cli.render import render
 
-    for command in (build, query, render, info):
+    for command in (build, query, render, info, merge):
         cli.add_command(command)
 
 

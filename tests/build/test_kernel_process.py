@@ -24,6 +24,7 @@ from gridmap_cli.build.pipeline import ModelSettings, build_map
 from gridmap_cli.core.grid import OccupancyGrid
 from gridmap_cli.core.kernel_types import InsertStats
 from gridmap_cli.errors import GridmapError, InputError, ParameterError
+from tests.cli.helpers import sidecar_values
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
 
@@ -205,11 +206,12 @@ def test_a_build_with_the_helper_never_loads_numba_itself(tmp_path: Path) -> Non
         assert proc.returncode == 0, proc.stderr
         outputs[kernel] = (proc.stdout.strip(), {
             suffix: prefix.with_name("map" + suffix).read_bytes()
-            for suffix in (".pgm", ".npy", ".logodds.npy", ".trajectory.csv")
-        })  # fmt: skip
+            for suffix in (".pgm", ".npy", ".trajectory.csv")
+        }, sidecar_values(prefix.with_name("map.logodds.npz")))  # fmt: skip
     assert outputs["process"][0] == "False"
     assert outputs["thread"][0] == "True"
     assert outputs["process"][1] == outputs["thread"][1]
+    assert np.array_equal(outputs["process"][2], outputs["thread"][2], equal_nan=True)
 
 
 def test_a_prestarted_helper_is_taken_by_the_next_build() -> None:

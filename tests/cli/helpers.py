@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SAMPLES = ROOT / "sample_logs"
 
 
-MAP_SUFFIXES = (".pgm", ".png", ".yaml", ".npy", ".logodds.npy", ".trajectory.csv")
+MAP_SUFFIXES = (".pgm", ".png", ".yaml", ".npy", ".logodds.npz", ".trajectory.csv")
 YAML_KEYS = {"image", "mode", "resolution", "origin", "negate", "occupied_thresh", "free_thresh"}
 
 
@@ -53,6 +53,15 @@ def fails(result: Result, code: int, *fragments: str) -> str:
 def map_files(prefix: Path) -> dict[str, Path]:
     """The six files a build writes, keyed by suffix."""
     return {suffix: prefix.with_name(prefix.name + suffix) for suffix in MAP_SUFFIXES}
+
+
+def sidecar_values(path: Path) -> np.ndarray:
+    """The log-odds a ``.logodds.npz`` sidecar holds (values or composed updates)."""
+    from gridmap_cli.maps.npy import read_sidecar
+
+    with np.load(path) as members:
+        shape = members[next(iter(members.files))].shape
+    return read_sidecar(path, shape).log_odds
 
 
 def snapshot(folder: Path) -> dict[str, bytes]:

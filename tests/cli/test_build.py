@@ -21,6 +21,7 @@ from .helpers import (
     ok,
     read_yaml,
     run,
+    sidecar_values,
     snapshot,
     truth_agreement,
     write_csv_log,
@@ -94,7 +95,7 @@ def test_build_each_sample_format(tmp_path: Path, sample: str, scans: int) -> No
     with Image.open(files[".png"]) as png:
         assert np.array_equal(np.asarray(png.convert("L")), pixels)
 
-    log_odds = np.load(files[".logodds.npy"])
+    log_odds = sidecar_values(files[".logodds.npz"])
     assert log_odds.dtype == np.float32 and log_odds.shape == grid.shape
     assert np.array_equal(np.isnan(log_odds), grid == -1)
 
@@ -385,8 +386,8 @@ def test_trajectory_refeed_gives_the_same_grid(tmp_path: Path, csv_map: Path) ->
                          "--trajectory", trajectory)
     assert summary["scans_used"] == 60
     assert np.array_equal(np.load(tmp_path / "again.npy"), np.load(map_files(csv_map)[".npy"]))
-    assert np.array_equal(np.load(tmp_path / "again.logodds.npy"),
-                          np.load(map_files(csv_map)[".logodds.npy"]), equal_nan=True)
+    assert np.array_equal(sidecar_values(tmp_path / "again.logodds.npz"),
+                          sidecar_values(map_files(csv_map)[".logodds.npz"]), equal_nan=True)
     assert (tmp_path / "again.yaml").read_text().replace("again.pgm", "building.pgm") == (
         map_files(csv_map)[".yaml"].read_text()
     )

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .helpers import fails, map_files, ok, read_yaml, run
+from .helpers import fails, map_files, ok, read_yaml, run, sidecar_values
 
 # Nav2's nav2_map_server/test: testmap (10 x 10, lower-left row first, 0/100 only)
 NAV2_ROWS = [
@@ -58,7 +58,7 @@ def test_single_point_text(csv_map: Path) -> None:
     assert result.stderr == ""
     # in the corridor; the origin is (-7.3, -4.3): column 146, row 106
     col, row = 146, 106
-    log_odds = float(np.load(map_files(csv_map)[".logodds.npy"])[row, col])
+    log_odds = float(sidecar_values(map_files(csv_map)[".logodds.npz"])[row, col])
     assert result.stdout == (
         f"0.01 1.01: cell ({col}, {row})  value 0  free  p={sigmoid(log_odds):.3f}\n"
     )
@@ -84,7 +84,7 @@ def test_several_points_with_negative_coordinates(csv_map: Path) -> None:
 def test_probability_is_exact_from_the_logodds_beside_the_yaml(csv_map: Path) -> None:
     files = map_files(csv_map)
     grid = np.load(files[".npy"])
-    log_odds = np.load(files[".logodds.npy"])
+    log_odds = sidecar_values(files[".logodds.npz"])
     meta = read_yaml(files[".yaml"])
     x0, y0 = meta["origin"][:2]
     # one cell of each kind: free, occupied, observed but between the thresholds, never seen
@@ -210,18 +210,18 @@ def test_logodds_of_another_shape_are_ignored(tmp_path: Path, csv_map: Path) -> 
     yaml_path = copy_map(csv_map, tmp_path)
     # a stale pair from a smaller build: its log-odds cannot describe this image
     np.save(tmp_path / "m.npy", np.zeros((3, 3), dtype=np.int8))
-    np.save(tmp_path / "m.logodds.npy", np.zeros((3, 3), dtype=np.float32))
+    np.savez(tmp_path / "m.logodds.npz", log_odds=np.zeros((3, 3), dtype=np.float32))
     got = records(ok(run("query", "0.01", "1.01", "--json", "-m", yaml_path)).stdout)
     assert (got[0]["value"], got[0]["probability"]) == (0, 0.0)
 
 
 def test_broken_logodds_warn_and_fall_back(tmp_path: Path, csv_map: Path) -> None:
     yaml_path = copy_map(csv_map, tmp_path)
-    (tmp_path / "m.logodds.npy").write_bytes(b"not numpy")
+    (tmp_path / "m.logodds.npz").write_bytes(b"not numpy")
     result = ok(run("query", "0.01", "1.01", "--json", "-m", yaml_path))
     assert json.loads(result.stdout)["probability"] == 0.0
     assert result.stderr.startswith("gridmap: warning: ")
-    assert "m.logodds.npy" in result.stderr and len(result.stderr.splitlines()) == 1
+    assert "m.logodds.npz" in result.stderr and len(result.stderr.splitlines()) == 1
 
 
 def test_negate_and_alpha_maps_from_other_tools(tmp_path: Path) -> None:

@@ -140,7 +140,7 @@ def test_npy_without_yaml(tmp_path: Path, csv_map: Path) -> None:
 
 
 def test_default_output_name(tmp_path: Path, csv_map: Path) -> None:
-    for suffix in (".yaml", ".pgm", ".npy", ".logodds.npy", ".trajectory.csv"):
+    for suffix in (".yaml", ".pgm", ".npy", ".logodds.npz", ".trajectory.csv"):
         shutil.copy(map_files(csv_map)[suffix], tmp_path / f"floor.v2{suffix}")
     (tmp_path / "floor.v2.yaml").write_text(
         (tmp_path / "floor.v2.yaml").read_text().replace("building.pgm", "floor.v2.pgm")

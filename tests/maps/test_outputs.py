@@ -127,14 +127,14 @@ def test_npy_logodds_and_trajectory_outputs(tmp_path):
     traj = [(10, Pose2D(2.05, 3.05, 0.0)), (20, Pose2D(2.5, 3.5, 1.5707963267948966))]
     paths = write_map(m, tmp_path / "lab.yaml", trajectory=iter(traj))
     names = [p.name for p in paths]
-    assert names[-2:] == ["lab.logodds.npy", "lab.trajectory.csv"]
+    assert names[-2:] == ["lab.logodds.npz", "lab.trajectory.csv"]
     grid = np.load(tmp_path / "lab.npy")
     assert grid.dtype == np.int8 and grid.tolist() == NAV2_TESTMAP.tolist()
-    np.testing.assert_array_equal(np.load(tmp_path / "lab.logodds.npy"), lo)
+    np.testing.assert_array_equal(np.load(tmp_path / "lab.logodds.npz")["log_odds"], lo)
     assert list(read_trajectory_csv(tmp_path / "lab.trajectory.csv")) == traj
     assert load_map(tmp_path / "lab.yaml").trajectory_path == tmp_path / "lab.trajectory.csv"
     assert load_map(tmp_path / "lab.npy").trajectory_path == tmp_path / "lab.trajectory.csv"
-    assert load_map(tmp_path / "lab.npy").logodds_path == tmp_path / "lab.logodds.npy"
+    assert load_map(tmp_path / "lab.npy").logodds_path == tmp_path / "lab.logodds.npz"
 
 
 def test_prefix_handling():

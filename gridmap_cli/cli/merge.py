@@ -1,0 +1,77 @@
+"""``gridmap merge``: maps built by gridmap, in order, into one map over their union."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from gridmap_cli.cli.options import FloatPairType, probability_open
+
+LATTICE_TOLERANCE = 1e-6
+"""How far (in cells) two maps' origins may be from a whole number of cells apart."""
+
+
+@click.command(context_settings={"show_default": True})
+@click.argument("maps", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("-o", "--output", "prefix", required=True, type=click.Path(path_type=Path),
+              help="Output prefix: writes PREFIX.pgm, .png, .yaml, .npy, .logodds.npz (the "
+                   "composed updates) and .trajectory.csv when every map has one.")
+@click.option("--clamp", type=FloatPairType("PMIN,PMAX"), default="0.12,0.97",
+              help="The clamp the maps were built with; used only for sidecars that kept "
+                   "values, not composed updates.")
+@click.option("--mode", type=click.Choice(["trinary", "scale", "raw"]), default="trinary",
+              help="Image mode, as Nav2's map_saver writes it.")
+@click.option("--occupied-thresh", default=0.65, callback=probability_open,
+              help="Saver threshold: probability at or above which a cell is drawn occupied.")
+@click.option("--free-thresh", default=0.25, callback=probability_open,
+              help="Saver threshold: probability at or below which a cell is drawn free.")
+@click.option("-q", "--quiet", is_flag=True, help="No summary on stderr.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
+def merge(maps: tuple[Path, ...], prefix: Path, clamp: tuple[float, float], mode: str,
+          occupied_thresh: float, free_thresh: float, quiet: bool, as_json: bool) -> None:
+    """Merge maps built by gridmap into one, as if their logs had been built together.
+
+    Each MAP is a gridmap YAML with its log-odds sidecar (PREFIX.logodds.npz, or an older
+    PREFIX.logodds.npy) beside it; the image alone has lost the evidence. The maps must
+    share the resolution and the cell lattice (origins a whole number of cells apart).
+    Their evidence is composed in the order given (give older maps first), cell by cell,
+    by the rule of the parallel build: exact for sidecars that kept the composed updates
+    (parallel builds, --keep-evidence, merges), one clamped addition per map otherwise.
+
+    \b
+    Examples:
+      gridmap build sample_logs/building.csv --end 7 -o /tmp/first
+      gridmap build sample_logs/building.csv --start 7 -o /tmp/second
+      gridmap merge /tmp/first.yaml /tmp/second.yaml -o /tmp/both
+    """
+    from gridmap_cli.maps.merging import merge_maps
+    from gridmap_cli.maps.outputs import output_prefix, write_map
+
+    if free_thresh >= occupied_thresh:
+        raise click.BadParameter(
+            f"--free-thresh {free_thresh} must be below --occupied-thresh {occupied_thresh}",
+            param_hint="--free-thresh",
+        )
+    merged = merge_maps(list(maps), clamp, LATTICE_TOLERANCE)
+    written = write_map(
+        merged.map, prefix, mode=mode, occupied_thresh=occupied_thresh,
+        free_thresh=free_thresh, trajectory=merged.trajectory, evidence=merged.evidence,
+    )
+    m = merged.map
+    if as_json:
+        click.echo(json.dumps({
+            "maps": [str(p) for p in maps],
+            "exact": merged.exact,
+            "map": {"width": m.width, "height": m.height, "resolution": m.resolution,
+                    "origin": [m.origin[0], m.origin[1], 0.0]},
+            "files": [str(p) for p in written],
+        }, indent=2))
+    if not quiet:
+        how = "composed updates" if merged.exact else "values for some (one clamped addition)"
+        click.echo(
+            f"gridmap: {output_prefix(prefix)}.*: {len(maps)} maps merged ({how}); map "
+            f"{m.width} x {m.height} cells = {m.width * m.resolution:.2f} x "
+            f"{m.height * m.resolution:.2f} m at {m.resolution:g} m", err=True,
+        )

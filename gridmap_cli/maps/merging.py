@@ -1,0 +1,108 @@
+"""Merging maps built by gridmap: their evidence composed in order over the union extent.
+
+Each map brings its log-odds sidecar: the composed updates when it kept them (then the
+merge is exact: the same as building all the logs together, up to float rounding), or
+its values, taken as one clamped addition of the value (the naive rule; exact for the
+first map). Maps must share the resolution and the cell lattice. See docs/parallel.md.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from gridmap_cli.core.evidence import Evidence, EvidenceGrid, PlacedEvidence
+from gridmap_cli.core.records import GridMap, Pose2D
+from gridmap_cli.errors import InputError
+from gridmap_cli.maps.loading import LoadedMap, load_map
+from gridmap_cli.maps.npy import LOGODDS_SUFFIX, read_sidecar
+
+
+@dataclass
+class MergedMap:
+    """The merged map, its composed updates, the joined trajectory and whether it is exact."""
+
+    map: GridMap
+    evidence: Evidence
+    trajectory: list[tuple[int, Pose2D]] | None
+    exact: bool
+
+
+def merge_maps(paths: Sequence[Path], clamp: tuple[float, float],
+               tolerance: float = 1e-6) -> MergedMap:
+    """Merge the maps at ``paths`` (YAMLs or ``.npy`` with the YAML beside), in order.
+
+    Args:
+        paths: the maps, older first (their evidence composes in this order).
+        clamp: the probability clamp the maps were built with (for value sidecars).
+        tolerance: how far, in cells, origins may be from a whole number of cells apart.
+
+    Raises:
+        InputError: a map without its sidecar or georeference, or maps of different
+            resolutions or lattices (nothing is merged).
+    """
+    if not paths:
+        raise InputError("no map given")
+    loaded = [_loaded(Path(p)) for p in paths]
+    first = loaded[0].map
+    low, high = (math.log(p / (1.0 - p)) for p in clamp)
+    placed: list[PlacedEvidence] = []
+    exact = True
+    for path, item in zip(paths, loaded, strict=True):
+        m = item.map
+        if not math.isclose(m.resolution, first.resolution, rel_tol=1e-9):
+            raise InputError(f"{path}: resolution {m.resolution:g} m differs from "
+                             f"{paths[0]}'s {first.resolution:g} m; maps must share it")
+        offsets = []
+        for axis in (0, 1):
+            cells = (m.origin[axis] - first.origin[axis]) / first.resolution
+            if abs(cells - round(cells)) > tolerance:
+                raise InputError(
+                    f"{path}: origin {m.origin[0]:g},{m.origin[1]:g} is {cells:.6f} cells from "
+                    f"{paths[0]}'s along {'xy'[axis]}, not a whole number: the maps are not on "
+                    f"one cell lattice"
+                )
+            offsets.append(round(cells))
+        assert item.logodds_path is not None
+        sidecar = read_sidecar(item.logodds_path, m.occupancy.shape)
+        evidence = sidecar.evidence
+        if evidence is None:
+            exact = exact and not placed
+            evidence = Evidence.from_log_odds(sidecar.log_odds, low, high)
+        placed.append(PlacedEvidence(evidence, offsets[0], offsets[1]))
+    total = placed[0]
+    for later in placed[1:]:
+        total = total.then(later)
+    grid = EvidenceGrid.values_grid(total, first.resolution, first.origin)
+    merged = grid.to_map(crop=False)
+    return MergedMap(merged, total.evidence, _joined_trajectory(loaded), exact)
+
+
+def _loaded(path: Path) -> LoadedMap:
+    item = load_map(path)
+    if not item.georeferenced:
+        raise InputError(f"{path}: no YAML beside it, so its resolution and origin are "
+                         "unknown; merge the map's YAML")
+    if item.logodds_path is None:
+        prefix = (item.yaml_path or path).with_suffix("")
+        raise InputError(
+            f"{path}: no log-odds sidecar beside it ({prefix}{LOGODDS_SUFFIX}); its image "
+            "alone has lost the evidence, so it cannot be merged (build it with gridmap)"
+        )
+    return item
+
+
+def _joined_trajectory(loaded: list[LoadedMap]) -> list[tuple[int, Pose2D]] | None:
+    """The maps' trajectories one after the other, when every map has one."""
+    if any(item.trajectory_path is None for item in loaded):
+        return None
+    from gridmap_cli.trajectories import read_trajectory_csv
+
+    def poses(item: LoadedMap) -> Iterator[tuple[int, Pose2D]]:
+        assert item.trajectory_path is not None
+        yield from read_trajectory_csv(item.trajectory_path)
+
+    return list(itertools.chain.from_iterable(poses(item) for item in loaded))
