@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -187,9 +188,10 @@ class _cluster:
             raise ParameterError(INSTALL_HINT) from None
         logging.getLogger("distributed").setLevel(logging.ERROR)
         config = {"distributed.scheduler.allowed-failures": 1}
-        if "fork" in multiprocessing.get_all_start_methods():
+        if "fork" in multiprocessing.get_all_start_methods() and "numba" not in sys.modules:
             # Workers forked from this process start in 0.8 s instead of 8 s: they need not
-            # import Python, numpy and distributed again.
+            # import numpy and distributed again. Not once numba (LLVM and its threads) is
+            # loaded: a fork could inherit a held lock and hang.
             config["distributed.worker.multiprocessing-method"] = "fork"
         with dask.config.set(config), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "port 8787 in use" and the like

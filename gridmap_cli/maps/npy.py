@@ -75,7 +75,7 @@ def encode_sidecar(log_odds: NDArray[np.floating] | None, shape: tuple[int, int]
     with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED, compresslevel=_DEFLATE_LEVEL) as zf:
         for name, array in members.items():
             with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
-                np.lib.format.write_array(member, np.ascontiguousarray(array),
+                np.lib.format.write_array(member, np.require(array, requirements="C"),
                                           allow_pickle=False)
     return buffer.getvalue()
 

@@ -1,0 +1,153 @@
+"""Parallel builds: parts composed in order give the serial map (bit for bit for one part)."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gridmap_cli.build.parallel import build_parallel
+from gridmap_cli.build.parts import BuildJob, plan_parts
+from gridmap_cli.build.pipeline import build_map
+from gridmap_cli.errors import InputError, ParameterError
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLES = ROOT / "sample_logs"
+INTEL = ROOT.parent / "shared" / "real_logs" / "ros1_bags" / "intel.orig.bag"
+LOGS = [SAMPLES / "building.mcap", SAMPLES / "building.bag", SAMPLES / "building.csv"]
+
+
+def trinary(occupancy: np.ndarray) -> np.ndarray:
+    """-1 unknown, 0 free, 1 occupied, 2 in between, by the saver's 0.65 / 0.25."""
+    return np.where(occupancy < 0, -1, np.where(occupancy >= 65, 1,
+                                                np.where(occupancy <= 25, 0, 2)))
+
+
+def agreement(a, b) -> float:
+    """Share of the cells observed in either map that fall in the same class."""
+    assert (a.width, a.height, a.origin) == (b.width, b.height, b.origin)
+    seen = (a.occupancy >= 0) | (b.occupancy >= 0)
+    return float((trinary(a.occupancy) == trinary(b.occupancy))[seen].mean())
+
+
+def test_one_part_is_the_serial_map_bit_for_bit() -> None:
+    serial = build_map([SAMPLES / "building.mcap"], kernel="thread")
+    parallel = build_parallel([SAMPLES / "building.mcap"])
+    assert parallel.parts == 1 and parallel.workers == ("local",)
+    assert parallel.map.origin == serial.map.origin
+    assert np.array_equal(parallel.map.log_odds, serial.map.log_odds, equal_nan=True)
+    assert np.array_equal(parallel.map.occupancy, serial.map.occupancy)
+    assert np.array_equal(parallel.evidence.log_odds(), serial.map.log_odds, equal_nan=True)
+    assert list(parallel.trajectory) == list(serial.trajectory)
+
+
+def test_parts_of_several_logs_compose_in_order_on_a_local_cluster() -> None:
+    serial = build_map(LOGS, kernel="thread")
+    parallel = build_parallel(LOGS, workers=2)
+    assert parallel.parts == 3
+    assert 1 <= len(parallel.workers) <= 2
+    assert all(w.startswith("tcp://127.0.0.1:") for w in parallel.workers)
+    assert agreement(parallel.map, serial.map) >= 0.999
+    assert parallel.stats.scans_used == serial.stats.scans_used == 180
+    assert parallel.stats.pose_sources == serial.stats.pose_sources
+    assert [s for s, _ in parallel.trajectory] == [s for s, _ in serial.trajectory]
+    line = parallel.summary_line(Path("out"))
+    assert "; 3 parts on " in line and line.endswith(" s")
+
+
+@pytest.mark.skipif(not INTEL.is_file(), reason="needs ../shared/real_logs")
+def test_windows_of_a_real_bag_agree_with_the_serial_build() -> None:
+    parts = plan_parts([INTEL], BuildJob(), workers=2)
+    assert len(parts) == 5  # 45 min in windows of at most 10 min
+    starts = [p.scans_ns[0] for p in parts]
+    assert starts[0] is None and all(a < b for a, b in itertools.pairwise(starts[1:]))
+    assert [p.scans_ns[1] for p in parts[:-1]] == starts[1:]  # the windows tile the log
+    serial = build_map([INTEL], kernel="thread")
+    parallel = build_parallel([INTEL], workers=2)
+    assert parallel.parts == 5
+    assert parallel.stats.scans_read == serial.stats.scans_read
+    assert agreement(parallel.map, serial.map) >= 0.999
+
+
+def test_a_damaged_log_fails_the_build_with_its_name(tmp_path: Path) -> None:
+    bad = tmp_path / "damaged.csv"
+    bad.write_text("timestamp,x,y,theta,angle,distance\n0,0,0,0,0,1\n1,0,0,zero,0,1\n")
+    with pytest.raises(InputError, match=r"damaged\.csv"):
+        build_parallel([SAMPLES / "building.csv", bad], workers=2)
+
+
+def test_without_dask_the_options_say_how_to_install_it(monkeypatch) -> None:
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    with pytest.raises(ParameterError, match=r"pip install 'gridmap-cli\[dask\]'"):
+        build_parallel([SAMPLES / "building.csv"], workers=2)
+
+
+def test_a_serial_build_never_imports_dask(tmp_path: Path) -> None:
+    code = ("import sys; from gridmap_cli.cli.main import cli; "
+            "from click.testing import CliRunner; "
+            f"r = CliRunner().invoke(cli, ['build', '-q', {str(LOGS[2])!r}, '-o', "
+            f"{str(tmp_path / 'm')!r}]); assert r.exit_code == 0, r.output; "
+            "print(any(m.split('.')[0] in ('dask', 'distributed') for m in sys.modules))")
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "GRIDMAP_KERNEL": "thread"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, env=env, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_build_through_an_existing_scheduler(tmp_path: Path) -> None:
+    dask = Path(sys.executable).with_name("dask")
+    if not dask.exists():
+        pytest.skip("the dask command is not installed")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "env": env}
+    procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port",
+                               str(port), "--no-dashboard"], **quiet)]
+    try:
+        for _ in range(2):
+            procs.append(subprocess.Popen(
+                [str(dask), "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
+                 "--no-dashboard", "--no-nanny"], **quiet))
+        from distributed import Client
+
+        with Client(address, timeout="60s") as client:
+            client.wait_for_workers(2, timeout=90)
+        out = subprocess.run(
+            [sys.executable, "-m", "gridmap_cli", "build", *map(str, LOGS[:2]), "--scheduler",
+             address, "-o", str(tmp_path / "remote"), "--json"],
+            capture_output=True, text=True, timeout=180, env=env, cwd=ROOT)
+        assert out.returncode == 0, out.stderr
+        summary = json.loads(out.stdout)
+        assert summary["parts"] == 2 and summary["scans_used"] == 120
+        assert 1 <= len(summary["workers"]) <= 2
+        assert "2 parts on" in out.stderr.splitlines()[-1]
+        missing = subprocess.run(
+            [sys.executable, "-m", "gridmap_cli", "build", str(tmp_path / "nowhere.bag"),
+             "--scheduler", address, "-o", str(tmp_path / "none")],
+            capture_output=True, text=True, timeout=180, env=env, cwd=ROOT)
+        assert missing.returncode == 1
+        assert "same paths" in missing.stderr and len(missing.stderr.splitlines()) == 1
+        assert not (tmp_path / "none.yaml").exists()
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+        for proc in procs:
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()

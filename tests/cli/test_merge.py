@@ -1,0 +1,94 @@
+"""gridmap merge: the maps of a log's halves give the map of the whole log."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from .helpers import SAMPLES, fails, ok, read_yaml, run, snapshot
+
+
+def classes(npy: Path) -> np.ndarray:
+    grid = np.load(npy)
+    return np.where(grid < 0, -1, np.where(grid >= 65, 1, np.where(grid <= 25, 0, 2)))
+
+
+def agreement(a: Path, b: Path) -> float:
+    ca, cb = classes(a), classes(b)
+    assert ca.shape == cb.shape
+    seen = (ca >= 0) | (cb >= 0)
+    return float((ca == cb)[seen].mean())
+
+
+@pytest.fixture(scope="module")
+def halves(tmp_path_factory) -> Path:
+    """Maps of building.csv's first and second halves and of the whole, with and without
+    the composed updates."""
+    out = tmp_path_factory.mktemp("halves")
+    log = SAMPLES / "building.csv"
+    for name, window, extra in (("first", ("--end", "7"), ()), ("second", ("--start", "7"), ()),
+                                ("first_e", ("--end", "7"), ("--keep-evidence",)),
+                                ("second_e", ("--start", "7"), ("--keep-evidence",)),
+                                ("whole", (), ())):
+        ok(run("build", log, *window, *extra, "--margin", "0", "-q", "-o", out / name))
+    return out
+
+
+def test_merging_the_halves_gives_the_whole_log(halves: Path, tmp_path: Path) -> None:
+    result = ok(run("merge", halves / "first_e.yaml", halves / "second_e.yaml", "-o",
+                    tmp_path / "both", "--json"))
+    summary = json.loads(result.stdout)
+    assert summary["exact"] is True
+    assert read_yaml(tmp_path / "both.yaml")["origin"] == read_yaml(halves / "whole.yaml")["origin"]
+    assert agreement(tmp_path / "both.npy", halves / "whole.npy") >= 0.999
+    assert "2 maps merged" in result.stderr
+    naive = ok(run("merge", halves / "first.yaml", halves / "second.yaml", "-o",
+                   tmp_path / "naive", "--json"))
+    assert json.loads(naive.stdout)["exact"] is False
+    assert agreement(tmp_path / "naive.npy", halves / "whole.npy") >= 0.995
+    stamps = (tmp_path / "both.trajectory.csv").read_text().splitlines()
+    assert len(stamps) == 1 + 60  # header and every scan of both halves
+
+
+def test_an_older_plain_sidecar_still_merges(halves: Path, tmp_path: Path) -> None:
+    for suffix in (".yaml", ".pgm", ".npy"):
+        (tmp_path / f"old{suffix}").write_bytes((halves / f"first{suffix}").read_bytes())
+    yaml_path = tmp_path / "old.yaml"
+    yaml_path.write_text(yaml_path.read_text().replace("first.pgm", "old.pgm"))
+    with np.load(halves / "first.logodds.npz") as members:
+        np.save(tmp_path / "old.logodds.npy", members["log_odds"])
+    ok(run("merge", yaml_path, halves / "second.yaml", "-o", tmp_path / "both"))
+    assert agreement(tmp_path / "both.npy", halves / "whole.npy") >= 0.995
+
+
+def test_a_map_without_its_sidecar_is_refused(halves: Path, tmp_path: Path) -> None:
+    for suffix in (".yaml", ".pgm"):
+        (tmp_path / f"bare{suffix}").write_bytes((halves / f"first{suffix}").read_bytes())
+    bare = tmp_path / "bare.yaml"
+    bare.write_text(bare.read_text().replace("first.pgm", "bare.pgm"))
+    before = snapshot(tmp_path)
+    fails(run("merge", bare, halves / "second.yaml", "-o", tmp_path / "out"), 1,
+          "no log-odds sidecar", "bare.logodds.npz")
+    assert snapshot(tmp_path) == before
+
+
+def test_maps_off_the_lattice_are_refused(halves: Path, tmp_path: Path) -> None:
+    for suffix in (".pgm", ".logodds.npz"):
+        (tmp_path / f"off{suffix}").write_bytes((halves / f"second{suffix}").read_bytes())
+    text = (halves / "second.yaml").read_text().replace("second.pgm", "off.pgm")
+    x = read_yaml(halves / "second.yaml")["origin"][0]
+    (tmp_path / "off.yaml").write_text(text.replace(f"[{x!r},", f"[{x + 0.025!r},", 1))
+    before = snapshot(tmp_path)
+    fails(run("merge", halves / "first.yaml", tmp_path / "off.yaml", "-o", tmp_path / "out"),
+          1, "not a whole number")
+    assert snapshot(tmp_path) == before
+
+
+def test_maps_of_another_resolution_are_refused(halves: Path, tmp_path: Path) -> None:
+    ok(run("build", SAMPLES / "building.csv", "-r", "0.1", "-q", "-o", tmp_path / "coarse"))
+    fails(run("merge", halves / "first.yaml", tmp_path / "coarse.yaml", "-o",
+              tmp_path / "out"), 1, "resolution")
+    assert not (tmp_path / "out.yaml").exists()
