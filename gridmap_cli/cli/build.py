@@ -250,8 +250,8 @@ def build(logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolut
     try:
         result = run_build(
             build_map, list(logs), parallel, quiet, format_name=format_name,
-            read_options=read_options, resolution=resolution, model=model, poses=poses, extents=extents,
-            window=window, on_progress=progress,
+            read_options=read_options, resolution=resolution, model=model, poses=poses,
+            extents=extents, window=window, on_progress=progress,
         )
     finally:
         progress.close()
