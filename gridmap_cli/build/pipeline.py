@@ -32,6 +32,7 @@ from gridmap_cli.build.settings import (
     TimeWindow,
     check_resolution,
 )
+from gridmap_cli.core.evidence import Evidence
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import InputError, ParameterError, PoseError
 from gridmap_cli.maps.raster import DEFAULT_FREE_THRESH, DEFAULT_OCCUPIED_THRESH
@@ -60,12 +61,15 @@ class BuildResult:
     """The map, the trajectory actually used (one base pose per scan) and the statistics.
 
     :meth:`write` writes the map files; :meth:`summary` and :meth:`summary_line` describe
-    the build.
+    the build. ``evidence`` holds the composed update of every cell of ``map`` when the
+    build kept it (parallel builds, ``--keep-evidence``): the sidecar keeps it, so later
+    merges are exact.
     """
 
     map: GridMap
     trajectory: Trajectory
     stats: BuildStats
+    evidence: Evidence | None = None
 
     def write(
         self,
@@ -75,7 +79,7 @@ class BuildResult:
         occupied_thresh: float = DEFAULT_OCCUPIED_THRESH,
         free_thresh: float = DEFAULT_FREE_THRESH,
     ) -> list[Path]:
-        """Write PREFIX.pgm, .png, .yaml, .npy, .logodds.npy and .trajectory.csv, all or none.
+        """Write PREFIX.pgm, .png, .yaml, .npy, .logodds.npz and .trajectory.csv, all or none.
 
         A trailing ``.yaml``/``.pgm``/``.png``/``.npy`` on ``prefix`` is dropped, and a missing
         folder is made (as ``mkdir -p``; removed again if the writing fails). The image
@@ -94,7 +98,8 @@ class BuildResult:
 
         with output_dir(output_prefix(prefix).parent):
             return write_map(self.map, Path(prefix), mode=mode, occupied_thresh=occupied_thresh,
-                             free_thresh=free_thresh, trajectory=self.trajectory)
+                             free_thresh=free_thresh, trajectory=self.trajectory,
+                             evidence=self.evidence)
 
     def summary(self, written: Sequence[Path] = ()) -> dict[str, object]:
         """The build as a JSON-ready dict (``gridmap build --json``)."""
@@ -232,23 +237,7 @@ def build_map(
         grid = inserter.result()
     finally:
         inserter.close()
-    names = ", ".join(str(p) for p in logs)
-    if stats.scans_read == 0:
-        raise InputError(f"{names}: no scans found (expected laser scans with ranges)")
-    if stats.skipped.get("outside_time_window", 0) == stats.scans_read:
-        raise InputError(_empty_window(window, stats))
-    if grid.observed_cells == 0:
-        if extents.size is not None and inserter.hit_beams:
-            raise InputError(
-                f"{names}: {inserter.hit_beams} readings, but none inside the fixed map "
-                f"(--size {extents.size[0]}x{extents.size[1]} at --origin "
-                f"{extents.origin[0]:g},{extents.origin[1]:g}); move or enlarge it"
-            )
-        raise InputError(
-            f"{names}: {stats.scans_used} scans placed, but not one "
-            "reading was valid (all NaN, below the minimum range, or no-returns); try "
-            "--clear-no-return or check --range-unit/--max-range"
-        )
+    check_observed(logs, stats, grid.observed_cells, inserter.hit_beams, extents, window)
     stats.stage = "cropping the map"
     report(stats.read)
     grid.release_scratch()
@@ -257,6 +246,28 @@ def build_map(
                              share=True)
     stats.seconds = time.perf_counter() - started
     return BuildResult(result_map, inserter.trajectory, stats)
+
+
+def check_observed(logs: Sequence[Path], stats: BuildStats, observed_cells: int,
+                   hit_beams: int, extents: Extents, window: TimeWindow | None = None) -> None:
+    """Refuse a build that read no scan, or whose scans observed no cell (what to try)."""
+    names = ", ".join(str(p) for p in logs)
+    if stats.scans_read == 0:
+        raise InputError(f"{names}: no scans found (expected laser scans with ranges)")
+    if window is not None and stats.skipped.get("outside_time_window", 0) == stats.scans_read:
+        raise InputError(_empty_window(window, stats))
+    if observed_cells == 0:
+        if extents.size is not None and extents.origin is not None and hit_beams:
+            raise InputError(
+                f"{names}: {hit_beams} readings, but none inside the fixed map "
+                f"(--size {extents.size[0]}x{extents.size[1]} at --origin "
+                f"{extents.origin[0]:g},{extents.origin[1]:g}); move or enlarge it"
+            )
+        raise InputError(
+            f"{names}: {stats.scans_used} scans placed, but not one "
+            "reading was valid (all NaN, below the minimum range, or no-returns); try "
+            "--clear-no-return or check --range-unit/--max-range"
+        )
 
 
 def _empty_window(window: TimeWindow, stats: BuildStats) -> str:

@@ -27,9 +27,10 @@ from gridmap_cli.cli.options import (
     output_prefix_option,
     positive_float,
     quiet_option,
+    saver_threshold_options,
     scan_topic_option,
-    threshold_options,
 )
+from gridmap_cli.cli.parallel_options import Parallel, parallel_options, run_build
 
 
 def _scan_topics(ctx: click.Context, param: click.Parameter,
@@ -84,12 +85,7 @@ _map_options = option_group(
     click.option("--margin", default=5, type=click.IntRange(min=0),
                  help="Unknown cells kept around the observed area of a fitted map."),
     mode_option,
-    threshold_options(
-        occupied=0.65, free=0.25,
-        occupied_help="Saver threshold: probability at or above which a cell is drawn "
-                      "occupied.",
-        free_help="Saver threshold: probability at or below which a cell is drawn free.",
-    ),
+    saver_threshold_options,
 )
 """Extents and the image: --size/--origin, --margin, --mode, the saver's thresholds."""
 
@@ -150,7 +146,7 @@ _pose_options = option_group(
 @click.command(context_settings={"show_default": True})
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
 @output_prefix_option(
-    help="Output prefix: writes PREFIX.pgm, .png, .yaml, .npy, .logodds.npy and "
+    help="Output prefix: writes PREFIX.pgm, .png, .yaml, .npy, .logodds.npz and "
          ".trajectory.csv; a missing folder is made. Existing files are replaced only when "
          "the whole build succeeds (each is written to a temporary file, then renamed); a "
          "failed or interrupted build leaves them untouched.")
@@ -163,8 +159,9 @@ _pose_options = option_group(
 @_pose_options
 @quiet_option
 @json_option(help="Print the summary as JSON on stdout.")
+@parallel_options
 def build(logs: tuple[Path, ...], prefix: Path, quiet: bool, as_json: bool,
-          **options: Any) -> None:
+          parallel: Parallel, **options: Any) -> None:
     """Build an occupancy-grid map from one or more laser-scan logs.
 
     Reads CSV, JSON/JSON Lines, MCAP, ROS 1 bags, ROS 2 bags (directory, .db3) and
@@ -179,10 +176,11 @@ def build(logs: tuple[Path, ...], prefix: Path, quiet: bool, as_json: bool,
       gridmap build sample_logs/building.bag --scan-topic /scan -r 0.05 -o maps/floor1
       gridmap build sample_logs/building.mcap --trajectory floor.trajectory.csv -o clean
       gridmap build sample_logs/building.bag --start 2 --end 8 -r 0.1 -o part
+      gridmap build sample_logs/building.mcap sample_logs/building.bag --workers 2 -o /tmp/two
     """
     from gridmap_cli.build import kernel_process
 
-    if kernel_process.choose_kernel("auto", logs) == "process":
+    if not parallel.wanted and kernel_process.choose_kernel("auto", logs) == "process":
         # The helper loads numba and the kernel while the imports below run.
         kernel_process.prestart()
     from gridmap_cli.build.pipeline import build_map
@@ -192,7 +190,8 @@ def build(logs: tuple[Path, ...], prefix: Path, quiet: bool, as_json: bool,
     image = {name: options.pop(name) for name in ("mode", "occupied_thresh", "free_thresh")}
     settings = _settings(options)
     with ProgressLine(enabled=not quiet and sys.stderr.isatty()) as progress:
-        result = build_map(list(logs), **settings, on_progress=progress.update)
+        result = run_build(build_map, list(logs), parallel, quiet, **settings,
+                           on_progress=progress.update)
         progress.stage(f"writing {output_prefix(prefix)}.* "
                        f"({result.map.width} x {result.map.height} cells)")
         written = result.write(prefix, **image)

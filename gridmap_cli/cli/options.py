@@ -221,6 +221,18 @@ def mode_option(f: F) -> F:
                         help="Image mode, as Nav2's map_saver writes it.")(f)
 
 
+def saver_threshold_options(f: F) -> F:
+    """The thresholds an image is drawn with, defaulting to map_saver's own."""
+    from gridmap_cli.maps.conventions import DEFAULT_FREE_THRESH, DEFAULT_OCCUPIED_THRESH
+
+    return threshold_options(
+        occupied=DEFAULT_OCCUPIED_THRESH, free=DEFAULT_FREE_THRESH,
+        occupied_help="Saver threshold: probability at or above which a cell is drawn "
+                      "occupied.",
+        free_help="Saver threshold: probability at or below which a cell is drawn free.",
+    )(f)
+
+
 def threshold_options(occupied: float | None = None, free: float | None = None,
                       occupied_help: str = "Probability at or above which a cell is occupied.",
                       free_help: str = "Probability at or below which a cell is free.",

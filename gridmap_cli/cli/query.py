@@ -81,7 +81,7 @@ def query(coords: tuple[str, ...], map_path: Path, from_stdin: bool, as_json: bo
     For each point: the cell (column, row; row 0 = lowest y), its value (-1 unknown,
     0..100 percent occupied), its state (free, occupied, unknown, or outside the map,
     by the YAML's thresholds, as map_server reads them) and its occupancy probability:
-    exact from PREFIX.logodds.npy beside the map when there is one (maps built by
+    exact from the log-odds sidecar beside the map when there is one (maps built by
     gridmap), else value/100. Results go to stdout, one line per point. A warning says
     when the map's thresholds read its unknown grey as free (Nav2 Humble saves such maps):
     --free-thresh 0.196 reads them as map_saver meant.

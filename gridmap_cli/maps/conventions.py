@@ -31,8 +31,10 @@ YAML_SUFFIXES: tuple[str, ...] = (".yaml", ".yml")
 """Suffixes of a map descriptor (the first is the one gridmap writes)."""
 NPY_SUFFIX = ".npy"
 """The occupancy grid as NumPy: ``PREFIX.npy``."""
-LOGODDS_SUFFIX = ".logodds.npy"
-"""The log-odds behind the grid: ``PREFIX.logodds.npy``."""
+LOGODDS_SUFFIX = ".logodds.npz"
+"""The log-odds sidecar behind the grid (values or composed updates, docs/sidecar.md)."""
+LEGACY_LOGODDS_SUFFIX = ".logodds.npy"
+"""The plain float32 sidecar of older builds (read, no longer written)."""
 TRAJECTORY_SUFFIX = ".trajectory.csv"
 """The build's trajectory: ``PREFIX.trajectory.csv``."""
 IMAGE_SUFFIXES: tuple[str, ...] = (".pgm", ".png")
@@ -44,3 +46,8 @@ RENDER_SUFFIX = ".render.png"
 
 RENDER_STYLES: tuple[str, ...] = ("trinary", "probability")
 """``render`` styles: the map_saver look, or grey = 1 - p with unknown tinted."""
+
+DEFAULT_OCCUPIED_THRESH = 0.65
+"""map_saver's default occupied threshold (``occupied_thresh_default``)."""
+DEFAULT_FREE_THRESH = 0.25
+"""map_saver's default free threshold (``free_thresh_default``)."""

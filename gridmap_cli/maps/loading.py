@@ -10,8 +10,9 @@
 * a gridmap **.npy** (the int8 grid, row 0 = lowest y). Resolution, origin and thresholds
   come from the YAML with the same stem beside it (``lab.npy`` → ``lab.yaml``); without
   one the caller must give the resolution and origin. The header is checked (size, dtype,
-  the shape of the YAML's image) before the data is read (:mod:`.npy_read`). A
-  ``PREFIX.logodds.npy`` beside it is loaded too.
+  the shape of the YAML's image) before the data is read (:mod:`.npy_read`). The log-odds
+  sidecar beside it (``PREFIX.logodds.npz``, or an older build's ``PREFIX.logodds.npy``)
+  is loaded too.
 
 The caller may override the YAML's thresholds, resolution and origin. What a user should
 know about how the map reads is returned in :attr:`LoadedMap.notes` (the commands print
@@ -43,6 +44,7 @@ from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import FormatError, InputError, ParameterError
 from gridmap_cli.maps.classify import DEFAULT_THRESHOLDS, Thresholds
 from gridmap_cli.maps.conventions import (
+    LEGACY_LOGODDS_SUFFIX,
     LOGODDS_SUFFIX,
     NPY_SUFFIX,
     TRAJECTORY_SUFFIX,
@@ -58,6 +60,7 @@ from gridmap_cli.maps.descriptor import (
 )
 from gridmap_cli.maps.images import open_map_image
 from gridmap_cli.maps.limits import ensure_memory
+from gridmap_cli.maps.npy import read_sidecar
 from gridmap_cli.maps.npy_read import load_npy
 from gridmap_cli.maps.raster import (
     flip_rows,
@@ -130,7 +133,9 @@ class LoadedMap:
         yaml_path: the YAML read, if any.
         image_path: the image read, if any.
         npy_path: the ``.npy`` read, if any.
-        logodds_path: the ``.logodds.npy`` read, if any.
+        logodds_path: the log-odds sidecar read (``.logodds.npz``, or an older
+            ``.logodds.npy``), if any; :func:`~gridmap_cli.maps.npy.read_sidecar` reads
+            its composed updates, when it kept them.
         trajectory_path: ``PREFIX.trajectory.csv`` beside the map (same stem as the YAML or
             the ``.npy``), when it exists; ``render --trajectory`` can draw it.
         notes: what the user should know about how the map reads (warnings): thresholds
@@ -245,25 +250,29 @@ def _load_yaml_map(descriptor: MapDescriptor, overrides: MapOverrides) -> Loaded
 def _log_odds_beside(
     prefix: Path, shape: tuple[int, ...]
 ) -> tuple[NDArray[np.float32] | None, Path | None, tuple[str, ...]]:
-    """The build's ``PREFIX.logodds.npy`` beside a YAML, when it fits the image.
+    """The build's log-odds sidecar beside a YAML, when it fits the image.
 
     A YAML's image holds only what the saver drew (trinary: free, occupied, unknown); the
     log-odds beside it hold the exact probabilities. A file that does not fit is left out
     with a note, never an error: the YAML and its image are the map.
     """
-    path = prefix.with_name(prefix.name + LOGODDS_SUFFIX)
-    if not path.is_file():
+    path = sidecar_beside(prefix)
+    if path is None:
         return None, None, ()
     try:
-        values = _read_npy(path)
+        values = read_sidecar(path, shape).log_odds
     except InputError as err:
         return None, None, (f"{err}; probabilities come from the image",)
-    if values.shape != shape or not np.issubdtype(values.dtype, np.floating):
-        return None, None, (
-            f"{path}: float log-odds of shape {shape} expected, got {values.dtype} "
-            f"{values.shape}; probabilities come from the image",
-        )
-    return values.astype(np.float32), path, ()
+    return values, path, ()
+
+
+def sidecar_beside(prefix: Path) -> Path | None:
+    """``PREFIX.logodds.npz``, else an older build's ``PREFIX.logodds.npy``, if there is one."""
+    for suffix in (LOGODDS_SUFFIX, LEGACY_LOGODDS_SUFFIX):
+        path = prefix.with_name(prefix.name + suffix)
+        if path.is_file():
+            return path
+    return None
 
 
 def _read_npy(path: Path) -> NDArray[np.generic]:
@@ -292,7 +301,7 @@ def _image_shape(descriptor: MapDescriptor) -> tuple[int, int] | None:
 
 
 def _load_npy_map(path: Path, overrides: MapOverrides) -> LoadedMap:
-    if path.name.lower().endswith(LOGODDS_SUFFIX):
+    if path.name.lower().endswith(LEGACY_LOGODDS_SUFFIX):
         raise InputError(f"{path}: this is a log-odds file; load the occupancy PREFIX.npy")
     if not path.is_file():
         raise InputError(f"{path}: {'is not a file' if path.exists() else 'does not exist'}")
@@ -320,18 +329,10 @@ def _load_npy_map(path: Path, overrides: MapOverrides) -> LoadedMap:
         raise InputError(f"{path}: occupancy values must be -1 or 0..100, found {low}..{high}")
     occupancy = grid.astype(np.int8, copy=False)
 
-    logodds_path: Path | None = prefix.with_name(prefix.name + LOGODDS_SUFFIX)
+    logodds_path = sidecar_beside(prefix)
     log_odds = None
-    if logodds_path is not None and logodds_path.is_file():
-        values = _read_npy(logodds_path)
-        if values.shape != occupancy.shape or not np.issubdtype(values.dtype, np.floating):
-            raise InputError(
-                f"{logodds_path}: expected float log-odds of shape {occupancy.shape}, "
-                f"got {values.dtype} {values.shape}"
-            )
-        log_odds = values.astype(np.float32)
-    else:
-        logodds_path = None
+    if logodds_path is not None:
+        log_odds = read_sidecar(logodds_path, occupancy.shape).log_odds
 
     if desc is None:
         mode, negate, yaw, notes = "trinary", 0, 0.0, ()

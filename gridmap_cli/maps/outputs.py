@@ -8,7 +8,7 @@
 ``lab.png``                the same pixels as PNG (RGBA with transparency in ``scale`` mode)
 ``lab.yaml``               the map_server / Nav2 descriptor (:mod:`.map_yaml`)
 ``lab.npy``                the int8 grid, row 0 = lowest y (:mod:`.npy`)
-``lab.logodds.npy``        the float32 log-odds, when the map has them
+``lab.logodds.npz``        the evidence: log-odds, or composed updates (:mod:`.npy`)
 ``lab.trajectory.csv``     the trajectory, when one is given (:mod:`.trajectory`)
 =========================  ==============================================================
 
@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gridmap_cli.atomic import OutputSet
+from gridmap_cli.core.evidence import Evidence
 from gridmap_cli.core.records import MAX_CELLS_PER_SIDE, GridMap, Pose2D
 from gridmap_cli.errors import ParameterError
 from gridmap_cli.maps.conventions import (
@@ -40,7 +41,7 @@ from gridmap_cli.maps.conventions import (
 )
 from gridmap_cli.maps.descriptor import format_map_yaml
 from gridmap_cli.maps.images import pgm_chunks
-from gridmap_cli.maps.npy import check_occupancy_values, npy_chunks
+from gridmap_cli.maps.npy import check_occupancy_values, encode_sidecar, npy_chunks
 from gridmap_cli.maps.png import png_chunks
 from gridmap_cli.maps.raster import (
     DEFAULT_FREE_THRESH,
@@ -91,8 +92,9 @@ def write_map(
     free_thresh: float = DEFAULT_FREE_THRESH,
     trajectory: Iterable[tuple[int, Pose2D]] | None = None,
     yaml_image: str | None = None,
+    evidence: Evidence | None = None,
 ) -> list[Path]:
-    """Write PREFIX.pgm, .png, .yaml, .npy (+ .logodds.npy, + .trajectory.csv) as one set.
+    """Write PREFIX.pgm, .png, .yaml, .npy (+ .logodds.npz, + .trajectory.csv) as one set.
 
     Args:
         map: the finished map.
@@ -104,6 +106,8 @@ def write_map(
         trajectory: ``(stamp_ns, Pose2D)`` pairs to write as PREFIX.trajectory.csv.
         yaml_image: ``"pgm"`` or ``"png"``: the image the YAML points at. Default: the PGM
             for trinary and raw (as map_saver), the PNG for scale.
+        evidence: the map's composed updates (same window), kept in the sidecar instead of
+            its values, so that later merges are exact.
 
     Returns:
         The paths written, in the order pgm, png, yaml, npy, [logodds], [trajectory].
@@ -161,9 +165,9 @@ def write_map(
             (_png_rows(image) for image in blocks()), width, height, channels))
         out.write_text(paths["yaml"], yaml_text)
         out.write_chunks(paths["npy"], npy_chunks(occupancy))
-        if map.log_odds is not None:
-            out.write_chunks(paths["logodds"], npy_chunks(map.log_odds.astype(
-                np.float32, copy=False)))
+        if map.log_odds is not None or evidence is not None:
+            out.write_bytes(paths["logodds"], encode_sidecar(map.log_odds, occupancy.shape,
+                                                             evidence))
         if csv_text is not None:
             out.write_text(paths["trajectory"], csv_text)
         written = out.targets

@@ -43,6 +43,8 @@ from numpy.typing import NDArray
 
 from gridmap_cli.errors import ParameterError
 from gridmap_cli.maps.conventions import (
+    DEFAULT_FREE_THRESH,
+    DEFAULT_OCCUPIED_THRESH,
     FREE_PIXEL,
     MODES,
     OCCUPIED_PIXEL,
@@ -51,10 +53,7 @@ from gridmap_cli.maps.conventions import (
     UNKNOWN_PIXEL,
 )
 
-DEFAULT_OCCUPIED_THRESH = 0.65
-"""map_saver's default occupied threshold (``occupied_thresh_default``)."""
-DEFAULT_FREE_THRESH = 0.25
-"""map_saver's default free threshold (``free_thresh_default``)."""
+__all__ = ["DEFAULT_FREE_THRESH", "DEFAULT_OCCUPIED_THRESH", "RasterImage", "rasterize"]
 
 
 @dataclass(frozen=True)

@@ -65,8 +65,12 @@ class Container(Protocol):
         """Log times of the first and last message, or None when it holds none."""
         ...
 
-    def messages(self, topics: Collection[str]) -> Iterator[tuple[MessageStream, bytes]]:
-        """Raw messages of ``topics`` in log-time order; raises where the file is damaged."""
+    def messages(self, topics: Collection[str], window: tuple[int, int] | None = None
+                 ) -> Iterator[tuple[MessageStream, bytes]]:
+        """Raw messages of ``topics`` in log-time order; raises where the file is damaged.
+
+        ``window``: only log times in ``[start, end)``.
+        """
         ...
 
     def damage(self) -> str | None:
@@ -126,8 +130,17 @@ class ContainerReader(ReaderBase):
         self.stats.warnings.extend(f"{self._name}: {note}" for note in plan.notes)
         self.stats.warnings.extend(f"{self._name}: {note}" for note in container.notes)
         topics = set(plan.all_topics)
-        self._done, self._total = 0, self._count(topics)
-        yield from records(self, self._decoded(topics, counted=True))
+        window = self.options.log_window_ns
+        if window is None:
+            self._done, self._total = 0, self._count(topics)
+            yield from records(self, self._decoded(topics, counted=True))
+            return
+        # One time window of the log (a parallel build's part): its messages, and before
+        # them every static transform of the whole log (they hold at all times).
+        static = {topic for topic in topics if is_static_topic(topic)}
+        self._done, self._total = 0, None
+        yield from records(self, self._decoded(static, counted=True))
+        yield from records(self, self._decoded(topics - static, counted=True, window=window))
 
     def progress(self) -> ReadProgress:
         """Messages visited by :meth:`events` so far, of those it will visit (the index's)."""
@@ -184,16 +197,17 @@ class ContainerReader(ReaderBase):
         return sum(t.count for t in self._opened().topics() if t.name in topics)
 
     def _decoded(
-        self, topics: set[str], limits: dict[str, int] | None = None, counted: bool = False
+        self, topics: set[str], limits: dict[str, int] | None = None, counted: bool = False,
+        window: tuple[int, int] | None = None,
     ) -> Iterator[tuple[str, str, Any, str]]:
         """Yield ``(topic, msgtype, decoded message, where)`` in log order, errors wrapped.
 
         ``limits`` caps the messages of each topic (the read stops when all are reached);
-        ``counted`` advances :meth:`progress`.
+        ``counted`` advances :meth:`progress`; ``window`` keeps log times ``[start, end)``.
         """
         if not topics:
             return
-        messages = self._opened().messages(topics)
+        messages = self._opened().messages(topics, window)
         counters: dict[str, int] = {}
         last = "the first message"
         while True:

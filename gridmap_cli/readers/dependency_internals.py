@@ -166,16 +166,19 @@ def chunk_records(chunk: Any) -> list[Any]:
 
 
 def indexed_messages(
-    stream: IO[bytes], summary: Any, topics: Iterable[str]
+    stream: IO[bytes], summary: Any, topics: Iterable[str],
+    window: tuple[int, int] | None = None,
 ) -> Iterator[tuple[Any, Any, Any]]:
     """``(schema, channel, message)`` of ``topics`` in log-time order, chunk CRCs checked.
 
     ``summary`` is the one already read (and checked) from ``stream``: the reader is given
-    it instead of reading the summary section again.
+    it instead of reading the summary section again. ``window``: log times ``[start, end)``.
     """
     from mcap.reader import SeekingReader
 
     stream.seek(0)
     reader = SeekingReader(stream, validate_crcs=True)
     reader._summary = summary
-    return reader.iter_messages(topics=sorted(topics), log_time_order=True)  # type: ignore[no-any-return]
+    start, end = window or (None, None)
+    return reader.iter_messages(  # type: ignore[no-any-return]
+        topics=sorted(topics), start_time=start, end_time=end, log_time_order=True)

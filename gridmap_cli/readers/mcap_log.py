@@ -120,17 +120,20 @@ class McapFile:
         position, text = self._damage
         return f"the file is damaged or truncated at byte {position} of {self._size} ({text})"
 
-    def messages(self, topics: Collection[str]) -> Iterator[tuple[MessageStream, bytes]]:
+    def messages(self, topics: Collection[str], window: tuple[int, int] | None = None
+                 ) -> Iterator[tuple[MessageStream, bytes]]:
         """Raw messages of ``topics`` in log-time order, each with its channel's decoder."""
         streams = self._streams(topics)
         if self._summary is not None:
             for _schema, channel, message in internals.indexed_messages(
-                self._file(), self._summary, topics
+                self._file(), self._summary, topics, window
             ):
                 yield streams[channel.id], message.data
         else:
+            start, end = window or (-1, 1 << 64)
             for channel_id, message in self._linear_messages(topics):
-                yield streams[channel_id], message.data
+                if start <= message.log_time < end:
+                    yield streams[channel_id], message.data
 
     # -- summary / linear pass --------------------------------------------------------------
 

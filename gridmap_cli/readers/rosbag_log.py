@@ -73,7 +73,8 @@ class RosbagsContainer:
         """Rosbags refuses a damaged index when opening: nothing is known damaged here."""
         return None
 
-    def messages(self, topics: Collection[str]) -> Iterator[tuple[MessageStream, bytes]]:
+    def messages(self, topics: Collection[str], window: tuple[int, int] | None = None
+                 ) -> Iterator[tuple[MessageStream, bytes]]:
         """Raw messages of ``topics`` in log-time order, each with its decoder."""
         connections = [c for c in self.reader.connections if c.topic in topics]
         if not connections:
@@ -85,7 +86,9 @@ class RosbagsContainer:
                                 bind(deserialize, c.msgtype))
             for c in connections
         }
-        for conn, _log_time, raw in self.reader.messages(connections=connections):
+        start, stop = window or (None, None)
+        for conn, _log_time, raw in self.reader.messages(connections=connections, start=start,
+                                                         stop=stop):
             yield streams[conn.id], raw
 
     def _typestore(self, connections: list[Any]) -> Any:
@@ -141,10 +144,11 @@ class _Chained:
         """The first part's damage."""
         return next((d for part in self.parts if (d := part.damage()) is not None), None)
 
-    def messages(self, topics: Collection[str]) -> Iterator[tuple[MessageStream, bytes]]:
+    def messages(self, topics: Collection[str], window: tuple[int, int] | None = None
+                 ) -> Iterator[tuple[MessageStream, bytes]]:
         """The parts' messages, part after part (each split file follows the one before)."""
         for part in self.parts:
-            yield from part.messages(topics)
+            yield from part.messages(topics, window)
 
 
 class _RosbagReader(ContainerReader):

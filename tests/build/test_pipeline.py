@@ -342,7 +342,7 @@ def test_one_log_as_a_string_or_a_path(given: object) -> None:
 def test_result_write_makes_the_folder_and_every_file(tmp_path: Path) -> None:
     result = build_map(SAMPLE_CSV)
     written = result.write(tmp_path / "maps" / "floor1.yaml", mode="raw")
-    names = ["floor1.pgm", "floor1.png", "floor1.yaml", "floor1.npy", "floor1.logodds.npy",
+    names = ["floor1.pgm", "floor1.png", "floor1.yaml", "floor1.npy", "floor1.logodds.npz",
              "floor1.trajectory.csv"]
     assert written == [tmp_path / "maps" / name for name in names]
     assert sorted(p.name for p in (tmp_path / "maps").iterdir()) == sorted(names)

@@ -179,8 +179,9 @@ def test_a_huge_logodds_sidecar_is_left_out_or_refused(tmp_path: Path) -> None:
     npy_header_only(tmp_path / "m.logodds.npy", (2**31, 2**31), "<f4")
     loaded = load_map(tmp_path / "m.yaml")  # the YAML and its image are the map
     assert loaded.map.log_odds is None
-    assert any("m.logodds.npy" in note and "32767" in note for note in loaded.notes)
-    with pytest.raises(InputError, match=r"m\.logodds\.npy.*32767"):
+    # checked against the map's shape before anything is read
+    assert any("m.logodds.npy" in note and "(2, 3)" in note for note in loaded.notes)
+    with pytest.raises(InputError, match=r"m\.logodds\.npy.*\(2, 3\)"):
         load_map(tmp_path / "m.npy")
 
 

@@ -128,14 +128,14 @@ def test_npy_logodds_and_trajectory_outputs(tmp_path):
     traj = [(10, Pose2D(2.05, 3.05, 0.0)), (20, Pose2D(2.5, 3.5, 1.5707963267948966))]
     paths = write_map(m, tmp_path / "lab.yaml", trajectory=iter(traj))
     names = [p.name for p in paths]
-    assert names[-2:] == ["lab.logodds.npy", "lab.trajectory.csv"]
+    assert names[-2:] == ["lab.logodds.npz", "lab.trajectory.csv"]
     grid = np.load(tmp_path / "lab.npy")
     assert grid.dtype == np.int8 and grid.tolist() == NAV2_TESTMAP.tolist()
-    np.testing.assert_array_equal(np.load(tmp_path / "lab.logodds.npy"), lo)
+    np.testing.assert_array_equal(np.load(tmp_path / "lab.logodds.npz")["log_odds"], lo)
     assert list(read_trajectory_csv(tmp_path / "lab.trajectory.csv")) == traj
     assert load_map(tmp_path / "lab.yaml").trajectory_path == tmp_path / "lab.trajectory.csv"
     assert load_map(tmp_path / "lab.npy").trajectory_path == tmp_path / "lab.trajectory.csv"
-    assert load_map(tmp_path / "lab.npy").logodds_path == tmp_path / "lab.logodds.npy"
+    assert load_map(tmp_path / "lab.npy").logodds_path == tmp_path / "lab.logodds.npz"
 
 
 def test_prefix_handling():
@@ -235,7 +235,7 @@ def test_files_written_in_small_row_blocks_equal_one_block(tmp_path, monkeypatch
     write_map(grid_map, tmp_path / "whole", mode=mode)
     monkeypatch.setattr(map_outputs, "ROW_BLOCK_CELLS", 50)  # 2 rows per block
     write_map(grid_map, tmp_path / "blocks", mode=mode)
-    for suffix in (".pgm", ".npy", ".logodds.npy"):
+    for suffix in (".pgm", ".npy"):
         assert (tmp_path / f"whole{suffix}").read_bytes() == \
             (tmp_path / f"blocks{suffix}").read_bytes(), suffix
     from PIL import Image
@@ -243,4 +243,5 @@ def test_files_written_in_small_row_blocks_equal_one_block(tmp_path, monkeypatch
     with Image.open(tmp_path / "whole.png") as a, Image.open(tmp_path / "blocks.png") as b:
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     np.testing.assert_array_equal(np.load(tmp_path / "blocks.npy"), occupancy)
-    np.testing.assert_array_equal(np.load(tmp_path / "blocks.logodds.npy"), log_odds)
+    with np.load(tmp_path / "blocks.logodds.npz") as sidecar:
+        np.testing.assert_array_equal(sidecar["log_odds"], log_odds)
