@@ -33,7 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--memory-mb", type=int, default=1536, help="address space per case")
     parser.add_argument("--work", type=Path, default=None, help="folder for the corpus and cases")
     parser.add_argument("--keep", action="store_true", help="keep the folders of failing cases")
-    parser.add_argument("--json", type=Path, default=None, help="write every failure here")
+    parser.add_argument("--json", type=Path, default=None,
+                        help="append every failure here as it happens (JSON Lines)")
     args = parser.parse_args(argv)
 
     work = args.work or Path(tempfile.mkdtemp(prefix="gridmap-fuzz-"))
@@ -47,6 +48,9 @@ def main(argv: list[str] | None = None) -> int:
 
     def progress(result: CaseResult) -> None:
         done.append(result)
+        if args.json and result.problems:
+            with args.json.open("a") as handle:
+                handle.write(json.dumps(_as_json(result)) + "\n")
         if args.case:
             _show_case(result, limits)
         elif len(done) % 50 == 0:
@@ -57,8 +61,6 @@ def main(argv: list[str] | None = None) -> int:
     results = run_cases(args.seed, indices, corpus, work, jobs=args.jobs, limits=limits,
                         keep=keep, on_result=progress)
     print(report(results, limits, full=False))
-    if args.json:
-        args.json.write_text(json.dumps([_as_json(r) for r in results if r.problems], indent=1))
     return 1 if any(result.problems for result in results) else 0
 
 
