@@ -105,8 +105,11 @@ def _short(file: str) -> str:
     """A frame's file from the package root: ``gridmap_cli/maps/images.py``, ``PIL/Image.py``."""
     if "gridmap_cli/" in file:
         return "gridmap_cli/" + file.rsplit("gridmap_cli/", 1)[1]
-    match = re.search(r"(site-packages|python3\.\d+)/(?P<tail>.+)$", file)
-    return match["tail"] if match else Path(file).name
+    for pattern in (r"site-packages/(?P<tail>.+)$", r"python3\.\d+/(?P<tail>.+)$"):
+        match = re.search(pattern, file)
+        if match:
+            return match["tail"]
+    return Path(file).name
 
 
 def _stderr_problems(case: Case, returncode: int, stderr: str) -> list[Problem]:
