@@ -93,8 +93,9 @@ def test_an_error_line_may_quote_arguments_but_not_unbounded_input(tmp_path: Pat
     quoted = f"gridmap: error: {name}: cannot read it\n".encode()
     assert check(_case("info", name), _outcome(1, quoted), tmp_path) == []
     echoed = b"gridmap: error: <stdin>: line 1: got '" + b"9" * 5000 + b"'\n"
-    assert [p.cause for p in check(_case("query"), _outcome(1, echoed), tmp_path)] == [
-        "error line of 5039 characters [query]"]
+    problems = check(_case("query"), _outcome(1, echoed), tmp_path)
+    assert [p.cause for p in problems] == ["error line over 400 characters [query]"]
+    assert problems[0].detail.startswith("5039 characters: ")
 
 
 def test_a_failure_must_leave_every_file_as_it_was(tmp_path: Path) -> None:

@@ -82,10 +82,15 @@ def _as_json(result: CaseResult) -> dict[str, object]:
     return {
         "seed": result.case.seed, "index": result.case.index, "label": result.case.label,
         "argv": result.case.argv, "returncode": result.outcome.returncode,
-        "stderr": result.outcome.stderr.decode(errors="replace")[-3000:],
+        "stderr": _ends(result.outcome.stderr.decode(errors="replace")),
         "problems": [{"cause": p.cause, "detail": p.detail} for p in result.problems],
         "rerun": result.rerun(),
     }
+
+
+def _ends(text: str, size: int = 2000) -> str:
+    """The start and the end of a long text (a traceback's header and its last frames)."""
+    return text if len(text) <= 2 * size else f"{text[:size]}\n[...]\n{text[-size:]}"
 
 
 if __name__ == "__main__":

@@ -143,8 +143,8 @@ def _stderr_problems(case: Case, returncode: int, stderr: str) -> list[Problem]:
             if len(argument) > 2:
                 quoted = quoted.replace(argument, "")
         if len(quoted) > MAX_MESSAGE:
-            problems.append(Problem(f"error line of {len(line)} characters [{command}]",
-                                    line[:200] + " ..."))
+            problems.append(Problem(f"error line over {MAX_MESSAGE} characters [{command}]",
+                                    f"{len(line)} characters: {line[:200]} ..."))
     return problems
 
 
