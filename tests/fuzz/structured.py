@@ -19,7 +19,7 @@ import yaml
 
 from tests.fuzz.mutators import Mutation
 
-Path_ = tuple[Any, ...]
+NodePath = tuple[Any, ...]
 """Keys and indices from a document's root to one node."""
 
 ODD_NUMBERS = (
@@ -74,10 +74,10 @@ class _Raw:
         return dumped
 
 
-def _paths(doc: Any) -> list[Path_]:
+def _paths(doc: Any) -> list[NodePath]:
     """Every node's path, the root's (``()``) first."""
-    found: list[Path_] = []
-    stack: list[tuple[Path_, Any]] = [((), doc)]
+    found: list[NodePath] = []
+    stack: list[tuple[NodePath, Any]] = [((), doc)]
     while stack:
         path, node = stack.pop()
         found.append(path)
@@ -88,7 +88,7 @@ def _paths(doc: Any) -> list[Path_]:
     return found
 
 
-def _get(doc: Any, path: Path_) -> Any:
+def _get(doc: Any, path: NodePath) -> Any:
     for key in path:
         doc = doc[key]
     return doc
