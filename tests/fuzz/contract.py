@@ -209,11 +209,13 @@ def _check_map(prefix: Path) -> None:
     for image in images:
         if _decode(image) != (width, height):
             raise ValueError(f"{image.name} is {_decode(image)}, the .npy {width}x{height}")
-    sidecar = prefix.with_name(prefix.name + ".logodds.npy")
+    sidecar = prefix.with_name(prefix.name + ".logodds.npz")
     if sidecar.exists():
-        log_odds = np.load(sidecar, allow_pickle=False)
-        if log_odds.shape != grid.shape:
-            raise ValueError(f"logodds.npy {log_odds.shape}, the .npy {grid.shape}")
+        with np.load(sidecar, allow_pickle=False) as members:
+            for name in members.files:
+                if name != "version" and members[name].shape != grid.shape:
+                    raise ValueError(f"logodds.npz {name} {members[name].shape}, the .npy "
+                                     f"{grid.shape}")
 
 
 def _decode(path: Path) -> tuple[int, int]:

@@ -55,7 +55,7 @@ LOGS: dict[str, LogSample] = {
 
 MAP_FILES: dict[str, str] = {
     "map.yaml": "yaml", "map.pgm": "pgm", "map.png": "png", "map.npy": "npy",
-    "map.logodds.npy": "npy", "map.trajectory.csv": "csv",
+    "map.logodds.npz": "binary", "map.trajectory.csv": "csv",
 }
 """The base map's files (a build's output set) -> kind of editor."""
 
