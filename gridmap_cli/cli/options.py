@@ -255,7 +255,13 @@ def _output_prefix(ctx: click.Context, param: click.Parameter, value: str | None
     from gridmap_cli.atomic import check_output_dir
 
     prefix = Path(value)
-    if prefix.is_dir() or value.endswith(("/", "\\")):
+    try:
+        is_folder = prefix.is_dir()
+    except OSError as err:  # e.g. a name too long for the file system
+        from gridmap_cli.errors import excerpt
+
+        raise click.BadParameter(f"{excerpt(value)}: {err.strerror}") from None
+    if is_folder or value.endswith(("/", "\\")):
         raise click.BadParameter(
             f"{str(prefix)!r} is a folder; give a file prefix, e.g. {str(prefix / 'map')!r}"
         )

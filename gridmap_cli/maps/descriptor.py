@@ -33,7 +33,7 @@ from typing import Any
 
 import yaml
 
-from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.errors import InputError, ParameterError, excerpt
 from gridmap_cli.maps.conventions import MODES
 from gridmap_cli.maps.raster import normalize_mode, validate_thresholds
 
@@ -250,6 +250,10 @@ def parse_map_yaml(path: str | Path) -> MapDescriptor:
         where = f": line {mark.line + 1}" if mark is not None else ""
         problem = getattr(err, "problem", None) or str(err)
         raise InputError(f"{yaml_path}{where}: not valid YAML: {problem}") from err
+    except RecursionError:
+        raise InputError(f"{yaml_path}: not a map YAML: nested too deeply") from None
+    except ValueError as err:  # e.g. an integer over Python's 4300-digit limit
+        raise InputError(f"{yaml_path}: not a map YAML: {excerpt(str(err))}") from None
     if not isinstance(doc, dict):
         raise InputError(f"{yaml_path}: a map YAML must be a mapping of keys, got {doc!r:.60}")
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import io
 import zipfile
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -129,7 +130,7 @@ def read_sidecar(path: Path, shape: tuple[int, ...]) -> Sidecar:
             return Sidecar(_read_float_array(stream, path, "log-odds", shape))
     except FileNotFoundError:
         raise InputError(f"{path}: file does not exist") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
         raise InputError(f"{path}: not a readable log-odds sidecar: {err}") from None
 
 

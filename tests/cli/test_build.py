@@ -591,3 +591,10 @@ def test_turtlebot_base_footprint_is_refused_for_its_dynamic_edge(tmp_path: Path
     fails(run("build", bag, "-o", tmp_path / "m", "--base-frame", "base_footprint"), 1,
           "'base_footprint' is joined to 'odom' by /tf, which changes over time, not to the "
           "scan frame 'rplidar_link' by static transforms")
+
+
+def test_output_name_too_long_for_the_file_system(tmp_path: Path) -> None:
+    """Found by the fuzzer: a 300-character name raised OSError in the -o callback."""
+    fails(run("build", SAMPLES / "building.csv", "-o", tmp_path / ("m" * 300)), 2,
+          "File name too long")
+    assert list(tmp_path.iterdir()) == []

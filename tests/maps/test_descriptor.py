@@ -231,3 +231,16 @@ def test_image_relative_to_yaml_and_home_expansion(tmp_path, monkeypatch):
     assert desc.image_path == sub / "m.pgm"
     (sub / "abs.yaml").write_text(yaml.safe_dump({**GOOD, "image": "/data/x.pgm"}))
     assert parse_map_yaml(sub / "abs.yaml").image_path == Path("/data/x.pgm")
+
+
+@pytest.mark.parametrize(("text", "why"), [
+    ("image: m.pgm\nresolution: " + "[" * 5000 + "]" * 5000 + "\n", "nested too deeply"),
+    ("image: m.pgm\nresolution: " + "9" * 5000 + "\n", "not a map YAML"),
+])
+def test_yaml_beyond_the_parser_limits_is_one_input_error(tmp_path: Path, text, why):
+    """Found by the fuzzer: deep nesting (RecursionError) and huge integers (ValueError)."""
+    path = tmp_path / "m.yaml"
+    path.write_text(text)
+    with pytest.raises(InputError, match=why) as info:
+        parse_map_yaml(path)
+    assert len(str(info.value)) < 200

@@ -72,3 +72,18 @@ def test_damaged_sidecars_are_input_errors(tmp_path, content) -> None:
     path.write_bytes(content)
     with pytest.raises(InputError, match=r"m\.logodds\.npz"):
         read_sidecar(path, (3, 4))
+
+
+def test_a_sidecar_with_damaged_compressed_data_is_an_input_error(tmp_path):
+    """Found by the fuzzer: flipped bits inside a deflated member raised zlib.error."""
+    data = bytearray(encode_sidecar(np.linspace(-2, 2, 600, dtype=np.float32).reshape(20, 30),
+                                    (20, 30)))
+    with zipfile.ZipFile(io.BytesIO(bytes(data))) as zf:
+        info = zf.getinfo("log_odds.npy")
+    start = info.header_offset + 30 + len(info.filename) + len(info.extra) + 8
+    for i in range(start, start + 16):
+        data[i] ^= 0xFF
+    path = tmp_path / "m.logodds.npz"
+    path.write_bytes(bytes(data))
+    with pytest.raises(InputError, match=r"m\.logodds\.npz"):
+        read_sidecar(path, (20, 30))
