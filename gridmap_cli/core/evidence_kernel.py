@@ -5,8 +5,9 @@ applied to NaN with no clamp (the shift), to -inf and to +inf with the clamp (lo
 high). Three runs of :func:`gridmap_cli.core.raycast.insert_beams` give exactly that, at
 three times the cost of ray casting; this kernel walks each beam once and updates the
 three channels of every cell it passes, with the same rules: the cells and the order
-come from raycast's own walk (``_walk_start`` and ``_axes``, its clipping and corner-tie
-rules), the once-per-scan marks and "hits first" as in ``raycast._insert``, and each
+come from :mod:`~gridmap_cli.core.evidence_walk` (a copy of raycast's walk on purpose,
+its clipping and corner-tie rules), the once-per-scan marks and "hits first" as in
+``raycast._insert`` (the batch loop below repeats its shape on purpose), and each
 channel's update is the kernel's ``float64`` add, clamp, round to ``float32``. The tests
 check it against three runs of the plain kernel, cell for cell.
 """

@@ -31,11 +31,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from gridmap_cli.errors import InputError, ParameterError, excerpt
+from gridmap_cli.errors import InputError, ParameterError
 from gridmap_cli.maps.conventions import MODES
 from gridmap_cli.maps.raster import normalize_mode, validate_thresholds
+from gridmap_cli.safe_yaml import load_yaml
 
 TRINARY_OCCUPIED_THRESH = 0.65
 """The occupied threshold written for trinary maps."""
@@ -243,17 +242,7 @@ def parse_map_yaml(path: str | Path) -> MapDescriptor:
         raise InputError(f"{yaml_path}: map YAML does not exist") from None
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"{yaml_path}: cannot read map YAML: {err}") from err
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f": line {mark.line + 1}" if mark is not None else ""
-        problem = getattr(err, "problem", None) or str(err)
-        raise InputError(f"{yaml_path}{where}: not valid YAML: {problem}") from err
-    except RecursionError:
-        raise InputError(f"{yaml_path}: not a map YAML: nested too deeply") from None
-    except ValueError as err:  # e.g. an integer over Python's 4300-digit limit
-        raise InputError(f"{yaml_path}: not a map YAML: {excerpt(str(err))}") from None
+    doc = load_yaml(yaml_path, text)
     if not isinstance(doc, dict):
         raise InputError(f"{yaml_path}: a map YAML must be a mapping of keys, got {doc!r:.60}")
 

@@ -13,6 +13,7 @@ from typing import Any
 
 from gridmap_cli.errors import InputError
 from gridmap_cli.readers.base import shorten
+from gridmap_cli.safe_yaml import load_yaml
 
 METADATA_FILE = "metadata.yaml"
 _ROOT = "rosbag2_bagfile_information"
@@ -35,20 +36,12 @@ def read_metadata(folder: Path) -> Rosbag2Metadata:
         InputError: the file cannot be read, is not YAML, lacks a key, holds a value of the
             wrong kind, or names a storage file that is missing.
     """
-    import yaml
-
     path = folder / METADATA_FILE
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"{path}: cannot read: {getattr(err, 'strerror', None) or err}") from err
-    try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f"line {mark.line + 1}: " if mark is not None else ""
-        problem = getattr(err, "problem", None) or "syntax error"
-        raise InputError(f"{path}: {where}not valid YAML ({shorten(str(problem))})") from None
+    document = load_yaml(path, text)
     check = _Checker(path)
     info = check.mapping(check.key(check.mapping(document, ""), _ROOT, ""), _ROOT)
     check.whole(check.key(info, "version", _ROOT), f"{_ROOT}.version")

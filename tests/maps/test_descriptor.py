@@ -235,7 +235,7 @@ def test_image_relative_to_yaml_and_home_expansion(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize(("text", "why"), [
     ("image: m.pgm\nresolution: " + "[" * 5000 + "]" * 5000 + "\n", "nested too deeply"),
-    ("image: m.pgm\nresolution: " + "9" * 5000 + "\n", "not a map YAML"),
+    ("image: m.pgm\nresolution: " + "9" * 5000 + "\n", "not valid YAML here"),
 ])
 def test_yaml_beyond_the_parser_limits_is_one_input_error(tmp_path: Path, text, why):
     """Found by the fuzzer: deep nesting (RecursionError) and huge integers (ValueError)."""
