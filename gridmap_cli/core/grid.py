@@ -8,6 +8,7 @@ builder needs: vectorised :meth:`OccupancyGrid.insert_scan` /
 :meth:`OccupancyGrid.insert_scans` on the compiled kernel, growth to fit the data in one
 streaming pass (:meth:`OccupancyGrid.growing`, :meth:`OccupancyGrid.ensure_contains`) and
 export of a cropped :class:`~gridmap_cli.core.records.GridMap` (:meth:`OccupancyGrid.to_map`).
+One class with one storage, so one module, longer than most.
 
 Storage is float32 log-odds, NaN = never observed; ``grid`` (int8 percent) is derived from
 it, read-only. Cells sit on a fixed world lattice: the *anchor* (world ``(0, 0)`` unless
@@ -373,7 +374,7 @@ class OccupancyGrid:
     def world_to_grid(self, world_x: ArrayLike, world_y: ArrayLike):
         """Return the grid cell ``(gx, gy)`` holding a world point (floor; may be outside).
 
-        ``gx = floor((x - ax) / res) + kx``, which for the default anchor is the seed's
+        ``gx = floor((x - ax) / res) + kx``, which for the default anchor is the original module's
         ``floor(x / res) + origin_x``: world -0.25 at 0.5 m is cell ``origin_x - 1``.
         Scalars give Python ints, arrays give int64 arrays.
         """
@@ -456,7 +457,7 @@ class OccupancyGrid:
         state["_log_odds"] = _storage.export(self._log_odds)
         return state
 
-    # ------------------------------------------------------------------ seed contract
+    # ------------------------------------------ the original OccupancyGrid module's contract
 
     def update_cell(self, x: int, y: int, occupied: bool, sensor_accuracy: float = 0.9) -> None:
         """Fuse one observation of grid cell ``(x, y)`` with Bayes' rule (in log-odds).
@@ -486,7 +487,7 @@ class OccupancyGrid:
         *,
         sensor_accuracy: float | None = None,
     ) -> InsertStats:
-        """Insert one scan given as the seed's ``{'inertial_angle': rad, 'base_distance': m}``.
+        """Insert one scan as the original module took it: ``{'inertial_angle', 'base_distance'}``.
 
         Each bearing is added to the robot heading (``robot_pose = (x, y, theta)``), and the
         scan is inserted with :meth:`insert_scan` (the grid's model, or ``sensor_accuracy``).

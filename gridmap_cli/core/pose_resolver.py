@@ -4,6 +4,7 @@ The pose sources (inline, TF, odometry, a trajectory, one fixed pose), where the
 mount comes from, interpolation and the reasons a scan is skipped are described in
 ``docs/poses.md``. :func:`choose_pose_source` picks a log's default source;
 :class:`PoseResolver` streams, holding scans only as long as their poses may still come.
+One state machine over one stream, so one module, longer than most.
 """
 
 from __future__ import annotations

@@ -4,6 +4,7 @@
 chains transforms between two frames at a stamp, interpolating the dynamic edges and
 refusing stamps it cannot answer (``docs/poses.md``, "The TF tree"); :class:`TimeSeries`
 is the sorted sample store behind each dynamic edge, reused for odometry and trajectories.
+One data structure, so one module, a little over 500 lines.
 """
 
 from __future__ import annotations

@@ -200,8 +200,8 @@ class ScanRecords:
         if pose_value is None:
             pose = IDENTITY_POSE
             self.warn(
-                f"{self.path}: records without 'pose': the pose is (0, 0, 0), as the seed "
-                "robot hard-codes it"
+                f"{self.path}: records without 'pose': the pose is (0, 0, 0), as the "
+                "original robot hard-codes it"
             )
         else:
             pose = pose_xyt(pose_value, self.angle_factor)
@@ -264,7 +264,7 @@ class ScanRecords:
         range_max: float,
         where: str,
     ) -> Scan:
-        """A Scan of raw beams: robot beams in degrees and mm, seed beams in the options'."""
+        """A Scan of raw beams (the original robot's: degrees and mm; others: the options')."""
         angle_array = np.array(angles, dtype=np.float64)
         range_array = np.array(ranges, dtype=np.float64)
         if beam_kind == "robot":
