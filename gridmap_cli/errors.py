@@ -66,3 +66,8 @@ def excerpt(text: str, limit: int = 80) -> str:
         return text
     keep = max(limit - 3, 2)
     return f"{text[: keep - keep // 3]}...{text[len(text) - keep // 3 :]}"
+
+
+def quoted(value: object, limit: int = 80) -> str:
+    """``repr(value)`` cut like :func:`excerpt`: what a message says it found."""
+    return excerpt(repr(value), limit)

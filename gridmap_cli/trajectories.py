@@ -43,7 +43,7 @@ from gridmap_cli.core.pose_resolver import TrajectorySample
 from gridmap_cli.core.records import Pose2D, Transform3D
 from gridmap_cli.core.timestamps import parse_seconds_ns
 from gridmap_cli.core.transform3d import normalize
-from gridmap_cli.errors import InputError, OutputError, PoseError
+from gridmap_cli.errors import InputError, OutputError, PoseError, quoted
 
 HEADER = "stamp_ns,x,y,yaw"
 COLUMNS: tuple[str, ...] = ("stamp_ns", "x", "y", "yaw")
@@ -70,7 +70,7 @@ def format_trajectory_csv(poses: Iterable[tuple[int, Pose2D]]) -> str:
             values = (float(pose.x), float(pose.y), float(pose.yaw))
         except (TypeError, ValueError, AttributeError) as err:
             raise OutputError(
-                f"trajectory pose #{index}: expected (integer stamp_ns, Pose2D), got {item!r}"
+                f"trajectory pose #{index}: expected (integer stamp_ns, Pose2D), got {quoted(item)}"
             ) from err
         if isinstance(stamp, bool):
             raise OutputError(f"trajectory pose #{index}: stamp_ns must be an integer")
@@ -158,7 +158,8 @@ def read_trajectory_csv(path: str | Path) -> Iterator[tuple[int, Pose2D]]:
                         value = math.nan
                     if not math.isfinite(value):
                         raise InputError(
-                            f"{source}: line {number}: {name} must be a finite number, got {text!r}"
+                            f"{source}: line {number}: {name} must be a finite number, "
+                            f"got {quoted(text)}"
                         )
                     values.append(value)
                 yield stamp_ns, Pose2D(values[0], values[1], values[2])

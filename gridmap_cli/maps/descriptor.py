@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.errors import InputError, ParameterError, quoted
 from gridmap_cli.maps.conventions import MODES
 from gridmap_cli.maps.raster import normalize_mode, validate_thresholds
 from gridmap_cli.safe_yaml import load_yaml
@@ -196,13 +196,13 @@ def expand_home(path: str | Path) -> Path:
 
 def _number(path: Path, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-        raise InputError(f"{path}: key '{key}' must be a number, got {value!r}")
+        raise InputError(f"{path}: key '{key}' must be a number, got {quoted(value)}")
     try:
         number = float(value)
     except ValueError:
-        raise InputError(f"{path}: key '{key}' must be a number, got {value!r}") from None
+        raise InputError(f"{path}: key '{key}' must be a number, got {quoted(value)}") from None
     if not math.isfinite(number):
-        raise InputError(f"{path}: key '{key}' must be finite, got {value!r}")
+        raise InputError(f"{path}: key '{key}' must be finite, got {quoted(value)}")
     return number
 
 
@@ -219,7 +219,7 @@ def _negate(path: Path, value: Any) -> int:
             return 1 if int(text) else 0
         except ValueError:
             pass
-    raise InputError(f"{path}: key 'negate' must be 0 or 1, got {value!r}")
+    raise InputError(f"{path}: key 'negate' must be 0 or 1, got {quoted(value)}")
 
 
 def parse_map_yaml(path: str | Path) -> MapDescriptor:
@@ -252,19 +252,23 @@ def parse_map_yaml(path: str | Path) -> MapDescriptor:
 
     image = doc["image"]
     if not isinstance(image, str) or not image.strip():
-        raise InputError(f"{yaml_path}: key 'image' must be a non-empty file name, got {image!r}")
+        raise InputError(
+            f"{yaml_path}: key 'image' must be a non-empty file name, got {quoted(image)}"
+        )
     image_path = expand_home(image)
     if not image_path.is_absolute():
         image_path = yaml_path.parent / image_path
 
     resolution = _number(yaml_path, "resolution", doc["resolution"])
     if resolution <= 0:
-        raise InputError(f"{yaml_path}: key 'resolution' must be positive, got {resolution!r}")
+        raise InputError(
+            f"{yaml_path}: key 'resolution' must be positive, got {quoted(resolution)}"
+        )
 
     origin = doc["origin"]
     if not isinstance(origin, (list, tuple)) or len(origin) != 3:
         raise InputError(
-            f"{yaml_path}: key 'origin' must have 3 elements [x, y, yaw], got {origin!r}"
+            f"{yaml_path}: key 'origin' must have 3 elements [x, y, yaw], got {quoted(origin)}"
         )
     ox, oy, yaw = (_number(yaml_path, "origin", v) for v in origin)
 
@@ -273,7 +277,7 @@ def parse_map_yaml(path: str | Path) -> MapDescriptor:
         mode_value = "trinary"
     if not isinstance(mode_value, str) or mode_value.strip().lower() not in MODES:
         raise InputError(
-            f"{yaml_path}: key 'mode' must be one of {', '.join(MODES)}, got {mode_value!r}"
+            f"{yaml_path}: key 'mode' must be one of {', '.join(MODES)}, got {quoted(mode_value)}"
         )
 
     return MapDescriptor(

@@ -244,3 +244,13 @@ def test_yaml_beyond_the_parser_limits_is_one_input_error(tmp_path: Path, text, 
     with pytest.raises(InputError, match=why) as info:
         parse_map_yaml(path)
     assert len(str(info.value)) < 200
+
+
+def test_a_huge_value_is_quoted_cut(tmp_path: Path):
+    """Found by the fuzzer: a 100 KB origin string was echoed whole in the error line."""
+    path = tmp_path / "m.yaml"
+    path.write_text("image: m.pgm\nresolution: 0.05\norigin: ['" + "x" * 100_000 + "', 0, 0]\n"
+                    "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    with pytest.raises(InputError, match="key 'origin' must be a number") as info:
+        parse_map_yaml(path)
+    assert len(str(info.value)) < len(str(path)) + 150
