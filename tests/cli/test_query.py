@@ -10,30 +10,10 @@ import numpy as np
 import pytest
 
 from tests.maps.crafted import humble_map, map_yaml
+from tests.maps.nav2_golden import NAV2_TESTMAP_ROWS as NAV2_ROWS
+from tests.maps.nav2_golden import NAV2_TESTMAP_YAML as NAV2_YAML
 
 from .helpers import fails, map_files, ok, read_yaml, run, sidecar_values
-
-# Nav2's nav2_map_server/test: testmap (10 x 10, lower-left row first, 0/100 only)
-NAV2_ROWS = [
-    [0, 0, 0, 0, 0, 0, 0, 0, 0, 0],
-    [100, 100, 100, 100, 0, 0, 100, 100, 100, 0],
-    [100, 100, 100, 100, 0, 0, 100, 100, 100, 0],
-    [100, 0, 0, 0, 0, 0, 0, 0, 0, 0],
-    [100, 0, 0, 0, 0, 0, 0, 0, 0, 0],
-    [100, 0, 0, 0, 0, 0, 100, 100, 0, 0],
-    [100, 0, 0, 0, 0, 0, 100, 100, 0, 0],
-    [100, 0, 0, 0, 0, 0, 100, 100, 0, 0],
-    [100, 0, 0, 0, 0, 0, 100, 100, 0, 0],
-    [100, 0, 0, 0, 0, 0, 0, 0, 0, 0],
-]
-NAV2_YAML = (
-    "image: testmap.pgm\n"
-    "resolution: 0.1\n"
-    "origin: [2.0, 3.0, 1.0]\n"
-    "negate: 0\n"
-    "occupied_thresh: 0.65\n"
-    "free_thresh: 0.196\n"
-)
 
 
 def records(result_stdout: str) -> list[dict]:
