@@ -16,7 +16,7 @@ from gridmap_cli.errors import InputError, OutputError, ParameterError
 
 from .helpers import fails, map_files, ok, run
 
-COMMANDS = ["build", "query", "render", "info"]
+COMMANDS = ["build", "query", "render", "info", "merge", "diff"]
 
 
 @pytest.mark.parametrize("command", [[], *([c] for c in COMMANDS)])
