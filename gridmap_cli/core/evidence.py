@@ -14,16 +14,17 @@ identity (``shift`` 0, ``low`` -inf, ``high`` +inf).
 
 :class:`EvidenceGrid` collects a part's evidence in three channels: the chain of updates
 applied to NaN with the clamp disabled (the shift: the plain sum), and to -inf and +inf
-with the model's clamp (``low`` and ``high``), as three runs of the ray-casting kernel
-would give them, in one pass (:mod:`~gridmap_cli.core.evidence_kernel`). Because every
-clamped float32 update is monotone, the serial value is exactly ``min(high, max(low, shift))`` (see
-docs/parallel.md), so a one-part build equals the serial map bit for bit.
+with the model's clamp (``low`` and ``high``): three runs of the ray-casting kernel.
+Because every clamped float32 update is monotone, the serial value is exactly
+``min(high, max(low, shift))`` (see docs/parallel.md), so a one-part build equals the
+serial map bit for bit.
 :class:`PlacedEvidence` is evidence at its place on the map's cell lattice, so parts of
 different extents compose over the union of their windows.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -172,9 +173,11 @@ class EvidenceGrid(OccupancyGrid):
     """An occupancy grid that keeps, per cell, the composed update of what it was given.
 
     Built like :class:`OccupancyGrid` (``growing``, ``from_corner``) and fed through
-    ``insert_scans``; :mod:`~gridmap_cli.core.evidence_kernel` walks each beam once and
-    updates the three channels (shift, low, high, see the module docstring). The grid's
-    own log-odds storage is the shift channel (NaN = never observed).
+    ``insert_scans``. Each batch runs the ray-casting kernel three times, with the same
+    cells and rules as a serial build: into the shift channel (the grid's own storage,
+    NaN = never observed) with no clamp, and into the low and high channels, which start
+    at -inf and +inf, with the model's clamp (``x -> min(H, max(L, x + d))`` applied to
+    -inf and +inf gives the composition's bounds).
     """
 
     def _setup(self, width: int, height: int, *args: object, **kwargs: object) -> None:
@@ -183,9 +186,8 @@ class EvidenceGrid(OccupancyGrid):
         self._high = np.full((height, width), np.inf, dtype=np.float32)
 
     def _insert(self, poses, offsets, angles, ranges, rmin, rmax, model, sensor_accuracy):
-        """Insert classified beams into the three channels in one pass (evidence_kernel)."""
+        """Insert classified beams into the three channels (three kernel passes)."""
         from gridmap_cli.core import raycast
-        from gridmap_cli.core.evidence_kernel import insert_evidence
 
         m = self._model_for(model, sensor_accuracy)
         ex, ey, kind, counts, bbox = raycast.classify_beams(
@@ -197,12 +199,16 @@ class EvidenceGrid(OccupancyGrid):
         if int(counts[KIND_HIT] + counts[KIND_CLEAR]) and self._log_odds.size:
             if self._mark is None:
                 self._mark = np.zeros(self._log_odds.shape, dtype=MARK_DTYPE)
-            self._scan_id, hits, misses = insert_evidence(
-                (self._log_odds, self._low, self._high), self._mark, self._scan_id,
-                np.ascontiguousarray(poses[:, :2]), offsets, ex, ey, kind,
-                (*self._anchor, self.resolution, self._anchor_col, self._anchor_row),
-                (m.hit, m.miss, m.clamp_min, m.clamp_max),
-            )  # fmt: skip
+            sensors = np.ascontiguousarray(poses[:, :2])
+            lattice = (*self._anchor, self.resolution, self._anchor_col, self._anchor_row)
+            channels = ((self._log_odds, (m.hit, m.miss, -math.inf, math.inf)),
+                        (self._low, (m.hit, m.miss, m.clamp_min, m.clamp_max)),
+                        (self._high, (m.hit, m.miss, m.clamp_min, m.clamp_max)))
+            for channel, rule in channels:  # each pass stamps its own scan ids
+                self._scan_id, hits, misses = raycast.insert_beams(
+                    channel, self._mark, self._scan_id, sensors, offsets, ex, ey, kind,
+                    lattice, rule,
+                )
             self._touch()
         return InsertStats(
             scans=int(poses.shape[0]), beams=int(ranges.size), hit_beams=int(counts[KIND_HIT]),

@@ -171,10 +171,6 @@ def _update(plo, pmark, j, sid, inc, cmin, cmax):
 
 
 # --------------------------------------------------------------------------- walk
-#
-# Duplicated on purpose: core/evidence_walk.py keeps this clipping and start of the walk
-# as plain functions for the evidence kernel (three channels a cell); both must pick the
-# same cells (tests/build/test_parallel.py: one part is the serial map bit for bit).
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
