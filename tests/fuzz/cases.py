@@ -145,7 +145,7 @@ def _mutated_log(rng: random.Random, folder: Path, damage: bool) -> tuple[str, s
         inner = rng.choice(sorted(sample.editable))
         note = mutate_file(rng, path / inner if inner else path, sample.editable[inner])
         label = f"{key}/{inner or sample.name}: {note}"
-    argument = f"in/{sample.name}"
+    argument = path.relative_to(folder).as_posix()
     if key == "rosbag2" and rng.random() < 0.2:
         argument += "/metadata.yaml"
     return argument, label

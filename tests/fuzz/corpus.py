@@ -122,8 +122,16 @@ def _tum_from_trajectory(path: Path) -> str:
 
 
 def copy_log(sample: LogSample, into: Path) -> Path:
-    """Copy a sample log into the folder ``into``; return the copy's path."""
+    """Copy a sample log into the folder ``into``; return the copy's path.
+
+    A sample copied there already (a case with several logs) goes into a numbered subfolder.
+    """
     source, target = SAMPLES / sample.source, into / sample.name
+    copies = 1
+    while target.exists():
+        copies += 1
+        target = into / str(copies) / sample.name
+    target.parent.mkdir(parents=True, exist_ok=True)
     if source.is_dir():
         shutil.copytree(source, target)
     else:
