@@ -26,6 +26,8 @@ from gridmap_cli.core.records import Pose2D, PosedScan
 from gridmap_cli.errors import InputError, ParameterError
 
 BATCH_SCANS = 128
+
+_HANDOVER = "the grid handed to the helper process"  # the in-flight entry of its start
 STAMP_RANGE_NS = (-(2**63), 2**63 - 1)
 """Stamps a trajectory can hold (int64 nanoseconds: the years 1677 to 2262)."""
 
@@ -168,7 +170,7 @@ class BatchInserter:
             self._insert_scans = self.helper.insert_scans
             # Sent from the worker thread: the helper reads it once its kernel is loaded.
             self.in_flight.append((self.worker.submit(self.helper.start, new_grid),
-                                   "the start of ray casting", 0))
+                                   _HANDOVER, 0))
         else:
             from gridmap_cli.core import raycast
 
@@ -248,6 +250,9 @@ class BatchInserter:
         self._collect(future, where)
 
     def _collect(self, future: Future[Any], where: str) -> None:
+        if where == _HANDOVER:  # the helper made its grid: errors come as they are
+            future.result()
+            return
         try:
             inserted = future.result()
         except ParameterError as err:
@@ -256,8 +261,6 @@ class BatchInserter:
                 f"{where}: a reading lies so far away that {err}. Limit the ranges with "
                 "--max-range (or check --range-unit), or fix the extents with --size/--origin"
             ) from err
-        if inserted is None:  # the helper took its grid
-            return
         self.hit_beams += inserted.hit_beams
         self.stats.scans_used += inserted.scans
         self.stats.beams += inserted.beams

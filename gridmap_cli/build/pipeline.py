@@ -175,7 +175,7 @@ def build_map(
         GridmapError: bad input (the message names the file and record), impossible
             parameters, or no scan that could be placed.
     """
-    from gridmap_cli.core.grid import OccupancyGrid
+    from gridmap_cli.core.grid import DEFAULT_MAX_CELLS, OccupancyGrid, check_size
     from gridmap_cli.core.sensor_model import SensorModel
 
     read_options = read_options or ReadOptions()
@@ -191,6 +191,8 @@ def build_map(
     models = _sensor_models(SensorModel, model)
     if extents.size is not None:
         assert extents.origin is not None  # Extents refuses one without the other
+        # checked here: the grid itself may be made in the helper process, after decoding began
+        check_size(extents.size[0], extents.size[1], resolution, DEFAULT_MAX_CELLS)
         check_map_memory(extents.size[0], extents.size[1], resolution)
         new_grid = functools.partial(
             OccupancyGrid.from_corner, extents.size[0], extents.size[1], resolution,

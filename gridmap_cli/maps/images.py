@@ -41,8 +41,12 @@ def encode_pgm_gray(gray: NDArray[np.uint8]) -> bytes:
             f"a PGM holds one 8-bit grey channel: got {pixels.dtype} array of shape {pixels.shape}"
         )
     height, width = pixels.shape
-    header = f"P5\n{width} {height}\n255\n".encode("ascii")
-    return header + np.ascontiguousarray(pixels).tobytes()
+    return _pgm_header(width, height) + np.ascontiguousarray(pixels).tobytes()
+
+
+def _pgm_header(width: int, height: int) -> bytes:
+    """``P5\n<width> <height>\n255\n``, with no comment line, as map_saver writes it."""
+    return f"P5\n{width} {height}\n255\n".encode("ascii")
 
 
 def pgm_chunks(blocks: Iterable[RasterImage], width: int, height: int) -> Iterator[bytes]:
@@ -51,7 +55,7 @@ def pgm_chunks(blocks: Iterable[RasterImage], width: int, height: int) -> Iterat
     A ``scale`` image's alpha is dropped (its unknown cells read back as grey 128, as
     map_saver writes them).
     """
-    yield f"P5\n{width} {height}\n255\n".encode("ascii")
+    yield _pgm_header(width, height)
     for image in blocks:
         if image.gray.dtype != np.uint8 or image.gray.ndim != 2 or image.gray.shape[1] != width:
             raise ParameterError(f"PGM rows must be uint8 of width {width}")
@@ -85,12 +89,16 @@ def encode_png_array(pixels: NDArray[np.uint8]) -> bytes:
     return png.encode_png(array)
 
 
+def png_rows(image: RasterImage) -> NDArray[np.uint8]:
+    """Map pixels as PNG rows: grey, or grey with alpha as RGBA (as Nav2 writes scale maps)."""
+    if image.alpha is None:
+        return image.gray
+    return np.stack([image.gray, image.gray, image.gray, image.alpha], axis=-1)
+
+
 def encode_png(image: RasterImage) -> bytes:
     """Encode map pixels as PNG (L without alpha, RGBA with it)."""
-    if image.alpha is None:
-        return encode_png_array(image.gray)
-    rgba = np.stack([image.gray, image.gray, image.gray, image.alpha], axis=-1)
-    return encode_png_array(rgba)
+    return encode_png_array(png_rows(image))
 
 
 # ---------------------------------------------------------------------------- decoding

@@ -40,7 +40,7 @@ from gridmap_cli.maps.conventions import (
     YAML_SUFFIXES,
 )
 from gridmap_cli.maps.descriptor import format_map_yaml
-from gridmap_cli.maps.images import pgm_chunks
+from gridmap_cli.maps.images import pgm_chunks, png_rows
 from gridmap_cli.maps.npy import check_occupancy_values, encode_sidecar, npy_chunks
 from gridmap_cli.maps.png import png_chunks
 from gridmap_cli.maps.raster import (
@@ -162,7 +162,7 @@ def write_map(
         out.write_chunks(paths["pgm"], pgm_chunks(blocks(), width, height))
         channels = 1 if name != "scale" else 4
         out.write_chunks(paths["png"], png_chunks(
-            (_png_rows(image) for image in blocks()), width, height, channels))
+            (png_rows(image) for image in blocks()), width, height, channels))
         out.write_text(paths["yaml"], yaml_text)
         out.write_chunks(paths["npy"], npy_chunks(occupancy))
         if map.log_odds is not None or evidence is not None:
@@ -186,10 +186,3 @@ def _image_blocks(occupancy: NDArray[np.int8], mode: str, occupied_thresh: float
     for top in range(height, 0, -step):
         yield rasterize(occupancy[max(0, top - step) : top], mode, occupied_thresh,
                         free_thresh)
-
-
-def _png_rows(image: RasterImage) -> NDArray[np.uint8]:
-    """A block's PNG rows: grey, or grey with alpha as RGBA (as Nav2 writes scale maps)."""
-    if image.alpha is None:
-        return image.gray
-    return np.stack([image.gray, image.gray, image.gray, image.alpha], axis=-1)

@@ -308,3 +308,14 @@ def test_the_grid_comes_back_through_shared_memory_and_leaves_no_file() -> None:
     assert back.observed_cells > 40
     back.insert_scans(np.array([[0.05, 0.05, 0.0]]), [np.array([0.0])], [np.array([5.0])],
                       range_max=np.array([30.0]))  # the shared array is writable
+
+
+@pytest.mark.parametrize("kernel", ["thread", "process"])
+def test_a_fixed_map_over_the_side_limit_is_refused_alike(kernel: str) -> None:
+    """The grid is made where ray casting runs, but its size is refused before, as itself."""
+    from gridmap_cli.build.settings import Extents
+
+    with pytest.raises(ParameterError, match=r"40000 x 10 cells .* over the 32767") as info:
+        build_map([SAMPLES / "building.csv"], kernel=kernel,
+                  extents=Extents(size=(40000, 10), origin=(0.0, 0.0)))
+    assert "a reading lies so far away" not in str(info.value)

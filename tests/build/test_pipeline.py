@@ -77,13 +77,7 @@ def write_two_laser_bag(path: Path, robot_x: float = 1.0) -> Path:
                      _scan(stamp, "laser_front", 1.25)))
     messages.append(("/scan_rear", stamp, "sensor_msgs/msg/LaserScan",
                      _scan(stamp, "laser_rear", 1.25)))
-    with Writer(path) as writer:
-        conns: dict[str, object] = {}
-        for topic, stamp, msgtype, msg in sorted(messages, key=lambda m: m[1]):
-            if topic not in conns:
-                conns[topic] = writer.add_connection(topic, msgtype, typestore=STORE)
-            writer.write(conns[topic], stamp, STORE.serialize_ros1(msg, msgtype))
-    return path
+    return _write_bag(path, messages)
 
 
 def _value_at(result, x: float, y: float) -> int:
