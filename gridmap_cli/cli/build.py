@@ -190,8 +190,7 @@ def build(logs: tuple[Path, ...], prefix: Path, quiet: bool, as_json: bool,
     image = {name: options.pop(name) for name in ("mode", "occupied_thresh", "free_thresh")}
     settings = _settings(options)
     with ProgressLine(enabled=not quiet and sys.stderr.isatty()) as progress:
-        result = run_build(build_map, list(logs), parallel, quiet, **settings,
-                           on_progress=progress.update)
+        result = run_build(build_map, list(logs), parallel, progress, **settings)
         progress.stage(f"writing {output_prefix(prefix)}.* "
                        f"({result.map.width} x {result.map.height} cells)")
         written = result.write(prefix, **image)

@@ -7,14 +7,15 @@ decorator and calls :func:`run_build`: without these options it is the serial bu
 
 from __future__ import annotations
 
-import sys
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
+
+if TYPE_CHECKING:
+    from gridmap_cli.cli.progress import ProgressLine
 
 
 @dataclass(frozen=True)
@@ -60,35 +61,18 @@ def parallel_options(command: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def run_build(build_map: Callable[..., Any], logs: list[Path], parallel: Parallel,
-              quiet: bool, **settings: Any) -> Any:
-    """``build_map(logs, **settings)``, or the same build in parts when asked for."""
+              progress: ProgressLine, **settings: Any) -> Any:
+    """``build_map(logs, **settings)``, or the same build in parts when asked for.
+
+    ``progress`` shows the serial build's reading, or the parts done and their scans.
+    """
     if not parallel.wanted:
-        return build_map(logs, **settings)
+        return build_map(logs, on_progress=progress.update, **settings)
     from gridmap_cli.build.parallel import build_parallel
 
-    settings.pop("on_progress", None)
-    progress = _PartsProgress(enabled=not quiet and sys.stderr.isatty())
-    try:
-        return build_parallel(logs, workers=parallel.workers, scheduler=parallel.scheduler,
-                              on_parts=progress, **settings)
-    finally:
-        progress.close()
+    def parts_done(done: int, total: int, scans: int) -> None:
+        progress.stage(f"parts {done}/{total} done, {scans} scans")
 
-
-class _PartsProgress:
-    """``parts 3/8  scans 12000  41.2 s`` on stderr, redrawn as parts finish."""
-
-    def __init__(self, enabled: bool) -> None:
-        self.enabled = enabled
-        self.start = time.monotonic()
-        self.shown = False
-
-    def __call__(self, done: int, total: int, scans: int) -> None:
-        if self.enabled:
-            self.shown = True
-            click.echo(f"\r  parts {done}/{total}  scans {scans}  "
-                       f"{time.monotonic() - self.start:5.1f} s", err=True, nl=False)
-
-    def close(self) -> None:
-        if self.shown:
-            click.echo("\r\033[K", err=True, nl=False)
+    progress.stage(f"building in parts on {parallel.scheduler or 'a local cluster'}")
+    return build_parallel(logs, workers=parallel.workers, scheduler=parallel.scheduler,
+                          on_parts=parts_done, **settings)
