@@ -177,7 +177,7 @@ class BatchInserter:
             self.grid = new_grid()
             self.max_in_flight = self.MAX_IN_FLIGHT
             self._insert_scans = self.grid.insert_scans
-            self.worker.submit(raycast.warm_up)  # overlaps opening the first log
+            self.worker.submit(raycast.warm_up, self.grid.kernel_planes)  # overlaps opening the log
 
     def add(self, scan: PosedScan) -> None:
         """Queue one scan in its sensor model's batch; a full batch goes to the kernel."""

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -173,20 +174,36 @@ class EvidenceGrid(OccupancyGrid):
     """An occupancy grid that keeps, per cell, the composed update of what it was given.
 
     Built like :class:`OccupancyGrid` (``growing``, ``from_corner``) and fed through
-    ``insert_scans``. Each batch runs the ray-casting kernel three times, with the same
-    cells and rules as a serial build: into the shift channel (the grid's own storage,
-    NaN = never observed) with no clamp, and into the low and high channels, which start
+    ``insert_scans``, with the same cells and rules as a serial build, in three planes of
+    one ``(3, H, W)`` stack that one walk of the kernel updates together
+    (:func:`~gridmap_cli.core.raycast.insert_beams_stacked`): the shift (the grid's own
+    storage, NaN = never observed) with no clamp, and the low and high planes, which start
     at -inf and +inf, with the model's clamp (``x -> min(H, max(L, x + d))`` applied to
     -inf and +inf gives the composition's bounds).
     """
 
+    kernel_planes: ClassVar[int] = 3
+
     def _setup(self, width: int, height: int, *args: object, **kwargs: object) -> None:
         super()._setup(width, height, *args, **kwargs)  # type: ignore[arg-type]
-        self._low = np.full((height, width), -np.inf, dtype=np.float32)
-        self._high = np.full((height, width), np.inf, dtype=np.float32)
+        self._stack_planes((0, 0), None)
+
+    def _stack_planes(self, at: tuple[int, int], old: NDArray[np.float32] | None) -> None:
+        """Put the grid's storage in plane 0 of a new stack, the old bounds at ``at``."""
+        stack = np.empty((3, *self._log_odds.shape), dtype=np.float32)
+        stack[0] = self._log_odds
+        stack[1] = -np.inf
+        stack[2] = np.inf
+        if old is not None:
+            ox, oy = at
+            h, w = old.shape[1:]
+            stack[1:, oy : oy + h, ox : ox + w] = old[1:]
+        self._stack = stack
+        self._log_odds = stack[0]
+        self._low, self._high = stack[1], stack[2]
 
     def _insert(self, poses, offsets, angles, ranges, rmin, rmax, model, sensor_accuracy):
-        """Insert classified beams into the three channels (three kernel passes)."""
+        """Insert classified beams into the three planes (one walk of the kernel)."""
         from gridmap_cli.core import raycast
 
         m = self._model_for(model, sensor_accuracy)
@@ -199,16 +216,13 @@ class EvidenceGrid(OccupancyGrid):
         if int(counts[KIND_HIT] + counts[KIND_CLEAR]) and self._log_odds.size:
             if self._mark is None:
                 self._mark = np.zeros(self._log_odds.shape, dtype=MARK_DTYPE)
-            sensors = np.ascontiguousarray(poses[:, :2])
-            lattice = (*self._anchor, self.resolution, self._anchor_col, self._anchor_row)
-            channels = ((self._log_odds, (m.hit, m.miss, -math.inf, math.inf)),
-                        (self._low, (m.hit, m.miss, m.clamp_min, m.clamp_max)),
-                        (self._high, (m.hit, m.miss, m.clamp_min, m.clamp_max)))
-            for channel, rule in channels:  # each pass stamps its own scan ids
-                self._scan_id, hits, misses = raycast.insert_beams(
-                    channel, self._mark, self._scan_id, sensors, offsets, ex, ey, kind,
-                    lattice, rule,
-                )
+            clamp = (m.clamp_min, m.clamp_max)
+            self._scan_id, hits, misses = raycast.insert_beams_stacked(
+                self._stack, self._mark, self._scan_id, np.ascontiguousarray(poses[:, :2]),
+                offsets, ex, ey, kind,
+                (*self._anchor, self.resolution, self._anchor_col, self._anchor_row),
+                (m.hit, m.miss), ((-math.inf, math.inf), clamp, clamp),
+            )  # fmt: skip
             self._touch()
         return InsertStats(
             scans=int(poses.shape[0]), beams=int(ranges.size), hit_beams=int(counts[KIND_HIT]),
@@ -218,16 +232,12 @@ class EvidenceGrid(OccupancyGrid):
         )
 
     def ensure_contains(self, xmin: float, ymin: float, xmax: float, ymax: float) -> bool:
-        """Grow as :meth:`OccupancyGrid.ensure_contains`, the low and high channels too."""
-        before = (self._anchor_col, self._anchor_row, self._low.shape)
+        """Grow as :meth:`OccupancyGrid.ensure_contains`, the low and high planes too."""
+        before = (self._anchor_col, self._anchor_row)
+        old = self._stack
         grew = super().ensure_contains(xmin, ymin, xmax, ymax)
         if grew:
-            ox, oy = self._anchor_col - before[0], self._anchor_row - before[1]
-            h, w = before[2]
-            for name, fill in (("_low", -np.inf), ("_high", np.inf)):
-                grown = np.full(self._log_odds.shape, fill, dtype=np.float32)
-                grown[oy : oy + h, ox : ox + w] = getattr(self, name)
-                setattr(self, name, grown)
+            self._stack_planes((self._anchor_col - before[0], self._anchor_row - before[1]), old)
         return grew
 
     def placed(self) -> PlacedEvidence | None:

@@ -23,6 +23,7 @@ import operator
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import replace
 from types import ModuleType
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -183,6 +184,9 @@ class OccupancyGrid:
         max_cells: the memory budget in cells.
         growable: whether :meth:`insert_scan` grows the grid to fit the data.
     """
+
+    kernel_planes: ClassVar[int] = 1
+    """Planes of cells one walk of the kernel updates (see ``raycast.warm_up``)."""
 
     def __init__(
         self,

@@ -93,6 +93,7 @@ __all__ = [
     "InsertStats",
     "classify_beams",
     "insert_beams",
+    "insert_beams_stacked",
     "reference_cells",
     "reference_insert",
     "trace_cells",
@@ -147,26 +148,36 @@ def _select(typingctx, cond, a, b):
 
 
 @numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def _update(plo, pmark, j, sid, inc, cmin, cmax):
+def _update(plo, pmark, j, sid, inc, clamps, plane):
     """Apply ``inc`` to flat cell ``j`` unless it is marked ``sid``; 1 if applied, else 0.
 
     The update of one cell under the once-per-scan rule: NaN (unknown) counts as 0, the
     sum is clamped to ``[cmin, cmax]`` (``cmin < cmax``, as a :class:`SensorModel` has
-    it) and rounded to float32. Branch-free: whether a cell is new to the scan, and
-    whether it is still unknown, are unpredictable (they flip along a beam near the
-    sensor and the edge of the known area), so the updated value is always computed and
-    the cell always stored, with its old bits when it was already marked. Which of the two
-    is stored is decided by a float32 compare and an unpredictable select (see
-    :func:`_select`); with an integer compare LLVM branches.
+    it) and rounded to float32. ``clamps`` holds one ``(cmin, cmax)`` per plane of the
+    storage (planes ``plane`` cells apart): every plane gets the same update of the same
+    cell, each with its own clamp (one plane for a grid, three for
+    :class:`~gridmap_cli.core.evidence.EvidenceGrid`). The tuple's length is a constant of
+    the compiled code, so the loop over planes unrolls and one plane costs what it did
+    before there were planes.
+
+    Branch-free: whether a cell is new to the scan, and whether it is still unknown, are
+    unpredictable (they flip along a beam near the sensor and the edge of the known area),
+    so the updated value is always computed and the cell always stored, with its old bits
+    when it was already marked. Which of the two is stored is decided by a float32 compare
+    and an unpredictable select (see :func:`_select`); with an integer compare LLVM
+    branches.
     """
     m = pmark[j]
     pmark[j] = sid
-    f = plo[j]
-    v = np.float64(_select(f != f, np.float32(0.0), f)) + inc
-    v = cmin if v < cmin else v
-    v = cmax if v > cmax else v
     fresh = np.float32(m) - np.float32(sid) != np.float32(0.0)  # exact: both < 2**24
-    plo[j] = _select(fresh, np.float32(v), f)
+    for k in range(len(clamps)):
+        q = j + k * plane
+        f = plo[q]
+        v = np.float64(_select(f != f, np.float32(0.0), f)) + inc
+        cmin, cmax = clamps[k]
+        v = cmin if v < cmin else v
+        v = cmax if v > cmax else v
+        plo[q] = _select(fresh, np.float32(v), f)
     return 1 if m != sid else 0
 
 
@@ -420,7 +431,7 @@ def _classify(poses, offsets, angles, ranges, rmin, rmax, clear):
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _walk(
     plo, pmark, sid, i, dix, diy, rx, ry, cut_x, cut_y, x0m, y0m, nbx, nby, adx, ady, tie_x,
-    tie_y, include_end, inc, cmin, cmax,
+    tie_y, include_end, inc, clamps, plane,
 ):  # fmt: skip
     """The walk of one beam that starts in the grid; returns the cells updated.
 
@@ -444,7 +455,7 @@ def _walk(
         qx = (nbx + 1.0 - x0m) * ady
         qy = (nby + 1.0 - y0m) * adx
         while True:
-            n += _update(plo, pmark, i, sid, inc, cmin, cmax)
+            n += _update(plo, pmark, i, sid, inc, clamps, plane)
             if cx < cy:
                 i += dix
                 nbx += 1.0
@@ -480,7 +491,7 @@ def _walk(
         # The next step along the exhausted axis leaves the grid: only steps along the
         # other one that come before it remain in the grid.
         while True:
-            n += _update(plo, pmark, i, sid, inc, cmin, cmax)
+            n += _update(plo, pmark, i, sid, inc, clamps, plane)
             if rx > 0 and not (cx < cy or (cx == cy and tie_x and not tie_y)):
                 break  # y (or diagonal) first: out
             if ry > 0 and not (cy < cx or (cx == cy and tie_y and not tie_x)):
@@ -503,7 +514,7 @@ def _walk(
     d = dix if rx > 0 else diy
     last = 1 if include_end or cut_x or cut_y else 0
     for _ in range(rx + ry + last):
-        n += _update(plo, pmark, i, sid, inc, cmin, cmax)
+        n += _update(plo, pmark, i, sid, inc, clamps, plane)
         i += d
     return n
 
@@ -511,7 +522,7 @@ def _walk(
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _walk_checked(
     plo, pmark, h, w, sid, c, r, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady, tie_x, tie_y,
-    include_end, inc, cmin, cmax,
+    include_end, inc, clamps, plane,
 ):  # fmt: skip
     """The walk of :func:`_walk` from storage cell ``(c, r)``, testing each cell.
 
@@ -530,7 +541,7 @@ def _walk_checked(
         else:
             break
         if 0 <= c < w and 0 <= r < h:
-            n += _update(plo, pmark, r * w + c, sid, inc, cmin, cmax)
+            n += _update(plo, pmark, r * w + c, sid, inc, clamps, plane)
         if step_x:
             c += sx
             nbx += 1.0
@@ -546,7 +557,7 @@ def _walk_checked(
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _insert(
-    lo, mark, sid, sensors, offsets, ex, ey, kind, ax, ay, res, kx, ky, hit, miss, cmin, cmax
+    lo, mark, sid, sensors, offsets, ex, ey, kind, ax, ay, res, kx, ky, hit, miss, clamps
 ):
     """Insert scans whose beams are classified: ``(last scan id, hit updates, miss updates)``.
 
@@ -556,7 +567,8 @@ def _insert(
     Beams that start in the grid walk without bounds tests (:func:`_walk`), others test
     each cell (:func:`_walk_checked`).
     """
-    h, w = lo.shape
+    _planes, h, w = lo.shape
+    plane = h * w
     plo = _data(lo)
     pmark = _data(mark)
     xlo = -kx - _MARGIN
@@ -580,7 +592,7 @@ def _insert(
                 fx = np.floor((ex[b] - ax) / res) + kx
                 fy = np.floor((ey[b] - ay) / res) + ky
                 if 0.0 <= fx < w and 0.0 <= fy < h:
-                    n_hit += _update(plo, pmark, int(fy) * w + int(fx), sid, hit, cmin, cmax)
+                    n_hit += _update(plo, pmark, int(fy) * w + int(fx), sid, hit, clamps, plane)
         # 2. misses along every beam, on cells not yet updated in this scan
         for b in range(b0, b1):
             k = kind[b]
@@ -602,12 +614,12 @@ def _insert(
                 ly = min(ry, h - 1 - r if sy > 0 else r)
                 n_miss += _walk(
                     plo, pmark, sid, r * w + c, sx, sy * w, lx, ly, lx < rx, ly < ry, x0m, y0m,
-                    nbx, nby, adx, ady, tie_x, tie_y, include_end, miss, cmin, cmax,
+                    nbx, nby, adx, ady, tie_x, tie_y, include_end, miss, clamps, plane,
                 )  # fmt: skip
             else:
                 n_miss += _walk_checked(
                     plo, pmark, h, w, sid, c, r, sx, sy, rx, ry, x0m, y0m, nbx, nby, adx, ady,
-                    tie_x, tie_y, include_end, miss, cmin, cmax,
+                    tie_x, tie_y, include_end, miss, clamps, plane,
                 )  # fmt: skip
     return sid, n_hit, n_miss
 
@@ -673,12 +685,42 @@ def insert_beams(
     Returns:
         ``(scan_id, hit_updates, miss_updates)``.
     """
-    ax, ay, res, kx, ky = lattice
     hit, miss, cmin, cmax = model
+    return insert_beams_stacked(
+        log_odds[np.newaxis], mark, scan_id, sensors, offsets, ex, ey, kind, lattice,
+        (hit, miss), ((cmin, cmax),),
+    )  # fmt: skip
+
+
+def insert_beams_stacked(
+    planes: NDArray[np.float32],
+    mark: NDArray[np.uint16],
+    scan_id: int,
+    sensors: NDArray[np.float64],
+    offsets: NDArray[np.int64],
+    ex: NDArray[np.float64],
+    ey: NDArray[np.float64],
+    kind: NDArray[np.uint8],
+    lattice: tuple[float, float, float, int, int],
+    increments: tuple[float, float],
+    clamps: tuple[tuple[float, float], ...],
+) -> tuple[int, int, int]:
+    """Insert classified beams into every plane of ``planes`` in one walk, in place.
+
+    Each plane gets the updates :func:`insert_beams` would give it (same cells, same
+    increments, the same float32 results), with its own clamp: one walk of the beams
+    instead of one per plane. ``planes`` is a C-contiguous ``(P, H, W)`` float32 array,
+    ``clamps`` its ``P`` pairs ``(clamp_min, clamp_max)`` (``(-inf, inf)``: no clamp),
+    ``increments`` ``(hit, miss)``; the other arguments are those of :func:`insert_beams`.
+    """
+    ax, ay, res, kx, ky = lattice
+    hit, miss = increments
+    if planes.ndim != 3 or len(clamps) != planes.shape[0] or not planes.flags.c_contiguous:
+        raise ValueError(f"{len(clamps)} clamps for planes of shape {planes.shape}")
     return _insert(
-        log_odds, mark, int(scan_id), sensors, offsets, ex, ey, kind,
-        float(ax), float(ay), float(res), int(kx), int(ky),
-        float(hit), float(miss), float(cmin), float(cmax),
+        planes, mark, int(scan_id), sensors, offsets, ex, ey, kind,
+        float(ax), float(ay), float(res), int(kx), int(ky), float(hit), float(miss),
+        tuple((float(lo), float(hi)) for lo, hi in clamps),
     )  # fmt: skip
 
 
@@ -772,20 +814,21 @@ def reference_insert(
                     apply(cell, miss)
 
 
-def warm_up() -> None:
+def warm_up(planes: int = 1) -> None:
     """Load (or compile) the kernels now, on a 4 x 4 grid, so the first real scan does not wait.
 
     Numba loads compiled code from its cache at the first call of each function; a build
-    calls this on its kernel thread while the main thread opens the log.
+    calls this on its kernel thread while the main thread opens the log. ``planes`` picks
+    the kernel: 1 for a grid, 3 for an evidence grid (each is compiled on its own).
     """
-    grid = np.full((4, 4), np.nan, dtype=np.float32)
+    stack = np.full((planes, 4, 4), np.nan, dtype=np.float32)
     mark = np.zeros((4, 4), dtype=MARK_DTYPE)
     poses = np.array([[0.5, 0.5, 0.0]])
     offsets = np.array([0, 1], dtype=np.int64)
     ex, ey, kind, _counts, _bbox = classify_beams(
         poses, offsets, np.zeros(1), np.array([2.0]), np.zeros(1), np.full(1, np.inf), None
     )
-    insert_beams(
-        grid, mark, 0, np.ascontiguousarray(poses[:, :2]), offsets, ex, ey, kind,
-        (0.0, 0.0, 1.0, 0, 0), (0.85, -0.4, -2.0, 3.5),
+    insert_beams_stacked(
+        stack, mark, 0, np.ascontiguousarray(poses[:, :2]), offsets, ex, ey, kind,
+        (0.0, 0.0, 1.0, 0, 0), (0.85, -0.4), ((-2.0, 3.5),) * planes,
     )  # fmt: skip

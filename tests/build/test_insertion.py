@@ -18,6 +18,8 @@ from gridmap_cli.core.sensor_model import SensorModel
 class _SlowGrid:
     """Stands in for the grid: records each batch, and holds the first until released."""
 
+    kernel_planes = 1
+
     def __init__(self) -> None:
         self.release = threading.Event()
         self.batches: list[list[float]] = []

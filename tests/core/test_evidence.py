@@ -86,3 +86,32 @@ def test_shapes_must_agree():
     with pytest.raises(ParameterError):
         Evidence(np.zeros((2, 2), np.float32), np.zeros((2, 2), np.float32),
                  np.zeros((1, 2), np.float32))
+
+
+def test_a_growing_evidence_grid_keeps_its_planes_where_a_fixed_one_has_them():
+    """Growth moves all three planes alike: the same evidence as a grid that never grew."""
+    from gridmap_cli.core.evidence import EvidenceGrid
+    from gridmap_cli.core.grid import OccupancyGrid
+
+    rng = np.random.default_rng(7)
+    angles = np.linspace(-math.pi, math.pi, 90, endpoint=False)
+    grown = EvidenceGrid.growing(0.1, anchor=(-20.0, -20.0), chunk_cells=16)
+    fixed = EvidenceGrid.from_corner(400, 400, 0.1, (-20.0, -20.0))
+    plain = OccupancyGrid.growing(0.1, anchor=(-20.0, -20.0), chunk_cells=16)
+    for step in range(12):  # a widening spiral: the growing grid grows on every side
+        radius, turn = 0.6 * step, 1.9 * step
+        poses = np.array([[radius * math.cos(turn), radius * math.sin(turn), 0.3 * step]])
+        ranges = rng.uniform(0.5, 4.0, (1, angles.size))
+        for grid in (grown, fixed, plain):
+            grid.insert_scans(poses, angles, ranges, range_max=3.5)
+    assert grown.width < 400 and grown.width > 16  # it grew, and stayed smaller
+    a, b = grown.placed(), fixed.placed()
+    assert (a.col, a.row) == (b.col, b.row)
+    for mine, theirs in zip(a.evidence.channels(), b.evidence.channels(), strict=True):
+        np.testing.assert_array_equal(mine.view(np.uint32), theirs.view(np.uint32))
+    observed = a.evidence.observed()
+    assert 0 < observed.sum() < observed.size
+    assert np.isfinite(a.evidence.low[observed]).all()  # every seen cell was clamped
+    values = a.evidence.log_odds()
+    c0, r0, c1, r1 = plain.observed_bounds()
+    np.testing.assert_array_equal(values, plain._log_odds[r0 : r1 + 1, c0 : c1 + 1])

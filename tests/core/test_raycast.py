@@ -560,3 +560,47 @@ def test_kernel_bit_identical_to_frozen_kernel_on_small_grids(seed):
         )
         assert got == want
         _same_bits(lo, lo_ref)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_stacked_planes_get_each_the_updates_of_their_own_pass(seed):
+    """One walk into three planes = three walks into one plane each, bit for bit.
+
+    The planes start differently (values with NaN, -inf, +inf) and clamp differently (none,
+    the model's, a tighter one), as an evidence grid's shift, low and high do.
+    """
+    rng = np.random.default_rng(seed)
+    h, w = 29, 41
+    lattice = (0.25, -0.75, 0.5, 3, 5)
+    clamps = ((-math.inf, math.inf), (-2.0, 3.5), (-1.0, 1.5))
+    start = np.where(rng.random((h, w)) < 0.4, np.float32(np.nan), rng.uniform(-2, 3.5, (h, w)))
+    stack = np.stack([start, np.full((h, w), -np.inf), np.full((h, w), np.inf)]).astype(np.float32)
+    singles = [plane.copy() for plane in stack]
+    mark = np.zeros((h, w), dtype=rc.MARK_DTYPE)
+    marks = [mark.copy() for _ in singles]
+    sid = 65533 if seed == 2 else 0  # seed 2 wraps the scan ids
+    sids = [sid] * 3
+    for _ in range(3):
+        sensors, offsets, ex, ey, kind = _random_scans(rng, 5, 30, h, w, spread=6.0)
+        sensors = sensors * lattice[2] + lattice[:2]
+        ex, ey = ex * lattice[2] + lattice[0], ey * lattice[2] + lattice[1]
+        got = rc.insert_beams_stacked(stack, mark, sid, sensors, offsets, ex, ey, kind, lattice,
+                                      (0.85, -0.41), clamps)
+        for k, (plane, clamp) in enumerate(zip(singles, clamps, strict=True)):
+            want = rc.insert_beams(plane, marks[k], sids[k], sensors, offsets, ex, ey, kind,
+                                   lattice, (0.85, -0.41, *clamp))
+            assert got == want and got[1] > 0 and got[2] > 0
+            sids[k] = want[0]
+        sid = got[0]
+    for plane, single in zip(stack, singles, strict=True):
+        _same_bits(plane, single)
+    assert np.isfinite(stack[1:]).any() and np.isinf(stack[1:]).any()  # seen and unseen
+
+
+def test_stacked_planes_must_match_their_clamps():
+    stack = np.zeros((2, 4, 4), dtype=np.float32)
+    args = (np.zeros((4, 4), dtype=rc.MARK_DTYPE), 0, np.zeros((1, 2)),
+            np.array([0, 0], dtype=np.int64), np.zeros(0), np.zeros(0), np.zeros(0, np.uint8),
+            (0.0, 0.0, 1.0, 0, 0), (0.85, -0.4))
+    with pytest.raises(ValueError, match="3 clamps for planes of shape"):
+        rc.insert_beams_stacked(stack, *args, ((-1.0, 1.0),) * 3)
