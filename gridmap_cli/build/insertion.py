@@ -4,7 +4,9 @@ The kernel releases the GIL, so ray casting of one batch overlaps the decoding a
 resolution of the next. The worker thread either calls the kernel itself (``"thread"``)
 or drives a helper process that does (``"process"``, see
 :mod:`~gridmap_cli.build.kernel_process`): then the build's process never loads numba and
-shares no GIL with the kernel. Also here: the compact per-scan trajectory a build keeps.
+shares no GIL with the kernel. With no core to spare (a part on a local Dask cluster of a
+worker per core), ``"inline"`` calls the kernel in the caller's own thread. Also here: the
+compact per-scan trajectory a build keeps.
 """
 
 from __future__ import annotations
@@ -121,6 +123,21 @@ def short_switch_interval() -> Iterator[None]:
                 sys.setswitchinterval(_SWITCH_USERS[1])
 
 
+class _InlineExecutor:
+    """The one method of an executor that :class:`BatchInserter` uses, run in the caller."""
+
+    def submit(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Future[Any]:
+        future: Future[Any] = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except Exception as err:  # handed over as a thread's would be
+            future.set_exception(err)
+        return future
+
+    def shutdown(self, wait: bool = True) -> None:
+        """Nothing runs in the background."""
+
+
 class BatchInserter:
     """Batches posed scans into kernel calls on a worker thread, and keeps the trajectory.
 
@@ -130,10 +147,11 @@ class BatchInserter:
     ranges) wait, so memory stays bounded. One sensor model per batch (per scan topic when
     topics have their own accuracy).
 
-    ``kernel`` is ``"thread"`` (the worker thread calls the kernel on ``grid``) or
+    ``kernel`` is ``"thread"`` (the worker thread calls the kernel on ``grid``),
     ``"process"`` (it drives a :class:`~gridmap_cli.build.kernel_process.KernelProcess` holding
-    the grid; if no helper can be started, it falls back to ``"thread"``). Either way
-    :meth:`result` returns the grid with everything inserted.
+    the grid; if no helper can be started, it falls back to ``"thread"``) or ``"inline"``
+    (no worker thread: each batch is ray-cast when it is full, in the caller's thread). In
+    every case :meth:`result` returns the grid with everything inserted.
     """
 
     MAX_IN_FLIGHT = 2
@@ -153,7 +171,10 @@ class BatchInserter:
         self.trajectory = Trajectory()
         self.batches: dict[int, list[PosedScan]] = {}  # one per sensor model (id)
         self.hit_beams = 0
-        self.worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gridmap-raycast")
+        self.worker: ThreadPoolExecutor | _InlineExecutor = (
+            _InlineExecutor() if kernel == "inline"
+            else ThreadPoolExecutor(max_workers=1, thread_name_prefix="gridmap-raycast")
+        )  # fmt: skip
         self.in_flight: deque[tuple[Future[Any], str, int]] = deque()
         self.in_flight_bytes = 0
         self.helper: Any = None
@@ -177,7 +198,8 @@ class BatchInserter:
             self.grid = new_grid()
             self.max_in_flight = self.MAX_IN_FLIGHT
             self._insert_scans = self.grid.insert_scans
-            self.worker.submit(raycast.warm_up, self.grid.kernel_planes)  # overlaps opening the log
+            # overlaps opening the log (in a thread)
+            self.worker.submit(raycast.warm_up, self.grid.kernel_planes)
 
     def add(self, scan: PosedScan) -> None:
         """Queue one scan in its sensor model's batch; a full batch goes to the kernel."""

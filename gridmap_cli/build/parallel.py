@@ -18,11 +18,12 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -103,12 +104,24 @@ def build_parallel(
         parts = plan_parts(paths, job, 1)
         result = _run_inline(parts, job, on_parts)
     else:
+        job = replace(job, kernel=part_kernel(workers, scheduler))
         with _cluster(workers, scheduler) as client:
             count = workers or max(1, len(client.scheduler_info().get("workers", {})))
             parts = plan_parts(paths, job, count)
             result = _run_dask(client, parts, job, on_parts)
     raise_failure(result)
     return _finish(result, job, paths, started)
+
+
+def part_kernel(workers: int | None, scheduler: str | None) -> str:
+    """Where the parts ray-cast (:attr:`BuildJob.kernel`).
+
+    ``"inline"`` on a local cluster with a worker on every core (a kernel thread would
+    only take turns with the other workers), else ``"thread"``.
+    """
+    if scheduler is None and workers is not None and workers >= (os.cpu_count() or 1):
+        return "inline"
+    return "thread"
 
 
 def _run_inline(parts: list[Part], job: BuildJob, on_parts: PartsCallback | None) -> PartResult:

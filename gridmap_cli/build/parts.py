@@ -50,7 +50,13 @@ _END_OF_TIME = 2**63 - 1
 
 @dataclass(frozen=True)
 class BuildJob:
-    """What every part of one build shares: the settings of ``build_map``."""
+    """What every part of one build shares: the settings of ``build_map``, and ``kernel``.
+
+    ``kernel`` is where a part ray-casts (see :class:`~gridmap_cli.build.insertion.BatchInserter`):
+    ``"thread"`` overlaps it with decoding on a spare core; ``"inline"``, in the part's own
+    thread, is for a cluster with a worker on every core, where a kernel thread only takes
+    turns with the other workers (on 2 cores and 2 workers, about a fifth more CPU).
+    """
 
     format_name: str | None = None
     read_options: ReadOptions = field(default_factory=ReadOptions)
@@ -59,6 +65,7 @@ class BuildJob:
     poses: PoseSettings = field(default_factory=PoseSettings)
     extents: Extents = field(default_factory=Extents)
     window: TimeWindow = field(default_factory=TimeWindow)
+    kernel: str = "thread"
 
 
 @dataclass(frozen=True)
@@ -194,7 +201,7 @@ def _run(part: Part, job: BuildJob) -> PartResult:
                                         model=models[""])
     else:
         grid = EvidenceGrid.growing(job.resolution, model=models[""])
-    inserter = BatchInserter(lambda: grid, models, job.model, None, "thread")
+    inserter = BatchInserter(lambda: grid, models, job.model, None, job.kernel)
     stats = inserter.stats
     read_options = replace(job.read_options, log_window_ns=part.read_ns)
     try:

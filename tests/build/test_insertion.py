@@ -71,9 +71,10 @@ def test_ranges_in_flight_stay_within_the_byte_bound(monkeypatch: pytest.MonkeyP
     assert inserter.stats.scans_used == 6 * BATCH_SCANS
 
 
-def test_thread_kernel_inserts_into_the_given_grid() -> None:
+@pytest.mark.parametrize("kernel", ["thread", "inline"])
+def test_in_process_kernels_insert_into_the_given_grid(kernel: str) -> None:
     grid = OccupancyGrid.from_corner(40, 10, 0.1, (-1.0, -0.5))
-    inserter = BatchInserter(lambda: grid, {"": grid.model}, ModelSettings(), None)
+    inserter = BatchInserter(lambda: grid, {"": grid.model}, ModelSettings(), None, kernel)
     try:
         pose = Pose2D(0.05, 0.05, 0.0)
         inserter.add(PosedScan(0, pose, pose, np.zeros(1), np.array([1.0])))
@@ -84,3 +85,26 @@ def test_thread_kernel_inserts_into_the_given_grid() -> None:
     # hit at x = 1.05: column floor((1.05 + 1.0) / 0.1) = 20, row floor(0.55 / 0.1) = 5
     assert grid.grid[5, 20] > 50
     assert inserter.stats.scans_used == 1
+
+
+def test_the_inline_kernel_runs_each_full_batch_in_the_callers_thread() -> None:
+    grid = OccupancyGrid.from_corner(40, 10, 0.1, (-1.0, -0.5))
+    threads: list[threading.Thread] = []
+    insert = grid.insert_scans
+
+    def recording(*args, **kwargs):
+        threads.append(threading.current_thread())
+        return insert(*args, **kwargs)
+
+    grid.insert_scans = recording  # type: ignore[method-assign]
+    inserter = BatchInserter(lambda: grid, {"": grid.model}, ModelSettings(), None, "inline")
+    try:
+        pose = Pose2D(0.05, 0.05, 0.0)
+        for i in range(BATCH_SCANS):
+            inserter.add(PosedScan(i, pose, pose, np.zeros(1), np.array([1.0])))
+        assert threads == [threading.current_thread()]  # done as the batch filled
+        assert inserter.grid.grid[5, 20] > 50
+        inserter.finish()
+    finally:
+        inserter.close()
+    assert inserter.stats.scans_used == BATCH_SCANS

@@ -48,6 +48,26 @@ def test_one_part_is_the_serial_map_bit_for_bit() -> None:
     assert list(parallel.trajectory) == list(serial.trajectory)
 
 
+def test_a_part_ray_cast_inline_is_the_serial_map_bit_for_bit() -> None:
+    serial = build_map([SAMPLES / "building.bag"], kernel="thread")
+    parallel = build_parallel([SAMPLES / "building.bag"], kernel="inline")
+    assert np.array_equal(parallel.map.log_odds, serial.map.log_odds, equal_nan=True)
+    assert np.count_nonzero(~np.isnan(serial.map.log_odds)) > 1000
+
+
+@pytest.mark.parametrize(("cores", "workers", "scheduler", "kernel"), [
+    (2, 2, None, "inline"), (2, 3, None, "inline"), (8, 2, None, "thread"),
+    (2, None, "tcp://127.0.0.1:8786", "thread"),  # a remote worker's cores are unknown
+])
+def test_parts_ray_cast_inline_when_every_core_has_a_worker(
+    monkeypatch, cores, workers, scheduler, kernel
+) -> None:
+    import gridmap_cli.build.parallel as parallel
+
+    monkeypatch.setattr(parallel.os, "cpu_count", lambda: cores)
+    assert parallel.part_kernel(workers, scheduler) == kernel
+
+
 def test_parts_of_several_logs_compose_in_order_on_a_local_cluster() -> None:
     serial = build_map(LOGS, kernel="thread")
     parallel = build_parallel(LOGS, workers=2)
