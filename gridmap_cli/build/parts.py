@@ -19,6 +19,7 @@ docs/parallel.md). Nothing here imports Dask.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -284,7 +285,9 @@ def raise_failure(result: PartResult) -> None:
 
 
 def _worker_address() -> str:
-    """The Dask worker running this part, or ``local`` outside Dask."""
+    """The Dask worker running this part, or ``local`` outside Dask (never importing it)."""
+    if "distributed" not in sys.modules:
+        return "local"
     try:
         from distributed import get_worker
 

@@ -109,11 +109,12 @@ def test_without_dask_the_options_say_how_to_install_it(monkeypatch) -> None:
         build_parallel([SAMPLES / "building.csv"], workers=2)
 
 
-def test_a_serial_build_never_imports_dask(tmp_path: Path) -> None:
+@pytest.mark.parametrize("extra", [[], ["--keep-evidence"]])  # the latter in parts, in-process
+def test_a_serial_build_never_imports_dask(tmp_path: Path, extra: list[str]) -> None:
     code = ("import sys; from gridmap_cli.cli.main import cli; "
             "from click.testing import CliRunner; "
             f"r = CliRunner().invoke(cli, ['build', '-q', {str(LOGS[2])!r}, '-o', "
-            f"{str(tmp_path / 'm')!r}]); assert r.exit_code == 0, r.output; "
+            f"{str(tmp_path / 'm')!r}, *{extra!r}]); assert r.exit_code == 0, r.output; "
             "print(any(m.split('.')[0] in ('dask', 'distributed') for m in sys.modules))")
     env = {**os.environ, "PYTHONPATH": str(ROOT), "GRIDMAP_KERNEL": "thread"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
