@@ -105,9 +105,13 @@ def build_parallel(
         result = _run_inline(parts, job, on_parts)
     else:
         job = replace(job, kernel=part_kernel(workers, scheduler))
+        # A local cluster's size is known: plan first, so that its workers, forked after,
+        # find the readers imported (planning opens every log).
+        parts = plan_parts(paths, job, workers) if scheduler is None and workers else None
         with _cluster(workers, scheduler) as client:
-            count = workers or max(1, len(client.scheduler_info().get("workers", {})))
-            parts = plan_parts(paths, job, count)
+            if parts is None:
+                count = max(1, len(client.scheduler_info().get("workers", {})))
+                parts = plan_parts(paths, job, count)
             result = _run_dask(client, parts, job, on_parts)
     raise_failure(result)
     return _finish(result, job, paths, started)
