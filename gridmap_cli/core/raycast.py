@@ -60,8 +60,9 @@ loop: ``tests/core/test_raycast.py`` checks it against a frozen pure-Python copy
     * While both axes have steps left the one unpredictable branch a cell is the step, and
       the cross product deciding the next step is computed one step ahead; then a straight
       tail along the remaining axis.
-    * The cell update is branch-free (unpredictable selects for unknown cells and for cells
-      already updated in the scan, see :func:`_update`).
+    * A cell already updated in the scan is skipped by a branch (mostly predictable: only
+      near the sensor do beams share cells); whether a cell is still unknown is a select,
+      a mask (see :func:`_update`).
 """
 
 from __future__ import annotations
@@ -129,10 +130,10 @@ def _data(typingctx, arr):
 
 @intrinsic
 def _select(typingctx, cond, a, b):
-    """``a if cond else b`` as an LLVM ``select`` marked unpredictable, so never a branch.
+    """``a if cond else b`` as an LLVM ``select`` marked unpredictable.
 
-    LLVM otherwise turns the selects of :func:`_update` (on a loaded value) back into
-    branches, which mispredict on unknown-vs-known and new-vs-marked cells.
+    For the unknown-or-known choice of :func:`_update` (on a loaded value), which would
+    mispredict as a branch at the edge of the known area.
     """
     if a != b or not isinstance(a, (types.Float, types.Integer)):
         return None
@@ -160,16 +161,18 @@ def _update(plo, pmark, j, sid, inc, clamps, plane):
     the compiled code, so the loop over planes unrolls and one plane costs what it did
     before there were planes.
 
-    Branch-free: whether a cell is new to the scan, and whether it is still unknown, are
-    unpredictable (they flip along a beam near the sensor and the edge of the known area),
-    so the updated value is always computed and the cell always stored, with its old bits
-    when it was already marked. Which of the two is stored is decided by a float32 compare
-    and an unpredictable select (see :func:`_select`); with an integer compare LLVM
-    branches.
+    A cell already updated in this scan is skipped by a branch, as the anchor loop in
+    ``../shared/bench`` and the C reference do. This used to be branch-free (the value
+    always computed, and stored through an unpredictable select on a float compare of the
+    marks), but LLVM (numba 0.68.1) compiled that select into a branch anyway, after the
+    float conversions; the plain branch is the same branch without that work. Speed is the
+    same within the noise (interleaved A/B on the anchor's and the room workloads, see
+    benchmarks/README.md). Whether the cell is still unknown (NaN counts as 0) stays a
+    select (:func:`_select`), which compiles to a mask.
     """
-    m = pmark[j]
+    if pmark[j] == sid:
+        return 0
     pmark[j] = sid
-    fresh = np.float32(m) - np.float32(sid) != np.float32(0.0)  # exact: both < 2**24
     for k in range(len(clamps)):
         q = j + k * plane
         f = plo[q]
@@ -177,8 +180,8 @@ def _update(plo, pmark, j, sid, inc, clamps, plane):
         cmin, cmax = clamps[k]
         v = cmin if v < cmin else v
         v = cmax if v > cmax else v
-        plo[q] = _select(fresh, np.float32(v), f)
-    return 1 if m != sid else 0
+        plo[q] = np.float32(v)
+    return 1
 
 
 # --------------------------------------------------------------------------- walk
