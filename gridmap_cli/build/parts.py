@@ -56,7 +56,8 @@ class BuildJob:
     ``kernel`` is where a part ray-casts (see :class:`~gridmap_cli.build.insertion.BatchInserter`):
     ``"thread"`` overlaps it with decoding on a spare core; ``"inline"``, in the part's own
     thread, is for a cluster with a worker on every core, where a kernel thread only takes
-    turns with the other workers (on 2 cores and 2 workers, about a fifth more CPU).
+    turns with the other workers and its hand-offs cost CPU (a fleet part: 1.2-1.4 s of
+    CPU inline, 1.8-1.9 s with the thread).
     """
 
     format_name: str | None = None
@@ -118,12 +119,19 @@ def plan_parts(logs: list[Path], job: BuildJob, workers: int) -> list[Part]:
     A log is windowed only when it can seek (bags, indexed MCAP), the time window is
     not relative to each log's first scan (``--start``/``--end``), and it is longer than
     :data:`PART_MIN_NS`: into windows of at most :data:`PART_MAX_NS`, and more while
-    there are fewer than :data:`PARTS_PER_WORKER` parts per worker.
+    there are fewer than :data:`PARTS_PER_WORKER` parts per worker or the parts do not
+    share out evenly among the workers (the longest windows are cut first).
     """
     spans = [_span(Path(log), job) for log in logs]
     counts = [0 if span is None else max(1, math.ceil((span[1] - span[0]) / PART_MAX_NS))
               for span in spans]
-    while sum(max(c, 1) for c in counts) < PARTS_PER_WORKER * workers:
+
+    def total() -> int:
+        return sum(max(c, 1) for c in counts)
+
+    # More parts while there are few per worker, then until every worker has as many
+    # (5 windows on 2 workers keep one idle for a fifth of the build).
+    while total() < PARTS_PER_WORKER * workers or total() % workers:
         best = max(range(len(logs)), key=lambda i: _window_length(spans[i], counts[i] + 1))
         if _window_length(spans[best], counts[best] + 1) < PART_MIN_NS:
             break

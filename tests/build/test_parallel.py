@@ -85,15 +85,34 @@ def test_parts_of_several_logs_compose_in_order_on_a_local_cluster() -> None:
 @pytest.mark.skipif(not INTEL.is_file(), reason="needs ../shared/real_logs")
 def test_windows_of_a_real_bag_agree_with_the_serial_build() -> None:
     parts = plan_parts([INTEL], BuildJob(), workers=2)
-    assert len(parts) == 5  # 45 min in windows of at most 10 min
+    assert len(parts) == 6  # 45 min: 5 windows of at most 10 min, then 6 for 2 workers
     starts = [p.scans_ns[0] for p in parts]
     assert starts[0] is None and all(a < b for a, b in itertools.pairwise(starts[1:]))
     assert [p.scans_ns[1] for p in parts[:-1]] == starts[1:]  # the windows tile the log
     serial = build_map([INTEL], kernel="thread")
     parallel = build_parallel([INTEL], workers=2)
-    assert parallel.parts == 5
+    assert parallel.parts == 6
     assert parallel.stats.scans_read == serial.stats.scans_read
     assert agreement(parallel.map, serial.map) >= 0.999
+
+
+@pytest.mark.parametrize(("spans_s", "workers", "windows"), [
+    ([3000], 2, [6]),  # 5 windows of at most 600 s, then one more for an even share
+    ([3000], 4, [8]),  # two parts per worker
+    ([3000, None], 2, [5, 1]),  # a text log is one part: 6 in all already
+    ([1000, 400], 2, [3, 1]),  # the longest windows are cut first (333 s > 200 s)
+    ([100], 2, [1]),  # windows are never cut below 60 s
+])
+def test_logs_are_cut_so_that_the_workers_share_the_parts_evenly(
+    monkeypatch, spans_s, workers, windows
+) -> None:
+    import gridmap_cli.build.parts as parts_module
+
+    spans = {f"log{i}": None if s is None else (0, s * 10**9) for i, s in enumerate(spans_s)}
+    monkeypatch.setattr(parts_module, "_span", lambda log, job: spans[str(log)])
+    parts = plan_parts([Path(name) for name in spans], BuildJob(), workers)
+    assert [sum(p.log == Path(name) for p in parts) for name in spans] == windows
+    assert [p.index for p in parts] == list(range(len(parts)))
 
 
 def test_a_damaged_log_fails_the_build_with_its_name(tmp_path: Path) -> None:
