@@ -14,7 +14,8 @@ identity (``shift`` 0, ``low`` -inf, ``high`` +inf).
 
 :class:`EvidenceGrid` collects a part's evidence in three channels: the chain of updates
 applied to NaN with the clamp disabled (the shift: the plain sum), and to -inf and +inf
-with the model's clamp (``low`` and ``high``): three runs of the ray-casting kernel.
+with the model's clamp (``low`` and ``high``): three planes that one walk of the
+ray-casting kernel updates together.
 Because every clamped float32 update is monotone, the serial value is exactly
 ``min(high, max(low, shift))`` (see docs/parallel.md), so a one-part build equals the
 serial map bit for bit.
