@@ -187,21 +187,17 @@ class EvidenceGrid(OccupancyGrid):
 
     def _setup(self, width: int, height: int, *args: object, **kwargs: object) -> None:
         super()._setup(width, height, *args, **kwargs)  # type: ignore[arg-type]
-        self._stack_planes((0, 0), None)
+        self._stack: NDArray[np.float32] = self._log_odds.base  # see _allocate
 
-    def _stack_planes(self, at: tuple[int, int], old: NDArray[np.float32] | None) -> None:
-        """Put the grid's storage in plane 0 of a new stack, the old bounds at ``at``."""
-        stack = np.empty((3, *self._log_odds.shape), dtype=np.float32)
-        stack[0] = self._log_odds
-        stack[1] = -np.inf
-        stack[2] = np.inf
-        if old is not None:
-            ox, oy = at
-            h, w = old.shape[1:]
-            stack[1:, oy : oy + h, ox : ox + w] = old[1:]
-        self._stack = stack
-        self._log_odds = stack[0]
-        self._low, self._high = stack[1], stack[2]
+    def _allocate(self, shape: tuple[int, int]) -> NDArray[np.float32]:
+        """Plane 0 (the shift, NaN) of a new ``(3, H, W)`` stack, which is its ``base``.
+
+        Planes 1 and 2 (low and high) start at -inf and +inf. Growing allocates the new
+        stack once and moves the old one in, so it never holds more than both stacks.
+        """
+        stack = np.empty((3, *shape), dtype=np.float32)
+        stack[0], stack[1], stack[2] = np.nan, -np.inf, np.inf
+        return stack[0]
 
     def _insert(self, poses, offsets, angles, ranges, rmin, rmax, model, sensor_accuracy):
         """Insert classified beams into the three planes (one walk of the kernel)."""
@@ -237,8 +233,11 @@ class EvidenceGrid(OccupancyGrid):
         before = (self._anchor_col, self._anchor_row)
         old = self._stack
         grew = super().ensure_contains(xmin, ymin, xmax, ymax)
-        if grew:
-            self._stack_planes((self._anchor_col - before[0], self._anchor_row - before[1]), old)
+        if grew:  # the shift moved into plane 0 of a new stack: move low and high alike
+            ox, oy = self._anchor_col - before[0], self._anchor_row - before[1]
+            h, w = old.shape[1:]
+            self._stack = self._log_odds.base
+            self._stack[1:, oy : oy + h, ox : ox + w] = old[1:]
         return grew
 
     def placed(self) -> PlacedEvidence | None:
@@ -250,7 +249,7 @@ class EvidenceGrid(OccupancyGrid):
         cells = (slice(r0, r1 + 1), slice(c0, c1 + 1))
         shift = self._log_odds[cells]
         evidence = Evidence(np.where(np.isnan(shift), np.float32(0), shift).astype(np.float32),
-                            self._low[cells].copy(), self._high[cells].copy())
+                            self._stack[1][cells].copy(), self._stack[2][cells].copy())
         return PlacedEvidence(evidence, c0 - self._anchor_col, r0 - self._anchor_row)
 
     @classmethod

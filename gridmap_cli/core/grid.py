@@ -241,7 +241,7 @@ class OccupancyGrid:
         # when the grid grows left or down
         self._anchor_col, self._anchor_row = int(k[0]), int(k[1])
         # log-odds of every cell from the 0.5 prior, NaN = never observed
-        self._log_odds = _storage.allocate((height, width))
+        self._log_odds = self._allocate((height, width))
         # per-cell scan stamps for the once-per-scan rule: scratch, made at the first
         # insertion and dropped by release_scratch()
         self._mark: NDArray[np.generic] | None = None
@@ -700,6 +700,10 @@ class OccupancyGrid:
 
     # ------------------------------------------------------------------ extents
 
+    def _allocate(self, shape: tuple[int, int]) -> NDArray[np.float32]:
+        """New log-odds storage of ``shape``, all NaN (a subclass may keep more per cell)."""
+        return _storage.allocate(shape)
+
     def ensure_contains(self, xmin: float, ymin: float, xmax: float, ymax: float) -> bool:
         """Grow the storage so that every world point of the box lies in a stored cell.
 
@@ -767,7 +771,7 @@ class OccupancyGrid:
         lo_y -= pads[1]
         nw += pads[0] + pads[2]
         nh += pads[1] + pads[3]
-        new_log_odds = _storage.allocate((nh, nw))
+        new_log_odds = self._allocate((nh, nw))
         if not empty:
             ox, oy = cur[0] - lo_x, cur[1] - lo_y
             new_log_odds[oy : oy + h, ox : ox + w] = self._log_odds
