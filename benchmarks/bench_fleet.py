@@ -8,6 +8,14 @@ class). Run from the repository root::
 
     python benchmarks/bench_fleet.py --repeat 3
     python benchmarks/bench_fleet.py --robots 6 --seconds 300 --repeat 3 --workers 2
+    python benchmarks/bench_fleet.py --breakdown 6   # decoding vs ray casting, per log
+
+``--breakdown N`` measures, in this process, N rounds on one fleet log each: the CPU time
+of a part with the kernel call skipped (decoding, pose resolution, beam classification:
+D), the kernel's own CPU time in a serial build (K) and in a part (three planes), and
+the best a parallel build on two cores can do against the serial one,
+(D + K) / (2 max(D, K)): the serial build decodes on one core while it ray-casts on the
+other, two workers do both.
 """
 
 from __future__ import annotations
@@ -59,12 +67,54 @@ def compare(name: str, logs: list[Path], out: Path, repeat: int, workers: int) -
           f"{100 * agreement(out / 'serial.npy', out / 'parallel.npy'):.3f} %")
 
 
+def breakdown(fleet: list[Path], rounds: int) -> None:
+    """Decoding against ray casting per log (see the module docstring)."""
+    os.environ["GRIDMAP_KERNEL"] = "thread"
+    from gridmap_cli.build.parts import BuildJob, Part, run_part
+    from gridmap_cli.build.pipeline import build_map
+    from gridmap_cli.core import raycast
+
+    kernel = raycast.insert_beams_stacked
+    spent = [0.0]
+
+    def timed(*args):
+        start = time.thread_time()
+        result = kernel(*args)
+        spent[0] += time.thread_time() - start
+        return result
+
+    def skipped(planes, mark, scan_id, sensors, *args):
+        return scan_id + sensors.shape[0], 0, 0
+
+    inline = BuildJob(kernel="inline")
+    build_map(fleet[0])  # kernels loaded, readers imported
+    run_part(Part(0, fleet[0]), inline)
+    for k in range(rounds):
+        log = fleet[1 + k % (len(fleet) - 1)]
+        raycast.insert_beams_stacked = skipped
+        start = time.process_time()
+        run_part(Part(0, log), inline)
+        decode = time.process_time() - start
+        raycast.insert_beams_stacked = timed
+        spent[0] = 0.0
+        build_map(log)
+        one = spent[0]
+        spent[0] = 0.0
+        run_part(Part(0, log), inline)
+        three = spent[0]
+        raycast.insert_beams_stacked = kernel
+        print(f"{log.name}: D {decode:.2f} s, K {one:.2f} s (three planes {three:.2f} s), "
+              f"(D + K) / (2 max(D, K)) = {(decode + one) / (2 * max(decode, one)):.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, default=6)
     parser.add_argument("--seconds", type=float, default=300.0)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--breakdown", type=int, default=0, metavar="N",
+                        help="N rounds of decoding vs ray casting per log, instead of the builds")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
@@ -73,6 +123,9 @@ def main() -> None:
 
         fleet = make_fleet.main([str(out / "fleet"), "--robots", str(args.robots),
                                  "--seconds", str(args.seconds)])
+        if args.breakdown:
+            breakdown(fleet, args.breakdown)
+            return
         compare(f"fleet ({args.robots} x {args.seconds:g} s MCAP)", fleet, out, args.repeat,
                 args.workers)
         if INTEL.is_file():
