@@ -10,8 +10,9 @@ other in this process (``gridmap build --keep-evidence``). Dask (``distributed``
 imported only here, and only for a cluster: ``pip install 'gridmap-cli[dask]'``.
 
 A part that stops on bad input fails the build with its log named and nothing written;
-any other failure is retried once by Dask (a worker that dies too: its parts move to
-another worker), and a part that fails twice fails the build.
+any other error is retried once by Dask, and a part that fails twice fails the build. A
+worker that dies has its parts moved to another worker, up to
+:data:`ALLOWED_WORKER_DEATHS` deaths a part.
 """
 
 from __future__ import annotations
@@ -33,6 +34,12 @@ from gridmap_cli.build.pipeline import BuildResult, check_observed
 from gridmap_cli.errors import GridmapError, InputError, ParameterError
 
 INSTALL_HINT = "parallel builds need Dask: pip install 'gridmap-cli[dask]'"
+ALLOWED_WORKER_DEATHS = 2
+"""Worker deaths a part may see before it fails the build (Dask's ``allowed-failures``).
+
+Dask counts every death of a worker a part was assigned to, also those another part
+caused: two parts that crash their workers at once may each count both deaths. So one to
+spare: a part that kills every worker it runs on fails the build at its third."""
 PartsCallback = Callable[[int, int, int], None]
 """``on_parts(parts_done, parts_total, scans_used)``, called as parts finish."""
 
@@ -91,7 +98,8 @@ def build_parallel(
 
     Raises:
         ParameterError: Dask is missing, or bad settings.
-        GridmapError: bad input in a part (named), or a part that failed twice.
+        GridmapError: bad input in a part (named), a part that failed twice, or one whose
+            workers died more than :data:`ALLOWED_WORKER_DEATHS` times.
     """
     if not logs:
         raise ParameterError("no log given")
@@ -169,10 +177,10 @@ def _run_dask(client: Any, parts: list[Part], job: BuildJob,
             try:
                 used, failure = probe.result()
             except Exception as err:
-                raise InputError(
-                    f"{part.label()}: the part failed twice on the workers "
-                    f"({type(err).__name__}: {str(err)[:200]})"
-                ) from None
+                kind = type(err).__name__
+                what = (f"the workers running this part died {ALLOWED_WORKER_DEATHS + 1} times"
+                        if kind == "KilledWorker" else "the part failed twice on the workers")
+                raise InputError(f"{part.label()}: {what} ({kind}: {str(err)[:200]})") from None
             if failure is not None:
                 raise_failure(PartResult(failure=failure))
             done += 1
@@ -200,7 +208,12 @@ class _cluster:
         except ImportError:
             raise ParameterError(INSTALL_HINT) from None
         logging.getLogger("distributed").setLevel(logging.ERROR)
-        config = {"distributed.scheduler.allowed-failures": 1}
+        config: dict[str, object] = {
+            "distributed.scheduler.allowed-failures": ALLOWED_WORKER_DEATHS,
+            # queued parts wait at the scheduler, not behind a part that may kill its
+            # worker (the default 1.1 sends a one-thread worker two)
+            "distributed.scheduler.worker-saturation": 1.0,
+        }
         if "fork" in multiprocessing.get_all_start_methods() and "numba" not in sys.modules:
             # Workers forked from this process start in 0.8 s instead of 8 s: they need not
             # import numpy and distributed again. Not once numba (LLVM and its threads) is

@@ -191,3 +191,67 @@ def test_a_build_through_an_existing_scheduler(tmp_path: Path) -> None:
                 proc.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 proc.kill()
+
+
+_BUILD_WITH_DYING_WORKERS = """
+import json, sys
+import gridmap_cli.build.parts as parts
+parts._real_run_part = parts.run_part
+import tests.build.dying_parts as dying
+parts.run_part = dying.run_part_after_deaths
+from gridmap_cli.build.parallel import build_parallel
+from gridmap_cli.errors import GridmapError
+try:
+    result = build_parallel(sys.argv[1:], workers=2)
+except GridmapError as err:
+    print(json.dumps({"error": str(err)}))
+else:
+    print(json.dumps({"parts": result.parts, "scans": result.stats.scans_used,
+                      "log_odds": [None if v != v else v
+                                   for v in result.map.log_odds.ravel().tolist()],
+                      "origin": list(result.map.origin)}))
+"""
+
+
+def _build_with_dying_workers(tmp_path: Path, deaths: int, logs: list[Path],
+                              crash: str = "exit") -> dict:
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "GRIDMAP_TEST_DEATHS": str(tmp_path),
+           "GRIDMAP_TEST_DEATHS_PER_PART": str(deaths), "GRIDMAP_TEST_CRASH": crash,
+           "GRIDMAP_KERNEL": "thread"}
+    out = subprocess.run([sys.executable, "-c", _BUILD_WITH_DYING_WORKERS, *map(str, logs)],
+                         capture_output=True, text=True, timeout=240, env=env, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_a_part_whose_worker_dies_once_is_run_again(tmp_path: Path) -> None:
+    logs = [SAMPLES / "building.csv", SAMPLES / "building.mcap"]
+    got = _build_with_dying_workers(tmp_path, 1, logs)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["part0-death0", "part1-death0"]
+    serial = build_map(logs, kernel="thread")
+    assert got["parts"] == 2 and got["scans"] == serial.stats.scans_used
+    assert tuple(got["origin"]) == serial.map.origin
+    values = np.array([np.nan if v is None else v for v in got["log_odds"]], dtype=np.float32)
+    want = serial.map.log_odds.ravel()
+    seen = ~np.isnan(want)
+    assert np.array_equal(np.isnan(values), ~seen)
+    assert np.allclose(values[seen], want[seen], atol=1e-5)
+
+
+def test_a_part_that_kills_every_worker_fails_the_build_with_its_log(tmp_path: Path) -> None:
+    got = _build_with_dying_workers(tmp_path, 5, [SAMPLES / "building.csv"])
+    assert "building.csv" in got["error"]
+    assert "the workers running this part died 3 times" in got["error"]
+    assert len(list(tmp_path.iterdir())) == 3
+
+
+def test_a_part_that_raises_twice_fails_the_build_with_its_log(tmp_path: Path) -> None:
+    got = _build_with_dying_workers(tmp_path, 2, [SAMPLES / "building.csv"], crash="raise")
+    assert "building.csv" in got["error"] and "failed twice" in got["error"]
+    assert "RuntimeError" in got["error"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["part0-death0", "part0-death1"]
+
+
+def test_a_part_that_raises_once_is_run_again(tmp_path: Path) -> None:
+    got = _build_with_dying_workers(tmp_path, 1, [SAMPLES / "building.csv"], crash="raise")
+    assert got["parts"] == 1 and got["scans"] == 60
