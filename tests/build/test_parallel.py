@@ -255,3 +255,22 @@ def test_a_part_that_raises_twice_fails_the_build_with_its_log(tmp_path: Path) -
 def test_a_part_that_raises_once_is_run_again(tmp_path: Path) -> None:
     got = _build_with_dying_workers(tmp_path, 1, [SAMPLES / "building.csv"], crash="raise")
     assert got["parts"] == 1 and got["scans"] == 60
+
+
+def test_progress_counts_the_parts_done_and_their_scans() -> None:
+    from gridmap_cli.cli.parallel_options import Parallel, run_build
+
+    stages: list[str] = []
+
+    class Recorder:  # a ProgressLine's two methods
+        def stage(self, text: str) -> None:
+            stages.append(text)
+
+        def update(self, *args: object) -> None:
+            raise AssertionError("a build in parts reports parts, not the reading")
+
+    result = run_build(build_map, LOGS, Parallel(workers=2), Recorder())  # type: ignore[arg-type]
+    assert result.parts == 3
+    assert stages == ["building in parts on a local cluster",
+                      "parts 1/3 done, 60 scans", "parts 2/3 done, 120 scans",
+                      "parts 3/3 done, 180 scans"]
