@@ -170,27 +170,25 @@ def _run_dask(client: Any, parts: list[Part], job: BuildJob,
     while len(level) > 1:  # neighbours with neighbours: the order of the parts is kept
         level = [client.submit(combine, level[i], level[i + 1], pure=False)
                  if i + 1 < len(level) else level[i] for i in range(0, len(level), 2)]
-    done = scans = 0
-    try:
-        for probe in as_completed(list(probes)):
-            part = probes[probe]
-            try:
-                used, failure = probe.result()
-            except Exception as err:
-                kind = type(err).__name__
-                what = (f"the workers running this part died {ALLOWED_WORKER_DEATHS + 1} times"
-                        if kind == "KilledWorker" else "the part failed twice on the workers")
-                raise InputError(f"{part.label()}: {what} ({kind}: {str(err)[:200]})") from None
-            if failure is not None:
-                raise_failure(PartResult(failure=failure))
-            done += 1
-            scans += used
-            if on_parts is not None:
-                on_parts(done, len(parts), scans)
-        return level[0].result()
-    except BaseException:
-        client.cancel([*futures, *probes, *level])
-        raise
+    scans = 0
+    # On an error nothing is cancelled: closing the client (see _cluster) releases every
+    # part. Cancelling them first raced with that release in the scheduler, which printed
+    # an AssertionError traceback under the build's one-line error.
+    for done, probe in enumerate(as_completed(list(probes)), start=1):
+        part = probes[probe]
+        try:
+            used, failure = probe.result()
+        except Exception as err:
+            kind = type(err).__name__
+            what = (f"the workers running this part died {ALLOWED_WORKER_DEATHS + 1} times"
+                    if kind == "KilledWorker" else "the part failed twice on the workers")
+            raise InputError(f"{part.label()}: {what} ({kind}: {str(err)[:200]})") from None
+        if failure is not None:
+            raise_failure(PartResult(failure=failure))
+        scans += used
+        if on_parts is not None:
+            on_parts(done, len(parts), scans)
+    return level[0].result()
 
 
 class _cluster:

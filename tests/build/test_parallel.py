@@ -5,9 +5,11 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -274,3 +276,59 @@ def test_progress_counts_the_parts_done_and_their_scans() -> None:
     assert stages == ["building in parts on a local cluster",
                       "parts 1/3 done, 60 scans", "parts 2/3 done, 120 scans",
                       "parts 3/3 done, 180 scans"]
+
+
+_CLI_WITH_CRASHING_PARTS = """
+import sys
+import gridmap_cli.build.parts as parts
+parts._real_run_part = parts.run_part
+import tests.build.dying_parts as dying
+parts.run_part = dying.run_part_after_deaths
+from gridmap_cli.cli.main import main
+main()
+"""
+
+
+def _cli_with_crashing_parts(tmp_path: Path, crash: str, args: list[str]) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "GRIDMAP_TEST_DEATHS": str(tmp_path / "m"),
+           "GRIDMAP_TEST_DEATHS_PER_PART": "1", "GRIDMAP_TEST_CRASH": crash}
+    (tmp_path / "m").mkdir()
+    return subprocess.Popen(
+        [sys.executable, "-c", _CLI_WITH_CRASHING_PARTS, "build", *args], env=env, cwd=ROOT,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+
+
+def test_a_damaged_log_among_good_ones_is_one_line_on_the_command_line(tmp_path: Path) -> None:
+    bad = tmp_path / "damaged.csv"
+    bad.write_text("timestamp,x,y,theta,angle,distance\n0,0,0,0,0,1\n1,0,0,zero,0,1\n")
+    out = subprocess.run(
+        [sys.executable, "-m", "gridmap_cli", "build", str(LOGS[2]), str(bad), str(LOGS[0]),
+         "--workers", "2", "-q", "-o", str(tmp_path / "map")],
+        capture_output=True, text=True, timeout=180, cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert out.returncode == 1
+    assert out.stderr.splitlines() == [
+        f"gridmap: error: {bad}: line 3: column 'theta': expected a number, got 'zero'"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["damaged.csv"]
+
+
+def test_an_interrupted_parallel_build_writes_nothing_and_says_one_line(tmp_path: Path) -> None:
+    (tmp_path / "map.yaml").write_text("the previous map\n")
+    proc = _cli_with_crashing_parts(tmp_path, "hang", [str(LOGS[2]), "--workers", "2", "-q",
+                                                       "-o", str(tmp_path / "map")])
+    try:
+        for _ in range(600):  # until the part runs (it then waits a minute)
+            if any((tmp_path / "m").iterdir()) or proc.poll() is not None:
+                break
+            time.sleep(0.1)
+        assert proc.poll() is None, proc.communicate()[1]
+        proc.send_signal(signal.SIGINT)
+        _out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130
+    assert err.splitlines() == ["gridmap: interrupted; the map files were not replaced"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m", "map.yaml"]
+    assert (tmp_path / "map.yaml").read_text() == "the previous map\n"
