@@ -222,7 +222,12 @@ class _cluster:
             if self.scheduler is not None:
                 try:
                     self.client = distributed.Client(self.scheduler, timeout="10s")
-                except (OSError, TimeoutError, ValueError) as err:
+                except ValueError as err:  # not an address at all: a usage error
+                    raise ParameterError(
+                        f"--scheduler: {str(err)[:200]} (expected an address such as "
+                        "tcp://10.0.0.5:8786)"
+                    ) from None
+                except (OSError, TimeoutError) as err:
                     raise GridmapError(
                         f"cannot reach the Dask scheduler at {self.scheduler}: "
                         f"{str(err)[:200]}"

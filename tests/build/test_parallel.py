@@ -332,3 +332,12 @@ def test_an_interrupted_parallel_build_writes_nothing_and_says_one_line(tmp_path
     assert err.splitlines() == ["gridmap: interrupted; the map files were not replaced"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m", "map.yaml"]
     assert (tmp_path / "map.yaml").read_text() == "the previous map\n"
+
+
+@pytest.mark.parametrize(("address", "fragment"), [
+    ("nonsense", "missing port number"), ("tcp://127.0.0.1", "missing port number"),
+    ("foo://127.0.0.1:8786", "unknown address scheme"),
+])
+def test_a_scheduler_address_that_is_no_address_is_bad_usage(address: str, fragment: str) -> None:
+    with pytest.raises(ParameterError, match=rf"^--scheduler: .*{fragment}.*tcp://10\.0\.0\.5"):
+        build_parallel([SAMPLES / "building.csv"], scheduler=address)
