@@ -338,6 +338,18 @@ def test_an_interrupted_parallel_build_writes_nothing_and_says_one_line(tmp_path
     ("nonsense", "missing port number"), ("tcp://127.0.0.1", "missing port number"),
     ("foo://127.0.0.1:8786", "unknown address scheme"),
 ])
-def test_a_scheduler_address_that_is_no_address_is_bad_usage(address: str, fragment: str) -> None:
-    with pytest.raises(ParameterError, match=rf"^--scheduler: .*{fragment}.*tcp://10\.0\.0\.5"):
-        build_parallel([SAMPLES / "building.csv"], scheduler=address)
+def test_a_scheduler_address_that_is_no_address_is_bad_usage(
+    tmp_path: Path, address: str, fragment: str
+) -> None:
+    # on the command line: one client per process, as a user has it (Dask's client keeps
+    # state between failed attempts in one process)
+    out = subprocess.run(
+        [sys.executable, "-m", "gridmap_cli", "build", str(LOGS[2]), "--scheduler", address,
+         "-o", str(tmp_path / "map")],
+        capture_output=True, text=True, timeout=120, cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert out.returncode == 2
+    [line] = out.stderr.splitlines()
+    assert line.startswith("gridmap: error: --scheduler: ") and fragment in line
+    assert "tcp://10.0.0.5:8786" in line
+    assert list(tmp_path.iterdir()) == []
