@@ -208,8 +208,9 @@ class _cluster:
         logging.getLogger("distributed").setLevel(logging.ERROR)
         config: dict[str, object] = {
             "distributed.scheduler.allowed-failures": ALLOWED_WORKER_DEATHS,
-            # queued parts wait at the scheduler, not behind a part that may kill its
-            # worker (the default 1.1 sends a one-thread worker two)
+            # with more parts than threads, queued parts wait at the scheduler, not on a
+            # worker behind a part that may kill it (the default 1.1 sends a one-thread
+            # worker two), so fewer deaths are counted against parts that caused none
             "distributed.scheduler.worker-saturation": 1.0,
         }
         if "fork" in multiprocessing.get_all_start_methods() and "numba" not in sys.modules:
