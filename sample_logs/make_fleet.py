@@ -30,7 +30,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 import simulator  # noqa: E402
-from make_robot_logs import _types  # noqa: E402
+from make_robot_logs import _types, write_ros2_mcap  # noqa: E402
 
 T0_NS = 1_800_000_000 * 10**9
 SCAN_HZ, ODOM_HZ, MAP_HZ = 10, 20, 5
@@ -163,20 +163,7 @@ def messages(store, robot: int, seconds: float):
 
 def write_robot(path: Path, store, robot: int, seconds: float) -> None:
     """Write one robot's log as a bare MCAP (``ros2`` profile, zstd chunks)."""
-    from mcap.writer import CompressionType, Writer
-
-    with path.open("wb") as stream:
-        writer = Writer(stream, compression=CompressionType.ZSTD, chunk_size=1 << 20)
-        writer.start(profile="ros2", library="gridmap sample_logs/make_fleet.py")
-        channels: dict[str, int] = {}
-        for topic, msgtype, log_time, msg in messages(store, robot, seconds):
-            if topic not in channels:
-                text, _ = store.generate_msgdef(msgtype, ros_version=2)
-                schema = writer.register_schema(msgtype, "ros2msg", text.encode())
-                channels[topic] = writer.register_channel(topic, "cdr", schema)
-            writer.add_message(channels[topic], log_time, store.serialize_cdr(msg, msgtype),
-                               log_time)
-        writer.finish()
+    write_ros2_mcap(path, store, messages(store, robot, seconds), "make_fleet.py", 1 << 20)
 
 
 def main(argv: list[str] | None = None) -> list[Path]:

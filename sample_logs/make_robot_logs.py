@@ -114,19 +114,25 @@ def _ordered(store, ros1: bool):
 
 
 def write_mcap(path: Path, ros2) -> None:
+    path.unlink(missing_ok=True)
+    write_ros2_mcap(path, ros2, _ordered(ros2, ros1=False), "make_robot_logs.py", 256 * 1024)
+
+
+def write_ros2_mcap(path: Path, store, records, script: str, chunk_size: int) -> None:
+    """Write ``(topic, msgtype, log_time, msg)`` records as a bare MCAP (``ros2`` profile,
+    CDR messages with ``ros2msg`` schemas, zstd chunks), with mcap's own writer."""
     from mcap.writer import CompressionType, Writer
 
-    path.unlink(missing_ok=True)
     with path.open("wb") as stream:
-        writer = Writer(stream, compression=CompressionType.ZSTD, chunk_size=256 * 1024)
-        writer.start(profile="ros2", library="gridmap sample_logs/make_robot_logs.py")
+        writer = Writer(stream, compression=CompressionType.ZSTD, chunk_size=chunk_size)
+        writer.start(profile="ros2", library=f"gridmap sample_logs/{script}")
         channels: dict[str, int] = {}
-        for topic, msgtype, log_time, msg in _ordered(ros2, ros1=False):
+        for topic, msgtype, log_time, msg in records:
             if topic not in channels:
-                text, _ = ros2.generate_msgdef(msgtype, ros_version=2)
+                text, _ = store.generate_msgdef(msgtype, ros_version=2)
                 schema = writer.register_schema(msgtype, "ros2msg", text.encode())
                 channels[topic] = writer.register_channel(topic, "cdr", schema)
-            writer.add_message(channels[topic], log_time, ros2.serialize_cdr(msg, msgtype),
+            writer.add_message(channels[topic], log_time, store.serialize_cdr(msg, msgtype),
                                log_time)
         writer.finish()
 
