@@ -71,13 +71,6 @@ def _plural(n: int, word: str) -> str:
     return f"{n} {word}{'' if n == 1 else 's'}"
 
 
-def dask_available() -> bool:
-    """Whether ``distributed`` can be imported (without importing it)."""
-    import importlib.util
-
-    return importlib.util.find_spec("distributed") is not None
-
-
 def build_parallel(
     logs: Sequence[Path],
     *,

@@ -275,11 +275,6 @@ def sidecar_beside(prefix: Path) -> Path | None:
     return None
 
 
-def _read_npy(path: Path) -> NDArray[np.generic]:
-    """A map array, its header checked first (:func:`~gridmap_cli.maps.npy_read.load_npy`)."""
-    return load_npy(path, kinds="iuf", what="a map array")
-
-
 def _trajectory_beside(prefix: Path) -> Path | None:
     path = prefix.with_name(prefix.name + TRAJECTORY_SUFFIX)
     return path if path.is_file() else None
