@@ -79,12 +79,12 @@ def choose_kernel(kernel: str, logs: Sequence[str | Path]) -> str:
         )
     if kernel != "auto":
         return kernel
-    if "gridmap_cli.core.raycast" in sys.modules or not can_start() or _cpus() < 2:
+    if "gridmap_cli.core.raycast" in sys.modules or not can_start() or usable_cpus() < 2:
         return "thread"
     return "process" if _total_bytes(logs) >= HELPER_MIN_BYTES else "thread"
 
 
-def _cpus() -> int:
+def usable_cpus() -> int:
     """CPUs this process may run on (a helper gains nothing on one)."""
     try:
         return len(os.sched_getaffinity(0))

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
-import os
 import sys
 import time
 import warnings
@@ -29,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from gridmap_cli.build.insertion import Trajectory
+from gridmap_cli.build.kernel_process import usable_cpus
 from gridmap_cli.build.parts import BuildJob, Part, PartResult, combine, plan_parts, raise_failure
 from gridmap_cli.build.pipeline import BuildResult, check_observed
 from gridmap_cli.errors import GridmapError, InputError, ParameterError
@@ -124,7 +124,7 @@ def part_kernel(workers: int | None, scheduler: str | None) -> str:
     ``"inline"`` on a local cluster with a worker on every core (a kernel thread would
     only take turns with the other workers), else ``"thread"``.
     """
-    if scheduler is None and workers is not None and workers >= (os.cpu_count() or 1):
+    if scheduler is None and workers is not None and workers >= usable_cpus():
         return "inline"
     return "thread"
 

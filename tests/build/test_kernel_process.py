@@ -127,7 +127,7 @@ def test_the_helper_exits_when_the_caller_closes_it() -> None:
 def kernel_not_loaded(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delitem(sys.modules, "gridmap_cli.core.raycast", raising=False)
     monkeypatch.delenv("GRIDMAP_KERNEL", raising=False)
-    monkeypatch.setattr(kernel_process, "_cpus", lambda: 2)
+    monkeypatch.setattr(kernel_process, "usable_cpus", lambda: 2)
 
 
 @pytest.mark.usefixtures("kernel_not_loaded")
@@ -151,7 +151,7 @@ def test_auto_uses_the_helper_for_large_logs_only(tmp_path: Path) -> None:
 def test_auto_keeps_one_cpu_to_a_thread(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     large = tmp_path / "large.bag"
     large.write_bytes(b"x" * kernel_process.HELPER_MIN_BYTES)
-    monkeypatch.setattr(kernel_process, "_cpus", lambda: 1)
+    monkeypatch.setattr(kernel_process, "usable_cpus", lambda: 1)
     assert kernel_process.choose_kernel("auto", [large]) == "thread"
     assert kernel_process.choose_kernel("process", [large]) == "process"  # asked for
 

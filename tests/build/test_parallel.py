@@ -66,7 +66,7 @@ def test_parts_ray_cast_inline_when_every_core_has_a_worker(
 ) -> None:
     import gridmap_cli.build.parallel as parallel
 
-    monkeypatch.setattr(parallel.os, "cpu_count", lambda: cores)
+    monkeypatch.setattr(parallel, "usable_cpus", lambda: cores)
     assert parallel.part_kernel(workers, scheduler) == kernel
 
 
