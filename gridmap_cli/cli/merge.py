@@ -16,9 +16,6 @@ from gridmap_cli.cli.options import (
     saver_threshold_options,
 )
 
-LATTICE_TOLERANCE = 1e-6
-"""How far (in cells) two maps' origins may be from a whole number of cells apart."""
-
 
 @click.command(context_settings={"show_default": True})
 @click.argument("maps", nargs=-1, required=True, type=click.Path(path_type=Path))
@@ -55,7 +52,7 @@ def merge(maps: tuple[Path, ...], prefix: Path, clamp: tuple[float, float], mode
 
     if prefix is None:
         raise click.UsageError("give the output prefix: -o PREFIX")
-    merged = merge_maps(list(maps), clamp, LATTICE_TOLERANCE)
+    merged = merge_maps(list(maps), clamp)
     with output_dir(output_prefix(prefix).parent):
         written = write_map(
             merged.map, prefix, mode=mode, occupied_thresh=occupied_thresh,

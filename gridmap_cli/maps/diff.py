@@ -1,12 +1,12 @@
 """What changed between two maps of the same place, for ``gridmap diff``.
 
 Both maps must share the resolution and the cell lattice (their origins a whole number of
-cells apart, within :data:`LATTICE_TOLERANCE` of a cell, and the same origin yaw); their
-extents may differ. The
-comparison runs in the NEW map's frame: a cell of the old map outside the new one cannot
-have changed in a way the new map saw. Each map's cells are classified free, occupied or
-unknown by that map's own thresholds (:func:`~gridmap_cli.maps.loading.classify_array`),
-and cells are compared only where both maps observed them.
+cells apart, see :mod:`~gridmap_cli.maps.lattice`, and the same origin yaw); their extents
+may differ. The comparison runs in the NEW map's frame: a cell of the old map outside the
+new one cannot have changed in a way the new map saw. Each map's cells are classified
+free, occupied or unknown by that map's own thresholds
+(:func:`~gridmap_cli.maps.loading.classify_array`), and cells are compared only where both
+maps observed them.
 
 The change rule (why: two builds of an unchanged building disagree on single cells along
 every wall, where range noise moves a wall's edge by a cell; those must not read as
@@ -40,13 +40,10 @@ from numpy.typing import NDArray
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import InputError, ParameterError
 from gridmap_cli.maps.classify import classify_array
+from gridmap_cli.maps.lattice import RESOLUTION_TOLERANCE, lattice_offset
 from gridmap_cli.maps.loading import LoadedMap
 from gridmap_cli.maps.regions import BoolArray, dilate, drop_isolated, label_regions
 
-LATTICE_TOLERANCE = 1e-6
-"""How far (in cells) two origins may be off a whole number of cells and still align."""
-RESOLUTION_TOLERANCE = 1e-9
-"""Relative difference up to which two resolutions are the same."""
 DEFAULT_MIN_CELLS = 4
 """Default minimum region area, in cells of the maps' resolution."""
 BRIDGE_CELLS = 1
@@ -133,31 +130,6 @@ class MapDiff:
             "min_area_m2": self.min_area_m2,
             "regions": [region.as_dict() for region in self.regions],
         }
-
-
-def lattice_offset(old: GridMap, new: GridMap, names: tuple[str, str]) -> tuple[int, int]:
-    """Return ``(col, row)`` of ``old``'s cell (0, 0) in ``new``, checking they align.
-
-    Raises:
-        InputError: different resolutions, or origins off the shared lattice.
-    """
-    res_old, res_new = float(old.resolution), float(new.resolution)
-    if abs(res_old - res_new) > RESOLUTION_TOLERANCE * max(res_old, res_new):
-        raise InputError(
-            f"{names[0]}, {names[1]}: the resolutions differ ({res_old:g} and {res_new:g} m "
-            "per cell); diff compares maps of one resolution"
-        )
-    offsets = []
-    for axis in (0, 1):
-        cells = (float(old.origin[axis]) - float(new.origin[axis])) / res_new
-        whole = round(cells)
-        if not math.isfinite(cells) or abs(cells - whole) > LATTICE_TOLERANCE:
-            raise InputError(
-                f"{names[0]}, {names[1]}: the origins are {cells:.6f} cells apart along "
-                f"{'xy'[axis]}, not a whole number: the maps' cells do not line up"
-            )
-        offsets.append(int(whole))
-    return offsets[0], offsets[1]
 
 
 def _in_frame(

@@ -17,6 +17,7 @@ from pathlib import Path
 from gridmap_cli.core.evidence import Evidence, EvidenceGrid, PlacedEvidence
 from gridmap_cli.core.records import GridMap, Pose2D
 from gridmap_cli.errors import InputError
+from gridmap_cli.maps.lattice import lattice_offset
 from gridmap_cli.maps.loading import LoadedMap, load_map
 from gridmap_cli.maps.npy import LOGODDS_SUFFIX, read_sidecar
 
@@ -31,14 +32,12 @@ class MergedMap:
     exact: bool
 
 
-def merge_maps(paths: Sequence[Path], clamp: tuple[float, float],
-               tolerance: float = 1e-6) -> MergedMap:
+def merge_maps(paths: Sequence[Path], clamp: tuple[float, float]) -> MergedMap:
     """Merge the maps at ``paths`` (YAMLs or ``.npy`` with the YAML beside), in order.
 
     Args:
         paths: the maps, older first (their evidence composes in this order).
         clamp: the probability clamp the maps were built with (for value sidecars).
-        tolerance: how far, in cells, origins may be from a whole number of cells apart.
 
     Raises:
         InputError: a map without its sidecar or georeference, or maps of different
@@ -53,19 +52,7 @@ def merge_maps(paths: Sequence[Path], clamp: tuple[float, float],
     exact = True
     for path, item in zip(paths, loaded, strict=True):
         m = item.map
-        if not math.isclose(m.resolution, first.resolution, rel_tol=1e-9):
-            raise InputError(f"{path}: resolution {m.resolution:g} m differs from "
-                             f"{paths[0]}'s {first.resolution:g} m; maps must share it")
-        offsets = []
-        for axis in (0, 1):
-            cells = (m.origin[axis] - first.origin[axis]) / first.resolution
-            if abs(cells - round(cells)) > tolerance:
-                raise InputError(
-                    f"{path}: origin {m.origin[0]:g},{m.origin[1]:g} is {cells:.6f} cells from "
-                    f"{paths[0]}'s along {'xy'[axis]}, not a whole number: the maps are not on "
-                    f"one cell lattice"
-                )
-            offsets.append(round(cells))
+        offsets = lattice_offset(m, first, (str(path), str(paths[0])))
         assert item.logodds_path is not None
         sidecar = read_sidecar(item.logodds_path, m.occupancy.shape)
         evidence = sidecar.evidence
