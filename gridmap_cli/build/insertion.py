@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from gridmap_cli.build.kernel_process import KernelProcess, start_helper
 from gridmap_cli.build.settings import BuildStats, ModelSettings, ProgressCallback
 from gridmap_cli.core.records import Pose2D, PosedScan
 from gridmap_cli.errors import InputError, ParameterError
@@ -148,8 +149,9 @@ class BatchInserter:
     topics have their own accuracy).
 
     ``kernel`` is ``"thread"`` (the worker thread calls the kernel on ``grid``),
-    ``"process"`` (it drives a :class:`~gridmap_cli.build.kernel_process.KernelProcess` holding
-    the grid; if no helper can be started, it falls back to ``"thread"``) or ``"inline"``
+    ``"process"`` (it drives a new :class:`~gridmap_cli.build.kernel_process.KernelProcess`
+    holding the grid; if no helper can be started, it falls back to ``"thread"``), a
+    helper already started (the same, with that helper; :meth:`close` ends it) or ``"inline"``
     (no worker thread: each batch is ray-cast when it is full, in the caller's thread). In
     every case :meth:`result` returns the grid with everything inserted.
     """
@@ -162,7 +164,7 @@ class BatchInserter:
 
     def __init__(self, new_grid: Callable[[], Any], models: dict[str, Any],
                  settings: ModelSettings, on_progress: ProgressCallback | None,
-                 kernel: str = "thread") -> None:
+                 kernel: str | KernelProcess = "thread") -> None:
         self.grid: Any = None  # in-process only: a helper process makes and holds its own
         self.models = models
         self.settings = settings
@@ -177,14 +179,11 @@ class BatchInserter:
         )  # fmt: skip
         self.in_flight: deque[tuple[Future[Any], str, int]] = deque()
         self.in_flight_bytes = 0
-        self.helper: Any = None
-        if kernel == "process":
-            from gridmap_cli.build.kernel_process import KernelProcess
-
-            try:
-                self.helper = KernelProcess.take()
-            except OSError:
-                kernel = "thread"
+        self.helper: KernelProcess | None = None
+        if isinstance(kernel, KernelProcess):
+            self.helper = kernel
+        elif kernel == "process":
+            self.helper = start_helper()  # None: none can start, the thread casts instead
         if self.helper is not None:
             self.grid = None
             self.max_in_flight = self.MAX_IN_FLIGHT_PROCESS

@@ -16,7 +16,6 @@ helper's traceback.
 
 from __future__ import annotations
 
-import atexit
 import contextlib
 import json
 import os
@@ -31,7 +30,7 @@ from typing import IO, Any
 from gridmap_cli import errors
 from gridmap_cli.errors import GridmapError, ParameterError
 
-__all__ = ["HELPER_MIN_BYTES", "KernelProcess", "can_start", "choose_kernel", "prestart"]
+__all__ = ["HELPER_MIN_BYTES", "KernelProcess", "can_start", "choose_kernel", "start_helper"]
 
 #: Logs of at least this many bytes in all are ray-cast by a helper process (``"auto"``):
 #: its start-up (0.4-0.5 s on the other core) then hides behind decoding.
@@ -105,26 +104,17 @@ def _total_bytes(logs: Sequence[str | Path]) -> int:
     return total
 
 
-_spare: list[KernelProcess] = []  # started by prestart(), taken by the next build
+def start_helper() -> KernelProcess | None:
+    """A new helper process, or None when none can be started (ray casting stays here).
 
-
-def prestart() -> None:
-    """Start a helper now, for the next :meth:`KernelProcess.take` in this process.
-
-    ``gridmap build`` calls this before importing the build machinery, so the helper
-    loads its kernel while the build's own imports run. Nothing happens when a helper
-    cannot be started; an unused one is closed at exit.
+    ``gridmap build`` calls this once it has chosen the helper (:func:`choose_kernel`),
+    before importing the build machinery, so the helper loads its kernel while the
+    build's own imports run; it hands the helper to ``build_map(kernel=...)``.
     """
-    if _spare:
-        return
-    with contextlib.suppress(OSError):
-        _spare.append(KernelProcess())
-
-
-@atexit.register
-def _close_spare() -> None:
-    while _spare:
-        _spare.pop().close()
+    try:
+        return KernelProcess()
+    except OSError:
+        return None
 
 
 class KernelProcess:
@@ -150,11 +140,6 @@ class KernelProcess:
         self._requests: IO[bytes] = self._child.stdin
         self._replies: IO[bytes] = self._child.stdout
 
-    @classmethod
-    def take(cls) -> KernelProcess:
-        """The helper :func:`prestart` started, if any, else a new one."""
-        return _spare.pop() if _spare else cls()
-
     def start(self, grid: Any) -> None:
         """Hand the helper the grid to insert into (waits until its kernel is loaded).
 
@@ -175,7 +160,11 @@ class KernelProcess:
         return self._call("grid?")
 
     def close(self) -> None:
-        """End the helper (it exits when its stdin closes; killed if it does not)."""
+        """End the helper (it exits when its stdin closes; killed if it does not).
+
+        Closing twice is harmless: the owner of a helper it handed to a build may close it
+        again after the build.
+        """
         for stream in (self._requests, self._replies):
             with contextlib.suppress(OSError):  # a helper that died leaves a broken pipe
                 stream.close()

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from gridmap_cli.build.insertion import BatchInserter, Trajectory, short_switch_interval
 from gridmap_cli.build.inspection import inspect_log
-from gridmap_cli.build.kernel_process import choose_kernel
+from gridmap_cli.build.kernel_process import KernelProcess, choose_kernel
 from gridmap_cli.build.memory import check_map_memory, growth_budget
 from gridmap_cli.build.planning import describe_source, plan_log, reporting, scan_filter
 from gridmap_cli.build.settings import (
@@ -156,7 +156,7 @@ def build_map(
     extents: Extents | None = None,
     window: TimeWindow | None = None,
     on_progress: ProgressCallback | None = None,
-    kernel: str = "auto",
+    kernel: str | KernelProcess = "auto",
 ) -> BuildResult:
     """Build one map from ``logs``, streaming each through its reader and the pose resolver.
 
@@ -169,7 +169,9 @@ def build_map(
     ``"auto"``: the value of the environment variable ``GRIDMAP_KERNEL`` when set, else
     the helper when this process has not loaded the kernel yet and the logs are large
     enough (:data:`~gridmap_cli.build.kernel_process.HELPER_MIN_BYTES`) for its start-up to pay
-    off. The map is the same.
+    off; or a helper the caller started already (``gridmap build`` starts it before its
+    imports, see :func:`~gridmap_cli.build.kernel_process.start_helper`), which the build
+    closes when it ends. The map is the same.
 
     Raises:
         GridmapError: bad input (the message names the file and record), impossible
@@ -203,7 +205,8 @@ def build_map(
                                      max_cells=growth_budget())
     # The grid is made where ray casting runs: a helper process makes its own, so a fixed
     # map's storage is never allocated here as well.
-    inserter = BatchInserter(new_grid, models, model, on_progress, choose_kernel(kernel, logs))
+    where = kernel if isinstance(kernel, KernelProcess) else choose_kernel(kernel, logs)
+    inserter = BatchInserter(new_grid, models, model, on_progress, where)
     stats = inserter.stats
     stats.log_count = len(logs)
 

@@ -1,8 +1,12 @@
 """``gridmap build``: logs in, a map_server/Nav2 map out.
 
-The options map one to one onto the library's settings (:mod:`gridmap_cli.build.settings`),
-which check them; the command builds with :func:`~gridmap_cli.build.pipeline.build_map`,
-writes with :meth:`~gridmap_cli.build.pipeline.BuildResult.write` and prints the summary.
+The command chooses where ray casting runs (starting the helper process first, so that it
+loads the kernel while the rest is imported), turns its options into the library's typed
+settings (:mod:`gridmap_cli.build.settings`: reading, sensor model, poses, extents, time
+window; they check the values), builds with :func:`~gridmap_cli.build.pipeline.build_map`
+(or in parts, :mod:`gridmap_cli.cli.parallel_options`), writes with
+:meth:`~gridmap_cli.build.pipeline.BuildResult.write` (the image options go there) and
+prints the summary.
 """
 
 from __future__ import annotations
@@ -10,7 +14,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import click
 
@@ -31,6 +35,10 @@ from gridmap_cli.cli.options import (
     scan_topic_option,
 )
 from gridmap_cli.cli.parallel_options import Parallel, parallel_options, run_build
+
+if TYPE_CHECKING:
+    from gridmap_cli.build.kernel_process import KernelProcess
+    from gridmap_cli.core.records import Pose2D
 
 
 def _scan_topics(ctx: click.Context, param: click.Parameter,
@@ -160,8 +168,23 @@ _pose_options = option_group(
 @quiet_option
 @json_option(help="Print the summary as JSON on stdout.")
 @parallel_options
-def build(logs: tuple[Path, ...], prefix: Path, quiet: bool, as_json: bool,
-          parallel: Parallel, **options: Any) -> None:
+def build(
+    logs: tuple[Path, ...], prefix: Path, format_name: str | None, resolution: float,
+    # the sensor model
+    p_hit: float, p_miss: float, accuracy: float | None, clamp: tuple[float, float],
+    min_range: float | None, max_range: float | None, clear_no_return: float | None,
+    # extents and the image
+    size: tuple[int, int] | None, origin: tuple[float, float] | None, margin: int,
+    mode: str, occupied_thresh: float, free_thresh: float,
+    # reading
+    angle_unit: str, range_unit: str, scan_topics: tuple[tuple[str, float | None], ...],
+    carmen_angles: str, skip_bad: bool,
+    # poses and the time window
+    sensor_offset: Pose2D | None, odom_topic: str | None, pose_source: str,
+    fixed_frame: str | None, base_frame: str | None, start_s: float | None,
+    end_s: float | None, trajectory: Path | None, fixed_pose: Pose2D | None, max_gap: float,
+    quiet: bool, as_json: bool, parallel: Parallel,
+) -> None:
     """Build an occupancy-grid map from one or more laser-scan logs.
 
     Reads CSV, JSON/JSON Lines, MCAP, ROS 1 bags, ROS 2 bags (directory, .db3) and
@@ -178,22 +201,49 @@ def build(logs: tuple[Path, ...], prefix: Path, quiet: bool, as_json: bool,
       gridmap build sample_logs/building.bag --start 2 --end 8 -r 0.1 -o part
       gridmap build sample_logs/building.mcap sample_logs/building.bag --workers 2 -o /tmp/two
     """
-    from gridmap_cli.build import kernel_process
+    kernel = _kernel(logs, parallel)  # first: a helper loads the kernel during the imports
+    try:
+        from gridmap_cli.build.pipeline import build_map
+        from gridmap_cli.build.settings import (
+            Extents,
+            ModelSettings,
+            PoseSettings,
+            TimeWindow,
+        )
+        from gridmap_cli.cli.progress import ProgressLine
+        from gridmap_cli.maps.outputs import output_prefix
+        from gridmap_cli.readers.base import ReadOptions
 
-    if not parallel.wanted and kernel_process.choose_kernel("auto", logs) == "process":
-        # The helper loads numba and the kernel while the imports below run.
-        kernel_process.prestart()
-    from gridmap_cli.build.pipeline import build_map
-    from gridmap_cli.cli.progress import ProgressLine
-    from gridmap_cli.maps.outputs import output_prefix
-
-    image = {name: options.pop(name) for name in ("mode", "occupied_thresh", "free_thresh")}
-    settings = _settings(options)
-    with ProgressLine(enabled=not quiet and sys.stderr.isatty()) as progress:
-        result = run_build(build_map, list(logs), parallel, progress, **settings)
-        progress.stage(f"writing {output_prefix(prefix)}.* "
-                       f"({result.map.width} x {result.map.height} cells)")
-        written = result.write(prefix, **image)
+        read_options = ReadOptions(
+            angle_unit=angle_unit, range_unit=range_unit,
+            scan_topics=tuple(topic for topic, _accuracy in scan_topics),
+            carmen_angles=carmen_angles, skip_bad=skip_bad,
+        )
+        model = ModelSettings(
+            accuracy=accuracy, hit=p_hit, miss=p_miss, clamp=clamp,
+            topic_accuracy={topic: acc for topic, acc in scan_topics if acc is not None},
+            min_range=min_range, max_range=max_range, clear_no_return=clear_no_return,
+        )
+        poses = PoseSettings(
+            source=pose_source, fixed_frame=fixed_frame, base_frame=base_frame,
+            trajectory=trajectory, fixed_pose=fixed_pose, sensor_offset=sensor_offset,
+            max_gap_s=max_gap, odom_topic=odom_topic,
+        )
+        extents = Extents(size=size, origin=origin, margin_cells=margin)
+        window = TimeWindow.from_seconds(start_s, end_s, relative=True)
+        with ProgressLine(enabled=not quiet and sys.stderr.isatty()) as progress:
+            result = run_build(
+                build_map, list(logs), parallel, progress, kernel=kernel,
+                format_name=format_name, resolution=resolution, read_options=read_options,
+                model=model, poses=poses, extents=extents, window=window,
+            )
+            progress.stage(f"writing {output_prefix(prefix)}.* "
+                           f"({result.map.width} x {result.map.height} cells)")
+            written = result.write(prefix, mode=mode, occupied_thresh=occupied_thresh,
+                                   free_thresh=free_thresh)
+    finally:
+        if not isinstance(kernel, str):
+            kernel.close()  # the build closed it already unless it failed before using it
     if as_json:
         click.echo(json.dumps(result.summary(written), indent=2))
     if not quiet:
@@ -202,32 +252,16 @@ def build(logs: tuple[Path, ...], prefix: Path, quiet: bool, as_json: bool,
         click.echo(result.summary_line(output_prefix(prefix)), err=True)
 
 
-def _settings(o: dict[str, Any]) -> dict[str, Any]:
-    """``build_map``'s keyword arguments from the options (the settings check them)."""
-    from gridmap_cli.build.settings import Extents, ModelSettings, PoseSettings, TimeWindow
-    from gridmap_cli.readers.base import ReadOptions
+def _kernel(logs: tuple[Path, ...], parallel: Parallel) -> str | KernelProcess:
+    """Where the serial build ray-casts, chosen once: a helper started now, or ``thread``.
 
-    topics = tuple(topic for topic, _acc in o["scan_topics"])
-    poses = PoseSettings(
-        source=o["pose_source"], fixed_frame=o["fixed_frame"], base_frame=o["base_frame"],
-        trajectory=o["trajectory"], fixed_pose=o["fixed_pose"],
-        sensor_offset=o["sensor_offset"], max_gap_s=o["max_gap"], odom_topic=o["odom_topic"],
-    )
-    return {
-        "format_name": o["format_name"],
-        "resolution": o["resolution"],
-        "read_options": ReadOptions(
-            angle_unit=o["angle_unit"], range_unit=o["range_unit"], scan_topics=topics,
-            odom_topic=o["odom_topic"], pose_source=poses.source,
-            carmen_angles=o["carmen_angles"], skip_bad=o["skip_bad"],
-        ),
-        "model": ModelSettings(
-            accuracy=o["accuracy"], hit=o["p_hit"], miss=o["p_miss"], clamp=o["clamp"],
-            topic_accuracy={t: acc for t, acc in o["scan_topics"] if acc is not None},
-            min_range=o["min_range"], max_range=o["max_range"],
-            clear_no_return=o["clear_no_return"],
-        ),
-        "poses": poses,
-        "extents": Extents(size=o["size"], origin=o["origin"], margin_cells=o["margin"]),
-        "window": TimeWindow.from_seconds(o["start_s"], o["end_s"], relative=True),
-    }
+    A build in parts chooses for its parts itself (``auto``).
+    """
+    from gridmap_cli.build import kernel_process
+
+    if parallel.wanted:
+        return "auto"
+    kernel = kernel_process.choose_kernel("auto", logs)
+    if kernel == "process":
+        return kernel_process.start_helper() or "thread"
+    return kernel

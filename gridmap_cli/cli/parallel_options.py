@@ -61,13 +61,14 @@ def parallel_options(command: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def run_build(build_map: Callable[..., Any], logs: list[Path], parallel: Parallel,
-              progress: ProgressLine, **settings: Any) -> Any:
-    """``build_map(logs, **settings)``, or the same build in parts when asked for.
+              progress: ProgressLine, kernel: Any = "auto", **settings: Any) -> Any:
+    """``build_map(logs, kernel=kernel, **settings)``, or the same build in parts when asked for.
 
     ``progress`` shows the serial build's reading, or the parts done and their scans.
+    ``kernel`` is the serial build's (the parts choose their own).
     """
     if not parallel.wanted:
-        return build_map(logs, on_progress=progress.update, **settings)
+        return build_map(logs, on_progress=progress.update, kernel=kernel, **settings)
     from gridmap_cli.build.parallel import build_parallel
 
     def parts_done(done: int, total: int, scans: int) -> None:

@@ -215,27 +215,18 @@ def test_a_build_with_the_helper_never_loads_numba_itself(tmp_path: Path) -> Non
     assert np.array_equal(outputs["process"][2], outputs["thread"][2], equal_nan=True)
 
 
-def test_a_prestarted_helper_is_taken_by_the_next_build() -> None:
-    kernel_process.prestart()
-    (spare,) = kernel_process._spare
-    kernel_process.prestart()  # one spare at a time
-    assert kernel_process._spare == [spare]
+def test_a_helper_handed_to_the_build_ray_casts_it_and_is_closed_by_it() -> None:
+    """The command starts the helper before its imports and hands it to build_map: that
+    helper (not a second one) makes the map, the same as in-process, and ends with it."""
+    helper = kernel_process.start_helper()
+    assert helper is not None
+    log = SAMPLES / "building.bag"
     try:
-        assert KernelProcess.take() is spare
-        assert kernel_process._spare == []
-        fresh = KernelProcess.take()  # none left: a new one
-        fresh.close()
-        assert fresh is not spare
+        with_helper = build_map(log, kernel=helper)
+        assert helper._child.returncode is not None  # the build ended it
     finally:
-        spare.close()
-
-
-def test_an_unused_prestarted_helper_is_closed_at_exit() -> None:
-    kernel_process.prestart()
-    (spare,) = kernel_process._spare
-    kernel_process._close_spare()  # what atexit runs
-    assert kernel_process._spare == []
-    assert spare._child.returncode is not None
+        helper.close()  # harmless a second time
+    _same_map(with_helper.map, build_map(log, kernel="thread").map)
 
 
 def test_the_helper_imports_from_the_callers_sys_path(tmp_path: Path,
