@@ -33,7 +33,7 @@ TEXT_SAMPLES = ["building.csv", "building.json", "building.jsonl", "seed_robot.j
 def read_all(path: Path) -> list[Scan]:
     with open_log(path, ReadOptions()) as reader:
         scans = list(reader.events())
-        assert reader.stats.skipped_bad == 0 and reader.stats.warnings == []
+        assert reader.read_stats.skipped_bad == 0 and reader.read_stats.warnings == []
     assert all(isinstance(s, Scan) for s in scans)
     return scans  # type: ignore[return-value]
 

@@ -69,15 +69,15 @@ def inspect_log(
                       max(bounds[2], pose.x), max(bounds[3], pose.y)]
         facts["scans"] = stats.scans_read
         facts["scans_with_pose"] = stats.scans_used
-        facts["scans_skipped"] = dict(sorted(resolver.stats.items()))
+        facts["scans_skipped"] = dict(sorted(resolver.skipped.items()))
         facts["beams"] = beams
         facts["scan_time_span"] = _span(first, last)
         facts["pose_extent_m"] = (
             {"x": [bounds[0], bounds[2]], "y": [bounds[1], bounds[3]]}
             if stats.scans_used else None
         )
-        if reader.stats.warnings:
-            facts["warnings"] = list(reader.stats.warnings)
+        if reader.read_stats.warnings:
+            facts["warnings"] = list(reader.read_stats.warnings)
         return facts
 
 

@@ -223,10 +223,10 @@ def _run(part: Part, job: BuildJob) -> PartResult:
             for posed in resolver.resolve(events):
                 inserter.add(posed)
             inserter.finish()
-            for reason, count in resolver.stats.items():
+            for reason, count in resolver.skipped.items():
                 stats.skip(reason, count)
-            stats.bad_records += reader.stats.skipped_bad
-            stats.warnings.extend(reader.stats.warnings)
+            stats.bad_records += reader.read_stats.skipped_bad
+            stats.warnings.extend(reader.read_stats.warnings)
     finally:
         inserter.close()
     stamps, poses = inserter.trajectory.arrays()

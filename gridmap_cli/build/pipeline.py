@@ -233,10 +233,10 @@ def build_map(
                     report(stats.read)
                     inserter.finish()
                     stats.stage = "reading"
-                    for reason, count in resolver.stats.items():
+                    for reason, count in resolver.skipped.items():
                         stats.skip(reason, count)
-                    stats.bad_records += reader.stats.skipped_bad
-                    stats.warnings.extend(reader.stats.warnings)
+                    stats.bad_records += reader.read_stats.skipped_bad
+                    stats.warnings.extend(reader.read_stats.warnings)
                     stats.warnings.extend(f"{path.name}: {w}" for w in resolver.warnings)
                     stats.logs += 1
         grid = inserter.result()

@@ -99,7 +99,7 @@ def plan_log(
     odom_topic = poses.odom_topic or options.odom_topic
     note = ""
     if options.scan_topics and reader.format_name in ("csv", "json"):
-        reader.stats.warnings.append(
+        reader.read_stats.warnings.append(
             f"{reader.path.name}: has one scan stream; --scan-topic "
             f"{', '.join(options.scan_topics)} ignored"
         )
@@ -165,7 +165,7 @@ def _first_scan_frame(reader: LogReader) -> str:
     """
     from gridmap_cli.core.records import Scan
 
-    warnings = list(reader.stats.warnings)
+    warnings = list(reader.read_stats.warnings)
     events = reader.events()
     try:
         for event in events:
@@ -174,7 +174,7 @@ def _first_scan_frame(reader: LogReader) -> str:
         return ""
     finally:
         events.close()
-        reader.stats.warnings[:] = warnings
+        reader.read_stats.warnings[:] = warnings
 
 
 def _tree_root(edges: Sequence[tuple[str, str, bool]], frame: str) -> str:

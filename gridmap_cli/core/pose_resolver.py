@@ -232,7 +232,7 @@ class PoseResolver:
     """Streaming pose resolution (sources and skip reasons: ``docs/poses.md``).
 
     :meth:`resolve` turns an event stream into posed scans (or call :meth:`feed` per event
-    and :meth:`finish` at the end); :attr:`stats` counts the scans skipped, by reason.
+    and :meth:`finish` at the end); :attr:`skipped` counts the scans skipped, by reason.
 
     Static transforms hold at all times, whatever the source: a scan whose frame hangs
     below static edges that the log's index lists (``log_edges``) but that have not arrived
@@ -308,7 +308,7 @@ class PoseResolver:
         self.window_ns = window_ns
         self.gap_motion = gap_motion
         self.tf = TfBuffer(window_ns=window_ns, max_gap_ns=max_gap_ns, gap_motion=gap_motion)
-        self.stats: dict[str, int] = {}
+        self.skipped: dict[str, int] = {}
         self.examples: dict[str, str] = {}  # reason -> the first scan's explanation
         self.posed = 0
         self.scans = 0
@@ -413,7 +413,7 @@ class PoseResolver:
     def summary(self) -> str:
         """One line for the build summary: posed scans and the skip counts by reason."""
         parts = [f"{self.posed} of {self.scans} scans posed ({self.source})"]
-        for reason, count in sorted(self.stats.items()):
+        for reason, count in sorted(self.skipped.items()):
             parts.append(f"{count} skipped: {_REASON_TEXT.get(reason, reason)}")
         return "; ".join(parts)
 
@@ -465,13 +465,13 @@ class PoseResolver:
         return event.topic == self.odom_topic
 
     def _count(self, reason: str, n: int, message: str) -> None:
-        self.stats[reason] = self.stats.get(reason, 0) + n
+        self.skipped[reason] = self.skipped.get(reason, 0) + n
         if message and reason not in self.examples:
             self.examples[reason] = message
 
     def _nothing_posed(self) -> str:
-        reason = max(self.stats, key=lambda r: self.stats[r]) if self.stats else NO_POSE
-        counts = ", ".join(f"{r} {c}" for r, c in sorted(self.stats.items()))
+        reason = max(self.skipped, key=lambda r: self.skipped[r]) if self.skipped else NO_POSE
+        counts = ", ".join(f"{r} {c}" for r, c in sorted(self.skipped.items()))
         detail = self.examples.get(reason, "")
         hint = {
             "odom": " (is --odom-topic right?)",

@@ -140,7 +140,7 @@ class LogReader(Protocol):
     format_name: ClassVar[str]
     path: Path
     options: ReadOptions
-    stats: ReadStats
+    read_stats: ReadStats
 
     def __enter__(self) -> LogReader: ...
 
@@ -168,16 +168,16 @@ class ReaderBase:
     """Plumbing shared by the readers: ``with`` closes, bad records raise or are counted."""
 
     options: ReadOptions
-    stats: ReadStats
+    read_stats: ReadStats
     NOTED_BAD_RECORDS = 5  # skipped records quoted in full in the warnings
 
     def skip_or_raise(self, err: InputError) -> None:
         """Raise ``err``, or with ``--skip-bad`` count it (quoting the first few)."""
         if not self.options.skip_bad:
             raise err
-        self.stats.skipped_bad += 1
-        if self.stats.skipped_bad <= self.NOTED_BAD_RECORDS:
-            self.stats.warnings.append(f"skipped: {err}")
+        self.read_stats.skipped_bad += 1
+        if self.read_stats.skipped_bad <= self.NOTED_BAD_RECORDS:
+            self.read_stats.warnings.append(f"skipped: {err}")
 
     def __enter__(self) -> Self:
         return self

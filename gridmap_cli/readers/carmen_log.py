@@ -122,7 +122,7 @@ class CarmenReader(TextReaderBase):
     def __init__(self, path: Path, options: ReadOptions) -> None:
         self.path = Path(path)
         self.options = options
-        self.stats = ReadStats()
+        self.read_stats = ReadStats()
         if options.carmen_angles not in ANGLE_CONVENTIONS:
             raise ParameterError(
                 f"unknown CARMEN angle convention {options.carmen_angles!r}; use one of "
@@ -211,12 +211,12 @@ class CarmenReader(TextReaderBase):
                             skipped_other[kind] += 1
                             continue
                     scan = self._laser(kind, fields, stamp, where)
-                    self.stats.records += 1
+                    self.read_stats.records += 1
                     yield scan
             except RecordError as bad:
                 self.skip_or_raise(bad.at(f"{self.path}: line {number}: {kind}"))
         for kind, n in sorted(skipped_other.items()):
-            self.stats.warnings.append(
+            self.read_stats.warnings.append(
                 f"{self.path}: {n} {kind} lines skipped: reading only {chosen} "
                 f"(pass --scan-topic {kind} to read those)"
             )

@@ -7,7 +7,7 @@ types and counts, its time span, and its raw messages in log-time order, each wi
 function that decodes it. The readers only open the right container.
 
 Damage inside the messages stops the read: the messages before it are yielded and a
-warning in ``stats.warnings`` says after which message it stopped. A log damaged before
+warning in ``read_stats.warnings`` says after which message it stopped. A log damaged before
 its first channel or connection record is refused as truncated.
 """
 
@@ -98,7 +98,7 @@ class ContainerReader(ReaderBase):
     def __init__(self, path: Path, options: ReadOptions | None = None) -> None:
         self.path = Path(path)
         self.options = options or ReadOptions()
-        self.stats = ReadStats()
+        self.read_stats = ReadStats()
         self._name = self.path.name
         self._done = 0
         self._total: int | None = None
@@ -114,7 +114,7 @@ class ContainerReader(ReaderBase):
             try:
                 container.close()
             except Exception as err:
-                self.stats.warnings.append(f"{self._name}: error while closing: {err}")
+                self.read_stats.warnings.append(f"{self._name}: error while closing: {err}")
 
     def _opened(self) -> Container:
         if self._container is None:
@@ -127,8 +127,8 @@ class ContainerReader(ReaderBase):
         """Yield scans, transforms and pose samples in log-time order."""
         container = self._opened()
         plan = self._plan()
-        self.stats.warnings.extend(f"{self._name}: {note}" for note in plan.notes)
-        self.stats.warnings.extend(f"{self._name}: {note}" for note in container.notes)
+        self.read_stats.warnings.extend(f"{self._name}: {note}" for note in plan.notes)
+        self.read_stats.warnings.extend(f"{self._name}: {note}" for note in container.notes)
         topics = set(plan.all_topics)
         window = self.options.log_window_ns
         if window is None:
@@ -216,7 +216,7 @@ class ContainerReader(ReaderBase):
             except StopIteration:
                 return
             except Exception as err:  # the library's, on a damaged file
-                self.stats.warnings.append(
+                self.read_stats.warnings.append(
                     f"{self._name}: stopped reading after {last}: {describe_err(err)}"
                 )
                 return
@@ -252,7 +252,7 @@ class ContainerReader(ReaderBase):
             count = counts.get(topic) or _UNBOUNDED
             limits[topic] = count if is_static_topic(topic) else min(count, DESCRIBE_TF_MESSAGES)
         edges: dict[tuple[str, str], bool] = {}
-        warnings = list(self.stats.warnings)
+        warnings = list(self.read_stats.warnings)
         try:
             for topic, msgtype, msg, where in self._decoded(set(tf_topics), limits):
                 for record in convert(msgtype, msg, topic, where):
@@ -262,5 +262,5 @@ class ContainerReader(ReaderBase):
         except InputError as err:
             notes.append(f"TF frames incomplete: {err}")
         finally:
-            self.stats.warnings[:] = warnings
+            self.read_stats.warnings[:] = warnings
         return [(p, c, s) for (p, c), s in edges.items()]

@@ -77,7 +77,7 @@ class CsvReader(TextReaderBase):
     def __init__(self, path: Path, options: ReadOptions) -> None:
         self.path = Path(path)
         self.options = options
-        self.stats = ReadStats()
+        self.read_stats = ReadStats()
         self._angle_factor, self._range_divisor = check_units(options)
         super().__init__(lambda path: _open_text(path))  # looked up per call: tests spy on it
         # Fail early on a missing or broken header.
@@ -142,7 +142,7 @@ class CsvReader(TextReaderBase):
                 scan = self._wrap_io(lambda: next(scans, None), lines)
                 if scan is None:
                     return
-                self.stats.records += 1
+                self.read_stats.records += 1
                 yield scan
 
     def _scans(self, lines: _Lines, rows: Iterator[list[str]]) -> Iterator[Scan]:
@@ -203,7 +203,7 @@ class CsvReader(TextReaderBase):
                     yield self._scan(cur_ns, cur_pose, angles, ranges, first_line)
                 if cur_ns is not None and ns < cur_ns and not warned_backwards:
                     warned_backwards = True
-                    self.stats.warnings.append(
+                    self.read_stats.warnings.append(
                         f"{self.path}: line {line}: timestamps go backwards "
                         "(scans are kept in file order)"
                     )
@@ -216,10 +216,10 @@ class CsvReader(TextReaderBase):
         if angles:
             yield self._scan(cur_ns, cur_pose, angles, ranges, first_line)
         if n_rows == 0:
-            if self.stats.skipped_bad:
+            if self.read_stats.skipped_bad:
                 raise self._err(
                     lines.lineno,
-                    f"no valid data rows ({self.stats.skipped_bad} bad rows skipped)",
+                    f"no valid data rows ({self.read_stats.skipped_bad} bad rows skipped)",
                 )
             raise self._err(header_line, "header only: no data rows follow")
 

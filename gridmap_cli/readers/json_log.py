@@ -51,7 +51,7 @@ class JsonReader(TextReaderBase):
     def __init__(self, path: Path, options: ReadOptions) -> None:
         self.path = Path(path)
         self.options = options
-        self.stats = ReadStats()
+        self.read_stats = ReadStats()
         angle_factor, range_divisor = check_units(options)
         super().__init__(lambda path: _open_text(path))  # looked up per call: tests spy on it
         self._container = self._sniff()
@@ -87,8 +87,8 @@ class JsonReader(TextReaderBase):
             raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
 
     def _warn(self, message: str) -> None:
-        if message not in self.stats.warnings:
-            self.stats.warnings.append(message)
+        if message not in self.read_stats.warnings:
+            self.read_stats.warnings.append(message)
 
     # -- reading -----------------------------------------------------------------------
 
@@ -105,7 +105,7 @@ class JsonReader(TextReaderBase):
                 else:
                     values = concatenated_values(self.path, scanner)
             for scan in self._scans(values):
-                self.stats.records += 1
+                self.read_stats.records += 1
                 yield scan
 
     def _scans(self, values: Iterator[tuple[int, int, Any]]) -> Iterator[Scan]:
@@ -167,9 +167,9 @@ class JsonReader(TextReaderBase):
             return
         if yielded:
             return
-        if self.stats.skipped_bad:
+        if self.read_stats.skipped_bad:
             raise InputError(
-                f"{self.path}: no valid records ({self.stats.skipped_bad} bad records skipped)"
+                f"{self.path}: no valid records ({self.read_stats.skipped_bad} bad records skipped)"
             )
         raise InputError(f"{self.path}: no records (an empty array or list); {_EXPECTED}")
 

@@ -174,7 +174,7 @@ def records(
         except InputError as err:
             reader.skip_or_raise(err)
             continue
-        reader.stats.records += len(converted)
+        reader.read_stats.records += len(converted)
         yield from converted
 
 

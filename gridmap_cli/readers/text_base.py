@@ -83,11 +83,11 @@ class TextReaderBase(ReaderBase):
     @contextmanager
     def _own_stats(self) -> Iterator[ReadStats]:
         """Statistics for a ``describe`` pass, kept apart from (and not added to) the reader's."""
-        saved, self.stats = self.stats, ReadStats()
+        saved, self.read_stats = self.read_stats, ReadStats()
         try:
-            yield self.stats
+            yield self.read_stats
         finally:
-            self.stats = saved
+            self.read_stats = saved
 
     def _describe_by_reading(self, notes: list[str], unit: str) -> LogInfo:
         """``describe()`` of a text log: one streaming pass counting scans, beams, time span.

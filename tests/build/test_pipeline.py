@@ -361,7 +361,7 @@ class _CountingReader:
     def __init__(self, path: Path, n: int) -> None:
         from gridmap_cli.readers.base import ReadStats
 
-        self.path, self.options, self.stats, self.n, self.done = path, ReadOptions(), \
+        self.path, self.options, self.read_stats, self.n, self.done = path, ReadOptions(), \
             ReadStats(), n, 0
 
     def __enter__(self) -> _CountingReader:

@@ -79,7 +79,7 @@ def test_inline_scan_without_pose_is_counted():
     r = PoseResolver("inline")
     out = list(r.resolve([scan(0, pose=Pose2D(0, 0, 0)), scan(1)]))
     assert len(out) == 1
-    assert r.stats == {"no_pose": 1}
+    assert r.skipped == {"no_pose": 1}
 
 
 def test_fixed_pose_for_a_tripod():
@@ -87,7 +87,7 @@ def test_fixed_pose_for_a_tripod():
     events = [odom(0, 9.0), tf("odom", "laser", x=5.0, stamp=0), scan(1), scan(2 * S)]
     out = list(r.resolve(events))
     assert [p.sensor_pose for p in out] == [Pose2D(3.0, -1.0, 0.5)] * 2
-    assert r.stats == {}
+    assert r.skipped == {}
 
 
 def test_fixed_pose_takes_an_upside_down_static_mount():
@@ -120,7 +120,7 @@ def test_tf_golden_poses():
     r = PoseResolver("tf")
     out = list(r.resolve(bag_events()))
     assert r.fixed_frame == "odom"
-    assert len(out) == 20 and r.stats == {}
+    assert len(out) == 20 and r.skipped == {}
     first = out[0]  # stamp 75 ms: halfway between samples 1 and 2
     assert first.base_pose.x == pytest.approx(0.15)
     assert first.base_pose.yaw == pytest.approx(0.075)
@@ -174,7 +174,7 @@ def test_tf_missing_link_fails_with_message():
     r = PoseResolver("tf")
     with pytest.raises(PoseError, match="no transform between 'odom' and 'laser'"):
         list(r.resolve(events))
-    assert r.stats == {"no_transform": 1}
+    assert r.skipped == {"no_transform": 1}
 
 
 def test_tf_without_map_or_odom():
@@ -210,7 +210,7 @@ def test_odom_skip_counts_before_after_gap():
     r = PoseResolver("odom")
     out = list(r.resolve(events))
     assert [p.stamp_ns for p in out] == [550 * MS, 3 * S + 550 * MS]
-    assert r.stats == {"before_first_pose": 1, "pose_gap": 1, "after_last_pose": 1}
+    assert r.skipped == {"before_first_pose": 1, "pose_gap": 1, "after_last_pose": 1}
     assert out[0].base_pose.x == pytest.approx(0.55)
     assert out[0].sensor_pose.x == pytest.approx(0.65)  # static mount from TF
     assert "1 skipped: in a gap" in r.summary()
@@ -267,7 +267,7 @@ def test_streaming_buffer_stays_small_on_a_long_log():
 
     r = PoseResolver("odom", window_ns=3 * S)
     count = sum(1 for _ in r.resolve(events()))
-    assert count == 6000 and r.stats == {}
+    assert count == 6000 and r.skipped == {}
     assert r.max_pending_seen == 1
     assert len(r._series) <= 3 * 50 + 2
 
@@ -284,7 +284,7 @@ def test_scans_do_not_pile_up_when_odometry_stops():
     with pytest.raises(PoseError, match="none of the 600 scans"):
         for _ in r.resolve(events()):
             pass
-    assert r.stats == {"after_last_pose": 600}
+    assert r.skipped == {"after_last_pose": 600}
     assert r.max_pending_seen <= 22  # 2 s of scans at 10 Hz, plus the edges
 
 
@@ -294,7 +294,7 @@ def test_scans_before_late_odometry_are_counted_before():
     r = PoseResolver("odom", max_pending=10)
     out = list(r.resolve(events))
     assert len(out) == 1
-    assert r.stats == {"before_first_pose": 50}
+    assert r.skipped == {"before_first_pose": 50}
     assert r.max_pending_seen <= 11
 
 
@@ -316,7 +316,7 @@ def test_trajectory_replaces_log_poses_and_uses_static_mount():
     (p,) = r.resolve(events)
     assert p.base_pose == Pose2D(0.5, 0.0, 0.0)
     assert p.sensor_pose.x == pytest.approx(0.6)
-    assert r.stats == {"after_last_pose": 1}
+    assert r.skipped == {"after_last_pose": 1}
 
 
 def test_trajectory_of_transforms_is_read_lazily():

@@ -72,7 +72,7 @@ def test_flaser_fields(tmp_path):
     assert scan.ranges[0] == 1.0 and scan.ranges[-1] == pytest.approx(2.79)
     assert scan.range_max == DEFAULT_RANGE_MAX
     assert scan.where == "log.clf: line 3"
-    assert reader.stats.records == 1
+    assert reader.read_stats.records == 1
 
 
 def test_missing_trailing_fields_and_stamps(tmp_path):
@@ -181,8 +181,8 @@ def test_bad_robotlaser_lines(tmp_path, cut, match):
 def test_skip_bad(tmp_path):
     scans, reader = read(tmp_path, [flaser(180), "FLASER 5 1 2", flaser(180)], skip_bad=True)
     assert len(scans) == 2
-    assert reader.stats.skipped_bad == 1
-    assert "line 2" in reader.stats.warnings[0]
+    assert reader.read_stats.skipped_bad == 1
+    assert "line 2" in reader.read_stats.warnings[0]
 
 
 def test_nan_readings_are_kept(tmp_path):
@@ -194,7 +194,7 @@ def test_one_laser_type_by_default(tmp_path):
     lines = [flaser(180), flaser(180).replace("FLASER", "RLASER"), flaser(180)]
     scans, reader = read(tmp_path, lines)
     assert [s.topic for s in scans] == ["FLASER", "FLASER"]
-    assert "1 RLASER lines skipped" in reader.stats.warnings[0]
+    assert "1 RLASER lines skipped" in reader.read_stats.warnings[0]
     scans, _ = read(tmp_path, lines, scan_topics=("rlaser",))
     assert [s.topic for s in scans] == ["RLASER"]
 

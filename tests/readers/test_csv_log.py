@@ -81,7 +81,7 @@ def test_round_trip_exact(tmp_path: Path, scans: list) -> None:
     path = write(tmp_path, csv_text(scans))
     got, reader = read(path)
     assert len(got) == len(scans)
-    assert reader.stats.records == len(scans)
+    assert reader.read_stats.records == len(scans)
     for scan, (ns, (x, y, th), beams) in zip(got, scans, strict=True):
         assert scan.stamp_ns == ns
         assert scan.pose is not None
@@ -176,8 +176,8 @@ def test_grouping_and_where(tmp_path: Path) -> None:
     assert scans[2].pose is not None and (scans[2].pose.x, scans[2].pose.y) == (3.0, 4.0)
     assert scans[0].range_min == 0.0 and scans[0].range_max == math.inf
     assert scans[0].frame_id == "" and scans[0].topic == ""
-    assert len(reader.stats.warnings) == 1 and "line 9" in reader.stats.warnings[0]
-    assert reader.stats.records == 3
+    assert len(reader.read_stats.warnings) == 1 and "line 9" in reader.read_stats.warnings[0]
+    assert reader.read_stats.records == 3
 
 
 def test_columns_by_name_any_order_and_case(tmp_path: Path) -> None:
@@ -238,7 +238,7 @@ def test_describe(tmp_path: Path) -> None:
     assert info.topics[0].count == 2
     assert info.pose_source == "inline"
     assert any("3 beams" in note for note in info.notes)
-    assert reader.stats.records == 0  # describe leaves the stats alone
+    assert reader.read_stats.records == 0  # describe leaves the stats alone
 
 
 # -- errors --------------------------------------------------------------------------------
@@ -327,9 +327,9 @@ def test_skip_bad_counts_rows(tmp_path: Path) -> None:
     )
     path = write(tmp_path, text)
     scans, reader = read(path, skip_bad=True)
-    assert reader.stats.skipped_bad == 4
+    assert reader.read_stats.skipped_bad == 4
     # the first five skipped rows are quoted, naming their lines
-    skipped = [w for w in reader.stats.warnings if w.startswith("skipped: ")]
+    skipped = [w for w in reader.read_stats.warnings if w.startswith("skipped: ")]
     assert [w.split(": line ")[1].split(":")[0] for w in skipped] == ["3", "4", "5", "7"]
     assert [len(s.ranges) for s in scans] == [2, 1]
     np.testing.assert_array_equal(scans[0].ranges, [1.0, 2.0])

@@ -101,21 +101,21 @@ def test_all_containers(tmp_path: Path, layout: str, chunk: int | None) -> None:
     assert (a.range_min, a.range_max) == (0.0, math.inf)
     assert ": record 1 (line " in a.where and ": record 2 (line " in b.where
     assert a.angles.dtype == np.float64 and a.ranges.dtype == np.float64
-    assert reader.stats.records == 2 and reader.stats.warnings == []
+    assert reader.read_stats.records == 2 and reader.read_stats.warnings == []
 
 
 def test_angles_from_min_max_when_theta_absent(tmp_path: Path) -> None:
     path = write(tmp_path, [csm(theta=_ABSENT, min_theta=-0.5, max_theta=1.5)])
     (scan,), reader = read(path)
     np.testing.assert_array_equal(scan.angles, [-0.5, 0.0, 0.5, 1.0, 1.5])
-    assert reader.stats.warnings == []
+    assert reader.read_stats.warnings == []
 
 
 def test_angles_from_min_max_when_theta_incomplete(tmp_path: Path) -> None:
     path = write(tmp_path, [csm(theta=[-1.0, None, 0.0, 0.5, 1.0], min_theta=0.0, max_theta=2.0)])
     (scan,), reader = read(path)
     np.testing.assert_array_equal(scan.angles, [0.0, 0.5, 1.0, 1.5, 2.0])
-    assert any("'theta' has nulls" in w for w in reader.stats.warnings)
+    assert any("'theta' has nulls" in w for w in reader.read_stats.warnings)
 
 
 def test_theta_wins_over_min_max(tmp_path: Path) -> None:
@@ -198,13 +198,13 @@ def test_pose_priority(
     record = csm(true_pose=true_pose, estimate=estimate, odometry=odometry)
     (scan,), reader = read(write(tmp_path, [record]))
     assert scan.pose == expected
-    assert reader.stats.warnings == []
+    assert reader.read_stats.warnings == []
 
 
 def test_no_pose_at_all_is_origin_with_warning(tmp_path: Path) -> None:
     (scan,), reader = read(write(tmp_path, [csm(odometry=NULL3)]))
     assert scan.pose == Pose2D(0.0, 0.0, 0.0)
-    assert any("without a pose" in w for w in reader.stats.warnings)
+    assert any("without a pose" in w for w in reader.read_stats.warnings)
 
 
 def test_pose_source_kept_for_the_whole_file(tmp_path: Path) -> None:
@@ -212,7 +212,7 @@ def test_pose_source_kept_for_the_whole_file(tmp_path: Path) -> None:
     second = csm(estimate=[7.0, 7.0, 0.0], odometry=[3.0, 3.0, 0.0])
     (a, b), reader = read(write(tmp_path, [first, second]))
     assert a.pose == Pose2D(1.0, 2.0, 0.5) and b.pose == Pose2D(3.0, 3.0, 0.0)
-    assert any("'estimate'" in w and "'odometry'" in w for w in reader.stats.warnings)
+    assert any("'estimate'" in w and "'odometry'" in w for w in reader.read_stats.warnings)
     info = JsonReader(write(tmp_path, [first, second]), ReadOptions()).describe()
     assert any("CSM laser_data" in n and "poses from odometry" in n for n in info.notes)
 
@@ -225,7 +225,7 @@ def test_pose_source_missing_later_is_bad(tmp_path: Path) -> None:
     assert "record 2 (line 2): estimate: missing or null, but record 1" in message
     scans, reader = read(path, skip_bad=True)
     assert [s.pose for s in scans] == [Pose2D(5.0, 6.0, 0.2)] * 2
-    assert reader.stats.skipped_bad == 1
+    assert reader.read_stats.skipped_bad == 1
 
 
 # -- timestamps ----------------------------------------------------------------------------
@@ -249,7 +249,7 @@ def test_timestamps_exact(tmp_path: Path, stamp: Any, ns: int) -> None:
 def test_missing_timestamp_is_record_index(tmp_path: Path, stamp: Any) -> None:
     scans, reader = read(write(tmp_path, [csm(timestamp=stamp)] * 3))
     assert [s.stamp_ns for s in scans] == [0, 1_000_000_000, 2_000_000_000]
-    assert any("without 'timestamp'" in w for w in reader.stats.warnings)
+    assert any("without 'timestamp'" in w for w in reader.read_stats.warnings)
 
 
 # -- errors --------------------------------------------------------------------------------
@@ -290,7 +290,7 @@ def test_errors_name_file_record_and_field(
     assert message.startswith(f"{path}: record 2 (line ")
     assert expected in message
     scans, reader = read(path, skip_bad=True)
-    assert len(scans) == 1 and reader.stats.skipped_bad == 1
+    assert len(scans) == 1 and reader.read_stats.skipped_bad == 1
 
 
 def test_half_a_csm_record_says_what_is_missing(tmp_path: Path) -> None:

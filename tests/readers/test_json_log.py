@@ -107,7 +107,7 @@ def test_round_trip_seed_layout(
     text, name = container(records, layout)
     path = write(tmp_path, text, name)
     got, reader = read(path, chunk_size=chunk)
-    assert len(got) == len(scans) == reader.stats.records
+    assert len(got) == len(scans) == reader.read_stats.records
     for scan, (ns, (x, y, th), beams) in zip(got, scans, strict=True):
         assert scan.stamp_ns == ns
         assert scan.pose is not None
@@ -208,7 +208,7 @@ def test_seed_scan_data_list_is_one_scan(tmp_path: Path) -> None:
     assert scan.pose is not None and (scan.pose.x, scan.pose.y, scan.pose.yaw) == (0, 0, 0)
     np.testing.assert_array_equal(scan.angles, [0.785, 1.571])
     np.testing.assert_array_equal(scan.ranges, [1.5, 2.0])
-    assert any("pose (0, 0, 0)" in w for w in reader.stats.warnings)
+    assert any("pose (0, 0, 0)" in w for w in reader.read_stats.warnings)
 
 
 def test_seed_robot_records_list_is_one_scan(tmp_path: Path) -> None:
@@ -237,9 +237,9 @@ def test_missing_timestamp_and_pose(tmp_path: Path) -> None:
     scans, reader = read(write(tmp_path, "\n".join(lines), "run.jsonl"))
     assert [s.stamp_ns for s in scans] == [0, 10**9, 2 * 10**9]
     assert all(s.pose is not None and (s.pose.x, s.pose.y, s.pose.yaw) == (0, 0, 0) for s in scans)
-    assert len(reader.stats.warnings) == 2  # one each, not one per record
-    assert any("timestamp" in w for w in reader.stats.warnings)
-    assert any("pose" in w for w in reader.stats.warnings)
+    assert len(reader.read_stats.warnings) == 2  # one each, not one per record
+    assert any("timestamp" in w for w in reader.read_stats.warnings)
+    assert any("pose" in w for w in reader.read_stats.warnings)
 
 
 @pytest.mark.parametrize(
@@ -319,7 +319,7 @@ def test_describe(tmp_path: Path) -> None:
     assert info.format == "json" and info.topics[0].count == 6
     assert (info.start_ns, info.end_ns) == (1700000000123456789, 1700000000123456794)
     assert any("JSON array" in n for n in info.notes)
-    assert reader.stats.records == 0
+    assert reader.read_stats.records == 0
 
 
 # -- errors --------------------------------------------------------------------------------
@@ -500,14 +500,14 @@ def test_skip_bad_array(tmp_path: Path) -> None:
     text = f'[{OK}, {bad_beam}, 42, {{"pose": [0, 0, 0]}}, {OK}]'
     scans, reader = read(write(tmp_path, text), skip_bad=True)
     assert len(scans) == 2
-    assert reader.stats.skipped_bad == 3
+    assert reader.read_stats.skipped_bad == 3
     assert [s.where.split(": ", 1)[1] for s in scans] == ["record 1 (line 1)", "record 5 (line 1)"]
 
 
 def test_skip_bad_jsonl_skips_invalid_lines(tmp_path: Path) -> None:
     text = f"{OK}\n{{broken\n{OK}\n[1]\n"
     scans, reader = read(write(tmp_path, text, "run.jsonl"), skip_bad=True)
-    assert len(scans) == 2 and reader.stats.skipped_bad == 2
+    assert len(scans) == 2 and reader.read_stats.skipped_bad == 2
     assert scans[1].where.endswith("record 3 (line 3)")
 
 
@@ -525,7 +525,7 @@ def test_skip_bad_robot_beam_records(tmp_path: Path) -> None:
         ]
     )
     (scan,), reader = read(write(tmp_path, text), skip_bad=True)
-    assert reader.stats.skipped_bad == 1
+    assert reader.read_stats.skipped_bad == 1
     np.testing.assert_array_equal(scan.ranges, [1.0, 2.0])
 
 
@@ -623,4 +623,4 @@ def test_endless_array_streams(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
     with reader_with_chunk(100)(path, ReadOptions()) as reader:
         scans = list(itertools.islice(reader.events(), 50))
     assert [s.stamp_ns for s in scans] == [i * 10**8 for i in range(50)]
-    assert reader.stats.records == 50
+    assert reader.read_stats.records == 50

@@ -107,7 +107,7 @@ def test_cdr_round_trip(tmp_path: Path, compression) -> None:
         events = list(reader.events())
         info = reader.describe()
     check_cdr(events)
-    assert reader.stats.warnings == []
+    assert reader.read_stats.warnings == []
     assert {t.name: t.count for t in info.topics} == {"/tf_static": 1, "/tf": 8, "/scan": 8}
     assert info.start_ns == T0 and info.end_ns == T0 + 7 * 100_000_000 + 13
     assert set(info.frames) == {"base_link -> laser (static)", "odom -> base_link"}
@@ -133,7 +133,7 @@ def test_truncated_file_reads_the_messages_before_the_damage(tmp_path: Path) -> 
     scans = [e for e in events if isinstance(e, Scan)]
     assert 0 < len(scans) < 40
     assert [s.stamp_ns for s in scans] == [T0 + i * 100_000_000 + 3 for i in range(len(scans))]
-    assert any("damaged or truncated at byte" in w for w in reader.stats.warnings)
+    assert any("damaged or truncated at byte" in w for w in reader.read_stats.warnings)
 
 
 def test_garbage_and_empty(tmp_path: Path) -> None:
@@ -186,7 +186,7 @@ def test_corrupt_cdr_message(tmp_path: Path) -> None:
         list(reader.events())
     with McapReader(path, ReadOptions(skip_bad=True)) as reader:
         assert len(list(reader.events())) == 1
-        assert reader.stats.skipped_bad == 1
+        assert reader.read_stats.skipped_bad == 1
 
 
 def _fox_time(ns: int) -> dict:
@@ -281,7 +281,7 @@ def test_chunk_with_a_wrong_crc_stops_the_read_with_a_warning(tmp_path: Path,
     scans = [e for e in events if isinstance(e, Scan)]
     assert 0 < len(scans) < 40  # the scans of the chunks before the bad one
     assert [s.stamp_ns for s in scans] == [T0 + i * 100_000_000 + 3 for i in range(len(scans))]
-    (warning,) = [w for w in reader.stats.warnings if "stopped reading" in w]
+    (warning,) = [w for w in reader.read_stats.warnings if "stopped reading" in w]
     assert "crc validation failed" in warning and warning.startswith(bad.name)
 
 
@@ -289,7 +289,7 @@ def test_wrong_crc_of_the_only_chunk_refuses_the_file(tmp_path: Path) -> None:
     bad = with_bad_crc(write_cdr_mcap(tmp_path / "run.mcap", chunk_size=1 << 20), 0)
     with McapReader(bad, ReadOptions()) as reader:
         assert list(reader.events()) == []
-    assert any("crc validation failed" in w for w in reader.stats.warnings)
+    assert any("crc validation failed" in w for w in reader.read_stats.warnings)
 
 
 @pytest.mark.parametrize("keep", ["header", "half of its only chunk"])

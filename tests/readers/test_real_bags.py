@@ -79,7 +79,7 @@ def test_bad_index_bag_reads_with_a_warning(real_logs: Path) -> None:
     scans = [e for e in events if isinstance(e, Scan)]
     assert len(scans) == 360 and scans[0].frame_id == "/laser"
     assert not any(isinstance(e, (TransformStamped, PoseStamped)) for e in events)
-    assert any("trusted the entry count" in w for w in reader.stats.warnings)
+    assert any("trusted the entry count" in w for w in reader.read_stats.warnings)
     stamps = [s.stamp_ns for s in scans]
     assert stamps == sorted(stamps)
     assert any(np.any((s.ranges == 0) | (s.ranges < s.range_min)) for s in scans)

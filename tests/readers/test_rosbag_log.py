@@ -269,7 +269,7 @@ def test_corrupt_message_is_wrapped_or_skipped(tmp_path: Path) -> None:
     reader = Rosbag2Reader(bag, ReadOptions(skip_bad=True))
     events = read_all(reader)
     assert sum(isinstance(e, Scan) for e in events) == 5
-    assert reader.stats.skipped_bad == 1
+    assert reader.read_stats.skipped_bad == 1
 
 
 def _listing(folder: Path) -> list[str]:
@@ -458,8 +458,8 @@ def test_damaged_mcap_reads_alike_bare_and_in_a_rosbag2_directory(tmp_path: Path
     shutil.copy(file, bare)
     with Rosbag2Reader(bag, ReadOptions()) as in_dir, McapReader(bare, ReadOptions()) as alone:
         dir_events, bare_events = list(in_dir.events()), list(alone.events())
-        assert _without_name(in_dir.stats.warnings, "run") == _without_name(
-            alone.stats.warnings, "bare.mcap"
+        assert _without_name(in_dir.read_stats.warnings, "run") == _without_name(
+            alone.read_stats.warnings, "bare.mcap"
         )
         assert in_dir.describe().notes == alone.describe().notes
     assert [(type(e), e.stamp_ns) for e in dir_events] == [
@@ -467,9 +467,9 @@ def test_damaged_mcap_reads_alike_bare_and_in_a_rosbag2_directory(tmp_path: Path
     ]
     if damage == "cut before the summary":
         check_stream(dir_events)
-        assert any("read linearly" in w for w in in_dir.stats.warnings)
+        assert any("read linearly" in w for w in in_dir.read_stats.warnings)
     else:
-        assert any("crc validation failed" in w for w in in_dir.stats.warnings)
+        assert any("crc validation failed" in w for w in in_dir.read_stats.warnings)
 
 
 @pytest.mark.parametrize("kind", ["rosbag1", "sqlite3", "mcap"])

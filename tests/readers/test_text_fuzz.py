@@ -135,4 +135,4 @@ def test_the_undamaged_samples_read(tmp_path: Path, name: str) -> None:
     path.write_text(SAMPLES[name])
     with open_log(path, ReadOptions()) as reader:
         scans = [e for e in reader.events() if isinstance(e, Scan)]
-    assert len(scans) >= 2 and reader.stats.skipped_bad == 0
+    assert len(scans) >= 2 and reader.read_stats.skipped_bad == 0

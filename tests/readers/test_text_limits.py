@@ -141,8 +141,8 @@ def test_bad_value_is_skipped_and_quoted_with_skip_bad(
     path = make(tmp_path)
     scans, reader = read_all(path, skip_bad=True)
     assert [s.stamp_ns for s in scans] == [1_000_000_000, 3_000_000_000]
-    assert reader.stats.skipped_bad == 1  # type: ignore[attr-defined]
-    (warning,) = [w for w in reader.stats.warnings if w.startswith("skipped: ")]  # type: ignore[attr-defined]
+    assert reader.read_stats.skipped_bad == 1  # type: ignore[attr-defined]
+    (warning,) = [w for w in reader.read_stats.warnings if w.startswith("skipped: ")]  # type: ignore[attr-defined]
     assert fragment in warning and str(path) in warning
 
 
