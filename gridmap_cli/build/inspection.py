@@ -7,7 +7,7 @@ from collections.abc import Callable
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
-from gridmap_cli.build.planning import describe_source, plan_log, reporting, scan_filter
+from gridmap_cli.build.planning import plan_log, reporting, scan_filter
 from gridmap_cli.build.settings import BuildStats, PoseSettings
 from gridmap_cli.errors import ParameterError, PoseError
 from gridmap_cli.readers.base import ReadOptions, ReadProgress
@@ -41,22 +41,23 @@ def inspect_log(
             "tf_frames": described.frames,
             "scan_topics": described.scan_topics,
             "pose_topics": described.pose_topics,
-            "pose_sources_available": described.pose_source,
+            "pose_sources_available": described.pose_sources_available,
             "notes": described.notes,
         }
         if not full:
             return facts
         try:
-            reader.options, resolver = plan_log(reader, PoseSettings(), options)
+            plan = plan_log(reader, PoseSettings(), options)
         except (PoseError, ParameterError) as err:
             facts["pose_source"] = f"none: {err}"
             return facts
-        facts["pose_source"] = describe_source(resolver)
+        facts["pose_source"] = plan.describe()
+        resolver = plan.resolver()
         stats = BuildStats()
         beams = 0
         first = last = None
         bounds = [math.inf, math.inf, -math.inf, -math.inf]
-        events = reader.events()
+        events = reader.events(plan.read)
         if on_progress is not None:
             events = reporting(events, reader, on_progress)
         for posed in resolver.resolve(scan_filter(events, stats)):

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gridmap_cli.build.insertion import BatchInserter, short_switch_interval
-from gridmap_cli.build.planning import describe_source, plan_log, scan_filter
+from gridmap_cli.build.planning import plan_log, scan_filter
 from gridmap_cli.build.settings import BuildStats, Extents, ModelSettings, PoseSettings, TimeWindow
 from gridmap_cli.core.evidence import PlacedEvidence
 from gridmap_cli.errors import GridmapError, InputError
@@ -215,11 +215,13 @@ def _run(part: Part, job: BuildJob) -> PartResult:
     read_options = replace(job.read_options, log_window_ns=part.read_ns)
     try:
         with short_switch_interval(), open_log(part.log, read_options, job.format_name) as reader:
-            reader.options, resolver = plan_log(reader, job.poses, read_options)
+            plan = plan_log(reader, job.poses, read_options)
             if part.first_of_log:
-                stats.pose_sources.append(f"{part.log.name}: {describe_source(resolver)}")
+                stats.pose_sources.append(f"{part.log.name}: {plan.describe()}")
                 stats.logs = 1
-            events = scan_filter(_scans_in(reader.events(), part.scans_ns), stats, job.window)
+            resolver = plan.resolver()
+            events = scan_filter(_scans_in(reader.events(plan.read), part.scans_ns), stats,
+                                 job.window)
             for posed in resolver.resolve(events):
                 inserter.add(posed)
             inserter.finish()

@@ -22,7 +22,7 @@ from gridmap_cli.build.insertion import BatchInserter, Trajectory, short_switch_
 from gridmap_cli.build.inspection import inspect_log
 from gridmap_cli.build.kernel_process import KernelProcess, choose_kernel
 from gridmap_cli.build.memory import check_map_memory, growth_budget
-from gridmap_cli.build.planning import describe_source, plan_log, reporting, scan_filter
+from gridmap_cli.build.planning import plan_log, reporting, scan_filter
 from gridmap_cli.build.settings import (
     BuildStats,
     Extents,
@@ -220,10 +220,11 @@ def build_map(
             for number, path in enumerate(logs, start=1):
                 stats.log_name, stats.log_number, stats.read = path.name, number, None
                 with open_log(path, read_options, format_name) as reader:
-                    reader.options, resolver = plan_log(reader, poses, read_options)
-                    stats.pose_sources.append(f"{path.name}: {describe_source(resolver)}")
-                    events = scan_filter(reporting(reader.events(), reader, report), stats,
-                                         window, name=str(path))
+                    plan = plan_log(reader, poses, read_options)
+                    stats.pose_sources.append(f"{path.name}: {plan.describe()}")
+                    resolver = plan.resolver()
+                    events = scan_filter(reporting(reader.events(plan.read), reader, report),
+                                         stats, window, name=str(path))
                     try:
                         for posed in resolver.resolve(events):
                             inserter.add(posed)

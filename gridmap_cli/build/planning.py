@@ -1,7 +1,9 @@
 """How to read each log of a build: the pose source, and the scans that pass the window.
 
-:func:`plan_log` looks at an open log (its description and first scan) and chooses the
-pose source the user asked for or the best the log offers; :func:`scan_filter` counts the
+:func:`plan_log` looks at an open log's description (:meth:`~LogReader.describe`: its index,
+TF edges and first scan's frame) and makes a :class:`LogPlan`: the pose source the user
+asked for or the best the log offers, what the reader decodes for it, and how to make the
+pose resolver; :func:`scan_filter` counts the
 scans as they stream and drops those outside the time window; :func:`reporting` tells a
 callback how far the reader has got.
 """
@@ -9,24 +11,17 @@ callback how far the reader has got.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import replace
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 from gridmap_cli.build.settings import BuildStats, PoseSettings, TimeWindow
 from gridmap_cli.errors import InputError, ParameterError, PoseError
-from gridmap_cli.readers.base import LogReader, ReadOptions, ReadProgress
+from gridmap_cli.readers.base import LogReader, ReadOptions, ReadPlan, ReadProgress
 from gridmap_cli.readers.foxglove_messages import SCAN_ORIGIN_TAG
 from gridmap_cli.readers.registry import FORMATS
 
-
-def describe_source(resolver: Any) -> str:
-    """How a log's scans got their poses, for the summary: ``tf (fixed frame odom)``."""
-    if resolver.source == "tf" and resolver.fixed_frame:
-        note = f": {resolver.note}" if resolver.note else ""
-        return f"tf (fixed frame {resolver.fixed_frame}{note})"
-    if resolver.source == "odom" and resolver.odom_topic:
-        return f"odom ({resolver.odom_topic})"
-    return str(resolver.source)
+if TYPE_CHECKING:
+    from gridmap_cli.core.pose_resolver import PoseResolver, TrajectorySample
 
 
 REPORT_EVERY = 256
@@ -83,20 +78,92 @@ def scan_filter(
         yield event
 
 
-def plan_log(
-    reader: LogReader, poses: PoseSettings, options: ReadOptions
-) -> tuple[ReadOptions, Any]:
-    """Decide how to read one open log: the reader options and the pose resolver.
+@dataclass(frozen=True)
+class LogPlan:
+    """How one log is read, decided before its events are: the pose source and its inputs.
+
+    :func:`plan_log` makes it from the reader's :meth:`~LogReader.describe`;
+    :attr:`read` goes to :meth:`~LogReader.events`, :meth:`resolver` makes the pose
+    resolver for that stream. A plan is plain data: a second pass over the same log (pose
+    correction: the corrected trajectory as the poses, see :meth:`with_trajectory`) is
+    another plan.
+
+    Attributes:
+        source: the pose source (one of :data:`~gridmap_cli.core.pose_resolver.SOURCES`).
+        fixed_frame: ``tf``: the frame the map is built in (None: ``map``, else ``odom``).
+        odom_topic: ``odom``: the topic of the pose samples (None: the first seen).
+        trajectory: ``trajectory``: the time-sorted ``(stamp_ns, pose)`` samples.
+        log_edges: the TF edges the log's index lists, ``(parent, child, static)``.
+        note: how the source was chosen, for the summary ('' when it says nothing new).
+        poses: the user's pose settings (base frame, fixed pose, sensor offset, gap).
+    """
+
+    source: str
+    poses: PoseSettings
+    fixed_frame: str | None = None
+    odom_topic: str | None = None
+    trajectory: Sequence[TrajectorySample] | None = None
+    log_edges: tuple[tuple[str, str, bool], ...] = ()
+    note: str = ""
+
+    @property
+    def read(self) -> ReadPlan:
+        """What the reader decodes for these poses (no odometry for a TF build)."""
+        return ReadPlan(pose_source=self.source, odom_topic=self.odom_topic)
+
+    def resolver(self) -> PoseResolver:
+        """A new pose resolver for one pass over the log's events."""
+        from gridmap_cli.core.pose_resolver import PoseResolver
+
+        return PoseResolver(
+            self.source,
+            fixed_frame=self.fixed_frame,
+            base_frame=self.poses.base_frame,
+            odom_topic=self.odom_topic,
+            trajectory=self.trajectory,
+            fixed_pose=self.poses.fixed_pose,
+            sensor_offset=self.poses.sensor_offset,
+            max_gap_ns=round(self.poses.max_gap_s * 1e9),
+            log_edges=self.log_edges,
+        )
+
+    def with_trajectory(self, trajectory: Sequence[TrajectorySample]) -> LogPlan:
+        """The same log posed from ``trajectory`` (base poses), as ``--trajectory`` does.
+
+        The mount of the laser stays what this plan's log gives (TF static transforms or
+        the sensor offset).
+        """
+        return replace(self, source="trajectory", trajectory=trajectory, odom_topic=None,
+                       fixed_frame=None, note="")
+
+    def describe(self) -> str:
+        """How the scans get their poses, for the summary: ``tf (fixed frame odom)``."""
+        from gridmap_cli.core.tf_buffer import frame_name
+
+        if self.source == "tf" and self.fixed_frame:
+            note = f": {self.note}" if self.note else ""
+            return f"tf (fixed frame {frame_name(self.fixed_frame)}{note})"
+        if self.source == "odom" and self.odom_topic:
+            return f"odom ({self.odom_topic})"
+        return self.source
+
+
+def plan_log(reader: LogReader, poses: PoseSettings, options: ReadOptions) -> LogPlan:
+    """Decide how to read one open log, from what :meth:`~LogReader.describe` tells.
 
     The pose source is the one asked for, or the log's best (inline poses, else TF,
-    else odometry). The returned options name the source, so the reader, given them
-    before :meth:`~LogReader.events`, decodes only the pose messages that source needs
-    (no odometry for a TF build).
-    """
-    from gridmap_cli.core.pose_resolver import PoseResolver, choose_pose_source
+    else odometry). Nothing of the log's events is read here, and the reader is not
+    changed: the plan's :attr:`~LogPlan.read` is given to :meth:`~LogReader.events`.
 
-    source, fixed_frame = poses.source, poses.fixed_frame
-    odom_topic = poses.odom_topic or options.odom_topic
+    Raises:
+        PoseError: no source gives poses (the message says how to give them).
+        InputError: several odometry topics and none chosen, or the first scan cannot be
+            read (the error a read would stop with).
+        ParameterError: ``--pose-source trajectory`` without a trajectory file.
+    """
+    from gridmap_cli.core.pose_resolver import choose_pose_source
+
+    source, fixed_frame, odom_topic = poses.source, poses.fixed_frame, poses.odom_topic
     note = ""
     if options.scan_topics and reader.format_name in ("csv", "json"):
         reader.read_stats.warnings.append(
@@ -109,9 +176,11 @@ def plan_log(
     # The index's TF edges: the static mounts every scan waits for, whatever the source.
     wants_tf = source == "odom" or not (inline_format or source == "inline")
     info = reader.describe() if wants_tf else None
-    log_edges = list(info.tf_edges) if info is not None else []
+    log_edges = tuple(info.tf_edges) if info is not None else ()
     if source == "auto" and info is not None:
-        scan_frame = _first_scan_frame(reader)
+        if info.first_scan_frame is None and info.first_scan_problem:
+            raise InputError(info.first_scan_problem)
+        scan_frame = info.first_scan_frame or ""
         edges = list(info.tf_edges)
         if SCAN_ORIGIN_TAG in scan_frame:
             # A Foxglove LaserScan carrying its own pose: the reader turns that pose into
@@ -142,39 +211,8 @@ def plan_log(
         from gridmap_cli.trajectories import read_trajectory
 
         trajectory = read_trajectory(poses.trajectory)
-    resolver = PoseResolver(
-        source,
-        fixed_frame=fixed_frame,
-        base_frame=poses.base_frame,
-        odom_topic=odom_topic,
-        trajectory=trajectory,
-        fixed_pose=poses.fixed_pose,
-        sensor_offset=poses.sensor_offset,
-        max_gap_ns=round(poses.max_gap_s * 1e9),
-        log_edges=log_edges,
-    )
-    resolver.note = note
-    return replace(options, pose_source=source, odom_topic=odom_topic), resolver
-
-
-def _first_scan_frame(reader: LogReader) -> str:
-    """The frame of the log's first scan ('' when it has none).
-
-    The peek is not part of the read: the warnings it adds are dropped (the real pass
-    adds them again) and its generator is closed.
-    """
-    from gridmap_cli.core.records import Scan
-
-    warnings = list(reader.read_stats.warnings)
-    events = reader.events()
-    try:
-        for event in events:
-            if isinstance(event, Scan):
-                return event.frame_id
-        return ""
-    finally:
-        events.close()
-        reader.read_stats.warnings[:] = warnings
+    return LogPlan(source, poses, fixed_frame=fixed_frame, odom_topic=odom_topic,
+                   trajectory=trajectory, log_edges=log_edges, note=note)
 
 
 def _tree_root(edges: Sequence[tuple[str, str, bool]], frame: str) -> str:

@@ -326,7 +326,6 @@ class PoseResolver:
         self._mount_cache: dict[tuple[str, str, int], tuple[Pose2D, bool]] = {}
         self._routes: dict[str, tuple[int, _TfRoute | None]] = {}
         self.max_pending_seen = 0
-        self.note = ""  # how the source was chosen, for the summary (set by the planner)
         self.warnings: list[str] = []
         self._log_parent = {frame_name(c): (frame_name(p), bool(st)) for p, c, st in log_edges}
         self._held: deque[Scan] = deque()  # scans waiting for their static mounts

@@ -47,14 +47,14 @@ def shorten(text: str, limit: int = QUOTED_CHARS) -> str:
 class ReadOptions:
     """What a user told gridmap about how to read a log; each reader uses the fields it needs.
 
+    Where the poses come from is not here: the build plans it per log
+    (:class:`ReadPlan`, given to :meth:`LogReader.events`).
+
     Attributes:
         angle_unit: ``"rad"`` or ``"deg"``, for text logs whose angles carry no unit.
         range_unit: ``"m"`` or ``"mm"``, for text logs whose ranges carry no unit.
         scan_topics: topics to read scans from (empty: the reader picks the only one, or
             fails listing them all).
-        odom_topic: odometry / pose topic to read poses from (None: auto).
-        pose_source: ``"auto"``, ``"inline"``, ``"tf"``, ``"odom"`` (and pose topics),
-            ``"trajectory"`` or ``"fixed"``; a reader skips decoding what is not needed.
         carmen_angles: beam-angle convention for CARMEN FLASER lines (see carmen_log).
         skip_bad: count and skip malformed records instead of stopping at the first one.
         log_window_ns: read only the messages whose log (receive) time is in
@@ -67,11 +67,28 @@ class ReadOptions:
     angle_unit: str = "rad"
     range_unit: str = "m"
     scan_topics: tuple[str, ...] = ()
-    odom_topic: str | None = None
-    pose_source: str = "auto"
     carmen_angles: str = "carmen"
     skip_bad: bool = False
     log_window_ns: tuple[int, int] | None = None
+
+
+@dataclass(frozen=True)
+class ReadPlan:
+    """The pose messages a read decodes, as the build planned them for this log.
+
+    :func:`~gridmap_cli.build.planning.plan_log` decides them from :meth:`LogReader.describe`
+    and hands them to :meth:`LogReader.events`; a reader skips decoding what the pose source
+    does not use (no odometry for a TF build).
+
+    Attributes:
+        pose_source: ``"auto"`` (not planned: odometry too, when the log has one topic of
+            it), ``"inline"``, ``"tf"``, ``"odom"``, ``"trajectory"`` or ``"fixed"``.
+        odom_topic: the odometry / pose topic to read (None: the log's only one, when the
+            source may use it).
+    """
+
+    pose_source: str = "auto"
+    odom_topic: str | None = None
 
 
 @dataclass
@@ -89,7 +106,11 @@ class LogInfo:
 
     ``frames`` is for people (``"base_link -> laser (static)"``); ``tf_edges`` holds the
     same edges as ``(parent, child, static)`` for code. ``pose_topics`` lists the
-    odometry/pose topics, the one the reader would pick first.
+    odometry/pose topics, the one the reader would pick first; ``pose_sources_available``
+    says in words where poses can come from (``"tf + odometry /odom"``).
+    ``first_scan_frame`` is the ``frame_id`` of the first scan a read yields (container
+    logs; None when not looked at or not found, and then ``first_scan_problem`` says why
+    when a read would fail: the message of its error).
     """
 
     path: Path
@@ -101,8 +122,10 @@ class LogInfo:
     tf_edges: list[tuple[str, str, bool]] = field(default_factory=list)
     scan_topics: list[str] = field(default_factory=list)
     pose_topics: list[str] = field(default_factory=list)
-    pose_source: str = ""
+    pose_sources_available: str = ""
     notes: list[str] = field(default_factory=list)
+    first_scan_frame: str | None = None
+    first_scan_problem: str = ""
 
 
 @dataclass(frozen=True)
@@ -132,9 +155,9 @@ class LogReader(Protocol):
     """A log opened for reading; see the module docstring for the contract.
 
     Implementations take ``(path, options)`` in ``__init__`` and may read headers there
-    (to fail early with a clear message), but decode records only in :meth:`events`, and
-    read ``options`` only there: the pipeline may replace ``options`` after
-    :meth:`describe` (e.g. to say which pose source it chose) and before :meth:`events`.
+    (to fail early with a clear message), and decode records only in :meth:`describe`
+    (a peek at the first messages, for planning) and :meth:`events`. The build calls
+    :meth:`describe`, plans the read from it, then calls :meth:`events` with the plan.
     """
 
     format_name: ClassVar[str]
@@ -151,8 +174,11 @@ class LogReader(Protocol):
         tb: TracebackType | None,
     ) -> None: ...
 
-    def events(self) -> Iterator[LogEvent]:
-        """Yield the log's scans, transforms and pose samples in log order."""
+    def events(self, plan: ReadPlan | None = None) -> Iterator[LogEvent]:
+        """Yield the log's scans, transforms and pose samples in log order.
+
+        ``plan`` says which pose messages to decode (None: ``ReadPlan()``).
+        """
         ...
 
     def describe(self) -> LogInfo:

@@ -1,7 +1,7 @@
 """CARMEN text logs (``.clf``, ``.log``, gzip-compressed or not), read line by line.
 
 FLASER/RLASER and ROBOTLASER1/2 lines become scans with the laser's inline pose, ODOM lines
-poses (with ``pose_source="odom"``), PARAM lines set the range limits; everything else is
+poses (when the read plan says ``odom``), PARAM lines set the range limits; everything else is
 counted and ignored. The line layouts, beam-angle conventions, range_max and stamp rules
 are in ``docs/formats.md`` (CARMEN).
 """
@@ -22,7 +22,7 @@ from gridmap_cli.core.records import LogEvent, Pose2D, PoseStamped, Scan
 from gridmap_cli.core.timestamps import parse_seconds_ns
 from gridmap_cli.core.transform3d import from_planar
 from gridmap_cli.errors import InputError, ParameterError, RecordError
-from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats, TopicInfo
+from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadPlan, ReadStats, TopicInfo
 from gridmap_cli.readers.text_base import TextReaderBase, skipped_notes
 from gridmap_cli.readers.text_values import (
     STAMP_LIMIT_NS,
@@ -151,18 +151,19 @@ class CarmenReader(TextReaderBase):
                     f"{'gzip ' if self._gzip else ''}data: {err}"
                 ) from err
 
-    def events(self) -> Iterator[LogEvent]:
-        """Yield the scans (and ODOM poses with ``pose_source="odom"``) in file order."""
-        yield from self._events(all_lasers=False, counts=None)
+    def events(self, plan: ReadPlan | None = None) -> Iterator[LogEvent]:
+        """Yield the scans (and ODOM poses when ``plan`` says ``odom``) in file order."""
+        want_odom = plan is not None and plan.pose_source == "odom"
+        yield from self._events(all_lasers=False, counts=None, want_odom=want_odom)
 
     def _events(
-        self, all_lasers: bool, counts: Counter[str] | None, comments: list[int] | None = None
+        self, all_lasers: bool, counts: Counter[str] | None, comments: list[int] | None = None,
+        want_odom: bool = False,
     ) -> Iterator[LogEvent]:
         self.params = {}
         last_stamp: dict[str, int] = {}  # scans and ODOM lines count separately
         chosen: str | None = None
         skipped_other = Counter[str]()
-        want_odom = self.options.pose_source == "odom"
         for number, line in self._lines():
             fields = line.split()
             if not fields:
@@ -379,6 +380,6 @@ class CarmenReader(TextReaderBase):
             end_ns=end,
             frames=[],
             scan_topics=lasers,
-            pose_source="inline",
+            pose_sources_available="inline",
             notes=notes,
         )

@@ -17,13 +17,14 @@ from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 from typing import Any, ClassVar, NamedTuple, Protocol
 
-from gridmap_cli.core.records import LogEvent, TransformStamped
+from gridmap_cli.core.records import LogEvent, Scan, TransformStamped
 from gridmap_cli.errors import InputError
 from gridmap_cli.readers import topic_choice as tc
 from gridmap_cli.readers.base import (
     LogInfo,
     ReaderBase,
     ReadOptions,
+    ReadPlan,
     ReadProgress,
     ReadStats,
     TopicInfo,
@@ -102,6 +103,11 @@ class ContainerReader(ReaderBase):
         self._name = self.path.name
         self._done = 0
         self._total: int | None = None
+        self._read_plan = ReadPlan()
+        self._info: LogInfo | None = None  # describe()'s, made once
+        # Messages describe() decoded, by (topic, number in the topic): a read takes them
+        # instead of decoding them again.
+        self._peeked: dict[tuple[str, int], Any] = {}
         self._container: Container | None = self._open_container()
 
     def _open_container(self) -> Container:
@@ -123,8 +129,15 @@ class ContainerReader(ReaderBase):
 
     # -- the LogReader interface ------------------------------------------------------------
 
-    def events(self) -> Iterator[LogEvent]:
-        """Yield scans, transforms and pose samples in log-time order."""
+    def events(self, plan: ReadPlan | None = None) -> Iterator[LogEvent]:
+        """Yield scans, transforms and pose samples in log-time order.
+
+        ``plan`` chooses the pose topics (no odometry for a TF build).
+        """
+        self._read_plan = plan or ReadPlan()  # now: progress() may be asked before the read
+        return self._events()
+
+    def _events(self) -> Iterator[LogEvent]:
         container = self._opened()
         plan = self._plan()
         self.read_stats.warnings.extend(f"{self._name}: {note}" for note in plan.notes)
@@ -133,13 +146,13 @@ class ContainerReader(ReaderBase):
         window = self.options.log_window_ns
         if window is None:
             self._done, self._total = 0, self._count(topics)
-            yield from records(self, self._decoded(topics, counted=True))
+            yield from records(self, self._decoded(topics, counted=True, reuse=True))
             return
         # One time window of the log (a parallel build's part): its messages, and before
         # them every static transform of the whole log (they hold at all times).
         static = {topic for topic in topics if is_static_topic(topic)}
         self._done, self._total = 0, None
-        yield from records(self, self._decoded(static, counted=True))
+        yield from records(self, self._decoded(static, counted=True, reuse=True))
         yield from records(self, self._decoded(topics - static, counted=True, window=window))
 
     def progress(self) -> ReadProgress:
@@ -152,7 +165,17 @@ class ContainerReader(ReaderBase):
         return ReadProgress(self._done, max(self._total, self._done), "messages")
 
     def describe(self) -> LogInfo:
-        """Topics, time span, TF edges and candidate scan/pose topics (from the index)."""
+        """Topics, time span, TF edges, candidate scan/pose topics, the first scan's frame.
+
+        From the index, and one peek at the first messages (every static transform, the
+        first :data:`DESCRIBE_TF_MESSAGES` of each other TF topic, the first scan), made
+        once: a second call returns the same description.
+        """
+        if self._info is None:
+            self._info = self._describe()
+        return self._info
+
+    def _describe(self) -> LogInfo:
         container = self._opened()
         topics = container.topics()
         types = {t.name: t.msgtype for t in topics}
@@ -164,12 +187,12 @@ class ContainerReader(ReaderBase):
         if damage := container.damage():
             info.notes.append(damage)
         info.scan_topics = tc.scan_topics_of(types)
-        info.tf_edges = self._tf_edges(types, counts, info.notes)
+        self._peek(info, types, counts)
         info.frames = [f"{p} -> {c}" + (" (static)" if s else "") for p, c, s in info.tf_edges]
         auto = tc.auto_pose_topic(types)
         info.pose_topics = sorted(tc.pose_topics_of(types), key=lambda t: t != auto)
         sources = (["tf"] if info.tf_edges else []) + ([f"odometry {auto}"] if auto else [])
-        info.pose_source = " + ".join(sources) or NO_POSE_HINT
+        info.pose_sources_available = " + ".join(sources) or NO_POSE_HINT
         if len(tc.odom_topics_of(types)) > 1:
             info.notes.append("several odometry topics: choose one with --odom-topic")
         if len(info.scan_topics) > 1:
@@ -186,7 +209,7 @@ class ContainerReader(ReaderBase):
         if not types and damage:
             raise InputError(f"{self.path}: {damage}, before any channel or topic")
         try:
-            return tc.select_topics(self._name, types, self.options)
+            return tc.select_topics(self._name, types, self.options, self._read_plan)
         except InputError as err:
             if damage:
                 raise InputError(f"{err} ({damage}: topics after it are unknown)") from err
@@ -198,13 +221,17 @@ class ContainerReader(ReaderBase):
 
     def _decoded(
         self, topics: set[str], limits: dict[str, int] | None = None, counted: bool = False,
-        window: tuple[int, int] | None = None,
+        window: tuple[int, int] | None = None, reuse: bool = False,
     ) -> Iterator[tuple[str, str, Any, str]]:
         """Yield ``(topic, msgtype, decoded message, where)`` in log order, errors wrapped.
 
         ``limits`` caps the messages of each topic (the read stops when all are reached);
         ``counted`` advances :meth:`progress`; ``window`` keeps log times ``[start, end)``.
+        A peek (``limits``) keeps what it decoded; with ``reuse`` (a read of whole topics
+        from their first message, so that the numbers match) those are taken, not decoded
+        again.
         """
+        peeked = self._peeked if reuse else {}
         if not topics:
             return
         messages = self._opened().messages(topics, window)
@@ -227,40 +254,59 @@ class ContainerReader(ReaderBase):
             last = f"{topic} message {index}"
             if limits is None or index <= limits.get(topic, _UNBOUNDED):
                 where = f"{self._name}: {last}"
-                try:
-                    msg = stream.decode(raw)
-                except Exception as err:
-                    self.skip_or_raise(InputError(
-                        f"{where}: cannot decode {stream.msgtype}: {describe_err(err)}"
-                    ))
-                else:
+                msg = peeked.pop((topic, index), None)
+                if msg is None:
+                    try:
+                        msg = stream.decode(raw)
+                    except Exception as err:
+                        self.skip_or_raise(InputError(
+                            f"{where}: cannot decode {stream.msgtype}: {describe_err(err)}"
+                        ))
+                        msg = None
+                    else:
+                        if limits is not None:
+                            self._peeked[(topic, index)] = msg
+                if msg is not None:
                     yield topic, stream.msgtype, msg, where
             if limits is not None and all(counters.get(t, 0) >= n for t, n in limits.items()):
                 return
 
-    def _tf_edges(
-        self, types: dict[str, str], counts: dict[str, int], notes: list[str]
-    ) -> list[tuple[str, str, bool]]:
-        """The TF edges ``(parent, child, static)`` of the first TF messages.
+    def _peek(self, info: LogInfo, types: dict[str, str], counts: dict[str, int]) -> None:
+        """Fill ``info.tf_edges``/``frames`` and the first scan's frame from one peek.
 
-        That is every static message and the first few of each non-static topic: a peek,
-        whose warnings are not the read's.
+        The peek reads every static TF message, the first few of each non-static TF topic
+        and the first message of each scan topic a read would take; its warnings and bad
+        records are not the read's (the read meets them again).
         """
         tf_topics = [t for t, m in types.items() if m in TF_TYPES]
         limits = {}
         for topic in tf_topics:
             count = counts.get(topic) or _UNBOUNDED
             limits[topic] = count if is_static_topic(topic) else min(count, DESCRIBE_TF_MESSAGES)
-        edges: dict[tuple[str, str], bool] = {}
-        warnings = list(self.read_stats.warnings)
+        scan_topics: list[str] = []
         try:
-            for topic, msgtype, msg, where in self._decoded(set(tf_topics), limits):
+            scan_topics = self._plan().scan_topics
+        except InputError as err:  # no scan topic, or several: the read would stop there
+            info.first_scan_problem = str(err)
+        for topic in scan_topics:
+            limits[topic] = 1
+        edges: dict[tuple[str, str], bool] = {}
+        warnings, bad = list(self.read_stats.warnings), self.read_stats.skipped_bad
+        try:
+            for topic, msgtype, msg, where in self._decoded(set(limits), limits):
                 for record in convert(msgtype, msg, topic, where):
                     if isinstance(record, TransformStamped):
                         key = (record.parent, record.child)
                         edges[key] = edges.get(key, False) or record.static
+                    elif isinstance(record, Scan) and info.first_scan_frame is None:
+                        info.first_scan_frame = record.frame_id
         except InputError as err:
-            notes.append(f"TF frames incomplete: {err}")
+            info.notes.append(f"TF frames incomplete: {err}")
+            if info.first_scan_frame is None and not info.first_scan_problem:
+                info.first_scan_problem = str(err)
         finally:
             self.read_stats.warnings[:] = warnings
-        return [(p, c, s) for (p, c), s in edges.items()]
+            self.read_stats.skipped_bad = bad
+        if scan_topics and info.first_scan_frame is None and not info.first_scan_problem:
+            info.first_scan_frame = ""  # as a read finding no scan
+        info.tf_edges = [(p, c, s) for (p, c), s in edges.items()]

@@ -16,7 +16,7 @@ import numpy as np
 
 from gridmap_cli.core.records import LogEvent, Pose2D, Scan
 from gridmap_cli.errors import InputError, RecordError
-from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats
+from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadPlan, ReadStats
 from gridmap_cli.readers.text_base import TextReaderBase
 from gridmap_cli.readers.text_values import (
     check_units,
@@ -132,8 +132,8 @@ class CsvReader(TextReaderBase):
 
     # -- reading -----------------------------------------------------------------------
 
-    def events(self) -> Iterator[LogEvent]:
-        """Yield the log's scans in file order."""
+    def events(self, plan: ReadPlan | None = None) -> Iterator[LogEvent]:
+        """Yield the log's scans in file order (poses inline: ``plan`` changes nothing)."""
         with self._pass() as stream:
             lines = _Lines(stream)
             rows = csv.reader(lines)

@@ -15,7 +15,7 @@ from typing import IO, Any, ClassVar, TypeVar
 
 from gridmap_cli.core.records import IDENTITY_POSE, LogEvent, Scan
 from gridmap_cli.errors import InputError, RecordError
-from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats
+from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadPlan, ReadStats
 from gridmap_cli.readers.json_csm import CsmRecords, is_csm
 from gridmap_cli.readers.json_layouts import ScanRecords, kind, short
 from gridmap_cli.readers.json_scanner import (
@@ -92,8 +92,8 @@ class JsonReader(TextReaderBase):
 
     # -- reading -----------------------------------------------------------------------
 
-    def events(self) -> Iterator[LogEvent]:
-        """Yield the log's scans in file order."""
+    def events(self, plan: ReadPlan | None = None) -> Iterator[LogEvent]:
+        """Yield the log's scans in file order (poses inline: ``plan`` changes nothing)."""
         self._csm.reset()
         with self._pass() as stream:
             if self._container == "lines":

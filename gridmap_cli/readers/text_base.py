@@ -18,6 +18,7 @@ from gridmap_cli.errors import InputError
 from gridmap_cli.readers.base import (
     LogInfo,
     ReaderBase,
+    ReadPlan,
     ReadProgress,
     ReadStats,
     TopicInfo,
@@ -76,7 +77,7 @@ class TextReaderBase(ReaderBase):
                 self._tell = None
         return ReadProgress(done=self._done, total=self._size, unit="bytes")
 
-    def events(self) -> Iterator[LogEvent]:
+    def events(self, plan: ReadPlan | None = None) -> Iterator[LogEvent]:
         """Yield the log's events (each text reader defines its own)."""
         raise NotImplementedError
 
@@ -111,7 +112,7 @@ class TextReaderBase(ReaderBase):
             topics=[TopicInfo(name="", msgtype="scan", count=count)],
             start_ns=start,
             end_ns=end,
-            pose_source="inline",
+            pose_sources_available="inline",
             notes=[f"{count} scans, {beams} beams", *notes, *skipped_notes(stats, unit)],
         )
 

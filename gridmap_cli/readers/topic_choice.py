@@ -12,7 +12,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from gridmap_cli.errors import InputError
-from gridmap_cli.readers.base import ReadOptions, shorten
+from gridmap_cli.readers.base import ReadOptions, ReadPlan, shorten
 from gridmap_cli.readers.message_types import ODOM_TYPES, POSE_TYPES, SCAN_TYPES, TF_TYPES
 
 #: Topics named at most in one error message; the rest are counted.
@@ -99,11 +99,12 @@ def _missing(label: str, what: str, name: str, present: list[str], types: dict[s
     )
 
 
-def select_topics(label: str, types: dict[str, str], options: ReadOptions) -> TopicPlan:
+def select_topics(label: str, types: dict[str, str], options: ReadOptions,
+                  plan: ReadPlan | None = None) -> TopicPlan:
     """Choose the topics to decode from ``types`` (topic -> normalized message type).
 
     Scans: the topics given in ``options.scan_topics``, else the only scan topic. TF topics
-    always. Pose topics: ``options.odom_topic``, else the only Odometry topic, and only when
+    always. Pose topics: ``plan.odom_topic``, else the only Odometry topic, and only when
     the pose source may use them (``auto``/``odom``, or a topic was asked for).
 
     Raises:
@@ -140,11 +141,12 @@ def select_topics(label: str, types: dict[str, str], options: ReadOptions) -> To
     tf_topics = sorted(t for t, m in types.items() if m in TF_TYPES)
     notes: list[str] = []
     pose_topics: list[str] = []
-    if options.odom_topic:
-        topic = resolve_topic(options.odom_topic, types)
+    plan = plan or ReadPlan()
+    if plan.odom_topic:
+        topic = resolve_topic(plan.odom_topic, types)
         if topic is None:
             present = pose_topics_of(types)
-            raise InputError(_missing(label, "pose topic", options.odom_topic, present, types))
+            raise InputError(_missing(label, "pose topic", plan.odom_topic, present, types))
         if types[topic] not in POSE_TYPES:
             raise InputError(
                 f"{label}: topic {topic} is {shorten(types[topic])}, not an odometry or pose "
@@ -152,7 +154,7 @@ def select_topics(label: str, types: dict[str, str], options: ReadOptions) -> To
                 f"odometry/pose topics present: {_listing(pose_topics_of(types))}"
             )
         pose_topics = [topic]
-    elif options.pose_source in ("auto", "odom"):
+    elif plan.pose_source in ("auto", "odom"):
         auto = auto_pose_topic(types)
         if auto is not None:
             pose_topics = [auto]

@@ -231,8 +231,7 @@ def test_several_odometry_topics_need_a_choice(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="--odom-topic") as err:
         build_map([bag], resolution=RES)
     assert "/odom_filtered" in str(err.value)
-    chosen = build_map([bag], resolution=RES, read_options=ReadOptions(odom_topic="/odom"),
-                       poses=PoseSettings(source="odom"))
+    chosen = build_map([bag], resolution=RES, poses=PoseSettings(odom_topic="/odom"))
     # odometry base pose (1, 0) + the /tf_static mount 0.2 m ahead + 1.25 m: x = 2.45
     assert _value_at(chosen, 2.45, 0.05) == 70
     assert chosen.stats.pose_sources == ["odoms.bag: odom (/odom)"]
@@ -370,7 +369,7 @@ class _CountingReader:
     def __exit__(self, *exc: object) -> None:
         pass
 
-    def events(self) -> Iterator[Scan]:
+    def events(self, plan: object = None) -> Iterator[Scan]:
         for i in range(self.n):
             self.done = i + 1
             yield Scan(i * 10**8, np.array([0.0]), np.array([1.0]), 0.0, 10.0,

@@ -11,7 +11,7 @@ import pytest
 from gridmap_cli.core.pose_resolver import PoseResolver
 from gridmap_cli.core.records import Pose2D, PoseStamped, Scan
 from gridmap_cli.errors import InputError, ParameterError
-from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.base import ReadOptions, ReadPlan
 from gridmap_cli.readers.carmen_log import DEFAULT_RANGE_MAX, CarmenReader, beam_angles
 from gridmap_cli.readers.registry import detect_format, open_log
 
@@ -22,11 +22,11 @@ def flaser(n, ranges=None, pose="1.0 2.0 0.5", odom="0.9 2.0 0.5", tail=" 12.5 h
     return f"FLASER {n} {text} {pose} {odom}{tail}"
 
 
-def read(tmp_path, lines, name="log.clf", **options):
+def read(tmp_path, lines, name="log.clf", pose_source="auto", **options):
     path = tmp_path / name
     path.write_text("\n".join(lines) + "\n")
     with CarmenReader(path, ReadOptions(**options)) as reader:
-        return list(reader.events()), reader
+        return list(reader.events(ReadPlan(pose_source=pose_source))), reader
 
 
 # -- angle conventions --------------------------------------------------------------------
@@ -213,7 +213,7 @@ def test_describe(tmp_path):
     assert info.notes[0] == "line types: FLASER 2, NEFF 1, ODOM 1, PARAM 1; 2 comment lines"
     assert info.scan_topics == ["FLASER"]
     assert (info.start_ns, info.end_ns) == (12_500_000_000, 13_500_000_000)
-    assert info.pose_source == "inline"
+    assert info.pose_sources_available == "inline"
     text = "\n".join(info.notes)
     assert "FLASER: scans x beams 2x180" in text
     assert "PARAM robot_frontlaser_offset = 0.1" in text

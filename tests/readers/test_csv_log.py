@@ -236,7 +236,7 @@ def test_describe(tmp_path: Path) -> None:
     assert info.format == "csv" and info.path == path
     assert (info.start_ns, info.end_ns) == (10**9, 2 * 10**9)
     assert info.topics[0].count == 2
-    assert info.pose_source == "inline"
+    assert info.pose_sources_available == "inline"
     assert any("3 beams" in note for note in info.notes)
     assert reader.read_stats.records == 0  # describe leaves the stats alone
 

@@ -13,7 +13,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from gridmap_cli.core.records import PoseStamped, Scan, TransformStamped
 from gridmap_cli.errors import FormatError, InputError
-from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.base import ReadOptions, ReadPlan
 from gridmap_cli.readers.foxglove_messages import scan_origin_frame
 from gridmap_cli.readers.mcap_log import McapReader
 
@@ -230,8 +230,8 @@ def test_foxglove_json_channels(tmp_path: Path) -> None:
                 "start_angle": -math.pi / 2, "end_angle": math.pi / 2,
                 "ranges": [1.0 + k for k in range(5 + i)], "intensities": []})
         writer.finish()
-    with McapReader(path, ReadOptions(odom_topic="/pose")) as reader:
-        events = list(reader.events())
+    with McapReader(path, ReadOptions()) as reader:
+        events = list(reader.events(ReadPlan(odom_topic="/pose")))
         info = reader.describe()
     scans = [e for e in events if isinstance(e, Scan)]
     assert [s.ranges.size for s in scans] == [5, 6, 7]

@@ -175,4 +175,4 @@ def test_turtlebot4_describe_mcap(real_logs: Path) -> None:
         info = reader.describe()
     counts = {t.name: t.count for t in info.topics}
     assert counts["/scan"] == 357 and counts["/odom"] == 920 and counts["/tf_static"] == 2
-    assert info.scan_topics == ["/scan"] and "odometry /odom" in info.pose_source
+    assert info.scan_topics == ["/scan"] and "odometry /odom" in info.pose_sources_available

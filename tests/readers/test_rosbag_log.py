@@ -17,7 +17,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from gridmap_cli.core.records import PoseStamped, Scan, TransformStamped
 from gridmap_cli.errors import FormatError, InputError
-from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.base import ReadOptions, ReadPlan
 from gridmap_cli.readers.rosbag_log import Rosbag1Reader, Rosbag2Reader
 
 ROS1 = get_typestore(Stores.EMPTY)
@@ -124,9 +124,9 @@ def write_bag2(path: Path, storage: str = "sqlite3", definitions: bool = True, *
     return path
 
 
-def read_all(reader) -> list:
+def read_all(reader, plan: ReadPlan | None = None) -> list:
     with reader:
-        return list(reader.events())
+        return list(reader.events(plan))
 
 
 def check_stream(events: list, n_scans: int = 6, laser_frame: str = "/laser") -> None:
@@ -193,7 +193,7 @@ def test_describe(tmp_path: Path) -> None:
     assert info.end_ns == SEC * 10**9 + 5 * 100_000_000 + 7 + 5_000_000
     assert info.scan_topics == ["/scan"]
     assert set(info.frames) == {"base_link -> /laser (static)", "odom -> base_link"}
-    assert "odometry /odom" in info.pose_source
+    assert "odometry /odom" in info.pose_sources_available
 
 
 def test_several_scan_topics(tmp_path: Path) -> None:
@@ -213,7 +213,7 @@ def test_several_scan_topics(tmp_path: Path) -> None:
 
 def test_pose_source_tf_skips_odometry(tmp_path: Path) -> None:
     bag = write_bag1(tmp_path / "run.bag")
-    events = read_all(Rosbag1Reader(bag, ReadOptions(pose_source="tf")))
+    events = read_all(Rosbag1Reader(bag), ReadPlan(pose_source="tf"))
     assert not any(isinstance(e, PoseStamped) for e in events)
     assert sum(isinstance(e, TransformStamped) for e in events) == 7
 
@@ -475,14 +475,12 @@ def test_damaged_mcap_reads_alike_bare_and_in_a_rosbag2_directory(tmp_path: Path
 @pytest.mark.parametrize("kind", ["rosbag1", "sqlite3", "mcap"])
 def test_progress_counts_the_messages_the_read_visits(tmp_path: Path, kind: str) -> None:
     if kind == "rosbag1":
-        reader = Rosbag1Reader(write_bag1(tmp_path / "run.bag", "bz2", n_scans=9),
-                               ReadOptions(pose_source="tf"))
+        reader = Rosbag1Reader(write_bag1(tmp_path / "run.bag", "bz2", n_scans=9))
     else:
-        reader = Rosbag2Reader(write_bag2(tmp_path / "run", kind, n_scans=9),
-                               ReadOptions(pose_source="tf"))
+        reader = Rosbag2Reader(write_bag2(tmp_path / "run", kind, n_scans=9))
     with reader:
+        events = reader.events(ReadPlan(pose_source="tf"))
         before = reader.progress()
-        events = reader.events()
         done = [reader.progress().done for _ in events]
         after = reader.progress()
     # /tf_static 1, /tf 9, /scan 9; /odom is not read for a TF build
@@ -493,14 +491,15 @@ def test_progress_counts_the_messages_the_read_visits(tmp_path: Path, kind: str)
 
 def test_topics_match_with_or_without_the_leading_slash(tmp_path: Path) -> None:
     bag = write_bag1(tmp_path / "run.bag")
-    events = read_all(Rosbag1Reader(bag, ReadOptions(scan_topics=("scan",), odom_topic="odom")))
+    events = read_all(Rosbag1Reader(bag, ReadOptions(scan_topics=("scan",))),
+                      ReadPlan(odom_topic="odom"))
     check_stream(events)
     with pytest.raises(InputError, match=r"scan topic /scna is not in the log \(did you mean "
                                          r"/scan\?\)"):
         read_all(Rosbag1Reader(bag, ReadOptions(scan_topics=("/scna",))))
     with pytest.raises(InputError, match=r"pose topic odon is not in the log \(did you mean "
                                          r"/odom\?\)"):
-        read_all(Rosbag1Reader(bag, ReadOptions(odom_topic="odon")))
+        read_all(Rosbag1Reader(bag), ReadPlan(odom_topic="odon"))
 
 
 def test_odom_topic_without_slash_poses_the_scans(tmp_path: Path) -> None:
@@ -508,10 +507,8 @@ def test_odom_topic_without_slash_poses_the_scans(tmp_path: Path) -> None:
     from gridmap_cli.build.settings import PoseSettings
 
     bag = write_bag1(tmp_path / "run.bag")
-    poses = PoseSettings(source="odom")
     results = [
-        build_map([bag], read_options=ReadOptions(odom_topic=topic), poses=poses,
-                  kernel="thread")
+        build_map([bag], poses=PoseSettings(odom_topic=topic), kernel="thread")
         for topic in ("/odom", "odom")
     ]
     assert results[0].stats.scans_used == results[1].stats.scans_used == 6
@@ -527,9 +524,9 @@ def test_rosbag2_mcap_split_into_files_is_read_file_after_file(tmp_path: Path) -
         f"relative_file_paths:\n  - {file.name}",
         f"relative_file_paths:\n  - {file.name}\n  - run_1.mcap",
     ))
-    with Rosbag2Reader(bag, ReadOptions(pose_source="tf")) as reader:
+    with Rosbag2Reader(bag) as reader:
         counts = {t.name: t.count for t in reader.describe().topics}
-        scans = [e for e in reader.events() if isinstance(e, Scan)]
+        scans = [e for e in reader.events(ReadPlan(pose_source="tf")) if isinstance(e, Scan)]
         progress = reader.progress()
     assert counts == {"/tf_static": 2, "/odom": 12, "/tf": 12, "/scan": 12}
     assert [s.ranges.size for s in scans] == [10, 11, 12, 13, 14, 15] * 2

@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from gridmap_cli.core.records import Scan
 from gridmap_cli.errors import InputError
-from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.base import ReadOptions, ReadPlan
 from gridmap_cli.readers.registry import open_log
 from gridmap_cli.readers.text_values import COORDINATE_LIMIT_M, STAMP_LIMIT_NS
 
@@ -74,10 +74,10 @@ def apply(text: str, edits: list[tuple[str, float, str]]) -> str:
 
 
 def check(path: Path, skip_bad: bool, pose_source: str) -> None:
-    options = ReadOptions(skip_bad=skip_bad, pose_source=pose_source)
+    options = ReadOptions(skip_bad=skip_bad)
     try:
         with open_log(path, options) as reader:
-            for event in reader.events():
+            for event in reader.events(ReadPlan(pose_source=pose_source)):
                 assert -STAMP_LIMIT_NS <= event.stamp_ns <= STAMP_LIMIT_NS
                 if not isinstance(event, Scan):
                     continue

@@ -19,7 +19,7 @@ from click.testing import CliRunner
 from gridmap_cli.cli.main import cli
 from gridmap_cli.core.records import Scan
 from gridmap_cli.errors import InputError
-from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.base import ReadOptions, ReadPlan
 from gridmap_cli.readers.registry import open_log
 from gridmap_cli.readers.text_values import EXCERPT_CHARS
 
@@ -27,9 +27,11 @@ HEADER = "timestamp,x,y,theta,angle,distance"
 GOOD_ROW = "1.0,0,0,0,0,1.5"
 
 
-def read_all(path: Path, **options: object) -> tuple[list[Scan], object]:
+def read_all(path: Path, pose_source: str = "auto",
+             **options: object) -> tuple[list[Scan], object]:
     with open_log(path, ReadOptions(**options)) as reader:  # type: ignore[arg-type]
-        scans = [e for e in reader.events() if isinstance(e, Scan)]
+        plan = ReadPlan(pose_source=pose_source)
+        scans = [e for e in reader.events(plan) if isinstance(e, Scan)]
     return scans, reader
 
 

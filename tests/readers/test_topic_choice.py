@@ -6,7 +6,7 @@ import pytest
 
 from gridmap_cli.errors import InputError
 from gridmap_cli.readers import message_types as mt
-from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.base import ReadOptions, ReadPlan
 from gridmap_cli.readers.topic_choice import select_topics
 
 TYPES = {
@@ -23,7 +23,8 @@ def test_select_topics_single_scan_and_odom() -> None:
     assert plan.scan_topics == ["/scan"]
     assert plan.tf_topics == ["/tf", "/tf_static"]
     assert plan.pose_topics == ["/odom"]
-    assert select_topics("x.bag", TYPES, ReadOptions(pose_source="tf")).pose_topics == []
+    tf_only = ReadPlan(pose_source="tf")
+    assert select_topics("x.bag", TYPES, ReadOptions(), tf_only).pose_topics == []
 
 
 def test_select_topics_several_scans() -> None:
@@ -42,14 +43,15 @@ def test_select_topics_missing_or_wrong() -> None:
     with pytest.raises(InputError, match="no LaserScan topic"):
         select_topics("x.bag", {"/odom": mt.ODOMETRY}, ReadOptions())
     with pytest.raises(InputError, match="pose topic /p is not in the log"):
-        select_topics("x.bag", TYPES, ReadOptions(odom_topic="/p"))
+        select_topics("x.bag", TYPES, ReadOptions(), ReadPlan(odom_topic="/p"))
 
 
 def test_select_topics_several_odometry_topics_picks_none() -> None:
     types = {**TYPES, "/odom2": mt.ODOMETRY}
     plan = select_topics("x.bag", types, ReadOptions())
     assert plan.pose_topics == [] and "several odometry topics" in plan.notes[0]
-    assert select_topics("x.bag", types, ReadOptions(odom_topic="/odom2")).pose_topics == [
+    chosen = ReadPlan(odom_topic="/odom2")
+    assert select_topics("x.bag", types, ReadOptions(), chosen).pose_topics == [
         "/odom2"
     ]
 
