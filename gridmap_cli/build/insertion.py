@@ -11,7 +11,6 @@ compact per-scan trajectory a build keeps.
 
 from __future__ import annotations
 
-import math
 import sys
 import threading
 from collections import deque
@@ -25,7 +24,7 @@ from numpy.typing import NDArray
 
 from gridmap_cli.build.kernel_process import KernelProcess, start_helper
 from gridmap_cli.build.settings import BuildStats, ModelSettings, ProgressCallback
-from gridmap_cli.core.records import Pose2D, PosedScan
+from gridmap_cli.core.records import Pose2D, PosedScan, kernel_batch
 from gridmap_cli.errors import InputError, ParameterError
 
 BATCH_SCANS = 128
@@ -200,8 +199,9 @@ class BatchInserter:
             # overlaps opening the log (in a thread)
             self.worker.submit(raycast.warm_up, self.grid.kernel_planes)
 
-    def add(self, scan: PosedScan) -> None:
+    def add(self, posed: PosedScan) -> None:
         """Queue one scan in its sensor model's batch; a full batch goes to the kernel."""
+        scan = posed.scan
         if not STAMP_RANGE_NS[0] <= scan.stamp_ns <= STAMP_RANGE_NS[1]:
             raise InputError(
                 f"{scan.where or 'a scan'}: stamp {scan.stamp_ns / 1e9:.6g} s lies outside the "
@@ -209,8 +209,8 @@ class BatchInserter:
             )
         model = self.models.get(scan.topic, self.models[""])
         batch = self.batches.setdefault(id(model), [])
-        batch.append(scan)
-        self.trajectory.append(scan.stamp_ns, scan.base_pose)
+        batch.append(posed)
+        self.trajectory.append(scan.stamp_ns, posed.base_pose)
         if len(batch) >= BATCH_SCANS:
             self._submit(model, self.batches.pop(id(model)))
 
@@ -221,27 +221,24 @@ class BatchInserter:
             self._submit(models[key], self.batches.pop(key))
 
     def _submit(self, model: Any, batch: list[PosedScan]) -> None:
-        """Send one batch to the worker (waiting while too many are in flight)."""
+        """Send one batch to the worker (waiting while too many are in flight).
+
+        The batch becomes the kernel's arrays as in ``OccupancyGrid.insert_posed_scans``
+        (:func:`~gridmap_cli.core.records.kernel_batch`), with the user's range limits.
+        """
         n = len(batch)
-        poses = np.empty((n, 3), dtype=np.float64)
-        range_min = np.empty(n, dtype=np.float64)
-        range_max = np.empty(n, dtype=np.float64)
-        for i, scan in enumerate(batch):
-            pose = scan.sensor_pose
-            poses[i] = (pose.x, pose.y, pose.yaw)
-            range_min[i] = _override(self.settings.min_range, scan.range_min, 0.0)
-            range_max[i] = _override(self.settings.max_range, scan.range_max, math.inf)
-        size = sum(s.ranges.nbytes for s in batch)
+        arrays = kernel_batch(batch, self.settings.min_range, self.settings.max_range)
+        size = sum(r.nbytes for r in arrays.ranges)
         while self.in_flight and (
             len(self.in_flight) >= self.max_in_flight
             or self.in_flight_bytes + size > self.MAX_IN_FLIGHT_BYTES
         ):
             self._collect_oldest()
-        where = batch[0].where if n == 1 else f"{batch[0].where} .. {batch[-1].where}"
+        first, last = batch[0].scan.where, batch[-1].scan.where
+        where = first if n == 1 else f"{first} .. {last}"
         self.in_flight.append((self.worker.submit(
-            self._insert_scans, poses, [s.angles for s in batch],
-            [s.ranges for s in batch], range_min=range_min, range_max=range_max,
-            model=model,
+            self._insert_scans, arrays.poses, arrays.angles, arrays.ranges,
+            range_min=arrays.range_min, range_max=arrays.range_max, model=model,
         ), where, size))
         self.in_flight_bytes += size
 
@@ -288,10 +285,3 @@ class BatchInserter:
         self.stats.beams_dropped += inserted.dropped_beams
         if self.on_progress is not None:
             self.on_progress(self.stats)
-
-
-def _override(user: float | None, logged: float, no_limit: float) -> float:
-    """The user's range limit when given, else the log's (NaN in a log means no limit)."""
-    if user is not None:
-        return user
-    return no_limit if math.isnan(logged) else logged

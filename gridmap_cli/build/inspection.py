@@ -62,9 +62,10 @@ def inspect_log(
             events = reporting(events, reader, on_progress)
         for posed in resolver.resolve(scan_filter(events, stats)):
             stats.scans_used += 1
-            beams += posed.ranges.size
-            first = posed.stamp_ns if first is None else min(first, posed.stamp_ns)
-            last = posed.stamp_ns if last is None else max(last, posed.stamp_ns)
+            stamp = posed.scan.stamp_ns
+            beams += posed.scan.ranges.size
+            first = stamp if first is None else min(first, stamp)
+            last = stamp if last is None else max(last, stamp)
             pose = posed.base_pose
             bounds = [min(bounds[0], pose.x), min(bounds[1], pose.y),
                       max(bounds[2], pose.x), max(bounds[3], pose.y)]

@@ -36,7 +36,13 @@ from gridmap_cli.core.kernel_types import (
     MARK_DTYPE,
     InsertStats,
 )
-from gridmap_cli.core.records import MAX_CELLS_PER_SIDE, GridMap, Pose2D, PosedScan
+from gridmap_cli.core.records import (
+    MAX_CELLS_PER_SIDE,
+    GridMap,
+    Pose2D,
+    PosedScan,
+    kernel_batch,
+)
 from gridmap_cli.core.sensor_model import SensorModel
 from gridmap_cli.errors import ParameterError
 
@@ -657,15 +663,9 @@ class OccupancyGrid:
         batch = list(scans)
         if not batch:
             return InsertStats()
-        poses = np.array([(s.sensor_pose.x, s.sensor_pose.y, s.sensor_pose.yaw) for s in batch])
-        return self.insert_scans(
-            poses,
-            [s.angles for s in batch],
-            [s.ranges for s in batch],
-            range_min=np.array([s.range_min for s in batch], dtype=np.float64),
-            range_max=np.array([s.range_max for s in batch], dtype=np.float64),
-            model=model,
-        )
+        poses, angles, ranges, range_min, range_max = kernel_batch(batch)
+        return self.insert_scans(poses, angles, ranges, range_min=range_min,
+                                 range_max=range_max, model=model)
 
     def _insert(self, poses, offsets, angles, ranges, rmin, rmax, model, sensor_accuracy):
         raycast = _kernel()

@@ -14,8 +14,6 @@ from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
 from typing import NamedTuple
 
-import numpy as np
-
 from gridmap_cli.core.records import (
     IDENTITY_POSE,
     LogEvent,
@@ -702,17 +700,5 @@ class PoseResolver:
 
     def _posed(self, scan: Scan, base: Pose2D, mount: Pose2D, mirrored: bool) -> PosedScan:
         sensor = base if mount == IDENTITY_POSE else base.compose(mount)
-        angles = np.negative(scan.angles) if mirrored else scan.angles
         self.posed += 1
-        return PosedScan(
-            stamp_ns=scan.stamp_ns,
-            sensor_pose=sensor,
-            base_pose=base,
-            angles=angles,
-            ranges=scan.ranges,
-            range_min=scan.range_min,
-            range_max=scan.range_max,
-            topic=scan.topic,
-            where=scan.where,
-        )
-
+        return PosedScan(scan, sensor, base, mirrored)

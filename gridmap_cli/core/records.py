@@ -12,7 +12,9 @@ nanoseconds.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -139,24 +141,60 @@ class PosedScan:
     """A scan with its pose resolved: what the grid inserts.
 
     Attributes:
-        stamp_ns: as in :class:`Scan`.
-        sensor_pose: planar pose of the sensor in the map frame at ``stamp_ns``.
+        scan: the scan as the log recorded it (stamp, ranges, limits, topic, where).
+        sensor_pose: planar pose of the sensor in the map frame at ``scan.stamp_ns``.
         base_pose: planar pose of the robot base in the map frame (what the trajectory
             file records; equals ``sensor_pose`` when the log knows no mount).
-        angles: beam bearings relative to ``sensor_pose.yaw`` (already mirrored when the
-            sensor is mounted upside down).
-        ranges, range_min, range_max, topic, where: as in :class:`Scan`.
+        mirrored: the sensor is mounted upside down: its bearings turn the other way
+            (:attr:`angles`).
     """
 
-    stamp_ns: int
+    scan: Scan
     sensor_pose: Pose2D
     base_pose: Pose2D
-    angles: FloatArray
-    ranges: FloatArray
-    range_min: float = 0.0
-    range_max: float = math.inf
-    topic: str = ""
-    where: str = ""
+    mirrored: bool = False
+
+    @property
+    def angles(self) -> FloatArray:
+        """Beam bearings relative to ``sensor_pose.yaw`` (negated when :attr:`mirrored`)."""
+        return np.negative(self.scan.angles) if self.mirrored else self.scan.angles
+
+
+class KernelBatch(NamedTuple):
+    """Posed scans as the kernel takes them (``OccupancyGrid.insert_scans``'s arguments)."""
+
+    poses: FloatArray  # (N, 3) sensor x, y, yaw
+    angles: list[FloatArray]
+    ranges: list[FloatArray]
+    range_min: FloatArray
+    range_max: FloatArray
+
+
+def kernel_batch(scans: Sequence[PosedScan], min_range: float | None = None,
+                 max_range: float | None = None) -> KernelBatch:
+    """The kernel's arrays for ``scans``, with the user's range limits where given.
+
+    Without a user limit each scan keeps the log's own; NaN in a log means no limit
+    (0 and +inf).
+    """
+    n = len(scans)
+    poses = np.empty((n, 3), dtype=np.float64)
+    range_min = np.empty(n, dtype=np.float64)
+    range_max = np.empty(n, dtype=np.float64)
+    for i, posed in enumerate(scans):
+        pose, scan = posed.sensor_pose, posed.scan
+        poses[i] = (pose.x, pose.y, pose.yaw)
+        range_min[i] = _limit(min_range, scan.range_min, 0.0)
+        range_max[i] = _limit(max_range, scan.range_max, math.inf)
+    return KernelBatch(poses, [s.angles for s in scans], [s.scan.ranges for s in scans],
+                       range_min, range_max)
+
+
+def _limit(user: float | None, logged: float, no_limit: float) -> float:
+    """The user's range limit when given, else the log's (NaN in a log means no limit)."""
+    if user is not None:
+        return user
+    return no_limit if math.isnan(logged) else logged
 
 
 MAX_CELLS_PER_SIDE = 32767

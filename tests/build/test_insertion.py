@@ -11,7 +11,7 @@ from gridmap_cli.build.insertion import BATCH_SCANS, BatchInserter
 from gridmap_cli.build.settings import ModelSettings
 from gridmap_cli.core.grid import OccupancyGrid
 from gridmap_cli.core.kernel_types import InsertStats
-from gridmap_cli.core.records import Pose2D, PosedScan
+from gridmap_cli.core.records import Pose2D, PosedScan, Scan
 from gridmap_cli.core.sensor_model import SensorModel
 
 
@@ -32,7 +32,7 @@ class _SlowGrid:
 
 def _scan(i: int, beams: int) -> PosedScan:
     pose = Pose2D(0.0, 0.0, 0.0)
-    return PosedScan(i, pose, pose, np.zeros(beams), np.full(beams, float(i)), where=f"#{i}")
+    return PosedScan(Scan(i, np.zeros(beams), np.full(beams, float(i)), where=f"#{i}"), pose, pose)
 
 
 def test_ranges_in_flight_stay_within_the_byte_bound(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -77,7 +77,7 @@ def test_in_process_kernels_insert_into_the_given_grid(kernel: str) -> None:
     inserter = BatchInserter(lambda: grid, {"": grid.model}, ModelSettings(), None, kernel)
     try:
         pose = Pose2D(0.05, 0.05, 0.0)
-        inserter.add(PosedScan(0, pose, pose, np.zeros(1), np.array([1.0])))
+        inserter.add(PosedScan(Scan(0, np.zeros(1), np.array([1.0])), pose, pose))
         inserter.finish()
         assert inserter.result() is grid
     finally:
@@ -101,7 +101,7 @@ def test_the_inline_kernel_runs_each_full_batch_in_the_callers_thread() -> None:
     try:
         pose = Pose2D(0.05, 0.05, 0.0)
         for i in range(BATCH_SCANS):
-            inserter.add(PosedScan(i, pose, pose, np.zeros(1), np.array([1.0])))
+            inserter.add(PosedScan(Scan(i, np.zeros(1), np.array([1.0])), pose, pose))
         assert threads == [threading.current_thread()]  # done as the batch filled
         assert inserter.grid.grid[5, 20] > 50
         inserter.finish()

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gridmap_cli.core.grid import MAX_CELLS_PER_SIDE, OccupancyGrid
-from gridmap_cli.core.records import GridMap, Pose2D, PosedScan
+from gridmap_cli.core.records import GridMap, Pose2D, PosedScan, Scan
 from gridmap_cli.core.sensor_model import SensorModel
 from gridmap_cli.errors import ParameterError
 
@@ -289,7 +289,7 @@ def test_insert_posed_scans():
     rng = np.random.default_rng(3)
     poses, angles, ranges = _random_scans(rng, 5)
     scans = [
-        PosedScan(i, Pose2D(*p), Pose2D(*p), angles, r, 0.1, 3.0)
+        PosedScan(Scan(i, angles, r, 0.1, 3.0), Pose2D(*p), Pose2D(*p))
         for i, (p, r) in enumerate(zip(poses, ranges, strict=True))
     ]
     a, b = _fixed(), _fixed()

@@ -52,7 +52,8 @@ def tf(parent, child, x=0.0, y=0.0, yaw=0.0, stamp=0, static=False, rotation=Non
 def endpoints(posed):
     p = posed.sensor_pose
     a = p.yaw + posed.angles
-    return np.stack([p.x + posed.ranges * np.cos(a), p.y + posed.ranges * np.sin(a)], axis=1)
+    r = posed.scan.ranges
+    return np.stack([p.x + r * np.cos(a), p.y + r * np.sin(a)], axis=1)
 
 
 # -- inline and fixed ---------------------------------------------------------------------
@@ -126,7 +127,7 @@ def test_tf_golden_poses():
     assert first.base_pose.yaw == pytest.approx(0.075)
     assert first.sensor_pose.x == pytest.approx(0.15 + 0.2 * math.cos(0.075))
     assert first.sensor_pose.y == pytest.approx(0.2 * math.sin(0.075))
-    assert [p.stamp_ns for p in out] == sorted(p.stamp_ns for p in out)
+    assert [p.scan.stamp_ns for p in out] == sorted(p.scan.stamp_ns for p in out)
 
 
 def test_tf_prefers_map():
@@ -209,7 +210,7 @@ def test_odom_skip_counts_before_after_gap():
     events.append(scan(5 * S))
     r = PoseResolver("odom")
     out = list(r.resolve(events))
-    assert [p.stamp_ns for p in out] == [550 * MS, 3 * S + 550 * MS]
+    assert [p.scan.stamp_ns for p in out] == [550 * MS, 3 * S + 550 * MS]
     assert r.skipped == {"before_first_pose": 1, "pose_gap": 1, "after_last_pose": 1}
     assert out[0].base_pose.x == pytest.approx(0.55)
     assert out[0].sensor_pose.x == pytest.approx(0.65)  # static mount from TF
@@ -338,12 +339,13 @@ def test_rebuild_from_written_trajectory_gives_identical_poses(tmp_path):
 
     mount = tf("base_link", "laser", x=0.2, y=-0.05, yaw=0.1, static=True)
     first = list(PoseResolver("tf").resolve(bag_events(mount)))
-    path = write_trajectory_csv(tmp_path / "traj.csv", [(p.stamp_ns, p.base_pose) for p in first])
+    samples = [(p.scan.stamp_ns, p.base_pose) for p in first]
+    path = write_trajectory_csv(tmp_path / "traj.csv", samples)
     # rebuild: the same log, poses from the trajectory (the odometry is ignored)
     again = list(PoseResolver("trajectory", trajectory=read_trajectory(path)).resolve(
         bag_events(mount)))
-    assert [(p.stamp_ns, p.base_pose, p.sensor_pose) for p in again] == [
-        (p.stamp_ns, p.base_pose, p.sensor_pose) for p in first
+    assert [(p.scan.stamp_ns, p.base_pose, p.sensor_pose) for p in again] == [
+        (p.scan.stamp_ns, p.base_pose, p.sensor_pose) for p in first
     ]
 
 
@@ -446,7 +448,7 @@ def test_a_late_static_mount_holds_for_the_first_scans_in_every_mode(source):
         if source == "trajectory" else None))
     out = list(resolver.resolve(events))
     assert len(out) == 11 + (source != "tf" and source != "odom")  # tf/odom: last is after
-    assert out[0].stamp_ns == 10 * MS
+    assert out[0].scan.stamp_ns == 10 * MS
     for posed in out:
         assert (posed.sensor_pose.x, posed.sensor_pose.y) == pytest.approx((1.1, 0.0))
         assert posed.sensor_pose.yaw == pytest.approx(math.pi / 2)
@@ -466,7 +468,7 @@ def test_a_static_mount_that_never_comes_lets_scans_go_with_a_warning():
     resolver = PoseResolver("fixed", fixed_pose=Pose2D(0.0, 0.0, 0.0), log_edges=LOG_EDGES,
                             max_pending=2)
     out = list(resolver.resolve(events))
-    assert [p.stamp_ns for p in out] == [i * 100 * MS for i in range(5)]  # in order
+    assert [p.scan.stamp_ns for p in out] == [i * 100 * MS for i in range(5)]  # in order
     assert all(p.sensor_pose == Pose2D(0.0, 0.0, 0.0) for p in out)
     assert resolver.warnings == [
         "5 scans were placed before the static transforms above their frame arrived, "

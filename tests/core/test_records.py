@@ -1,0 +1,34 @@
+"""Posed scans as the kernel takes them: one conversion for the build and the grid."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gridmap_cli.core.records import Pose2D, PosedScan, Scan, kernel_batch
+
+ANGLES = np.array([-0.5, 0.0, 0.5])
+
+
+def _posed(range_min: float, range_max: float, mirrored: bool = False) -> PosedScan:
+    scan = Scan(7, ANGLES, np.array([1.0, 2.0, 3.0]), range_min, range_max, where="x #1")
+    return PosedScan(scan, Pose2D(1.0, 2.0, 0.25), Pose2D(0.0, 0.0, 0.0), mirrored)
+
+
+def test_the_batch_holds_the_sensor_poses_and_the_logs_limits() -> None:
+    batch = kernel_batch([_posed(0.1, 8.0), _posed(0.2, 9.0, mirrored=True)])
+    np.testing.assert_array_equal(batch.poses, [[1.0, 2.0, 0.25], [1.0, 2.0, 0.25]])
+    np.testing.assert_array_equal(batch.range_min, [0.1, 0.2])
+    np.testing.assert_array_equal(batch.range_max, [8.0, 9.0])
+    assert batch.angles[0] is ANGLES  # shared, not copied
+    np.testing.assert_array_equal(batch.angles[1], -ANGLES)  # upside down: the other way
+    np.testing.assert_array_equal(batch.ranges[1], [1.0, 2.0, 3.0])
+
+
+def test_user_limits_win_and_a_logged_nan_means_no_limit() -> None:
+    scans = [_posed(math.nan, math.nan)]
+    unlimited = kernel_batch(scans)
+    assert (unlimited.range_min[0], unlimited.range_max[0]) == (0.0, math.inf)
+    limited = kernel_batch(scans, min_range=0.5, max_range=4.0)
+    assert (limited.range_min[0], limited.range_max[0]) == (0.5, 4.0)
