@@ -26,7 +26,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from types import TracebackType
 
@@ -187,6 +187,31 @@ class OutputSet:
         except OSError as err:
             raise OutputError(f"{self._target(name)}: cannot write: {err}") from err
         return self._target(name)
+
+    def write_together(self, names: Sequence[str | Path],
+                       chunks: Iterable[Sequence[bytes]]) -> list[Path]:
+        """Stage several files written side by side from one stream; return their targets.
+
+        Each item of ``chunks`` holds the next chunk of every file, in the order of
+        ``names`` (``b""`` for a file with nothing new): files made from the same source
+        block by block (the PGM and the PNG of one map) share each block.
+        """
+        temporaries = [self.stage(name) for name in names]
+        current = 0  # the file being opened or written, for the message
+        try:
+            with contextlib.ExitStack() as stack:
+                handles = []
+                for index, tmp in enumerate(temporaries):
+                    current = index
+                    handles.append(stack.enter_context(open(tmp, "wb")))
+                for parts in chunks:
+                    for index, (handle, part) in enumerate(zip(handles, parts, strict=True)):
+                        if part:
+                            current = index
+                            handle.write(part)
+        except OSError as err:
+            raise OutputError(f"{self._target(names[current])}: cannot write: {err}") from err
+        return [self._target(name) for name in names]
 
     def write_text(self, name: str | Path, text: str) -> Path:
         """Stage ``name`` with ``text`` (UTF-8, newline line ends); return the target path."""

@@ -60,3 +60,24 @@ def test_write_file_atomic(tmp_path):
     assert write_file_atomic(tmp_path / "x", b"1").read_bytes() == b"1"
     with pytest.raises(OutputError, match="does not exist"):
         write_file_atomic(tmp_path / "no" / "x", b"1")
+
+
+def test_write_together_stages_files_side_by_side(tmp_path):
+    with OutputSet(tmp_path) as out:
+        targets = out.write_together(["a", "b"], [(b"1", b""), (b"2", b"x"), (b"", b"y")])
+        assert not (tmp_path / "a").exists()  # staged, not yet committed
+    assert targets == [tmp_path / "a", tmp_path / "b"]
+    assert (tmp_path / "a").read_bytes() == b"12" and (tmp_path / "b").read_bytes() == b"xy"
+
+
+def test_write_together_failing_leaves_the_old_files(tmp_path):
+    (tmp_path / "a").write_bytes(b"old")
+
+    def chunks():
+        yield b"new", b"new"
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OutputError, match="No space left"), OutputSet(tmp_path) as out:
+        out.write_together(["a", "b"], chunks())
+    assert (tmp_path / "a").read_bytes() == b"old" and not (tmp_path / "b").exists()
+    assert os.listdir(tmp_path) == ["a"]

@@ -21,6 +21,7 @@ scale YAML that points at the PGM is refused.
 
 from __future__ import annotations
 
+import itertools
 import logging
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -153,16 +154,10 @@ def write_map(
         raise ParameterError(
             f"log-odds shape {map.log_odds.shape} differs from the grid's {occupancy.shape}"
         )
-    height, width = occupancy.shape
-
-    def blocks() -> Iterator[RasterImage]:
-        return _image_blocks(occupancy, name, occ, free)
 
     with OutputSet() as out:
-        out.write_chunks(paths["pgm"], pgm_chunks(blocks(), width, height))
-        channels = 1 if name != "scale" else 4
-        out.write_chunks(paths["png"], png_chunks(
-            (png_rows(image) for image in blocks()), width, height, channels))
+        out.write_together((paths["pgm"], paths["png"]),
+                           _images(occupancy, name, occ, free))
         out.write_text(paths["yaml"], yaml_text)
         out.write_chunks(paths["npy"], npy_chunks(occupancy))
         if map.log_odds is not None or evidence is not None:
@@ -176,6 +171,24 @@ def write_map(
 
 ROW_BLOCK_CELLS = 1 << 22
 """Cells rasterised at a time: the images are written in row blocks, never held whole."""
+
+
+def _images(occupancy: NDArray[np.int8], mode: str, occupied_thresh: float,
+            free_thresh: float) -> Iterator[tuple[bytes, bytes]]:
+    """The PGM's and the PNG's next bytes, side by side: each row block is rasterised once.
+
+    The two encoders take the same blocks in step (the PGM's header first), so one block
+    is alive at a time.
+    """
+    height, width = occupancy.shape
+    for_pgm, for_png = itertools.tee(_image_blocks(occupancy, mode, occupied_thresh,
+                                                   free_thresh))
+    pgm = pgm_chunks(for_pgm, width, height)
+    png = png_chunks((png_rows(image) for image in for_png), width, height,
+                     4 if mode == "scale" else 1)
+    yield next(pgm), b""  # the header: no block read yet
+    # each step: the PGM takes a block (kept by the tee), then the PNG the same one
+    yield from itertools.zip_longest(pgm, png, fillvalue=b"")
 
 
 def _image_blocks(occupancy: NDArray[np.int8], mode: str, occupied_thresh: float,

@@ -245,3 +245,20 @@ def test_files_written_in_small_row_blocks_equal_one_block(tmp_path, monkeypatch
     np.testing.assert_array_equal(np.load(tmp_path / "blocks.npy"), occupancy)
     with np.load(tmp_path / "blocks.logodds.npz") as sidecar:
         np.testing.assert_array_equal(sidecar["log_odds"], log_odds)
+
+
+@pytest.mark.parametrize("mode", ["trinary", "scale"])
+def test_each_row_block_is_rasterised_once_for_both_images(tmp_path, monkeypatch, mode):
+    """The PGM and the PNG share each block of rows: rasterised once, not once per image."""
+    calls = []
+    rasterize = map_outputs.rasterize
+
+    def counting(rows, *args):
+        calls.append(rows.shape[0])
+        return rasterize(rows, *args)
+
+    monkeypatch.setattr(map_outputs, "rasterize", counting)
+    monkeypatch.setattr(map_outputs, "ROW_BLOCK_CELLS", 2 * 17)  # 2 rows a block: 3 blocks
+    grid = _all_values_map()
+    write_map(grid, tmp_path / "m", mode=mode)
+    assert calls == [2, 2, 2]  # (the pixels: test_files_written_in_small_row_blocks...)
