@@ -310,6 +310,8 @@ class PoseResolver:
         self.tf = TfBuffer(window_ns=window_ns, max_gap_ns=max_gap_ns, gap_motion=gap_motion)
         self.stats: dict[str, int] = {}
         self.examples: dict[str, str] = {}  # reason -> the first scan's explanation
+        self._example_order: dict[str, int] = {}  # reason -> its example's place in _failed
+        self._failed = 0  # scans given up on so far (in scan order, set-aside ones included)
         self.posed = 0
         self.scans = 0
         self.pose_frame = ""  # the odometry samples' frame (odom source)
@@ -322,7 +324,9 @@ class PoseResolver:
         self._now: int | None = None
         self._maybe_after = 0  # forced scans past the newest sample: gap, or after the end
         self._maybe_after_stamp = 0
+        self._maybe_after_first: tuple[int, Scan] | None = None  # (place in _failed, scan)
         self._maybe_before = 0  # forced scans while no sample had come yet
+        self._maybe_before_first: tuple[int, Scan] | None = None
         self._mount_cache: dict[tuple[str, str, int], tuple[Pose2D, bool]] = {}
         self._routes: dict[str, tuple[int, _TfRoute | None]] = {}
         self.max_pending_seen = 0
@@ -395,11 +399,11 @@ class PoseResolver:
             )
             self._unmounted = 0
         if self._maybe_after:
-            self._count(AFTER, self._maybe_after, "")
-            self._maybe_after = 0
+            self._count_set_aside(AFTER, self._maybe_after, self._maybe_after_first)
+            self._maybe_after, self._maybe_after_first = 0, None
         if self._maybe_before:
-            self._count(NO_POSE, self._maybe_before, "no pose sample came")
-            self._maybe_before = 0
+            self._count_set_aside(NO_POSE, self._maybe_before, self._maybe_before_first)
+            self._maybe_before, self._maybe_before_first = 0, None
         if self.scans and not self.posed:
             raise PoseError(self._nothing_posed())
         return out
@@ -464,10 +468,31 @@ class PoseResolver:
             self.odom_topic = event.topic
         return event.topic == self.odom_topic
 
-    def _count(self, reason: str, n: int, message: str) -> None:
+    def _count(self, reason: str, n: int, message: str, order: int | None = None) -> None:
+        """Count ``n`` scans skipped for ``reason``; ``message`` explains the first of them.
+
+        ``order`` is that scan's place among the scans given up on, when it was set aside
+        earlier (:meth:`_set_aside`); by default they fail now. Each reason keeps the
+        explanation of its first scan in scan order, whenever its count comes.
+        """
+        if order is None:
+            order = self._failed
+            self._failed += n
         self.stats[reason] = self.stats.get(reason, 0) + n
-        if message and reason not in self.examples:
+        if message and (reason not in self.examples or order < self._example_order[reason]):
             self.examples[reason] = message
+            self._example_order[reason] = order
+
+    def _set_aside(self, scan: Scan, first: tuple[int, Scan] | None) -> tuple[int, Scan]:
+        """Give up on a scan whose reason depends on what comes later; return the group's first."""
+        self._failed += 1
+        return first if first is not None else (self._failed - 1, scan)
+
+    def _count_set_aside(self, reason: str, n: int, first: tuple[int, Scan] | None) -> None:
+        """Count a group of set-aside scans now that their reason is known."""
+        assert first is not None
+        order, scan = first
+        self._count(reason, n, self._explain(scan, reason), order)
 
     def _nothing_posed(self) -> str:
         reason = max(self.stats, key=lambda r: self.stats[r]) if self.stats else NO_POSE
@@ -478,18 +503,19 @@ class PoseResolver:
             "tf": " (is --fixed-frame right?)",
             "trajectory": " (do the trajectory's stamps cover the log's?)",
         }.get(self.source, "")
+        first = "first" if len(self.stats) <= 1 else f"first {reason}"
         return (
             f"none of the {self.scans} scans could be given a pose from source "
-            f"{self.source!r}{hint}: {counts}" + (f"; first: {detail}" if detail else "")
+            f"{self.source!r}{hint}: {counts}" + (f"; {first}: {detail}" if detail else "")
         )
 
     def _sample_arrived(self, stamp_ns: int) -> None:
         if self._maybe_before and self.source == "odom":
-            self._count(BEFORE, self._maybe_before, "")
-            self._maybe_before = 0
+            self._count_set_aside(BEFORE, self._maybe_before, self._maybe_before_first)
+            self._maybe_before, self._maybe_before_first = 0, None
         if self._maybe_after and stamp_ns > self._maybe_after_stamp:
-            self._count(GAP, self._maybe_after, "")
-            self._maybe_after = 0
+            self._count_set_aside(GAP, self._maybe_after, self._maybe_after_first)
+            self._maybe_after, self._maybe_after_first = 0, None
 
     def _scan(self, scan: Scan) -> list[PosedScan]:
         source = self.source
@@ -547,9 +573,12 @@ class PoseResolver:
                     if state == AFTER:
                         self._maybe_after += 1
                         self._maybe_after_stamp = max(self._maybe_after_stamp, scan.stamp_ns)
-                        self.examples.setdefault(AFTER, self._explain(scan, AFTER))
+                        self._maybe_after_first = self._set_aside(scan, self._maybe_after_first)
                     else:
                         self._maybe_before += 1
+                        self._maybe_before_first = self._set_aside(
+                            scan, self._maybe_before_first
+                        )
                     continue
             pending.popleft()
             if state == READY:
@@ -660,10 +689,13 @@ class PoseResolver:
             except TfLookupError as err:
                 return f"{where}: {err}"
         series = self._series
-        span = ""
-        if series.oldest is not None and series.newest is not None:
-            span = f" (samples kept: {series.oldest / 1e9:.6f} .. {series.newest / 1e9:.6f} s)"
-        return f"{where}: stamp {scan.stamp_ns / 1e9:.6f} s is {_REASON_TEXT[state]}{span}"
+        stamp = f"{where}: stamp {scan.stamp_ns / 1e9:.6f} s"
+        if series.oldest is None or series.newest is None:
+            if state == NO_POSE:
+                return f"{stamp}: no pose sample came"
+            return f"{stamp} is {_REASON_TEXT[state]}"
+        span = f" (samples kept: {series.oldest / 1e9:.6f} .. {series.newest / 1e9:.6f} s)"
+        return f"{stamp} is {_REASON_TEXT[state]}{span}"
 
     def _mount(self, scan_frame: str) -> tuple[Pose2D, bool]:
         if self.sensor_offset is not None:

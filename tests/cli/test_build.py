@@ -598,3 +598,27 @@ def test_output_name_too_long_for_the_file_system(tmp_path: Path) -> None:
     fails(run("build", SAMPLES / "building.csv", "-o", tmp_path / ("m" * 300)), 2,
           "File name too long")
     assert list(tmp_path.iterdir()) == []
+
+
+def _first_line(log: Path, starts: tuple[str, ...]) -> int:
+    """The number of the log's first line that starts with one of ``starts``."""
+    with log.open() as lines:
+        return next(n for n, line in enumerate(lines, start=1) if line.startswith(starts))
+
+
+@pytest.mark.parametrize(
+    ("sample", "first_scan"),
+    [
+        # the CSV's first data row (comments and the header row before it)
+        ("building.csv", lambda log: f"line {_first_line(log, tuple('0123456789'))}:"),
+        # the JSON array's first record, on its own line after '['
+        ("building.json", lambda log: f"record 1 (line {_first_line(log, ('{',))}):"),
+    ],
+    ids=["building.csv", "building.json"],
+)
+def test_a_pose_error_names_the_first_scan_that_failed(tmp_path: Path, sample: str,
+                                                        first_scan) -> None:
+    log = SAMPLES / sample
+    line = fails(run("build", log, "--pose-source", "odom", "-o", tmp_path / "m"), 1,
+                 "none of the")
+    assert f"; first: {log}: {first_scan(log)} " in line

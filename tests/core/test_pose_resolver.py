@@ -534,3 +534,48 @@ def test_an_unknown_base_frame_is_refused():
     with pytest.raises(PoseError, match="the log has no TF frame 'nope'; the scan frame is "
                                         "mounted statically on base_link"):
         list(resolver.resolve(events))
+
+
+# -- the example of a failed build: its first scan ----------------------------------------
+
+
+def _nothing_posed(resolver, events):
+    with pytest.raises(PoseError) as caught:
+        list(resolver.resolve(events))
+    return str(caught.value)
+
+
+def test_no_odometry_at_all_names_the_first_scan():
+    # forced out of the queue long before the end (max_pending 10), counted at the end
+    events = [scan(i * 100 * MS) for i in range(50)]
+    message = _nothing_posed(PoseResolver("odom", max_pending=10), events)
+    assert message.endswith("no_pose 50; first: #0: stamp 0.000000 s: no pose sample came")
+
+
+def test_scans_before_odometry_that_posed_none_name_the_first_scan():
+    events = [scan(i * 100 * MS) for i in range(50)]
+    events += [odom(10 * S, 0.0), odom(10 * S + 100 * MS, 0.1)]
+    message = _nothing_posed(PoseResolver("odom", max_pending=10), events)
+    assert "before_first_pose 50; first: #0: stamp 0.000000 s is before the first" in message
+
+
+@pytest.mark.parametrize("source", ["odom", "tf"])
+def test_scans_in_a_gap_name_the_first_scan(source):
+    def sample(stamp, x):
+        return odom(stamp, x) if source == "odom" else tf("odom", "base_link", x=x, stamp=stamp)
+
+    events = [tf("base_link", "laser", static=True), sample(0, 0.0)]
+    events += [scan(S + i * 100 * MS) for i in range(80)]  # 1 .. 9 s, decided as they wait
+    events.append(sample(10 * S, 1.0))
+    message = _nothing_posed(PoseResolver(source), events)
+    assert "pose_gap 80; first: #1000000000: " in message
+    assert "stamp 1.000000 s" in message and " gap " in message
+
+
+def test_several_reasons_name_the_first_scan_of_the_commonest():
+    events = [odom(0, 0.0)] + [scan(S + i * 100 * MS) for i in range(30)]  # after the end
+    events = [scan(-S), scan(-S // 2), *events]  # two before the first sample
+    r = PoseResolver("odom")
+    message = _nothing_posed(r, events)
+    assert r.stats == {"before_first_pose": 2, "after_last_pose": 30}
+    assert "; first after_last_pose: #1000000000: stamp 1.000000 s is after" in message
