@@ -38,12 +38,16 @@ def merge(maps: tuple[Path, ...], prefix: Path, clamp: tuple[float, float], mode
     share the resolution and the cell lattice (origins a whole number of cells apart).
     Their evidence is composed in the order given (give older maps first), cell by cell,
     by the rule of the parallel build: exact for sidecars that kept the composed updates
-    (parallel builds, --keep-evidence, merges), one clamped addition per map otherwise.
+    (parallel builds, --keep-evidence, merges), one clamped addition per map otherwise
+    (a warning names those maps: the merge may then differ from a build of all the logs).
+
+    The example builds a log's two halves with --keep-evidence and merges them into the
+    map the whole log builds, cell for cell.
 
     \b
     Examples:
-      gridmap build sample_logs/building.csv --end 7 -o /tmp/first
-      gridmap build sample_logs/building.csv --start 7 -o /tmp/second
+      gridmap build sample_logs/building.csv --end 7 --keep-evidence -o /tmp/first
+      gridmap build sample_logs/building.csv --start 7 --keep-evidence -o /tmp/second
       gridmap merge /tmp/first.yaml /tmp/second.yaml -o /tmp/both
     """
     from gridmap_cli.atomic import output_dir
@@ -68,9 +72,25 @@ def merge(maps: tuple[Path, ...], prefix: Path, clamp: tuple[float, float], mode
             "files": [str(p) for p in written],
         }, indent=2))
     if not quiet:
-        how = "composed updates" if merged.exact else "values for some (one clamped addition)"
+        if merged.values_only:
+            click.echo(f"gridmap: warning: {_values_only_warning(merged.values_only)}", err=True)
+        count = f"{len(maps)} map{'' if len(maps) == 1 else 's'}"
+        how = "exact: as one build of all the logs" if merged.exact else (
+            f"{len(merged.values_only)} from values only: may differ from a whole-log build")
         click.echo(
-            f"gridmap: {output_prefix(prefix)}.*: {len(maps)} maps merged ({how}); map "
+            f"gridmap: {output_prefix(prefix)}.*: {count} merged ({how}); map "
             f"{m.width} x {m.height} cells = {m.width * m.resolution:.2f} x "
             f"{m.height * m.resolution:.2f} m at {m.resolution:g} m", err=True,
         )
+
+
+def _values_only_warning(paths: tuple[Path, ...]) -> str:
+    """What merging these maps from their values loses, in one line."""
+    one = len(paths) == 1
+    its, it = ("its", "it") if one else ("their", "them")
+    return (
+        f"{', '.join(str(p) for p in paths)} merged from {its} values only ({its} "
+        f"sidecar{'' if one else 's'} kept no composed updates; build {it} with "
+        f"--keep-evidence): each cell's value adds as one clamped update, so the result "
+        f"may differ from a build of all the logs together"
+    )

@@ -24,12 +24,22 @@ from gridmap_cli.maps.npy import LOGODDS_SUFFIX, read_sidecar
 
 @dataclass
 class MergedMap:
-    """The merged map, its composed updates, the joined trajectory and whether it is exact."""
+    """The merged map, its composed updates, the joined trajectory and what was not exact.
+
+    ``values_only`` are the maps after the first whose sidecars kept only values: each
+    added its values as one clamped update, so the merge may differ from a build of all
+    the logs together (the first map's values are exact: they start from nothing).
+    """
 
     map: GridMap
     evidence: Evidence
     trajectory: list[tuple[int, Pose2D]] | None
-    exact: bool
+    values_only: tuple[Path, ...] = ()
+
+    @property
+    def exact(self) -> bool:
+        """Whether the merge equals building all the maps' logs together (up to rounding)."""
+        return not self.values_only
 
 
 def merge_maps(paths: Sequence[Path], clamp: tuple[float, float]) -> MergedMap:
@@ -49,7 +59,7 @@ def merge_maps(paths: Sequence[Path], clamp: tuple[float, float]) -> MergedMap:
     first = loaded[0].map
     low, high = (math.log(p / (1.0 - p)) for p in clamp)
     placed: list[PlacedEvidence] = []
-    exact = True
+    values_only: list[Path] = []
     for path, item in zip(paths, loaded, strict=True):
         m = item.map
         offsets = lattice_offset(m, first, (str(path), str(paths[0])))
@@ -57,7 +67,8 @@ def merge_maps(paths: Sequence[Path], clamp: tuple[float, float]) -> MergedMap:
         sidecar = read_sidecar(item.logodds_path, m.occupancy.shape)
         evidence = sidecar.evidence
         if evidence is None:
-            exact = exact and not placed
+            if placed:
+                values_only.append(Path(path))
             evidence = Evidence.from_log_odds(sidecar.log_odds, low, high)
         placed.append(PlacedEvidence(evidence, offsets[0], offsets[1]))
     total = placed[0]
@@ -65,7 +76,7 @@ def merge_maps(paths: Sequence[Path], clamp: tuple[float, float]) -> MergedMap:
         total = total.then(later)
     grid = EvidenceGrid.values_grid(total, first.resolution, first.origin)
     merged = grid.to_map(crop=False)
-    return MergedMap(merged, total.evidence, _joined_trajectory(loaded), exact)
+    return MergedMap(merged, total.evidence, _joined_trajectory(loaded), tuple(values_only))
 
 
 def _loaded(path: Path) -> LoadedMap:

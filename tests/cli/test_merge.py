@@ -92,3 +92,40 @@ def test_maps_of_another_resolution_are_refused(halves: Path, tmp_path: Path) ->
     fails(run("merge", halves / "first.yaml", tmp_path / "coarse.yaml", "-o",
               tmp_path / "out"), 1, "resolution")
     assert not (tmp_path / "out.yaml").exists()
+
+
+def test_the_help_example_merges_into_the_whole_log_build_cell_for_cell(tmp_path: Path,
+                                                                         monkeypatch) -> None:
+    from .test_help_examples import as_run, help_examples
+
+    (tmp_path / "sample_logs").symlink_to(SAMPLES, target_is_directory=True)
+    monkeypatch.chdir(tmp_path)
+    examples = [example for command, example in help_examples() if command == "merge"]
+    assert examples[-1].startswith("gridmap merge ")
+    for example in examples:
+        args, _feed = as_run(example, tmp_path)
+        ok(run(*args))
+    merged = as_run(examples[-1], tmp_path)[0]
+    both = Path(merged[merged.index("-o") + 1])
+    ok(run("build", "sample_logs/building.csv", "-q", "-o", tmp_path / "whole"))
+    for key in ("resolution", "origin"):
+        assert read_yaml(both.with_suffix(".yaml"))[key] == read_yaml(tmp_path / "whole.yaml")[key]
+    assert np.array_equal(np.load(both.with_suffix(".npy")), np.load(tmp_path / "whole.npy"))
+
+
+def test_the_summary_names_the_maps_merged_from_values_only(halves: Path,
+                                                             tmp_path: Path) -> None:
+    one = ok(run("merge", halves / "first_e.yaml", "-o", tmp_path / "one"))
+    assert "1 map merged (exact" in one.stderr and "warning" not in one.stderr
+    exact = ok(run("merge", halves / "first.yaml", halves / "second_e.yaml", "-o",
+                   tmp_path / "exact"))  # a first map's values start from nothing: exact
+    assert "2 maps merged (exact" in exact.stderr and "warning" not in exact.stderr
+    naive = ok(run("merge", halves / "first_e.yaml", halves / "second.yaml", "-o",
+                   tmp_path / "naive"))
+    warning, summary = naive.stderr.splitlines()
+    assert warning.startswith(f"gridmap: warning: {halves / 'second.yaml'} merged from its "
+                              "values only (its sidecar kept no composed updates; build it "
+                              "with --keep-evidence)")
+    assert "may differ from a build of all the logs together" in warning
+    assert str(halves / "first_e.yaml") not in warning
+    assert "2 maps merged (1 from values only: may differ from a whole-log build)" in summary
