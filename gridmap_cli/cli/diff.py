@@ -4,9 +4,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
+
+from gridmap_cli.cli.map_options import maps_reading_options
+
+if TYPE_CHECKING:
+    from gridmap_cli.maps.loading import MapOverrides
 
 
 @click.command(context_settings={"show_default": True})
@@ -19,18 +24,21 @@ import click
 @click.option("-s", "--scale", type=click.IntRange(1, 64), default=None,
               help="Pixels per cell in the picture.  [default: about 800 pixels across]")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
+@maps_reading_options
 def diff(old_path: Path, new_path: Path, prefix: Path, min_area: float | None,
-         scale: int | None, as_json: bool) -> None:
+         scale: int | None, as_json: bool, overrides: MapOverrides) -> None:
     """Show what changed from the map OLD to the map NEW (YAML or .npy, any map_server map).
 
     The maps must have the same resolution and cells that line up (origins a whole
     number of cells apart); their extents may differ. Cells are compared where both maps
-    observed them, each map classified by its own thresholds. An obstacle appeared
-    where OLD saw free space, NEW sees an obstacle and OLD had no obstacle within one
-    cell; it vanished in the converse case. Isolated cells are dropped, so range noise
-    along walls does not count; the rest are grouped into regions (gaps of up to two
-    cells joined) and regions of at least --min-area are listed, largest first, with
-    their world bounds in metres. Newly observed: cells NEW observed and OLD did not.
+    observed them, each map classified by its own thresholds (--occupied-thresh and
+    --free-thresh read both with others; --resolution and --origin place a .npy with no
+    YAML beside it). An obstacle appeared where OLD saw free space, NEW sees an obstacle
+    and OLD had no obstacle within one cell; it vanished in the converse case. Isolated
+    cells are dropped, so range noise along walls does not count; the rest are grouped
+    into regions (gaps of up to two cells joined) and regions of at least --min-area are
+    listed, largest first, with their world bounds in metres. Newly observed: cells NEW
+    observed and OLD did not.
 
     PREFIX.png shows NEW dimmed, obstacles that appeared in vermilion, vanished in blue,
     newly observed cells tinted yellow, a scale bar and a legend.
@@ -42,15 +50,15 @@ def diff(old_path: Path, new_path: Path, prefix: Path, min_area: float | None,
       gridmap diff /tmp/first.yaml /tmp/demo.yaml -o /tmp/changes
       gridmap diff /tmp/first.yaml /tmp/demo.npy -o /tmp/changes --min-area 0.05 --json
     """
-    from gridmap_cli.cli.map_options import load_map_and_warn
+    from gridmap_cli.cli.map_options import load_map_and_warn, warn_unused_placement
     from gridmap_cli.maps.diff import diff_maps
     from gridmap_cli.maps.diff_picture import render_diff
-    from gridmap_cli.maps.loading import NO_OVERRIDES
     from gridmap_cli.maps.outputs import output_prefix
     from gridmap_cli.maps.rendering import save_picture
 
     picture_path = _picture_path(output_prefix(prefix))
-    old, new = (load_map_and_warn(p, NO_OVERRIDES) for p in (old_path, new_path))
+    warn_unused_placement((old_path, new_path), overrides)
+    old, new = (load_map_and_warn(p, overrides.unless_placed(p)) for p in (old_path, new_path))
     _refuse_overwriting_inputs(picture_path, (old, new))
     changes = diff_maps(old, new, min_area_m2=min_area, names=(str(old_path), str(new_path)))
     picture = render_diff(

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
+from gridmap_cli.cli.map_options import maps_placing_options
 from gridmap_cli.cli.options import (
     FloatPairType,
     json_option,
@@ -15,6 +17,9 @@ from gridmap_cli.cli.options import (
     quiet_option,
     saver_threshold_options,
 )
+
+if TYPE_CHECKING:
+    from gridmap_cli.maps.loading import MapOverrides
 
 
 @click.command(context_settings={"show_default": True})
@@ -29,13 +34,16 @@ from gridmap_cli.cli.options import (
 @saver_threshold_options
 @quiet_option
 @json_option(help="Print the summary as JSON on stdout.")
+@maps_placing_options
 def merge(maps: tuple[Path, ...], prefix: Path, clamp: tuple[float, float], mode: str,
-          occupied_thresh: float, free_thresh: float, quiet: bool, as_json: bool) -> None:
+          occupied_thresh: float, free_thresh: float, quiet: bool, as_json: bool,
+          overrides: MapOverrides) -> None:
     """Merge maps built by gridmap into one, as if their logs had been built together.
 
     Each MAP is a gridmap YAML with its log-odds sidecar (PREFIX.logodds.npz, or an older
-    PREFIX.logodds.npy) beside it; the image alone has lost the evidence. The maps must
-    share the resolution and the cell lattice (origins a whole number of cells apart).
+    PREFIX.logodds.npy) beside it; the image alone has lost the evidence (a PREFIX.npy
+    whose YAML is lost is placed by --resolution and --origin). The maps must share the
+    resolution and the cell lattice (origins a whole number of cells apart).
     Their evidence is composed in the order given (give older maps first), cell by cell,
     by the rule of the parallel build: exact for sidecars that kept the composed updates
     (parallel builds, --keep-evidence, merges), one clamped addition per map otherwise
@@ -51,12 +59,14 @@ def merge(maps: tuple[Path, ...], prefix: Path, clamp: tuple[float, float], mode
       gridmap merge /tmp/first.yaml /tmp/second.yaml -o /tmp/both
     """
     from gridmap_cli.atomic import output_dir
+    from gridmap_cli.cli.map_options import warn_unused_placement
     from gridmap_cli.maps.merging import merge_maps
     from gridmap_cli.maps.outputs import output_prefix, write_map
 
     if prefix is None:
         raise click.UsageError("give the output prefix: -o PREFIX")
-    merged = merge_maps(list(maps), clamp)
+    warn_unused_placement(maps, overrides)
+    merged = merge_maps(list(maps), clamp, overrides)
     with output_dir(output_prefix(prefix).parent):
         written = write_map(
             merged.map, prefix, mode=mode, occupied_thresh=occupied_thresh,

@@ -33,6 +33,7 @@ trinary mode, and its raw mode keeps 101..255 (wrapped to negative int8).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -114,8 +115,32 @@ class MapOverrides:
             origin if self.origin is None else (float(self.origin[0]), float(self.origin[1])),
         )
 
+    def unless_placed(self, path: str | Path) -> MapOverrides:
+        """These overrides for one of several maps (``diff``, ``merge``).
+
+        The resolution and origin place only a map that has no YAML (a ``.npy`` alone);
+        a map with its YAML keeps the YAML's, so one ``--origin`` does not move them all.
+        """
+        if (self.resolution is None and self.origin is None) or yaml_beside(path) is None:
+            return self
+        return dataclasses.replace(self, resolution=None, origin=None)
+
 
 NO_OVERRIDES = MapOverrides()
+
+
+def yaml_beside(path: str | Path) -> Path | None:
+    """The YAML that places a map file, or None.
+
+    The file itself when it is a YAML, else ``PREFIX.yaml`` beside a ``.npy``
+    (``lab.npy`` -> ``lab.yaml``) when it exists.
+    """
+    source = expand_home(path)
+    if source.suffix.lower() in YAML_SUFFIXES:
+        return source
+    prefix = _prefix_of(source)
+    yaml_path = prefix.with_name(prefix.name + YAML_SUFFIXES[0])
+    return yaml_path if yaml_path.is_file() else None
 
 
 @dataclass(frozen=True)

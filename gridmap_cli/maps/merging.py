@@ -18,7 +18,7 @@ from gridmap_cli.core.evidence import Evidence, EvidenceGrid, PlacedEvidence
 from gridmap_cli.core.records import GridMap, Pose2D
 from gridmap_cli.errors import InputError
 from gridmap_cli.maps.lattice import lattice_offset
-from gridmap_cli.maps.loading import LoadedMap, load_map
+from gridmap_cli.maps.loading import NO_OVERRIDES, LoadedMap, MapOverrides, load_map
 from gridmap_cli.maps.npy import LOGODDS_SUFFIX, read_sidecar
 
 
@@ -42,20 +42,23 @@ class MergedMap:
         return not self.values_only
 
 
-def merge_maps(paths: Sequence[Path], clamp: tuple[float, float]) -> MergedMap:
+def merge_maps(paths: Sequence[Path], clamp: tuple[float, float],
+               overrides: MapOverrides = NO_OVERRIDES) -> MergedMap:
     """Merge the maps at ``paths`` (YAMLs or ``.npy`` with the YAML beside), in order.
 
     Args:
         paths: the maps, older first (their evidence composes in this order).
         clamp: the probability clamp the maps were built with (for value sidecars).
+        overrides: the resolution and origin of each ``.npy`` with no YAML beside it
+            (:meth:`~gridmap_cli.maps.loading.MapOverrides.unless_placed`).
 
     Raises:
-        InputError: a map without its sidecar or georeference, or maps of different
-            resolutions or lattices (nothing is merged).
+        InputError: a map without its sidecar or placement (its YAML, or the overrides),
+            or maps of different resolutions or lattices (nothing is merged).
     """
     if not paths:
         raise InputError("no map given")
-    loaded = [_loaded(Path(p)) for p in paths]
+    loaded = [_loaded(Path(p), overrides) for p in paths]
     first = loaded[0].map
     low, high = (math.log(p / (1.0 - p)) for p in clamp)
     placed: list[PlacedEvidence] = []
@@ -79,8 +82,8 @@ def merge_maps(paths: Sequence[Path], clamp: tuple[float, float]) -> MergedMap:
     return MergedMap(merged, total.evidence, _joined_trajectory(loaded), tuple(values_only))
 
 
-def _loaded(path: Path) -> LoadedMap:
-    item = load_map(path)  # a .npy without its YAML is refused there (no placement)
+def _loaded(path: Path, overrides: MapOverrides) -> LoadedMap:
+    item = load_map(path, overrides.unless_placed(path))  # unplaced: refused there
     if item.logodds_path is None:
         prefix = (item.yaml_path or path).with_suffix("")
         raise InputError(

@@ -174,3 +174,48 @@ def test_help_examples_run_as_written(tmp_path: Path, monkeypatch: pytest.Monkey
         if "--json" in args:
             assert json.loads(result.stdout)["picture"] == f"{tmp_path}/changes.png"
     assert (tmp_path / "changes.png").is_file()
+
+
+def test_a_npy_without_its_yaml_is_placed_by_the_options_it_is_told_of(
+        tmp_path: Path, scene: tuple[Path, Path]) -> None:
+    before, after = scene
+    grid = np.load(map_files(before.with_suffix(""))[".npy"])
+    meta = yaml.safe_load(before.read_text())
+    res = meta["resolution"]
+    origin = (meta["origin"][0] + 100 * res, meta["origin"][1] + 40 * res)  # not after's
+    crop = grid[40:160, 100:260]  # as -1, 0, 100: any thresholds read it alike
+    crop = np.where(crop < 0, -1, np.where(crop >= 65, 100, 0)).astype(np.int8)
+    write_map(GridMap(crop, res, origin), tmp_path / "crop")
+    placed = json.loads(ok(run("diff", tmp_path / "crop.npy", after, "-o", tmp_path / "a",
+                               "--json")).stdout)  # fmt: skip
+    (tmp_path / "crop.yaml").unlink()
+    line = fails(run("diff", tmp_path / "crop.npy", after, "-o", tmp_path / "b"), 1,
+                 "crop.npy: no crop.yaml beside it")
+    suggested = line.split("give them (", 1)[1].rstrip(")")
+    assert suggested == "--resolution R --origin X,Y"
+    given = ("--resolution", str(res), "--origin", f"{origin[0]!r},{origin[1]!r}")
+    result = ok(run("diff", tmp_path / "crop.npy", after, "-o", tmp_path / "b", "--json", *given))
+    unplaced = json.loads(result.stdout)
+    # the options placed the .npy only: after.yaml kept its own origin
+    for key in ("origin", "old_offset_cells", "compared", "appeared", "vanished", "regions"):
+        assert unplaced[key] == placed[key], key
+    assert result.stderr == ""
+
+
+def test_the_threshold_the_unknown_grey_warning_suggests_is_an_option(
+        tmp_path: Path, scene: tuple[Path, Path]) -> None:
+    before, after = scene
+    for suffix in (".yaml", ".pgm"):
+        shutil.copy(before.with_suffix(suffix), tmp_path / f"humble{suffix}")
+    meta = yaml.safe_load((tmp_path / "humble.yaml").read_text())
+    meta.update(image="humble.pgm", free_thresh=0.25)  # as Nav2 Humble's map_saver saves
+    (tmp_path / "humble.yaml").write_text(yaml.safe_dump(meta))
+    warned = ok(run("diff", tmp_path / "humble.yaml", after, "-o", tmp_path / "a"))
+    assert "reads the unknown grey 205 as free" in warned.stderr
+    option = warned.stderr.split("; ", 1)[1].split(" reads them as unknown")[0]
+    assert option == "--free-thresh 0.196"
+    read = ok(run("diff", tmp_path / "humble.yaml", after, "-o", tmp_path / "b",
+                  *option.split()))  # fmt: skip
+    assert read.stderr == ""
+    assert read.stdout.replace("/b.png", "") == ok(
+        run("diff", before, after, "-o", tmp_path / "b")).stdout.replace("/b.png", "")

@@ -129,3 +129,31 @@ def test_the_summary_names_the_maps_merged_from_values_only(halves: Path,
     assert "may differ from a build of all the logs together" in warning
     assert str(halves / "first_e.yaml") not in warning
     assert "2 maps merged (1 from values only: may differ from a whole-log build)" in summary
+
+
+def test_a_npy_without_its_yaml_is_placed_by_the_options_it_is_told_of(
+        halves: Path, tmp_path: Path) -> None:
+    for suffix in (".npy", ".logodds.npz"):
+        (tmp_path / f"first{suffix}").write_bytes((halves / f"first_e{suffix}").read_bytes())
+    meta, second = read_yaml(halves / "first_e.yaml"), halves / "second_e.yaml"
+    line = fails(run("merge", tmp_path / "first.npy", second, "-o", tmp_path / "out"), 1,
+                 "first.npy: no first.yaml beside it")
+    assert line.split("give them (", 1)[1].rstrip(")") == "--resolution R --origin X,Y"
+    x, y, _yaw = meta["origin"]
+    result = ok(run("merge", tmp_path / "first.npy", second, "-o", tmp_path / "placed",
+                    "--resolution", meta["resolution"], "--origin", f"{x!r},{y!r}"))
+    assert "warning" not in result.stderr
+    ok(run("merge", halves / "first_e.yaml", second, "-o", tmp_path / "yamls"))
+    assert read_yaml(tmp_path / "placed.yaml")["origin"] == read_yaml(
+        tmp_path / "yamls.yaml")["origin"]
+    assert np.array_equal(np.load(tmp_path / "placed.npy"), np.load(tmp_path / "yamls.npy"))
+
+
+def test_placing_options_that_place_no_map_are_said_unused(halves: Path,
+                                                            tmp_path: Path) -> None:
+    result = ok(run("merge", halves / "first_e.yaml", halves / "second_e.yaml", "-o",
+                    tmp_path / "both", "--origin", "0,0"))
+    assert result.stderr.splitlines()[0] == (
+        "gridmap: warning: --origin unused: it places only a .npy with no YAML beside it, "
+        "and every map given has its YAML")
+    assert read_yaml(tmp_path / "both.yaml")["origin"] != [0.0, 0.0, 0.0]
