@@ -165,9 +165,10 @@ def build(logs: tuple[Path, ...], prefix: Path, quiet: bool, as_json: bool,
     """Build an occupancy-grid map from one or more laser-scan logs.
 
     Reads CSV, JSON/JSON Lines, MCAP, ROS 1 bags, ROS 2 bags (directory, .db3) and
-    CARMEN logs; several logs go into one map. Writes PREFIX.pgm/.png/.yaml (loaded by
-    ROS map_server and Nav2 as they are), PREFIX.npy (int8 grid, row 0 = lowest y) and
-    the trajectory used. Logs of 1 MiB and more are ray-cast in a helper process on
+    CARMEN logs; several logs go into one map (a folder is a log only when it is a rosbag2
+    bag; pass a folder of logs with a shell glob, logs/*.bag). Writes PREFIX.pgm/.png/.yaml
+    (loaded by ROS map_server and Nav2 as they are), PREFIX.npy (int8 grid, row 0 =
+    lowest y) and the trajectory used. Logs of 1 MiB and more are ray-cast in a helper process on
     another core (GRIDMAP_KERNEL=thread keeps it in this one; the map is the same).
 
     \b

@@ -5,6 +5,11 @@ format name first; then a directory (or its ``metadata.yaml``) is a rosbag2; the
 first bytes (magic numbers are more reliable than names); then the lower-cased suffix.
 Anything else fails with the list of known formats and a hint to pass ``--format``.
 
+A folder is one log only when it is a rosbag2 bag (it holds ``metadata.yaml``). Any other
+folder is refused, with the logs it holds and the shell glob that passes them: building
+every log of a folder unasked would put unrelated runs (other robots, other buildings)
+into one map frame, in an order nobody chose.
+
 The table stores module paths, not classes, so that ``gridmap --help`` imports neither
 rosbags nor mcap.
 """
@@ -12,10 +17,12 @@ rosbags nor mcap.
 from __future__ import annotations
 
 import importlib
+import shlex
 from dataclasses import dataclass
 from pathlib import Path
 
-from gridmap_cli.errors import FormatError, InputError, ParameterError
+from gridmap_cli.errors import FormatError, GridmapError, InputError, ParameterError
+from gridmap_cli.maps.conventions import TRAJECTORY_SUFFIX
 from gridmap_cli.readers.base import LogReader, ReadOptions
 from gridmap_cli.readers.rosbag2_metadata import METADATA_FILE as ROSBAG2_METADATA
 
@@ -114,5 +121,64 @@ def open_log(path: Path, options: ReadOptions, format_name: str | None = None) -
     """
     if not path.exists():
         raise InputError(f"{path}: no such file or directory")
+    if path.is_dir() and not (path / ROSBAG2_METADATA).is_file():
+        raise folder_error(path)
     name = format_name or detect_format(path)
     return reader_class(name)(path, options)  # type: ignore[call-arg]
+
+
+
+FOLDER_NAMES_SHOWN = 3
+"""How many of a folder's logs the error names."""
+
+
+def folder_error(folder: Path) -> GridmapError:
+    """The error for a folder given as a log that is not a rosbag2 bag.
+
+    It names the logs the folder holds (by suffix, and the rosbag2 bags in it), and the
+    shell glob that passes them: a usage error (exit 2). A folder without logs is bad
+    input (exit 1).
+    """
+    try:
+        entries = sorted(folder.iterdir())
+    except OSError as err:
+        return InputError(f"{folder}: cannot list the folder: {err.strerror or err}")
+    base = shlex.quote(str(folder))
+    globs: dict[str, None] = {}  # in order of the names, without repeats
+    names = []
+    for entry in entries:
+        if entry.is_dir():
+            if (entry / ROSBAG2_METADATA).is_file():
+                globs[f"{base}/*/{ROSBAG2_METADATA}"] = None
+                names.append(f"{entry.name}/")
+            continue
+        suffix = _log_suffix(entry.name)
+        if suffix:
+            globs[f"{base}/*{entry.name[-len(suffix):]}"] = None
+            names.append(entry.name)
+    not_a_bag = f"{folder}: a folder, but not a rosbag2 bag (no {ROSBAG2_METADATA} in it)"
+    if not names:
+        known = ", ".join(s for spec in FORMATS.values() for s in spec.suffixes)
+        return InputError(f"{not_a_bag}, and it holds no log ({known} files or rosbag2 bags)")
+    shown = ", ".join(names[:FOLDER_NAMES_SHOWN])
+    if len(names) > FOLDER_NAMES_SHOWN:
+        shown += ", ..."
+    if len(names) == 1:
+        return ParameterError(f"{not_a_bag}; it holds 1 log: pass it as the argument, "
+                              f"{base}/{shlex.quote(names[0].rstrip('/'))}")
+    return ParameterError(
+        f"{not_a_bag}; it holds {len(names)} logs ({shown}): pass them as arguments, "
+        f"e.g. {' '.join(globs)}"
+    )
+
+
+def _log_suffix(name: str) -> str:
+    """The suffix by which a file name is a log of a known format ('' if none).
+
+    A build's own trajectory (``PREFIX.trajectory.csv``) is not a log.
+    """
+    lower = name.lower()
+    if lower.endswith(TRAJECTORY_SUFFIX):
+        return ""
+    suffixes = [s for spec in FORMATS.values() for s in spec.suffixes if lower.endswith(s)]
+    return max(suffixes, key=len, default="")

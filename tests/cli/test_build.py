@@ -622,3 +622,39 @@ def test_a_pose_error_names_the_first_scan_that_failed(tmp_path: Path, sample: s
     line = fails(run("build", log, "--pose-source", "odom", "-o", tmp_path / "m"), 1,
                  "none of the")
     assert f"; first: {log}: {first_scan(log)} " in line
+
+
+def test_a_folder_of_logs_is_refused_with_its_logs_and_the_glob_that_passes_them(
+        tmp_path: Path) -> None:
+    import glob
+    import shlex
+    import shutil
+
+    folder = tmp_path / "bags"
+    folder.mkdir()
+    for name in ("b.bag", "a.bag"):
+        shutil.copy(SAMPLES / "building.bag", folder / name)
+    shutil.copy(SAMPLES / "building.mcap", folder / "c.mcap")
+    shutil.copytree(SAMPLES / "building_ros2", folder / "d_ros2")
+    (folder / "notes.txt").write_text("not a log\n")
+    line = fails(run("build", folder, "-o", tmp_path / "m"), 2,
+                 f"{folder}: a folder, but not a rosbag2 bag (no metadata.yaml in it); it "
+                 "holds 4 logs (a.bag, b.bag, c.mcap, ...): pass them as arguments, e.g. ")
+    assert not list(tmp_path.glob("m*"))
+    globs = shlex.split(line.split(", e.g. ", 1)[1])
+    assert globs == [f"{folder}/*.bag", f"{folder}/*.mcap", f"{folder}/*/metadata.yaml"]
+    logs = sorted(p for pattern in globs for p in glob.glob(pattern))  # as a shell expands
+    summary = build_json(*logs, "-o", tmp_path / "m")
+    assert summary["scans_used"] == 4 * 60  # every sample holds the same 60 scans
+    fails(run("info", folder), 2, "holds 4 logs")
+
+
+def test_a_folder_of_one_log_names_it_and_a_folder_of_none_says_so(tmp_path: Path) -> None:
+    import shutil
+
+    fails(run("build", tmp_path, "-o", tmp_path / "m"), 1,
+          f"{tmp_path}: a folder, but not a rosbag2 bag", "and it holds no log (.csv, .json")
+    shutil.copy(SAMPLES / "building.bag", tmp_path / "run.bag")
+    (tmp_path / "old.trajectory.csv").write_text("stamp_ns,x,y,yaw\n")  # a build's, no log
+    fails(run("build", tmp_path, "-o", tmp_path / "m"), 2,
+          f"it holds 1 log: pass it as the argument, {tmp_path}/run.bag")
