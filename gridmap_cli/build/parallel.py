@@ -12,7 +12,10 @@ imported only here, and only for a cluster: ``pip install 'gridmap-cli[dask]'``.
 A part that stops on bad input fails the build with its log named and nothing written;
 any other error is retried once by Dask, and a part that fails twice fails the build. A
 worker that dies has its parts moved to another worker, up to
-:data:`ALLOWED_WORKER_DEATHS` deaths a part.
+:data:`ALLOWED_WORKER_DEATHS` deaths a part; the result counts the parts run again, and
+why. With no worker connected for ``worker_timeout`` seconds (none came, or all left),
+the build stops. A local cluster listens on 127.0.0.1 only, and serves Dask's dashboard
+only when asked (``on_dashboard``).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,8 +43,18 @@ ALLOWED_WORKER_DEATHS = 2
 Dask counts every death of a worker a part was assigned to, also those another part
 caused: two parts that crash their workers at once may each count both deaths. So one to
 spare: a part that kills every worker it runs on fails the build at its third."""
-PartsCallback = Callable[[int, int, int], None]
-"""``on_parts(parts_done, parts_total, scans_used)``, called as parts finish."""
+WORKER_TIMEOUT_S = 60.0
+"""How long a build waits with no worker connected before it stops (``--worker-timeout``)."""
+POLL_S = 0.5
+"""How often the client asks the scheduler how many workers are connected."""
+PartsCallback = Callable[[int, int, int, int], None]
+"""``on_parts(parts_done, parts_total, scans_used, workers)``, called as parts finish and
+as the number of connected workers changes (``parts_total`` 0: not planned yet)."""
+PART_ERROR_TOPIC = "gridmap-part-error"
+"""Dask event topic of a part's unexpected error, ``{"key", "error"}`` (see
+:func:`_run_telling_errors`)."""
+RERUN_REASONS = {"worker_died": "because their worker died", "error": "after an error"}
+"""Why Dask runs a part again: the keys of ``parts_run_again_because``, and their words."""
 
 
 @dataclass
@@ -50,20 +63,35 @@ class ParallelBuildResult(BuildResult):
 
     Attributes:
         parts: how many parts ran.
-        workers: the address of every worker that ran a part (``local`` in-process).
+        workers: the address of every worker that ran a part (``local`` in-process; a
+            worker restarted after a death has a new address).
+        run_again: how many parts Dask ran more than once.
+        run_again_because: how many of them for each reason of :data:`RERUN_REASONS` (a
+            part may count under both).
     """
 
     parts: int = 1
     workers: tuple[str, ...] = ()
+    run_again: int = 0
+    run_again_because: dict[str, int] = field(default_factory=dict)
 
     def summary(self, written: Sequence[Path] = ()) -> dict[str, object]:
-        """The serial summary plus ``parts`` and ``workers``."""
-        return {**super().summary(written), "parts": self.parts, "workers": list(self.workers)}
+        """The serial summary plus ``parts``, ``workers`` and the parts run again."""
+        because = {reason: self.run_again_because.get(reason, 0) for reason in RERUN_REASONS}
+        return {**super().summary(written), "parts": self.parts, "workers": list(self.workers),
+                "parts_run_again": self.run_again, "parts_run_again_because": because}
 
     def summary_line(self, prefix: Path) -> str:
-        """The serial line with ``N parts on M workers`` before the time."""
+        """The serial line with ``N parts on M workers[, K run again ...]`` before the time."""
         head, _, seconds = super().summary_line(prefix).rpartition("; ")
         ran = f"{_plural(self.parts, 'part')} on {_plural(len(self.workers), 'worker')}"
+        reasons = [(n, RERUN_REASONS[r]) for r in RERUN_REASONS
+                   if (n := self.run_again_because.get(r, 0))]
+        if len(reasons) == 1:
+            ran += f", {self.run_again} run again {reasons[0][1]}"
+        elif reasons:
+            each = ", ".join(f"{n} {words}" for n, words in reasons)
+            ran += f", {self.run_again} run again ({each})"
         return f"{head}; {ran}; {seconds}"
 
 
@@ -77,6 +105,8 @@ def build_parallel(
     workers: int | None = None,
     scheduler: str | None = None,
     on_parts: PartsCallback | None = None,
+    worker_timeout: float = WORKER_TIMEOUT_S,
+    on_dashboard: Callable[[str], None] | None = None,
     **settings: Any,
 ) -> ParallelBuildResult:
     """Build one map from ``logs`` in parts; ``settings`` are those of ``build_map``.
@@ -84,38 +114,56 @@ def build_parallel(
     Args:
         logs: the logs, in the order their scans compose.
         workers: start a local cluster of this many worker processes.
-        scheduler: address of an existing Dask scheduler (``tcp://host:8786``).
+        scheduler: address of an existing Dask scheduler (``tcp://host:8786``). Its
+            workers get the logs' (and the trajectory's) absolute paths: they may run in
+            another folder.
         on_parts: progress callback (see :data:`PartsCallback`).
+        worker_timeout: stop after this many seconds with no worker connected.
+        on_dashboard: called with the link of Dask's dashboard once the cluster runs; a
+            local cluster serves none without it.
         **settings: ``format_name``, ``read_options``, ``resolution``, ``model``,
             ``poses``, ``extents``, ``window`` as for ``build_map``.
 
     Raises:
         ParameterError: Dask is missing, or bad settings.
-        GridmapError: bad input in a part (named), a part that failed twice, or one whose
-            workers died more than :data:`ALLOWED_WORKER_DEATHS` times.
+        GridmapError: bad input in a part (named), a part that failed twice, one whose
+            workers died more than :data:`ALLOWED_WORKER_DEATHS` times, or no worker
+            connected for ``worker_timeout`` seconds.
     """
     if not logs:
         raise ParameterError("no log given")
     if workers is not None and workers < 1:
         raise ParameterError(f"--workers must be at least 1, got {workers}")
+    if not worker_timeout > 0:
+        raise ParameterError(f"--worker-timeout must be more than 0 s, got {worker_timeout}")
     started = time.perf_counter()
     job = BuildJob(**{k: v for k, v in settings.items() if v is not None})
     paths = [Path(p) for p in logs]
+    rerun: tuple[int, dict[str, int]] = (0, {})
     if workers is None and scheduler is None:
         parts = plan_parts(paths, job, 1)
         result = _run_inline(parts, job, on_parts)
     else:
         job = replace(job, kernel=part_kernel(workers, scheduler))
+        if scheduler is not None:  # its workers may run in another folder
+            paths = [path.absolute() for path in paths]
+            if job.poses.trajectory is not None:
+                job = replace(job, poses=replace(job.poses,
+                                                 trajectory=job.poses.trajectory.absolute()))
         # A local cluster's size is known: plan first, so that its workers, forked after,
         # find the readers imported (planning opens every log).
         parts = plan_parts(paths, job, workers) if scheduler is None and workers else None
-        with _cluster(workers, scheduler) as client:
+        with _cluster(workers, scheduler, dashboard=on_dashboard is not None) as client:
+            if on_dashboard is not None:
+                on_dashboard(str(client.dashboard_link))
+            watch = _WorkerWatch(client, worker_timeout, scheduler, on_parts)
             if parts is None:
-                count = max(1, len(client.scheduler_info().get("workers", {})))
-                parts = plan_parts(paths, job, count)
-            result = _run_dask(client, parts, job, on_parts)
+                parts = plan_parts(paths, job, watch.wait_for_one())
+            result, rerun = _run_dask(client, parts, job, watch)
     raise_failure(result)
-    return _finish(result, job, paths, started)
+    built = _finish(result, job, paths, started)
+    built.run_again, built.run_again_because = rerun
+    return built
 
 
 def part_kernel(workers: int | None, scheduler: str | None) -> str:
@@ -138,7 +186,7 @@ def _run_inline(parts: list[Part], job: BuildJob, on_parts: PartsCallback | None
         raise_failure(result)
         total = result if total is None else combine(total, result)
         if on_parts is not None:
-            on_parts(done, len(parts), total.stats.scans_used)
+            on_parts(done, len(parts), total.stats.scans_used, 1)
     assert total is not None
     return total
 
@@ -148,47 +196,171 @@ def _scans_or_failure(result: PartResult) -> tuple[int, tuple[str, str] | None]:
     return result.stats.scans_used, result.failure
 
 
+class _WorkerWatch:
+    """The workers connected to the scheduler, asked every :data:`POLL_S` seconds.
+
+    Reports their number through ``on_parts`` as it changes, and stops the build (one
+    clear error) once none has been connected for ``timeout`` seconds: a scheduler
+    without workers would keep the parts waiting forever, in silence.
+    """
+
+    def __init__(self, client: Any, timeout: float, scheduler: str | None,
+                 on_parts: PartsCallback | None) -> None:
+        self.client, self.timeout, self.on_parts = client, timeout, on_parts
+        self.scheduler = scheduler
+        self.where = f"the Dask scheduler at {scheduler}" if scheduler else "the local cluster"
+        self.none_since: float | None = None
+        self.seen_any = False
+        self.shown: tuple[int, int, int, int] | None = None
+
+    def poll(self, done: int = 0, total: int = 0, scans: int = 0) -> int:
+        """The number of workers now; raises after ``timeout`` seconds with none."""
+        count = len(self.client.nthreads())
+        now = time.monotonic()
+        if count:
+            self.none_since, self.seen_any = None, True
+        elif self.none_since is None:
+            self.none_since = now
+        elif now - self.none_since >= self.timeout:
+            raise GridmapError(self._gave_up(done, total))
+        self.report(done, total, scans, count)
+        return count
+
+    def report(self, done: int, total: int, scans: int, workers: int) -> None:
+        """Tell ``on_parts``, once for each new state."""
+        if self.on_parts is not None and (done, total, scans, workers) != self.shown:
+            self.shown = (done, total, scans, workers)
+            self.on_parts(done, total, scans, workers)
+
+    def wait_for_one(self) -> int:
+        """Wait until a worker is connected; the number of workers then."""
+        while not (count := self.poll()):
+            time.sleep(POLL_S)
+        return count
+
+    def _gave_up(self, done: int, total: int) -> str:
+        waited = f"{self.timeout:g} s (--worker-timeout)"
+        if not self.seen_any:
+            return (f"no Dask worker connected to {self.where} in {waited}; start workers "
+                    f"(dask worker {self.scheduler}) or wait longer; no map written")
+        return (f"every Dask worker left {self.where} and none came back in {waited}, "
+                f"with {done} of {total} parts done; no map written")
+
+
+class _Reruns:
+    """The parts Dask runs again, and why, from the events of the scheduler and workers.
+
+    The scheduler's ``remove-worker`` event names the tasks a dead worker was running or
+    held (they run again elsewhere); a part's unexpected error, which Dask retries once,
+    comes as a :data:`PART_ERROR_TOPIC` event from its worker. Entered before the parts
+    are submitted, so that none is missed.
+    """
+
+    def __init__(self, client: Any, keys: Sequence[str]) -> None:
+        self.client, self.keys = client, set(keys)
+        self.died: set[str] = set()
+        self.errors: set[str] = set()
+
+    def __enter__(self) -> _Reruns:
+        self.client.subscribe_topic("all", self._on_cluster_event)
+        self.client.subscribe_topic(PART_ERROR_TOPIC, self._on_part_error)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        # before the client closes: else the scheduler, sending this client its own
+        # remove-client event, logs a "Closed comm" error with a traceback
+        self.client.unsubscribe_topic("all")
+        self.client.unsubscribe_topic(PART_ERROR_TOPIC)
+
+    def _on_cluster_event(self, event: tuple[float, Any]) -> None:
+        msg = event[1]
+        if isinstance(msg, dict) and msg.get("action") == "remove-worker":
+            lost = {*msg.get("processing-tasks", ()), *msg.get("lost-computed-tasks", ())}
+            self.died |= self.keys & {str(key) for key in lost}
+
+    def _on_part_error(self, event: tuple[float, Any]) -> None:
+        msg = event[1]
+        if isinstance(msg, dict) and msg.get("key") in self.keys:
+            self.errors.add(msg["key"])
+
+    def counted(self) -> tuple[int, dict[str, int]]:
+        """How many parts ran again, and how many for each reason."""
+        return len(self.died | self.errors), {"worker_died": len(self.died),
+                                              "error": len(self.errors)}
+
+
+def _run_telling_errors(run: Callable[[Part, BuildJob], PartResult], part: Part,
+                        job: BuildJob) -> PartResult:
+    """``run(part, job)`` on a Dask worker, telling the scheduler of an unexpected error.
+
+    Bad input comes back as the result's ``failure``; any other error is raised, and Dask
+    runs the part again once: a :data:`PART_ERROR_TOPIC` event first, so that the
+    build's summary counts it. ``run`` is :func:`~gridmap_cli.build.parts.run_part` (a
+    test may give another).
+    """
+    try:
+        return run(part, job)
+    except Exception as err:
+        from distributed import get_worker
+
+        worker = get_worker()
+        worker.log_event(PART_ERROR_TOPIC, {"key": str(worker.get_current_task()),
+                                            "error": f"{type(err).__name__}: {str(err)[:200]}"})
+        raise
+
+
 def _run_dask(client: Any, parts: list[Part], job: BuildJob,
-              on_parts: PartsCallback | None) -> PartResult:
-    from distributed import as_completed
+              watch: _WorkerWatch) -> tuple[PartResult, tuple[int, dict[str, int]]]:
+    import asyncio
+
+    from distributed import wait
 
     from gridmap_cli.build.parts import run_part
 
-    futures = [client.submit(run_part, part, job, pure=False, retries=1,
-                             key=f"gridmap-part-{part.index}-{time.time_ns()}")
-               for part in parts]
-    probes = {client.submit(_scans_or_failure, future, pure=False): part
-              for future, part in zip(futures, parts, strict=True)}
-    level = futures
-    while len(level) > 1:  # neighbours with neighbours: the order of the parts is kept
-        level = [client.submit(combine, level[i], level[i + 1], pure=False)
-                 if i + 1 < len(level) else level[i] for i in range(0, len(level), 2)]
-    scans = 0
-    # On an error nothing is cancelled: closing the client (see _cluster) releases every
-    # part. Cancelling them first raced with that release in the scheduler, which printed
-    # an AssertionError traceback under the build's one-line error.
-    for done, probe in enumerate(as_completed(list(probes)), start=1):
-        part = probes[probe]
-        try:
-            used, failure = probe.result()
-        except Exception as err:
-            kind = type(err).__name__
-            what = (f"the workers running this part died {ALLOWED_WORKER_DEATHS + 1} times"
-                    if kind == "KilledWorker" else "the part failed twice on the workers")
-            raise InputError(f"{part.label()}: {what} ({kind}: {str(err)[:200]})") from None
-        if failure is not None:
-            raise_failure(PartResult(failure=failure))
-        scans += used
-        if on_parts is not None:
-            on_parts(done, len(parts), scans)
-    return level[0].result()
+    keys = [f"gridmap-part-{part.index}-{time.time_ns()}" for part in parts]
+    with _Reruns(client, keys) as reruns:
+        futures = [client.submit(_run_telling_errors, run_part, part, job, pure=False, retries=1,
+                                 key=key)
+                   for part, key in zip(parts, keys, strict=True)]
+        probes = {client.submit(_scans_or_failure, future, pure=False): part
+                  for future, part in zip(futures, parts, strict=True)}
+        level = futures
+        while len(level) > 1:  # neighbours with neighbours: the order of the parts is kept
+            level = [client.submit(combine, level[i], level[i + 1], pure=False)
+                     if i + 1 < len(level) else level[i] for i in range(0, len(level), 2)]
+        done = scans = 0
+        # On an error nothing is cancelled: closing the client (see _cluster) releases every
+        # part. Cancelling them first raced with that release in the scheduler, which printed
+        # an AssertionError traceback under the build's one-line error.
+        pending = dict(probes)
+        while pending:
+            try:
+                finished = wait(list(pending), timeout=POLL_S, return_when="FIRST_COMPLETED").done
+            except asyncio.TimeoutError:  # none finished: are there still workers?
+                finished = set()
+            workers = watch.poll(done, len(parts), scans)
+            for probe in sorted(finished, key=lambda probe: pending[probe].index):
+                part = pending.pop(probe)
+                try:
+                    used, failure = probe.result()
+                except Exception as err:
+                    kind = type(err).__name__
+                    what = (f"the workers running this part died {ALLOWED_WORKER_DEATHS + 1} "
+                            "times" if kind == "KilledWorker"
+                            else "the part failed twice on the workers")
+                    raise InputError(f"{part.label()}: {what} ({kind}: {str(err)[:200]})") from None
+                if failure is not None:
+                    raise_failure(PartResult(failure=failure))
+                done, scans = done + 1, scans + used
+                watch.report(done, len(parts), scans, workers)
+        return level[0].result(), reruns.counted()
 
 
 class _cluster:
     """A Dask client on a new local cluster or an existing scheduler, closed on exit."""
 
-    def __init__(self, workers: int | None, scheduler: str | None) -> None:
-        self.workers, self.scheduler = workers, scheduler
+    def __init__(self, workers: int | None, scheduler: str | None, dashboard: bool) -> None:
+        self.workers, self.scheduler, self.dashboard = workers, scheduler, dashboard
         self.client: Any = None
         self.local: Any = None
 
@@ -227,9 +399,14 @@ class _cluster:
                         f"{str(err)[:200]}"
                     ) from None
             else:
+                # Every socket on 127.0.0.1: the scheduler's HTTP server (which always runs;
+                # ":0" would listen on every interface) too, and Dask's dashboard on it
+                # only when asked for.
                 self.local = distributed.LocalCluster(
                     n_workers=self.workers, threads_per_worker=1, processes=True,
-                    host="127.0.0.1", dashboard_address=":0", silence_logs=logging.CRITICAL,
+                    host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                    scheduler_kwargs={"dashboard": self.dashboard},
+                    silence_logs=logging.CRITICAL,
                 )
                 self.client = distributed.Client(self.local)
         return self.client

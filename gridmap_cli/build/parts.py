@@ -188,9 +188,11 @@ def run_part(part: Part, job: BuildJob) -> PartResult:
         result = _run(part, job)
     except GridmapError as err:
         message = str(err)
-        if not part.log.exists():
-            message = (f"{part.log}: cannot be opened on worker {worker} (with --scheduler, "
-                       f"every worker must read the logs at the same paths): {message}")
+        missing = [path for path in (part.log, job.poses.trajectory)
+                   if path is not None and not path.exists()]
+        if missing:
+            message = (f"{missing[0]}: cannot be opened on worker {worker} (with --scheduler, "
+                       f"the paths must be the same on every worker): {message}")
         elif part.log.name not in message:
             message = f"{part.label()}: {message}"
         return PartResult(workers=(worker,), failure=(type(err).__name__, message))

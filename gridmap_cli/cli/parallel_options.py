@@ -1,4 +1,6 @@
-"""``gridmap build``'s parallel options: ``--workers``, ``--scheduler``, ``--keep-evidence``.
+"""``gridmap build``'s parallel options: ``--workers``, ``--scheduler`` and the like.
+
+``--keep-evidence``, ``--worker-timeout`` and ``--dashboard`` complete them.
 
 Kept apart from :mod:`gridmap_cli.cli.build` so that the build command only adds the
 decorator and calls :func:`run_build`: without these options it is the serial build of
@@ -14,6 +16,10 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
+WORKER_TIMEOUT_S = 60.0
+"""``--worker-timeout``'s default (``gridmap_cli.build.parallel.WORKER_TIMEOUT_S``; not
+imported from there, so that ``gridmap --help`` loads no build code)."""
+
 if TYPE_CHECKING:
     from gridmap_cli.cli.progress import ProgressLine
 
@@ -25,6 +31,8 @@ class Parallel:
     workers: int | None = None
     scheduler: str | None = None
     keep_evidence: bool = False
+    worker_timeout: float = WORKER_TIMEOUT_S
+    dashboard: bool = False
 
     @property
     def wanted(self) -> bool:
@@ -40,7 +48,17 @@ def parallel_options(command: Callable[..., Any]) -> Callable[..., Any]:
                           "(127.0.0.1 only); needs pip install 'gridmap-cli[dask]'."),
         click.option("--scheduler", default=None, metavar="ADDRESS",
                      help="Build in parts on the Dask cluster at ADDRESS (tcp://host:8786); "
-                          "every worker must read the logs at the same paths."),
+                          "the workers get the logs' absolute paths, which must be the same "
+                          "on every worker."),
+        click.option("--worker-timeout", type=click.FloatRange(min=0, min_open=True),
+                     default=WORKER_TIMEOUT_S, metavar="SECONDS",
+                     help="With --workers/--scheduler: stop (exit 1, no map written) once no "
+                          "Dask worker has been connected for SECONDS, before the build or "
+                          "during it."),
+        click.option("--dashboard", is_flag=True,
+                     help="Serve Dask's dashboard and print its address on stderr (a local "
+                          "cluster's on 127.0.0.1; it needs bokeh). Without it a local "
+                          "cluster serves none."),
         click.option("--keep-evidence", is_flag=True,
                      help="Keep each cell's composed update in PREFIX.logodds.npz, so later "
                           "merges are exact (always with --workers/--scheduler). The map is "
@@ -49,9 +67,12 @@ def parallel_options(command: Callable[..., Any]) -> Callable[..., Any]:
 
     def wrapped(**kwargs: Any) -> Any:
         parallel = Parallel(kwargs.pop("workers"), kwargs.pop("scheduler"),
-                            kwargs.pop("keep_evidence"))
+                            kwargs.pop("keep_evidence"), kwargs.pop("worker_timeout"),
+                            kwargs.pop("dashboard"))
         if parallel.workers is not None and parallel.scheduler is not None:
             raise click.UsageError("--workers starts a cluster, --scheduler uses one; give one")
+        if parallel.dashboard and parallel.workers is None and parallel.scheduler is None:
+            raise click.UsageError("--dashboard is Dask's: it needs --workers or --scheduler")
         return command(parallel=parallel, **kwargs)
 
     wrapped.__name__, wrapped.__doc__ = command.__name__, command.__doc__
@@ -64,15 +85,27 @@ def run_build(build_map: Callable[..., Any], logs: list[Path], parallel: Paralle
               progress: ProgressLine, **settings: Any) -> Any:
     """``build_map(logs, **settings)``, or the same build in parts when asked for.
 
-    ``progress`` shows the serial build's reading, or the parts done and their scans.
+    ``progress`` shows the serial build's reading, or the parts done and their scans and
+    the workers connected (or that none is, and for how long the build waits).
     """
     if not parallel.wanted:
         return build_map(logs, on_progress=progress.update, **settings)
     from gridmap_cli.build.parallel import build_parallel
 
-    def parts_done(done: int, total: int, scans: int) -> None:
-        progress.stage(f"parts {done}/{total} done, {scans} scans")
+    where = parallel.scheduler or "a local cluster"
 
-    progress.stage(f"building in parts on {parallel.scheduler or 'a local cluster'}")
+    def parts_done(done: int, total: int, scans: int, workers: int) -> None:
+        head = f"parts {done}/{total} done, {scans} scans" if total else \
+            f"building in parts on {where}"
+        if workers:
+            progress.stage(f"{head}; {workers} worker{'' if workers == 1 else 's'}")
+        else:
+            progress.stage(f"{head}; no worker connected, timeout {parallel.worker_timeout:g} s")
+
+    def dashboard(link: str) -> None:
+        progress.note(f"gridmap: Dask dashboard: {link}")
+
+    progress.stage(f"building in parts on {where}")
     return build_parallel(logs, workers=parallel.workers, scheduler=parallel.scheduler,
-                          on_parts=parts_done, **settings)
+                          on_parts=parts_done, worker_timeout=parallel.worker_timeout,
+                          on_dashboard=dashboard if parallel.dashboard else None, **settings)

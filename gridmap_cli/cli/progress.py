@@ -86,6 +86,11 @@ class ProgressLine:
         """Show ``text`` (``writing map.*``) instead of the reading progress from now on."""
         self._stage = text
 
+    def note(self, text: str) -> None:
+        """Print ``text`` on a line of its own, also when the line is disabled (then plain)."""
+        self.stream.write(("\r\033[K" if self._shown else "") + text + "\n")
+        self.stream.flush()
+
     # -- drawing ---------------------------------------------------------------------
 
     def text(self, now: float | None = None) -> str:

@@ -150,53 +150,232 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_a_build_through_an_existing_scheduler(tmp_path: Path) -> None:
-    dask = Path(sys.executable).with_name("dask")
-    if not dask.exists():
-        pytest.skip("the dask command is not installed")
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "env": env}
-    procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port",
-                               str(port), "--no-dashboard"], **quiet)]
-    try:
-        for _ in range(2):
-            procs.append(subprocess.Popen(
-                [str(dask), "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
-                 "--no-dashboard", "--no-nanny"], **quiet))
+class DaskProcesses:
+    """``dask scheduler`` and ``dask worker`` processes on 127.0.0.1, stopped by their pids."""
+
+    def __init__(self, dask: Path) -> None:
+        self.dask = dask
+        self.procs: list[subprocess.Popen] = []
+
+    def scheduler(self) -> str:
+        """Start a scheduler; its address once it accepts connections."""
+        port = _free_port()
+        self.procs.append(subprocess.Popen(
+            [str(self.dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+             "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            env={**os.environ, "PYTHONPATH": str(ROOT)}))
+        deadline = time.monotonic() + 90
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                return f"tcp://127.0.0.1:{port}"
+            except OSError:
+                if time.monotonic() > deadline or self.procs[-1].poll() is not None:
+                    raise
+                time.sleep(0.2)
+
+    def workers(self, address: str, count: int, cwd: Path = ROOT,
+                env: dict[str, str] | None = None) -> list[subprocess.Popen]:
+        """Start ``count`` one-thread workers without nanny in ``cwd``; wait until connected."""
+        started = [subprocess.Popen(
+            [str(self.dask), "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
+             "--no-dashboard", "--no-nanny"], cwd=cwd, stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL, env={**os.environ, "PYTHONPATH": str(ROOT), **(env or {})})
+            for _ in range(count)]
+        self.procs.extend(started)
         from distributed import Client
 
         with Client(address, timeout="60s") as client:
-            client.wait_for_workers(2, timeout=90)
-        out = subprocess.run(
-            [sys.executable, "-m", "gridmap_cli", "build", *map(str, LOGS[:2]), "--scheduler",
-             address, "-o", str(tmp_path / "remote"), "--json"],
-            capture_output=True, text=True, timeout=180, env=env, cwd=ROOT)
-        assert out.returncode == 0, out.stderr
-        summary = json.loads(out.stdout)
-        assert summary["parts"] == 2 and summary["scans_used"] == 120
-        assert 1 <= len(summary["workers"]) <= 2
-        assert "2 parts on" in out.stderr.splitlines()[-1]
-        missing = subprocess.run(
-            [sys.executable, "-m", "gridmap_cli", "build", str(tmp_path / "nowhere.bag"),
-             "--scheduler", address, "-o", str(tmp_path / "none")],
-            capture_output=True, text=True, timeout=180, env=env, cwd=ROOT)
-        assert missing.returncode == 1
-        assert "same paths" in missing.stderr and len(missing.stderr.splitlines()) == 1
-        assert not (tmp_path / "none.yaml").exists()
-    finally:
-        for proc in reversed(procs):
+            client.wait_for_workers(count, timeout=90)
+        return started
+
+    def stop(self) -> None:
+        for proc in reversed(self.procs):
             proc.terminate()
-        for proc in procs:
+        for proc in self.procs:
             try:
                 proc.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 proc.kill()
+                proc.wait(timeout=20)
+
+
+@pytest.fixture
+def dask_processes():
+    """Start Dask processes with :class:`DaskProcesses`; all are stopped after the test."""
+    dask = Path(sys.executable).with_name("dask")
+    if not dask.exists():
+        pytest.skip("the dask command is not installed")
+    processes = DaskProcesses(dask)
+    try:
+        yield processes
+    finally:
+        processes.stop()
+
+
+def test_a_build_through_an_existing_scheduler(tmp_path: Path, dask_processes) -> None:
+    address = dask_processes.scheduler()
+    elsewhere = tmp_path / "elsewhere"  # the workers run in another folder than the build
+    elsewhere.mkdir()
+    dask_processes.workers(address, 2, cwd=elsewhere)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    relative = [str(log.relative_to(ROOT)) for log in LOGS[:2]]  # sample_logs/building.mcap
+    out = subprocess.run(
+        [sys.executable, "-m", "gridmap_cli", "build", *relative, "--scheduler",
+         address, "-o", str(tmp_path / "remote"), "--json"],
+        capture_output=True, text=True, timeout=180, env=env, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["parts"] == 2 and summary["scans_used"] == 120
+    assert 1 <= len(summary["workers"]) <= 2
+    assert summary["parts_run_again"] == 0
+    assert summary["parts_run_again_because"] == {"worker_died": 0, "error": 0}
+    assert "; 2 parts on " in out.stderr.splitlines()[-1]
+    assert "run again" not in out.stderr
+    # a relative --trajectory is read by the workers too
+    trajectory = os.path.relpath(tmp_path / "remote.trajectory.csv", ROOT)
+    again = subprocess.run(
+        [sys.executable, "-m", "gridmap_cli", "build", relative[0], "--trajectory", trajectory,
+         "--scheduler", address, "-o", str(tmp_path / "again"), "--json"],
+        capture_output=True, text=True, timeout=180, env=env, cwd=ROOT)
+    assert again.returncode == 0, again.stderr
+    assert json.loads(again.stdout)["scans_used"] == 60
+    missing = subprocess.run(
+        [sys.executable, "-m", "gridmap_cli", "build", str(tmp_path / "nowhere.bag"),
+         "--scheduler", address, "-o", str(tmp_path / "none")],
+        capture_output=True, text=True, timeout=180, env=env, cwd=ROOT)
+    assert missing.returncode == 1
+    [line] = missing.stderr.splitlines()
+    assert line.startswith(f"gridmap: error: {tmp_path / 'nowhere.bag'}: cannot be opened on "
+                           "worker tcp://127.0.0.1:")
+    assert "the paths must be the same on every worker" in line
+    assert not (tmp_path / "none.yaml").exists()
+
+
+def test_with_no_worker_the_build_stops_after_the_timeout(tmp_path: Path,
+                                                          dask_processes) -> None:
+    from gridmap_cli.cli.parallel_options import Parallel, run_build
+    from gridmap_cli.errors import GridmapError
+
+    address = dask_processes.scheduler()
+    started = time.monotonic()
+    out = subprocess.run(
+        [sys.executable, "-m", "gridmap_cli", "build", str(LOGS[2]), "--scheduler", address,
+         "--worker-timeout", "3", "-o", str(tmp_path / "map")],
+        capture_output=True, text=True, timeout=90, cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert out.returncode == 1
+    assert out.stderr.splitlines() == [
+        f"gridmap: error: no Dask worker connected to the Dask scheduler at {address} in 3 s "
+        f"(--worker-timeout); start workers (dask worker {address}) or wait longer; "
+        "no map written"]
+    assert list(tmp_path.iterdir()) == []
+    assert time.monotonic() - started < 60
+    # the progress line says so while it waits
+    stages: list[str] = []
+
+    class Recorder:
+        def stage(self, text: str) -> None:
+            stages.append(text)
+
+    with pytest.raises(GridmapError, match="no Dask worker connected"):
+        run_build(build_map, [LOGS[2]], Parallel(scheduler=address, worker_timeout=1),
+                  Recorder())  # type: ignore[arg-type]
+    assert stages == [f"building in parts on {address}",
+                      f"building in parts on {address}; no worker connected, timeout 1 s"]
+
+
+def test_when_every_worker_dies_the_build_stops_after_the_timeout(tmp_path: Path,
+                                                                  dask_processes) -> None:
+    (tmp_path / "m").mkdir()
+    hang = {"GRIDMAP_TEST_DEATHS": str(tmp_path / "m"), "GRIDMAP_TEST_DEATHS_PER_PART": "1",
+            "GRIDMAP_TEST_CRASH": "hang"}
+    address = dask_processes.scheduler()
+    [worker] = dask_processes.workers(address, 1, env=hang)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _CLI_WITH_CRASHING_PARTS, "build", str(LOGS[2]), "--scheduler",
+         address, "--worker-timeout", "3", "-q", "-o", str(tmp_path / "map")],
+        env={**os.environ, "PYTHONPATH": str(ROOT), **hang}, cwd=ROOT,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for _ in range(900):  # until the part runs (it would wait a minute)
+            if any((tmp_path / "m").iterdir()) or proc.poll() is not None:
+                break
+            time.sleep(0.1)
+        assert proc.poll() is None, proc.communicate()[1]
+        worker.kill()
+        _out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 1
+    assert err.splitlines() == [
+        f"gridmap: error: every Dask worker left the Dask scheduler at {address} and none came "
+        "back in 3 s (--worker-timeout), with 0 of 1 parts done; no map written"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m"]
+
+
+def test_the_worker_timeout_default_is_the_library_s() -> None:
+    import gridmap_cli.build.parallel as parallel
+    import gridmap_cli.cli.parallel_options as options
+
+    assert options.WORKER_TIMEOUT_S == parallel.WORKER_TIMEOUT_S
+    assert options.Parallel().worker_timeout == parallel.WORKER_TIMEOUT_S
+
+
+def _sockets(pid: int) -> list:
+    """Every inet socket of the process ``pid`` and its descendants."""
+    psutil = pytest.importorskip("psutil")
+    root = psutil.Process(pid)
+    found = []
+    for proc in [root, *root.children(recursive=True)]:
+        try:
+            found.extend(getattr(proc, "net_connections", proc.connections)(kind="inet"))
+        except psutil.NoSuchProcess:
+            continue
+    return found
+
+
+@pytest.mark.parametrize("extra", [[], ["--dashboard"]])
+def test_a_local_cluster_listens_on_loopback_only(tmp_path: Path, extra: list[str]) -> None:
+    pytest.importorskip("psutil")
+    proc = _cli_with_crashing_parts(tmp_path, "hang", [str(LOGS[2]), "--workers", "2", "-q",
+                                                       *extra, "-o", str(tmp_path / "map")])
+    try:
+        for _ in range(900):  # until the part runs (then every process of the build is up)
+            if any((tmp_path / "m").iterdir()) or proc.poll() is not None:
+                break
+            time.sleep(0.1)
+        assert proc.poll() is None, proc.communicate()[1]
+        sockets = _sockets(proc.pid)
+        proc.send_signal(signal.SIGINT)
+        _out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    listening = [s for s in sockets if s.status == "LISTEN"]
+    # the scheduler's TCP and HTTP servers, and two nannies and two workers
+    assert len(listening) >= 6, sockets
+    assert {s.laddr.ip for s in sockets} == {"127.0.0.1"}, sockets
+    if extra:
+        assert err.splitlines()[0].startswith("gridmap: Dask dashboard: http://127.0.0.1:")
+    else:
+        assert "dashboard" not in err
+
+
+def test_a_dashboard_needs_a_cluster(tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from gridmap_cli.cli.main import cli
+
+    result = CliRunner().invoke(cli, ["build", str(LOGS[2]), "--keep-evidence", "--dashboard",
+                                      "-o", str(tmp_path / "map")])
+    assert result.exit_code == 2
+    assert "--dashboard is Dask's: it needs --workers or --scheduler" in result.output
+    assert list(tmp_path.iterdir()) == []
 
 
 _BUILD_WITH_DYING_WORKERS = """
 import json, sys
+from pathlib import Path
 import gridmap_cli.build.parts as parts
 parts._real_run_part = parts.run_part
 import tests.build.dying_parts as dying
@@ -208,7 +387,11 @@ try:
 except GridmapError as err:
     print(json.dumps({"error": str(err)}))
 else:
+    summary = result.summary()
     print(json.dumps({"parts": result.parts, "scans": result.stats.scans_used,
+                      "run_again": summary["parts_run_again"],
+                      "because": summary["parts_run_again_because"],
+                      "line": result.summary_line(Path("out")),
                       "log_odds": [None if v != v else v
                                    for v in result.map.log_odds.ravel().tolist()],
                       "origin": list(result.map.origin)}))
@@ -232,6 +415,9 @@ def test_a_part_whose_worker_dies_once_is_run_again(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["part0-death0", "part1-death0"]
     serial = build_map(logs, kernel="thread")
     assert got["parts"] == 2 and got["scans"] == serial.stats.scans_used
+    assert got["run_again"] == 2 and got["because"] == {"worker_died": 2, "error": 0}
+    assert "; 2 parts on " in got["line"]
+    assert " workers, 2 run again because their worker died; " in got["line"]
     assert tuple(got["origin"]) == serial.map.origin
     values = np.array([np.nan if v is None else v for v in got["log_odds"]], dtype=np.float32)
     want = serial.map.log_odds.ravel()
@@ -257,6 +443,8 @@ def test_a_part_that_raises_twice_fails_the_build_with_its_log(tmp_path: Path) -
 def test_a_part_that_raises_once_is_run_again(tmp_path: Path) -> None:
     got = _build_with_dying_workers(tmp_path, 1, [SAMPLES / "building.csv"], crash="raise")
     assert got["parts"] == 1 and got["scans"] == 60
+    assert got["run_again"] == 1 and got["because"] == {"worker_died": 0, "error": 1}
+    assert "; 1 part on 1 worker, 1 run again after an error; " in got["line"]
 
 
 def test_progress_counts_the_parts_done_and_their_scans() -> None:
@@ -274,8 +462,10 @@ def test_progress_counts_the_parts_done_and_their_scans() -> None:
     result = run_build(build_map, LOGS, Parallel(workers=2), Recorder())  # type: ignore[arg-type]
     assert result.parts == 3
     assert stages == ["building in parts on a local cluster",
-                      "parts 1/3 done, 60 scans", "parts 2/3 done, 120 scans",
-                      "parts 3/3 done, 180 scans"]
+                      "parts 0/3 done, 0 scans; 2 workers",
+                      "parts 1/3 done, 60 scans; 2 workers",
+                      "parts 2/3 done, 120 scans; 2 workers",
+                      "parts 3/3 done, 180 scans; 2 workers"]
 
 
 _CLI_WITH_CRASHING_PARTS = """
