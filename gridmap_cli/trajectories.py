@@ -277,7 +277,7 @@ def read_trajectory(path: str | Path) -> Iterator[TrajectorySample]:
 
     The format is detected when this is called; the poses are read lazily. TUM yields
     :class:`Transform3D`, CSV yields :class:`Pose2D`; both are what
-    :class:`~gridmap_cli.core.pose_resolver.PoseResolver` takes as ``trajectory=``.
+    :func:`~gridmap_cli.core.pose_sources.pose_resolver` takes as ``trajectory=``.
 
     Raises:
         InputError: see :func:`detect_trajectory_format`, :func:`read_tum` and

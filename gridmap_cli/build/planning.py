@@ -113,9 +113,9 @@ class LogPlan:
 
     def resolver(self) -> PoseResolver:
         """A new pose resolver for one pass over the log's events."""
-        from gridmap_cli.core.pose_resolver import PoseResolver
+        from gridmap_cli.core.pose_sources import pose_resolver
 
-        return PoseResolver(
+        return pose_resolver(
             self.source,
             fixed_frame=self.fixed_frame,
             base_frame=self.poses.base_frame,

@@ -3,8 +3,10 @@
 The pose sources (inline, TF, odometry, a trajectory, one fixed pose), where the laser's
 mount comes from, interpolation and the reasons a scan is skipped are described in
 ``docs/poses.md``. :func:`choose_pose_source` picks a log's default source;
-:class:`PoseResolver` streams, holding scans only as long as their poses may still come.
-One state machine over one stream, so one module, longer than most.
+:class:`PoseResolver` is the interface of every source and what they share (the stream,
+the counts and their explanations, the laser's mount from static TF, the wait for late
+static transforms). Each source is one small class in :mod:`gridmap_cli.core.pose_sources`,
+made by :func:`~gridmap_cli.core.pose_sources.pose_resolver`.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
-from typing import NamedTuple
+from typing import ClassVar
 
 from gridmap_cli.core.records import (
     IDENTITY_POSE,
@@ -34,10 +36,7 @@ from gridmap_cli.core.tf_buffer import (
     GAP,
     NO_POSE,
     NO_TRANSFORM,
-    READY,
     STALE,
-    WAIT,
-    ChainPlan,
     TfBuffer,
     TfLookupError,
     TimeSeries,
@@ -47,7 +46,6 @@ from gridmap_cli.core.tf_buffer import (
 from gridmap_cli.core.transform3d import (
     from_planar,
     interpolate,
-    normalize,
     to_planar,
 )
 from gridmap_cli.errors import ParameterError, PoseError
@@ -132,7 +130,7 @@ def static_tree_root(tree: TfBuffer, frame: str) -> str | None:
     return root if tree.parent(root) is None else None
 
 
-def _no_fixed_frame(tree: TfBuffer, frame: str) -> str:
+def no_fixed_frame_reason(tree: TfBuffer, frame: str) -> str:
     """Why no fixed frame was found, naming the frame that would work."""
     known = f"frames known: {', '.join(tree.frames()) or 'none'}"
     if frame and tree.has_frame(frame):
@@ -190,7 +188,7 @@ def choose_pose_source(
     elif not scan_frame:
         tf_reason = "the scans name no frame"
     elif tree.frames():
-        tf_reason = _no_fixed_frame(tree, scan_frame)
+        tf_reason = no_fixed_frame_reason(tree, scan_frame)
     else:
         tf_reason = "the log has no TF data"
     if fixed_frame:
@@ -209,7 +207,7 @@ def _as_transform(value: Pose2D | Transform3D) -> Transform3D:
     return from_planar(value) if isinstance(value, Pose2D) else value
 
 
-def _series_pose(series: TimeSeries[Pose2D | Transform3D], stamp_ns: int) -> Pose2D:
+def series_pose(series: TimeSeries[Pose2D | Transform3D], stamp_ns: int) -> Pose2D:
     a, b, fraction = series.bracket(stamp_ns)
     if fraction == 0.0:
         return a if isinstance(a, Pose2D) else to_planar(a)[0]
@@ -218,34 +216,38 @@ def _series_pose(series: TimeSeries[Pose2D | Transform3D], stamp_ns: int) -> Pos
     return to_planar(interpolate(_as_transform(a), _as_transform(b), fraction))[0]
 
 
-class _TfRoute(NamedTuple):
-    """How a scan frame is posed from TF: the two paths, and the mount when static."""
+def check_finite_pose(name: str, pose: Pose2D | None) -> None:
+    """Refuse a pose (a fixed pose, a sensor offset) with non-finite values."""
+    if pose is not None and not all(math.isfinite(v) for v in (pose.x, pose.y, pose.yaw)):
+        raise ParameterError(f"the {name} {pose} has non-finite values")
 
-    to_base: ChainPlan  # fixed frame -> robot base
-    to_frame: ChainPlan  # robot base -> scan frame
-    mount: tuple[Pose2D, bool] | None  # planar (mount, mirrored) of a static to_frame
+
+def where_of(scan: Scan) -> str:
+    """Where a scan is, for messages: its record, else its stamp."""
+    return scan.where or f"scan at {scan.stamp_ns / 1e9:.6f} s"
 
 
 class PoseResolver:
-    """Streaming pose resolution (sources and skip reasons: ``docs/poses.md``).
+    """Streaming pose resolution: the one interface of the five pose sources.
 
     :meth:`resolve` turns an event stream into posed scans (or call :meth:`feed` per event
-    and :meth:`finish` at the end); :attr:`skipped` counts the scans skipped, by reason.
+    and :meth:`finish` at the end); :attr:`skipped` counts the scans skipped, by reason,
+    :attr:`warnings` says what the caller should know. Sources and skip reasons:
+    ``docs/poses.md``; :func:`~gridmap_cli.core.pose_sources.pose_resolver` makes the
+    resolver of a source (:mod:`gridmap_cli.core.pose_sources`: one small class each).
 
-    Static transforms hold at all times, whatever the source: a scan whose frame hangs
-    below static edges that the log's index lists (``log_edges``) but that have not arrived
-    yet waits for them (``/tf_static`` may come after the first scans), at most
-    ``max_pending`` scans.
+    What every source shares lives here: the stream and its clock, the counts and their
+    first explanations, the TF tree of the log (its static transforms give the laser's
+    mount), and the wait for static mounts: a scan whose frame hangs below static edges
+    that the log's index lists (``log_edges``) but that have not arrived yet waits for them
+    (``/tf_static`` may come after the first scans), at most ``max_pending`` scans. A source
+    says how a scan gets its pose (:meth:`_scan`) and what it takes from transforms and
+    pose samples (:meth:`_transform`, :meth:`_pose_sample`).
 
     Args:
-        source: one of :data:`SOURCES`.
-        fixed_frame: ``tf``: the map frame (None: ``map``, else ``odom``).
-        base_frame: ``tf``/``odom``/``trajectory``: the robot base frame (None: auto).
-        odom_topic: ``odom``: the topic of the pose samples (None: the first one seen).
-        trajectory: ``trajectory``: time-sorted ``(stamp_ns, Pose2D | Transform3D)``.
-        fixed_pose: ``fixed``: the base pose of every scan.
+        base_frame: the robot base frame (None: auto), for the sources that use TF mounts.
         sensor_offset: the laser's mount on the robot, for the sources whose poses do not
-            include it (not allowed with ``tf``).
+            include it (None: from TF).
         max_gap_ns: longest interval between two samples to interpolate across.
         gap_motion: ``(metres, radians)``: a longer gap is still bridged when the pose
             moved less than this across it (None: never).
@@ -255,18 +257,20 @@ class PoseResolver:
         log_edges: ``(parent, child, static)`` of the TF edges the log's index lists.
 
     Raises:
-        ParameterError: an unknown source, or a source without what it needs.
+        ParameterError: impossible limits or a non-finite sensor offset.
     """
+
+    #: The source's name (one of :data:`SOURCES`).
+    source: ClassVar[str] = ""
+    #: Whether scans wait for the static mounts the index lists (not for inline poses).
+    waits_for_mounts: ClassVar[bool] = True
+    #: What to check when no scan got a pose, for the error message.
+    hint: ClassVar[str] = ""
 
     def __init__(
         self,
-        source: str,
         *,
-        fixed_frame: str | None = None,
         base_frame: str | None = None,
-        odom_topic: str | None = None,
-        trajectory: Iterable[TrajectorySample] | None = None,
-        fixed_pose: Pose2D | None = None,
         sensor_offset: Pose2D | None = None,
         max_gap_ns: int = DEFAULT_MAX_GAP_NS,
         gap_motion: tuple[float, float] | None = DEFAULT_GAP_MOTION,
@@ -275,30 +279,12 @@ class PoseResolver:
         window_ns: int = DEFAULT_WINDOW_NS,
         log_edges: Iterable[tuple[str, str, bool]] = (),
     ) -> None:
-        if source not in SOURCES:
-            raise ParameterError(
-                f"unknown pose source {source!r}; known sources: {', '.join(SOURCES)}"
-            )
-        if source == "trajectory" and trajectory is None:
-            raise ParameterError("pose source 'trajectory' needs a trajectory (--trajectory)")
-        if source == "fixed" and fixed_pose is None:
-            raise ParameterError("pose source 'fixed' needs a pose (--pose x,y,yaw)")
-        if source == "tf" and sensor_offset is not None:
-            raise ParameterError(
-                "a sensor offset cannot be combined with TF poses: the mount comes from TF"
-            )
         if max_gap_ns < 0 or wait_ns < 0 or max_pending < 1:
             raise ParameterError("max_gap_ns and wait_ns must be >= 0, max_pending >= 1")
         if window_ns <= wait_ns:
             raise ParameterError("window_ns must be longer than wait_ns")
-        for name, pose in (("fixed pose", fixed_pose), ("sensor offset", sensor_offset)):
-            if pose is not None and not all(math.isfinite(v) for v in (pose.x, pose.y, pose.yaw)):
-                raise ParameterError(f"the {name} {pose} has non-finite values")
-        self.source = source
-        self.fixed_frame = frame_name(fixed_frame) if fixed_frame else None
+        check_finite_pose("sensor offset", sensor_offset)
         self.base_frame = frame_name(base_frame) if base_frame else None
-        self.odom_topic = odom_topic
-        self.fixed_pose = fixed_pose
         self.sensor_offset = sensor_offset
         self.max_gap_ns = max_gap_ns
         self.wait_ns = wait_ns
@@ -312,23 +298,12 @@ class PoseResolver:
         self._failed = 0  # scans given up on so far (in scan order, set-aside ones included)
         self.posed = 0
         self.scans = 0
-        self.pose_frame = ""  # the odometry samples' frame (odom source)
-        self._series: TimeSeries[Pose2D | Transform3D] = TimeSeries()
-        self._child_frame = ""
-        self._trajectory: Iterator[TrajectorySample] | None = (
-            iter(trajectory) if trajectory is not None else None
-        )
-        self._pending: deque[Scan] = deque()
-        self._now: int | None = None
-        self._maybe_after = 0  # forced scans past the newest sample: gap, or after the end
-        self._maybe_after_stamp = 0
-        self._maybe_after_first: tuple[int, Scan] | None = None  # (place in _failed, scan)
-        self._maybe_before = 0  # forced scans while no sample had come yet
-        self._maybe_before_first: tuple[int, Scan] | None = None
-        self._mount_cache: dict[tuple[str, str, int], tuple[Pose2D, bool]] = {}
-        self._routes: dict[str, tuple[int, _TfRoute | None]] = {}
-        self.max_pending_seen = 0
         self.warnings: list[str] = []
+        # pose samples (odometry, a trajectory), kept for interpolation; TF keeps its own
+        self._series: TimeSeries[Pose2D | Transform3D] = TimeSeries()
+        self._child_frame = ""  # the robot base the pose samples name, a mount hint
+        self._now: int | None = None
+        self._mount_cache: dict[tuple[str, str, int], tuple[Pose2D, bool]] = {}
         self._log_parent = {frame_name(c): (frame_name(p), bool(st)) for p, c, st in log_edges}
         self._held: deque[Scan] = deque()  # scans waiting for their static mounts
         self._awaiting: dict[str, tuple[int, str | None]] = {}
@@ -338,8 +313,8 @@ class PoseResolver:
 
     @property
     def pending(self) -> int:
-        """Scans waiting for poses right now."""
-        return len(self._pending)
+        """Scans waiting for poses right now (only the sources that wait hold any)."""
+        return 0
 
     def feed(self, event: LogEvent) -> list[PosedScan]:
         """Take one event; return the scans that got their pose because of it (in order)."""
@@ -348,37 +323,22 @@ class PoseResolver:
             self._now = stamp
         if isinstance(event, Scan):
             self.scans += 1
-            if self._held or (self.source != "inline" and self._missing_mount(event.frame_id)):
+            if self._held or (self.waits_for_mounts and self._missing_mount(event.frame_id)):
                 self._held.append(event)
                 return self._let_go(final=False)
             return self._scan(event)
         if self._held and isinstance(event, TransformStamped) and event.static:
             self.tf.add(event)
             out = self._let_go(final=False)
-            return out + self._release(final=False) if self._pending else out
+            return out + self._release(final=False) if self.pending else out
         if isinstance(event, TransformStamped):
-            if self.source == "inline":
-                return []  # inline poses use no TF
-            version = self.tf.version
-            self.tf.add(event)
-            if not event.static and self.source == "tf":
-                self._sample_arrived(event.stamp_ns)
-                pending = self._pending
-                if pending and stamp < pending[0].stamp_ns and self.tf.version == version:
-                    # The first waiting scan waits for a sample at or after its stamp (or
-                    # for the stream to move past it): an older one on a known edge
-                    # changes nothing for it, and later scans wait behind it.
-                    return []
+            if not self._transform(event):
+                return []
         elif isinstance(event, PoseStamped):
-            if self.source == "odom" and self._take_topic(event):
-                transform = normalize(event.transform, event.where)
-                self._series.add(event.stamp_ns, transform)
-                self._child_frame = frame_name(event.child_frame)
-                self.pose_frame = frame_name(event.frame_id)
-                self._sample_arrived(event.stamp_ns)
+            self._pose_sample(event)
         else:  # pragma: no cover - the LogEvent union is closed
             raise TypeError(f"not a log event: {event!r}")
-        return self._release(final=False) if self._pending else []
+        return self._release(final=False) if self.pending else []
 
     def finish(self) -> list[PosedScan]:
         """End of stream: decide every waiting scan; return those that got a pose.
@@ -395,12 +355,7 @@ class PoseResolver:
                 "their frame arrived, without their mount (the log records /tf_static late)"
             )
             self._unmounted = 0
-        if self._maybe_after:
-            self._count_set_aside(AFTER, self._maybe_after, self._maybe_after_first)
-            self._maybe_after, self._maybe_after_first = 0, None
-        if self._maybe_before:
-            self._count_set_aside(NO_POSE, self._maybe_before, self._maybe_before_first)
-            self._maybe_before, self._maybe_before_first = 0, None
+        self._count_undecided()
         if self.scans and not self.posed:
             raise PoseError(self._nothing_posed())
         return out
@@ -417,6 +372,27 @@ class PoseResolver:
         for reason, count in sorted(self.skipped.items()):
             parts.append(f"{count} skipped: {_REASON_TEXT.get(reason, reason)}")
         return "; ".join(parts)
+
+    # -- what a source defines ---------------------------------------------------------
+
+    def _scan(self, scan: Scan) -> list[PosedScan]:
+        """Pose one scan whose mounts are known; return the scans posed now."""
+        raise NotImplementedError
+
+    def _transform(self, event: TransformStamped) -> bool:
+        """Take a TF message; False when it cannot decide any waiting scan."""
+        self.tf.add(event)
+        return True
+
+    def _pose_sample(self, event: PoseStamped) -> None:
+        """Take an odometry or pose sample (only the odometry source uses them)."""
+
+    def _release(self, final: bool) -> list[PosedScan]:
+        """Decide the scans waiting for pose samples (all of them when ``final``)."""
+        return []
+
+    def _count_undecided(self) -> None:
+        """At the end of the stream: count the scans set aside until it was known why."""
 
     # -- internals ----------------------------------------------------------------------
 
@@ -459,12 +435,6 @@ class PoseResolver:
     def _small(self, a: Pose2D | Transform3D, b: Pose2D | Transform3D) -> bool:
         return self.gap_motion is not None and small_motion(a, b, self.gap_motion)
 
-    def _take_topic(self, event: PoseStamped) -> bool:
-        # ``--odom-topic odom`` names ``/odom``: the log's spelling is adopted, as for frames.
-        if self.odom_topic is None or event.topic.lstrip("/") == self.odom_topic.lstrip("/"):
-            self.odom_topic = event.topic
-        return event.topic == self.odom_topic
-
     def _count(self, reason: str, n: int, message: str, order: int | None = None) -> None:
         """Count ``n`` scans skipped for ``reason``; ``message`` explains the first of them.
 
@@ -495,119 +465,23 @@ class PoseResolver:
         reason = max(self.skipped, key=lambda r: self.skipped[r]) if self.skipped else NO_POSE
         counts = ", ".join(f"{r} {c}" for r, c in sorted(self.skipped.items()))
         detail = self.examples.get(reason, "")
-        hint = {
-            "odom": " (is --odom-topic right?)",
-            "tf": " (is --fixed-frame right?)",
-            "trajectory": " (do the trajectory's stamps cover the log's?)",
-        }.get(self.source, "")
+        hint = f" ({self.hint})" if self.hint else ""
         first = "first" if len(self.skipped) <= 1 else f"first {reason}"
         return (
             f"none of the {self.scans} scans could be given a pose from source "
             f"{self.source!r}{hint}: {counts}" + (f"; {first}: {detail}" if detail else "")
         )
 
-    def _sample_arrived(self, stamp_ns: int) -> None:
-        if self._maybe_before and self.source == "odom":
-            self._count_set_aside(BEFORE, self._maybe_before, self._maybe_before_first)
-            self._maybe_before, self._maybe_before_first = 0, None
-        if self._maybe_after and stamp_ns > self._maybe_after_stamp:
-            self._count_set_aside(GAP, self._maybe_after, self._maybe_after_first)
-            self._maybe_after, self._maybe_after_first = 0, None
-
-    def _scan(self, scan: Scan) -> list[PosedScan]:
-        source = self.source
-        if source == "inline":
-            if scan.pose is None:
-                self._count(NO_POSE, 1, f"{scan.where or 'scan'}: the scan carries no pose")
-                return []
-            return [self._posed(scan, scan.pose, self.sensor_offset or IDENTITY_POSE, False)]
-        if source == "fixed":
-            assert self.fixed_pose is not None
-            mount, mirrored = self._mount(scan.frame_id)
-            return [self._posed(scan, self.fixed_pose, mount, mirrored)]
-        if source == "trajectory":
-            return self._from_trajectory(scan)
-        self._pending.append(scan)
-        self.max_pending_seen = max(self.max_pending_seen, len(self._pending))
-        return self._release(final=False)
-
-    def _from_trajectory(self, scan: Scan) -> list[PosedScan]:
-        series, stamp = self._series, scan.stamp_ns
-        while self._trajectory is not None and (series.newest is None or series.newest < stamp):
-            try:
-                sample_stamp, value = next(self._trajectory)
-            except StopIteration:
-                self._trajectory = None
-                break
-            if isinstance(value, Transform3D):
-                value = normalize(value, f"trajectory sample at {sample_stamp} ns")
-            elif not isinstance(value, Pose2D):
-                raise TypeError(f"trajectory sample is neither Pose2D nor Transform3D: {value!r}")
-            series.add(int(sample_stamp), value)
-        state = series.status(stamp, self.max_gap_ns, self._trajectory is None, self._small)
-        series.prune(stamp - self.window_ns)
-        if state != READY:
-            self._count(state, 1, self._explain(scan, state))
-            return []
-        base = _series_pose(series, stamp)
-        mount, mirrored = self._mount(scan.frame_id)
-        return [self._posed(scan, base, mount, mirrored)]
-
-    def _release(self, final: bool) -> list[PosedScan]:
-        out: list[PosedScan] = []
-        pending = self._pending
-        while pending:
-            scan = pending[0]
-            state = self._state(scan, final=final)
-            if state == WAIT:
-                assert self._now is not None
-                forced = len(pending) > self.max_pending or self._now > scan.stamp_ns + self.wait_ns
-                if not forced:
-                    break
-                state = self._state(scan, final=True)
-                if state in (AFTER, NO_POSE):
-                    pending.popleft()
-                    if state == AFTER:
-                        self._maybe_after += 1
-                        self._maybe_after_stamp = max(self._maybe_after_stamp, scan.stamp_ns)
-                        self._maybe_after_first = self._set_aside(scan, self._maybe_after_first)
-                    else:
-                        self._maybe_before += 1
-                        self._maybe_before_first = self._set_aside(
-                            scan, self._maybe_before_first
-                        )
-                    continue
-            pending.popleft()
-            if state == READY:
-                try:
-                    out.append(self._resolve(scan))
-                except TfLookupError as err:  # a race the status check did not foresee
-                    self._count(err.reason, 1, str(err))
-            else:
-                self._count(state, 1, self._explain(scan, state))
-        if self.source == "odom" and self._now is not None:
-            horizon = pending[0].stamp_ns if pending else self._now
-            self._series.prune(min(horizon, self._now) - self.window_ns)
-        return out
-
-    def _fixed(self) -> str | None:
-        if self.fixed_frame is None:
-            self.fixed_frame = choose_fixed_frame(self.tf.frames())
-        return self.fixed_frame
-
-    def _tf_base(self, frame: str) -> str:
-        """The robot base of a scan frame: the user's, or the top of its static mounts.
-
-        When the fixed frame itself sits above the scan frame on static edges (a scanner
-        standing still), the base is the fixed frame: the whole chain is the mount.
-        """
-        if self.base_frame is not None:
-            self._check_base(frame)
-            return self.base_frame
-        fixed = self._fixed()
-        if fixed is not None and self.tf.static_chain(fixed, frame) is not None:
-            return fixed
-        return self.tf.static_root(frame, stop=fixed)
+    def _explain(self, scan: Scan, state: str) -> str:
+        """Why ``scan`` got no pose, for messages: its stamp against the samples kept."""
+        stamp = f"{where_of(scan)}: stamp {scan.stamp_ns / 1e9:.6f} s"
+        series = self._series
+        if series.oldest is None or series.newest is None:
+            if state == NO_POSE:
+                return f"{stamp}: no pose sample came"
+            return f"{stamp} is {_REASON_TEXT[state]}"
+        span = f" (samples kept: {series.oldest / 1e9:.6f} .. {series.newest / 1e9:.6f} s)"
+        return f"{stamp} is {_REASON_TEXT[state]}{span}"
 
     def _check_base(self, frame: str) -> None:
         """Refuse a ``base_frame`` that static transforms do not join to the scan frame."""
@@ -634,66 +508,6 @@ class PoseResolver:
                    "transforms")
         raise PoseError(f"--base-frame {base} cannot be the robot base: {why}; {above}")
 
-    def _state(self, scan: Scan, final: bool) -> str:
-        if self.source == "odom":
-            return self._series.status(scan.stamp_ns, self.max_gap_ns, final, self._small)
-        route = self._tf_route(scan.frame_id)
-        if route is None:
-            return NO_TRANSFORM if final else WAIT
-        gap = self.max_gap_ns
-        first = route.to_base.status(scan.stamp_ns, gap, final)
-        if first not in (READY, WAIT):
-            return first
-        second = route.to_frame.status(scan.stamp_ns, gap, final)
-        if second != READY:
-            return second
-        return first
-
-    def _tf_route(self, frame_id: str) -> _TfRoute | None:
-        """The TF paths fixed frame -> base -> scan frame (None: not connected yet).
-
-        Cached per frame name and tree version: this runs for every scan and TF sample.
-        """
-        cached = self._routes.get(frame_id)
-        if cached is not None and cached[0] == self.tf.version:
-            return cached[1]
-        fixed = self._fixed()
-        frame = frame_name(frame_id)
-        route = None
-        if fixed is not None and frame and self.tf.connected(fixed, frame):
-            base = self._tf_base(frame)
-            to_frame = self.tf.plan(base, frame)
-            # A static mount is the same at every stamp: posed once per tree version.
-            mount = None if to_frame.dynamic else to_planar(to_frame.lookup(0, self.max_gap_ns))
-            route = _TfRoute(self.tf.plan(fixed, base), to_frame, mount)
-        self._routes[frame_id] = (self.tf.version, route)
-        return route
-
-    def _explain(self, scan: Scan, state: str) -> str:
-        where = scan.where or f"scan at {scan.stamp_ns / 1e9:.6f} s"
-        if self.source == "tf":
-            fixed = self._fixed()
-            frame = frame_name(scan.frame_id)
-            if fixed is None:
-                return f"{where}: {_no_fixed_frame(self.tf, frame)}"
-            if not frame:
-                return f"{where}: the scan names no frame to look up in TF"
-            try:
-                self.tf.chain(fixed, frame)
-                base = self._tf_base(frame)
-                self.tf.lookup(fixed, base, scan.stamp_ns)
-                self.tf.lookup(base, frame, scan.stamp_ns)
-            except TfLookupError as err:
-                return f"{where}: {err}"
-        series = self._series
-        stamp = f"{where}: stamp {scan.stamp_ns / 1e9:.6f} s"
-        if series.oldest is None or series.newest is None:
-            if state == NO_POSE:
-                return f"{stamp}: no pose sample came"
-            return f"{stamp} is {_REASON_TEXT[state]}"
-        span = f" (samples kept: {series.oldest / 1e9:.6f} .. {series.newest / 1e9:.6f} s)"
-        return f"{stamp} is {_REASON_TEXT[state]}{span}"
-
     def _mount(self, scan_frame: str) -> tuple[Pose2D, bool]:
         if self.sensor_offset is not None:
             return self.sensor_offset, False
@@ -716,19 +530,6 @@ class PoseResolver:
                 result = to_planar(mount)
         self._mount_cache = {key: result}
         return result
-
-    def _resolve(self, scan: Scan) -> PosedScan:
-        if self.source == "odom":
-            base = _series_pose(self._series, scan.stamp_ns)
-            mount, mirrored = self._mount(scan.frame_id)
-            return self._posed(scan, base, mount, mirrored)
-        route = self._tf_route(scan.frame_id)
-        assert route is not None
-        base = to_planar(route.to_base.lookup(scan.stamp_ns, self.max_gap_ns))[0]
-        mount, mirrored = route.mount or to_planar(
-            route.to_frame.lookup(scan.stamp_ns, self.max_gap_ns)
-        )
-        return self._posed(scan, base, mount, mirrored)
 
     def _posed(self, scan: Scan, base: Pose2D, mount: Pose2D, mirrored: bool) -> PosedScan:
         sensor = base if mount == IDENTITY_POSE else base.compose(mount)

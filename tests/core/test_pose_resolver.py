@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from gridmap_cli.core.pose_resolver import (
-    PoseResolver,
     choose_fixed_frame,
     choose_pose_source,
     interpolate_pose2d,
 )
+from gridmap_cli.core.pose_sources import pose_resolver
 from gridmap_cli.core.records import (
     Pose2D,
     PoseStamped,
@@ -60,7 +60,7 @@ def endpoints(posed):
 
 
 def test_inline_with_sensor_offset():
-    r = PoseResolver("inline", sensor_offset=Pose2D(0.2, 0.0, math.pi / 2))
+    r = pose_resolver("inline", sensor_offset=Pose2D(0.2, 0.0, math.pi / 2))
     out = list(r.resolve([scan(0, frame="", pose=Pose2D(1.0, 2.0, math.pi / 2))]))
     (p,) = out
     assert p.base_pose == Pose2D(1.0, 2.0, math.pi / 2)
@@ -71,20 +71,20 @@ def test_inline_with_sensor_offset():
 
 
 def test_inline_without_offset_sensor_is_base():
-    r = PoseResolver("inline")
+    r = pose_resolver("inline")
     (p,) = r.resolve([scan(0, frame="", pose=Pose2D(1.0, 2.0, 0.3))])
     assert p.sensor_pose == p.base_pose == Pose2D(1.0, 2.0, 0.3)
 
 
 def test_inline_scan_without_pose_is_counted():
-    r = PoseResolver("inline")
+    r = pose_resolver("inline")
     out = list(r.resolve([scan(0, pose=Pose2D(0, 0, 0)), scan(1)]))
     assert len(out) == 1
     assert r.skipped == {"no_pose": 1}
 
 
 def test_fixed_pose_for_a_tripod():
-    r = PoseResolver("fixed", fixed_pose=Pose2D(3.0, -1.0, 0.5))
+    r = pose_resolver("fixed", fixed_pose=Pose2D(3.0, -1.0, 0.5))
     events = [odom(0, 9.0), tf("odom", "laser", x=5.0, stamp=0), scan(1), scan(2 * S)]
     out = list(r.resolve(events))
     assert [p.sensor_pose for p in out] == [Pose2D(3.0, -1.0, 0.5)] * 2
@@ -96,7 +96,7 @@ def test_fixed_pose_takes_an_upside_down_static_mount():
     events = [tf("laser_mount_link", "laser", x=0.05, static=True),
               tf("laser", "laser_scan", static=True, rotation=(1.0, 0.0, 0.0, 0.0)),
               scan(0, frame="laser_scan")]
-    (p,) = PoseResolver("fixed", fixed_pose=Pose2D(0.0, 0.0, 0.0)).resolve(events)
+    (p,) = pose_resolver("fixed", fixed_pose=Pose2D(0.0, 0.0, 0.0)).resolve(events)
     np.testing.assert_array_equal(p.angles, -ANGLES)
     assert p.sensor_pose == Pose2D(0.05, 0.0, 0.0)
     assert p.base_pose == Pose2D(0.0, 0.0, 0.0)
@@ -118,7 +118,7 @@ def bag_events(mount=None, duration_s=2.0):
 
 
 def test_tf_golden_poses():
-    r = PoseResolver("tf")
+    r = pose_resolver("tf")
     out = list(r.resolve(bag_events()))
     assert r.fixed_frame == "odom"
     assert len(out) == 20 and r.skipped == {}
@@ -132,7 +132,7 @@ def test_tf_golden_poses():
 
 def test_tf_prefers_map():
     events = [tf("map", "odom", x=100.0, static=True), *bag_events()]
-    r = PoseResolver("tf")
+    r = pose_resolver("tf")
     out = list(r.resolve(events))
     assert r.fixed_frame == "map"
     assert out[0].base_pose.x == pytest.approx(100.15)
@@ -140,7 +140,7 @@ def test_tf_prefers_map():
 
 def test_yaw_90_mount_rotates_without_mirroring():
     q = from_planar(Pose2D(0, 0, math.pi / 2)).rotation
-    r = PoseResolver("tf")
+    r = pose_resolver("tf")
     events = [tf("base_link", "laser", static=True, rotation=q),
               tf("odom", "base_link", stamp=0), tf("odom", "base_link", stamp=T), scan(T // 2)]
     (p,) = r.resolve(events)
@@ -160,7 +160,7 @@ def test_upside_down_mount_mirrors_and_endpoints_match_3d():
         TransformStamped(T, "odom", "base_link", base),
         scan(T // 2),
     ]
-    (p,) = PoseResolver("tf").resolve(events)
+    (p,) = pose_resolver("tf").resolve(events)
     np.testing.assert_array_equal(p.angles, -ANGLES)
     # 3-D truth: beam points in the laser frame, moved to odom
     world = compose(base, mount)
@@ -172,7 +172,7 @@ def test_upside_down_mount_mirrors_and_endpoints_match_3d():
 def test_tf_missing_link_fails_with_message():
     events = [tf("base", "laser", static=True), tf("odom", "base_link", stamp=0),
               tf("odom", "base_link", stamp=T), scan(T // 2)]
-    r = PoseResolver("tf")
+    r = pose_resolver("tf")
     with pytest.raises(PoseError, match="no transform between 'odom' and 'laser'"):
         list(r.resolve(events))
     assert r.skipped == {"no_transform": 1}
@@ -181,15 +181,15 @@ def test_tf_missing_link_fails_with_message():
 def test_tf_without_map_or_odom():
     events = [tf("world", "laser", stamp=0), scan(0)]
     with pytest.raises(PoseError, match="neither a 'map' nor an 'odom' frame"):
-        list(PoseResolver("tf").resolve(events))
-    out = list(PoseResolver("tf", fixed_frame="/world").resolve(events))
+        list(pose_resolver("tf").resolve(events))
+    out = list(pose_resolver("tf", fixed_frame="/world").resolve(events))
     assert len(out) == 1
 
 
 def test_tf_leading_slash_frames():
     events = [tf("/base_link", "/laser", x=0.2, static=True), tf("/odom", "/base_link", stamp=0),
               tf("/odom", "/base_link", stamp=T), scan(T // 2, frame="/laser")]
-    (p,) = PoseResolver("tf").resolve(events)
+    (p,) = pose_resolver("tf").resolve(events)
     assert p.sensor_pose.x == pytest.approx(0.2)
 
 
@@ -208,7 +208,7 @@ def test_odom_skip_counts_before_after_gap():
         if i == 5:
             events.append(scan(3 * S + 550 * MS))
     events.append(scan(5 * S))
-    r = PoseResolver("odom")
+    r = pose_resolver("odom")
     out = list(r.resolve(events))
     assert [p.scan.stamp_ns for p in out] == [550 * MS, 3 * S + 550 * MS]
     assert r.skipped == {"before_first_pose": 1, "pose_gap": 1, "after_last_pose": 1}
@@ -219,31 +219,31 @@ def test_odom_skip_counts_before_after_gap():
 
 def test_odom_max_gap_is_configurable():
     events = [odom(0, 0.0), odom(2 * S, 2.0), scan(S)]
-    assert list(PoseResolver("odom").resolve([*events[:2], scan(0)]))
-    r = PoseResolver("odom", max_gap_ns=3 * S)
+    assert list(pose_resolver("odom").resolve([*events[:2], scan(0)]))
+    r = pose_resolver("odom", max_gap_ns=3 * S)
     (p,) = r.resolve(events)
     assert p.base_pose.x == pytest.approx(1.0)
 
 
 def test_gap_bridged_when_the_robot_stood_still():
     events = [odom(0, 1.0), odom(2 * S, 1.02), scan(S)]
-    (p,) = PoseResolver("odom").resolve(events)
+    (p,) = pose_resolver("odom").resolve(events)
     assert p.base_pose.x == pytest.approx(1.01)
-    r = PoseResolver("odom", gap_motion=None)
+    r = pose_resolver("odom", gap_motion=None)
     with pytest.raises(PoseError, match="pose_gap 1"):
         list(r.resolve(events))
 
 
 def test_odom_interpolates_shortest_arc():
     events = [odom(0, 0.0, yaw=3.0), odom(100 * MS, 1.0, yaw=-3.0), scan(50 * MS)]
-    (p,) = PoseResolver("odom").resolve(events)
+    (p,) = pose_resolver("odom").resolve(events)
     assert abs(wrap_angle(p.base_pose.yaw - math.pi)) < 1e-12
     assert p.base_pose.x == pytest.approx(0.5)
 
 
 def test_odom_topic_filter_and_identity_mount():
     events = [odom(0, 5.0, topic="/other"), odom(0, 0.0), odom(T, 1.0), scan(T // 2)]
-    r = PoseResolver("odom", odom_topic="/odom")
+    r = pose_resolver("odom", odom_topic="/odom")
     (p,) = r.resolve(events)
     assert p.sensor_pose == p.base_pose
     assert p.base_pose.x == pytest.approx(0.5)
@@ -252,7 +252,7 @@ def test_odom_topic_filter_and_identity_mount():
 def test_odom_sensor_offset_overrides_tf_mount():
     events = [tf("base_link", "laser", x=0.1, static=True), odom(0, 0.0), odom(T, 0.0),
               scan(T // 2)]
-    (p,) = PoseResolver("odom", sensor_offset=Pose2D(0.5, 0, 0)).resolve(events)
+    (p,) = pose_resolver("odom", sensor_offset=Pose2D(0.5, 0, 0)).resolve(events)
     assert p.sensor_pose.x == pytest.approx(0.5)
 
 
@@ -266,7 +266,7 @@ def test_streaming_buffer_stays_small_on_a_long_log():
                 yield scan(t - 5 * MS)
             yield odom(t, i * 0.001)
 
-    r = PoseResolver("odom", window_ns=3 * S)
+    r = pose_resolver("odom", window_ns=3 * S)
     count = sum(1 for _ in r.resolve(events()))
     assert count == 6000 and r.skipped == {}
     assert r.max_pending_seen == 1
@@ -281,7 +281,7 @@ def test_scans_do_not_pile_up_when_odometry_stops():
             yield scan(2 * S + i * 100 * MS)
             yield tf("odom", "unrelated", stamp=2 * S + i * 100 * MS)
 
-    r = PoseResolver("odom")
+    r = pose_resolver("odom")
     with pytest.raises(PoseError, match="none of the 600 scans"):
         for _ in r.resolve(events()):
             pass
@@ -292,7 +292,7 @@ def test_scans_do_not_pile_up_when_odometry_stops():
 def test_scans_before_late_odometry_are_counted_before():
     events = [scan(i * 100 * MS) for i in range(50)]  # 5 s of scans, no odometry yet
     events += [odom(5 * S, 0.0), scan(5 * S + 50 * MS), odom(5 * S + 100 * MS, 0.1)]
-    r = PoseResolver("odom", max_pending=10)
+    r = pose_resolver("odom", max_pending=10)
     out = list(r.resolve(events))
     assert len(out) == 1
     assert r.skipped == {"before_first_pose": 50}
@@ -300,7 +300,7 @@ def test_scans_before_late_odometry_are_counted_before():
 
 
 def test_max_pending_bounds_the_queue():
-    r = PoseResolver("odom", max_pending=5, wait_ns=S)
+    r = pose_resolver("odom", max_pending=5, wait_ns=S)
     for i in range(100):
         r.feed(scan(S + i))  # many scans at almost the same stamp, nothing to pose them
         assert r.pending <= 5
@@ -313,7 +313,7 @@ def test_trajectory_replaces_log_poses_and_uses_static_mount():
     events = [tf("base_link", "laser", x=0.1, static=True), odom(0, 50.0), odom(T, 50.0),
               scan(T // 2), scan(3 * S)]
     trajectory = [(0, Pose2D(0.0, 0.0, 0.0)), (T, Pose2D(1.0, 0.0, 0.0))]
-    r = PoseResolver("trajectory", trajectory=trajectory)
+    r = pose_resolver("trajectory", trajectory=trajectory)
     (p,) = r.resolve(events)
     assert p.base_pose == Pose2D(0.5, 0.0, 0.0)
     assert p.sensor_pose.x == pytest.approx(0.6)
@@ -328,7 +328,7 @@ def test_trajectory_of_transforms_is_read_lazily():
             pulled.append(i)
             yield i * 100 * MS, from_planar(Pose2D(0.1 * i, 0.0, 0.0))
 
-    r = PoseResolver("trajectory", trajectory=samples())
+    r = pose_resolver("trajectory", trajectory=samples())
     out = r.feed(scan(250 * MS))
     assert out[0].base_pose.x == pytest.approx(0.25)
     assert len(pulled) == 4
@@ -338,11 +338,11 @@ def test_rebuild_from_written_trajectory_gives_identical_poses(tmp_path):
     from gridmap_cli.trajectories import read_trajectory, write_trajectory_csv
 
     mount = tf("base_link", "laser", x=0.2, y=-0.05, yaw=0.1, static=True)
-    first = list(PoseResolver("tf").resolve(bag_events(mount)))
+    first = list(pose_resolver("tf").resolve(bag_events(mount)))
     samples = [(p.scan.stamp_ns, p.base_pose) for p in first]
     path = write_trajectory_csv(tmp_path / "traj.csv", samples)
     # rebuild: the same log, poses from the trajectory (the odometry is ignored)
-    again = list(PoseResolver("trajectory", trajectory=read_trajectory(path)).resolve(
+    again = list(pose_resolver("trajectory", trajectory=read_trajectory(path)).resolve(
         bag_events(mount)))
     assert [(p.scan.stamp_ns, p.base_pose, p.sensor_pose) for p in again] == [
         (p.scan.stamp_ns, p.base_pose, p.sensor_pose) for p in first
@@ -382,15 +382,15 @@ def test_choose_fixed_frame():
 
 def test_parameter_errors():
     with pytest.raises(ParameterError, match="unknown pose source"):
-        PoseResolver("gps")
+        pose_resolver("gps")
     with pytest.raises(ParameterError, match="--trajectory"):
-        PoseResolver("trajectory")
+        pose_resolver("trajectory")
     with pytest.raises(ParameterError, match="--pose"):
-        PoseResolver("fixed")
+        pose_resolver("fixed")
     with pytest.raises(ParameterError, match="mount comes from TF"):
-        PoseResolver("tf", sensor_offset=Pose2D(0.1, 0, 0))
+        pose_resolver("tf", sensor_offset=Pose2D(0.1, 0, 0))
     with pytest.raises(ParameterError, match="non-finite"):
-        PoseResolver("fixed", fixed_pose=Pose2D(math.nan, 0, 0))
+        pose_resolver("fixed", fixed_pose=Pose2D(math.nan, 0, 0))
 
 
 def test_interpolate_pose2d():
@@ -442,7 +442,7 @@ def test_a_late_static_mount_holds_for_the_first_scans_in_every_mode(source):
     if source == "odom":
         events = [odom(e.stamp_ns, 1.0) if isinstance(e, TransformStamped) and not e.static
                   else e for e in events]
-    resolver = PoseResolver(source, log_edges=LOG_EDGES, fixed_pose=(
+    resolver = pose_resolver(source, log_edges=LOG_EDGES, fixed_pose=(
         Pose2D(1.0, 0.0, 0.0) if source == "fixed" else None), trajectory=(
         [(i * 10 * MS, Pose2D(1.0, 0.0, 0.0)) for i in range(200)]
         if source == "trajectory" else None))
@@ -457,7 +457,7 @@ def test_a_late_static_mount_holds_for_the_first_scans_in_every_mode(source):
 
 def test_without_the_index_a_late_mount_misses_the_first_scan():
     """What the index is for: told nothing, the resolver cannot know a mount will come."""
-    out = list(PoseResolver("fixed", fixed_pose=Pose2D(1.0, 0.0, 0.0)).resolve(
+    out = list(pose_resolver("fixed", fixed_pose=Pose2D(1.0, 0.0, 0.0)).resolve(
         late_mount_events()))
     assert out[0].sensor_pose == Pose2D(1.0, 0.0, 0.0)
     assert out[1].sensor_pose.yaw == pytest.approx(math.pi / 2)
@@ -465,7 +465,7 @@ def test_without_the_index_a_late_mount_misses_the_first_scan():
 
 def test_a_static_mount_that_never_comes_lets_scans_go_with_a_warning():
     events = [scan(i * 100 * MS) for i in range(5)]
-    resolver = PoseResolver("fixed", fixed_pose=Pose2D(0.0, 0.0, 0.0), log_edges=LOG_EDGES,
+    resolver = pose_resolver("fixed", fixed_pose=Pose2D(0.0, 0.0, 0.0), log_edges=LOG_EDGES,
                             max_pending=2)
     out = list(resolver.resolve(events))
     assert [p.scan.stamp_ns for p in out] == [i * 100 * MS for i in range(5)]  # in order
@@ -502,8 +502,8 @@ def test_tf_in_a_static_root_equals_a_fixed_pose_at_the_origin():
     events = [tf("laser_mount_link", "laser", x=0.05, static=True),
               tf("laser", "laser_scan", static=True, rotation=(1.0, 0.0, 0.0, 0.0)),
               scan(0, frame="laser_scan"), scan(S, frame="laser_scan")]
-    tf_out = list(PoseResolver("tf", fixed_frame="laser_mount_link").resolve(events))
-    fixed_out = list(PoseResolver("fixed", fixed_pose=Pose2D(0.0, 0.0, 0.0)).resolve(events))
+    tf_out = list(pose_resolver("tf", fixed_frame="laser_mount_link").resolve(events))
+    fixed_out = list(pose_resolver("fixed", fixed_pose=Pose2D(0.0, 0.0, 0.0)).resolve(events))
     assert len(tf_out) == 2
     for a, b in zip(tf_out, fixed_out, strict=True):
         assert a.base_pose == b.base_pose == Pose2D(0.0, 0.0, 0.0)
@@ -520,7 +520,7 @@ def test_a_base_frame_on_a_dynamic_edge_is_refused_with_the_reason():
               tf("odom", "base_footprint", stamp=0), tf("odom", "base_link", stamp=T),
               tf("odom", "base_footprint", stamp=T), scan(T // 2)]
     for source, extra in (("tf", {}), ("fixed", {"fixed_pose": Pose2D(0.0, 0.0, 0.0)})):
-        resolver = PoseResolver(source, base_frame="base_footprint", **extra)
+        resolver = pose_resolver(source, base_frame="base_footprint", **extra)
         with pytest.raises(PoseError) as info:
             list(resolver.resolve(events))
         assert str(info.value) == (
@@ -532,7 +532,7 @@ def test_a_base_frame_on_a_dynamic_edge_is_refused_with_the_reason():
 
 def test_an_unknown_base_frame_is_refused():
     events = [tf("base_link", "laser", static=True), scan(0)]
-    resolver = PoseResolver("fixed", fixed_pose=Pose2D(0.0, 0.0, 0.0), base_frame="nope")
+    resolver = pose_resolver("fixed", fixed_pose=Pose2D(0.0, 0.0, 0.0), base_frame="nope")
     with pytest.raises(PoseError, match="the log has no TF frame 'nope'; the scan frame is "
                                         "mounted statically on base_link"):
         list(resolver.resolve(events))
@@ -550,14 +550,14 @@ def _nothing_posed(resolver, events):
 def test_no_odometry_at_all_names_the_first_scan():
     # forced out of the queue long before the end (max_pending 10), counted at the end
     events = [scan(i * 100 * MS) for i in range(50)]
-    message = _nothing_posed(PoseResolver("odom", max_pending=10), events)
+    message = _nothing_posed(pose_resolver("odom", max_pending=10), events)
     assert message.endswith("no_pose 50; first: #0: stamp 0.000000 s: no pose sample came")
 
 
 def test_scans_before_odometry_that_posed_none_name_the_first_scan():
     events = [scan(i * 100 * MS) for i in range(50)]
     events += [odom(10 * S, 0.0), odom(10 * S + 100 * MS, 0.1)]
-    message = _nothing_posed(PoseResolver("odom", max_pending=10), events)
+    message = _nothing_posed(pose_resolver("odom", max_pending=10), events)
     assert "before_first_pose 50; first: #0: stamp 0.000000 s is before the first" in message
 
 
@@ -569,7 +569,7 @@ def test_scans_in_a_gap_name_the_first_scan(source):
     events = [tf("base_link", "laser", static=True), sample(0, 0.0)]
     events += [scan(S + i * 100 * MS) for i in range(80)]  # 1 .. 9 s, decided as they wait
     events.append(sample(10 * S, 1.0))
-    message = _nothing_posed(PoseResolver(source), events)
+    message = _nothing_posed(pose_resolver(source), events)
     assert "pose_gap 80; first: #1000000000: " in message
     assert "stamp 1.000000 s" in message and " gap " in message
 
@@ -577,7 +577,7 @@ def test_scans_in_a_gap_name_the_first_scan(source):
 def test_several_reasons_name_the_first_scan_of_the_commonest():
     events = [odom(0, 0.0)] + [scan(S + i * 100 * MS) for i in range(30)]  # after the end
     events = [scan(-S), scan(-S // 2), *events]  # two before the first sample
-    r = PoseResolver("odom")
+    r = pose_resolver("odom")
     message = _nothing_posed(r, events)
     assert r.skipped == {"before_first_pose": 2, "after_last_pose": 30}
     assert "; first after_last_pose: #1000000000: stamp 1.000000 s is after" in message

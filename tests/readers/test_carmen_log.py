@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridmap_cli.core.pose_resolver import PoseResolver
+from gridmap_cli.core.pose_sources import pose_resolver
 from gridmap_cli.core.records import Pose2D, PoseStamped, Scan
 from gridmap_cli.errors import InputError, ParameterError
 from gridmap_cli.readers.base import ReadOptions, ReadPlan
@@ -239,7 +239,7 @@ def test_sample_building_clf(sample_logs, tmp_path):
         scans = list(reader.events())
     assert len(scans) == 120 and {len(s.ranges) for s in scans} == {181}
     assert {s.range_max for s in scans} == {8.0}
-    posed = list(PoseResolver("inline").resolve(scans))
+    posed = list(pose_resolver("inline").resolve(scans))
     assert len(posed) == 120
 
 
