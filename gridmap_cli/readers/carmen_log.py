@@ -119,7 +119,7 @@ class CarmenReader(TextReaderBase):
 
     format_name: ClassVar[str] = "carmen"
 
-    def __init__(self, path: Path, options: ReadOptions) -> None:
+    def __init__(self, path: Path, options: ReadOptions, *, head: bytes | None = None) -> None:
         self.path = Path(path)
         self.options = options
         self.read_stats = ReadStats()
@@ -128,11 +128,13 @@ class CarmenReader(TextReaderBase):
                 f"unknown CARMEN angle convention {options.carmen_angles!r}; use one of "
                 f"{', '.join(ANGLE_CONVENTIONS)} (see gridmap_cli.readers.carmen_log)"
             )
-        try:
-            with self.path.open("rb") as stream:
-                self._gzip = stream.read(2) == _GZIP_MAGIC
-        except OSError as err:
-            raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
+        if head is None:  # else the first bytes the format's detection read
+            try:
+                with self.path.open("rb") as stream:
+                    head = stream.read(len(_GZIP_MAGIC))
+            except OSError as err:
+                raise InputError(f"{self.path}: cannot read: {err.strerror or err}") from err
+        self._gzip = head[: len(_GZIP_MAGIC)] == _GZIP_MAGIC
         super().__init__(lambda path: _open_text(path, self._gzip))
         self._wanted = {t.upper() for t in options.scan_topics}
         self.params: dict[str, str] = {}

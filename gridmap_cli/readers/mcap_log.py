@@ -27,7 +27,7 @@ from typing import IO, Any, ClassVar, NamedTuple
 
 from gridmap_cli.errors import FormatError, InputError
 from gridmap_cli.readers import dependency_internals as internals
-from gridmap_cli.readers.base import TopicInfo, shorten
+from gridmap_cli.readers.base import ReadOptions, TopicInfo, shorten
 from gridmap_cli.readers.container import ContainerReader, MessageStream, describe_err
 from gridmap_cli.readers.message_types import normalize_msgtype
 from gridmap_cli.readers.typestore import bind, build_typestore
@@ -58,7 +58,8 @@ class McapFile:
     types the file does not define (a rosbag2 directory's metadata names it).
     """
 
-    def __init__(self, path: Path, label: str, ros_distro: str | None = None) -> None:
+    def __init__(self, path: Path, label: str, ros_distro: str | None = None,
+                 head: bytes | None = None) -> None:
         self.path = path
         self.label = label
         self.ros_distro = ros_distro
@@ -73,7 +74,10 @@ class McapFile:
         except OSError as err:
             raise InputError(f"{path}: cannot read: {err.strerror or err}") from err
         try:
-            head = self._stream.read(len(MCAP_MAGIC))
+            # the first bytes the format's detection read, if it did: checked once
+            head = (self._stream.read(len(MCAP_MAGIC)) if head is None
+                    else head[: len(MCAP_MAGIC)])
+            self._stream.seek(len(head))
             if not head:
                 raise InputError(f"{path}: empty file, not an MCAP file")
             if head != MCAP_MAGIC:
@@ -291,5 +295,10 @@ class McapReader(ContainerReader):
 
     format_name: ClassVar[str] = "mcap"
 
+    def __init__(self, path: Path, options: ReadOptions | None = None, *,
+                 head: bytes | None = None) -> None:
+        self._head = head  # the file's first bytes, when the format's detection read them
+        super().__init__(path, options)
+
     def _open_container(self) -> McapFile:
-        return McapFile(self.path, self._name)
+        return McapFile(self.path, self._name, head=self._head)

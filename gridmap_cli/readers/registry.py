@@ -36,6 +36,9 @@ class FormatSpec:
     suffixes: tuple[str, ...]
     description: str
     inline_poses: bool = False  # every scan carries the robot's pose (no TF or odometry)
+    #: The reader takes the file's first bytes (``head=``) when detection read them, so
+    #: that they are read and checked once (MCAP's magic, CARMEN's gzip).
+    takes_head: bool = False
 
 
 FORMATS: dict[str, FormatSpec] = {
@@ -48,7 +51,8 @@ FORMATS: dict[str, FormatSpec] = {
                    "scans as a list or JSON Lines, the original robot's records, CSM laser_data",
                    inline_poses=True),
         FormatSpec("mcap", "gridmap_cli.readers.mcap_log:McapReader", (".mcap",),
-                   "MCAP: ROS 2 CDR (ros2msg/ros2idl schemas) and Foxglove JSON"),
+                   "MCAP: ROS 2 CDR (ros2msg/ros2idl schemas) and Foxglove JSON",
+                   takes_head=True),
         FormatSpec("rosbag1", "gridmap_cli.readers.rosbag_log:Rosbag1Reader", (".bag",),
                    "ROS 1 bag v2.0 (uncompressed, bz2, lz4)"),
         FormatSpec("rosbag2", "gridmap_cli.readers.rosbag_log:Rosbag2Reader", (".db3",),
@@ -56,7 +60,7 @@ FORMATS: dict[str, FormatSpec] = {
         FormatSpec("carmen", "gridmap_cli.readers.carmen_log:CarmenReader",
                    (".clf", ".log", ".clf.gz", ".log.gz"),
                    "CARMEN log: FLASER/RLASER, ROBOTLASER1, ODOM, PARAM lines (gzip too)",
-                   inline_poses=True),
+                   inline_poses=True, takes_head=True),
     )
 }
 
@@ -68,6 +72,10 @@ _MAGIC: tuple[tuple[bytes, str], ...] = (
 )
 
 
+HEAD_BYTES = 32
+"""The first bytes of a file that detection reads (every magic number above fits)."""
+
+
 def detect_format(path: Path) -> str:
     """Return the format name of the log at ``path``.
 
@@ -75,25 +83,30 @@ def detect_format(path: Path) -> str:
         InputError: the path does not exist or cannot be read.
         FormatError: nothing identifies the format.
     """
+    return _detect(path)[0]
+
+
+def _detect(path: Path) -> tuple[str, bytes | None]:
+    """The format of the log at ``path``, and the first bytes read to tell (None: none)."""
     if path.is_dir() or path.name == ROSBAG2_METADATA:
-        return "rosbag2"
+        return "rosbag2", None
     try:
         with path.open("rb") as stream:
-            head = stream.read(32)
+            head = stream.read(HEAD_BYTES)
     except OSError as err:
         raise InputError(f"{path}: cannot read: {err.strerror or err}") from err
     for magic, name in _MAGIC:
         if head.startswith(magic):
-            return name
+            return name, head
     name_lower = path.name.lower()
     for spec in FORMATS.values():
         if any(name_lower.endswith(suffix) for suffix in spec.suffixes):
-            return spec.name
+            return spec.name, head
     if head.startswith(b"\x1f\x8b"):
-        return "carmen"
+        return "carmen", head
     stripped = head.lstrip()
     if stripped[:1] in (b"[", b"{"):
-        return "json"
+        return "json", head
     known = ", ".join(sorted(FORMATS))
     raise FormatError(
         f"{path}: cannot tell the log format from its name or content; "
@@ -123,8 +136,11 @@ def open_log(path: Path, options: ReadOptions, format_name: str | None = None) -
         raise InputError(f"{path}: no such file or directory")
     if path.is_dir() and not (path / ROSBAG2_METADATA).is_file():
         raise folder_error(path)
-    name = format_name or detect_format(path)
-    return reader_class(name)(path, options)  # type: ignore[call-arg]
+    name, head = (format_name, None) if format_name else _detect(path)
+    cls = reader_class(name)
+    if head is not None and FORMATS[name].takes_head:
+        return cls(path, options, head=head)  # type: ignore[call-arg]
+    return cls(path, options)  # type: ignore[call-arg]
 
 
 

@@ -338,3 +338,20 @@ def test_progress_counts_the_messages_the_read_visits(tmp_path: Path) -> None:
         assert {total for _, total in seen} == {25}
         assert [done for done, _ in seen] == sorted(done for done, _ in seen)
         assert (last.done, last.total) == (25, 25)
+
+
+
+def test_the_reader_checks_the_first_bytes_detection_read_instead_of_reading_them_again(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """open_log reads a file's first bytes once, to tell its format, and hands them to the
+    reader: shown here by handing it other bytes than the file's (a real MCAP)."""
+    from gridmap_cli.errors import FormatError
+    from gridmap_cli.readers import registry
+
+    path = Path(__file__).resolve().parents[2] / "sample_logs" / "building.mcap"
+    with registry.open_log(path, ReadOptions()) as reader:
+        assert reader.describe().scan_topics == ["/scan"]
+    monkeypatch.setattr(registry, "_detect", lambda p: ("mcap", b"#ROSBAG V2.0\n"))
+    with pytest.raises(FormatError, match="bad magic bytes"):
+        registry.open_log(path, ReadOptions())
