@@ -14,15 +14,14 @@ from __future__ import annotations
 import functools
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from gridmap_cli.build.insertion import BatchInserter, Trajectory, short_switch_interval
-from gridmap_cli.build.inspection import inspect_log
 from gridmap_cli.build.kernel_process import KernelProcess, choose_kernel
 from gridmap_cli.build.memory import check_map_memory, growth_budget
-from gridmap_cli.build.planning import plan_log, reporting, scan_filter
+from gridmap_cli.build.planning import LogPlan, plan_log, reporting, scan_filter
 from gridmap_cli.build.settings import (
     BuildStats,
     Extents,
@@ -33,10 +32,10 @@ from gridmap_cli.build.settings import (
     check_resolution,
 )
 from gridmap_cli.core.evidence import Evidence
-from gridmap_cli.core.records import GridMap
+from gridmap_cli.core.records import GridMap, PosedScan
 from gridmap_cli.errors import InputError, ParameterError, PoseError
 from gridmap_cli.maps.raster import DEFAULT_FREE_THRESH, DEFAULT_OCCUPIED_THRESH
-from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.base import LogReader, ReadOptions, ReadProgress
 from gridmap_cli.readers.registry import open_log
 
 __all__ = [
@@ -48,8 +47,8 @@ __all__ = [
     "TimeWindow",
     "Trajectory",
     "build_map",
-    "inspect_log",
     "plan_log",
+    "posed_scans",
 ]
 
 LogPaths = str | os.PathLike[str] | Sequence[str | os.PathLike[str]]
@@ -222,23 +221,15 @@ def build_map(
                 with open_log(path, read_options, format_name) as reader:
                     plan = plan_log(reader, poses, read_options)
                     stats.pose_sources.append(f"{path.name}: {plan.describe()}")
-                    resolver = plan.resolver()
-                    events = scan_filter(reporting(reader.events(plan.read), reader, report),
-                                         stats, window, name=str(path))
-                    try:
-                        for posed in resolver.resolve(events):
-                            inserter.add(posed)
-                    except PoseError as err:
-                        raise PoseError(f"{path}: {err}") from None
+                    # Pose correction (issue 13) goes here, as one call: a first pass's
+                    # posed scans in, the corrected base poses out, posed from them again:
+                    #   plan = plan.with_trajectory(correct_trajectory(posed_scans(...)))
+                    for posed in posed_scans(reader, plan, stats, window, report, path):
+                        inserter.add(posed)
                     stats.stage = "ray casting the last scans"
                     report(stats.read)
                     inserter.finish()
                     stats.stage = "reading"
-                    for reason, count in resolver.skipped.items():
-                        stats.skip(reason, count)
-                    stats.bad_records += reader.read_stats.skipped_bad
-                    stats.warnings.extend(reader.read_stats.warnings)
-                    stats.warnings.extend(f"{path.name}: {w}" for w in resolver.warnings)
                     stats.logs += 1
         grid = inserter.result()
     finally:
@@ -252,6 +243,39 @@ def build_map(
                              share=True)
     stats.seconds = time.perf_counter() - started
     return BuildResult(result_map, inserter.trajectory, stats)
+
+
+def posed_scans(reader: LogReader, plan: LogPlan, stats: BuildStats,
+                window: TimeWindow | None = None,
+                report: Callable[[ReadProgress | None], None] | None = None,
+                log: Path | None = None) -> Iterator[PosedScan]:
+    """One pass over an open log as ``plan`` says: its scans with their poses, in order.
+
+    ``log`` is the log as the caller named it, for messages (default: the reader's path).
+
+    The events stream from the reader (``report`` is told how far it has got) through the
+    time window into a new pose resolver. ``stats`` counts the scans read and, once the
+    pass is over, those skipped, the bad records and the warnings of the reader and the
+    resolver. A pass whose poses only feed a pose correction counts into a
+    ``BuildStats()`` of its own.
+
+    Raises:
+        PoseError: no scan of the log could be posed (the message names the log).
+    """
+    log = log or reader.path
+    resolver = plan.resolver()
+    events = reader.events(plan.read)
+    if report is not None:
+        events = reporting(events, reader, report)
+    try:
+        yield from resolver.resolve(scan_filter(events, stats, window, name=str(log)))
+    except PoseError as err:
+        raise PoseError(f"{log}: {err}") from None
+    for reason, count in resolver.skipped.items():
+        stats.skip(reason, count)
+    stats.bad_records += reader.read_stats.skipped_bad
+    stats.warnings.extend(reader.read_stats.warnings)
+    stats.warnings.extend(f"{log.name}: {w}" for w in resolver.warnings)
 
 
 def check_observed(logs: Sequence[Path], stats: BuildStats, observed_cells: int,

@@ -75,8 +75,8 @@ def _map_facts(path: Path, overrides: MapOverrides) -> dict[str, Any]:
 
 def _log_facts(path: Path, format_name: str | None, scan_topics: tuple[str, ...],
                quick: bool) -> dict[str, Any]:
-    from gridmap_cli.build.inspection import inspect_log
     from gridmap_cli.cli.progress import ProgressLine
+    from gridmap_cli.inspection import inspect_log
     from gridmap_cli.readers.base import ReadOptions
 
     with ProgressLine(enabled=sys.stderr.isatty()) as progress:

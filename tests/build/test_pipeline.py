@@ -238,7 +238,7 @@ def test_several_odometry_topics_need_a_choice(tmp_path: Path) -> None:
 
 
 def test_info_of_a_log_without_poses_reports_why(tmp_path: Path) -> None:
-    from gridmap_cli.build.pipeline import inspect_log
+    from gridmap_cli.inspection import inspect_log
 
     messages = [m for m in _static_laser_run() if m[0] not in ("/tf", "/tf_static")]
     bag = _write_bag(tmp_path / "scans_only.bag", messages)
@@ -407,7 +407,7 @@ def test_progress_reports_the_readers_position_and_the_stages(
 
 def test_info_reports_the_readers_progress(monkeypatch: pytest.MonkeyPatch,
                                            tmp_path: Path) -> None:
-    from gridmap_cli.build import inspection
+    from gridmap_cli import inspection
 
     monkeypatch.setattr(inspection, "open_log",
                         lambda path, options, format_name: _CountingReader(path, 300))
@@ -424,3 +424,27 @@ def _described(path: Path) -> object:
     from gridmap_cli.readers.base import LogInfo
 
     return LogInfo(path=path, format="csv")
+
+
+def test_a_second_pass_posed_from_the_first_ones_base_poses_gives_the_same_scans() -> None:
+    """The shape pose correction plugs into: a pass's posed scans give base poses, and a
+    plan posed from them (as --trajectory) poses every scan the same, mount included."""
+    from gridmap_cli.build.pipeline import BuildStats, PoseSettings, posed_scans
+    from gridmap_cli.build.planning import plan_log
+    from gridmap_cli.readers.registry import open_log
+
+    log = Path(__file__).resolve().parents[2] / "sample_logs" / "building.bag"
+    with open_log(log, ReadOptions()) as reader:
+        plan = plan_log(reader, PoseSettings(), ReadOptions())
+        assert plan.source == "tf"
+        first = list(posed_scans(reader, plan, BuildStats()))
+        corrected = [(p.scan.stamp_ns, p.base_pose) for p in first]
+        again = plan.with_trajectory(corrected)
+        assert (again.source, again.describe()) == ("trajectory", "trajectory")
+        second = list(posed_scans(reader, again, BuildStats()))
+    assert len(first) == len(second) == 60
+    for a, b in zip(first, second, strict=True):
+        assert a.scan.stamp_ns == b.scan.stamp_ns
+        assert b.base_pose == a.base_pose
+        assert abs(b.sensor_pose.x - a.sensor_pose.x) < 1e-9
+        assert abs(b.sensor_pose.y - a.sensor_pose.y) < 1e-9

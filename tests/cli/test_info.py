@@ -191,7 +191,7 @@ def test_info_log_text_shows_iso_times() -> None:
     (10**28, "10000000000000000000000000000 ns since 1970"),
 ])
 def test_iso_utc(stamp_ns: int, text: str) -> None:
-    from gridmap_cli.build.inspection import iso_utc
+    from gridmap_cli.inspection import iso_utc
 
     assert iso_utc(stamp_ns) == text
 

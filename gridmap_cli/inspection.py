@@ -1,4 +1,10 @@
-"""``gridmap info LOG``: what a log holds, described and (optionally) read through."""
+"""``gridmap info LOG``: what a log holds, described and (optionally) read through.
+
+Not part of a build: it describes a log with its reader
+(:meth:`~gridmap_cli.readers.base.LogReader.describe`) and, for the pose source and the pose
+extent, plans and reads it as a build would (:func:`~gridmap_cli.build.planning.plan_log`),
+without a grid. Called by :mod:`gridmap_cli.cli.info`.
+"""
 
 from __future__ import annotations
 
