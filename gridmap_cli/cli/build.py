@@ -204,7 +204,28 @@ def build(logs: tuple[Path, ...], prefix: Path, quiet: bool, as_json: bool,
 
 def _settings(o: dict[str, Any]) -> dict[str, Any]:
     """``build_map``'s keyword arguments from the options (the settings check them)."""
-    from gridmap_cli.build.settings import Extents, ModelSettings, PoseSettings, TimeWindow
+    from gridmap_cli.build.settings import Extents, ModelSettings
+
+    return {
+        **log_settings(o),
+        "resolution": o["resolution"],
+        "model": ModelSettings(
+            accuracy=o["accuracy"], hit=o["p_hit"], miss=o["p_miss"], clamp=o["clamp"],
+            topic_accuracy={t: acc for t, acc in o["scan_topics"] if acc is not None},
+            min_range=o["min_range"], max_range=o["max_range"],
+            clear_no_return=o["clear_no_return"],
+        ),
+        "extents": Extents(size=o["size"], origin=o["origin"], margin_cells=o["margin"]),
+    }
+
+
+def log_settings(o: dict[str, Any]) -> dict[str, Any]:
+    """How to read the logs and pose their scans, from the reading and pose options.
+
+    ``format_name``, ``read_options``, ``poses`` and ``window``; ``export`` reads its logs
+    with the same options.
+    """
+    from gridmap_cli.build.settings import PoseSettings, TimeWindow
     from gridmap_cli.readers.base import ReadOptions
 
     topics = tuple(topic for topic, _acc in o["scan_topics"])
@@ -215,19 +236,11 @@ def _settings(o: dict[str, Any]) -> dict[str, Any]:
     )
     return {
         "format_name": o["format_name"],
-        "resolution": o["resolution"],
         "read_options": ReadOptions(
             angle_unit=o["angle_unit"], range_unit=o["range_unit"], scan_topics=topics,
             odom_topic=o["odom_topic"], pose_source=poses.source,
             carmen_angles=o["carmen_angles"], skip_bad=o["skip_bad"],
         ),
-        "model": ModelSettings(
-            accuracy=o["accuracy"], hit=o["p_hit"], miss=o["p_miss"], clamp=o["clamp"],
-            topic_accuracy={t: acc for t, acc in o["scan_topics"] if acc is not None},
-            min_range=o["min_range"], max_range=o["max_range"],
-            clear_no_return=o["clear_no_return"],
-        ),
         "poses": poses,
-        "extents": Extents(size=o["size"], origin=o["origin"], margin_cells=o["margin"]),
         "window": TimeWindow.from_seconds(o["start_s"], o["end_s"], relative=True),
     }

@@ -81,12 +81,13 @@ def cli() -> None:
 def _register() -> None:
     from gridmap_cli.cli.build import build
     from gridmap_cli.cli.diff import diff
+    from gridmap_cli.cli.export import export
     from gridmap_cli.cli.info import info
     from gridmap_cli.cli.merge import merge
     from gridmap_cli.cli.query import query
     from gridmap_cli.cli.render import render
 
-    for command in (build, query, render, info, merge, diff):
+    for command in (build, query, render, info, merge, diff, export):
         cli.add_command(command)
 
 

@@ -94,6 +94,7 @@ class MapDiff:
         regions: the changed regions of at least ``min_area_m2``, largest first.
         region_cells: the cells of those regions, per kind (what the picture colours).
         min_area_m2: the minimum region area used.
+        compared: the cells both maps observed (``compared_cells`` of them).
     """
 
     new: GridMap
@@ -105,6 +106,7 @@ class MapDiff:
     regions: tuple[ChangeRegion, ...]
     region_cells: dict[ChangeKind, BoolArray]
     min_area_m2: float
+    compared: BoolArray | None = None
 
     @property
     def cell_area_m2(self) -> float:
@@ -216,6 +218,7 @@ def compare_classes(
         regions=tuple(regions),
         region_cells=region_cells,
         min_area_m2=float(min_area_m2),
+        compared=old_known & new_known,
     )
 
 

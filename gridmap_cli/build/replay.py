@@ -1,0 +1,111 @@
+"""Replay logs as a build reads them: every scan that gets a pose, with it, in time order.
+
+``gridmap export --log`` shows the scans over the map they made; they must sit where the
+build put them. So the logs go through the build's own steps: the reader registry
+(:func:`~gridmap_cli.readers.registry.open_log`), the pose source and time window of
+:mod:`~gridmap_cli.build.planning`, and the pose resolver. Several logs are read at once
+and their scans merged by stamp (one scan held per log), so memory stays bounded whatever
+the logs' length.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import heapq
+import itertools
+import os
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import NamedTuple
+
+from gridmap_cli.build.planning import describe_source, plan_log, scan_filter
+from gridmap_cli.build.settings import BuildStats, PoseSettings, TimeWindow
+from gridmap_cli.core.pose_resolver import PoseResolver
+from gridmap_cli.core.records import LogEvent, PosedScan, Scan
+from gridmap_cli.errors import ParameterError, PoseError
+from gridmap_cli.readers.base import LogReader, ReadOptions
+from gridmap_cli.readers.registry import open_log
+
+
+class ReplayedScan(NamedTuple):
+    """A posed scan and the sensor frame its log names (``''`` when the log has none)."""
+
+    posed: PosedScan
+    frame_id: str
+
+
+def replay_scans(
+    logs: Sequence[str | os.PathLike[str]],
+    *,
+    format_name: str | None = None,
+    read_options: ReadOptions | None = None,
+    poses: PoseSettings | None = None,
+    window: TimeWindow | None = None,
+    stats: BuildStats | None = None,
+) -> Iterator[ReplayedScan]:
+    """Yield the posed scans of ``logs`` in stamp order, posed as ``build_map`` poses them.
+
+    ``stats`` (optional) counts the scans read and skipped, the pose source of each log
+    and the readers' warnings, as a build's statistics do.
+
+    Raises:
+        GridmapError: as :func:`~gridmap_cli.build.pipeline.build_map` for bad logs and
+            pose errors (the message names the log).
+    """
+    paths = [Path(p) for p in logs]
+    if not paths:
+        raise ParameterError("no log given")
+    read_options = read_options or ReadOptions()
+    poses = poses or PoseSettings()
+    stats = stats if stats is not None else BuildStats()
+    stats.log_count = len(paths)
+    with contextlib.ExitStack() as stack:
+        streams = [
+            _one_log(stack, number, path, format_name, read_options, poses, window, stats)
+            for number, path in enumerate(paths)
+        ]
+        for _stamp, _number, _order, scan in heapq.merge(*streams):
+            yield scan
+
+
+def _one_log(
+    stack: contextlib.ExitStack, number: int, path: Path, format_name: str | None,
+    read_options: ReadOptions, poses: PoseSettings, window: TimeWindow | None,
+    stats: BuildStats,
+) -> Iterator[tuple[int, int, int, ReplayedScan]]:
+    """The posed scans of one log as ``(stamp, log number, order, scan)``, to merge."""
+    reader = stack.enter_context(open_log(path, read_options, format_name))
+    reader.options, resolver = plan_log(reader, poses, read_options)
+    stats.pose_sources.append(f"{path.name}: {describe_source(resolver)}")
+    return _resolved(number, path, reader, resolver, window, stats)
+
+
+def _resolved(
+    number: int, path: Path, reader: LogReader, resolver: PoseResolver,
+    window: TimeWindow | None,
+    stats: BuildStats,
+) -> Iterator[tuple[int, int, int, ReplayedScan]]:
+    frames: dict[str, str] = {}
+
+    def noting_frames(events: Iterator[LogEvent]) -> Iterator[LogEvent]:
+        # a topic's scans keep one frame: the first scan's names it
+        for event in events:
+            if isinstance(event, Scan):
+                frames.setdefault(event.topic, event.frame_id)
+            yield event
+
+    events = noting_frames(scan_filter(reader.events(), stats, window, name=str(path)))
+    order = itertools.count()
+    try:
+        for posed in resolver.resolve(events):
+            stats.scans_used += 1
+            yield posed.stamp_ns, number, next(order), ReplayedScan(
+                posed, frames.get(posed.topic, ""))
+    except PoseError as err:
+        raise PoseError(f"{path}: {err}") from None
+    for reason, count in resolver.stats.items():
+        stats.skip(reason, count)
+    stats.bad_records += reader.stats.skipped_bad
+    stats.warnings.extend(reader.stats.warnings)
+    stats.warnings.extend(f"{path.name}: {w}" for w in resolver.warnings)
+    stats.logs += 1
