@@ -92,7 +92,8 @@ def export(ctx: click.Context, map_path: Path, output: Path, logs: tuple[Path, .
         scans = replay_scans(list(logs), stats=stats, **log_settings(options))
     with output_dir(target.parent):
         summary = write_mcap(target, grids, trajectory=trajectory, scans=scans,
-                             base_frame=options["base_frame"] or DEFAULT_BASE_FRAME)
+                             base_frame=options["base_frame"] or DEFAULT_BASE_FRAME,
+                             trajectory_name=str(loaded.trajectory_path))
     report = _report(summary, stats, loaded, trajectory)
     if as_json:
         click.echo(json.dumps(report, indent=2))

@@ -50,7 +50,7 @@ from numpy.typing import NDArray
 
 from gridmap_cli.atomic import OutputSet
 from gridmap_cli.core.records import IDENTITY_POSE, GridMap, Pose2D, PosedScan
-from gridmap_cli.errors import OutputError
+from gridmap_cli.errors import InputError, OutputError
 from gridmap_cli.maps.diff import MapDiff
 
 MAP_FRAME = "map"
@@ -169,17 +169,18 @@ def laser_angles(angles: NDArray[np.float64]) -> tuple[float, float] | None:
     return first, increment
 
 
-def ros_time(stamp_ns: int) -> tuple[int, int]:
+def ros_time(stamp_ns: int, where: str = "") -> tuple[int, int]:
     """``(sec, nanosec)`` of builtin_interfaces/Time for a stamp in nanoseconds.
 
     Raises:
-        OutputError: the stamp is before 1970 or beyond int32 seconds (2038), which a
-            ROS 2 time and an MCAP log time cannot hold.
+        InputError: the stamp is before 1970 or from 2038 on (``where`` names its record),
+            which neither a ROS 2 time (int32 seconds) nor an MCAP log time can hold.
     """
     sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
     if not 0 <= sec < 2**31:
-        raise OutputError(f"stamp {stamp_ns} ns cannot be written as a ROS 2 time (from "
-                          "1970 to 2038 in int32 seconds)")
+        raise InputError(f"{where or 'a message'}: stamp {stamp_ns / 1e9:.9f} s is outside "
+                         "1970-2038, which ROS 2 times (int32 seconds) and MCAP log times "
+                         "cannot hold")
     return sec, nanosec
 
 
@@ -278,7 +279,6 @@ class _File:
             qos = LATCHED_QOS if topic in _LATCHED else STREAM_QOS
             channel = self.channels[topic] = self.writer.register_channel(
                 topic, "cdr", self.schemas[msgtype], {"offered_qos_profiles": qos})
-        ros_time(stamp_ns)  # the log time must be a ROS 2 time too
         self.writer.add_message(channel, stamp_ns, self.messages.cdr(msg, topic), stamp_ns)
         self.summary.count(topic)
         self.summary.end_ns = max(self.summary.end_ns, stamp_ns)
@@ -295,6 +295,7 @@ def export_mcap(
     trajectory: Sequence[tuple[int, Pose2D]] | None = None,
     scans: Iterable[tuple[PosedScan, str]] | None = None,
     base_frame: str = DEFAULT_BASE_FRAME,
+    trajectory_name: str = "the trajectory",
 ) -> ExportSummary:
     """Write ``target`` (an MCAP file) atomically: all of it, or nothing and the old file kept.
 
@@ -307,14 +308,18 @@ def export_mcap(
             frame): ``/scan``, and ``/tf_static`` for the mounts (``/tf`` too when there
             is no trajectory). Read as they come: one scan is held at a time.
         base_frame: the robot frame of ``/tf`` and the mounts.
+        trajectory_name: how messages name the trajectory (its file).
 
     Raises:
-        OutputError: the file cannot be written, or a stamp is not a ROS 2 time.
+        OutputError: the file cannot be written.
+        InputError: a stamp is not a ROS 2 time (before 1970, or from 2038 on).
         GridmapError: whatever reading ``scans`` raises (nothing is written then).
     """
     summary = ExportSummary(Path(target))
     messages = _Messages()
     stamps, poses = _trajectory_arrays(trajectory)
+    for stamp in stamps[:1].tolist() + stamps[-1:].tolist():
+        ros_time(stamp, trajectory_name)
     scan_iter = iter(scans) if scans is not None else iter(())
     first_scan = next(scan_iter, None)
     firsts = [int(stamps[0])] if len(stamps) else []
@@ -337,6 +342,8 @@ def export_mcap(
                                                             with_tf=trajectory is None):
                     mcap.write(topic, stamp_ns, msg)
                 mcap.finish()
+        except OutputError:
+            raise
         except OSError as err:
             raise OutputError(f"{target}: cannot write: {err.strerror or err}") from err
     return summary
@@ -384,6 +391,7 @@ class _Replay:
             self.summary.uneven_scans += 1
             return
         stamp = posed.stamp_ns
+        ros_time(stamp, posed.where or "a scan")
         self._check_on_trajectory(posed)
         if with_tf:
             yield TF_TOPIC, stamp, self.m.tf([self.m.transform(
