@@ -18,12 +18,12 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
-from gridmap_cli.build.planning import describe_source, plan_log, scan_filter
-from gridmap_cli.build.settings import BuildStats, PoseSettings, TimeWindow
+from gridmap_cli.build.planning import describe_source, plan_log, reporting, scan_filter
+from gridmap_cli.build.settings import BuildStats, PoseSettings, ProgressCallback, TimeWindow
 from gridmap_cli.core.pose_resolver import PoseResolver
 from gridmap_cli.core.records import LogEvent, PosedScan, Scan
 from gridmap_cli.errors import ParameterError, PoseError
-from gridmap_cli.readers.base import LogReader, ReadOptions
+from gridmap_cli.readers.base import LogReader, ReadOptions, ReadProgress
 from gridmap_cli.readers.registry import open_log
 
 
@@ -42,11 +42,13 @@ def replay_scans(
     poses: PoseSettings | None = None,
     window: TimeWindow | None = None,
     stats: BuildStats | None = None,
+    on_progress: ProgressCallback | None = None,
 ) -> Iterator[ReplayedScan]:
     """Yield the posed scans of ``logs`` in stamp order, posed as ``build_map`` poses them.
 
     ``stats`` (optional) counts the scans read and skipped, the pose source of each log
-    and the readers' warnings, as a build's statistics do.
+    and the readers' warnings, as a build's statistics do; ``on_progress`` is called with
+    them now and then (which log, how far its reader has got), as ``build_map`` calls it.
 
     Raises:
         GridmapError: as :func:`~gridmap_cli.build.pipeline.build_map` for bad logs and
@@ -61,7 +63,8 @@ def replay_scans(
     stats.log_count = len(paths)
     with contextlib.ExitStack() as stack:
         streams = [
-            _one_log(stack, number, path, format_name, read_options, poses, window, stats)
+            _one_log(stack, number, path, format_name, read_options, poses, window, stats,
+                     on_progress)
             for number, path in enumerate(paths)
         ]
         for _stamp, _number, _order, scan in heapq.merge(*streams):
@@ -71,17 +74,25 @@ def replay_scans(
 def _one_log(
     stack: contextlib.ExitStack, number: int, path: Path, format_name: str | None,
     read_options: ReadOptions, poses: PoseSettings, window: TimeWindow | None,
-    stats: BuildStats,
+    stats: BuildStats, on_progress: ProgressCallback | None,
 ) -> Iterator[tuple[int, int, int, ReplayedScan]]:
     """The posed scans of one log as ``(stamp, log number, order, scan)``, to merge."""
     reader = stack.enter_context(open_log(path, read_options, format_name))
     reader.options, resolver = plan_log(reader, poses, read_options)
     stats.pose_sources.append(f"{path.name}: {describe_source(resolver)}")
-    return _resolved(number, path, reader, resolver, window, stats)
+
+    def report(progress: ReadProgress | None) -> None:
+        stats.log_name, stats.log_number, stats.read = path.name, number + 1, progress
+        if on_progress is not None:
+            on_progress(stats)
+
+    events = reporting(reader.events(), reader, report)
+    return _resolved(number, path, events, reader, resolver, window, stats)
 
 
 def _resolved(
-    number: int, path: Path, reader: LogReader, resolver: PoseResolver,
+    number: int, path: Path, events: Iterator[LogEvent], reader: LogReader,
+    resolver: PoseResolver,
     window: TimeWindow | None,
     stats: BuildStats,
 ) -> Iterator[tuple[int, int, int, ReplayedScan]]:
@@ -94,10 +105,10 @@ def _resolved(
                 frames.setdefault(event.topic, event.frame_id)
             yield event
 
-    events = noting_frames(scan_filter(reader.events(), stats, window, name=str(path)))
+    scans = noting_frames(scan_filter(events, stats, window, name=str(path)))
     order = itertools.count()
     try:
-        for posed in resolver.resolve(events):
+        for posed in resolver.resolve(scans):
             stats.scans_used += 1
             yield posed.stamp_ns, number, next(order), ReplayedScan(
                 posed, frames.get(posed.topic, ""))

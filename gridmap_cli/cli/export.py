@@ -9,6 +9,7 @@ one command writes MCAP, and a diff's file then holds the drive that found the c
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +61,7 @@ def export(ctx: click.Context, map_path: Path, output: Path, logs: tuple[Path, .
     """
     from gridmap_cli.atomic import output_dir
     from gridmap_cli.cli.build import log_settings
+    from gridmap_cli.cli.progress import ProgressLine
     from gridmap_cli.maps.loading import NO_OVERRIDES, load_map
     from gridmap_cli.maps.mcap_export import DEFAULT_BASE_FRAME, MAP_TOPIC, ExportGrid
     from gridmap_cli.maps.mcap_export import export_mcap as write_mcap
@@ -84,16 +86,20 @@ def export(ctx: click.Context, map_path: Path, output: Path, logs: tuple[Path, .
 
         trajectory = list(read_trajectory_csv(loaded.trajectory_path))
     stats = scans = None
-    if logs:
-        from gridmap_cli.build.replay import replay_scans
-        from gridmap_cli.build.settings import BuildStats
+    with ProgressLine(enabled=not quiet and sys.stderr.isatty()) as progress:
+        if logs:
+            from gridmap_cli.build.replay import replay_scans
+            from gridmap_cli.build.settings import BuildStats
 
-        stats = BuildStats()
-        scans = replay_scans(list(logs), stats=stats, **log_settings(options))
-    with output_dir(target.parent):
-        summary = write_mcap(target, grids, trajectory=trajectory, scans=scans,
-                             base_frame=options["base_frame"] or DEFAULT_BASE_FRAME,
-                             trajectory_name=str(loaded.trajectory_path))
+            stats = BuildStats()
+            scans = replay_scans(list(logs), stats=stats, on_progress=progress.update,
+                                 **log_settings(options))
+        else:
+            progress.stage(f"writing {target}")
+        with output_dir(target.parent):
+            summary = write_mcap(target, grids, trajectory=trajectory, scans=scans,
+                                 base_frame=options["base_frame"] or DEFAULT_BASE_FRAME,
+                                 trajectory_name=str(loaded.trajectory_path))
     report = _report(summary, stats, loaded, trajectory)
     if as_json:
         click.echo(json.dumps(report, indent=2))
@@ -199,5 +205,14 @@ def _summary_line(report: dict[str, Any]) -> str:
     topics = ", ".join(f"{topic} {count}" for topic, count in report["topics"].items())
     span = (report["end_ns"] - report["start_ns"]) / 1e9
     m = report["map"]
-    return (f"gridmap: {report['file']}: map {m['width']} x {m['height']} cells; messages: "
+    line = (f"gridmap: {report['file']}: map {m['width']} x {m['height']} cells; messages: "
             f"{topics}; {span:.3f} s of log time")
+    scans = report["scans"]
+    if scans is not None:
+        left_out = scans["read"] - scans["published"]
+        reasons = [f"{n} {r.replace('_', ' ')}" for r, n in scans["skipped_by_reason"].items()]
+        if scans["uneven_beams"]:
+            reasons.append(f"{scans['uneven_beams']} uneven beams")
+        line += (f"; {scans['published']} of {scans['read']} scans published"
+                 + (f", {left_out} left out ({', '.join(reasons)})" if left_out else ""))
+    return line

@@ -317,3 +317,20 @@ def test_errors_are_one_line(floor: tuple[Path, Path], tmp_path: Path,
              for a in args]
     fails(run("export", *words), code, fragment)
     assert log.read_bytes() == floor[1].read_bytes()
+
+
+def test_several_logs_are_merged_in_stamp_order(tmp_path: Path) -> None:
+    logs = (SAMPLES / "building.csv", SAMPLES / "building.json")
+    ok(run("build", *logs, "-o", tmp_path / "both", "-q"))
+    result = ok(run("export", tmp_path / "both.yaml", "-o", tmp_path / "both.mcap",
+                    "--log", logs[0], "--log", logs[1], "--json"))
+    report = json.loads(result.stdout)
+    assert report["scans"]["read"] == report["scans"]["published"] == 60 + 30
+    assert report["scans"]["off_trajectory"] == 0
+    content = read_back(tmp_path / "both.mcap")
+    stamps = [stamp_ns(m.header) for m in on(content, "/scan")]
+    assert stamps == sorted(stamps)
+    with open_log(logs[1], ReadOptions()) as reader:
+        json_stamps = [e.stamp_ns for e in reader.events() if isinstance(e, Scan)]
+    assert set(json_stamps) <= set(stamps)  # the JSON drive's scans among the CSV's
+    assert len(on(content, "/tf")) == 90  # one per trajectory pose, both logs
