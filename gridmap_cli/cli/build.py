@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -205,39 +205,26 @@ def build(
     kernel = _kernel(logs, parallel)  # first: a helper loads the kernel during the imports
     try:
         from gridmap_cli.build.pipeline import build_map
-        from gridmap_cli.build.settings import (
-            Extents,
-            ModelSettings,
-            PoseSettings,
-            TimeWindow,
-        )
+        from gridmap_cli.build.settings import Extents, ModelSettings
         from gridmap_cli.cli.progress import ProgressLine
         from gridmap_cli.maps.outputs import output_prefix
-        from gridmap_cli.readers.base import ReadOptions
 
-        read_options = ReadOptions(
-            angle_unit=angle_unit, range_unit=range_unit,
-            scan_topics=tuple(topic for topic, _accuracy in scan_topics),
-            carmen_angles=carmen_angles, skip_bad=skip_bad,
+        reading = log_settings(
+            format_name=format_name, angle_unit=angle_unit, range_unit=range_unit,
+            scan_topics=scan_topics, carmen_angles=carmen_angles, skip_bad=skip_bad,
+            sensor_offset=sensor_offset, odom_topic=odom_topic, pose_source=pose_source,
+            fixed_frame=fixed_frame, base_frame=base_frame, start_s=start_s, end_s=end_s,
+            trajectory=trajectory, fixed_pose=fixed_pose, max_gap=max_gap,
         )
         model = ModelSettings(
             accuracy=accuracy, hit=p_hit, miss=p_miss, clamp=clamp,
             topic_accuracy={topic: acc for topic, acc in scan_topics if acc is not None},
             min_range=min_range, max_range=max_range, clear_no_return=clear_no_return,
         )
-        poses = PoseSettings(
-            source=pose_source, fixed_frame=fixed_frame, base_frame=base_frame,
-            trajectory=trajectory, fixed_pose=fixed_pose, sensor_offset=sensor_offset,
-            max_gap_s=max_gap, odom_topic=odom_topic,
-        )
         extents = Extents(size=size, origin=origin, margin_cells=margin)
-        window = TimeWindow.from_seconds(start_s, end_s, relative=True)
         with ProgressLine(enabled=not quiet and sys.stderr.isatty()) as progress:
-            result = run_build(
-                build_map, list(logs), parallel, progress, kernel=kernel,
-                format_name=format_name, resolution=resolution, read_options=read_options,
-                model=model, poses=poses, extents=extents, window=window,
-            )
+            result = run_build(build_map, list(logs), parallel, progress, kernel=kernel,
+                               resolution=resolution, model=model, extents=extents, **reading)
             progress.stage(f"writing {output_prefix(prefix)}.* "
                            f"({result.map.width} x {result.map.height} cells)")
             written = result.write(prefix, mode=mode, occupied_thresh=occupied_thresh,
@@ -266,3 +253,34 @@ def _kernel(logs: tuple[Path, ...], parallel: Parallel) -> str | KernelProcess:
     if kernel == "process":
         return kernel_process.start_helper() or "thread"
     return kernel
+
+
+def log_settings(
+    *, format_name: str | None, angle_unit: str, range_unit: str,
+    scan_topics: tuple[tuple[str, float | None], ...], carmen_angles: str, skip_bad: bool,
+    sensor_offset: Pose2D | None, odom_topic: str | None, pose_source: str,
+    fixed_frame: str | None, base_frame: str | None, start_s: float | None,
+    end_s: float | None, trajectory: Path | None, fixed_pose: Pose2D | None, max_gap: float,
+) -> dict[str, Any]:
+    """How to read the logs and pose their scans: the reading and pose options as settings.
+
+    ``build_map``'s ``format_name``, ``read_options``, ``poses`` and ``window``; ``export``
+    reads its logs with the same options. The settings check the values.
+    """
+    from gridmap_cli.build.settings import PoseSettings, TimeWindow
+    from gridmap_cli.readers.base import ReadOptions
+
+    return {
+        "format_name": format_name,
+        "read_options": ReadOptions(
+            angle_unit=angle_unit, range_unit=range_unit,
+            scan_topics=tuple(topic for topic, _accuracy in scan_topics),
+            carmen_angles=carmen_angles, skip_bad=skip_bad,
+        ),
+        "poses": PoseSettings(
+            source=pose_source, fixed_frame=fixed_frame, base_frame=base_frame,
+            trajectory=trajectory, fixed_pose=fixed_pose, sensor_offset=sensor_offset,
+            max_gap_s=max_gap, odom_topic=odom_topic,
+        ),
+        "window": TimeWindow.from_seconds(start_s, end_s, relative=True),
+    }
