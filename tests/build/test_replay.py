@@ -33,7 +33,7 @@ def test_the_poses_are_the_builds(tmp_path: Path) -> None:
     ok(run("build", SAMPLES / "building.mcap", "-o", tmp_path / "m", "-q"))
     rows = list(read_trajectory_csv(tmp_path / "m.trajectory.csv"))
     replayed = list(replay_scans([SAMPLES / "building.mcap"]))
-    assert [r.posed.stamp_ns for r in replayed] == [stamp for stamp, _pose in rows]
+    assert [r.posed.scan.stamp_ns for r in replayed] == [stamp for stamp, _pose in rows]
     for scan, (_stamp, pose) in zip(replayed, rows, strict=True):
         base = scan.posed.base_pose
         assert (base.x, base.y, base.yaw) == (pose.x, pose.y, pose.yaw)
