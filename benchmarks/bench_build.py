@@ -9,7 +9,7 @@ Measures, for ``intel.orig.bag`` from ``../shared/real_logs`` (skipped when abse
   ray-cast, write the map files). The build ray-casts in a helper process; its peak RSS
   is the larger of the two processes', and one more run reports each;
 * **warm**, in this process after one warm-up run (imports and the kernel's compiled code
-  loaded): the same decode loop against ``gridmap_cli.build.pipeline.build_map`` (no files
+  loaded): the same decode loop against ``gridmap_cli.mapping.pipeline.build_map`` (no files
   written): what a longer log costs per second of decoding;
 
 and ``build`` (cold) for every bundled sample log.
@@ -127,7 +127,7 @@ def main() -> None:
             dec, dec_rss = best_cold([sys.executable, "-c", DECODE, str(INTEL)], args.repeat)
             bld, bld_rss = best_cold([*gridmap, str(INTEL), "-o", f"{tmp}/intel"], args.repeat)
             own_rss, helper_rss = split_rss(["build", "--quiet", str(INTEL), "-o", f"{tmp}/m"])
-            from gridmap_cli.build.pipeline import build_map
+            from gridmap_cli.mapping.pipeline import build_map
 
             warm_dec = best_warm(lambda: decode_in_process(INTEL), args.repeat)
             warm_bld = best_warm(lambda: build_map([INTEL]), args.repeat)

@@ -70,9 +70,9 @@ def compare(name: str, logs: list[Path], out: Path, repeat: int, workers: int) -
 def breakdown(fleet: list[Path], rounds: int) -> None:
     """Decoding against ray casting per log (see the module docstring)."""
     os.environ["GRIDMAP_KERNEL"] = "thread"
-    from gridmap_cli.build.parts import BuildJob, Part, run_part
-    from gridmap_cli.build.pipeline import build_map
     from gridmap_cli.core import raycast
+    from gridmap_cli.mapping.parts import BuildJob, Part, run_part
+    from gridmap_cli.mapping.pipeline import build_map
 
     kernel = raycast.insert_beams_stacked
     spent = [0.0]

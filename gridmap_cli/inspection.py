@@ -2,7 +2,7 @@
 
 Not part of a build: it describes a log with its reader
 (:meth:`~gridmap_cli.readers.base.LogReader.describe`) and, for the pose source and the pose
-extent, plans and reads it as a build would (:func:`~gridmap_cli.build.planning.plan_log`),
+extent, plans and reads it as a build would (:func:`~gridmap_cli.mapping.planning.plan_log`),
 without a grid. Called by :mod:`gridmap_cli.cli.info`.
 """
 
@@ -13,9 +13,9 @@ from collections.abc import Callable
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
-from gridmap_cli.build.planning import plan_log, reporting, scan_filter
-from gridmap_cli.build.settings import BuildStats, PoseSettings
 from gridmap_cli.errors import ParameterError, PoseError
+from gridmap_cli.mapping.planning import plan_log, reporting, scan_filter
+from gridmap_cli.mapping.settings import BuildStats, PoseSettings
 from gridmap_cli.readers.base import ReadOptions, ReadProgress
 from gridmap_cli.readers.registry import open_log
 

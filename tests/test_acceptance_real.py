@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridmap_cli.build.pipeline import BuildResult, PoseSettings, build_map
 from gridmap_cli.core.records import GridMap, Pose2D, Scan, TransformStamped
 from gridmap_cli.core.transform3d import to_planar
 from gridmap_cli.errors import FormatError, GridmapError, PoseError
+from gridmap_cli.mapping.pipeline import BuildResult, PoseSettings, build_map
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.registry import open_log
 

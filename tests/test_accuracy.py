@@ -28,8 +28,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridmap_cli.build.pipeline import BuildResult, Extents, ModelSettings, PoseSettings, build_map
 from gridmap_cli.core.records import GridMap, Pose2D
+from gridmap_cli.mapping.pipeline import (
+    BuildResult,
+    Extents,
+    ModelSettings,
+    PoseSettings,
+    build_map,
+)
 from sample_logs.simulator import BOUNDS, truth_grid
 
 from .helpers_maps import dilate, free, known, occupied

@@ -4,9 +4,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gridmap_cli.build.insertion import Trajectory
 from gridmap_cli.core.records import Pose2D
 from gridmap_cli.errors import InputError, OutputError
+from gridmap_cli.mapping.insertion import Trajectory
 from gridmap_cli.trajectories import (
     format_trajectory_csv,
     read_trajectory_csv,

@@ -2,10 +2,10 @@
 
 The command chooses where ray casting runs (starting the helper process first, so that it
 loads the kernel while the rest is imported), turns its options into the library's typed
-settings (:mod:`gridmap_cli.build.settings`: reading, sensor model, poses, extents, time
-window; they check the values), builds with :func:`~gridmap_cli.build.pipeline.build_map`
+settings (:mod:`gridmap_cli.mapping.settings`: reading, sensor model, poses, extents, time
+window; they check the values), builds with :func:`~gridmap_cli.mapping.pipeline.build_map`
 (or in parts, :mod:`gridmap_cli.cli.parallel_options`), writes with
-:meth:`~gridmap_cli.build.pipeline.BuildResult.write` (the image options go there) and
+:meth:`~gridmap_cli.mapping.pipeline.BuildResult.write` (the image options go there) and
 prints the summary.
 """
 
@@ -37,8 +37,8 @@ from gridmap_cli.cli.options import (
 from gridmap_cli.cli.parallel_options import Parallel, parallel_options, run_build
 
 if TYPE_CHECKING:
-    from gridmap_cli.build.kernel_process import KernelProcess
     from gridmap_cli.core.records import Pose2D
+    from gridmap_cli.mapping.kernel_process import KernelProcess
 
 
 def _scan_topics(ctx: click.Context, param: click.Parameter,
@@ -204,9 +204,9 @@ def build(
     """
     kernel = _kernel(logs, parallel)  # first: a helper loads the kernel during the imports
     try:
-        from gridmap_cli.build.pipeline import build_map
-        from gridmap_cli.build.settings import Extents, ModelSettings
         from gridmap_cli.cli.progress import ProgressLine
+        from gridmap_cli.mapping.pipeline import build_map
+        from gridmap_cli.mapping.settings import Extents, ModelSettings
         from gridmap_cli.maps.outputs import output_prefix
 
         reading = log_settings(
@@ -245,7 +245,7 @@ def _kernel(logs: tuple[Path, ...], parallel: Parallel) -> str | KernelProcess:
 
     A build in parts chooses for its parts itself (``auto``).
     """
-    from gridmap_cli.build import kernel_process
+    from gridmap_cli.mapping import kernel_process
 
     if parallel.wanted:
         return "auto"
@@ -267,7 +267,7 @@ def log_settings(
     ``build_map``'s ``format_name``, ``read_options``, ``poses`` and ``window``; ``export``
     reads its logs with the same options. The settings check the values.
     """
-    from gridmap_cli.build.settings import PoseSettings, TimeWindow
+    from gridmap_cli.mapping.settings import PoseSettings, TimeWindow
     from gridmap_cli.readers.base import ReadOptions
 
     return {

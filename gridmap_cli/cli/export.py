@@ -1,7 +1,7 @@
 """``gridmap export MAP -o OUT.mcap``: a map and its drive for Foxglove and ``ros2 bag play``.
 
 The file's topics and conventions are described in :mod:`gridmap_cli.maps.mcap_export`;
-the logs are replayed by :mod:`gridmap_cli.build.replay`, with the options ``build``
+the logs are replayed by :mod:`gridmap_cli.mapping.replay`, with the options ``build``
 reads logs with. A diff is exported here too (``--diff OLD``), not by ``gridmap diff``:
 one command writes MCAP, and a diff's file then holds the drive that found the change.
 """
@@ -88,8 +88,8 @@ def export(ctx: click.Context, map_path: Path, output: Path, logs: tuple[Path, .
     stats = scans = None
     with ProgressLine(enabled=not quiet and sys.stderr.isatty()) as progress:
         if logs:
-            from gridmap_cli.build.replay import replay_scans
-            from gridmap_cli.build.settings import BuildStats
+            from gridmap_cli.mapping.replay import replay_scans
+            from gridmap_cli.mapping.settings import BuildStats
 
             stats = BuildStats()
             scans = replay_scans(list(logs), stats=stats, on_progress=progress.update,

@@ -47,7 +47,7 @@ def _map_modes() -> Iterable[str]:
 
 
 def _pose_sources() -> Iterable[str]:
-    from gridmap_cli.build.settings import POSE_SOURCE_CHOICES
+    from gridmap_cli.mapping.settings import POSE_SOURCE_CHOICES
 
     return POSE_SOURCE_CHOICES
 

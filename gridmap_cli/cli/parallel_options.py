@@ -4,7 +4,7 @@
 
 Kept apart from :mod:`gridmap_cli.cli.build` so that the build command only adds the
 decorator and calls :func:`run_build`: without these options it is the serial build of
-:func:`~gridmap_cli.build.pipeline.build_map`, and Dask is never imported.
+:func:`~gridmap_cli.mapping.pipeline.build_map`, and Dask is never imported.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 WORKER_TIMEOUT_S = 60.0
-"""``--worker-timeout``'s default (``gridmap_cli.build.parallel.WORKER_TIMEOUT_S``; not
+"""``--worker-timeout``'s default (``gridmap_cli.mapping.parallel.WORKER_TIMEOUT_S``; not
 imported from there, so that ``gridmap --help`` loads no build code)."""
 
 if TYPE_CHECKING:
@@ -91,7 +91,7 @@ def run_build(build_map: Callable[..., Any], logs: list[Path], parallel: Paralle
     """
     if not parallel.wanted:
         return build_map(logs, on_progress=progress.update, kernel=kernel, **settings)
-    from gridmap_cli.build.parallel import build_parallel
+    from gridmap_cli.mapping.parallel import build_parallel
 
     where = parallel.scheduler or "a local cluster"
 

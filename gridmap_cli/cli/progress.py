@@ -1,7 +1,7 @@
 """A progress line on stderr for long commands, redrawn on a timer, only on a terminal.
 
 The library reports where it is through callbacks (:meth:`ProgressLine.update` takes a
-build's :class:`~gridmap_cli.build.settings.BuildStats`, :meth:`ProgressLine.read` a
+build's :class:`~gridmap_cli.mapping.settings.BuildStats`, :meth:`ProgressLine.read` a
 reader's :class:`~gridmap_cli.readers.base.ReadProgress`); a background thread redraws the
 line five times a second from the latest report, so the line keeps moving (elapsed time)
 even while the library waits in one long step, and the library pays nothing for drawing.

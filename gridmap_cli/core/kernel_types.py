@@ -2,7 +2,7 @@
 
 :mod:`gridmap_cli.core.raycast` imports numba, which takes a few tenths of a second; the
 grid's storage, a build's statistics and a process that only receives a kernel's results
-(see :mod:`gridmap_cli.build.kernel_process`) need only these names.
+(see :mod:`gridmap_cli.mapping.kernel_process`) need only these names.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Importing this module imports numba; only the grid imports it, at its first insertion, so
 ``gridmap --help``, ``query`` and a build whose kernel runs in a helper process
-(:mod:`gridmap_cli.build.kernel_process`) never pay for it. Kernels are compiled with
+(:mod:`gridmap_cli.mapping.kernel_process`) never pay for it. Kernels are compiled with
 ``cache=True`` and without ``fastmath`` (``error_model="numpy"``: no division here can
 fail): results are exact IEEE arithmetic. One cohesive thing, so one module, longer than
 most: the walk is inlined by hand in the kernels for speed.

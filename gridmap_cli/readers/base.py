@@ -61,7 +61,7 @@ class ReadOptions:
             ``[start, stop)``, plus every static transform of the log (``/tf_static``
             holds for all times); None reads everything. Bags and indexed MCAP seek to
             it; other readers ignore it (a parallel build's time windows, see
-            :mod:`gridmap_cli.build.parts`).
+            :mod:`gridmap_cli.mapping.parts`).
     """
 
     angle_unit: str = "rad"
@@ -76,7 +76,7 @@ class ReadOptions:
 class ReadPlan:
     """The pose messages a read decodes, as the build planned them for this log.
 
-    :func:`~gridmap_cli.build.planning.plan_log` decides them from :meth:`LogReader.describe`
+    :func:`~gridmap_cli.mapping.planning.plan_log` decides them from :meth:`LogReader.describe`
     and hands them to :meth:`LogReader.events`; a reader skips decoding what the pose source
     does not use (no odometry for a TF build).
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import io
 
-from gridmap_cli.build.settings import BuildStats
 from gridmap_cli.cli.progress import ProgressLine
+from gridmap_cli.mapping.settings import BuildStats
 from gridmap_cli.readers.base import ReadProgress
 
 

@@ -272,8 +272,8 @@ def test_two_runs_of_the_same_building_show_no_false_regions(pose_jitter, seeds)
 def test_two_halves_of_a_real_run_show_little_false_change(real_logs) -> None:
     """intel-corrected (SLAM-corrected poses): the first and second 1325 s of one run
     through a static lab. What is found (people, doors, noise) stays under 0.25 m²."""
-    from gridmap_cli.build.pipeline import build_map
-    from gridmap_cli.build.settings import TimeWindow
+    from gridmap_cli.mapping.pipeline import build_map
+    from gridmap_cli.mapping.settings import TimeWindow
 
     log = real_logs / "carmen_corrected" / "intel-corrected.log.gz"
     half = 1325 * 10**9

@@ -330,7 +330,7 @@ def test_real_stallo2_laserdata(real_logs: Path) -> None:
 
 
 def test_real_stallo2_builds_a_map(real_logs: Path) -> None:
-    from gridmap_cli.build.pipeline import build_map
+    from gridmap_cli.mapping.pipeline import build_map
 
     result = build_map([real_logs / "carmen_raw" / "stallo2-csm-laserdata.json"])
     assert result.stats.scans_used == 2

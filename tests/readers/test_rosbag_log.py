@@ -503,8 +503,8 @@ def test_topics_match_with_or_without_the_leading_slash(tmp_path: Path) -> None:
 
 
 def test_odom_topic_without_slash_poses_the_scans(tmp_path: Path) -> None:
-    from gridmap_cli.build.pipeline import build_map
-    from gridmap_cli.build.settings import PoseSettings
+    from gridmap_cli.mapping.pipeline import build_map
+    from gridmap_cli.mapping.settings import PoseSettings
 
     bag = write_bag1(tmp_path / "run.bag")
     results = [

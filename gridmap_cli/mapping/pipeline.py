@@ -1,9 +1,11 @@
 """The build: logs -> readers -> pose resolver -> grid, streaming, with its statistics.
 
 This is the library function behind ``gridmap build``: it knows no click and prints
-nothing (progress goes to a callback). Its parts: :mod:`~gridmap_cli.build.settings` (what to
-do), :mod:`~gridmap_cli.build.planning` (how to read each log), :mod:`~gridmap_cli.build.insertion`
-(ray casting on a worker thread). Memory stays bounded by the grid plus the
+nothing (progress goes to a callback). Its parts: :mod:`~gridmap_cli.mapping.settings`
+(what to do), :mod:`~gridmap_cli.mapping.planning` (how to read each log: a
+:class:`~gridmap_cli.mapping.planning.LogPlan`), :func:`posed_scans` (one pass over a log,
+where pose correction plugs in), :mod:`~gridmap_cli.mapping.insertion` (ray casting on a
+worker thread or in a helper process). Memory stays bounded by the grid plus the
 resolver's small buffer: scans are inserted as they stream out of the readers, and the
 trajectory (one pose per scan, 32 bytes each, see :class:`Trajectory`) is the only thing
 kept per scan.
@@ -18,11 +20,14 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from gridmap_cli.build.insertion import BatchInserter, Trajectory, short_switch_interval
-from gridmap_cli.build.kernel_process import KernelProcess, choose_kernel
-from gridmap_cli.build.memory import check_map_memory, growth_budget
-from gridmap_cli.build.planning import LogPlan, plan_log, reporting, scan_filter
-from gridmap_cli.build.settings import (
+from gridmap_cli.core.evidence import Evidence
+from gridmap_cli.core.records import GridMap, PosedScan
+from gridmap_cli.errors import InputError, ParameterError, PoseError
+from gridmap_cli.mapping.insertion import BatchInserter, Trajectory, short_switch_interval
+from gridmap_cli.mapping.kernel_process import KernelProcess, choose_kernel
+from gridmap_cli.mapping.memory import check_map_memory, growth_budget
+from gridmap_cli.mapping.planning import LogPlan, plan_log, reporting, scan_filter
+from gridmap_cli.mapping.settings import (
     BuildStats,
     Extents,
     ModelSettings,
@@ -31,9 +36,6 @@ from gridmap_cli.build.settings import (
     TimeWindow,
     check_resolution,
 )
-from gridmap_cli.core.evidence import Evidence
-from gridmap_cli.core.records import GridMap, PosedScan
-from gridmap_cli.errors import InputError, ParameterError, PoseError
 from gridmap_cli.maps.raster import DEFAULT_FREE_THRESH, DEFAULT_OCCUPIED_THRESH
 from gridmap_cli.readers.base import LogReader, ReadOptions, ReadProgress
 from gridmap_cli.readers.registry import open_log
@@ -164,12 +166,12 @@ def build_map(
     result's :meth:`~BuildResult.write` writes the map files.
 
     ``kernel`` says where ray casting runs: ``"thread"`` (a worker thread of this
-    process), ``"process"`` (a helper process, see :mod:`~gridmap_cli.build.kernel_process`) or
+    process), ``"process"`` (a helper process, see :mod:`~gridmap_cli.mapping.kernel_process`) or
     ``"auto"``: the value of the environment variable ``GRIDMAP_KERNEL`` when set, else
     the helper when this process has not loaded the kernel yet and the logs are large
-    enough (:data:`~gridmap_cli.build.kernel_process.HELPER_MIN_BYTES`) for its start-up to pay
+    enough (:data:`~gridmap_cli.mapping.kernel_process.HELPER_MIN_BYTES`) for its start-up to pay
     off; or a helper the caller started already (``gridmap build`` starts it before its
-    imports, see :func:`~gridmap_cli.build.kernel_process.start_helper`), which the build
+    imports, see :func:`~gridmap_cli.mapping.kernel_process.start_helper`), which the build
     closes when it ends. The map is the same.
 
     Raises:

@@ -14,8 +14,8 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
-from gridmap_cli.build.settings import BuildStats, PoseSettings, TimeWindow
 from gridmap_cli.errors import InputError, ParameterError, PoseError
+from gridmap_cli.mapping.settings import BuildStats, PoseSettings, TimeWindow
 from gridmap_cli.readers.base import LogReader, ReadOptions, ReadPlan, ReadProgress
 from gridmap_cli.readers.foxglove_messages import SCAN_ORIGIN_TAG
 from gridmap_cli.readers.registry import FORMATS

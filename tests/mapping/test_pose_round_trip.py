@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridmap_cli.build.pipeline import BuildResult, PoseSettings, TimeWindow, build_map
 from gridmap_cli.core.records import Pose2D
+from gridmap_cli.mapping.pipeline import BuildResult, PoseSettings, TimeWindow, build_map
 from tests.conftest import REAL_LOGS
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"

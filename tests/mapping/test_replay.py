@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gridmap_cli.build.replay import replay_scans
-from gridmap_cli.build.settings import BuildStats, PoseSettings
 from gridmap_cli.core.records import Pose2D
+from gridmap_cli.mapping.replay import replay_scans
+from gridmap_cli.mapping.settings import BuildStats, PoseSettings
 from gridmap_cli.trajectories import read_trajectory_csv
 from tests.cli.helpers import SAMPLES, ok, run
 

@@ -47,11 +47,11 @@ spec = importlib.util.spec_from_file_location(
 module = importlib.util.module_from_spec(spec)
 sys.modules["gridmap_cli"] = module
 spec.loader.exec_module(module)
-from gridmap_cli.build.kernel_process import serve_stdio
+from gridmap_cli.mapping.kernel_process import serve_stdio
 serve_stdio()
 """
 
-_PACKAGE_DIR = Path(__file__).resolve().parents[1]  # gridmap_cli/, not build/
+_PACKAGE_DIR = Path(__file__).resolve().parents[1]  # gridmap_cli/, not mapping/
 
 
 def can_start() -> bool:
@@ -173,7 +173,7 @@ class KernelProcess:
         except subprocess.TimeoutExpired:
             self._child.kill()
             self._child.wait()
-        from gridmap_cli.build.shared_storage import remove_leftovers
+        from gridmap_cli.mapping.shared_storage import remove_leftovers
 
         remove_leftovers(self._child.pid)
 
@@ -204,12 +204,12 @@ def serve(requests: IO[bytes], replies: IO[bytes]) -> None:
     """The helper's loop: answer requests until ``requests`` ends.
 
     Grids the helper holds keep their log-odds in shared files
-    (:mod:`~gridmap_cli.build.shared_storage`), so the reply to ``grid?`` carries a file
+    (:mod:`~gridmap_cli.mapping.shared_storage`), so the reply to ``grid?`` carries a file
     name, not the array; the scan stamps are dropped first (no more scans come).
     """
-    from gridmap_cli.build.shared_storage import SharedFileStorage
     from gridmap_cli.core import grid as grid_module
     from gridmap_cli.core import raycast
+    from gridmap_cli.mapping.shared_storage import SharedFileStorage
 
     storage = SharedFileStorage()
     grid_module.use_storage(storage)

@@ -1,6 +1,6 @@
 """Ray casting in a helper process: the same map as in-process, errors carried back.
 
-The helper (``gridmap_cli.build.kernel_process``) is a second Python that receives the grid and
+The helper (``gridmap_cli.mapping.kernel_process``) is a second Python that receives the grid and
 the batches over a pipe. What must hold: the grid it hands back is bit for bit the one
 the in-process kernel makes; the grid's own errors come back as the same class and
 message (a build then names the scans, as in-process); a helper that dies or fails is
@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridmap_cli.build import kernel_process
-from gridmap_cli.build.kernel_process import KernelProcess
-from gridmap_cli.build.pipeline import ModelSettings, build_map
 from gridmap_cli.core.grid import OccupancyGrid
 from gridmap_cli.core.kernel_types import InsertStats
 from gridmap_cli.errors import GridmapError, InputError, ParameterError
+from gridmap_cli.mapping import kernel_process
+from gridmap_cli.mapping.kernel_process import KernelProcess
+from gridmap_cli.mapping.pipeline import ModelSettings, build_map
 from tests.cli.helpers import sidecar_values
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
@@ -273,7 +273,7 @@ def test_the_helper_runs_the_callers_copy_of_the_package(tmp_path: Path,
 
 
 def test_the_grid_comes_back_through_shared_memory_and_leaves_no_file() -> None:
-    from gridmap_cli.build import shared_storage
+    from gridmap_cli.mapping import shared_storage
 
     if not shared_storage.SHARED_DIRECTORY.is_dir():
         pytest.skip("no /dev/shm on this machine")
@@ -304,7 +304,7 @@ def test_the_grid_comes_back_through_shared_memory_and_leaves_no_file() -> None:
 @pytest.mark.parametrize("kernel", ["thread", "process"])
 def test_a_fixed_map_over_the_side_limit_is_refused_alike(kernel: str) -> None:
     """The grid is made where ray casting runs, but its size is refused before, as itself."""
-    from gridmap_cli.build.settings import Extents
+    from gridmap_cli.mapping.settings import Extents
 
     with pytest.raises(ParameterError, match=r"40000 x 10 cells .* over the 32767") as info:
         build_map([SAMPLES / "building.csv"], kernel=kernel,

@@ -21,9 +21,9 @@ import pytest
 from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from gridmap_cli.build.pipeline import ModelSettings, Trajectory, build_map
 from gridmap_cli.core.records import Pose2D, Scan
 from gridmap_cli.errors import InputError
+from gridmap_cli.mapping.pipeline import ModelSettings, Trajectory, build_map
 from gridmap_cli.readers.base import ReadOptions, ReadProgress
 
 STORE = get_typestore(Stores.EMPTY)
@@ -199,7 +199,7 @@ def test_a_far_outlier_names_the_scans_and_suggests_max_range(tmp_path: Path) ->
 
 
 def test_fixed_extents_that_miss_the_data_say_so(tmp_path: Path) -> None:
-    from gridmap_cli.build.pipeline import Extents
+    from gridmap_cli.mapping.pipeline import Extents
 
     log = tmp_path / "one.csv"
     log.write_text("timestamp,x,y,theta,angle,distance\n0,0,0,0,0,2\n")
@@ -208,7 +208,7 @@ def test_fixed_extents_that_miss_the_data_say_so(tmp_path: Path) -> None:
 
 
 def test_several_odometry_topics_need_a_choice(tmp_path: Path) -> None:
-    from gridmap_cli.build.pipeline import PoseSettings
+    from gridmap_cli.mapping.pipeline import PoseSettings
 
     messages = [m for m in _static_laser_run() if m[0] != "/tf"]
     for topic in ("/odom", "/odom_filtered"):
@@ -292,7 +292,7 @@ def test_foxglove_scans_carrying_their_own_pose_build_by_default(tmp_path: Path)
 
 def test_time_window_counts_from_each_logs_first_scan() -> None:
     """building.csv: 60 scans at 4 Hz from t0; [5 s, 10 s) holds t0 + 5.00 .. t0 + 9.75."""
-    from gridmap_cli.build.pipeline import TimeWindow
+    from gridmap_cli.mapping.pipeline import TimeWindow
 
     sample = Path(__file__).resolve().parents[2] / "sample_logs" / "building.csv"
     window = TimeWindow(start_ns=5 * 10**9, end_ns=10 * 10**9, relative=True)
@@ -307,7 +307,7 @@ def test_time_window_counts_from_each_logs_first_scan() -> None:
 def test_base_frame_chooses_what_the_trajectory_records() -> None:
     """The bag's laser sits 0.2 m ahead of base_link: recording 'laser' as the base moves
     every trajectory pose 0.2 m along its heading, and leaves the map unchanged."""
-    from gridmap_cli.build.pipeline import PoseSettings
+    from gridmap_cli.mapping.pipeline import PoseSettings
 
     sample = Path(__file__).resolve().parents[2] / "sample_logs" / "building.bag"
     default = build_map([sample])
@@ -381,7 +381,7 @@ class _CountingReader:
 
 def test_progress_reports_the_readers_position_and_the_stages(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from gridmap_cli.build import pipeline
+    from gridmap_cli.mapping import pipeline
 
     monkeypatch.setattr(pipeline, "open_log",
                         lambda path, options, format_name: _CountingReader(path, 600))
@@ -429,8 +429,8 @@ def _described(path: Path) -> object:
 def test_a_second_pass_posed_from_the_first_ones_base_poses_gives_the_same_scans() -> None:
     """The shape pose correction plugs into: a pass's posed scans give base poses, and a
     plan posed from them (as --trajectory) poses every scan the same, mount included."""
-    from gridmap_cli.build.pipeline import BuildStats, PoseSettings, posed_scans
-    from gridmap_cli.build.planning import plan_log
+    from gridmap_cli.mapping.pipeline import BuildStats, PoseSettings, posed_scans
+    from gridmap_cli.mapping.planning import plan_log
     from gridmap_cli.readers.registry import open_log
 
     log = Path(__file__).resolve().parents[2] / "sample_logs" / "building.bag"

@@ -3,7 +3,7 @@
 The kernel releases the GIL, so ray casting of one batch overlaps the decoding and pose
 resolution of the next. The worker thread either calls the kernel itself (``"thread"``)
 or drives a helper process that does (``"process"``, see
-:mod:`~gridmap_cli.build.kernel_process`): then the build's process never loads numba and
+:mod:`~gridmap_cli.mapping.kernel_process`): then the build's process never loads numba and
 shares no GIL with the kernel. With no core to spare (a part on a local Dask cluster of a
 worker per core), ``"inline"`` calls the kernel in the caller's own thread. Also here: the
 compact per-scan trajectory a build keeps.
@@ -22,10 +22,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gridmap_cli.build.kernel_process import KernelProcess, start_helper
-from gridmap_cli.build.settings import BuildStats, ModelSettings, ProgressCallback
 from gridmap_cli.core.records import Pose2D, PosedScan, kernel_batch
 from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.mapping.kernel_process import KernelProcess, start_helper
+from gridmap_cli.mapping.settings import BuildStats, ModelSettings, ProgressCallback
 
 BATCH_SCANS = 128
 
@@ -148,7 +148,7 @@ class BatchInserter:
     topics have their own accuracy).
 
     ``kernel`` is ``"thread"`` (the worker thread calls the kernel on ``grid``),
-    ``"process"`` (it drives a new :class:`~gridmap_cli.build.kernel_process.KernelProcess`
+    ``"process"`` (it drives a new :class:`~gridmap_cli.mapping.kernel_process.KernelProcess`
     holding the grid; if no helper can be started, it falls back to ``"thread"``), a
     helper already started (the same, with that helper; :meth:`close` ends it) or ``"inline"``
     (no worker thread: each batch is ray-cast when it is full, in the caller's thread). In

@@ -3,7 +3,7 @@
 ``gridmap export --log`` shows the scans over the map they made; they must sit where the
 build put them. So the logs go through the build's own steps: the reader registry
 (:func:`~gridmap_cli.readers.registry.open_log`), the pose source and time window of
-:mod:`~gridmap_cli.build.planning`, and the pose resolver. Several logs are read at once
+:mod:`~gridmap_cli.mapping.planning`, and the pose resolver. Several logs are read at once
 and their scans merged by stamp (one scan held per log), so memory stays bounded whatever
 the logs' length.
 """
@@ -18,11 +18,11 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
-from gridmap_cli.build.planning import plan_log, reporting, scan_filter
-from gridmap_cli.build.settings import BuildStats, PoseSettings, ProgressCallback, TimeWindow
 from gridmap_cli.core.pose_resolver import PoseResolver
 from gridmap_cli.core.records import LogEvent, PosedScan, Scan
 from gridmap_cli.errors import ParameterError, PoseError
+from gridmap_cli.mapping.planning import plan_log, reporting, scan_filter
+from gridmap_cli.mapping.settings import BuildStats, PoseSettings, ProgressCallback, TimeWindow
 from gridmap_cli.readers.base import LogReader, ReadOptions, ReadProgress
 from gridmap_cli.readers.registry import open_log
 
@@ -51,7 +51,7 @@ def replay_scans(
     them now and then (which log, how far its reader has got), as ``build_map`` calls it.
 
     Raises:
-        GridmapError: as :func:`~gridmap_cli.build.pipeline.build_map` for bad logs and
+        GridmapError: as :func:`~gridmap_cli.mapping.pipeline.build_map` for bad logs and
             pose errors (the message names the log).
     """
     paths = [Path(p) for p in logs]

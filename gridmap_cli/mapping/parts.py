@@ -26,11 +26,17 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from gridmap_cli.build.insertion import BatchInserter, short_switch_interval
-from gridmap_cli.build.planning import plan_log, scan_filter
-from gridmap_cli.build.settings import BuildStats, Extents, ModelSettings, PoseSettings, TimeWindow
 from gridmap_cli.core.evidence import PlacedEvidence
 from gridmap_cli.errors import GridmapError, InputError
+from gridmap_cli.mapping.insertion import BatchInserter, short_switch_interval
+from gridmap_cli.mapping.planning import plan_log, scan_filter
+from gridmap_cli.mapping.settings import (
+    BuildStats,
+    Extents,
+    ModelSettings,
+    PoseSettings,
+    TimeWindow,
+)
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.registry import open_log
 
@@ -53,11 +59,12 @@ _END_OF_TIME = 2**63 - 1
 class BuildJob:
     """What every part of one build shares: the settings of ``build_map``, and ``kernel``.
 
-    ``kernel`` is where a part ray-casts (see :class:`~gridmap_cli.build.insertion.BatchInserter`):
-    ``"thread"`` overlaps it with decoding on a spare core; ``"inline"``, in the part's own
-    thread, is for a cluster with a worker on every core, where a kernel thread only takes
-    turns with the other workers and its hand-offs cost CPU (a fleet part: 1.2-1.4 s of
-    CPU inline, 1.8-1.9 s with the thread).
+    ``kernel`` is where a part ray-casts (see
+    :class:`~gridmap_cli.mapping.insertion.BatchInserter`): ``"thread"`` overlaps it with
+    decoding on a spare core; ``"inline"``, in the part's own thread, is for a cluster with
+    a worker on every core, where a kernel thread only takes turns with the other workers
+    and its hand-offs cost CPU (a fleet part: 1.2-1.4 s of CPU inline, 1.8-1.9 s with the
+    thread).
     """
 
     format_name: str | None = None
@@ -201,9 +208,9 @@ def run_part(part: Part, job: BuildJob) -> PartResult:
 
 
 def _run(part: Part, job: BuildJob) -> PartResult:
-    from gridmap_cli.build.pipeline import _sensor_models
     from gridmap_cli.core.evidence import EvidenceGrid
     from gridmap_cli.core.sensor_model import SensorModel
+    from gridmap_cli.mapping.pipeline import _sensor_models
 
     models = _sensor_models(SensorModel, job.model)
     if job.extents.size is not None and job.extents.origin is not None:

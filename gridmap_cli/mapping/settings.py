@@ -1,7 +1,7 @@
 """What a build is asked to do, checked once, and the statistics it reports.
 
 Pose, sensor-model, extent and time-window settings: plain values shared by the pipeline
-modules (:mod:`~gridmap_cli.build.pipeline`, ``planning``, ``insertion``). Each settings
+modules (:mod:`~gridmap_cli.mapping.pipeline`, ``planning``, ``insertion``). Each settings
 class checks its values when it is made (the one place where a build's parameters are
 validated, for the command line and for library callers alike), so a build that cannot
 work is refused before a log is opened.

@@ -7,12 +7,12 @@ import threading
 import numpy as np
 import pytest
 
-from gridmap_cli.build.insertion import BATCH_SCANS, BatchInserter
-from gridmap_cli.build.settings import ModelSettings
 from gridmap_cli.core.grid import OccupancyGrid
 from gridmap_cli.core.kernel_types import InsertStats
 from gridmap_cli.core.records import Pose2D, PosedScan, Scan
 from gridmap_cli.core.sensor_model import SensorModel
+from gridmap_cli.mapping.insertion import BATCH_SCANS, BatchInserter
+from gridmap_cli.mapping.settings import ModelSettings
 
 
 class _SlowGrid:

@@ -12,7 +12,7 @@ import os
 import time
 from pathlib import Path
 
-import gridmap_cli.build.parts as parts
+import gridmap_cli.mapping.parts as parts
 
 _REAL_RUN_PART = getattr(parts, "_real_run_part", parts.run_part)
 

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridmap_cli.build.parallel import build_parallel
-from gridmap_cli.build.parts import BuildJob, plan_parts
-from gridmap_cli.build.pipeline import build_map
 from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.mapping.parallel import build_parallel
+from gridmap_cli.mapping.parts import BuildJob, plan_parts
+from gridmap_cli.mapping.pipeline import build_map
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLES = ROOT / "sample_logs"
@@ -64,7 +64,7 @@ def test_a_part_ray_cast_inline_is_the_serial_map_bit_for_bit() -> None:
 def test_parts_ray_cast_inline_when_every_core_has_a_worker(
     monkeypatch, cores, workers, scheduler, kernel
 ) -> None:
-    import gridmap_cli.build.parallel as parallel
+    import gridmap_cli.mapping.parallel as parallel
 
     monkeypatch.setattr(parallel, "usable_cpus", lambda: cores)
     assert parallel.part_kernel(workers, scheduler) == kernel
@@ -108,7 +108,7 @@ def test_windows_of_a_real_bag_agree_with_the_serial_build() -> None:
 def test_logs_are_cut_so_that_the_workers_share_the_parts_evenly(
     monkeypatch, spans_s, workers, windows
 ) -> None:
-    import gridmap_cli.build.parts as parts_module
+    import gridmap_cli.mapping.parts as parts_module
 
     spans = {f"log{i}": None if s is None else (0, s * 10**9) for i, s in enumerate(spans_s)}
     monkeypatch.setattr(parts_module, "_span", lambda log, job: spans[str(log)])
@@ -315,8 +315,8 @@ def test_when_every_worker_dies_the_build_stops_after_the_timeout(tmp_path: Path
 
 
 def test_the_worker_timeout_default_is_the_library_s() -> None:
-    import gridmap_cli.build.parallel as parallel
     import gridmap_cli.cli.parallel_options as options
+    import gridmap_cli.mapping.parallel as parallel
 
     assert options.WORKER_TIMEOUT_S == parallel.WORKER_TIMEOUT_S
     assert options.Parallel().worker_timeout == parallel.WORKER_TIMEOUT_S
@@ -376,11 +376,11 @@ def test_a_dashboard_needs_a_cluster(tmp_path: Path) -> None:
 _BUILD_WITH_DYING_WORKERS = """
 import json, sys
 from pathlib import Path
-import gridmap_cli.build.parts as parts
+import gridmap_cli.mapping.parts as parts
 parts._real_run_part = parts.run_part
-import tests.build.dying_parts as dying
+import tests.mapping.dying_parts as dying
 parts.run_part = dying.run_part_after_deaths
-from gridmap_cli.build.parallel import build_parallel
+from gridmap_cli.mapping.parallel import build_parallel
 from gridmap_cli.errors import GridmapError
 try:
     result = build_parallel(sys.argv[1:], workers=2)
@@ -470,9 +470,9 @@ def test_progress_counts_the_parts_done_and_their_scans() -> None:
 
 _CLI_WITH_CRASHING_PARTS = """
 import sys
-import gridmap_cli.build.parts as parts
+import gridmap_cli.mapping.parts as parts
 parts._real_run_part = parts.run_part
-import tests.build.dying_parts as dying
+import tests.mapping.dying_parts as dying
 parts.run_part = dying.run_part_after_deaths
 from gridmap_cli.cli.main import main
 main()

@@ -1,7 +1,7 @@
 """Parallel builds: the parts of a build on a Dask cluster, reduced as a tree into one map.
 
-:func:`build_parallel` is :func:`~gridmap_cli.build.pipeline.build_map` on several
-processes. It cuts the logs into parts (:mod:`~gridmap_cli.build.parts`), runs them on a
+:func:`build_parallel` is :func:`~gridmap_cli.mapping.pipeline.build_map` on several
+processes. It cuts the logs into parts (:mod:`~gridmap_cli.mapping.parts`), runs them on a
 local cluster of ``workers`` processes (one thread each, on 127.0.0.1) or on the existing
 cluster at ``scheduler``, and composes the partial grids pairwise, neighbours with
 neighbours, in the order of the logs and then time, so the composition is the serial
@@ -30,11 +30,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from gridmap_cli.build.insertion import Trajectory
-from gridmap_cli.build.kernel_process import usable_cpus
-from gridmap_cli.build.parts import BuildJob, Part, PartResult, combine, plan_parts, raise_failure
-from gridmap_cli.build.pipeline import BuildResult, check_observed
 from gridmap_cli.errors import GridmapError, InputError, ParameterError
+from gridmap_cli.mapping.insertion import Trajectory
+from gridmap_cli.mapping.kernel_process import usable_cpus
+from gridmap_cli.mapping.parts import BuildJob, Part, PartResult, combine, plan_parts, raise_failure
+from gridmap_cli.mapping.pipeline import BuildResult, check_observed
 
 INSTALL_HINT = "parallel builds need Dask: pip install 'gridmap-cli[dask]'"
 ALLOWED_WORKER_DEATHS = 2
@@ -178,7 +178,7 @@ def part_kernel(workers: int | None, scheduler: str | None) -> str:
 
 
 def _run_inline(parts: list[Part], job: BuildJob, on_parts: PartsCallback | None) -> PartResult:
-    from gridmap_cli.build.parts import run_part
+    from gridmap_cli.mapping.parts import run_part
 
     total: PartResult | None = None
     for done, part in enumerate(parts, start=1):
@@ -295,7 +295,7 @@ def _run_telling_errors(run: Callable[[Part, BuildJob], PartResult], part: Part,
 
     Bad input comes back as the result's ``failure``; any other error is raised, and Dask
     runs the part again once: a :data:`PART_ERROR_TOPIC` event first, so that the
-    build's summary counts it. ``run`` is :func:`~gridmap_cli.build.parts.run_part` (a
+    build's summary counts it. ``run`` is :func:`~gridmap_cli.mapping.parts.run_part` (a
     test may give another).
     """
     try:
@@ -315,7 +315,7 @@ def _run_dask(client: Any, parts: list[Part], job: BuildJob,
 
     from distributed import wait
 
-    from gridmap_cli.build.parts import run_part
+    from gridmap_cli.mapping.parts import run_part
 
     keys = [f"gridmap-part-{part.index}-{time.time_ns()}" for part in parts]
     with _Reruns(client, keys) as reruns:
