@@ -1,9 +1,9 @@
 """How to read each log of a build: the pose source, and the scans that pass the window.
 
-:func:`plan_log` looks at an open log's description (:meth:`~LogReader.describe`: its index,
-TF edges and first scan's frame) and makes a :class:`LogPlan`: the pose source the user
-asked for or the best the log offers, what the reader decodes for it, and how to make the
-pose resolver; :func:`scan_filter` counts the
+:func:`plan_log` looks at an open log's description (:meth:`~LogReader.describe`: its
+index, TF edges and first scan's frame) before any of its events is read, and makes a
+:class:`LogPlan`: the pose source the user asked for or the best the log offers, what the
+reader decodes for it, and how to make the pose resolver. :func:`scan_filter` counts the
 scans as they stream and drops those outside the time window; :func:`reporting` tells a
 callback how far the reader has got.
 """
