@@ -17,10 +17,10 @@ from gridmap_cli.core.raycast import (
     KIND_HIT,
     KIND_NO_RETURN,
     InsertStats,
-    reference_cells,
-    reference_insert,
     trace_cells,
 )
+
+from .raycast_reference import reference_cells, reference_insert
 
 # Exactly representable coordinates (multiples of 1/8): float differences, products and
 # quotients behave exactly enough that the kernel must match the exact reference.
