@@ -32,9 +32,11 @@ class InputError(GridmapError, ValueError):
 class RecordError(InputError):
     """One record of a log (a line, a JSON value, a message) is malformed; the rest may be good.
 
-    The only error ``--skip-bad`` skips (see ``ReaderBase.skip_or_raise``). Value parsers
-    raise it with what is wrong (``"column 'x': expected a number, got 'a'"``); the reader
-    puts the file and record in front with :meth:`at`.
+    Value parsers raise it with what is wrong (``"column 'x': expected a number, got
+    'a'"``); the reader puts the file and record in front with :meth:`at`. ``--skip-bad``
+    skips what a reader hands to ``ReaderBase.skip_or_raise``: these, and the
+    :class:`InputError` of a container message that does not decode or convert to a
+    record. Every other error stops the build, with or without ``--skip-bad``.
     """
 
     def at(self, where: str) -> RecordError:

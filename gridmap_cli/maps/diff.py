@@ -5,7 +5,7 @@ cells apart, see :mod:`~gridmap_cli.maps.lattice`, and the same origin yaw); the
 may differ. The comparison runs in the NEW map's frame: a cell of the old map outside the
 new one cannot have changed in a way the new map saw. Each map's cells are classified
 free, occupied or unknown by that map's own thresholds
-(:func:`~gridmap_cli.maps.loading.classify_array`), and cells are compared only where both
+(:func:`~gridmap_cli.maps.classify.classify_array`), and cells are compared only where both
 maps observed them.
 
 The change rule (why: two builds of an unchanged building disagree on single cells along

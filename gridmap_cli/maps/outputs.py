@@ -5,11 +5,14 @@
 
 =========================  ==============================================================
 ``lab.pgm``                the image (binary P5), the file ``lab.yaml`` points at by default
-``lab.png``                the same pixels as PNG (RGBA with transparency in ``scale`` mode)
-``lab.yaml``               the map_server / Nav2 descriptor (:mod:`.map_yaml`)
+                           (pixels: :mod:`.raster`, encoding: :mod:`.images`)
+``lab.png``                the same pixels as PNG (RGBA with transparency in ``scale`` mode;
+                           :mod:`.png`)
+``lab.yaml``               the map_server / Nav2 descriptor (:mod:`.descriptor`)
 ``lab.npy``                the int8 grid, row 0 = lowest y (:mod:`.npy`)
 ``lab.logodds.npz``        the evidence: log-odds, or composed updates (:mod:`.npy`)
-``lab.trajectory.csv``     the trajectory, when one is given (:mod:`.trajectory`)
+``lab.trajectory.csv``     the trajectory, when one is given
+                           (:mod:`gridmap_cli.trajectories`)
 =========================  ==============================================================
 
 ``scale`` mode: unknown cells are transparent, and PGM has no alpha channel. The PGM is
