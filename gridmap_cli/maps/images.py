@@ -4,7 +4,9 @@ r"""Map images: PGM (P5) and PNG encoding as Nav2's map_saver writes them, and d
   is exactly 20 bytes (``nav2_map_server/test/map_saver_cli/test_map_saver_cli.cpp``). PGM
   has no alpha channel: a ``scale`` image (whose unknown cells are transparent) is refused
   unless the caller explicitly accepts dropping the alpha.
-* **PNG** (pillow): ``L`` for trinary and raw, ``RGBA`` for scale. Scale images are written
+* **PNG** (:func:`png_rows`, encoded by :func:`~gridmap_cli.maps.png.encode_png` or
+  streamed by :func:`~gridmap_cli.maps.png.png_chunks`): ``L`` for trinary and raw,
+  ``RGBA`` for scale. Scale images are written
   as RGBA (grey in all three colour channels), as Nav2 does (``TrueColorMatte``:
   "GraphicsMagick seems to have trouble loading the alpha channel when saved with
   GreyscaleMatte"), so every map_server version reads their transparency.
@@ -28,7 +30,6 @@ from numpy.typing import NDArray
 from PIL import Image, UnidentifiedImageError
 
 from gridmap_cli.errors import FormatError, InputError, ParameterError, excerpt
-from gridmap_cli.maps import png
 from gridmap_cli.maps.limits import check_map_size, ensure_memory, memory_error
 from gridmap_cli.maps.raster import RasterImage
 
@@ -81,24 +82,11 @@ def encode_pgm(image: RasterImage, *, drop_alpha: bool = False) -> bytes:
     return encode_pgm_gray(image.gray)
 
 
-def encode_png_array(pixels: NDArray[np.uint8]) -> bytes:
-    """Encode a uint8 picture as PNG: ``(H, W)`` → L, ``(H, W, 3)`` → RGB, ``(H, W, 4)`` → RGBA."""
-    array = np.asarray(pixels)
-    if array.ndim >= 2 and (array.shape[0] == 0 or array.shape[1] == 0):
-        raise ParameterError(f"cannot encode an empty picture (shape {array.shape})")
-    return png.encode_png(array)
-
-
 def png_rows(image: RasterImage) -> NDArray[np.uint8]:
     """Map pixels as PNG rows: grey, or grey with alpha as RGBA (as Nav2 writes scale maps)."""
     if image.alpha is None:
         return image.gray
     return np.stack([image.gray, image.gray, image.gray, image.alpha], axis=-1)
-
-
-def encode_png(image: RasterImage) -> bytes:
-    """Encode map pixels as PNG (L without alpha, RGBA with it)."""
-    return encode_png_array(png_rows(image))
 
 
 # ---------------------------------------------------------------------------- decoding

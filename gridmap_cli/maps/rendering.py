@@ -33,7 +33,8 @@ from gridmap_cli.atomic import write_file_atomic
 from gridmap_cli.core.records import GridMap, Pose2D, floor_index
 from gridmap_cli.errors import ParameterError
 from gridmap_cli.maps.conventions import RENDER_STYLES, UNKNOWN_PIXEL
-from gridmap_cli.maps.images import encode_pgm_gray, encode_png_array
+from gridmap_cli.maps.images import encode_pgm_gray
+from gridmap_cli.maps.png import encode_png
 from gridmap_cli.maps.raster import (
     DEFAULT_FREE_THRESH,
     DEFAULT_OCCUPIED_THRESH,
@@ -257,7 +258,7 @@ def save_picture(picture: NDArray[np.uint8], path: str | Path) -> Path:
     suffix = target.suffix.lower()
     array = np.asarray(picture)
     if suffix == ".png":
-        data = encode_png_array(array)
+        data = encode_png(array)
     elif suffix == ".pgm":
         if array.ndim != 2:
             raise ParameterError(

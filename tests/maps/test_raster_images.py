@@ -7,7 +7,8 @@ import pytest
 from PIL import Image
 
 from gridmap_cli.errors import ParameterError
-from gridmap_cli.maps.images import encode_pgm, encode_png
+from gridmap_cli.maps.images import encode_pgm, png_rows
+from gridmap_cli.maps.png import encode_png
 from gridmap_cli.maps.raster import flip_rows, rasterize, validate_thresholds
 
 from .nav2_golden import NAV2_TESTMAP, nav2_testmap_pgm
@@ -61,9 +62,9 @@ def test_raw_pixels_are_the_values():
 
 def test_png_modes():
     grid = np.array([[0, -1], [100, 50]], dtype=np.int8)
-    trinary = Image.open(io.BytesIO(encode_png(rasterize(grid))))
+    trinary = Image.open(io.BytesIO(encode_png(png_rows(rasterize(grid)))))
     assert trinary.mode == "L"
-    scale = Image.open(io.BytesIO(encode_png(rasterize(grid, "scale"))))
+    scale = Image.open(io.BytesIO(encode_png(png_rows(rasterize(grid, "scale")))))
     assert scale.mode == "RGBA"
     rgba = np.asarray(scale)
     assert rgba[1, 1, 3] == 0  # image row 1 = map row 0, col 1 = the unknown cell
