@@ -58,18 +58,28 @@ class OutputError(GridmapError, OSError):
     """An output file could not be written."""
 
 
-def excerpt(text: str, limit: int = 80) -> str:
-    """``text`` cut to about ``limit`` characters (``...`` marks the cut), for messages.
+EXCERPT_CHARS = 80
+"""Longest quote of a user's input, or of a library's message, in an error message."""
+
+
+def excerpt(text: str, limit: int = EXCERPT_CHARS) -> str:
+    """``text`` on one line, cut to ``limit`` characters (``...`` marks the cut), for messages.
 
     Messages quote what they found, but never an unbounded piece of input (a whole
-    300 KB line, a file name of 300 characters).
+    300 KB line, a file name of 300 characters, a library's multi-line message): runs of
+    white space (newlines included) become one space, and a longer text keeps its start
+    and its end around ``...``. The one way gridmap shortens text; :func:`quoted` applies
+    it to a value's ``repr``.
     """
+    if len(text) <= limit and "\n" not in text and "\r" not in text:
+        return text
+    text = " ".join(text.split())
     if len(text) <= limit:
         return text
     keep = max(limit - 3, 2)
     return f"{text[: keep - keep // 3]}...{text[len(text) - keep // 3 :]}"
 
 
-def quoted(value: object, limit: int = 80) -> str:
+def quoted(value: object, limit: int = EXCERPT_CHARS) -> str:
     """``repr(value)`` cut like :func:`excerpt`: what a message says it found."""
     return excerpt(repr(value), limit)

@@ -26,22 +26,6 @@ if TYPE_CHECKING:
 from gridmap_cli.core.records import LogEvent
 from gridmap_cli.errors import InputError
 
-#: Characters of a log's own text (a name, a value, a library's message) quoted in a message.
-QUOTED_CHARS = 120
-
-
-def shorten(text: str, limit: int = QUOTED_CHARS) -> str:
-    """``text`` on one line, cut to ``limit`` characters (with ``...`` and the full length).
-
-    Messages quote what a log holds; a damaged log may hold kilobytes where a name belongs.
-    """
-    if len(text) <= limit and "\n" not in text:
-        return text
-    text = " ".join(text.split())
-    if len(text) <= limit:
-        return text
-    return f"{text[:limit]}... ({len(text)} characters)"
-
 
 @dataclass(frozen=True)
 class ReadOptions:

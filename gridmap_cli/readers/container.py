@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, ClassVar, NamedTuple, Protocol
 
 from gridmap_cli.core.records import LogEvent, TransformStamped
-from gridmap_cli.errors import InputError
+from gridmap_cli.errors import InputError, excerpt
 from gridmap_cli.readers import topic_choice as tc
 from gridmap_cli.readers.base import (
     LogInfo,
@@ -27,7 +27,6 @@ from gridmap_cli.readers.base import (
     ReadProgress,
     ReadStats,
     TopicInfo,
-    shorten,
 )
 from gridmap_cli.readers.message_types import TF_TYPES, is_static_topic
 from gridmap_cli.readers.ros_messages import convert, records
@@ -82,12 +81,16 @@ class Container(Protocol):
         ...
 
 
+LIBRARY_MESSAGE_CHARS = 120
+"""Characters of a library's own message quoted (more than of a value: it explains)."""
+
+
 def describe_err(err: BaseException) -> str:
     """A library's exception as one short line (its type when it says nothing useful)."""
     text = str(err).strip()
     if isinstance(err, AssertionError) or not text:
         return f"{type(err).__name__} inside the library (the file looks damaged)"
-    return shorten(text)
+    return excerpt(text, LIBRARY_MESSAGE_CHARS)
 
 
 class ContainerReader(ReaderBase):

@@ -15,12 +15,11 @@ from typing import IO, ClassVar, TypeVar
 import numpy as np
 
 from gridmap_cli.core.records import LogEvent, Pose2D, Scan
-from gridmap_cli.errors import InputError, RecordError
+from gridmap_cli.errors import InputError, RecordError, quoted
 from gridmap_cli.readers.base import LogInfo, ReadOptions, ReadStats
 from gridmap_cli.readers.text_base import TextReaderBase
 from gridmap_cli.readers.text_values import (
     check_units,
-    excerpt,
     parse_coordinate,
     parse_finite,
     parse_reading,
@@ -125,7 +124,7 @@ class CsvReader(TextReaderBase):
         if problems:
             raise self._err(
                 lines.lineno,
-                f"bad header {excerpt(','.join(names))}: {excerpt('; '.join(problems))}; "
+                f"bad header {quoted(','.join(names))}: {quoted('; '.join(problems))}; "
                 f"{expected} (columns in any order)",
             )
         return {name: i for i, name in enumerate(names)}

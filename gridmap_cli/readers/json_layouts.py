@@ -19,11 +19,10 @@ import numpy as np
 
 from gridmap_cli.core.records import IDENTITY_POSE, Pose2D, Scan
 from gridmap_cli.core.timestamps import parse_seconds_ns
-from gridmap_cli.errors import RecordError
+from gridmap_cli.errors import EXCERPT_CHARS, RecordError, excerpt
 from gridmap_cli.readers.json_scanner import JsonNumber
 from gridmap_cli.readers.text_values import (
     COORDINATE_LIMIT_M,
-    EXCERPT_CHARS,
     check_coordinate,
     check_reading,
     check_stamp_ns,
@@ -45,7 +44,7 @@ def kind(value: Any) -> str:
         return "a boolean"
     if isinstance(value, (int, float, JsonNumber)):
         text = str(value)
-        return f"the number {text if len(text) <= EXCERPT_CHARS else text[:EXCERPT_CHARS] + '...'}"
+        return f"the number {excerpt(text)}"
     if isinstance(value, str):
         return f"the string {short(value)}"
     if isinstance(value, list):
@@ -56,7 +55,7 @@ def kind(value: Any) -> str:
 def short(value: Any) -> str:
     """A repr of a JSON value cut to about 80 characters (never the whole record)."""
     text = repr(str(value)) if isinstance(value, JsonNumber) else _REPR.repr(value)
-    return text if len(text) <= EXCERPT_CHARS else text[: EXCERPT_CHARS - 3] + "..."
+    return excerpt(text)
 
 
 def to_float(value: Any) -> float | None:

@@ -25,9 +25,9 @@ from collections.abc import Collection, Iterator
 from pathlib import Path
 from typing import IO, Any, ClassVar, NamedTuple
 
-from gridmap_cli.errors import FormatError, InputError
+from gridmap_cli.errors import FormatError, InputError, excerpt, quoted
 from gridmap_cli.readers import dependency_internals as internals
-from gridmap_cli.readers.base import TopicInfo, shorten
+from gridmap_cli.readers.base import TopicInfo
 from gridmap_cli.readers.container import ContainerReader, MessageStream, describe_err
 from gridmap_cli.readers.message_types import normalize_msgtype
 from gridmap_cli.readers.typestore import bind, build_typestore
@@ -279,8 +279,8 @@ class McapFile:
                 decode = bind(store.deserialize_ros1, msgtype)
             else:
                 raise InputError(
-                    f"{self.label}: channel {shorten(channel.topic)} uses message encoding "
-                    f"{shorten(repr(encoding))}, which gridmap cannot decode (cdr, ros1 or json)"
+                    f"{self.label}: channel {excerpt(channel.topic)} uses message encoding "
+                    f"{quoted(encoding)}, which gridmap cannot decode (cdr, ros1 or json)"
                 )
             streams[channel.id] = MessageStream(channel.topic, msgtype, decode)
         return streams

@@ -11,8 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePath
 from typing import Any
 
-from gridmap_cli.errors import InputError
-from gridmap_cli.readers.base import shorten
+from gridmap_cli.errors import InputError, excerpt, quoted
 from gridmap_cli.safe_yaml import load_yaml
 
 METADATA_FILE = "metadata.yaml"
@@ -54,7 +53,7 @@ def read_metadata(folder: Path) -> Rosbag2Metadata:
         where = f"{_ROOT}.relative_file_paths[{index}]"
         file = folder / PurePath(check.text(name, where)).name
         if not file.exists():
-            raise InputError(f"{path}: {where}: names {shorten(str(name))}, which is missing")
+            raise InputError(f"{path}: {where}: names {excerpt(str(name))}, which is missing")
         files.append(file)
     if not files:
         raise InputError(f"{path}: {_ROOT}.relative_file_paths: names no storage file")
@@ -90,7 +89,7 @@ class _Checker:
         self.path = path
 
     def fail(self, where: str, expected: str, value: Any) -> InputError:
-        got = "nothing" if value is None else shorten(repr(value), 60)
+        got = "nothing" if value is None else quoted(value, 60)
         return InputError(f"{self.path}: {where or 'the document'}: expected {expected}, got {got}")
 
     def key(self, mapping: dict[str, Any], key: str, where: str) -> Any:

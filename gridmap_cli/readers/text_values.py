@@ -4,7 +4,8 @@ Every value enters here, so every text reader refuses the same things with the s
 a field that is not a number, a coordinate or a reading that is not finite or lies beyond
 :data:`COORDINATE_LIMIT_M`, a time that does not fit :data:`STAMP_LIMIT_NS`. The failures
 are :class:`~gridmap_cli.errors.RecordError` (``--skip-bad`` skips them) whose message says
-what was expected and quotes at most :data:`EXCERPT_CHARS` characters of the input. The
+what was expected and quotes at most
+:data:`~gridmap_cli.errors.EXCERPT_CHARS` characters of the input. The
 bounds are documented in ``docs/formats.md``.
 """
 
@@ -16,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gridmap_cli.core.timestamps import parse_seconds_ns
-from gridmap_cli.errors import ParameterError, RecordError
+from gridmap_cli.errors import ParameterError, RecordError, quoted
 from gridmap_cli.readers.base import ReadOptions
 
 #: Largest |x|, |y| of a pose and |r| of a finite range reading, in metres: 10,000 km,
@@ -26,17 +27,8 @@ COORDINATE_LIMIT_M = 1e7
 #: 1970): the difference of any two stamps fits a signed 64-bit integer, and every ROS
 #: time (uint32 seconds) is inside.
 STAMP_LIMIT_NS = 1 << 62
-#: Longest quote of the input in an error message (characters).
-EXCERPT_CHARS = 80
 
 _SECONDS_LIMIT = f"{STAMP_LIMIT_NS // 1_000_000_000} s"
-
-
-def excerpt(text: str) -> str:
-    """``repr(text)``, cut to about :data:`EXCERPT_CHARS` characters (``'abc'...``)."""
-    if len(text) <= EXCERPT_CHARS - 2:
-        return repr(text)
-    return repr(text[: EXCERPT_CHARS - 5]) + "..."
 
 
 def parse_number(text: str, what: str) -> float:
@@ -44,14 +36,14 @@ def parse_number(text: str, what: str) -> float:
     try:
         return float(text)
     except ValueError:
-        raise RecordError(f"{what}: expected a number, got {excerpt(text)}") from None
+        raise RecordError(f"{what}: expected a number, got {quoted(text)}") from None
 
 
 def parse_finite(text: str, what: str) -> float:
     """The float of ``text``, which must be finite (angles, headings)."""
     value = parse_number(text, what)
     if not math.isfinite(value):
-        raise RecordError(f"{what}: expected a finite number, got {excerpt(text)}")
+        raise RecordError(f"{what}: expected a finite number, got {quoted(text)}")
     return value
 
 
@@ -60,7 +52,7 @@ def parse_count(text: str, what: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise RecordError(f"{what}: expected a count, got {excerpt(text)}") from None
+        raise RecordError(f"{what}: expected a count, got {quoted(text)}") from None
     if value < 0:
         raise RecordError(f"{what}: expected a count >= 0, got {value}")
     return value
@@ -88,7 +80,7 @@ def parse_coordinate(text: str, what: str) -> float:
     if -COORDINATE_LIMIT_M <= value <= COORDINATE_LIMIT_M:
         return value
     if not math.isfinite(value):
-        raise RecordError(f"{what}: expected a finite number, got {excerpt(text)}")
+        raise RecordError(f"{what}: expected a finite number, got {quoted(text)}")
     return check_coordinate(value, what)
 
 
@@ -113,7 +105,7 @@ def parse_reading(text: str, what: str, divisor: float = 1.0) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise RecordError(f"{what}: expected a number, got {excerpt(text)}") from None
+        raise RecordError(f"{what}: expected a number, got {quoted(text)}") from None
     if -COORDINATE_LIMIT_M * divisor <= value <= COORDINATE_LIMIT_M * divisor:
         return value
     return check_reading(value, what, divisor)
@@ -155,7 +147,7 @@ def parse_stamp_ns(text: str, what: str) -> int:
         ns = parse_seconds_ns(text)
     except ValueError:
         raise RecordError(
-            f"{what}: expected a decimal number of seconds, got {excerpt(text)}"
+            f"{what}: expected a decimal number of seconds, got {quoted(text)}"
         ) from None
     return check_stamp_ns(ns, what)
 

@@ -11,8 +11,8 @@ import difflib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-from gridmap_cli.errors import InputError
-from gridmap_cli.readers.base import ReadOptions, shorten
+from gridmap_cli.errors import InputError, excerpt
+from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.message_types import ODOM_TYPES, POSE_TYPES, SCAN_TYPES, TF_TYPES
 
 #: Topics named at most in one error message; the rest are counted.
@@ -36,7 +36,7 @@ class TopicPlan:
 
 def _listing(topics: Iterable[str]) -> str:
     """The names, sorted and each cut to a readable length (a damaged log's may be long)."""
-    names = sorted(shorten(name) for name in topics)
+    names = sorted(excerpt(name) for name in topics)
     if len(names) > LISTED_TOPICS:
         names[LISTED_TOPICS:] = [f"and {len(names) - LISTED_TOPICS} more"]
     return ", ".join(names) if names else "none"
@@ -94,7 +94,7 @@ def _missing(label: str, what: str, name: str, present: list[str], types: dict[s
     closest = closest_topic(name, present, types)
     hint = f" (did you mean {closest}?)" if closest else ""
     return (
-        f"{label}: {what} {shorten(name)} is not in the log{hint}; "
+        f"{label}: {what} {excerpt(name)} is not in the log{hint}; "
         f"{what}s present: {_listing(present)}"
     )
 
@@ -119,7 +119,7 @@ def select_topics(label: str, types: dict[str, str], options: ReadOptions) -> To
                 raise InputError(_missing(label, "scan topic", requested, present_scans, types))
             if types[topic] not in SCAN_TYPES:
                 raise InputError(
-                    f"{label}: topic {topic} is {shorten(types[topic])}, not a laser scan; "
+                    f"{label}: topic {topic} is {excerpt(types[topic])}, not a laser scan; "
                     f"scan topics present: {_listing(present_scans)}"
                 )
             if topic not in scans:
@@ -147,7 +147,7 @@ def select_topics(label: str, types: dict[str, str], options: ReadOptions) -> To
             raise InputError(_missing(label, "pose topic", options.odom_topic, present, types))
         if types[topic] not in POSE_TYPES:
             raise InputError(
-                f"{label}: topic {topic} is {shorten(types[topic])}, not an odometry or pose "
+                f"{label}: topic {topic} is {excerpt(types[topic])}, not an odometry or pose "
                 "message; "
                 f"odometry/pose topics present: {_listing(pose_topics_of(types))}"
             )

@@ -10,8 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
-from gridmap_cli.errors import InputError
-from gridmap_cli.readers.base import shorten
+from gridmap_cli.errors import InputError, excerpt
 
 
 def bind(deserialize: Callable[[bytes, str], Any], msgtype: str) -> Callable[[bytes], Any]:
@@ -93,8 +92,8 @@ def _build_typestore(
                 typs.update(get_types_from_msg(text, msgtype))
         except (TypesysError, ValueError, KeyError, AssertionError) as err:
             raise InputError(
-                f"{label}: the embedded message definition of {shorten(msgtype)} cannot be "
-                f"parsed: {shorten(str(err))}"
+                f"{label}: the embedded message definition of {excerpt(msgtype)} cannot be "
+                f"parsed: {excerpt(str(err))}"
             ) from err
         embedded.add(msgtype)
     if "roslib/msg/Header" in typs:
@@ -108,7 +107,7 @@ def _build_typestore(
         unknown = sorted(m for m in missing if m not in builtin.fielddefs)
         if unknown:
             raise InputError(
-                f"{label}: no message definition for {shorten(', '.join(unknown))} in the log, and "
+                f"{label}: no message definition for {excerpt(', '.join(unknown))} in the log, and "
                 "rosbags does not know the type"
             )
         if not embedded:
@@ -121,6 +120,6 @@ def _build_typestore(
         store.register(typs)
     except TypesysError as err:
         raise InputError(
-            f"{label}: conflicting message definitions: {shorten(str(err))}"
+            f"{label}: conflicting message definitions: {excerpt(str(err))}"
         ) from err
     return store

@@ -320,8 +320,9 @@ def test_error_lines_cut_a_long_schema_name(tmp_path: Path) -> None:
     with McapReader(path, ReadOptions()) as reader, pytest.raises(InputError) as err:
         list(reader.events())
     assert "no LaserScan topic" in str(err.value) and len(str(err.value)) < 300
-    assert f"/odd ({name[:40]}" in str(err.value)  # the name cut, its length told
-    assert f"({len('/odd ()') + len(name)} characters)" in str(err.value)
+    assert f"/odd ({name[:40]}" in str(err.value)  # the name cut: its start...
+    assert str(err.value).endswith("X" * 20 + ")") and "X...X" in str(err.value)  # ...its end
+    assert "X" * 80 not in str(err.value)
 
 
 def test_progress_counts_the_messages_the_read_visits(tmp_path: Path) -> None:

@@ -18,10 +18,9 @@ from click.testing import CliRunner
 
 from gridmap_cli.cli.main import cli
 from gridmap_cli.core.records import Scan
-from gridmap_cli.errors import InputError
+from gridmap_cli.errors import EXCERPT_CHARS, InputError
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.registry import open_log
-from gridmap_cli.readers.text_values import EXCERPT_CHARS
 
 HEADER = "timestamp,x,y,theta,angle,distance"
 GOOD_ROW = "1.0,0,0,0,0,1.5"

@@ -12,12 +12,10 @@ from hypothesis import strategies as st
 from gridmap_cli.errors import InputError, RecordError
 from gridmap_cli.readers.text_values import (
     COORDINATE_LIMIT_M,
-    EXCERPT_CHARS,
     STAMP_LIMIT_NS,
     check_reading,
     check_reading_array,
     check_stamp_ns,
-    excerpt,
     parse_coordinate,
     parse_count,
     parse_finite,
@@ -41,23 +39,6 @@ def test_record_error_is_an_input_error_located_once() -> None:
     assert isinstance(located, InputError) and isinstance(located, ValueError)
     assert str(located) == "run.csv: line 3: column 'x': expected a number, got 'a'"
     assert str(err) == "column 'x': expected a number, got 'a'"  # the original is unchanged
-
-
-@given(st.text(max_size=2000))
-def test_excerpt_is_short_and_a_prefix(text: str) -> None:
-    quoted = excerpt(text)
-    if len(text) <= EXCERPT_CHARS - 2:
-        assert quoted == repr(text)
-    else:
-        assert quoted.endswith("...")
-        assert len(text) > EXCERPT_CHARS - 2
-        assert quoted == repr(text[: EXCERPT_CHARS - 5]) + "..."
-
-
-def test_excerpt_of_a_long_field() -> None:
-    quoted = excerpt("9" * 300_000)
-    assert len(quoted) == EXCERPT_CHARS  # quotes and "..." included
-    assert quoted.startswith("'999") and quoted.endswith("'...")
 
 
 @pytest.mark.parametrize("text", ["1.5", "-0", "1e7", "-1e7", "  2.5 ", "nan", "inf"])
