@@ -99,7 +99,7 @@ def make_workload(tmp: Path, scans: int, beams: int) -> dict[str, object]:
 
 def run_ours(w: dict) -> tuple[float, float, OccupancyGrid]:
     """``insert_scan`` once per scan on a fresh grid: (wall s, CPU s, grid)."""
-    g = OccupancyGrid.from_corner(w["width"], w["height"], w["res"], (0.0, 0.0),
+    g = OccupancyGrid.from_origin(w["width"], w["height"], w["res"], (0.0, 0.0),
                                   model=ANCHOR_MODEL)  # fmt: skip
     poses, angles, ranges = w["poses"], w["angles"], w["ranges"]
     c0, t0 = time.thread_time(), time.perf_counter()

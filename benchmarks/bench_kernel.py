@@ -144,8 +144,8 @@ def run_c(f, grid: OccupancyGrid, poses, angles, ranges):
     rmin, rmax = np.zeros(n), np.full(n, RANGE_MAX)
     counts = np.zeros(6, dtype=np.int64)
     m = grid.model
-    ax, ay = grid.anchor
-    kx, ky = 0, 0  # a from_corner grid: lattice cell 0 is column 0, row 0
+    ax, ay = grid.geometry.anchor
+    kx, ky = grid.geometry.anchor_cell  # a from_origin grid: column 0, row 0
     ptr = lambda a: a.ctypes.data  # noqa: E731
     f(ptr(lo), ptr(mark), lo.shape[0], lo.shape[1], 0, ptr(np.ascontiguousarray(poses)), n,
       ptr(offsets), ptr(flat_a), ptr(flat_r), ptr(rmin), ptr(rmax), -1.0, ax, ay, RES, kx, ky,
@@ -169,7 +169,7 @@ def run_kernel(grid: OccupancyGrid, poses, angles, ranges):
     m = grid.model
     _, hits, misses = raycast.insert_beams(
         lo, mark, 0, np.ascontiguousarray(poses[:, :2]), offsets, ex, ey, kind,
-        (*grid.anchor, RES, 0, 0), (m.hit, m.miss, m.clamp_min, m.clamp_max),
+        grid.geometry, (m.hit, m.miss, m.clamp_min, m.clamp_max),
     )  # fmt: skip
     return lo, hits + misses
 

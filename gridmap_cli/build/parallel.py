@@ -260,8 +260,8 @@ def _finish(result: PartResult, job: BuildJob, logs: list[Path],
         anchor = (0.0, 0.0)
     grid = EvidenceGrid.values_grid(placed, job.resolution, anchor)  # type: ignore[arg-type]
     result_map = grid.to_map(margin_cells=extents.margin_cells, crop=not fixed)
-    col = round((result_map.origin[0] - grid.corner[0]) / job.resolution)
-    row = round((result_map.origin[1] - grid.corner[1]) / job.resolution)
+    col = round((result_map.origin[0] - grid.geometry.origin[0]) / job.resolution)
+    row = round((result_map.origin[1] - grid.geometry.origin[1]) / job.resolution)
     evidence = placed.evidence.window(col, row, result_map.width, result_map.height)
     stats.seconds = time.perf_counter() - started
     return ParallelBuildResult(

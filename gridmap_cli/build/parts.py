@@ -206,7 +206,7 @@ def _run(part: Part, job: BuildJob) -> PartResult:
     models = _sensor_models(SensorModel, job.model)
     if job.extents.size is not None and job.extents.origin is not None:
         width, height = job.extents.size
-        grid = EvidenceGrid.from_corner(width, height, job.resolution, job.extents.origin,
+        grid = EvidenceGrid.from_origin(width, height, job.resolution, job.extents.origin,
                                         model=models[""])
     else:
         grid = EvidenceGrid.growing(job.resolution, model=models[""])

@@ -195,7 +195,7 @@ def build_map(
         check_size(extents.size[0], extents.size[1], resolution, DEFAULT_MAX_CELLS)
         check_map_memory(extents.size[0], extents.size[1], resolution)
         new_grid = functools.partial(
-            OccupancyGrid.from_corner, extents.size[0], extents.size[1], resolution,
+            OccupancyGrid.from_origin, extents.size[0], extents.size[1], resolution,
             extents.origin, model=models[""],
         )
     else:

@@ -14,6 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from gridmap_cli.core.geometry import check_resolution as check_resolution  # the one check
 from gridmap_cli.core.pose_resolver import SOURCES
 from gridmap_cli.core.records import Pose2D
 from gridmap_cli.errors import ParameterError
@@ -22,8 +23,6 @@ from gridmap_cli.readers.base import ReadProgress
 LARGEST_METRES = 1e9
 """Largest distance or coordinate a setting may have (a million km): beyond it, cell
 arithmetic in float64 loses the centimetres and, far enough out, overflows."""
-SMALLEST_RESOLUTION = 1e-6
-"""Finest map resolution (a micron): 32767 cells a side are then 3 cm."""
 LARGEST_SECONDS = 9e9
 """Largest duration or time offset a setting may have: nanosecond stamps are int64."""
 
@@ -49,12 +48,6 @@ def check_number(name: str, value: float | None, *, low: float = 0.0, high: floa
         bound = ">" if low_open else ">="
         raise ParameterError(f"{name} must be a number {bound} {low:g} and <= {high:g}, "
                              f"not {value:g}")
-
-
-def check_resolution(resolution: float) -> None:
-    """Refuse a map resolution outside ``[SMALLEST_RESOLUTION, LARGEST_METRES]`` metres."""
-    check_number("the resolution (-r)", resolution, low=SMALLEST_RESOLUTION,
-                 high=LARGEST_METRES)
 
 
 def _check_point(name: str, *values: float) -> None:

@@ -27,6 +27,7 @@ from gridmap_cli.cli.options import (
     output_prefix_option,
     positive_float,
     quiet_option,
+    resolution_value,
     saver_threshold_options,
     scan_topic_option,
 )
@@ -151,7 +152,7 @@ _pose_options = option_group(
          "the whole build succeeds (each is written to a temporary file, then renamed); a "
          "failed or interrupted build leaves them untouched.")
 @format_option
-@click.option("-r", "--resolution", default=0.05, callback=positive_float,
+@click.option("-r", "--resolution", default=0.05, callback=resolution_value,
               help="Metres per cell.")
 @_model_options
 @_map_options

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from gridmap_cli.cli.options import FloatPairType, positive_float, threshold_options
+from gridmap_cli.cli.options import FloatPairType, resolution_value, threshold_options
 
 if TYPE_CHECKING:  # numpy behind it: imported when a command runs, not for --help
     from gridmap_cli.maps.loading import LoadedMap, MapOverrides
@@ -41,7 +41,7 @@ def map_reading_options(command: Callable[..., Any]) -> Callable[..., Any]:
             free_help="Read the map with this free threshold instead of its YAML's (0.196 "
                       "for a map saved with 0.25, which reads unknown grey 205 as free).",
         ),
-        click.option("-r", "--resolution", type=float, default=None, callback=positive_float,
+        click.option("-r", "--resolution", type=float, default=None, callback=resolution_value,
                      help="Metres per cell instead of the YAML's (with --origin: a .npy "
                           "with no YAML beside it)."),
         click.option("--origin", type=FloatPairType("X,Y"), default=None,

@@ -142,6 +142,23 @@ def positive_float(ctx: click.Context, param: click.Parameter, value: float | No
     return value
 
 
+def resolution_value(ctx: click.Context, param: click.Parameter, value: float | None) -> Any:
+    """Callback of ``-r/--resolution``: the one resolution check of the grid and the build.
+
+    (:func:`gridmap_cli.core.geometry.check_resolution`, imported here so that ``--help``
+    never loads numpy.)
+    """
+    if value is None:
+        return value
+    from gridmap_cli.core.geometry import check_resolution
+    from gridmap_cli.errors import ParameterError
+
+    try:
+        return check_resolution(value)
+    except ParameterError as err:
+        raise click.BadParameter(str(err)) from None
+
+
 def non_negative_float(ctx: click.Context, param: click.Parameter, value: float | None) -> Any:
     """Callback: the value, if given, must be a finite number >= 0."""
     if value is not None and not (math.isfinite(value) and value >= 0):

@@ -174,7 +174,7 @@ class PlacedEvidence:
 class EvidenceGrid(OccupancyGrid):
     """An occupancy grid that keeps, per cell, the composed update of what it was given.
 
-    Built like :class:`OccupancyGrid` (``growing``, ``from_corner``) and fed through
+    Built like :class:`OccupancyGrid` (``growing``, ``from_origin``) and fed through
     ``insert_scans``, with the same cells and rules as a serial build, in three planes of
     one ``(3, H, W)`` stack that one walk of the kernel updates together
     (:func:`~gridmap_cli.core.raycast.insert_beams_stacked`): the shift (the grid's own
@@ -185,8 +185,8 @@ class EvidenceGrid(OccupancyGrid):
 
     kernel_planes: ClassVar[int] = 3
 
-    def _setup(self, width: int, height: int, *args: object, **kwargs: object) -> None:
-        super()._setup(width, height, *args, **kwargs)  # type: ignore[arg-type]
+    def _setup(self, *args: object, **kwargs: object) -> None:
+        super()._setup(*args, **kwargs)  # type: ignore[arg-type]
         self._stack: NDArray[np.float32] = self._log_odds.base  # see _allocate
 
     def _allocate(self, shape: tuple[int, int]) -> NDArray[np.float32]:
@@ -217,7 +217,7 @@ class EvidenceGrid(OccupancyGrid):
             self._scan_id, hits, misses = raycast.insert_beams_stacked(
                 self._stack, self._mark, self._scan_id, np.ascontiguousarray(poses[:, :2]),
                 offsets, ex, ey, kind,
-                (*self._anchor, self.resolution, self._anchor_col, self._anchor_row),
+                self._geometry,
                 (m.hit, m.miss), ((-math.inf, math.inf), clamp, clamp),
             )  # fmt: skip
             self._touch()
@@ -230,11 +230,12 @@ class EvidenceGrid(OccupancyGrid):
 
     def ensure_contains(self, xmin: float, ymin: float, xmax: float, ymax: float) -> bool:
         """Grow as :meth:`OccupancyGrid.ensure_contains`, the low and high planes too."""
-        before = (self._anchor_col, self._anchor_row)
+        before = self._geometry.anchor_cell
         old = self._stack
         grew = super().ensure_contains(xmin, ymin, xmax, ymax)
         if grew:  # the shift moved into plane 0 of a new stack: move low and high alike
-            ox, oy = self._anchor_col - before[0], self._anchor_row - before[1]
+            kx, ky = self._geometry.anchor_cell
+            ox, oy = kx - before[0], ky - before[1]
             h, w = old.shape[1:]
             self._stack = self._log_odds.base
             self._stack[1:, oy : oy + h, ox : ox + w] = old[1:]
@@ -250,7 +251,8 @@ class EvidenceGrid(OccupancyGrid):
         shift = self._log_odds[cells]
         evidence = Evidence(np.where(np.isnan(shift), np.float32(0), shift).astype(np.float32),
                             self._stack[1][cells].copy(), self._stack[2][cells].copy())
-        return PlacedEvidence(evidence, c0 - self._anchor_col, r0 - self._anchor_row)
+        kx, ky = self._geometry.anchor_cell
+        return PlacedEvidence(evidence, c0 - kx, r0 - ky)
 
     @classmethod
     def values_grid(cls, placed: PlacedEvidence, resolution: float,
@@ -258,10 +260,10 @@ class EvidenceGrid(OccupancyGrid):
                     ) -> OccupancyGrid:
         """A plain grid holding the log-odds of ``placed`` (its window, on the lattice)."""
         h, w = placed.evidence.shape
-        grid = OccupancyGrid.from_corner(w, h, resolution, anchor, model=model,
+        grid = OccupancyGrid.from_origin(w, h, resolution, anchor, model=model,
                                          max_cells=max(w * h, 1))
         # the window's cells keep their lattice indices, so corners come out as serially
-        grid._anchor_col, grid._anchor_row = -placed.col, -placed.row
+        grid._geometry = grid._geometry.resized(w, h, (-placed.col, -placed.row))
         grid._log_odds = placed.evidence.log_odds()
         grid._touch()
         return grid

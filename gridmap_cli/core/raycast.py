@@ -9,9 +9,10 @@ most: the walk is inlined by hand in the kernels for speed.
 
 Coordinates
     The kernel works in *lattice* units: world ``x`` becomes ``u = (x - ax) / res`` for the
-    grid's anchor ``ax`` (a world point on a cell corner) and resolution ``res``. Lattice cell
-    ``i`` covers ``[i, i + 1)`` (half-open, so ``i = floor(u)``, exactly as
-    ``OccupancyGrid.world_to_grid``); it is storage column ``i + kx``. Rows likewise.
+    grid's :class:`~gridmap_cli.core.geometry.GridGeometry` anchor ``ax`` (a world point on a
+    cell corner) and resolution ``res``. Lattice cell ``i`` covers ``[i, i + 1)`` (half-open,
+    so ``i = floor(u)``, exactly as ``GridGeometry.cell``); it is storage column ``i + kx``,
+    ``kx`` the geometry's ``anchor_cell``. Rows likewise.
 
 Which cells a beam touches
     The beam is the closed segment from the sensor's real (float) position ``P0`` to its
@@ -76,6 +77,7 @@ from numba import types
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
+from gridmap_cli.core.geometry import GridGeometry
 from gridmap_cli.core.kernel_types import (
     KIND_CLEAR,
     KIND_DROPPED,
@@ -665,7 +667,7 @@ def insert_beams(
     ex: NDArray[np.float64],
     ey: NDArray[np.float64],
     kind: NDArray[np.uint8],
-    lattice: tuple[float, float, float, int, int],
+    lattice: GridGeometry,
     model: tuple[float, float, float, float],
 ) -> tuple[int, int, int]:
     """Insert classified beams into ``log_odds`` in place.
@@ -679,8 +681,9 @@ def insert_beams(
         ex: world endpoint x of each beam (from :func:`classify_beams`).
         ey: world endpoint y of each beam.
         kind: ``KIND_*`` of each beam.
-        lattice: ``(ax, ay, res, kx, ky)``: anchor, resolution and the storage index of
-            lattice cell 0.
+        lattice: where the cells of ``log_odds`` lie: resolution, the anchor (world corner
+            of lattice cell 0) and its storage ``(col, row)``, ``anchor_cell``; its shape
+            must be ``log_odds``'s.
         model: ``(hit, miss, clamp_min, clamp_max)`` log-odds.
 
     Returns:
@@ -702,7 +705,7 @@ def insert_beams_stacked(
     ex: NDArray[np.float64],
     ey: NDArray[np.float64],
     kind: NDArray[np.uint8],
-    lattice: tuple[float, float, float, int, int],
+    lattice: GridGeometry,
     increments: tuple[float, float],
     clamps: tuple[tuple[float, float], ...],
 ) -> tuple[int, int, int]:
@@ -714,10 +717,14 @@ def insert_beams_stacked(
     ``clamps`` its ``P`` pairs ``(clamp_min, clamp_max)`` (``(-inf, inf)``: no clamp),
     ``increments`` ``(hit, miss)``; the other arguments are those of :func:`insert_beams`.
     """
-    ax, ay, res, kx, ky = lattice
+    ax, ay = lattice.anchor
+    kx, ky = lattice.anchor_cell
+    res = lattice.resolution
     hit, miss = increments
     if planes.ndim != 3 or len(clamps) != planes.shape[0] or not planes.flags.c_contiguous:
         raise ValueError(f"{len(clamps)} clamps for planes of shape {planes.shape}")
+    if planes.shape[1:] != lattice.shape:
+        raise ValueError(f"a lattice of shape {lattice.shape} for planes of shape {planes.shape}")
     return _insert(
         planes, mark, int(scan_id), sensors, offsets, ex, ey, kind,
         float(ax), float(ay), float(res), int(kx), int(ky), float(hit), float(miss),
@@ -741,5 +748,5 @@ def warm_up(planes: int = 1) -> None:
     )
     insert_beams_stacked(
         stack, mark, 0, np.ascontiguousarray(poses[:, :2]), offsets, ex, ey, kind,
-        (0.0, 0.0, 1.0, 0, 0), (0.85, -0.4), ((-2.0, 3.5),) * planes,
+        GridGeometry(1.0, 4, 4), (0.85, -0.4), ((-2.0, 3.5),) * planes,
     )  # fmt: skip

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from gridmap_cli.core.geometry import GridGeometry
+
 FloatArray = NDArray[np.float64]
 
 
@@ -162,19 +164,6 @@ class PosedScan:
 MAX_CELLS_PER_SIDE = 32767
 """Nav2's limit on map width and height (``nav2_map_server`` refuses larger maps)."""
 
-_FAR_INDEX = float(2**62)
-
-
-def floor_index(value: float) -> int:
-    """``floor(value)`` as a cell index, held within +/-2^62: far outside every map.
-
-    A finite world coordinate divided by the resolution can overflow to infinity
-    (``1e308 / 0.05``); such a point is outside the map, not an error. NaN raises
-    ``ValueError``.
-    """
-    return math.floor(min(max(value, -_FAR_INDEX), _FAR_INDEX))
-
-
 @dataclass(frozen=True, slots=True, eq=False)
 class GridMap:
     """A finished map, as writers write it and ``query``/``render``/``info`` read it.
@@ -186,6 +175,7 @@ class GridMap:
         resolution: metres per cell.
         origin: world ``(x, y)`` of the lower-left corner of cell ``(0, 0)`` (the YAML
             ``origin``); cell ``(col, row)`` covers ``[x0 + col*res, x0 + (col+1)*res)``.
+            Resolution, origin and size together are the map's :attr:`geometry`.
         log_odds: the float32 log-odds behind ``occupancy`` (NaN = never observed), when
             known (maps built by gridmap); ``None`` for maps read from images.
     """
@@ -205,12 +195,14 @@ class GridMap:
         """Columns (cells along x)."""
         return int(self.occupancy.shape[1])
 
+    @property
+    def geometry(self) -> GridGeometry:
+        """Where the map's cells lie in the world (anchored at :attr:`origin`)."""
+        return GridGeometry.from_origin(self.resolution, self.origin, self.width, self.height)
+
     def world_to_cell(self, x: float, y: float) -> tuple[int, int]:
         """Return ``(col, row)`` of the cell holding world ``(x, y)`` (floor; may be outside)."""
-        return (
-            floor_index((x - self.origin[0]) / self.resolution),
-            floor_index((y - self.origin[1]) / self.resolution),
-        )
+        return self.geometry.cell(x, y)
 
     def contains(self, col: int, row: int) -> bool:
         """Whether ``(col, row)`` is a cell of this map."""

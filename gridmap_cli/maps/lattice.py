@@ -2,7 +2,8 @@
 
 ``gridmap merge`` and ``gridmap diff`` both take maps of any extents, but only on one
 lattice: the same resolution, and origins a whole number of cells apart (within
-:data:`LATTICE_TOLERANCE` of a cell).
+:data:`LATTICE_TOLERANCE` of a cell), measured on the maps'
+:class:`~gridmap_cli.core.geometry.GridGeometry`.
 """
 
 from __future__ import annotations
@@ -26,15 +27,15 @@ def lattice_offset(old: GridMap, new: GridMap, names: tuple[str, str]) -> tuple[
     Raises:
         InputError: different resolutions, or origins off the shared lattice.
     """
-    res_old, res_new = float(old.resolution), float(new.resolution)
+    old_cells, new_cells = old.geometry, new.geometry
+    res_old, res_new = float(old_cells.resolution), float(new_cells.resolution)
     if abs(res_old - res_new) > RESOLUTION_TOLERANCE * max(res_old, res_new):
         raise InputError(
             f"{names[0]}, {names[1]}: the resolutions differ ({res_old:g} and {res_new:g} m "
             "per cell); the maps must share one resolution"
         )
     offsets = []
-    for axis in (0, 1):
-        cells = (float(old.origin[axis]) - float(new.origin[axis])) / res_new
+    for axis, cells in enumerate(new_cells.cells_from(old_cells)):
         whole = round(cells)
         if not math.isfinite(cells) or abs(cells - whole) > LATTICE_TOLERANCE:
             raise InputError(

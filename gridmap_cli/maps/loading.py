@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from gridmap_cli.core.geometry import check_resolution
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import FormatError, InputError, ParameterError
 from gridmap_cli.maps.classify import DEFAULT_THRESHOLDS, Thresholds
@@ -103,10 +104,8 @@ class MapOverrides:
         self, resolution: float, origin: tuple[float, float]
     ) -> tuple[float, tuple[float, float]]:
         """The ``(resolution, origin)`` to use: the overrides, else the given ones."""
-        if self.resolution is not None and not (
-            math.isfinite(self.resolution) and self.resolution > 0
-        ):
-            raise ParameterError(f"resolution must be a number > 0, not {self.resolution}")
+        if self.resolution is not None:
+            check_resolution(self.resolution, "the resolution override (--resolution)")
         if self.origin is not None and not all(math.isfinite(v) for v in self.origin):
             raise ParameterError(f"origin must be two finite numbers, not {self.origin}")
         return (

@@ -30,7 +30,8 @@ from numpy.typing import NDArray
 from PIL import Image, ImageDraw, ImageFont
 
 from gridmap_cli.atomic import write_file_atomic
-from gridmap_cli.core.records import GridMap, Pose2D, floor_index
+from gridmap_cli.core.geometry import floor_index
+from gridmap_cli.core.records import GridMap, Pose2D
 from gridmap_cli.errors import ParameterError
 from gridmap_cli.maps.conventions import RENDER_STYLES, UNKNOWN_PIXEL
 from gridmap_cli.maps.images import encode_pgm_gray
@@ -78,8 +79,7 @@ def world_to_pixel(map_: GridMap, x: float, y: float, scale: int = 1) -> tuple[i
     At ``scale`` 1 it is the pixel of the cell :meth:`GridMap.world_to_cell` finds, with the
     row flipped; at higher scales, the sub-pixel of that cell's block. May lie outside.
     """
-    col_f = (x - map_.origin[0]) / map_.resolution
-    row_f = (y - map_.origin[1]) / map_.resolution
+    col_f, row_f = map_.geometry.lattice_point(x, y)  # cell units from the map's origin
     return floor_index(col_f * scale), map_.height * scale - 1 - floor_index(row_f * scale)
 
 

@@ -73,7 +73,7 @@ def test_ranges_in_flight_stay_within_the_byte_bound(monkeypatch: pytest.MonkeyP
 
 @pytest.mark.parametrize("kernel", ["thread", "inline"])
 def test_in_process_kernels_insert_into_the_given_grid(kernel: str) -> None:
-    grid = OccupancyGrid.from_corner(40, 10, 0.1, (-1.0, -0.5))
+    grid = OccupancyGrid.from_origin(40, 10, 0.1, (-1.0, -0.5))
     inserter = BatchInserter(lambda: grid, {"": grid.model}, ModelSettings(), None, kernel)
     try:
         pose = Pose2D(0.05, 0.05, 0.0)
@@ -88,7 +88,7 @@ def test_in_process_kernels_insert_into_the_given_grid(kernel: str) -> None:
 
 
 def test_the_inline_kernel_runs_each_full_batch_in_the_callers_thread() -> None:
-    grid = OccupancyGrid.from_corner(40, 10, 0.1, (-1.0, -0.5))
+    grid = OccupancyGrid.from_origin(40, 10, 0.1, (-1.0, -0.5))
     threads: list[threading.Thread] = []
     insert = grid.insert_scans
 

@@ -50,7 +50,7 @@ def test_helper_and_thread_make_the_same_map(name: str) -> None:
 
 def test_helper_inserts_into_the_grid_it_was_given() -> None:
     """A fixed grid keeps its extent; the stats are the kernel's own counts."""
-    grid = OccupancyGrid.from_corner(40, 20, 0.1, (-1.0, -1.0))
+    grid = OccupancyGrid.from_origin(40, 20, 0.1, (-1.0, -1.0))
     helper = KernelProcess()
     try:
         helper.start(grid)
@@ -286,7 +286,7 @@ def test_the_grid_comes_back_through_shared_memory_and_leaves_no_file() -> None:
 
     if not shared_storage.SHARED_DIRECTORY.is_dir():
         pytest.skip("no /dev/shm on this machine")
-    grid = OccupancyGrid.from_corner(300, 200, 0.1, (-15.0, -10.0))
+    grid = OccupancyGrid.from_origin(300, 200, 0.1, (-15.0, -10.0))
     helper = KernelProcess()
     try:
         helper.start(grid)

@@ -217,8 +217,8 @@ def test_several_logs_into_one_map(tmp_path: Path) -> None:
         (["--start", "-1"], ["--start", ">= 0"]),
         (["--end", "nan"], ["--end", ">= 0"]),
         # finite but huge: refused where they enter, never a traceback
-        (["-r", "1e-320"], ["the resolution (-r)", ">= 1e-06"]),
-        (["-r", "1e300"], ["the resolution (-r)", "<= 1e+09"]),
+        (["-r", "1e-320"], ["--resolution", "the resolution", ">= 1e-06"]),
+        (["-r", "1e300"], ["--resolution", "the resolution", "<= 1e+09"]),
         (["--pose", "1e308,0,0"], ["--pose", "beyond 1e+09 m"]),
         (["--sensor-offset", "0,-1e12,0"], ["--sensor-offset", "beyond 1e+09 m"]),
         (["--start", "1e308"], ["--start", "<= 9e+09"]),

@@ -96,7 +96,7 @@ def test_a_growing_evidence_grid_keeps_its_planes_where_a_fixed_one_has_them():
     rng = np.random.default_rng(7)
     angles = np.linspace(-math.pi, math.pi, 90, endpoint=False)
     grown = EvidenceGrid.growing(0.1, anchor=(-20.0, -20.0), chunk_cells=16)
-    fixed = EvidenceGrid.from_corner(400, 400, 0.1, (-20.0, -20.0))
+    fixed = EvidenceGrid.from_origin(400, 400, 0.1, (-20.0, -20.0))
     plain = OccupancyGrid.growing(0.1, anchor=(-20.0, -20.0), chunk_cells=16)
     for step in range(12):  # a widening spiral: the growing grid grows on every side
         radius, turn = 0.6 * step, 1.9 * step

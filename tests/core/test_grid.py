@@ -42,14 +42,14 @@ def test_world_to_grid_arrays():
     gx, gy = g.world_to_grid(np.array([-0.25, 0.25, 1.0]), np.array([0.5, -0.5, -1.0]))
     assert gx.tolist() == [49, 50, 52]
     assert gy.tolist() == [51, 49, 48]
-    cx, cy = g.grid_to_world(np.array([49, 50]), np.array([50, 51]))
+    cx, cy = g.geometry.centres(np.array([49, 50]), np.array([50, 51]))
     assert cx.tolist() == [-0.25, 0.25] and cy.tolist() == [0.25, 0.75]
 
 
-def test_grid_to_world_is_the_cell_centre():
+def test_geometry_centre_is_the_cell_centre():
     g = OccupancyGrid(100, 100, 0.5)
-    assert g.grid_to_world(50, 50) == (0.25, 0.25)
-    assert g.grid_to_world(49, 48) == (-0.25, -0.75)
+    assert g.geometry.centre(50, 50) == (0.25, 0.25)
+    assert g.geometry.centre(49, 48) == (-0.25, -0.75)
 
 
 coord = st.floats(min_value=-1e4, max_value=1e4, allow_nan=False)
@@ -60,7 +60,7 @@ coord = st.floats(min_value=-1e4, max_value=1e4, allow_nan=False)
 def test_round_trip_world_grid_world(x, y, res):
     g = OccupancyGrid(10, 10, res)
     gx, gy = g.world_to_grid(x, y)
-    cx, cy = g.grid_to_world(gx, gy)
+    cx, cy = g.geometry.centre(gx, gy)
     tol = res * 1e-9 + 1e-9
     assert abs(cx - x) <= res / 2 + tol and abs(cy - y) <= res / 2 + tol
     assert g.world_to_grid(cx, cy) == (gx, gy)
@@ -71,13 +71,13 @@ def test_round_trip_world_grid_world(x, y, res):
     st.integers(-(10**5), 10**5), st.integers(-(10**5), 10**5), st.sampled_from([0.05, 0.3, 2.0])
 )
 def test_round_trip_grid_world_grid(gx, gy, res):
-    g = OccupancyGrid.from_corner(10, 10, res, (-3.7, 12.1))
-    assert g.world_to_grid(*g.grid_to_world(gx, gy)) == (gx, gy)
+    g = OccupancyGrid.from_origin(10, 10, res, (-3.7, 12.1))
+    assert g.world_to_grid(*g.geometry.centre(gx, gy)) == (gx, gy)
 
 
-def test_from_corner_and_bounds():
-    g = OccupancyGrid.from_corner(40, 20, 0.05, (-3.7, 12.1))
-    assert g.corner == (-3.7, 12.1)
+def test_from_origin_and_bounds():
+    g = OccupancyGrid.from_origin(40, 20, 0.05, (-3.7, 12.1))
+    assert g.geometry.origin == (-3.7, 12.1)
     assert g.world_to_grid(-3.7, 12.1) == (0, 0)
     assert g.world_to_grid(-3.7 + 0.05 * 40 - 1e-9, 12.1) == (39, 0)
     g = OccupancyGrid.from_bounds(-5.0, -2.0, 5.0, 3.0, 0.05)
@@ -169,7 +169,7 @@ def test_update_cell_out_of_bounds_and_bad_accuracy():
 
 def _fixed(res=0.1, model=None):
     # 100 x 100 cells, corner (-5, -5): world x -> lattice (x + 5) / res
-    return OccupancyGrid.from_corner(100, 100, res, (-5.0, -5.0), model=model)
+    return OccupancyGrid.from_origin(100, 100, res, (-5.0, -5.0), model=model)
 
 
 def _observed(g):
@@ -334,7 +334,7 @@ def test_decay_limits():
 
 def test_growing_grid_keeps_lattice_and_values():
     rng = np.random.default_rng(11)
-    fixed = OccupancyGrid.from_corner(700, 700, 0.05, (-10.0, -10.0))
+    fixed = OccupancyGrid.from_origin(700, 700, 0.05, (-10.0, -10.0))
     grow = OccupancyGrid.growing(0.05, chunk_cells=16)
     grown = 0
     for step in range(6):
@@ -345,7 +345,7 @@ def test_growing_grid_keeps_lattice_and_values():
         grow.insert_scans(poses, angles, ranges, range_max=3.5)
         grown += grow.width != w0
         # the corner stays on the lattice anchored at world (0, 0)
-        cx, cy = grow.corner
+        cx, cy = grow.geometry.origin
         assert abs(cx / 0.05 - round(cx / 0.05)) < 1e-9
         assert abs(cy / 0.05 - round(cy / 0.05)) < 1e-9
     assert grown >= 2

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gridmap_cli.core import raycast as rc
+from gridmap_cli.core.geometry import GridGeometry
 from gridmap_cli.core.raycast import (
     KIND_CLEAR,
     KIND_DROPPED,
@@ -127,6 +128,13 @@ HIT, MISS, CMIN, CMAX = 1.0, -0.5, -2.0, 3.5
 MODEL = (HIT, MISS, CMIN, CMAX)
 
 
+def _geo(lattice, log_odds) -> GridGeometry:
+    """The kernel's lattice argument for ``(ax, ay, res, kx, ky)`` and a ``(H, W)`` array."""
+    ax, ay, res, kx, ky = lattice
+    h, w = log_odds.shape
+    return GridGeometry(res, w, h, (ax, ay), (kx, ky))
+
+
 def _insert(lo, mark, sensor, beams, kx=0, ky=0, scan_id=0):
     """Insert one scan given in lattice units (anchor 0, resolution 1)."""
     ex = np.array([b[0] for b in beams], dtype=np.float64)
@@ -134,7 +142,8 @@ def _insert(lo, mark, sensor, beams, kx=0, ky=0, scan_id=0):
     kind = np.array([b[2] for b in beams], dtype=np.uint8)
     return rc.insert_beams(
         lo, mark, scan_id, np.array([sensor], dtype=np.float64),
-        np.array([0, len(beams)], dtype=np.int64), ex, ey, kind, (0.0, 0.0, 1.0, kx, ky), MODEL,
+        np.array([0, len(beams)], dtype=np.int64), ex, ey, kind, _geo((0.0, 0.0, 1.0, kx, ky), lo),
+        MODEL,
     )  # fmt: skip
 
 
@@ -469,7 +478,8 @@ def test_kernel_bit_identical_to_frozen_kernel_on_random_scans(seed):
         sensors, offsets, ex, ey, kind = _random_scans(rng, 6, 40, h, w, spread=8.0)
         sensors = sensors * lattice[2] + lattice[:2]  # to world units
         ex, ey = ex * lattice[2] + lattice[0], ey * lattice[2] + lattice[1]
-        got = rc.insert_beams(lo, mark, sid, sensors, offsets, ex, ey, kind, lattice, model)
+        got = rc.insert_beams(lo, mark, sid, sensors, offsets, ex, ey, kind, _geo(lattice, lo),
+                              model)
         want = _frozen_insert(
             lo_ref, mark_ref, sid_ref, sensors, offsets, ex, ey, kind, lattice, model
         )
@@ -496,7 +506,7 @@ def test_kernel_bit_identical_to_frozen_kernel_on_lattice_corners():
     )
     kind = rng.choice(np.array([KIND_HIT, KIND_CLEAR], dtype=np.uint8), ex.size)
     offsets = np.arange(n_scans + 1, dtype=np.int64) * n_beams
-    got = rc.insert_beams(lo, mark, 0, sensors, offsets, ex, ey, kind, lattice, model)
+    got = rc.insert_beams(lo, mark, 0, sensors, offsets, ex, ey, kind, _geo(lattice, lo), model)
     want = _frozen_insert(lo_ref, mark_ref, 0, sensors, offsets, ex, ey, kind, lattice, model)
     assert got == want
     _same_bits(lo, lo_ref)
@@ -519,7 +529,7 @@ def test_kernel_bit_identical_to_frozen_kernel_on_a_room_sweep():
     kind = np.full(a.size, KIND_HIT, dtype=np.uint8)
     kind[::17] = KIND_CLEAR
     offsets = np.arange(n_scans + 1, dtype=np.int64) * n_beams
-    got = rc.insert_beams(lo, mark, 0, sensors, offsets, ex, ey, kind, lattice, model)
+    got = rc.insert_beams(lo, mark, 0, sensors, offsets, ex, ey, kind, _geo(lattice, lo), model)
     want = _frozen_insert(lo_ref, mark_ref, 0, sensors, offsets, ex, ey, kind, lattice, model)
     assert got == want
     _same_bits(lo, lo_ref)
@@ -554,7 +564,7 @@ def test_kernel_bit_identical_to_frozen_kernel_on_small_grids(seed):
         mark = np.zeros((h, w), dtype=rc.MARK_DTYPE)
         lo_ref, mark_ref = lo.copy(), mark.copy()
         lattice = (0.0, 0.0, 1.0, kx, ky)
-        got = rc.insert_beams(lo, mark, 0, sensors, offsets, ex, ey, kind, lattice, model)
+        got = rc.insert_beams(lo, mark, 0, sensors, offsets, ex, ey, kind, _geo(lattice, lo), model)
         want = _frozen_insert(
             lo_ref, mark_ref, 0, sensors, offsets, ex, ey, kind, lattice, model
         )
@@ -584,11 +594,12 @@ def test_stacked_planes_get_each_the_updates_of_their_own_pass(seed):
         sensors, offsets, ex, ey, kind = _random_scans(rng, 5, 30, h, w, spread=6.0)
         sensors = sensors * lattice[2] + lattice[:2]
         ex, ey = ex * lattice[2] + lattice[0], ey * lattice[2] + lattice[1]
-        got = rc.insert_beams_stacked(stack, mark, sid, sensors, offsets, ex, ey, kind, lattice,
+        got = rc.insert_beams_stacked(stack, mark, sid, sensors, offsets, ex, ey, kind,
+                                      _geo(lattice, stack[0]),
                                       (0.85, -0.41), clamps)
         for k, (plane, clamp) in enumerate(zip(singles, clamps, strict=True)):
             want = rc.insert_beams(plane, marks[k], sids[k], sensors, offsets, ex, ey, kind,
-                                   lattice, (0.85, -0.41, *clamp))
+                                   _geo(lattice, plane), (0.85, -0.41, *clamp))
             assert got == want and got[1] > 0 and got[2] > 0
             sids[k] = want[0]
         sid = got[0]
@@ -601,6 +612,9 @@ def test_stacked_planes_must_match_their_clamps():
     stack = np.zeros((2, 4, 4), dtype=np.float32)
     args = (np.zeros((4, 4), dtype=rc.MARK_DTYPE), 0, np.zeros((1, 2)),
             np.array([0, 0], dtype=np.int64), np.zeros(0), np.zeros(0), np.zeros(0, np.uint8),
-            (0.0, 0.0, 1.0, 0, 0), (0.85, -0.4))
+            GridGeometry(1.0, 4, 4), (0.85, -0.4))
     with pytest.raises(ValueError, match="3 clamps for planes of shape"):
         rc.insert_beams_stacked(stack, *args, ((-1.0, 1.0),) * 3)
+    with pytest.raises(ValueError, match="a lattice of shape"):
+        rc.insert_beams_stacked(stack, *args[:7], GridGeometry(1.0, 4, 5), args[8],
+                                ((-1.0, 1.0),) * 2)

@@ -1,0 +1,156 @@
+"""Where a grid keeps its cells: the log-odds storage, its size limits, the int8 percent view.
+
+The parts of :class:`~gridmap_cli.core.grid.OccupancyGrid` that are about arrays, not about
+the world: the float32 log-odds array a grid allocates (and what pickling one sends, see
+:class:`LogOddsStorage`), the refusal of grids too big for Nav2 or for memory
+(:func:`check_size`), and the conversions done a block of rows at a time so temporaries
+stay small (:func:`percent`, :func:`row_blocks`).
+"""
+
+from __future__ import annotations
+
+import operator
+from collections.abc import Iterator
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gridmap_cli.core.records import MAX_CELLS_PER_SIDE
+from gridmap_cli.errors import ParameterError
+
+__all__ = [
+    "CONVERT_CHUNK",
+    "DEFAULT_MAX_CELLS",
+    "LogOddsStorage",
+    "allocate",
+    "any_observed",
+    "check_count",
+    "check_size",
+    "export",
+    "percent",
+    "row_blocks",
+    "use_storage",
+]
+
+DEFAULT_MAX_CELLS = 2**28
+"""Default cap on grid storage: 268,435,456 cells, about 1.5 GiB of working memory (float32
+log-odds plus a uint16 scratch array), e.g. 16384 x 16384 cells = 819 m square at 0.05 m."""
+
+CONVERT_CHUNK = 1 << 20
+"""Cells per block when converting or scanning the log-odds (bounds temporaries)."""
+
+
+class LogOddsStorage:
+    """Where grids allocate their log-odds array, and what pickling a grid sends for it.
+
+    This default keeps the array in the process's memory and pickles it as it is (an
+    unobserved array as its shape only). A process may install another storage with
+    :func:`use_storage` (the ray-casting helper process shares its grids' arrays with the
+    caller that way instead of copying them through a pipe).
+    """
+
+    def allocate(self, shape: tuple[int, int]) -> NDArray[np.float32]:
+        """A float32 array of ``shape`` filled with NaN (never observed)."""
+        return np.full(shape, np.nan, dtype=np.float32)
+
+    def export(self, log_odds: NDArray[np.float32]) -> object:
+        """What a pickled grid holds for ``log_odds`` (unpickles to an equal array)."""
+        if any_observed(log_odds):
+            return log_odds
+        return _Unobserved(log_odds.shape)
+
+
+class _Unobserved:
+    """A never-observed log-odds array, pickled as its shape."""
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        self.shape = (int(shape[0]), int(shape[1]))
+
+    def __reduce__(self) -> tuple[object, tuple[object, ...]]:
+        return _allocate_unobserved, (self.shape,)
+
+
+def _allocate_unobserved(shape: tuple[int, int]) -> NDArray[np.float32]:
+    return _storage.allocate(shape)
+
+
+_storage = LogOddsStorage()
+
+
+def use_storage(storage: LogOddsStorage) -> None:
+    """Install where this process's grids allocate and pickle their log-odds arrays."""
+    global _storage
+    _storage = storage
+
+
+def allocate(shape: tuple[int, int]) -> NDArray[np.float32]:
+    """New log-odds storage of ``shape``, all NaN, from this process's storage."""
+    return _storage.allocate(shape)
+
+
+def export(log_odds: NDArray[np.float32]) -> object:
+    """What a pickled grid holds for ``log_odds`` (see :meth:`LogOddsStorage.export`)."""
+    return _storage.export(log_odds)
+
+
+def check_size(width: int, height: int, resolution: float, max_cells: int) -> None:
+    """Refuse, before anything is allocated, a grid too big for Nav2 or for memory.
+
+    Raises:
+        ParameterError: a side over :data:`MAX_CELLS_PER_SIDE`, or more than ``max_cells``
+            cells; the message gives the size in cells and metres and what to change.
+    """
+    size = (
+        f"{width} x {height} cells ({width * resolution:.6g} m x {height * resolution:.6g} m "
+        f"at {resolution:g} m/cell)"
+    )
+    if width > MAX_CELLS_PER_SIDE or height > MAX_CELLS_PER_SIDE:
+        raise ParameterError(
+            f"the map would be {size}, over the {MAX_CELLS_PER_SIDE} cells a side that Nav2 "
+            f"accepts; use a coarser --resolution or smaller extents"
+        )
+    if width * height > max_cells:
+        raise ParameterError(
+            f"the map would be {size} = {width * height} cells, over the memory budget of "
+            f"{max_cells} cells; use a coarser --resolution, smaller extents or a larger "
+            f"max_cells"
+        )
+
+
+def percent(log_odds: NDArray[np.float32]) -> NDArray[np.int8]:
+    """int8 percent occupied, -1 where NaN; computed in row blocks to bound temporaries."""
+    out = np.empty(log_odds.shape, dtype=np.int8)
+    start = 0
+    for block in row_blocks(log_odds):
+        values = block.astype(np.float64)
+        pct = np.rint(100.0 / (1.0 + np.exp(-values)))
+        out[start : start + block.shape[0]] = np.where(np.isnan(values), -1, pct)
+        start += block.shape[0]
+    return out
+
+
+def row_blocks(array: NDArray[np.generic]) -> Iterator[NDArray[np.generic]]:
+    """Views of consecutive rows of ``array``, about :data:`CONVERT_CHUNK` cells each."""
+    step = max(1, CONVERT_CHUNK // max(1, array.shape[1]))
+    for start in range(0, array.shape[0], step):
+        yield array[start : start + step]
+
+
+def any_observed(log_odds: NDArray[np.float32]) -> bool:
+    """Whether any cell of ``log_odds`` has been observed (is not NaN)."""
+    return any(not np.isnan(block).all() for block in row_blocks(log_odds))
+
+
+def check_count(name: str, value: object, minimum: int = 1) -> int:
+    """``value`` as an int (a count of cells), refusing non-integers and values below ``minimum``.
+
+    Raises:
+        ParameterError: ``value`` is not an integer, or is below ``minimum``.
+    """
+    try:
+        v = operator.index(value)  # type: ignore[arg-type]
+    except TypeError as exc:
+        raise ParameterError(f"{name} must be an integer, got {value!r}") from exc
+    if v < minimum:
+        raise ParameterError(f"{name} must be at least {minimum}, got {v}")
+    return v
