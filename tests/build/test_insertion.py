@@ -83,7 +83,7 @@ def test_in_process_kernels_insert_into_the_given_grid(kernel: str) -> None:
     finally:
         inserter.close()
     # hit at x = 1.05: column floor((1.05 + 1.0) / 0.1) = 20, row floor(0.55 / 0.1) = 5
-    assert grid.grid[5, 20] > 50
+    assert grid.occupancy[5, 20] > 50
     assert inserter.stats.scans_used == 1
 
 
@@ -103,7 +103,7 @@ def test_the_inline_kernel_runs_each_full_batch_in_the_callers_thread() -> None:
         for i in range(BATCH_SCANS):
             inserter.add(PosedScan(i, pose, pose, np.zeros(1), np.array([1.0])))
         assert threads == [threading.current_thread()]  # done as the batch filled
-        assert inserter.grid.grid[5, 20] > 50
+        assert inserter.grid.occupancy[5, 20] > 50
         inserter.finish()
     finally:
         inserter.close()

@@ -65,8 +65,8 @@ def test_helper_inserts_into_the_grid_it_was_given() -> None:
     assert (stats.scans, stats.beams, stats.hit_beams, stats.no_return_beams) == (1, 2, 1, 1)
     assert (back.width, back.height) == (40, 20)
     # the hit at x = 1.05 lands in column 20 (corner -1.0, 0.1 m cells), row 10
-    assert back.grid[10, 20] > 50
-    assert back.grid[10, 15] < 50  # passed by the ray: a miss
+    assert back.occupancy[10, 20] > 50
+    assert back.occupancy[10, 15] < 50  # passed by the ray: a miss
     assert grid.observed_cells == 0  # the caller's copy is untouched
 
 
@@ -304,7 +304,7 @@ def test_the_grid_comes_back_through_shared_memory_and_leaves_no_file() -> None:
         base = base.base
     # the caller maps the helper's pages: no copy
     assert isinstance(base.obj if isinstance(base, memoryview) else base, mmap.mmap)
-    assert back.grid[100, 200] > 50  # the hit 5 m ahead of (0.05, 0.05): column 200, row 100
+    assert back.occupancy[100, 200] > 50  # the hit 5 m ahead of (0.05, 0.05): column 200, row 100
     assert back.observed_cells > 40
     back.insert_scans(np.array([[0.05, 0.05, 0.0]]), [np.array([0.0])], [np.array([5.0])],
                       range_max=np.array([30.0]))  # the shared array is writable

@@ -107,22 +107,23 @@ def test_constructor_validation(kwargs):
 # --------------------------------------------------------------------------- values
 
 
-def test_grid_and_log_odds_are_read_only():
+def test_occupancy_and_log_odds_are_read_only():
     g = OccupancyGrid(10, 5, 1.0)
     with pytest.raises(ValueError):
-        g.grid[0, 0] = 100
+        g.occupancy[0, 0] = 100
     with pytest.raises(ValueError):
         g.log_odds[0, 0] = 1.0
-    assert g.grid.dtype == np.int8 and g.grid.shape == (5, 10)
+    assert g.occupancy.dtype == np.int8 and g.occupancy.shape == (5, 10)
+    assert g.grid is g.occupancy  # the seed contract's name for it
     assert g.log_odds.dtype == np.float32
 
 
-def test_grid_reflects_updates():
+def test_occupancy_reflects_updates():
     g = OccupancyGrid(10, 5, 1.0)
-    before = g.grid
+    before = g.occupancy
     g.update_cell(7, 2, True)
     assert before[2, 7] == -1  # the old array is a snapshot
-    assert g.grid[2, 7] == 90
+    assert g.occupancy[2, 7] == 90
     assert g.probability()[2, 7] == pytest.approx(0.9)
     assert np.isnan(g.probability()[0, 0])
     assert g.observed_cells == 1
@@ -136,9 +137,9 @@ def test_update_cell_closed_form_and_clamp():
         g.update_cell(1, 1, occupied)
         L = min(max(L + LN9, lmin), lmax)
     assert g.log_odds[1, 1] == pytest.approx(L, abs=1e-6)
-    assert g.grid[1, 1] == 97
+    assert g.occupancy[1, 1] == 97
     g.update_cell(1, 1, False)  # never locked: one miss moves it
-    assert g.grid[1, 1] == pct(sigmoid(lmax - LN9)) == 78
+    assert g.occupancy[1, 1] == pct(sigmoid(lmax - LN9)) == 78
 
 
 def test_update_cell_fuses_accuracies():
@@ -147,19 +148,19 @@ def test_update_cell_fuses_accuracies():
     g.update_cell(0, 0, True, sensor_accuracy=0.95)
     odds = (0.85 / 0.15) * (0.95 / 0.05)
     assert g.probability()[0, 0] == pytest.approx(odds / (1 + odds), rel=1e-6)
-    assert g.grid[0, 0] == 99
+    assert g.occupancy[0, 0] == 99
     g.update_cell(1, 0, True, sensor_accuracy=0.85)
     g.update_cell(1, 0, False, sensor_accuracy=0.95)
     odds = (0.85 / 0.15) / (0.95 / 0.05)
     assert g.probability()[0, 1] == pytest.approx(odds / (1 + odds), rel=1e-6)
-    assert g.grid[0, 1] == 23
+    assert g.occupancy[0, 1] == 23
 
 
 def test_update_cell_out_of_bounds_and_bad_accuracy():
     g = OccupancyGrid(4, 3, 1.0)
     for x, y in [(-1, 0), (0, -1), (4, 0), (0, 3), (100, 100)]:
         g.update_cell(x, y, True)
-    assert (g.grid == -1).all()
+    assert (g.occupancy == -1).all()
     with pytest.raises(ParameterError):
         g.update_cell(0, 0, True, sensor_accuracy=1.0)
 
@@ -173,7 +174,7 @@ def _fixed(res=0.1, model=None):
 
 
 def _observed(g):
-    return {(int(x), int(y)) for y, x in zip(*np.nonzero(g.grid != -1), strict=True)}
+    return {(int(x), int(y)) for y, x in zip(*np.nonzero(g.occupancy != -1), strict=True)}
 
 
 SENSOR = (0.05, 0.05, 0.0)  # centre of cell (50, 50)
@@ -182,8 +183,8 @@ SENSOR = (0.05, 0.05, 0.0)  # centre of cell (50, 50)
 def test_insert_scan_hit_and_path():
     g = _fixed()
     st_ = g.insert_scan(SENSOR, [0.0], [2.0])
-    assert g.grid[50, 70] == 90
-    assert all(g.grid[50, c] == 12 for c in range(50, 70))
+    assert g.occupancy[50, 70] == 90
+    assert all(g.occupancy[50, c] == 12 for c in range(50, 70))
     assert _observed(g) == {(c, 50) for c in range(50, 71)}
     assert (st_.hit_beams, st_.hit_updates, st_.miss_updates) == (1, 1, 20)
 
@@ -214,30 +215,30 @@ def test_readings_that_never_hit(reading, kind, clear):
         # the end cell is a miss too
         last = 60 if clear == 1.0 else 80
         assert _observed(g) == {(c, 50) for c in range(50, last + 1)}
-        assert all(g.grid[50, c] == 12 for c in range(50, last + 1))
+        assert all(g.occupancy[50, c] == 12 for c in range(50, last + 1))
         assert st_.cleared_beams == 1
 
 
 def test_reading_at_range_min_is_a_hit():
     g = _fixed()
     g.insert_scan(SENSOR, [0.0], [0.1], range_min=0.1, range_max=3.0)
-    assert g.grid[50, 51] == 90 and g.grid[50, 50] == 12
+    assert g.occupancy[50, 51] == 90 and g.occupancy[50, 50] == 12
 
 
 def test_per_scan_rule_through_the_grid():
     g = _fixed()
     # two beams ending in cell (70, 50), one passing on through it to (80, 50)
     g.insert_scan(SENSOR, [0.0, 0.0, 0.0], [3.0, 2.0, 2.04])
-    assert g.grid[50, 70] == 90 and g.grid[50, 80] == 90
+    assert g.occupancy[50, 70] == 90 and g.occupancy[50, 80] == 90
     assert g.log_odds[50, 70] == pytest.approx(LN9)
 
 
 def test_sensor_accuracy_or_model_per_scan():
     g = _fixed()
     g.insert_scan(SENSOR, [0.0], [1.0], sensor_accuracy=0.75)
-    assert g.grid[50, 60] == 75
+    assert g.occupancy[50, 60] == 75
     g.insert_scan(SENSOR, [math.pi / 2], [1.0], model=SensorModel())
-    assert g.grid[60, 50] == 70
+    assert g.occupancy[60, 50] == 70
     with pytest.raises(ParameterError):
         g.insert_scan(SENSOR, [0.0], [1.0], model=SensorModel(), sensor_accuracy=0.8)
     with pytest.raises(ParameterError):
@@ -250,8 +251,8 @@ def test_pose_forms_and_heading():
     a, b = _fixed(), _fixed()
     a.insert_scan(Pose2D(0.05, 0.05, math.pi / 2), [0.0], [1.0])
     b.insert_scan((0.05, 0.05, 0.0), [math.pi / 2], [1.0])
-    np.testing.assert_array_equal(a.grid, b.grid)
-    assert a.grid[60, 50] == 90
+    np.testing.assert_array_equal(a.occupancy, b.occupancy)
+    assert a.occupancy[60, 50] == 90
 
 
 def _random_scans(rng, n, beams=40):
@@ -306,7 +307,7 @@ def test_decay_is_symmetric_and_moves_toward_half():
     g = OccupancyGrid(3, 1, 1.0)
     g.update_cell(0, 0, False, sensor_accuracy=0.51)  # 49 %
     g.update_cell(1, 0, True, sensor_accuracy=0.51)  # 51 %
-    assert g.grid[0].tolist() == [49, 51, -1]
+    assert g.occupancy[0].tolist() == [49, 51, -1]
     g.decay_grid(0.01)
     p = g.probability()[0]
     assert p[0] == pytest.approx(0.49 + 0.01 * 0.01, abs=1e-6)  # 49 rises
@@ -314,16 +315,16 @@ def test_decay_is_symmetric_and_moves_toward_half():
     assert p[0] + p[1] == pytest.approx(1.0, abs=1e-6)
     g.decay_grid(0.5)
     g.decay_grid(0.5)
-    assert g.grid[0].tolist() == [50, 50, -1]
+    assert g.occupancy[0].tolist() == [50, 50, -1]
 
 
 def test_decay_limits():
     g = OccupancyGrid(2, 1, 1.0)
     g.update_cell(0, 0, True)
     g.decay_grid(0.0)
-    assert g.grid[0, 0] == 90
+    assert g.occupancy[0, 0] == 90
     g.decay_grid(1.0)
-    assert g.grid[0].tolist() == [50, -1]
+    assert g.occupancy[0].tolist() == [50, -1]
     for bad in (-0.1, 1.5):
         with pytest.raises(ParameterError):
             g.decay_grid(bad)
