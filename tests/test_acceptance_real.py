@@ -129,8 +129,7 @@ def _cells_xy(m: GridMap, mask: np.ndarray) -> np.ndarray:
 def _fraction_near(points: np.ndarray, m: GridMap, mask: np.ndarray, cells: int = 1) -> float:
     """Fraction of world ``points`` that fall within ``cells`` cells of ``mask`` in ``m``."""
     near = dilate(mask, cells)
-    col = np.floor((points[:, 0] - m.origin[0]) / m.resolution).astype(int)
-    row = np.floor((points[:, 1] - m.origin[1]) / m.resolution).astype(int)
+    col, row = m.geometry.cells(points[:, 0], points[:, 1])
     ok = (col >= 0) & (col < m.width) & (row >= 0) & (row < m.height)
     hit = np.zeros(len(points), dtype=bool)
     hit[ok] = near[row[ok], col[ok]]

@@ -21,7 +21,6 @@ or two crossings (unknown-grey, not free).
 
 from __future__ import annotations
 
-import math
 from functools import cache
 from pathlib import Path
 
@@ -185,7 +184,7 @@ def test_default_extents_contain_the_building(name: str) -> None:
     assert x1 <= XMAX + slack and y1 <= YMAX + slack, (x1, y1)
     # row 0 is the lowest y: the south wall is in the bottom rows, not the top ones
     occ = occupied(m)
-    south_row = math.floor((YMIN - y0) / m.resolution)
+    south_row = m.geometry.cell(x0, YMIN)[1]
     assert occ[south_row - 1 : south_row + 2].sum() > occ[: south_row - 1].sum() + 50
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gridmap_cli.core.geometry import GridGeometry
 from gridmap_cli.core.records import Scan
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.registry import detect_format, open_log
@@ -262,8 +263,7 @@ def test_truth_grid_matches_cast_endpoints() -> None:
         a = scan_angles(90) + yaw
         ok = np.isfinite(ranges)
         ex, ey = x + ranges[ok] * np.cos(a[ok]), y + ranges[ok] * np.sin(a[ok])
-        cols = np.floor((ex - origin[0]) / res).astype(int)
-        rows = np.floor((ey - origin[1]) / res).astype(int)
+        cols, rows = GridGeometry.from_origin(res, origin, shape[1], shape[0]).cells(ex, ey)
         assert occ[rows, cols].all()
 
 

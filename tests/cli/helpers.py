@@ -10,6 +10,7 @@ import yaml
 from click.testing import CliRunner, Result
 
 from gridmap_cli.cli.main import cli
+from gridmap_cli.core.geometry import GridGeometry
 from sample_logs.simulator import truth_grid
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -93,8 +94,9 @@ def truth_agreement(grid: np.ndarray, resolution: float, origin: Sequence[float]
 def cell_value(grid: np.ndarray, resolution: float, origin: Sequence[float],
                x: float, y: float) -> int:
     """Value of the cell holding world (x, y), row 0 = lowest y."""
-    col = int(np.floor((x - origin[0]) / resolution))
-    row = int(np.floor((y - origin[1]) / resolution))
+    height, width = grid.shape
+    geometry = GridGeometry.from_origin(resolution, (origin[0], origin[1]), width, height)
+    col, row = geometry.cell(x, y)
     return int(grid[row, col])
 
 
