@@ -2,7 +2,7 @@
 
 Issue 9 §5 measures the kernel against the fastest known single-threaded C loop for 2-D
 log-odds insertion on this machine: ``../shared/bench/c_reference.c`` (relative to the
-repository root), which walks the seed's 4-connected integer path between cell centres
+repository root), which walks the seed module's 4-connected integer path between cell centres
 (a few per cent of its cells differ from our exact traversal; same work), with the
 per-scan rule (hits first, stamp array) and clamping. This script:
 

@@ -1,4 +1,4 @@
-"""Benchmark gridmap's scan-insertion kernel against a C loop and the seed's Python.
+"""Benchmark gridmap's scan-insertion kernel against a C loop and the seed module's Python.
 
 Workload: 2000 scans x 360 beams at 0.05 m in a closed 16 m x 10 m room with a round
 pillar, the robot driving an ellipse around it; ranges are exact ray-wall distances plus
@@ -12,7 +12,7 @@ pillar, the robot driving an ellipse around it; ranges are exact ray-wall distan
   contraction, which numba does not do either and which would round the clipping
   differently) into a temporary directory and loaded with ctypes; its log-odds are
   checked bit-for-bit against numba's;
-* the seed's per-cell Python ``OccupancyGrid`` (its code, with only the array shape fixed
+* the seed module's per-cell Python ``OccupancyGrid`` (its code, with only the array shape fixed
   so a non-square grid works) on the first scans, extrapolated.
 
 Times are the least CPU time of the timing thread over the repeats (see :func:`best_of`).
@@ -255,7 +255,7 @@ class SeedGrid:
 
 
 def run_seed(poses, angles, ranges):
-    # the seed cannot take inf/NaN (int(inf) raises): give it only the finite beams
+    # the seed module cannot take inf/NaN (int(inf) raises): give it only the finite beams
     g = SeedGrid(width=400, height=300, resolution=RES)
     for p, r in zip(poses, ranges, strict=True):
         ok = np.isfinite(r)

@@ -1,6 +1,6 @@
 """gridmap: build ROS/Nav2 occupancy-grid maps offline from laser-scan logs.
 
-The library API keeps the contract of the original mapping module::
+The library API keeps the contract of the seed module::
 
     from gridmap_cli import OccupancyGrid
     grid = OccupancyGrid(width=100, height=100, resolution=0.5)

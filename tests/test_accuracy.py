@@ -175,7 +175,7 @@ def test_default_extents_contain_the_building(name: str) -> None:
     m = _build(name, fixed=False).map
     x0, y0 = m.origin
     x1, y1 = x0 + m.width * m.resolution, y0 + m.height * m.resolution
-    # the whole 16 x 10 m building is on the map (the seed cut off negative coordinates)
+    # the whole 16 x 10 m building is on the map (the seed module cut off negative coordinates)
     assert x0 <= XMIN and y0 <= YMIN and x1 >= XMAX and y1 >= YMAX, (m.origin, m.width)
     # and the map is cropped to it: the wall cells plus the 5-cell margin, nothing more
     # (nothing is observed outside without --clear-no-return)

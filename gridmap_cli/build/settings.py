@@ -109,7 +109,7 @@ class PoseSettings:
 class ModelSettings:
     """The sensor model and the range limits that override the log's own.
 
-    ``accuracy`` (the original module's symmetric Bayes rule, hit = -miss = logit(a)) wins
+    ``accuracy`` (the seed module's symmetric Bayes rule, hit = -miss = logit(a)) wins
     over the ``hit``/``miss`` probabilities when given. The default is OctoMap's 0.7/0.4: a
     hit counts about twice a miss, so the thin walls of a building survive the rays that
     graze them (with a symmetric 0.9 one grazing miss erases a wall cell's hit). The

@@ -57,7 +57,7 @@ _model_options = option_group(
                  help="Probability one miss gives an unknown cell (OctoMap's 0.4), in "
                       "(0, 0.5)."),
     click.option("--accuracy", type=float, default=None,
-                 help="Use the original module's symmetric Bayes rule instead of "
+                 help="Use the seed module's symmetric Bayes rule instead of "
                       "--hit/--miss: a hit multiplies the odds by a/(1-a), a miss divides "
                       "them; a in (0.5, 1)."),
     click.option("--clamp", type=FloatPairType("PMIN,PMAX"), default="0.12,0.97",

@@ -5,7 +5,7 @@ adds :attr:`SensorModel.hit`, a miss adds :attr:`SensorModel.miss` (negative), a
 result is clamped to ``[clamp_min, clamp_max]`` after every update, as OctoMap does, so a
 cell never locks at certainty: after any number of hits, one miss still moves it.
 
-The defaults are OctoMap's (hit 0.7, miss 0.4, clamp 0.12 / 0.97). The original mapping
+The defaults are OctoMap's (hit 0.7, miss 0.4, clamp 0.12 / 0.97). The seed
 module's rule, Bayes' rule with one "sensor accuracy" ``a`` (odds multiplied by
 ``a / (1 - a)`` per hit, divided by it per miss), is :meth:`SensorModel.from_accuracy`.
 
@@ -141,7 +141,7 @@ class SensorModel:
         clamp_max: float = _OCTOMAP_MAX,
         clear_no_return: float | None = None,
     ) -> SensorModel:
-        """Build the original module's model: Bayes' rule with one sensor accuracy ``a``.
+        """Build the seed module's model: Bayes' rule with one sensor accuracy ``a``.
 
         ``P(detected | occupied) = a`` and ``P(detected | free) = 1 - a``, so a hit
         multiplies the cell's odds by ``a / (1 - a)`` and a miss divides them by it: in

@@ -4,8 +4,8 @@
 ``v / 100`` and apply the same non-strict rule with the map's YAML thresholds: occupied
 if ``v / 100 >= occupied_thresh``, free if ``0 <= v / 100 <= free_thresh``, else unknown
 (-1 is always unknown). That is what a Nav2 loader would make of the cell, so ``query``
-and ``info`` agree with ``map_server``. :data:`SEED_THRESHOLDS` offers the original
-OccupancyGrid module's rule of thumb (``> 80`` occupied, ``< 20`` free).
+and ``info`` agree with ``map_server``. :data:`SEED_THRESHOLDS` offers the seed
+module's rule of thumb (``> 80`` occupied, ``< 20`` free).
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ class Thresholds:
 DEFAULT_THRESHOLDS = Thresholds()
 """The thresholds gridmap writes into trinary YAMLs."""
 SEED_THRESHOLDS = Thresholds(0.80, 0.20, strict=True)
-"""The original OccupancyGrid module's rule of thumb: ``> 80`` obstacle, ``< 20`` free."""
+"""The seed module's rule of thumb: ``> 80`` obstacle, ``< 20`` free."""
 
 
 _STRIP_CELLS = 1 << 20

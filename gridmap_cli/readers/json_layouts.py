@@ -1,4 +1,4 @@
-"""JSON scan records: the original module's scan objects and beams, and the JSON values in them.
+"""JSON scan records: the seed module's scan objects and beams, and the JSON values in them.
 
 :class:`ScanRecords` turns one decoded record (a scan object, or a bare beam) into a
 :class:`~gridmap_cli.core.records.Scan`; the helpers below check single JSON values
@@ -154,7 +154,7 @@ def pose_xyt(value: Any, angle_factor: float = 1.0, path: str = "pose") -> Pose2
     return Pose2D(x, y, theta * angle_factor)
 
 
-# -- the original module's scan objects and beams ---------------------------------------
+# -- the seed module's scan objects and beams ---------------------------------------
 
 
 class ScanRecords:
@@ -200,7 +200,7 @@ class ScanRecords:
             pose = IDENTITY_POSE
             self.warn(
                 f"{self.path}: records without 'pose': the pose is (0, 0, 0), as the "
-                "original robot hard-codes it"
+                "seed robot hard-codes it"
             )
         else:
             pose = pose_xyt(pose_value, self.angle_factor)
@@ -263,7 +263,7 @@ class ScanRecords:
         range_max: float,
         where: str,
     ) -> Scan:
-        """A Scan of raw beams (the original robot's: degrees and mm; others: the options')."""
+        """A Scan of raw beams (the seed robot's: degrees and mm; others: the options')."""
         angle_array = np.array(angles, dtype=np.float64)
         range_array = np.array(ranges, dtype=np.float64)
         if beam_kind == "robot":

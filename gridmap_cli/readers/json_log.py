@@ -1,4 +1,4 @@
-"""JSON scan logs: the original module's ``scan_data``, its robot's records, CSM laser_data.
+"""JSON scan logs: the seed module's ``scan_data``, its robot's records, CSM laser_data.
 
 :class:`JsonReader` tells the container (an array, JSON Lines, concatenated values) from
 the first character and the suffix, streams its values (``json_scanner``) and turns each
@@ -29,7 +29,7 @@ from gridmap_cli.readers.text_values import check_units
 
 _LINES_SUFFIXES = (".jsonl", ".ndjson")
 _EXPECTED = (
-    "expected a JSON array of scans, JSON Lines, the original robot's position records, "
+    "expected a JSON array of scans, JSON Lines, the seed robot's position records, "
     "or CSM laser_data records"
 )
 
@@ -158,7 +158,7 @@ class JsonReader(TextReaderBase):
         if beam_kind:
             self._warn(
                 f"{self.path}: a bare list of beam records: one scan at time 0 and "
-                "pose (0, 0, 0), as the original robot hard-codes it"
+                "pose (0, 0, 0), as the seed robot hard-codes it"
             )
             yield self._records.make_scan(
                 0, IDENTITY_POSE, beam_angles, beam_ranges, beam_kind, 0.0, math.inf,
@@ -183,10 +183,10 @@ class JsonReader(TextReaderBase):
             "values": "concatenated JSON values",
         }[self._container]
         layout = {
-            "robot": "the original robot's position records (angle deg, distance mm)",
+            "robot": "the seed robot's position records (angle deg, distance mm)",
             "csm": "CSM laser_data records (rad, m; poses from "
             f"{self._csm.pose_key or 'nowhere: (0, 0, 0)'})",
-            "seed": "the original module's scan_data beams (inertial_angle "
+            "seed": "the seed module's scan_data beams (inertial_angle "
             f"{self.options.angle_unit}, base_distance {self.options.range_unit})",
             "": "no beams",
         }[self._records.layout]

@@ -38,7 +38,7 @@ FORMATS: dict[str, FormatSpec] = {
                    "one beam per row: timestamp,x,y,theta,angle,distance", inline_poses=True),
         FormatSpec("json", "gridmap_cli.readers.json_log:JsonReader",
                    (".json", ".jsonl", ".ndjson"),
-                   "scans as a list or JSON Lines, the original robot's records, CSM laser_data",
+                   "scans as a list or JSON Lines, the seed robot's records, CSM laser_data",
                    inline_poses=True),
         FormatSpec("mcap", "gridmap_cli.readers.mcap_log:McapReader", (".mcap",),
                    "MCAP: ROS 2 CDR (ros2msg/ros2idl schemas) and Foxglove JSON"),

@@ -10,7 +10,7 @@ traceback, hang or kill; previous outputs untouched and no stray file.
 Case ``i`` of seed ``s`` is generated from ``random.Random(f"{s}:{i}")`` alone, so
 ``python -m tests.fuzz --seed s --case i`` rebuilds and reruns it. Modules:
 :mod:`~tests.fuzz.mutators` (bytes and binary headers), :mod:`~tests.fuzz.structured`
-(CSV, JSON, YAML), :mod:`~tests.fuzz.corpus` (the seed inputs), :mod:`~tests.fuzz.cases`
+(CSV, JSON, YAML), :mod:`~tests.fuzz.corpus` (the starting inputs), :mod:`~tests.fuzz.cases`
 (what one case runs), :mod:`~tests.fuzz.contract` (the verdict) and
 :mod:`~tests.fuzz.runner` (subprocesses, parallel runs, the report).
 """

@@ -196,7 +196,7 @@ def test_where_names_record_and_line(tmp_path: Path) -> None:
 
 
 def test_seed_scan_data_list_is_one_scan(tmp_path: Path) -> None:
-    # the seed's scan_data list itself, as in its docs
+    # the seed module's scan_data list itself, as in its docs
     text = json.dumps(
         [
             {"inertial_angle": 0.785, "base_distance": 1.5},
