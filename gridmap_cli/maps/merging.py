@@ -18,38 +18,51 @@ from gridmap_cli.core.evidence import Evidence, EvidenceGrid, PlacedEvidence
 from gridmap_cli.core.records import GridMap, Pose2D
 from gridmap_cli.errors import InputError
 from gridmap_cli.maps.lattice import lattice_offset
-from gridmap_cli.maps.loading import LoadedMap, load_map
+from gridmap_cli.maps.loading import NO_OVERRIDES, LoadedMap, MapOverrides, load_map
 from gridmap_cli.maps.npy import LOGODDS_SUFFIX, read_sidecar
 
 
 @dataclass
 class MergedMap:
-    """The merged map, its composed updates, the joined trajectory and whether it is exact."""
+    """The merged map, its composed updates, the joined trajectory and what was not exact.
+
+    ``values_only`` are the maps after the first whose sidecars kept only values: each
+    added its values as one clamped update, so the merge may differ from a build of all
+    the logs together (the first map's values are exact: they start from nothing).
+    """
 
     map: GridMap
     evidence: Evidence
     trajectory: list[tuple[int, Pose2D]] | None
-    exact: bool
+    values_only: tuple[Path, ...] = ()
+
+    @property
+    def exact(self) -> bool:
+        """Whether the merge equals building all the maps' logs together (up to rounding)."""
+        return not self.values_only
 
 
-def merge_maps(paths: Sequence[Path], clamp: tuple[float, float]) -> MergedMap:
+def merge_maps(paths: Sequence[Path], clamp: tuple[float, float],
+               overrides: MapOverrides = NO_OVERRIDES) -> MergedMap:
     """Merge the maps at ``paths`` (YAMLs or ``.npy`` with the YAML beside), in order.
 
     Args:
         paths: the maps, older first (their evidence composes in this order).
         clamp: the probability clamp the maps were built with (for value sidecars).
+        overrides: the resolution and origin of each ``.npy`` with no YAML beside it
+            (:meth:`~gridmap_cli.maps.loading.MapOverrides.unless_placed`).
 
     Raises:
-        InputError: a map without its sidecar or georeference, or maps of different
-            resolutions or lattices (nothing is merged).
+        InputError: a map without its sidecar or placement (its YAML, or the overrides),
+            or maps of different resolutions or lattices (nothing is merged).
     """
     if not paths:
         raise InputError("no map given")
-    loaded = [_loaded(Path(p)) for p in paths]
+    loaded = [_loaded(Path(p), overrides) for p in paths]
     first = loaded[0].map
     low, high = (math.log(p / (1.0 - p)) for p in clamp)
     placed: list[PlacedEvidence] = []
-    exact = True
+    values_only: list[Path] = []
     for path, item in zip(paths, loaded, strict=True):
         m = item.map
         offsets = lattice_offset(m, first, (str(path), str(paths[0])))
@@ -57,7 +70,8 @@ def merge_maps(paths: Sequence[Path], clamp: tuple[float, float]) -> MergedMap:
         sidecar = read_sidecar(item.logodds_path, m.occupancy.shape)
         evidence = sidecar.evidence
         if evidence is None:
-            exact = exact and not placed
+            if placed:
+                values_only.append(Path(path))
             evidence = Evidence.from_log_odds(sidecar.log_odds, low, high)
         placed.append(PlacedEvidence(evidence, offsets[0], offsets[1]))
     total = placed[0]
@@ -65,11 +79,11 @@ def merge_maps(paths: Sequence[Path], clamp: tuple[float, float]) -> MergedMap:
         total = total.then(later)
     grid = EvidenceGrid.values_grid(total, first.resolution, first.origin)
     merged = grid.to_map(crop=False)
-    return MergedMap(merged, total.evidence, _joined_trajectory(loaded), exact)
+    return MergedMap(merged, total.evidence, _joined_trajectory(loaded), tuple(values_only))
 
 
-def _loaded(path: Path) -> LoadedMap:
-    item = load_map(path)  # a .npy without its YAML is refused there (no placement)
+def _loaded(path: Path, overrides: MapOverrides) -> LoadedMap:
+    item = load_map(path, overrides.unless_placed(path))  # unplaced: refused there
     if item.logodds_path is None:
         prefix = (item.yaml_path or path).with_suffix("")
         raise InputError(
