@@ -84,7 +84,8 @@ class SeedContract:
         def occupancy(self) -> NDArray[np.int8]: ...  # noqa: D102 (OccupancyGrid's)
         def insert_scan(  # noqa: D102 (ScanInsertion's)
             self, pose: PoseLike, angles: ArrayLike, ranges: ArrayLike, *,
-            sensor_accuracy: float | None = None,
+            range_min: float = 0.0, range_max: float = math.inf,
+            model: SensorModel | None = None, sensor_accuracy: float | None = None,
         ) -> InsertStats: ...
 
     def __init__(
