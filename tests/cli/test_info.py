@@ -156,6 +156,10 @@ def test_info_on_a_npy_without_yaml(tmp_path: Path, csv_map: Path) -> None:
     assert (facts["resolution"], facts["origin"]) == (0.1, [-2.0, 3.5])
     assert (facts["width"], facts["height"]) == (332, 212)
     assert facts["bounds"] == [-2.0, 3.5, 31.2, 24.7]  # -2 + 332 x 0.1, 3.5 + 212 x 0.1
+    # the resolution that places it is checked as a build's is (one check, core.geometry)
+    for bad, fragment in (("0", "must be a number > 0"), ("1e300", "<= 1e+09")):
+        fails(run("info", tmp_path / "lone.npy", "--resolution", bad, "--origin", "0,0"), 2,
+              "--resolution", fragment)
 
 
 def test_info_warns_when_unknown_grey_reads_as_free(tmp_path: Path) -> None:
