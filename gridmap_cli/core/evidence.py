@@ -32,6 +32,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from gridmap_cli.core.geometry import GridGeometry
 from gridmap_cli.core.grid import OccupancyGrid
 from gridmap_cli.core.kernel_types import (
     KIND_CLEAR,
@@ -260,10 +261,9 @@ class EvidenceGrid(OccupancyGrid):
                     ) -> OccupancyGrid:
         """A plain grid holding the log-odds of ``placed`` (its window, on the lattice)."""
         h, w = placed.evidence.shape
-        grid = OccupancyGrid.from_origin(w, h, resolution, anchor, model=model,
-                                         max_cells=max(w * h, 1))
         # the window's cells keep their lattice indices, so corners come out as serially
-        grid._geometry = grid._geometry.resized(w, h, (-placed.col, -placed.row))
+        geometry = GridGeometry(resolution, w, h, anchor, (-placed.col, -placed.row))
+        grid = OccupancyGrid.on_lattice(geometry, model=model, max_cells=max(w * h, 1))
         grid._log_odds = placed.evidence.log_odds()
         grid._touch()
         return grid

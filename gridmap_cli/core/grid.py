@@ -168,8 +168,24 @@ class OccupancyGrid(SeedContract, ScanInsertion):
         """
         width = check_count("width", width)
         height = check_count("height", height)
+        geometry = GridGeometry(resolution, width, height, origin)
+        return cls.on_lattice(geometry, model=model, max_cells=max_cells)
+
+    @classmethod
+    def on_lattice(
+        cls,
+        geometry: GridGeometry,
+        *,
+        model: SensorModel | None = None,
+        max_cells: int = DEFAULT_MAX_CELLS,
+    ) -> OccupancyGrid:
+        """A fixed, never-observed grid whose cells are exactly those of ``geometry``.
+
+        For a grid that must sit on another's lattice (the same anchor, the same
+        arithmetic) rather than at a rounded origin.
+        """
         grid = cls.__new__(cls)
-        grid._setup(GridGeometry(resolution, width, height, origin), model, max_cells, False)
+        grid._setup(geometry, model, max_cells, False)
         return grid
 
     @classmethod
