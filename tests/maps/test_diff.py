@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gridmap_cli.core.geometry import GridGeometry
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import InputError, ParameterError
 from gridmap_cli.maps.diff import diff_maps, lattice_offset
@@ -224,10 +225,10 @@ def scene() -> tuple[LoadedMap, LoadedMap]:
 def box_cells_bounds(box: changes.Box, res: float = changes.RESOLUTION) -> tuple[float, ...]:
     """Outer edges of the cells (lattice of the world origin) the box's faces lie in."""
     x0, y0, x1, y1 = box
-    return (
-        np.floor(x0 / res) * res, np.floor(y0 / res) * res,
-        (np.floor(x1 / res) + 1) * res, (np.floor(y1 / res) + 1) * res,
-    )  # fmt: skip
+    lattice = GridGeometry(res, 1, 1)  # anchored at world (0, 0)
+    c0, r0 = lattice.cell(x0, y0)
+    c1, r1 = lattice.cell(x1, y1)
+    return (*lattice.corner(c0, r0), *lattice.corner(c1 + 1, r1 + 1))
 
 
 def test_the_new_wall_and_the_moved_pallet_are_found(scene) -> None:
