@@ -206,4 +206,4 @@ class GridMap:
 
     def contains(self, col: int, row: int) -> bool:
         """Whether ``(col, row)`` is a cell of this map."""
-        return 0 <= col < self.width and 0 <= row < self.height
+        return self.geometry.contains(col, row)
