@@ -1,8 +1,13 @@
 """YAML read safely, with every way a document can be bad as one line naming the file.
 
-Map descriptors and rosbag2 ``metadata.yaml`` are read the same way: ``yaml.safe_load``
-(no Python objects), and syntax errors, nesting beyond the parser's recursion limit and
-integers beyond Python's digit limit all become an :class:`~gridmap_cli.errors.InputError`.
+Map descriptors and rosbag2 ``metadata.yaml`` are read the same way, before any library
+sees them: ``yaml.safe_load`` rules (no Python objects), and syntax errors, nesting beyond
+the parser's recursion limit, integers beyond Python's digit limit and aliases that expand
+the document beyond :data:`MAX_ALIAS_VALUES` values (a "billion laughs" bomb: 1 KB of nine
+levels of nine aliases is 387 million values to anything that walks it, a ``repr`` in an
+error message or a library's copy) all become an :class:`~gridmap_cli.errors.InputError`.
+The aliases are counted on the parsed node graph, where each anchor is one node however
+often it is referred to, so the check costs what the file's size does.
 """
 
 from __future__ import annotations
@@ -12,23 +17,89 @@ from typing import Any
 
 from gridmap_cli.errors import InputError, excerpt
 
+MAX_ALIAS_VALUES = 100_000
+"""Values aliases may add to a document when copied out (map YAMLs and rosbag2 metadata
+use none; a bomb adds millions)."""
 
-def load_yaml(path: Path, text: str) -> Any:
+
+def load_yaml(path: Path, text: str, where: str = "") -> Any:
     """The document of ``text`` (read from ``path``, which the messages name).
 
+    Args:
+        path: the file, for the messages.
+        text: the YAML text.
+        where: the key whose value ``text`` is, when it is YAML inside a YAML string.
+
     Raises:
-        InputError: not valid YAML, nested too deeply, or a value Python cannot hold.
+        InputError: not valid YAML, nested too deeply, a value Python cannot hold, or
+            aliases that expand to more than :data:`MAX_ALIAS_VALUES` values.
     """
     import yaml
 
+    at = f"{path}: {where}" if where else str(path)
+    loader = yaml.SafeLoader(text)
     try:
-        return yaml.safe_load(text)
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_aliases(at, node)
+        return loader.construct_document(node)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
-        where = f": line {mark.line + 1}" if mark is not None else ""
+        line = f": line {mark.line + 1}" if mark is not None else ""
         problem = getattr(err, "problem", None) or "syntax error"
-        raise InputError(f"{path}{where}: not valid YAML: {excerpt(str(problem))}") from None
+        raise InputError(f"{at}{line}: not valid YAML: {excerpt(str(problem))}") from None
     except RecursionError:
-        raise InputError(f"{path}: not valid YAML here: nested too deeply") from None
+        raise InputError(f"{at}: not valid YAML here: nested too deeply") from None
+    except InputError:
+        raise
     except ValueError as err:  # e.g. an integer over Python's 4300-digit limit
-        raise InputError(f"{path}: not valid YAML here: {excerpt(str(err))}") from None
+        raise InputError(f"{at}: not valid YAML here: {excerpt(str(err))}") from None
+    finally:
+        loader.dispose()
+
+
+def _children(node: Any) -> list[Any]:
+    import yaml
+
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [item for pair in node.value for item in pair]
+    return []
+
+
+def _check_aliases(at: str, root: Any) -> None:
+    """Refuse a node graph whose aliases, copied out, add over :data:`MAX_ALIAS_VALUES` values.
+
+    Each node's expanded size is computed once (post-order, without recursion), so a bomb
+    costs its few dozen nodes; an anchor that contains an alias to itself is refused too.
+    """
+    sizes: dict[int, int] = {}
+    open_nodes: set[int] = set()
+    stack: list[tuple[Any, bool]] = [(root, False)]
+    first_big: Any = None
+    while stack:
+        node, finished = stack.pop()
+        key = id(node)
+        if finished:
+            open_nodes.discard(key)
+            sizes[key] = 1 + sum(sizes[id(child)] for child in _children(node))
+            if first_big is None and sizes[key] > MAX_ALIAS_VALUES:
+                first_big = node
+            continue
+        if key in sizes:
+            continue
+        if key in open_nodes:
+            raise InputError(f"{at}: line {node.start_mark.line + 1}: not valid YAML here: "
+                             "an alias refers to the value that contains it")
+        open_nodes.add(key)
+        stack.append((node, True))
+        stack.extend((child, False) for child in _children(node) if id(child) not in sizes)
+    added = sizes[id(root)] - len(sizes)
+    if added > MAX_ALIAS_VALUES:
+        line = f": line {first_big.start_mark.line + 1}" if first_big is not None else ""
+        raise InputError(
+            f"{at}{line}: refused: its aliases expand the document by {added:,} values, "
+            f"over the {MAX_ALIAS_VALUES:,} gridmap reads (a YAML alias bomb?)"
+        )

@@ -2,7 +2,9 @@
 
 rosbags trusts the file: a count of ``abc``, a topic named ``null`` or a YAML syntax error
 surface as ``ValueError``/``TypeError`` deep inside it. Every key gridmap or rosbags uses is
-checked here, and a bad one is refused in one line naming the file and the key.
+checked here, and a bad one is refused in one line naming the file and the key. The file,
+and the QoS profiles older bags keep as YAML in a string, pass gridmap's YAML limits
+(:mod:`gridmap_cli.safe_yaml`: an alias bomb is refused at once) before rosbags parses them.
 """
 
 from __future__ import annotations
@@ -73,6 +75,9 @@ def read_metadata(folder: Path) -> Rosbag2Metadata:
         for key in ("name", "type", "serialization_format"):
             check.text(check.key(meta, key, f"{where}.topic_metadata"),
                        f"{where}.topic_metadata.{key}")
+        qos = meta.get("offered_qos_profiles")
+        if isinstance(qos, str):  # older bags: YAML in a string, which rosbags parses again
+            load_yaml(path, qos, f"{where}.topic_metadata.offered_qos_profiles")
     mode = info.get("compression_mode") or ""
     distro = info.get("ros_distro")
     return Rosbag2Metadata(

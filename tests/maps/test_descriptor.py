@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from gridmap_cli.errors import InputError, ParameterError
 from gridmap_cli.maps.descriptor import format_float, format_map_yaml, parse_map_yaml
+from tests.test_safe_yaml import alias_bomb
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 
@@ -236,9 +237,13 @@ def test_image_relative_to_yaml_and_home_expansion(tmp_path, monkeypatch):
 @pytest.mark.parametrize(("text", "why"), [
     ("image: m.pgm\nresolution: " + "[" * 5000 + "]" * 5000 + "\n", "nested too deeply"),
     ("image: m.pgm\nresolution: " + "9" * 5000 + "\n", "not valid YAML here"),
+    # an alias bomb: quoting the 9-item origin in the message once meant 387 million values
+    (alias_bomb() + "image: m.pgm\nresolution: 0.05\norigin: *a8\nnegate: 0\n"
+     "occupied_thresh: 0.65\nfree_thresh: 0.196\n", r"line 6: refused: its aliases expand"),
 ])
 def test_yaml_beyond_the_parser_limits_is_one_input_error(tmp_path: Path, text, why):
-    """Found by the fuzzer: deep nesting (RecursionError) and huge integers (ValueError)."""
+    """Found by the fuzzer: deep nesting (RecursionError) and huge integers (ValueError);
+    and an alias bomb (issue 15)."""
     path = tmp_path / "m.yaml"
     path.write_text(text)
     with pytest.raises(InputError, match=why) as info:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import re
+import resource
+import time
 from pathlib import Path
 
 import pytest
@@ -10,7 +12,9 @@ import pytest
 from gridmap_cli.errors import InputError
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.rosbag_log import Rosbag2Reader
+from tests.cli.helpers import fails, run
 from tests.readers.test_rosbag_log import write_bag2
+from tests.test_safe_yaml import alias_bomb
 
 TOPICS = "rosbag2_bagfile_information.topics_with_message_count"
 
@@ -50,6 +54,8 @@ def first_topic_index(bag: Path, name: str) -> int:
         (r"^  storage_identifier: .*", "", r"storage_identifier: missing"),
         (r"^(  relative_file_paths:\n  - ).*", r"\1gone.db3",
          r"relative_file_paths\[0\]: names gone\.db3, which is missing"),
+        (r"^(\s+)offered_qos_profiles: \[\]", r'\1offered_qos_profiles: "[1, 2"',
+         re.escape(f"{TOPICS}[0].topic_metadata.offered_qos_profiles") + r": line 1: not valid"),
     ],
 )
 def test_bad_metadata_is_one_line_naming_the_file_and_key(
@@ -77,3 +83,36 @@ def test_not_a_mapping(tmp_path: Path) -> None:
     (bag / "metadata.yaml").write_text("- 1\n- 2\n")
     with pytest.raises(InputError, match="the document: expected a mapping of keys, got"):
         Rosbag2Reader(bag, ReadOptions())
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+@pytest.mark.parametrize("command", ["build", "info"])
+def test_an_alias_bomb_is_refused_at_once_by_build_and_info(
+    tmp_path: Path, storage: str, command: str
+) -> None:
+    """1 KB of nine levels of nine aliases, as a topic's count: refused before anything walks it.
+
+    Before gridmap counted aliases, the checker's message (a ``repr`` of 387 million values)
+    took some 90 s and 3.8 GB and ended as "MemoryError inside the library".
+    """
+    bag = write_bag2(tmp_path / "run", storage)
+    meta = bag / "metadata.yaml"
+    text = meta.read_text()
+    text = text.replace("rosbag2_bagfile_information:\n",
+                        "rosbag2_bagfile_information:\n  laughs:\n" + alias_bomb(indent="    "), 1)
+    text, n = re.subn(r"^(  - )message_count: \d+", r"\1message_count: *a8", text, count=1,
+                      flags=re.M)
+    assert n == 1
+    meta.write_text(text)
+    target = meta if command == "info" else bag
+    args = [command, target] + (["-o", tmp_path / "map", "-q"] if command == "build" else [])
+    peak_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    started = time.monotonic()
+    result = run(*args)
+    seconds = time.monotonic() - started
+    grown_mib = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - peak_before) / 1024
+    line = fails(result, 1, f"{meta}: line ", "aliases expand the document by")
+    assert "MemoryError" not in line
+    assert seconds < 5, seconds  # generous: it takes well under a second
+    assert grown_mib < 300, grown_mib
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
