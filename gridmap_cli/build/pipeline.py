@@ -35,6 +35,7 @@ from gridmap_cli.build.settings import (
 from gridmap_cli.core.evidence import Evidence
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import InputError, ParameterError, PoseError
+from gridmap_cli.json_numbers import along
 from gridmap_cli.maps.raster import DEFAULT_FREE_THRESH, DEFAULT_OCCUPIED_THRESH
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.registry import open_log
@@ -120,7 +121,7 @@ class BuildResult:
                 "height": m.height,
                 "resolution": m.resolution,
                 "origin": [m.origin[0], m.origin[1], 0.0],
-                "size_m": [m.width * m.resolution, m.height * m.resolution],
+                "size_m": [along(0.0, m.width, m.resolution), along(0.0, m.height, m.resolution)],
             },
             "seconds": round(s.seconds, 3),
             "files": [str(p) for p in written],

@@ -7,7 +7,6 @@ writes with :meth:`~gridmap_cli.build.pipeline.BuildResult.write` and prints the
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -195,7 +194,9 @@ def build(logs: tuple[Path, ...], prefix: Path, quiet: bool, as_json: bool,
                        f"({result.map.width} x {result.map.height} cells)")
         written = result.write(prefix, **image)
     if as_json:
-        click.echo(json.dumps(result.summary(written), indent=2))
+        from gridmap_cli.json_numbers import dumps
+
+        click.echo(dumps(result.summary(written), indent=2))
     if not quiet:
         for warning in result.stats.warnings:
             click.echo(f"gridmap: warning: {warning}", err=True)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -61,7 +60,9 @@ def diff(old_path: Path, new_path: Path, prefix: Path, min_area: float | None,
     summary = {"old": str(old_path), "new": str(new_path), **changes.summary(),
                "picture": str(picture_path)}  # fmt: skip
     if as_json:
-        click.echo(json.dumps(summary, indent=2))
+        from gridmap_cli.json_numbers import dumps
+
+        click.echo(dumps(summary, indent=2))
     else:
         _print_summary(summary)
 

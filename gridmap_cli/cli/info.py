@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import math
-import struct
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -13,6 +10,7 @@ import click
 
 from gridmap_cli.cli.map_options import MAP_OPTION_NAMES, load_map_and_warn, map_reading_options
 from gridmap_cli.cli.options import format_option
+from gridmap_cli.json_numbers import dumps, tidy
 from gridmap_cli.maps.conventions import MAP_SUFFIXES
 
 if TYPE_CHECKING:
@@ -55,9 +53,9 @@ def info(path: Path, format_name: str | None, scan_topics: tuple[str, ...], quic
         if not overrides.is_empty():
             raise click.UsageError(f"{', '.join(MAP_OPTION_NAMES)} apply to maps only")
         facts = _log_facts(path, format_name, scan_topics, quick)
-    facts = _tidy(facts)
+    facts = tidy(facts)
     if as_json:
-        click.echo(json.dumps(facts, indent=2, default=str))
+        click.echo(dumps(facts, indent=2))
     else:
         _print_facts(facts)
 
@@ -82,39 +80,6 @@ def _log_facts(path: Path, format_name: str | None, scan_topics: tuple[str, ...]
     with ProgressLine(enabled=sys.stderr.isatty()) as progress:
         return inspect_log(path, ReadOptions(scan_topics=scan_topics), format_name,
                            full=not quick, on_progress=progress.read)
-
-
-def shortest_float(value: float) -> float:
-    """``value``, or the shortest decimal that is the same float32 when ``value`` is one.
-
-    A float32 field (a LaserScan's range limits, a float32 pose) widened to a double shows
-    as ``0.11999999731779099``; what was recorded is ``0.12``. Other floats are kept (their
-    ``repr`` is already the shortest that reads back exactly).
-    """
-    if not math.isfinite(value):
-        return value
-    try:
-        single = struct.unpack("f", struct.pack("f", value))[0]
-    except OverflowError:
-        return value
-    if single != value:
-        return value
-    for digits in range(1, 10):
-        candidate = float(f"{value:.{digits}g}")
-        if struct.unpack("f", struct.pack("f", candidate))[0] == value:
-            return candidate
-    return value
-
-
-def _tidy(value: Any) -> Any:
-    """The facts with every float at its shortest exact form (:func:`shortest_float`)."""
-    if isinstance(value, float):
-        return shortest_float(value)
-    if isinstance(value, dict):
-        return {key: _tidy(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_tidy(item) for item in value]
-    return value
 
 
 def _print_facts(facts: dict[str, Any], indent: str = "") -> None:

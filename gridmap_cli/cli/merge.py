@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
@@ -60,7 +59,9 @@ def merge(maps: tuple[Path, ...], prefix: Path, clamp: tuple[float, float], mode
         )
     m = merged.map
     if as_json:
-        click.echo(json.dumps({
+        from gridmap_cli.json_numbers import dumps
+
+        click.echo(dumps({
             "maps": [str(p) for p in maps],
             "exact": merged.exact,
             "map": {"width": m.width, "height": m.height, "resolution": m.resolution,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import sys
 from collections.abc import Iterable, Iterator
@@ -14,6 +13,7 @@ import click
 
 from gridmap_cli.cli.map_options import load_map_and_warn, map_reading_options
 from gridmap_cli.errors import InputError, excerpt
+from gridmap_cli.json_numbers import dumps, single
 
 if TYPE_CHECKING:
     from gridmap_cli.maps.loading import MapOverrides
@@ -117,7 +117,7 @@ def query(coords: tuple[str, ...], map_path: Path, from_stdin: bool, as_json: bo
             "state": state, "probability": probability,
         }
         if as_json:
-            click.echo(json.dumps(record))
+            click.echo(dumps(record))
         else:
             cell = f"cell ({col}, {row})" if inside else "outside the map"
             shown = "-" if value is None else str(value)
@@ -131,11 +131,12 @@ def _probability(log_odds: Any, col: int, row: int, value: int | None) -> float 
     """Occupancy probability of a cell: exact from the log-odds when known, else value/100.
 
     With log-odds, a cell never observed (NaN) has no probability, and a cell the image
-    shows unknown (between the thresholds) still has its exact one.
+    shows unknown (between the thresholds) still has its exact one, at the float32
+    precision the log-odds are kept in (0.12, not 0.11999999520329757).
     """
     if value is None:
         return None
     if log_odds is not None:
         cell = float(log_odds[row, col])
-        return 1.0 / (1.0 + math.exp(-cell)) if math.isfinite(cell) else None
+        return single(1.0 / (1.0 + math.exp(-cell))) if math.isfinite(cell) else None
     return value / 100.0 if 0 <= value <= 100 else None

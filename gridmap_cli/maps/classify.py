@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from decimal import Decimal
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gridmap_cli.core.records import GridMap
+from gridmap_cli.json_numbers import along, area
 from gridmap_cli.maps.descriptor import TRINARY_FREE_THRESH, TRINARY_OCCUPIED_THRESH
 from gridmap_cli.maps.raster import value_index
 
@@ -163,11 +163,8 @@ def map_stats(map: GridMap, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> MapS
     unknown = int(grid.size) - free - occupied
     # In decimal, from the numbers as written: 212 x 0.05 m is 10.6, not 10.600000000000001.
     res, x0, y0 = (float(v) for v in (map.resolution, *map.origin))
-    exact_res, exact_x0, exact_y0 = (Decimal(repr(v)) for v in (res, x0, y0))
-    cell_area = exact_res * exact_res
-    extent = (float(exact_res * map.width), float(exact_res * map.height))
-    x1 = float(exact_x0 + exact_res * map.width)
-    y1 = float(exact_y0 + exact_res * map.height)
+    extent = (along(0.0, map.width, res), along(0.0, map.height, res))
+    x1, y1 = along(x0, map.width, res), along(y0, map.height, res)
     return MapStats(
         width=map.width,
         height=map.height,
@@ -179,9 +176,9 @@ def map_stats(map: GridMap, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> MapS
         free_cells=free,
         occupied_cells=occupied,
         unknown_cells=unknown,
-        free_area_m2=float(free * cell_area),
-        occupied_area_m2=float(occupied * cell_area),
-        unknown_area_m2=float(unknown * cell_area),
+        free_area_m2=area(free, res),
+        occupied_area_m2=area(occupied, res),
+        unknown_area_m2=area(unknown, res),
         thresholds=thresholds,
     )
 

@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import InputError, ParameterError
+from gridmap_cli.json_numbers import along, area
 from gridmap_cli.maps.classify import classify_array
 from gridmap_cli.maps.lattice import RESOLUTION_TOLERANCE, lattice_offset
 from gridmap_cli.maps.loading import LoadedMap
@@ -113,17 +114,17 @@ class MapDiff:
 
     def summary(self) -> dict[str, object]:
         """Counts, areas and regions as a JSON-ready dict."""
-        area = self.cell_area_m2
+        res = self.new.resolution
 
         def amount(mask: BoolArray) -> dict[str, object]:
             cells = int(np.count_nonzero(mask))
-            return {"cells": cells, "area_m2": cells * area}
+            return {"cells": cells, "area_m2": area(cells, res)}
 
         return {
             "resolution": float(self.new.resolution),
             "origin": [float(self.new.origin[0]), float(self.new.origin[1])],
             "old_offset_cells": list(self.offset_cells),
-            "compared": {"cells": self.compared_cells, "area_m2": self.compared_cells * area},
+            "compared": {"cells": self.compared_cells, "area_m2": area(self.compared_cells, res)},
             "appeared": amount(self.appeared),
             "vanished": amount(self.vanished),
             "newly_observed": amount(self.newly_observed),
@@ -171,9 +172,8 @@ def diff_maps(
             f"{names[0]}, {names[1]}: the origins' yaws differ ({old.yaw:g} and {new.yaw:g} "
             "rad): the maps' cells do not line up"
         )
-    cell_area = float(new.map.resolution) ** 2
     if min_area_m2 is None:
-        min_area_m2 = DEFAULT_MIN_CELLS * cell_area
+        min_area_m2 = area(DEFAULT_MIN_CELLS, new.map.resolution)
     if not (math.isfinite(min_area_m2) and min_area_m2 >= 0):
         raise ParameterError(f"the minimum area must be >= 0 m2, got {min_area_m2}")
     return compare_classes(
@@ -236,8 +236,9 @@ def _regions(
             ChangeRegion(
                 kind=kind,
                 cells=int(found.cells[i]),
-                area_m2=int(found.cells[i]) * res * res,
-                bounds=(x0 + c0 * res, y0 + r0 * res, x0 + (c1 + 1) * res, y0 + (r1 + 1) * res),
+                area_m2=area(int(found.cells[i]), res),
+                bounds=(along(x0, c0, res), along(y0, r0, res), along(x0, c1 + 1, res),
+                        along(y0, r1 + 1, res)),
                 cell_bounds=(c0, r0, c1, r1),
             )
         )

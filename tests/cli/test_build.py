@@ -142,7 +142,8 @@ def test_json_summary_fields(tmp_path: Path) -> None:
     assert summary["skipped_by_reason"] == {}
     assert summary["warnings"] == []
     assert summary["map"]["width"] == 332 and summary["map"]["height"] == 212
-    assert summary["map"]["size_m"] == pytest.approx([16.6, 10.6])
+    # 332 x 0.05 and 212 x 0.05 m in decimal: the float product 212 * 0.05 is 10.600000000000001
+    assert summary["map"]["size_m"] == [16.6, 10.6]
     assert summary["seconds"] >= 0
 
 

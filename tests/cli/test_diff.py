@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shlex
 import shutil
+from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
@@ -59,13 +60,26 @@ def test_json_is_one_object(tmp_path: Path, scene: tuple[Path, Path]) -> None:
     assert [r["kind"] for r in data["regions"]] == ["appeared", "vanished"]
     areas = [r["area_m2"] for r in data["regions"]]
     assert areas == sorted(areas, reverse=True) and min(areas) >= 0.15
+    # metres and m² as the 0.05 m cells make them: n x 0.0025 m² in decimal, bounds on the
+    # 5 cm lattice of the world origin (never 90.49500000000002 or 0.15000000000000002)
+    cell_m2 = Decimal("0.05") ** 2
     for region in data["regions"]:
-        assert region["area_m2"] == pytest.approx(region["cells"] * changes.RESOLUTION**2)
+        assert region["area_m2"] == float(region["cells"] * cell_m2)
         x0, y0, x1, y1 = region["bounds"]
         assert x0 < x1 and y0 < y1
+        for bound in region["bounds"]:
+            assert bound == float(round(Decimal(bound) / Decimal("0.05")) * Decimal("0.05"))
     for key in ("appeared", "vanished", "newly_observed", "compared"):
         assert set(data[key]) == {"cells", "area_m2"}
+        assert data[key]["area_m2"] == float(data[key]["cells"] * cell_m2)
     assert data["appeared"]["cells"] > 0 and data["vanished"]["cells"] > 0
+
+
+def test_json_default_minimum_area_is_four_cells_in_decimal(
+    tmp_path: Path, scene: tuple[Path, Path]
+) -> None:
+    data = json.loads(ok(run("diff", *scene, "-o", tmp_path / "c", "--json")).stdout)
+    assert data["min_area_m2"] == 0.01  # 4 x 0.05² m², not 4 * 0.05**2 = 0.010000000000000002
 
 
 def test_picture_shows_the_regions(tmp_path: Path, scene: tuple[Path, Path]) -> None:

@@ -207,7 +207,7 @@ def test_iso_utc(stamp_ns: int, text: str) -> None:
     (float("inf"), float("inf")),
 ])
 def test_shortest_float(value: float, shown: float) -> None:
-    from gridmap_cli.cli.info import shortest_float
+    from gridmap_cli.json_numbers import shortest_float
 
     assert repr(shortest_float(value)) == repr(shown)
     if abs(value) < 3e38 and np.float32(value) == value:  # the float32 reads back the same

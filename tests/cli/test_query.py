@@ -24,6 +24,11 @@ def sigmoid(value: float) -> float:
     return 1.0 / (1.0 + math.exp(-value))
 
 
+def as_float32(value: float) -> float:
+    """The shortest decimal of the float32 nearest ``value`` (what the log-odds can hold)."""
+    return float(np.format_float_positional(np.float32(value), unique=True))
+
+
 @pytest.fixture
 def nav2_map(tmp_path: Path) -> Path:
     """Nav2's 10 x 10 test map, written by hand as map_server reads it (P5, 0 and 254)."""
@@ -82,7 +87,7 @@ def test_probability_is_exact_from_the_logodds_beside_the_yaml(csv_map: Path) ->
     from_npy = records(ok(run("query", "--json", "--map", files[".npy"], input=lines)).stdout)
     for (kind, (r, c)), y_rec, n_rec in zip(picks.items(), from_yaml, from_npy, strict=True):
         assert y_rec["cell"] == n_rec["cell"] == [int(c), int(r)], kind
-        expected = None if kind == "unseen" else sigmoid(float(log_odds[r, c]))
+        expected = None if kind == "unseen" else as_float32(sigmoid(float(log_odds[r, c])))
         assert y_rec["probability"] == n_rec["probability"] == expected, kind
         assert n_rec["value"] == int(grid[r, c])  # the .npy keeps the 0..100 value
     # the YAML's image is trinary: values and states as map_server reads them
@@ -317,3 +322,17 @@ def test_a_huge_stdin_line_is_not_echoed_whole(tmp_path: Path) -> None:
     error = fails(run("query", "--map", yaml_path, "--stdin", input=line + "\n"), 1,
                   "<stdin>: line 1", "expected 'X Y'")
     assert len(error) < 300
+
+
+def test_json_probabilities_are_the_float32_values_at_their_shortest(csv_map: Path) -> None:
+    """A cell at the clamp holds float32 logit(0.12): its probability prints as 0.12."""
+    files = map_files(csv_map)
+    log_odds = sidecar_values(files[".logodds.npz"])
+    x0, y0 = read_yaml(files[".yaml"])["origin"][:2]
+    lines = ""
+    for p in (0.12, 0.97):  # the default clamp: the corridor's floor, the walls' faces
+        r, c = np.argwhere(log_odds == np.float32(math.log(p / (1 - p))))[0]
+        lines += f"{x0 + (c + 0.5) * 0.05} {y0 + (r + 0.5) * 0.05}\n"
+    result = ok(run("query", "--json", "--map", files[".yaml"], input=lines))
+    assert [record["probability"] for record in records(result.stdout)] == [0.12, 0.97]
+    assert '"probability": 0.12}' in result.stdout  # not 0.11999999520329757
