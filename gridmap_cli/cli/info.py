@@ -31,7 +31,8 @@ def info(path: Path, format_name: str | None, scan_topics: tuple[str, ...], quic
 
     A map: size, resolution, origin, extent in metres, free/occupied/unknown areas (by the
     map's thresholds, as map_server reads it; a warning says when they read its unknown
-    grey as free).
+    grey as free), and the thresholds with where each came from: the same for a map's
+    YAML and its .npy (those it was drawn with).
 
     A log: format, topics with types and counts, time span (ISO 8601 UTC and duration),
     TF frames, the scan and pose sources that build would choose, and (unless --quick)
@@ -66,6 +67,8 @@ def _map_facts(path: Path, overrides: MapOverrides) -> dict[str, Any]:
     loaded = load_map_and_warn(path, overrides)
     stats = map_stats(loaded.map, loaded.thresholds).as_dict()
     facts: dict[str, Any] = {"kind": "map", "path": str(path), "mode": loaded.mode, **stats}
+    facts["thresholds_from"] = dict(zip(("occupied_thresh", "free_thresh"),
+                                        loaded.thresholds_from, strict=True))
     if loaded.notes:
         facts["warnings"] = list(loaded.notes)
     return facts

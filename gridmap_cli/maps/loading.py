@@ -14,6 +14,16 @@
   sidecar beside it (``PREFIX.logodds.npz``, or an older build's ``PREFIX.logodds.npy``)
   is loaded too.
 
+**One map, one set of thresholds**, whether it is read from its YAML or its ``.npy``: the
+thresholds its cells were classified with when it was drawn. Those are the saver thresholds
+gridmap records in a trinary YAML's comment (``free_thresh=0.25``, say) where they differ
+from its keys (always 0.65 / 0.196 in trinary, so that map_server reads the grey 205 as
+unknown); the keys otherwise; map_saver's default 0.65 / 0.25, which ``build`` draws with,
+for a ``.npy`` with no YAML.
+A trinary image is still decoded with its YAML's keys, as map_server does: it holds only
+free, occupied and unknown, which both sets classify alike. :attr:`LoadedMap.thresholds_from`
+says where each threshold came from.
+
 The caller may override the YAML's thresholds, resolution and origin. What a user should
 know about how the map reads is returned in :attr:`LoadedMap.notes` (the commands print
 them as warnings): thresholds that read the unknown grey 205 as free or occupied (Nav2
@@ -42,8 +52,10 @@ from numpy.typing import NDArray
 
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import FormatError, InputError, ParameterError
-from gridmap_cli.maps.classify import DEFAULT_THRESHOLDS, Thresholds
+from gridmap_cli.maps.classify import Thresholds
 from gridmap_cli.maps.conventions import (
+    DEFAULT_FREE_THRESH,
+    DEFAULT_OCCUPIED_THRESH,
     LEGACY_LOGODDS_SUFFIX,
     LOGODDS_SUFFIX,
     NPY_SUFFIX,
@@ -99,6 +111,13 @@ class MapOverrides:
             free if self.free_thresh is None else self.free_thresh,
         )
 
+    def sources(self, occupied: str, free: str) -> tuple[str, str]:
+        """Where the ``(occupied, free)`` thresholds come from: an override, else as given."""
+        return (
+            occupied if self.occupied_thresh is None else "--occupied-thresh",
+            free if self.free_thresh is None else "--free-thresh",
+        )
+
     def placement(
         self, resolution: float, origin: tuple[float, float]
     ) -> tuple[float, tuple[float, float]]:
@@ -117,6 +136,29 @@ class MapOverrides:
 
 NO_OVERRIDES = MapOverrides()
 
+FROM_YAML = "the YAML"
+"""A threshold read from the map YAML's key."""
+FROM_SAVER_COMMENT = "the YAML's saver comment (what the image was drawn with)"
+"""A threshold gridmap recorded in a trinary YAML's comment (its key reads the image)."""
+FROM_DEFAULT = "map_saver's default, which build draws with (no YAML beside the .npy)"
+"""The threshold of a ``.npy`` with no YAML: its 0..100 values are gridmap's, drawn by default
+with map_saver's 0.65 / 0.25."""
+
+
+def drawn_thresholds(
+    descriptor: MapDescriptor | None,
+) -> tuple[tuple[float, float], tuple[str, str]]:
+    """The ``(occupied, free)`` thresholds a map was drawn with, and where each came from."""
+    if descriptor is None:
+        return (DEFAULT_OCCUPIED_THRESH, DEFAULT_FREE_THRESH), (FROM_DEFAULT,) * 2
+    keys = (descriptor.occupied_thresh, descriptor.free_thresh)
+    saver = descriptor.saver_thresholds
+    if saver is None or descriptor.mode != "trinary":
+        return keys, (FROM_YAML,) * 2
+    occupied, free = (FROM_YAML if mine == key else FROM_SAVER_COMMENT
+                      for mine, key in zip(saver, keys, strict=True))
+    return saver, (occupied, free)
+
 
 @dataclass(frozen=True)
 class LoadedMap:
@@ -126,9 +168,12 @@ class LoadedMap:
         map: the grid (row 0 = lowest y), resolution and origin.
         mode: ``trinary``, ``scale`` or ``raw`` (for a ``.npy`` without YAML: ``trinary``).
         negate: the YAML's ``negate`` (0 or 1).
-        occupied_thresh: the occupied threshold the map was read with (the YAML's, or the
-            caller's override).
-        free_thresh: the free threshold the map was read with.
+        occupied_thresh: the occupied threshold the map's cells are classified with: the
+            one it was drawn with (module docstring), or the caller's override.
+        free_thresh: the free threshold the map's cells are classified with.
+        thresholds_from: where ``occupied_thresh`` and ``free_thresh`` came from, for
+            people (:data:`FROM_YAML`, :data:`FROM_SAVER_COMMENT`, :data:`FROM_DEFAULT`,
+            or the option that overrode it).
         yaw: ``origin[2]`` (radians; map_server consumers ignore it, and so does gridmap).
         yaml_path: the YAML read, if any.
         image_path: the image read, if any.
@@ -154,6 +199,7 @@ class LoadedMap:
     logodds_path: Path | None = None
     trajectory_path: Path | None = None
     notes: tuple[str, ...] = ()
+    thresholds_from: tuple[str, str] = ("", "")
 
     @property
     def thresholds(self) -> Thresholds:
@@ -227,9 +273,13 @@ def _load_yaml_map(descriptor: MapDescriptor, overrides: MapOverrides) -> Loaded
         raise InputError(
             f"{descriptor.path}: key 'image': {descriptor.image!r} ({image_path}) {what}"
         )
-    occupied, free = overrides.thresholds(descriptor.occupied_thresh, descriptor.free_thresh)
+    # the image is decoded with the YAML's keys, as map_server does; its cells classified
+    # with the thresholds it was drawn with (the same classes for a trinary image)
+    read_with = overrides.thresholds(descriptor.occupied_thresh, descriptor.free_thresh)
+    drawn, sources = drawn_thresholds(descriptor)
+    occupied, free = overrides.thresholds(*drawn)
     resolution, origin = overrides.placement(descriptor.resolution, descriptor.origin)
-    occupancy, grey_notes = _read_occupancy(descriptor, occupied, free)
+    occupancy, grey_notes = _read_occupancy(descriptor, *read_with)
     prefix = descriptor.path.with_suffix("")
     log_odds, logodds_path, notes = _log_odds_beside(prefix, occupancy.shape)
     return LoadedMap(
@@ -244,6 +294,7 @@ def _load_yaml_map(descriptor: MapDescriptor, overrides: MapOverrides) -> Loaded
         logodds_path=logodds_path,
         trajectory_path=_trajectory_beside(prefix),
         notes=(*grey_notes, *_yaw_note(descriptor), *notes),
+        thresholds_from=overrides.sources(*sources),
     )
 
 
@@ -331,14 +382,13 @@ def _load_npy_map(path: Path, overrides: MapOverrides) -> LoadedMap:
 
     if desc is None:
         mode, negate, yaw, notes = "trinary", 0, 0.0, ()
-        drawn = (DEFAULT_THRESHOLDS.occupied, DEFAULT_THRESHOLDS.free)
         placed: tuple[float, tuple[float, float]] = (1.0, (0.0, 0.0))  # both overridden
     else:
         mode, negate, yaw, notes = desc.mode, desc.negate, desc.yaw, _yaw_note(desc)
-        # The .npy holds 0..100 values: classify them with the thresholds the image was
-        # drawn with (recorded by gridmap in a comment), not the trinary reload ones.
-        drawn = desc.saver_thresholds or (desc.occupied_thresh, desc.free_thresh)
         placed = (desc.resolution, desc.origin)
+    # The .npy holds 0..100 values: classify them with the thresholds the image was drawn
+    # with (recorded by gridmap in a comment), not the trinary reload ones.
+    drawn, sources = drawn_thresholds(desc)
     occupied, free = overrides.thresholds(*drawn)
     resolution, origin = overrides.placement(*placed)
     return LoadedMap(
@@ -353,6 +403,7 @@ def _load_npy_map(path: Path, overrides: MapOverrides) -> LoadedMap:
         logodds_path=logodds_path,
         trajectory_path=_trajectory_beside(prefix),
         notes=notes,
+        thresholds_from=overrides.sources(*sources),
     )
 
 

@@ -158,6 +158,39 @@ def test_info_on_a_npy_without_yaml(tmp_path: Path, csv_map: Path) -> None:
     assert facts["bounds"] == [-2.0, 3.5, 31.2, 24.7]  # -2 + 332 x 0.1, 3.5 + 212 x 0.1
 
 
+SAVER_COMMENT = "the YAML's saver comment (what the image was drawn with)"
+COUNTS = ("free_cells", "occupied_cells", "unknown_cells", "occupied_thresh", "free_thresh")
+
+
+def test_a_map_has_one_set_of_thresholds_from_its_yaml_or_its_npy(
+    tmp_path: Path, csv_map: Path
+) -> None:
+    """The build draws with map_saver's 0.65 / 0.25 and writes Nav2's trinary keys 0.65 / 0.196
+    (conventions §1.5); its YAML and its .npy are one map, classified with 0.65 / 0.25."""
+    assert read_yaml(map_files(csv_map)[".yaml"])["free_thresh"] == 0.196
+    from_yaml = info_json(map_files(csv_map)[".yaml"])
+    from_npy = info_json(map_files(csv_map)[".npy"])
+    assert (from_yaml["occupied_thresh"], from_yaml["free_thresh"]) == (0.65, 0.25)
+    assert {key: from_npy[key] for key in COUNTS} == {key: from_yaml[key] for key in COUNTS}
+    sources = {"occupied_thresh": "the YAML", "free_thresh": SAVER_COMMENT}  # 0.65 is both
+    assert from_yaml["thresholds_from"] == from_npy["thresholds_from"] == sources
+    text = ok(run("info", map_files(csv_map)[".npy"])).stdout.splitlines()
+    assert text[-3:] == ["thresholds_from:", "  occupied_thresh: the YAML",
+                         f"  free_thresh: {SAVER_COMMENT}"]
+    # an override says so
+    wider = info_json(map_files(csv_map)[".npy"], "--free-thresh", "0.3")
+    assert wider["free_thresh"] == 0.3
+    assert wider["thresholds_from"] == {"occupied_thresh": "the YAML",
+                                        "free_thresh": "--free-thresh"}
+    # the .npy alone: map_saver's default, which is what build drew it with
+    shutil.copy(map_files(csv_map)[".npy"], tmp_path / "lone.npy")
+    lone = info_json(tmp_path / "lone.npy", "--resolution", "0.05", "--origin",
+                     ",".join(str(v) for v in from_yaml["origin"]))
+    assert {key: lone[key] for key in COUNTS} == {key: from_yaml[key] for key in COUNTS}
+    default = "map_saver's default, which build draws with (no YAML beside the .npy)"
+    assert lone["thresholds_from"] == {"occupied_thresh": default, "free_thresh": default}
+
+
 def test_info_warns_when_unknown_grey_reads_as_free(tmp_path: Path) -> None:
     yaml_path = humble_map(tmp_path)
     result = ok(run("info", yaml_path, "--json"))

@@ -166,7 +166,8 @@ def test_npy_with_and_without_yaml(tmp_path):
     assert (bare.map.resolution, bare.map.origin) == (0.5, (-1.0, 2.0))
     assert bare.map.occupancy.tolist() == grid.tolist()
     assert bare.map.log_odds is None
-    assert (bare.occupied_thresh, bare.free_thresh) == (0.65, 0.196)
+    # map_saver's default 0.65 / 0.25, which build draws a .npy's values with
+    assert (bare.occupied_thresh, bare.free_thresh) == (0.65, 0.25)
 
     (tmp_path / "m.yaml").write_text(
         "image: m.pgm\nmode: trinary\nresolution: 0.0125\norigin: [12345.123, -7.5, 0.0]\n"
