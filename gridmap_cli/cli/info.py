@@ -11,7 +11,7 @@ import click
 from gridmap_cli.cli.map_options import MAP_OPTION_NAMES, load_map_and_warn, map_reading_options
 from gridmap_cli.cli.options import format_option
 from gridmap_cli.json_numbers import dumps, tidy
-from gridmap_cli.maps.conventions import MAP_SUFFIXES
+from gridmap_cli.maps.conventions import MAP_IMAGE_SUFFIXES, MAP_SUFFIXES
 
 if TYPE_CHECKING:
     from gridmap_cli.maps.loading import MapOverrides
@@ -47,8 +47,10 @@ def info(path: Path, format_name: str | None, scan_topics: tuple[str, ...], quic
       gridmap info sample_logs/building.bag --json
       gridmap info sample_logs/building.mcap --quick
     """
-    # a rosbag2 directory's metadata.yaml names the bag, not a map
-    if path.suffix.lower() in MAP_SUFFIXES and path.name != "metadata.yaml":
+    # a rosbag2 directory's metadata.yaml names the bag, not a map; a map's image alone is
+    # refused by the map reader, with what to pass instead
+    suffix = path.suffix.lower()
+    if suffix in (*MAP_SUFFIXES, *MAP_IMAGE_SUFFIXES) and path.name != "metadata.yaml":
         facts = _map_facts(path, overrides)
     else:
         if not overrides.is_empty():

@@ -41,6 +41,11 @@ IMAGE_SUFFIXES: tuple[str, ...] = (".pgm", ".png")
 """The map images a build writes: ``PREFIX.pgm`` and ``PREFIX.png``."""
 MAP_SUFFIXES: tuple[str, ...] = (*YAML_SUFFIXES, NPY_SUFFIX)
 """What ``query``, ``render`` and ``info`` read as a map."""
+MAP_IMAGE_SUFFIXES: tuple[str, ...] = (
+    *IMAGE_SUFFIXES, ".bmp", ".gif", ".jpeg", ".jpg", ".ppm", ".tif", ".tiff",
+)
+"""Images a map YAML may name: given alone (no resolution, no origin), they are refused with
+a pointer to the YAML or the .npy."""
 RENDER_SUFFIX = ".render.png"
 """``render``'s default picture beside the map, never the map's own ``PREFIX.png``."""
 

@@ -58,6 +58,7 @@ from gridmap_cli.maps.conventions import (
     DEFAULT_OCCUPIED_THRESH,
     LEGACY_LOGODDS_SUFFIX,
     LOGODDS_SUFFIX,
+    MAP_IMAGE_SUFFIXES,
     NPY_SUFFIX,
     TRAJECTORY_SUFFIX,
     UNKNOWN_PIXEL,
@@ -422,7 +423,8 @@ def load_map(path: str | Path, overrides: MapOverrides = NO_OVERRIDES) -> Loaded
         InputError: a missing file, a malformed YAML (the message names the file and the
             key), an unreadable image or a malformed grid, a size no map can have or whose
             memory cannot be had, a ``.npy`` without YAML and without resolution and origin.
-        FormatError: any other suffix, or an image format pillow cannot read.
+        FormatError: any other suffix (a map image alone: pass its YAML), or an image
+            format pillow cannot read.
         ParameterError: impossible overrides.
     """
     if not str(path):
@@ -433,6 +435,13 @@ def load_map(path: str | Path, overrides: MapOverrides = NO_OVERRIDES) -> Loaded
         return _load_yaml_map(parse_map_yaml(source), overrides)
     if suffix == NPY_SUFFIX:
         return _load_npy_map(source, overrides)
+    if suffix in MAP_IMAGE_SUFFIXES:
+        yaml_path = source.with_suffix(YAML_SUFFIXES[0])
+        named = f" ({yaml_path.name} is beside it)" if yaml_path.is_file() else ""
+        raise FormatError(
+            f"{source}: a map image holds no resolution or origin: pass the map YAML that "
+            f"names it{named} or the grid (.npy)"
+        )
     raise FormatError(
         f"{source}: cannot tell the map format from the suffix {source.suffix!r}: "
         "pass the map YAML (.yaml) or the grid (.npy)"

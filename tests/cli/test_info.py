@@ -158,6 +158,24 @@ def test_info_on_a_npy_without_yaml(tmp_path: Path, csv_map: Path) -> None:
     assert facts["bounds"] == [-2.0, 3.5, 31.2, 24.7]  # -2 + 332 x 0.1, 3.5 + 212 x 0.1
 
 
+@pytest.mark.parametrize("suffix", [".pgm", ".png"])
+def test_a_map_image_is_refused_alike_by_info_query_and_render(
+    tmp_path: Path, csv_map: Path, suffix: str
+) -> None:
+    """Once, info took the image for a log ("cannot tell the log format")."""
+    image = map_files(csv_map)[suffix]
+    expected = (f"gridmap: error: {image}: a map image holds no resolution or origin: pass the "
+                f"map YAML that names it ({csv_map.name}.yaml is beside it) or the grid (.npy)")
+    for args in (["info", image], ["info", image, "--json"], ["query", "0", "0", "--map", image],
+                 ["render", image, "-o", tmp_path / "r.png"]):
+        assert fails(run(*args), 1) == expected, args
+    lone = tmp_path / f"lone{suffix}"
+    shutil.copy(image, lone)
+    assert fails(run("info", lone), 1).endswith(
+        f"{lone}: a map image holds no resolution or origin: pass the map YAML that names it "
+        "or the grid (.npy)")
+
+
 SAVER_COMMENT = "the YAML's saver comment (what the image was drawn with)"
 COUNTS = ("free_cells", "occupied_cells", "unknown_cells", "occupied_thresh", "free_thresh")
 
