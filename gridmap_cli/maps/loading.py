@@ -280,7 +280,10 @@ def _load_yaml_map(descriptor: MapDescriptor, overrides: MapOverrides) -> Loaded
     drawn, sources = drawn_thresholds(descriptor)
     occupied, free = overrides.thresholds(*drawn)
     resolution, origin = overrides.placement(descriptor.resolution, descriptor.origin)
-    occupancy, grey_notes = _read_occupancy(descriptor, *read_with)
+    try:
+        occupancy, grey_notes = _read_occupancy(descriptor, *read_with)
+    except InputError as err:  # the image's own message names only the image
+        raise type(err)(f"{descriptor.path}: key 'image': {err}") from err
     prefix = descriptor.path.with_suffix("")
     log_odds, logodds_path, notes = _log_odds_beside(prefix, occupancy.shape)
     return LoadedMap(

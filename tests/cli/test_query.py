@@ -336,3 +336,18 @@ def test_json_probabilities_are_the_float32_values_at_their_shortest(csv_map: Pa
     result = ok(run("query", "--json", "--map", files[".yaml"], input=lines))
     assert [record["probability"] for record in records(result.stdout)] == [0.12, 0.97]
     assert '"probability": 0.12}' in result.stdout  # not 0.11999999520329757
+
+
+def test_an_unreadable_image_names_the_yaml_that_names_it(tmp_path: Path) -> None:
+    (tmp_path / "m.yaml").write_text("image: /proc/self/status\nresolution: 0.05\n"
+                                     "origin: [0, 0, 0]\nnegate: 0\noccupied_thresh: 0.65\n"
+                                     "free_thresh: 0.196\n")
+    line = fails(run("query", "0", "0", "--map", tmp_path / "m.yaml"), 1)
+    assert line == (f"gridmap: error: {tmp_path / 'm.yaml'}: key 'image': /proc/self/status: "
+                    "not an image format pillow can read")
+    (tmp_path / "t.pgm").write_bytes(b"P5\n4 4\n255\n" + bytes(5))  # 16 pixels, 5 bytes
+    (tmp_path / "t.yaml").write_text((tmp_path / "m.yaml").read_text()
+                                     .replace("/proc/self/status", "t.pgm"))
+    line = fails(run("query", "0", "0", "--map", tmp_path / "t.yaml"), 1)
+    assert line.startswith(f"gridmap: error: {tmp_path / 't.yaml'}: key 'image': "
+                           f"{tmp_path / 't.pgm'}: ")
