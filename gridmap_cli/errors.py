@@ -7,10 +7,16 @@ message as one line; anything else is a bug and keeps its traceback.
 The message must stand on its own: name the file, the line or record, and what was
 expected. ``exit_code`` follows the Unix habit that click also uses: 1 for bad data,
 2 for bad usage. Subclasses also inherit the matching builtin, so library callers can
-catch ``ValueError`` or ``OSError`` as they are used to. This module imports nothing.
+catch ``ValueError`` or ``OSError`` as they are used to. This module imports nothing
+(``typing`` aside).
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
 
 
 class GridmapError(Exception):
@@ -42,6 +48,18 @@ class RecordError(InputError):
         located = RecordError(f"{where}: {self}")
         located.__cause__ = self.__cause__
         return located
+
+
+def named_by(option: str, check: Callable[[], object]) -> None:
+    """Run ``check``; a :class:`ParameterError` it raises gets ``option`` in front.
+
+    For a library check that knows what a value means but not which option gave it:
+    ``--hit: hit probability must be ... got 0.3``.
+    """
+    try:
+        check()
+    except ParameterError as err:
+        raise ParameterError(f"{option}: {err}") from None
 
 
 class FormatError(InputError):

@@ -16,7 +16,8 @@ from pathlib import Path
 
 from gridmap_cli.core.pose_resolver import SOURCES
 from gridmap_cli.core.records import Pose2D
-from gridmap_cli.errors import ParameterError
+from gridmap_cli.core.sensor_model import SensorModel
+from gridmap_cli.errors import ParameterError, named_by
 from gridmap_cli.readers.base import ReadProgress
 
 LARGEST_METRES = 1e9
@@ -123,7 +124,8 @@ class ModelSettings:
     probabilities themselves are checked by :class:`~gridmap_cli.core.sensor_model.SensorModel`.
 
     Raises:
-        ParameterError: a range limit that is not a number of metres, or limits out of order.
+        ParameterError: a probability out of its interval (named by its option), a range
+            limit that is not a number of metres, or limits out of order.
     """
 
     accuracy: float | None = None
@@ -136,6 +138,7 @@ class ModelSettings:
     clear_no_return: float | None = None
 
     def __post_init__(self) -> None:
+        self._check_probabilities()
         check_number("the minimum range (--min-range)", self.min_range, high=LARGEST_METRES)
         check_number("the maximum range (--max-range)", self.max_range, high=LARGEST_METRES,
                      low_open=True)
@@ -145,6 +148,23 @@ class ModelSettings:
                 and self.min_range >= self.max_range):
             raise ParameterError(f"--min-range {self.min_range:g} must be below --max-range "
                                  f"{self.max_range:g}")
+
+    def _check_probabilities(self) -> None:
+        """The sensor model's own checks, one option at a time, so the message names it."""
+        checks: list[tuple[str, Callable[[], object]]] = []
+        if self.accuracy is None:
+            checks += [("--hit", lambda: SensorModel.from_probabilities(hit=self.hit)),
+                       ("--miss", lambda: SensorModel.from_probabilities(miss=self.miss))]
+        else:
+            checks.append(("--accuracy", lambda: SensorModel.from_accuracy(self.accuracy)))
+        low, high = self.clamp
+        checks.append(("--clamp", lambda: SensorModel.from_probabilities(clamp_min=low,
+                                                                          clamp_max=high)))
+        for topic, accuracy in self.topic_accuracy.items():
+            checks.append((f"--scan-topic {topic}={accuracy!r}",
+                           lambda a=accuracy: SensorModel.from_accuracy(a)))
+        for option, check in checks:
+            named_by(option, check)
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,8 @@ from pathlib import Path
 
 from gridmap_cli.core.evidence import Evidence, EvidenceGrid, PlacedEvidence
 from gridmap_cli.core.records import GridMap, Pose2D
-from gridmap_cli.errors import InputError
+from gridmap_cli.core.sensor_model import SensorModel
+from gridmap_cli.errors import InputError, named_by
 from gridmap_cli.maps.lattice import lattice_offset
 from gridmap_cli.maps.loading import LoadedMap, load_map
 from gridmap_cli.maps.npy import LOGODDS_SUFFIX, read_sidecar
@@ -42,9 +43,12 @@ def merge_maps(paths: Sequence[Path], clamp: tuple[float, float]) -> MergedMap:
     Raises:
         InputError: a map without its sidecar or georeference, or maps of different
             resolutions or lattices (nothing is merged).
+        ParameterError: a clamp no build can have (named as ``--clamp``).
     """
     if not paths:
         raise InputError("no map given")
+    named_by("--clamp", lambda: SensorModel.from_probabilities(clamp_min=clamp[0],
+                                                               clamp_max=clamp[1]))
     loaded = [_loaded(Path(p)) for p in paths]
     first = loaded[0].map
     low, high = (math.log(p / (1.0 - p)) for p in clamp)
