@@ -52,7 +52,9 @@ class GridmapGroup(click.Group):
             ctx.exit(1)
         except KeyboardInterrupt:
             # Map and picture files are replaced only once complete, so none is half-written.
-            click.echo("gridmap: interrupted; the map files were not replaced", err=True)
+            from gridmap_cli.cli.interruption import interrupted_message
+
+            click.echo(interrupted_message(ctx), err=True)
             ctx.exit(130)
 
 

@@ -249,7 +249,11 @@ def threshold_options(occupied: float | None = None, free: float | None = None,
 
 
 def _output_prefix(ctx: click.Context, param: click.Parameter, value: str | None) -> Any:
-    """Callback of ``-o PREFIX``: a file prefix (a Path) whose folder exists or can be made."""
+    """Callback of ``-o PREFIX``: a file prefix (a Path) whose folder exists or can be made.
+
+    It also tells Ctrl-C's message which files the command will replace
+    (:mod:`~gridmap_cli.cli.interruption`).
+    """
     if value is None:
         return value
     from gridmap_cli.atomic import check_output_dir
@@ -267,6 +271,10 @@ def _output_prefix(ctx: click.Context, param: click.Parameter, value: str | None
         )
     # Fail now, not after a long run, when the folder cannot be written.
     check_output_dir(prefix.parent, missing_ok=True)
+    from gridmap_cli.cli.interruption import will_write
+    from gridmap_cli.maps.outputs import map_output_paths
+
+    will_write(ctx, map_output_paths(prefix).values())
     return prefix
 
 

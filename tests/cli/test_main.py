@@ -9,12 +9,13 @@ from pathlib import Path
 
 import click
 import pytest
+from click.testing import Result
 
 from gridmap_cli import __version__
 from gridmap_cli.cli import main as main_module
 from gridmap_cli.errors import InputError, OutputError, ParameterError
 
-from .helpers import fails, map_files, ok, run
+from .helpers import SAMPLES, fails, map_files, ok, run
 
 COMMANDS = ["build", "query", "render", "info", "merge", "diff"]
 
@@ -150,3 +151,39 @@ def test_a_bug_keeps_its_traceback(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(main_module.cli.commands, "boom", _command_raising(ZeroDivisionError()))
     result = run("boom")
     assert isinstance(result.exception, ZeroDivisionError)
+
+
+def _interrupted_build(monkeypatch: pytest.MonkeyPatch, prefix: Path) -> Result:
+    """``gridmap build -o PREFIX`` interrupted while it reads the log (Ctrl-C)."""
+    from gridmap_cli.build import pipeline
+
+    def interrupted(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(pipeline, "build_map", interrupted)
+    monkeypatch.setenv("GRIDMAP_KERNEL", "thread")  # no helper process to start
+    return run("build", SAMPLES / "building.csv", "-o", prefix)
+
+
+def test_ctrl_c_on_a_new_prefix_says_nothing_was_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    result = _interrupted_build(monkeypatch, tmp_path / "new" / "map")
+    assert result.exit_code == 130
+    assert result.stderr == "gridmap: interrupted; nothing was written\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_ctrl_c_over_an_earlier_map_says_its_files_were_kept(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "map.yaml").write_text("the previous map\n")
+    result = _interrupted_build(monkeypatch, tmp_path / "map")
+    assert result.exit_code == 130
+    assert result.stderr == "gridmap: interrupted; the map files were not replaced\n"
+    assert (tmp_path / "map.yaml").read_text() == "the previous map\n"
+
+
+def test_ctrl_c_in_a_command_that_writes_no_map(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(main_module.cli.commands, "boom", _command_raising(KeyboardInterrupt()))
+    assert run("boom").stderr == "gridmap: interrupted; nothing was written\n"
