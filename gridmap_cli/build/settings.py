@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 from gridmap_cli.core.pose_resolver import SOURCES
@@ -153,16 +154,15 @@ class ModelSettings:
         """The sensor model's own checks, one option at a time, so the message names it."""
         checks: list[tuple[str, Callable[[], object]]] = []
         if self.accuracy is None:
-            checks += [("--hit", lambda: SensorModel.from_probabilities(hit=self.hit)),
-                       ("--miss", lambda: SensorModel.from_probabilities(miss=self.miss))]
+            checks += [("--hit", partial(SensorModel.from_probabilities, hit=self.hit)),
+                       ("--miss", partial(SensorModel.from_probabilities, miss=self.miss))]
         else:
-            checks.append(("--accuracy", lambda: SensorModel.from_accuracy(self.accuracy)))
-        low, high = self.clamp
-        checks.append(("--clamp", lambda: SensorModel.from_probabilities(clamp_min=low,
-                                                                          clamp_max=high)))
-        for topic, accuracy in self.topic_accuracy.items():
-            checks.append((f"--scan-topic {topic}={accuracy!r}",
-                           lambda a=accuracy: SensorModel.from_accuracy(a)))
+            checks.append(("--accuracy", partial(SensorModel.from_accuracy, self.accuracy)))
+        checks.append(("--clamp", partial(SensorModel.from_probabilities,
+                                          clamp_min=self.clamp[0], clamp_max=self.clamp[1])))
+        checks += [(f"--scan-topic {topic}={accuracy!r}",
+                    partial(SensorModel.from_accuracy, accuracy))
+                   for topic, accuracy in self.topic_accuracy.items()]
         for option, check in checks:
             named_by(option, check)
 
