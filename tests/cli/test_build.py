@@ -142,7 +142,8 @@ def test_json_summary_fields(tmp_path: Path) -> None:
     assert summary["skipped_by_reason"] == {}
     assert summary["warnings"] == []
     assert summary["map"]["width"] == 332 and summary["map"]["height"] == 212
-    assert summary["map"]["size_m"] == pytest.approx([16.6, 10.6])
+    # 332 x 0.05 and 212 x 0.05 m in decimal: the float product 212 * 0.05 is 10.600000000000001
+    assert summary["map"]["size_m"] == [16.6, 10.6]
     assert summary["seconds"] >= 0
 
 
@@ -196,9 +197,13 @@ def test_several_logs_into_one_map(tmp_path: Path) -> None:
         (["--size", "100x100"], ["--size and --origin go together"]),
         (["--origin", "0,0"], ["--size and --origin go together"]),
         (["--size", "0x10", "--origin", "0,0"], ["--size"]),
-        (["--accuracy", "1.2"], ["accuracy", "1.2"]),
-        (["--hit", "0.3"], ["hit", "0.3"]),
-        (["--miss", "0.6"], ["miss", "0.6"]),
+        # the sensor model's probabilities, named by the option that gave them
+        (["--accuracy", "1.2"], ["--accuracy: sensor accuracy", "got 1.2"]),
+        (["--hit", "0.3"], ["--hit: hit probability", "(0.5, 1), got 0.3"]),
+        (["--miss", "0.6"], ["--miss: miss probability", "(0, 0.5), got 0.6"]),
+        (["--clamp", "0.6,0.97"], ["--clamp: clamp_min", "(0, 0.5), got 0.6"]),
+        (["--clamp", "0.12,0.4"], ["--clamp: clamp_max", "(0.5, 1), got 0.4"]),
+        (["--scan-topic", "/scan=0.2"], ["--scan-topic /scan=0.2: sensor accuracy", "got 0.2"]),
         (["--format", "xml"], ["--format", "'xml'"]),
         (["--pose", "1,2"], ["--pose", "X,Y,YAW"]),
         (["--sensor-offset", "a,b,c"], ["--sensor-offset"]),
