@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import math
-import struct
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -13,7 +10,8 @@ import click
 
 from gridmap_cli.cli.map_options import MAP_OPTION_NAMES, load_map_and_warn, map_reading_options
 from gridmap_cli.cli.options import format_option
-from gridmap_cli.maps.conventions import MAP_SUFFIXES
+from gridmap_cli.json_numbers import dumps, tidy
+from gridmap_cli.maps.conventions import MAP_IMAGE_SUFFIXES, MAP_SUFFIXES
 
 if TYPE_CHECKING:
     from gridmap_cli.maps.loading import MapOverrides
@@ -33,7 +31,8 @@ def info(path: Path, format_name: str | None, scan_topics: tuple[str, ...], quic
 
     A map: size, resolution, origin, extent in metres, free/occupied/unknown areas (by the
     map's thresholds, as map_server reads it; a warning says when they read its unknown
-    grey as free).
+    grey as free), and the thresholds with where each came from: the same for a map's
+    YAML and its .npy (those it was drawn with).
 
     A log: format, topics with types and counts, time span (ISO 8601 UTC and duration),
     TF frames, the scan and pose sources that build would choose, and (unless --quick)
@@ -48,16 +47,18 @@ def info(path: Path, format_name: str | None, scan_topics: tuple[str, ...], quic
       gridmap info sample_logs/building.bag --json
       gridmap info sample_logs/building.mcap --quick
     """
-    # a rosbag2 directory's metadata.yaml names the bag, not a map
-    if path.suffix.lower() in MAP_SUFFIXES and path.name != "metadata.yaml":
+    # a rosbag2 directory's metadata.yaml names the bag, not a map; a map's image alone is
+    # refused by the map reader, with what to pass instead
+    suffix = path.suffix.lower()
+    if suffix in (*MAP_SUFFIXES, *MAP_IMAGE_SUFFIXES) and path.name != "metadata.yaml":
         facts = _map_facts(path, overrides)
     else:
         if not overrides.is_empty():
             raise click.UsageError(f"{', '.join(MAP_OPTION_NAMES)} apply to maps only")
         facts = _log_facts(path, format_name, scan_topics, quick)
-    facts = _tidy(facts)
+    facts = tidy(facts)
     if as_json:
-        click.echo(json.dumps(facts, indent=2, default=str))
+        click.echo(dumps(facts, indent=2))
     else:
         _print_facts(facts)
 
@@ -68,6 +69,8 @@ def _map_facts(path: Path, overrides: MapOverrides) -> dict[str, Any]:
     loaded = load_map_and_warn(path, overrides)
     stats = map_stats(loaded.map, loaded.thresholds).as_dict()
     facts: dict[str, Any] = {"kind": "map", "path": str(path), "mode": loaded.mode, **stats}
+    facts["thresholds_from"] = dict(zip(("occupied_thresh", "free_thresh"),
+                                        loaded.thresholds_from, strict=True))
     if loaded.notes:
         facts["warnings"] = list(loaded.notes)
     return facts
@@ -82,39 +85,6 @@ def _log_facts(path: Path, format_name: str | None, scan_topics: tuple[str, ...]
     with ProgressLine(enabled=sys.stderr.isatty()) as progress:
         return inspect_log(path, ReadOptions(scan_topics=scan_topics), format_name,
                            full=not quick, on_progress=progress.read)
-
-
-def shortest_float(value: float) -> float:
-    """``value``, or the shortest decimal that is the same float32 when ``value`` is one.
-
-    A float32 field (a LaserScan's range limits, a float32 pose) widened to a double shows
-    as ``0.11999999731779099``; what was recorded is ``0.12``. Other floats are kept (their
-    ``repr`` is already the shortest that reads back exactly).
-    """
-    if not math.isfinite(value):
-        return value
-    try:
-        single = struct.unpack("f", struct.pack("f", value))[0]
-    except OverflowError:
-        return value
-    if single != value:
-        return value
-    for digits in range(1, 10):
-        candidate = float(f"{value:.{digits}g}")
-        if struct.unpack("f", struct.pack("f", candidate))[0] == value:
-            return candidate
-    return value
-
-
-def _tidy(value: Any) -> Any:
-    """The facts with every float at its shortest exact form (:func:`shortest_float`)."""
-    if isinstance(value, float):
-        return shortest_float(value)
-    if isinstance(value, dict):
-        return {key: _tidy(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_tidy(item) for item in value]
-    return value
 
 
 def _print_facts(facts: dict[str, Any], indent: str = "") -> None:

@@ -52,7 +52,9 @@ class GridmapGroup(click.Group):
             ctx.exit(1)
         except KeyboardInterrupt:
             # Map and picture files are replaced only once complete, so none is half-written.
-            click.echo("gridmap: interrupted; the map files were not replaced", err=True)
+            from gridmap_cli.cli.interruption import interrupted_message
+
+            click.echo(interrupted_message(ctx), err=True)
             ctx.exit(130)
 
 
@@ -81,12 +83,13 @@ def cli() -> None:
 def _register() -> None:
     from gridmap_cli.cli.build import build
     from gridmap_cli.cli.diff import diff
+    from gridmap_cli.cli.export import export
     from gridmap_cli.cli.info import info
     from gridmap_cli.cli.merge import merge
     from gridmap_cli.cli.query import query
     from gridmap_cli.cli.render import render
 
-    for command in (build, query, render, info, merge, diff):
+    for command in (build, query, render, info, merge, diff, export):
         cli.add_command(command)
 
 

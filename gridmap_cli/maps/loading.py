@@ -14,6 +14,16 @@
   sidecar beside it (``PREFIX.logodds.npz``, or an older build's ``PREFIX.logodds.npy``)
   is loaded too.
 
+**One map, one set of thresholds**, whether it is read from its YAML or its ``.npy``: the
+thresholds its cells were classified with when it was drawn. Those are the saver thresholds
+gridmap records in a trinary YAML's comment (``free_thresh=0.25``, say) where they differ
+from its keys (always 0.65 / 0.196 in trinary, so that map_server reads the grey 205 as
+unknown); the keys otherwise; map_saver's default 0.65 / 0.25, which ``build`` draws with,
+for a ``.npy`` with no YAML.
+A trinary image is still decoded with its YAML's keys, as map_server does: it holds only
+free, occupied and unknown, which both sets classify alike. :attr:`LoadedMap.thresholds_from`
+says where each threshold came from.
+
 The caller may override the YAML's thresholds, resolution and origin. What a user should
 know about how the map reads is returned in :attr:`LoadedMap.notes` (the commands print
 them as warnings): thresholds that read the unknown grey 205 as free or occupied (Nav2
@@ -44,10 +54,13 @@ from numpy.typing import NDArray
 from gridmap_cli.core.geometry import check_resolution
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.errors import FormatError, InputError, ParameterError
-from gridmap_cli.maps.classify import DEFAULT_THRESHOLDS, Thresholds
+from gridmap_cli.maps.classify import Thresholds
 from gridmap_cli.maps.conventions import (
+    DEFAULT_FREE_THRESH,
+    DEFAULT_OCCUPIED_THRESH,
     LEGACY_LOGODDS_SUFFIX,
     LOGODDS_SUFFIX,
+    MAP_IMAGE_SUFFIXES,
     NPY_SUFFIX,
     TRAJECTORY_SUFFIX,
     UNKNOWN_PIXEL,
@@ -101,6 +114,13 @@ class MapOverrides:
             free if self.free_thresh is None else self.free_thresh,
         )
 
+    def sources(self, occupied: str, free: str) -> tuple[str, str]:
+        """Where the ``(occupied, free)`` thresholds come from: an override, else as given."""
+        return (
+            occupied if self.occupied_thresh is None else "--occupied-thresh",
+            free if self.free_thresh is None else "--free-thresh",
+        )
+
     def placement(
         self, resolution: float, origin: tuple[float, float]
     ) -> tuple[float, tuple[float, float]]:
@@ -127,6 +147,29 @@ class MapOverrides:
 
 NO_OVERRIDES = MapOverrides()
 
+FROM_YAML = "the YAML"
+"""A threshold read from the map YAML's key."""
+FROM_SAVER_COMMENT = "the YAML's saver comment (what the image was drawn with)"
+"""A threshold gridmap recorded in a trinary YAML's comment (its key reads the image)."""
+FROM_DEFAULT = "map_saver's default, which build draws with (no YAML beside the .npy)"
+"""The threshold of a ``.npy`` with no YAML: its 0..100 values are gridmap's, drawn by default
+with map_saver's 0.65 / 0.25."""
+
+
+def drawn_thresholds(
+    descriptor: MapDescriptor | None,
+) -> tuple[tuple[float, float], tuple[str, str]]:
+    """The ``(occupied, free)`` thresholds a map was drawn with, and where each came from."""
+    if descriptor is None:
+        return (DEFAULT_OCCUPIED_THRESH, DEFAULT_FREE_THRESH), (FROM_DEFAULT,) * 2
+    keys = (descriptor.occupied_thresh, descriptor.free_thresh)
+    saver = descriptor.saver_thresholds
+    if saver is None or descriptor.mode != "trinary":
+        return keys, (FROM_YAML,) * 2
+    occupied, free = (FROM_YAML if mine == key else FROM_SAVER_COMMENT
+                      for mine, key in zip(saver, keys, strict=True))
+    return saver, (occupied, free)
+
 
 def yaml_beside(path: str | Path) -> Path | None:
     """The YAML that places a map file, or None.
@@ -150,9 +193,12 @@ class LoadedMap:
         map: the grid (row 0 = lowest y), resolution and origin.
         mode: ``trinary``, ``scale`` or ``raw`` (for a ``.npy`` without YAML: ``trinary``).
         negate: the YAML's ``negate`` (0 or 1).
-        occupied_thresh: the occupied threshold the map was read with (the YAML's, or the
-            caller's override).
-        free_thresh: the free threshold the map was read with.
+        occupied_thresh: the occupied threshold the map's cells are classified with: the
+            one it was drawn with (module docstring), or the caller's override.
+        free_thresh: the free threshold the map's cells are classified with.
+        thresholds_from: where ``occupied_thresh`` and ``free_thresh`` came from, for
+            people (:data:`FROM_YAML`, :data:`FROM_SAVER_COMMENT`, :data:`FROM_DEFAULT`,
+            or the option that overrode it).
         yaw: ``origin[2]`` (radians; map_server consumers ignore it, and so does gridmap).
         yaml_path: the YAML read, if any.
         image_path: the image read, if any.
@@ -178,6 +224,7 @@ class LoadedMap:
     logodds_path: Path | None = None
     trajectory_path: Path | None = None
     notes: tuple[str, ...] = ()
+    thresholds_from: tuple[str, str] = ("", "")
 
     @property
     def thresholds(self) -> Thresholds:
@@ -251,9 +298,16 @@ def _load_yaml_map(descriptor: MapDescriptor, overrides: MapOverrides) -> Loaded
         raise InputError(
             f"{descriptor.path}: key 'image': {descriptor.image!r} ({image_path}) {what}"
         )
-    occupied, free = overrides.thresholds(descriptor.occupied_thresh, descriptor.free_thresh)
+    # the image is decoded with the YAML's keys, as map_server does; its cells classified
+    # with the thresholds it was drawn with (the same classes for a trinary image)
+    read_with = overrides.thresholds(descriptor.occupied_thresh, descriptor.free_thresh)
+    drawn, sources = drawn_thresholds(descriptor)
+    occupied, free = overrides.thresholds(*drawn)
     resolution, origin = overrides.placement(descriptor.resolution, descriptor.origin)
-    occupancy, grey_notes = _read_occupancy(descriptor, occupied, free)
+    try:
+        occupancy, grey_notes = _read_occupancy(descriptor, *read_with)
+    except InputError as err:  # the image's own message names only the image
+        raise type(err)(f"{descriptor.path}: key 'image': {err}") from err
     prefix = descriptor.path.with_suffix("")
     log_odds, logodds_path, notes = _log_odds_beside(prefix, occupancy.shape)
     return LoadedMap(
@@ -268,6 +322,7 @@ def _load_yaml_map(descriptor: MapDescriptor, overrides: MapOverrides) -> Loaded
         logodds_path=logodds_path,
         trajectory_path=_trajectory_beside(prefix),
         notes=(*grey_notes, *_yaw_note(descriptor), *notes),
+        thresholds_from=overrides.sources(*sources),
     )
 
 
@@ -355,14 +410,13 @@ def _load_npy_map(path: Path, overrides: MapOverrides) -> LoadedMap:
 
     if desc is None:
         mode, negate, yaw, notes = "trinary", 0, 0.0, ()
-        drawn = (DEFAULT_THRESHOLDS.occupied, DEFAULT_THRESHOLDS.free)
         placed: tuple[float, tuple[float, float]] = (1.0, (0.0, 0.0))  # both overridden
     else:
         mode, negate, yaw, notes = desc.mode, desc.negate, desc.yaw, _yaw_note(desc)
-        # The .npy holds 0..100 values: classify them with the thresholds the image was
-        # drawn with (recorded by gridmap in a comment), not the trinary reload ones.
-        drawn = desc.saver_thresholds or (desc.occupied_thresh, desc.free_thresh)
         placed = (desc.resolution, desc.origin)
+    # The .npy holds 0..100 values: classify them with the thresholds the image was drawn
+    # with (recorded by gridmap in a comment), not the trinary reload ones.
+    drawn, sources = drawn_thresholds(desc)
     occupied, free = overrides.thresholds(*drawn)
     resolution, origin = overrides.placement(*placed)
     return LoadedMap(
@@ -377,6 +431,7 @@ def _load_npy_map(path: Path, overrides: MapOverrides) -> LoadedMap:
         logodds_path=logodds_path,
         trajectory_path=_trajectory_beside(prefix),
         notes=notes,
+        thresholds_from=overrides.sources(*sources),
     )
 
 
@@ -395,7 +450,8 @@ def load_map(path: str | Path, overrides: MapOverrides = NO_OVERRIDES) -> Loaded
         InputError: a missing file, a malformed YAML (the message names the file and the
             key), an unreadable image or a malformed grid, a size no map can have or whose
             memory cannot be had, a ``.npy`` without YAML and without resolution and origin.
-        FormatError: any other suffix, or an image format pillow cannot read.
+        FormatError: any other suffix (a map image alone: pass its YAML), or an image
+            format pillow cannot read.
         ParameterError: impossible overrides.
     """
     if not str(path):
@@ -406,6 +462,13 @@ def load_map(path: str | Path, overrides: MapOverrides = NO_OVERRIDES) -> Loaded
         return _load_yaml_map(parse_map_yaml(source), overrides)
     if suffix == NPY_SUFFIX:
         return _load_npy_map(source, overrides)
+    if suffix in MAP_IMAGE_SUFFIXES:
+        yaml_path = source.with_suffix(YAML_SUFFIXES[0])
+        named = f" ({yaml_path.name} is beside it)" if yaml_path.is_file() else ""
+        raise FormatError(
+            f"{source}: a map image holds no resolution or origin: pass the map YAML that "
+            f"names it{named} or the grid (.npy)"
+        )
     raise FormatError(
         f"{source}: cannot tell the map format from the suffix {source.suffix!r}: "
         "pass the map YAML (.yaml) or the grid (.npy)"
