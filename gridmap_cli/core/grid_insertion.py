@@ -203,7 +203,18 @@ class ScanInsertion:
             model=model,
         )
 
-    def _insert(self, poses, offsets, angles, ranges, rmin, rmax, model, sensor_accuracy):
+    def _insert(
+        self,
+        poses: NDArray[np.float64],
+        offsets: NDArray[np.int64],
+        angles: NDArray[np.float64],
+        ranges: NDArray[np.float64],
+        rmin: NDArray[np.float64],
+        rmax: NDArray[np.float64],
+        model: SensorModel | None,
+        sensor_accuracy: float | None,
+    ) -> InsertStats:
+        """Classify the flat beams, grow to hold them, and walk them into the log-odds."""
         raycast = _kernel()
         m = self._model_for(model, sensor_accuracy)
         ex, ey, kind, counts, bbox = raycast.classify_beams(

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 import operator
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -109,7 +109,7 @@ class SeedContract:
                 raise ParameterError(
                     f"origin must be a pair of integer cell indices, got {origin!r}"
                 ) from exc
-        geometry = GridGeometry(resolution, width, height, (0.0, 0.0), cell)  # type: ignore[arg-type]
+        geometry = GridGeometry(resolution, width, height, (0.0, 0.0), cell)
         self._setup(geometry, model, max_cells, False)
 
     @property
@@ -168,7 +168,7 @@ class SeedContract:
     def update_from_scan(
         self,
         robot_pose: PoseLike,
-        scan_data: Iterable[dict],
+        scan_data: Iterable[Mapping[str, Any]],
         *,
         sensor_accuracy: float | None = None,
     ) -> InsertStats:
