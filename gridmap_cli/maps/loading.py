@@ -150,8 +150,10 @@ NO_OVERRIDES = MapOverrides()
 
 FROM_YAML = "the YAML"
 """A threshold read from the map YAML's key."""
-FROM_SAVER_COMMENT = "the YAML's saver comment (what the image was drawn with)"
-"""A threshold gridmap recorded in a trinary YAML's comment (its key reads the image)."""
+FROM_SAVER_COMMENT = ("the YAML's saver comment, what the image was drawn with (the key's {key:g} "
+                      "only makes map_server read the image's grey as unknown)")
+"""A threshold gridmap recorded in a trinary YAML's comment (its key, formatted in as ``key``,
+reads the image)."""
 FROM_DEFAULT = "map_saver's default, which build draws with (no YAML beside the .npy)"
 """The threshold of a ``.npy`` with no YAML: its 0..100 values are gridmap's, drawn by default
 with map_saver's 0.65 / 0.25."""
@@ -167,7 +169,7 @@ def drawn_thresholds(
     saver = descriptor.saver_thresholds
     if saver is None or descriptor.mode != "trinary":
         return keys, (FROM_YAML,) * 2
-    occupied, free = (FROM_YAML if mine == key else FROM_SAVER_COMMENT
+    occupied, free = (FROM_YAML if mine == key else FROM_SAVER_COMMENT.format(key=key)
                       for mine, key in zip(saver, keys, strict=True))
     return saver, (occupied, free)
 

@@ -176,7 +176,8 @@ def test_a_map_image_is_refused_alike_by_info_query_and_render(
         "or the grid (.npy)")
 
 
-SAVER_COMMENT = "the YAML's saver comment (what the image was drawn with)"
+SAVER_COMMENT = ("the YAML's saver comment, what the image was drawn with (the key's 0.196 "
+                 "only makes map_server read the image's grey as unknown)")
 COUNTS = ("free_cells", "occupied_cells", "unknown_cells", "occupied_thresh", "free_thresh")
 
 
