@@ -61,12 +61,14 @@ def export(ctx: click.Context, map_path: Path, output: Path, logs: tuple[Path, .
     """
     from gridmap_cli.atomic import output_dir
     from gridmap_cli.cli.build import log_settings
+    from gridmap_cli.cli.interruption import will_write
     from gridmap_cli.cli.progress import ProgressLine
     from gridmap_cli.maps.loading import NO_OVERRIDES, load_map
     from gridmap_cli.maps.mcap_export import DEFAULT_BASE_FRAME, MAP_TOPIC, ExportGrid
     from gridmap_cli.maps.mcap_export import export_mcap as write_mcap
 
     target = _target(output)
+    will_write(ctx, [target])
     _refuse_reading_options_without_log(ctx, logs)
     loaded = _load(load_map(map_path, NO_OVERRIDES), quiet)
     grids = [ExportGrid(MAP_TOPIC, loaded.map, float(loaded.yaw))]

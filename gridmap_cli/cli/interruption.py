@@ -25,5 +25,5 @@ def will_write(ctx: click.Context, paths: Iterable[Path]) -> None:
 def interrupted_message(ctx: click.Context) -> str:
     """The line Ctrl-C prints: whether earlier files of the output were kept."""
     if any(Path(path).exists() for path in ctx.meta.get(_OUTPUTS, ())):
-        return "gridmap: interrupted; the map files were not replaced"
+        return "gridmap: interrupted; the existing output files were not replaced"
     return "gridmap: interrupted; nothing was written"

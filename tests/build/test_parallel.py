@@ -519,7 +519,7 @@ def test_an_interrupted_parallel_build_writes_nothing_and_says_one_line(tmp_path
     finally:
         proc.kill()
     assert proc.returncode == 130
-    assert err.splitlines() == ["gridmap: interrupted; the map files were not replaced"]
+    assert err.splitlines() == ["gridmap: interrupted; the existing output files were not replaced"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m", "map.yaml"]
     assert (tmp_path / "map.yaml").read_text() == "the previous map\n"
 

@@ -296,8 +296,17 @@ def test_an_interrupted_export_keeps_the_old_file(floor: tuple[Path, Path], tmp_
     result = run("export", prefix.with_suffix(".yaml"), "-o", target, "--log",
                  SAMPLES / "building.bag")
     assert result.exit_code == 130
+    assert result.stderr.strip().splitlines()[-1] == (
+        "gridmap: interrupted; the existing output files were not replaced")
     assert target.read_bytes() == b"old content"
     assert [p.name for p in tmp_path.iterdir()] == ["keep.mcap"]
+    target.unlink()
+    calls.clear()
+    result = run("export", prefix.with_suffix(".yaml"), "-o", target, "--log",
+                 SAMPLES / "building.bag")
+    assert result.exit_code == 130
+    assert result.stderr.strip().splitlines()[-1] == "gridmap: interrupted; nothing was written"
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize(("args", "code", "fragment"), [

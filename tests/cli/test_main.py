@@ -180,7 +180,7 @@ def test_ctrl_c_over_an_earlier_map_says_its_files_were_kept(
     (tmp_path / "map.yaml").write_text("the previous map\n")
     result = _interrupted_build(monkeypatch, tmp_path / "map")
     assert result.exit_code == 130
-    assert result.stderr == "gridmap: interrupted; the map files were not replaced\n"
+    assert result.stderr == "gridmap: interrupted; the existing output files were not replaced\n"
     assert (tmp_path / "map.yaml").read_text() == "the previous map\n"
 
 
