@@ -2,7 +2,7 @@
 
 Issue 9 §5 measures the kernel against the fastest known single-threaded C loop for 2-D
 log-odds insertion on this machine: ``../shared/bench/c_reference.c`` (relative to the
-repository root), which walks the seed's 4-connected integer path between cell centres
+repository root), which walks the seed module's 4-connected integer path between cell centres
 (a few per cent of its cells differ from our exact traversal; same work), with the
 per-scan rule (hits first, stamp array) and clamping. This script:
 
@@ -99,7 +99,7 @@ def make_workload(tmp: Path, scans: int, beams: int) -> dict[str, object]:
 
 def run_ours(w: dict) -> tuple[float, float, OccupancyGrid]:
     """``insert_scan`` once per scan on a fresh grid: (wall s, CPU s, grid)."""
-    g = OccupancyGrid.from_corner(w["width"], w["height"], w["res"], (0.0, 0.0),
+    g = OccupancyGrid.from_origin(w["width"], w["height"], w["res"], (0.0, 0.0),
                                   model=ANCHOR_MODEL)  # fmt: skip
     poses, angles, ranges = w["poses"], w["angles"], w["ranges"]
     c0, t0 = time.thread_time(), time.perf_counter()

@@ -7,10 +7,16 @@ message as one line; anything else is a bug and keeps its traceback.
 The message must stand on its own: name the file, the line or record, and what was
 expected. ``exit_code`` follows the Unix habit that click also uses: 1 for bad data,
 2 for bad usage. Subclasses also inherit the matching builtin, so library callers can
-catch ``ValueError`` or ``OSError`` as they are used to. This module imports nothing.
+catch ``ValueError`` or ``OSError`` as they are used to. This module imports nothing
+(``typing`` aside).
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
 
 
 class GridmapError(Exception):
@@ -32,9 +38,11 @@ class InputError(GridmapError, ValueError):
 class RecordError(InputError):
     """One record of a log (a line, a JSON value, a message) is malformed; the rest may be good.
 
-    The only error ``--skip-bad`` skips (see ``ReaderBase.skip_or_raise``). Value parsers
-    raise it with what is wrong (``"column 'x': expected a number, got 'a'"``); the reader
-    puts the file and record in front with :meth:`at`.
+    Value parsers raise it with what is wrong (``"column 'x': expected a number, got
+    'a'"``); the reader puts the file and record in front with :meth:`at`. ``--skip-bad``
+    skips what a reader hands to ``ReaderBase.skip_or_raise``: these, and the
+    :class:`InputError` of a container message that does not decode or convert to a
+    record. Every other error stops the build, with or without ``--skip-bad``.
     """
 
     def at(self, where: str) -> RecordError:
@@ -42,6 +50,18 @@ class RecordError(InputError):
         located = RecordError(f"{where}: {self}")
         located.__cause__ = self.__cause__
         return located
+
+
+def named_by(option: str, check: Callable[[], object]) -> None:
+    """Run ``check``; a :class:`ParameterError` it raises gets ``option`` in front.
+
+    For a library check that knows what a value means but not which option gave it:
+    ``--hit: hit probability must be ... got 0.3``.
+    """
+    try:
+        check()
+    except ParameterError as err:
+        raise ParameterError(f"{option}: {err}") from None
 
 
 class FormatError(InputError):
@@ -56,18 +76,28 @@ class OutputError(GridmapError, OSError):
     """An output file could not be written."""
 
 
-def excerpt(text: str, limit: int = 80) -> str:
-    """``text`` cut to about ``limit`` characters (``...`` marks the cut), for messages.
+EXCERPT_CHARS = 80
+"""Longest quote of a user's input, or of a library's message, in an error message."""
+
+
+def excerpt(text: str, limit: int = EXCERPT_CHARS) -> str:
+    """``text`` on one line, cut to ``limit`` characters (``...`` marks the cut), for messages.
 
     Messages quote what they found, but never an unbounded piece of input (a whole
-    300 KB line, a file name of 300 characters).
+    300 KB line, a file name of 300 characters, a library's multi-line message): runs of
+    white space (newlines included) become one space, and a longer text keeps its start
+    and its end around ``...``. The one way gridmap shortens text; :func:`quoted` applies
+    it to a value's ``repr``.
     """
+    if len(text) <= limit and "\n" not in text and "\r" not in text:
+        return text
+    text = " ".join(text.split())
     if len(text) <= limit:
         return text
     keep = max(limit - 3, 2)
     return f"{text[: keep - keep // 3]}...{text[len(text) - keep // 3 :]}"
 
 
-def quoted(value: object, limit: int = 80) -> str:
+def quoted(value: object, limit: int = EXCERPT_CHARS) -> str:
     """``repr(value)`` cut like :func:`excerpt`: what a message says it found."""
     return excerpt(repr(value), limit)

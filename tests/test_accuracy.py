@@ -21,7 +21,6 @@ or two crossings (unknown-grey, not free).
 
 from __future__ import annotations
 
-import math
 from functools import cache
 from pathlib import Path
 
@@ -182,7 +181,7 @@ def test_default_extents_contain_the_building(name: str) -> None:
     m = _build(name, fixed=False).map
     x0, y0 = m.origin
     x1, y1 = x0 + m.width * m.resolution, y0 + m.height * m.resolution
-    # the whole 16 x 10 m building is on the map (the seed cut off negative coordinates)
+    # the whole 16 x 10 m building is on the map (the seed module cut off negative coordinates)
     assert x0 <= XMIN and y0 <= YMIN and x1 >= XMAX and y1 >= YMAX, (m.origin, m.width)
     # and the map is cropped to it: the wall cells plus the 5-cell margin, nothing more
     # (nothing is observed outside without --clear-no-return)
@@ -191,7 +190,7 @@ def test_default_extents_contain_the_building(name: str) -> None:
     assert x1 <= XMAX + slack and y1 <= YMAX + slack, (x1, y1)
     # row 0 is the lowest y: the south wall is in the bottom rows, not the top ones
     occ = occupied(m)
-    south_row = math.floor((YMIN - y0) / m.resolution)
+    south_row = m.geometry.cell(x0, YMIN)[1]
     assert occ[south_row - 1 : south_row + 2].sum() > occ[: south_row - 1].sum() + 50
 
 

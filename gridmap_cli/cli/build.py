@@ -11,7 +11,6 @@ prints the summary.
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -31,6 +30,7 @@ from gridmap_cli.cli.options import (
     output_prefix_option,
     positive_float,
     quiet_option,
+    resolution_value,
     saver_threshold_options,
     scan_topic_option,
 )
@@ -64,7 +64,7 @@ _model_options = option_group(
                  help="Probability one miss gives an unknown cell (OctoMap's 0.4), in "
                       "(0, 0.5)."),
     click.option("--accuracy", type=float, default=None,
-                 help="Use the original module's symmetric Bayes rule instead of "
+                 help="Use the seed module's symmetric Bayes rule instead of "
                       "--hit/--miss: a hit multiplies the odds by a/(1-a), a miss divides "
                       "them; a in (0.5, 1)."),
     click.option("--clamp", type=FloatPairType("PMIN,PMAX"), default="0.12,0.97",
@@ -159,7 +159,7 @@ _pose_options = option_group(
          "the whole build succeeds (each is written to a temporary file, then renamed); a "
          "failed or interrupted build leaves them untouched.")
 @format_option
-@click.option("-r", "--resolution", default=0.05, callback=positive_float,
+@click.option("-r", "--resolution", default=0.05, callback=resolution_value,
               help="Metres per cell.")
 @_model_options
 @_map_options
@@ -233,7 +233,9 @@ def build(
         if not isinstance(kernel, str):
             kernel.close()  # the build closed it already unless it failed before using it
     if as_json:
-        click.echo(json.dumps(result.summary(written), indent=2))
+        from gridmap_cli.json_numbers import dumps
+
+        click.echo(dumps(result.summary(written), indent=2))
     if not quiet:
         for warning in result.stats.warnings:
             click.echo(f"gridmap: warning: {warning}", err=True)

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from gridmap_cli.cli.options import FloatPairType, positive_float, threshold_options
+from gridmap_cli.cli.options import FloatPairType, resolution_value, threshold_options
 
 if TYPE_CHECKING:  # numpy behind it: imported when a command runs, not for --help
     from gridmap_cli.maps.loading import LoadedMap, MapOverrides
@@ -69,7 +69,7 @@ def _with_overrides(command: Callable[..., Any], several: bool,
     if several:
         options += [
             click.option("-r", "--resolution", type=float, default=None,
-                         callback=positive_float,
+                         callback=resolution_value,
                          help="Metres per cell of each .npy with no YAML beside it (with "
                               "--origin); a map with its YAML keeps the YAML's."),
             click.option("--origin", type=FloatPairType("X,Y"), default=None,
@@ -79,7 +79,7 @@ def _with_overrides(command: Callable[..., Any], several: bool,
     else:
         options += [
             click.option("-r", "--resolution", type=float, default=None,
-                         callback=positive_float,
+                         callback=resolution_value,
                          help="Metres per cell instead of the YAML's (with --origin: a .npy "
                               "with no YAML beside it)."),
             click.option("--origin", type=FloatPairType("X,Y"), default=None,

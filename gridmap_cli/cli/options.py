@@ -142,6 +142,23 @@ def positive_float(ctx: click.Context, param: click.Parameter, value: float | No
     return value
 
 
+def resolution_value(ctx: click.Context, param: click.Parameter, value: float | None) -> Any:
+    """Callback of ``-r/--resolution``: the one resolution check of the grid and the build.
+
+    (:func:`gridmap_cli.core.geometry.check_resolution`, imported here so that ``--help``
+    never loads numpy.)
+    """
+    if value is None:
+        return value
+    from gridmap_cli.core.geometry import check_resolution
+    from gridmap_cli.errors import ParameterError
+
+    try:
+        return check_resolution(value)
+    except ParameterError as err:
+        raise click.BadParameter(str(err)) from None
+
+
 def non_negative_float(ctx: click.Context, param: click.Parameter, value: float | None) -> Any:
     """Callback: the value, if given, must be a finite number >= 0."""
     if value is not None and not (math.isfinite(value) and value >= 0):
@@ -249,7 +266,11 @@ def threshold_options(occupied: float | None = None, free: float | None = None,
 
 
 def _output_prefix(ctx: click.Context, param: click.Parameter, value: str | None) -> Any:
-    """Callback of ``-o PREFIX``: a file prefix (a Path) whose folder exists or can be made."""
+    """Callback of ``-o PREFIX``: a file prefix (a Path) whose folder exists or can be made.
+
+    It also tells Ctrl-C's message which files the command will replace
+    (:mod:`~gridmap_cli.cli.interruption`).
+    """
     if value is None:
         return value
     from gridmap_cli.atomic import check_output_dir
@@ -267,6 +288,10 @@ def _output_prefix(ctx: click.Context, param: click.Parameter, value: str | None
         )
     # Fail now, not after a long run, when the folder cannot be written.
     check_output_dir(prefix.parent, missing_ok=True)
+    from gridmap_cli.cli.interruption import will_write
+    from gridmap_cli.maps.outputs import map_output_paths
+
+    will_write(ctx, map_output_paths(prefix).values())
     return prefix
 
 

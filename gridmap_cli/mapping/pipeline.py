@@ -23,6 +23,7 @@ from pathlib import Path
 from gridmap_cli.core.evidence import Evidence
 from gridmap_cli.core.records import GridMap, PosedScan
 from gridmap_cli.errors import InputError, ParameterError, PoseError
+from gridmap_cli.json_numbers import along
 from gridmap_cli.mapping.insertion import BatchInserter, Trajectory, short_switch_interval
 from gridmap_cli.mapping.kernel_process import KernelProcess, choose_kernel
 from gridmap_cli.mapping.memory import check_map_memory, growth_budget
@@ -121,7 +122,7 @@ class BuildResult:
                 "height": m.height,
                 "resolution": m.resolution,
                 "origin": [m.origin[0], m.origin[1], 0.0],
-                "size_m": [m.width * m.resolution, m.height * m.resolution],
+                "size_m": [along(0.0, m.width, m.resolution), along(0.0, m.height, m.resolution)],
             },
             "seconds": round(s.seconds, 3),
             "files": [str(p) for p in written],
@@ -198,7 +199,7 @@ def build_map(
         check_size(extents.size[0], extents.size[1], resolution, DEFAULT_MAX_CELLS)
         check_map_memory(extents.size[0], extents.size[1], resolution)
         new_grid = functools.partial(
-            OccupancyGrid.from_corner, extents.size[0], extents.size[1], resolution,
+            OccupancyGrid.from_origin, extents.size[0], extents.size[1], resolution,
             extents.origin, model=models[""],
         )
     else:

@@ -12,18 +12,19 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
+from gridmap_cli.core.geometry import check_resolution as check_resolution  # the one check
 from gridmap_cli.core.pose_resolver import SOURCES
 from gridmap_cli.core.records import Pose2D
-from gridmap_cli.errors import ParameterError
+from gridmap_cli.core.sensor_model import SensorModel
+from gridmap_cli.errors import ParameterError, named_by
 from gridmap_cli.readers.base import ReadProgress
 
 LARGEST_METRES = 1e9
 """Largest distance or coordinate a setting may have (a million km): beyond it, cell
 arithmetic in float64 loses the centimetres and, far enough out, overflows."""
-SMALLEST_RESOLUTION = 1e-6
-"""Finest map resolution (a micron): 32767 cells a side are then 3 cm."""
 LARGEST_SECONDS = 9e9
 """Largest duration or time offset a setting may have: nanosecond stamps are int64."""
 
@@ -49,12 +50,6 @@ def check_number(name: str, value: float | None, *, low: float = 0.0, high: floa
         bound = ">" if low_open else ">="
         raise ParameterError(f"{name} must be a number {bound} {low:g} and <= {high:g}, "
                              f"not {value:g}")
-
-
-def check_resolution(resolution: float) -> None:
-    """Refuse a map resolution outside ``[SMALLEST_RESOLUTION, LARGEST_METRES]`` metres."""
-    check_number("the resolution (-r)", resolution, low=SMALLEST_RESOLUTION,
-                 high=LARGEST_METRES)
 
 
 def _check_point(name: str, *values: float) -> None:
@@ -116,14 +111,15 @@ class PoseSettings:
 class ModelSettings:
     """The sensor model and the range limits that override the log's own.
 
-    ``accuracy`` (the original module's symmetric Bayes rule, hit = -miss = logit(a)) wins
+    ``accuracy`` (the seed module's symmetric Bayes rule, hit = -miss = logit(a)) wins
     over the ``hit``/``miss`` probabilities when given. The default is OctoMap's 0.7/0.4: a
     hit counts about twice a miss, so the thin walls of a building survive the rays that
     graze them (with a symmetric 0.9 one grazing miss erases a wall cell's hit). The
     probabilities themselves are checked by :class:`~gridmap_cli.core.sensor_model.SensorModel`.
 
     Raises:
-        ParameterError: a range limit that is not a number of metres, or limits out of order.
+        ParameterError: a probability out of its interval (named by its option), a range
+            limit that is not a number of metres, or limits out of order.
     """
 
     accuracy: float | None = None
@@ -136,6 +132,7 @@ class ModelSettings:
     clear_no_return: float | None = None
 
     def __post_init__(self) -> None:
+        self._check_probabilities()
         check_number("the minimum range (--min-range)", self.min_range, high=LARGEST_METRES)
         check_number("the maximum range (--max-range)", self.max_range, high=LARGEST_METRES,
                      low_open=True)
@@ -145,6 +142,22 @@ class ModelSettings:
                 and self.min_range >= self.max_range):
             raise ParameterError(f"--min-range {self.min_range:g} must be below --max-range "
                                  f"{self.max_range:g}")
+
+    def _check_probabilities(self) -> None:
+        """The sensor model's own checks, one option at a time, so the message names it."""
+        checks: list[tuple[str, Callable[[], object]]] = []
+        if self.accuracy is None:
+            checks += [("--hit", partial(SensorModel.from_probabilities, hit=self.hit)),
+                       ("--miss", partial(SensorModel.from_probabilities, miss=self.miss))]
+        else:
+            checks.append(("--accuracy", partial(SensorModel.from_accuracy, self.accuracy)))
+        checks.append(("--clamp", partial(SensorModel.from_probabilities,
+                                          clamp_min=self.clamp[0], clamp_max=self.clamp[1])))
+        checks += [(f"--scan-topic {topic}={accuracy!r}",
+                    partial(SensorModel.from_accuracy, accuracy))
+                   for topic, accuracy in self.topic_accuracy.items()]
+        for option, check in checks:
+            named_by(option, check)
 
 
 @dataclass(frozen=True)

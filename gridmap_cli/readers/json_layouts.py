@@ -1,4 +1,4 @@
-"""JSON scan records: the original module's scan objects and beams, and the JSON values in them.
+"""JSON scan records: the seed module's scan objects and beams, and the JSON values in them.
 
 :class:`ScanRecords` turns one decoded record (a scan object, or a bare beam) into a
 :class:`~gridmap_cli.core.records.Scan`; the helpers below check single JSON values
@@ -19,11 +19,10 @@ import numpy as np
 
 from gridmap_cli.core.records import IDENTITY_POSE, Pose2D, Scan
 from gridmap_cli.core.timestamps import parse_seconds_ns
-from gridmap_cli.errors import RecordError
+from gridmap_cli.errors import EXCERPT_CHARS, RecordError, excerpt
 from gridmap_cli.readers.json_scanner import JsonNumber
 from gridmap_cli.readers.text_values import (
     COORDINATE_LIMIT_M,
-    EXCERPT_CHARS,
     check_coordinate,
     check_reading,
     check_stamp_ns,
@@ -45,7 +44,7 @@ def kind(value: Any) -> str:
         return "a boolean"
     if isinstance(value, (int, float, JsonNumber)):
         text = str(value)
-        return f"the number {text if len(text) <= EXCERPT_CHARS else text[:EXCERPT_CHARS] + '...'}"
+        return f"the number {excerpt(text)}"
     if isinstance(value, str):
         return f"the string {short(value)}"
     if isinstance(value, list):
@@ -56,7 +55,7 @@ def kind(value: Any) -> str:
 def short(value: Any) -> str:
     """A repr of a JSON value cut to about 80 characters (never the whole record)."""
     text = repr(str(value)) if isinstance(value, JsonNumber) else _REPR.repr(value)
-    return text if len(text) <= EXCERPT_CHARS else text[: EXCERPT_CHARS - 3] + "..."
+    return excerpt(text)
 
 
 def to_float(value: Any) -> float | None:
@@ -155,7 +154,7 @@ def pose_xyt(value: Any, angle_factor: float = 1.0, path: str = "pose") -> Pose2
     return Pose2D(x, y, theta * angle_factor)
 
 
-# -- the original module's scan objects and beams ---------------------------------------
+# -- the seed module's scan objects and beams ---------------------------------------
 
 
 class ScanRecords:
@@ -201,7 +200,7 @@ class ScanRecords:
             pose = IDENTITY_POSE
             self.warn(
                 f"{self.path}: records without 'pose': the pose is (0, 0, 0), as the "
-                "original robot hard-codes it"
+                "seed robot hard-codes it"
             )
         else:
             pose = pose_xyt(pose_value, self.angle_factor)
@@ -264,7 +263,7 @@ class ScanRecords:
         range_max: float,
         where: str,
     ) -> Scan:
-        """A Scan of raw beams (the original robot's: degrees and mm; others: the options')."""
+        """A Scan of raw beams (the seed robot's: degrees and mm; others: the options')."""
         angle_array = np.array(angles, dtype=np.float64)
         range_array = np.array(ranges, dtype=np.float64)
         if beam_kind == "robot":

@@ -2,7 +2,9 @@
 
 rosbags trusts the file: a count of ``abc``, a topic named ``null`` or a YAML syntax error
 surface as ``ValueError``/``TypeError`` deep inside it. Every key gridmap or rosbags uses is
-checked here, and a bad one is refused in one line naming the file and the key.
+checked here, and a bad one is refused in one line naming the file and the key. The file,
+and the QoS profiles older bags keep as YAML in a string, pass gridmap's YAML limits
+(:mod:`gridmap_cli.safe_yaml`: an alias bomb is refused at once) before rosbags parses them.
 """
 
 from __future__ import annotations
@@ -11,8 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePath
 from typing import Any
 
-from gridmap_cli.errors import InputError
-from gridmap_cli.readers.base import shorten
+from gridmap_cli.errors import InputError, excerpt, quoted
 from gridmap_cli.safe_yaml import load_yaml
 
 METADATA_FILE = "metadata.yaml"
@@ -54,7 +55,7 @@ def read_metadata(folder: Path) -> Rosbag2Metadata:
         where = f"{_ROOT}.relative_file_paths[{index}]"
         file = folder / PurePath(check.text(name, where)).name
         if not file.exists():
-            raise InputError(f"{path}: {where}: names {shorten(str(name))}, which is missing")
+            raise InputError(f"{path}: {where}: names {excerpt(str(name))}, which is missing")
         files.append(file)
     if not files:
         raise InputError(f"{path}: {_ROOT}.relative_file_paths: names no storage file")
@@ -73,6 +74,9 @@ def read_metadata(folder: Path) -> Rosbag2Metadata:
         for key in ("name", "type", "serialization_format"):
             check.text(check.key(meta, key, f"{where}.topic_metadata"),
                        f"{where}.topic_metadata.{key}")
+        qos = meta.get("offered_qos_profiles")
+        if isinstance(qos, str):  # older bags: YAML in a string, which rosbags parses again
+            load_yaml(path, qos, f"{where}.topic_metadata.offered_qos_profiles")
     mode = info.get("compression_mode") or ""
     distro = info.get("ros_distro")
     return Rosbag2Metadata(
@@ -90,7 +94,7 @@ class _Checker:
         self.path = path
 
     def fail(self, where: str, expected: str, value: Any) -> InputError:
-        got = "nothing" if value is None else shorten(repr(value), 60)
+        got = "nothing" if value is None else quoted(value, 60)
         return InputError(f"{self.path}: {where or 'the document'}: expected {expected}, got {got}")
 
     def key(self, mapping: dict[str, Any], key: str, where: str) -> Any:

@@ -73,7 +73,7 @@ def test_ranges_in_flight_stay_within_the_byte_bound(monkeypatch: pytest.MonkeyP
 
 @pytest.mark.parametrize("kernel", ["thread", "inline"])
 def test_in_process_kernels_insert_into_the_given_grid(kernel: str) -> None:
-    grid = OccupancyGrid.from_corner(40, 10, 0.1, (-1.0, -0.5))
+    grid = OccupancyGrid.from_origin(40, 10, 0.1, (-1.0, -0.5))
     inserter = BatchInserter(lambda: grid, {"": grid.model}, ModelSettings(), None, kernel)
     try:
         pose = Pose2D(0.05, 0.05, 0.0)
@@ -83,12 +83,12 @@ def test_in_process_kernels_insert_into_the_given_grid(kernel: str) -> None:
     finally:
         inserter.close()
     # hit at x = 1.05: column floor((1.05 + 1.0) / 0.1) = 20, row floor(0.55 / 0.1) = 5
-    assert grid.grid[5, 20] > 50
+    assert grid.occupancy[5, 20] > 50
     assert inserter.stats.scans_used == 1
 
 
 def test_the_inline_kernel_runs_each_full_batch_in_the_callers_thread() -> None:
-    grid = OccupancyGrid.from_corner(40, 10, 0.1, (-1.0, -0.5))
+    grid = OccupancyGrid.from_origin(40, 10, 0.1, (-1.0, -0.5))
     threads: list[threading.Thread] = []
     insert = grid.insert_scans
 
@@ -103,7 +103,7 @@ def test_the_inline_kernel_runs_each_full_batch_in_the_callers_thread() -> None:
         for i in range(BATCH_SCANS):
             inserter.add(PosedScan(Scan(i, np.zeros(1), np.array([1.0])), pose, pose))
         assert threads == [threading.current_thread()]  # done as the batch filled
-        assert inserter.grid.grid[5, 20] > 50
+        assert inserter.grid.occupancy[5, 20] > 50
         inserter.finish()
     finally:
         inserter.close()
