@@ -10,8 +10,9 @@ callback how far the reader has got.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gridmap_cli.errors import InputError, ParameterError, PoseError
@@ -78,6 +79,28 @@ def scan_filter(
         yield event
 
 
+class TrajectoryFile:
+    """A trajectory file's samples, read anew on each pass (a plan may be read twice).
+
+    The format is told when it is made, so a file that is not a trajectory is refused
+    before the log is read.
+
+    Raises:
+        InputError: the file is not a TUM or gridmap trajectory, or cannot be read.
+    """
+
+    def __init__(self, path: Path) -> None:
+        from gridmap_cli.trajectories import read_trajectory
+
+        self.path = path
+        read_trajectory(path)  # tells the format now; the samples are read when iterated
+
+    def __iter__(self) -> Iterator[TrajectorySample]:
+        from gridmap_cli.trajectories import read_trajectory
+
+        return read_trajectory(self.path)
+
+
 @dataclass(frozen=True)
 class LogPlan:
     """How one log is read, decided before its events are: the pose source and its inputs.
@@ -92,7 +115,8 @@ class LogPlan:
         source: the pose source (one of :data:`~gridmap_cli.core.pose_resolver.SOURCES`).
         fixed_frame: ``tf``: the frame the map is built in (None: ``map``, else ``odom``).
         odom_topic: ``odom``: the topic of the pose samples (None: the first seen).
-        trajectory: ``trajectory``: the time-sorted ``(stamp_ns, pose)`` samples.
+        trajectory: ``trajectory``: the time-sorted ``(stamp_ns, pose)`` samples, which
+            each pass iterates from the start (a list, or a :class:`TrajectoryFile`).
         log_edges: the TF edges the log's index lists, ``(parent, child, static)``.
         note: how the source was chosen, for the summary ('' when it says nothing new).
         poses: the user's pose settings (base frame, fixed pose, sensor offset, gap).
@@ -102,7 +126,7 @@ class LogPlan:
     poses: PoseSettings
     fixed_frame: str | None = None
     odom_topic: str | None = None
-    trajectory: Sequence[TrajectorySample] | None = None
+    trajectory: Iterable[TrajectorySample] | None = None
     log_edges: tuple[tuple[str, str, bool], ...] = ()
     note: str = ""
 
@@ -208,9 +232,7 @@ def plan_log(reader: LogReader, poses: PoseSettings, options: ReadOptions) -> Lo
     if source == "trajectory":
         if poses.trajectory is None:
             raise ParameterError("--pose-source trajectory needs --trajectory FILE")
-        from gridmap_cli.trajectories import read_trajectory
-
-        trajectory = read_trajectory(poses.trajectory)
+        trajectory = TrajectoryFile(poses.trajectory)
     return LogPlan(source, poses, fixed_frame=fixed_frame, odom_topic=odom_topic,
                    trajectory=trajectory, log_edges=log_edges, note=note)
 

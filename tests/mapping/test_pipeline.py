@@ -448,3 +448,22 @@ def test_a_second_pass_posed_from_the_first_ones_base_poses_gives_the_same_scans
         assert b.base_pose == a.base_pose
         assert abs(b.sensor_pose.x - a.sensor_pose.x) < 1e-9
         assert abs(b.sensor_pose.y - a.sensor_pose.y) < 1e-9
+
+
+def test_a_plan_posed_from_a_trajectory_file_can_be_read_twice(tmp_path: Path) -> None:
+    """A LogPlan is data: each pass reads its trajectory file from the start."""
+    from gridmap_cli.mapping.pipeline import BuildStats, PoseSettings, posed_scans
+    from gridmap_cli.mapping.planning import plan_log
+    from gridmap_cli.readers.registry import open_log
+    from gridmap_cli.trajectories import write_trajectory_csv
+
+    log = Path(__file__).resolve().parents[2] / "sample_logs" / "building.bag"
+    first = build_map(log, kernel="thread")
+    path = write_trajectory_csv(tmp_path / "t.csv", list(first.trajectory))
+    poses = PoseSettings(trajectory=path)
+    with open_log(log, ReadOptions()) as reader:
+        plan = plan_log(reader, poses, ReadOptions())
+        passes = [[p.base_pose for p in posed_scans(reader, plan, BuildStats())]
+                  for _ in range(2)]
+    assert len(passes[0]) == first.stats.scans_used == 60
+    assert passes[1] == passes[0]
