@@ -257,7 +257,7 @@ class ContainerReader(ReaderBase):
             last = f"{topic} message {index}"
             if limits is None or index <= limits.get(topic, _UNBOUNDED):
                 where = f"{self._name}: {last}"
-                msg = peeked.pop((topic, index), None)
+                msg = peeked.pop((topic, index), None) if peeked else None
                 if msg is None:
                     try:
                         msg = stream.decode(raw)
