@@ -101,7 +101,10 @@ class Evidence:
 
     def observed(self) -> NDArray[np.bool_]:
         """Cells whose update is not the identity (seen by at least one beam)."""
-        return ~(np.isneginf(self.low) & np.isposinf(self.high) & (self.shift == 0))
+        seen: NDArray[np.bool_] = ~(
+            np.isneginf(self.low) & np.isposinf(self.high) & (self.shift == 0)
+        )
+        return seen
 
     def then(self, later: Evidence) -> Evidence:
         """The composed update of ``self`` followed by ``later`` (same window).
@@ -186,21 +189,31 @@ class EvidenceGrid(OccupancyGrid):
 
     kernel_planes: ClassVar[int] = 3
 
-    def _setup(self, *args: object, **kwargs: object) -> None:
-        super()._setup(*args, **kwargs)  # type: ignore[arg-type]
-        self._stack: NDArray[np.float32] = self._log_odds.base  # see _allocate
+    _stack: NDArray[np.float32]  # the (3, H, W) planes; the grid's storage is plane 0
 
     def _allocate(self, shape: tuple[int, int]) -> NDArray[np.float32]:
-        """Plane 0 (the shift, NaN) of a new ``(3, H, W)`` stack, which is its ``base``.
+        """Plane 0 (the shift, NaN) of a new ``(3, H, W)`` stack, kept as ``_stack``.
 
         Planes 1 and 2 (low and high) start at -inf and +inf. Growing allocates the new
         stack once and moves the old one in, so it never holds more than both stacks.
         """
         stack = np.empty((3, *shape), dtype=np.float32)
         stack[0], stack[1], stack[2] = np.nan, -np.inf, np.inf
-        return stack[0]
+        self._stack = stack
+        shift: NDArray[np.float32] = stack[0]
+        return shift
 
-    def _insert(self, poses, offsets, angles, ranges, rmin, rmax, model, sensor_accuracy):
+    def _insert(
+        self,
+        poses: NDArray[np.float64],
+        offsets: NDArray[np.int64],
+        angles: NDArray[np.float64],
+        ranges: NDArray[np.float64],
+        rmin: NDArray[np.float64],
+        rmax: NDArray[np.float64],
+        model: SensorModel | None,
+        sensor_accuracy: float | None,
+    ) -> InsertStats:
         """Insert classified beams into the three planes (one walk of the kernel)."""
         from gridmap_cli.core import raycast
 
@@ -238,7 +251,6 @@ class EvidenceGrid(OccupancyGrid):
             kx, ky = self._geometry.anchor_cell
             ox, oy = kx - before[0], ky - before[1]
             h, w = old.shape[1:]
-            self._stack = self._log_odds.base
             self._stack[1:, oy : oy + h, ox : ox + w] = old[1:]
         return grew
 

@@ -115,7 +115,7 @@ class OccupancyGrid(SeedContract, ScanInsertion):
         self._log_odds = self._allocate(geometry.shape)
         # per-cell scan stamps for the once-per-scan rule: scratch, made at the first
         # insertion and dropped by release_scratch()
-        self._mark: NDArray[np.generic] | None = None
+        self._mark: NDArray[np.uint16] | None = None
         self._scan_id = 0
         self._cache: NDArray[np.int8] | None = None
 
@@ -249,7 +249,7 @@ class OccupancyGrid(SeedContract, ScanInsertion):
 
         A live view: later insertions show through it; growth replaces the storage.
         """
-        view = self._log_odds.view()
+        view: NDArray[np.float32] = self._log_odds.view()
         view.flags.writeable = False
         return view
 

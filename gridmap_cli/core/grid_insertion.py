@@ -59,7 +59,7 @@ class ScanInsertion:
     if TYPE_CHECKING:
         _geometry: GridGeometry
         _log_odds: NDArray[np.float32]
-        _mark: NDArray[np.generic] | None
+        _mark: NDArray[np.uint16] | None
         _scan_id: int
         model: SensorModel
         growable: bool

@@ -70,6 +70,8 @@ the cells against the exact brute-force oracle in ``tests/core/raycast_reference
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Protocol, TypeVar, cast
 
 import numba
 import numpy as np
@@ -108,8 +110,31 @@ _BIG = 1e100
 # --------------------------------------------------------------------------- pointers
 
 
+_S = TypeVar("_S", bound=np.generic)
+_N = TypeVar("_N", float, int)
+
+
+class _Pointer(Protocol[_S]):
+    """A raw pointer as compiled code uses it: indexed like a flat array, without checks."""
+
+    def __getitem__(self, index: int, /) -> _S: ...
+    def __setitem__(self, index: int, value: _S | float, /) -> None: ...
+
+
+class _DataIntrinsic(Protocol):
+    """:func:`_data` as compiled code calls it (numba passes the typing context itself)."""
+
+    def __call__(self, arr: NDArray[_S], /) -> _Pointer[_S]: ...
+
+
+class _SelectIntrinsic(Protocol):
+    """:func:`_select` as compiled code calls it."""
+
+    def __call__(self, cond: bool, a: _N, b: _N, /) -> _N: ...
+
+
 @intrinsic
-def _data(typingctx, arr):
+def _data_typing(typingctx, arr):
     """A raw pointer to a contiguous array's data (borrowed: valid while ``arr`` lives).
 
     Numba reference-counts every array passed to a jitted function, with atomic operations
@@ -128,8 +153,11 @@ def _data(typingctx, arr):
     return sig, codegen
 
 
+_data = cast(_DataIntrinsic, _data_typing)
+
+
 @intrinsic
-def _select(typingctx, cond, a, b):
+def _select_typing(typingctx, cond, a, b):
     """``a if cond else b`` as an LLVM ``select`` marked unpredictable.
 
     For the unknown-or-known choice of :func:`_update` (on a loaded value), which would
@@ -146,6 +174,9 @@ def _select(typingctx, cond, a, b):
         return v
 
     return sig, codegen
+
+
+_select = cast(_SelectIntrinsic, _select_typing)
 
 
 @numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -360,10 +391,11 @@ def trace_cells(
     """
     n_max = 8 + 2 * int(min(abs(x1 - x0), 1e7) + min(abs(y1 - y0), 1e7))
     out = np.empty((n_max, 2), dtype=np.int64)
-    n = _record(
+    n = _record_cells(
         float(x0), float(y0), float(x1), float(y1), np.array(bounds, dtype=np.float64), out
     )
-    return out[:n].copy()
+    cells: NDArray[np.int64] = out[:n].copy()
+    return cells
 
 
 # --------------------------------------------------------------------------- scans
@@ -627,6 +659,38 @@ def _insert(
     return sid, n_hit, n_miss
 
 
+# --------------------------------------------------------------------------- typed entries
+
+# numba compiles the kernels above from plain Python and types them itself; these are
+# their signatures as Python code calls them, stated once for the type checker (each name
+# is the compiled dispatcher itself, not a wrapper: no cost per call).
+Classified = tuple[
+    NDArray[np.float64],  # ex
+    NDArray[np.float64],  # ey
+    NDArray[np.uint8],  # kind
+    NDArray[np.int64],  # counts
+    tuple[float, float, float, float],  # bbox
+]
+_record_cells: Callable[
+    [float, float, float, float, NDArray[np.float64], NDArray[np.int64]], int
+] = _record
+_classify_scans: Callable[
+    [
+        NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64],
+        NDArray[np.float64], NDArray[np.float64], float,
+    ],
+    Classified,
+] = _classify  # fmt: skip
+_insert_scans: Callable[
+    [
+        NDArray[np.float32], NDArray[np.uint16], int, NDArray[np.float64], NDArray[np.int64],
+        NDArray[np.float64], NDArray[np.float64], NDArray[np.uint8],
+        float, float, float, int, int, float, float, tuple[tuple[float, float], ...],
+    ],
+    tuple[int, int, int],
+] = _insert  # fmt: skip
+
+
 def classify_beams(
     poses: NDArray[np.float64],
     offsets: NDArray[np.int64],
@@ -635,7 +699,7 @@ def classify_beams(
     range_min: NDArray[np.float64],
     range_max: NDArray[np.float64],
     clear_no_return: float | None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.uint8], NDArray[np.int64], tuple]:
+) -> Classified:
     """Classify beams of ``N`` scans and compute their world endpoints.
 
     Args:
@@ -655,7 +719,7 @@ def classify_beams(
         when nothing is to be inserted).
     """
     clear = -1.0 if clear_no_return is None else float(clear_no_return)
-    return _classify(poses, offsets, angles, ranges, range_min, range_max, clear)
+    return _classify_scans(poses, offsets, angles, ranges, range_min, range_max, clear)
 
 
 def insert_beams(
@@ -725,7 +789,7 @@ def insert_beams_stacked(
         raise ValueError(f"{len(clamps)} clamps for planes of shape {planes.shape}")
     if planes.shape[1:] != lattice.shape:
         raise ValueError(f"a lattice of shape {lattice.shape} for planes of shape {planes.shape}")
-    return _insert(
+    return _insert_scans(
         planes, mark, int(scan_id), sensors, offsets, ex, ey, kind,
         float(ax), float(ay), float(res), int(kx), int(ky), float(hit), float(miss),
         tuple((float(lo), float(hi)) for lo, hi in clamps),
