@@ -18,7 +18,7 @@ import click
 F = TypeVar("F", bound=Callable[..., Any])
 
 
-class LazyChoice(click.Choice):  # type: ignore[type-arg]
+class LazyChoice(click.Choice):
     """A :class:`click.Choice` whose choices are computed on first use."""
 
     def __init__(self, choices: Callable[[], Iterable[str]]) -> None:
@@ -26,12 +26,16 @@ class LazyChoice(click.Choice):  # type: ignore[type-arg]
         self._choices: tuple[str, ...] | None = None
         self.case_sensitive = True
 
-    @property  # type: ignore[override]
+    @property
     def choices(self) -> tuple[str, ...]:
         """The choices, from their home module (imported on first use)."""
         if self._choices is None:
             self._choices = tuple(self._load())
         return self._choices
+
+    @choices.setter
+    def choices(self, choices: Iterable[str]) -> None:
+        self._choices = tuple(choices)
 
 
 def _format_names() -> Iterable[str]:

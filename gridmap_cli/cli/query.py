@@ -110,7 +110,7 @@ def query(coords: tuple[str, ...], map_path: Path, from_stdin: bool, as_json: bo
         answered += 1
         col, row, value = cell_at(grid, x, y)
         inside = value is not None
-        state = classify(value, loaded.thresholds) if inside else "outside"
+        state = classify(value, loaded.thresholds) if value is not None else "outside"
         probability = _probability(log_odds, col, row, value)
         record: dict[str, Any] = {
             "x": x, "y": y, "cell": [col, row] if inside else None, "value": value,

@@ -26,10 +26,13 @@ around it, so a cell never moves in the world.
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from typing_extensions import Self
 
 from gridmap_cli.core.geometry import GridGeometry, check_resolution
 from gridmap_cli.core.grid_insertion import PoseLike, ScanInsertion
@@ -130,7 +133,7 @@ class OccupancyGrid(SeedContract, ScanInsertion):
         model: SensorModel | None = None,
         max_cells: int = DEFAULT_MAX_CELLS,
         chunk_cells: int = DEFAULT_CHUNK_CELLS,
-    ) -> OccupancyGrid:
+    ) -> Self:
         """An empty grid that grows to fit whatever is inserted (one streaming pass).
 
         Args:
@@ -160,7 +163,7 @@ class OccupancyGrid(SeedContract, ScanInsertion):
         *,
         model: SensorModel | None = None,
         max_cells: int = DEFAULT_MAX_CELLS,
-    ) -> OccupancyGrid:
+    ) -> Self:
         """A fixed grid whose cell ``(0, 0)`` has its lower-left corner at world ``origin``.
 
         ``origin`` is exactly the map YAML ``origin`` (and ``--origin``); the exported map
@@ -178,7 +181,7 @@ class OccupancyGrid(SeedContract, ScanInsertion):
         *,
         model: SensorModel | None = None,
         max_cells: int = DEFAULT_MAX_CELLS,
-    ) -> OccupancyGrid:
+    ) -> Self:
         """A fixed, never-observed grid whose cells are exactly those of ``geometry``.
 
         For a grid that must sit on another's lattice (the same anchor, the same
@@ -199,7 +202,7 @@ class OccupancyGrid(SeedContract, ScanInsertion):
         *,
         model: SensorModel | None = None,
         max_cells: int = DEFAULT_MAX_CELLS,
-    ) -> OccupancyGrid:
+    ) -> Self:
         """A fixed grid with origin ``(xmin, ymin)`` covering at least up to ``(xmax, ymax)``.
 
         Raises:

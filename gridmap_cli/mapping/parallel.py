@@ -140,6 +140,7 @@ def build_parallel(
     job = BuildJob(**{k: v for k, v in settings.items() if v is not None})
     paths = [Path(p) for p in logs]
     rerun: tuple[int, dict[str, int]] = (0, {})
+    parts: list[Part] | None
     if workers is None and scheduler is None:
         parts = plan_parts(paths, job, 1)
         result = _run_inline(parts, job, on_parts)

@@ -209,10 +209,9 @@ def run_part(part: Part, job: BuildJob) -> PartResult:
 
 def _run(part: Part, job: BuildJob) -> PartResult:
     from gridmap_cli.core.evidence import EvidenceGrid
-    from gridmap_cli.core.sensor_model import SensorModel
     from gridmap_cli.mapping.pipeline import _sensor_models
 
-    models = _sensor_models(SensorModel, job.model)
+    models = _sensor_models(job.model)
     if job.extents.size is not None and job.extents.origin is not None:
         width, height = job.extents.size
         grid = EvidenceGrid.from_origin(width, height, job.resolution, job.extents.origin,

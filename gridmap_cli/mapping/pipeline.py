@@ -22,6 +22,7 @@ from pathlib import Path
 
 from gridmap_cli.core.evidence import Evidence
 from gridmap_cli.core.records import GridMap, PosedScan
+from gridmap_cli.core.sensor_model import SensorModel
 from gridmap_cli.errors import InputError, ParameterError, PoseError
 from gridmap_cli.json_numbers import along
 from gridmap_cli.mapping.insertion import BatchInserter, Trajectory, short_switch_interval
@@ -180,8 +181,6 @@ def build_map(
             parameters, or no scan that could be placed.
     """
     from gridmap_cli.core.grid import DEFAULT_MAX_CELLS, OccupancyGrid, check_size
-    from gridmap_cli.core.sensor_model import SensorModel
-
     read_options = read_options or ReadOptions()
     model = model or ModelSettings()
     poses = poses or PoseSettings()
@@ -192,7 +191,7 @@ def build_map(
     if not logs:
         raise ParameterError("no log given")
     started = time.perf_counter()
-    models = _sensor_models(SensorModel, model)
+    models = _sensor_models(model)
     if extents.size is not None:
         assert extents.origin is not None  # Extents refuses one without the other
         # checked here: the grid itself may be made in the helper process, after decoding began
@@ -323,19 +322,19 @@ def _seconds(ns: int) -> str:
     return f"{ns / 1e9:.3f}".rstrip("0").rstrip(".")
 
 
-def _sensor_models(sensor_model_cls: type, model: ModelSettings) -> dict[str, object]:
+def _sensor_models(model: ModelSettings) -> dict[str, SensorModel]:
     """The default sensor model (key '') and one per topic with its own accuracy."""
     clamp = {"clamp_min": model.clamp[0], "clamp_max": model.clamp[1]}
 
-    def make(accuracy: float) -> object:
-        return sensor_model_cls.from_accuracy(
+    def make(accuracy: float) -> SensorModel:
+        return SensorModel.from_accuracy(
             accuracy, clear_no_return=model.clear_no_return, **clamp
         )
 
     if model.accuracy is not None:
         default = make(model.accuracy)
     else:
-        default = sensor_model_cls.from_probabilities(
+        default = SensorModel.from_probabilities(
             model.hit, model.miss, clear_no_return=model.clear_no_return, **clamp
         )
     models = {"": default}

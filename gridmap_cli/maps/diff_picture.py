@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from PIL import Image, ImageDraw, ImageFont
 
 from gridmap_cli.errors import ParameterError
-from gridmap_cli.maps.diff import MapDiff
+from gridmap_cli.maps.diff import ChangeKind, MapDiff
 from gridmap_cli.maps.raster import flip_rows
 from gridmap_cli.maps.rendering import MAX_PICTURE_PIXELS, draw_scale_bar, render_map
 
@@ -92,7 +92,10 @@ def render_diff(
         picture[..., channel] = dimmed_lut[:, channel][gray]
     newly = flip_rows(diff.newly_observed)
     picture[newly] = tinted_lut[gray[newly]]
-    for kind, colour in (("appeared", APPEARED_COLOR), ("vanished", VANISHED_COLOR)):
+    kinds: tuple[tuple[ChangeKind, Colour], ...] = (
+        ("appeared", APPEARED_COLOR), ("vanished", VANISHED_COLOR)
+    )
+    for kind, colour in kinds:
         picture[flip_rows(diff.region_cells[kind])] = colour
     if scale > 1:
         picture = np.repeat(np.repeat(picture, scale, axis=0), scale, axis=1)
@@ -125,14 +128,14 @@ def _with_legend(image: Image.Image) -> Image.Image:
     """``image`` above a white strip with the legend, wrapped to the picture's width."""
     font = _font(max(11, image.width // 90))
     probe = ImageDraw.Draw(image)
-    line_h = max(probe.textbbox((0, 0), "Ag", font=font)[3], 8)
+    line_h = max(int(probe.textbbox((0, 0), "Ag", font=font)[3]), 8)
     box, gap, margin = line_h, line_h // 2 + 2, line_h // 2 + 2
     entries = [
         (colour, text, box + 4 + probe.textlength(text, font=font)) for colour, text in LEGEND
     ]
     width = max(image.width, int(max(w for _c, _t, w in entries)) + 2 * margin)
     lines: list[list[tuple[Colour, str, float]]] = [[]]
-    used = margin
+    used: float = margin
     for entry in entries:
         if lines[-1] and used + entry[2] > width - margin:
             lines.append([])

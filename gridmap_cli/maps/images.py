@@ -198,7 +198,9 @@ class MapImage:
             raise memory_error(self.description, self.decoded_bytes) from None
         except _PILLOW_ERRORS as err:
             raise InputError(f"{self.path}: cannot read map image: {excerpt(str(err))}") from err
-        high = float(extrema[1]) if isinstance(extrema, tuple) else 0.0
+        # one band (the wide modes): extrema is (min, max)
+        top = extrema[1] if isinstance(extrema, tuple) else None
+        high = float(top) if isinstance(top, (int, float)) else 0.0
         scale16 = image.mode.startswith("I;16") or high > 255
         rows = max(1, _STRIP_PIXELS // self.width)
         for top in range(0, self.height, rows):

@@ -411,7 +411,8 @@ def _load_npy_map(path: Path, overrides: MapOverrides) -> LoadedMap:
         log_odds = read_sidecar(logodds_path, occupancy.shape).log_odds
 
     if desc is None:
-        mode, negate, yaw, notes = "trinary", 0, 0.0, ()
+        notes: tuple[str, ...] = ()
+        mode, negate, yaw = "trinary", 0, 0.0
         placed: tuple[float, tuple[float, float]] = (1.0, (0.0, 0.0))  # both overridden
     else:
         mode, negate, yaw, notes = desc.mode, desc.negate, desc.yaw, _yaw_note(desc)

@@ -20,6 +20,7 @@ import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -134,7 +135,9 @@ def read_sidecar(path: Path, shape: tuple[int, ...]) -> Sidecar:
         raise InputError(f"{path}: not a readable log-odds sidecar: {err}") from None
 
 
-def _read_float_array(stream, path: Path, name: str, shape: tuple[int, ...]):
+def _read_float_array(
+    stream: IO[bytes], path: Path, name: str, shape: tuple[int, ...]
+) -> NDArray[np.float32]:
     version = np.lib.format.read_magic(stream)
     header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
               else np.lib.format.read_array_header_2_0)

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import os
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -63,7 +64,7 @@ OUTPUT_SUFFIXES: tuple[str, ...] = (*IMAGE_SUFFIXES, YAML_SUFFIXES[0], NPY_SUFFI
 """A prefix ending in one of these has it removed (``-o map.yaml`` means prefix ``map``)."""
 
 
-def output_prefix(prefix: str | Path) -> Path:
+def output_prefix(prefix: str | os.PathLike[str]) -> Path:
     """Return the prefix without a trailing ``.pgm``/``.png``/``.yaml``/``.npy``, if any."""
     path = Path(prefix)
     if path.suffix.lower() in OUTPUT_SUFFIXES and path.stem:

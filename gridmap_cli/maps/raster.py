@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -108,7 +109,10 @@ def validate_thresholds(occupied_thresh: float, free_thresh: float) -> tuple[flo
     return occ, free
 
 
-def flip_rows(array: NDArray[np.generic]) -> NDArray[np.generic]:
+_Item = TypeVar("_Item", bound=np.generic)
+
+
+def flip_rows(array: NDArray[_Item]) -> NDArray[_Item]:
     """Convert between grid row order (row 0 = lowest y) and image row order (row 0 = top).
 
     The flip is its own inverse; this is the only place in gridmap that does it (writers,

@@ -164,10 +164,10 @@ def render_map(
     if isinstance(scale, bool) or int(scale) != scale or scale < 1:
         raise ParameterError(f"the upscaling factor must be an integer >= 1, got {scale!r}")
     scale = int(scale)
-    pixels = map.width * map.height * scale * scale
-    if pixels > MAX_PICTURE_PIXELS:
+    area = map.width * map.height * scale * scale
+    if area > MAX_PICTURE_PIXELS:
         raise ParameterError(
-            f"a {map.width} x {map.height} map at --scale {scale} is {pixels:,} pixels, more "
+            f"a {map.width} x {map.height} map at --scale {scale} is {area:,} pixels, more "
             f"than the {MAX_PICTURE_PIXELS:,} a picture may have; use a smaller --scale"
         )
     points = [_xy(item) for item in trajectory] if trajectory is not None else []

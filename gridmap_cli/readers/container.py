@@ -40,12 +40,16 @@ NO_POSE_HINT = "none in the log (use a trajectory or --pose-source fixed)"
 _UNBOUNDED = 1 << 62
 
 
+Decoder = Callable[[bytes], Any]
+"""A connection's decoder: raw message bytes to the message (its fields by name)."""
+
+
 class MessageStream(NamedTuple):
     """One connection or channel of a container: its topic, normalized type, and decoder."""
 
     topic: str
     msgtype: str
-    decode: Callable[[bytes], Any]
+    decode: Decoder
 
 
 class Container(Protocol):

@@ -25,7 +25,11 @@ import struct
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from mcap.records import Channel, Chunk, McapRecord, Message, Schema
+    from mcap.summary import Summary
 
 #: Decompressed ROS 1 chunks kept for reuse: at most this many, and this many bytes.
 KEPT_CHUNKS = 8
@@ -84,7 +88,7 @@ def _tolerant_bag1_class() -> type:
         read_uint32,
     )
 
-    class TolerantBag1Reader(Reader):  # type: ignore[misc]
+    class TolerantBag1Reader(Reader):
         """rosbags' ROS 1 reader, trusting an index record's entry count over its length.
 
         ROS's ``rosbag`` reads ``count`` entries of 12 bytes and ignores the declared data
@@ -154,7 +158,7 @@ def _memoised(
 # mcap
 
 
-def chunk_records(chunk: Any) -> list[Any]:
+def chunk_records(chunk: Chunk) -> list[McapRecord]:
     """The Schema, Channel and Message records of an MCAP chunk, its CRC checked.
 
     Raises ``mcap.stream_reader.CRCValidationError`` (a ValueError) on a CRC mismatch, and
@@ -162,13 +166,13 @@ def chunk_records(chunk: Any) -> list[Any]:
     """
     from mcap.stream_reader import breakup_chunk
 
-    return breakup_chunk(chunk, validate_crc=True)  # type: ignore[no-any-return]
+    return breakup_chunk(chunk, validate_crc=True)
 
 
 def indexed_messages(
-    stream: IO[bytes], summary: Any, topics: Iterable[str],
+    stream: IO[bytes], summary: Summary, topics: Iterable[str],
     window: tuple[int, int] | None = None,
-) -> Iterator[tuple[Any, Any, Any]]:
+) -> Iterator[tuple[Schema | None, Channel, Message]]:
     """``(schema, channel, message)`` of ``topics`` in log-time order, chunk CRCs checked.
 
     ``summary`` is the one already read (and checked) from ``stream``: the reader is given
@@ -180,5 +184,5 @@ def indexed_messages(
     reader = SeekingReader(stream, validate_crcs=True)
     reader._summary = summary
     start, end = window or (None, None)
-    return reader.iter_messages(  # type: ignore[no-any-return]
+    return reader.iter_messages(
         topics=sorted(topics), start_time=start, end_time=end, log_time_order=True)

@@ -28,7 +28,12 @@ from typing import IO, Any, ClassVar, NamedTuple
 from gridmap_cli.errors import FormatError, InputError, excerpt, quoted
 from gridmap_cli.readers import dependency_internals as internals
 from gridmap_cli.readers.base import ReadOptions, TopicInfo
-from gridmap_cli.readers.container import ContainerReader, MessageStream, describe_err
+from gridmap_cli.readers.container import (
+    ContainerReader,
+    Decoder,
+    MessageStream,
+    describe_err,
+)
 from gridmap_cli.readers.message_types import normalize_msgtype
 from gridmap_cli.readers.typestore import bind, build_typestore
 
@@ -275,6 +280,7 @@ class McapFile:
         for channel in channels:
             encoding = channel.message_encoding
             msgtype = self._channel_type(channel)
+            decode: Decoder
             if encoding == "json":
                 decode = json.loads
             elif encoding == "cdr" and store is not None:
