@@ -235,7 +235,7 @@ def read_tum(path: str | Path) -> Iterator[tuple[int, Transform3D]]:
                     )
                 try:
                     stamp = parse_seconds_ns(fields[0])
-                    values = [float(f) for f in fields[1:]]
+                    x, y, z, qx, qy, qz, qw = values = [float(f) for f in fields[1:]]
                 except ValueError:
                     raise InputError(
                         f"{where}: expected numbers (t x y z qx qy qz qw), got {line[:80]!r}"
@@ -250,7 +250,7 @@ def read_tum(path: str | Path) -> Iterator[tuple[int, Transform3D]]:
                 previous = stamp
                 try:
                     transform = normalize(
-                        Transform3D((values[0], values[1], values[2]), tuple(values[3:])),  # type: ignore[arg-type]
+                        Transform3D((x, y, z), (qx, qy, qz, qw)),
                         where,
                     )
                 except PoseError as err:

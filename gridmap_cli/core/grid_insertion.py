@@ -130,7 +130,7 @@ class ScanInsertion:
     def insert_scans(
         self,
         poses: Sequence[PoseLike] | NDArray[np.float64],
-        angles: ArrayLike | Sequence[ArrayLike],
+        angles: NDArray[np.generic] | Sequence[ArrayLike],
         ranges: NDArray[np.float64] | Sequence[ArrayLike],
         *,
         range_min: ArrayLike = 0.0,
@@ -168,7 +168,7 @@ class ScanInsertion:
         offsets = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(counts, out=offsets[1:])
         flat_r = np.concatenate(rows) if rows else np.empty(0)
-        if not isinstance(angles, np.ndarray) and all(np.ndim(a) == 0 for a in angles):  # type: ignore[union-attr]
+        if not isinstance(angles, np.ndarray) and all(np.ndim(a) == 0 for a in angles):
             angles = np.asarray(angles, dtype=np.float64)  # a list of floats: shared
         if isinstance(angles, np.ndarray) and angles.ndim == 1:
             if not np.all(counts == angles.size):
@@ -177,7 +177,7 @@ class ScanInsertion:
                 )
             flat_a = np.tile(np.asarray(angles, dtype=np.float64), n)
         else:
-            arows = [np.asarray(row, dtype=np.float64).reshape(-1) for row in angles]  # type: ignore[union-attr]
+            arows = [np.asarray(row, dtype=np.float64).reshape(-1) for row in angles]
             if [row.size for row in arows] != counts.tolist():
                 raise ParameterError("angles and ranges of each scan must have the same length")
             flat_a = np.concatenate(arows) if arows else np.empty(0)

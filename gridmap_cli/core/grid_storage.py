@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import operator
 from collections.abc import Iterator
+from typing import SupportsIndex
 
 import numpy as np
 from numpy.typing import NDArray
@@ -147,8 +148,10 @@ def check_count(name: str, value: object, minimum: int = 1) -> int:
     Raises:
         ParameterError: ``value`` is not an integer, or is below ``minimum``.
     """
+    if not isinstance(value, SupportsIndex):
+        raise ParameterError(f"{name} must be an integer, got {value!r}")
     try:
-        v = operator.index(value)  # type: ignore[arg-type]
+        v = operator.index(value)
     except TypeError as exc:
         raise ParameterError(f"{name} must be an integer, got {value!r}") from exc
     if v < minimum:

@@ -140,7 +140,7 @@ class SeedContract:
         ``cells``).
         """
         if np.ndim(world_x) == 0 and np.ndim(world_y) == 0:
-            return self._geometry.cell(float(world_x), float(world_y))  # type: ignore[arg-type]
+            return self._geometry.cell(float(np.asarray(world_x)), float(np.asarray(world_y)))
         return self._geometry.cells(world_x, world_y)
 
     def update_cell(self, x: int, y: int, occupied: bool, sensor_accuracy: float = SEED_ACCURACY

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TypeGuard
 
 from gridmap_cli.errors import ParameterError
 
@@ -36,17 +37,17 @@ def probability(log_odds: float) -> float:
     return 1.0 / (1.0 + math.exp(-log_odds))
 
 
-def _is_real(value: object) -> bool:
+def _is_real(value: object) -> TypeGuard[int | float]:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def _check_probability(name: str, p: object, low: float, high: float, why: str) -> float:
-    if not _is_real(p) or not (low < float(p) < high):  # type: ignore[arg-type]
+    if not _is_real(p) or not (low < float(p) < high):
         raise ParameterError(
             f"{name} must be a probability in the open interval ({low:g}, {high:g}), "
             f"got {p!r} ({why})"
         )
-    return float(p)  # type: ignore[arg-type]
+    return float(p)
 
 
 _OCTOMAP_HIT = 0.7

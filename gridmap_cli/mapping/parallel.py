@@ -429,14 +429,13 @@ def _finish(result: PartResult, job: BuildJob, logs: list[Path],
     placed = result.evidence
     assert placed is not None
     fixed = extents.size is not None and extents.origin is not None
-    if fixed:
-        width, height = extents.size  # type: ignore[misc]
+    anchor = (0.0, 0.0)
+    if extents.size is not None and extents.origin is not None:
+        width, height = extents.size
         placed = PlacedEvidence(placed.evidence.window(-placed.col, -placed.row, width, height),
                                 0, 0)
         anchor = extents.origin
-    else:
-        anchor = (0.0, 0.0)
-    grid = EvidenceGrid.values_grid(placed, job.resolution, anchor)  # type: ignore[arg-type]
+    grid = EvidenceGrid.values_grid(placed, job.resolution, anchor)
     result_map = grid.to_map(margin_cells=extents.margin_cells, crop=not fixed)
     col = round((result_map.origin[0] - grid.geometry.origin[0]) / job.resolution)
     row = round((result_map.origin[1] - grid.geometry.origin[1]) / job.resolution)

@@ -211,8 +211,8 @@ def build_map(
     stats = inserter.stats
     stats.log_count = len(logs)
 
-    def report(progress: object) -> None:
-        stats.read = progress  # type: ignore[assignment]
+    def report(progress: ReadProgress | None) -> None:
+        stats.read = progress
         if on_progress is not None:
             on_progress(stats)
 

@@ -23,6 +23,7 @@ from gridmap_cli.readers.registry import FORMATS
 
 if TYPE_CHECKING:
     from gridmap_cli.core.pose_resolver import PoseResolver, TrajectorySample
+    from gridmap_cli.core.records import LogEvent
 
 
 REPORT_EVERY = 256
@@ -30,8 +31,9 @@ REPORT_EVERY = 256
 
 
 def reporting(
-    events: Iterator, reader: LogReader, report: Callable[[ReadProgress | None], None]
-) -> Iterator:
+    events: Iterator[LogEvent], reader: LogReader,
+    report: Callable[[ReadProgress | None], None],
+) -> Iterator[LogEvent]:
     """Pass events through, telling ``report`` the reader's progress now and then."""
     report(reader.progress())
     for count, event in enumerate(events, start=1):
@@ -42,8 +44,9 @@ def reporting(
 
 
 def scan_filter(
-    events: Iterator, stats: BuildStats, window: TimeWindow | None = None, name: str = ""
-) -> Iterator:
+    events: Iterator[LogEvent], stats: BuildStats, window: TimeWindow | None = None,
+    name: str = "",
+) -> Iterator[LogEvent]:
     """Pass events through, counting the scans read and dropping those outside ``window``.
 
     Poses and transforms always pass: a scan just inside the window may need a pose

@@ -11,7 +11,7 @@ from __future__ import annotations
 import struct
 import zlib
 from collections.abc import Iterable, Iterator
-from typing import BinaryIO
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,6 +23,14 @@ COLOR_TYPES = {1: 0, 3: 2, 4: 6}  # channels -> PNG colour type (grey, RGB, RGBA
 _IDAT_BYTES = 1 << 18  # compressed bytes per IDAT chunk
 
 
+class ByteSink(Protocol):
+    """Where a :class:`PngWriter` writes: anything with ``write(bytes)`` (a file, a buffer)."""
+
+    def write(self, data: bytes, /) -> object:
+        """Take ``data`` (what it returns is ignored)."""
+        ...
+
+
 class PngWriter:
     """Write one PNG to ``handle`` a block of rows at a time (top row first).
 
@@ -31,7 +39,7 @@ class PngWriter:
             shape or dtype, or more or fewer rows than ``height`` at :meth:`close`.
     """
 
-    def __init__(self, handle: BinaryIO, width: int, height: int, channels: int = 1) -> None:
+    def __init__(self, handle: ByteSink, width: int, height: int, channels: int = 1) -> None:
         if width <= 0 or height <= 0:
             raise ParameterError(f"cannot encode an empty picture ({width} x {height})")
         if channels not in COLOR_TYPES:
@@ -98,7 +106,7 @@ def png_chunks(blocks: Iterable[NDArray[np.uint8]], width: int, height: int,
                channels: int = 1) -> Iterator[bytes]:
     """Yield the bytes of a PNG made of ``blocks`` of rows (top first), block by block."""
     sink = _Chunks()
-    writer = PngWriter(sink, width, height, channels)  # type: ignore[arg-type]
+    writer = PngWriter(sink, width, height, channels)
     for rows in blocks:
         writer.write_rows(rows)
         yield sink.take()
