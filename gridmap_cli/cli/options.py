@@ -11,9 +11,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
+
+if TYPE_CHECKING:
+    from gridmap_cli.core.records import Pose2D
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -79,7 +82,9 @@ class PoseType(click.ParamType):
 
     name = "X,Y,YAW"
 
-    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> Pose2D:
         """Turn ``"x,y,yaw"`` into a :class:`Pose2D`; a malformed value is a usage error."""
         # Imported here: the records module pulls in numpy, which ``gridmap --help`` and
         # the other commands' start-up do not need.
@@ -105,7 +110,9 @@ class FloatPairType(click.ParamType):
     def __init__(self, name: str = "A,B") -> None:
         self.name = name
 
-    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> tuple[float, float]:
         """Turn ``"a,b"`` into a tuple of two finite floats."""
         if isinstance(value, tuple):
             return value
@@ -123,7 +130,9 @@ class SizeType(click.ParamType):
 
     name = "WxH"
 
-    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> tuple[int, int]:
         """Turn ``"WxH"`` into a tuple of two positive ints."""
         if isinstance(value, tuple):
             return value
@@ -139,14 +148,16 @@ class SizeType(click.ParamType):
 # -- callbacks -------------------------------------------------------------------------
 
 
-def positive_float(ctx: click.Context, param: click.Parameter, value: float | None) -> Any:
+def positive_float(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
     """Callback: the value, if given, must be a finite number > 0."""
     if value is not None and not (math.isfinite(value) and value > 0):
         raise click.BadParameter(f"must be a number > 0, not {value}")
     return value
 
 
-def resolution_value(ctx: click.Context, param: click.Parameter, value: float | None) -> Any:
+def resolution_value(
+    ctx: click.Context, param: click.Parameter, value: float | None
+) -> float | None:
     """Callback of ``-r/--resolution``: the one resolution check of the grid and the build.
 
     (:func:`gridmap_cli.core.geometry.check_resolution`, imported here so that ``--help``
@@ -163,14 +174,16 @@ def resolution_value(ctx: click.Context, param: click.Parameter, value: float | 
         raise click.BadParameter(str(err)) from None
 
 
-def non_negative_float(ctx: click.Context, param: click.Parameter, value: float | None) -> Any:
+def non_negative_float(
+    ctx: click.Context, param: click.Parameter, value: float | None
+) -> float | None:
     """Callback: the value, if given, must be a finite number >= 0."""
     if value is not None and not (math.isfinite(value) and value >= 0):
         raise click.BadParameter(f"must be a number >= 0, not {value}")
     return value
 
 
-def _threshold(ctx: click.Context, param: click.Parameter, value: float | None) -> Any:
+def _threshold(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
     """Callback of ``--occupied-thresh``/``--free-thresh``: in [0, 1], free below occupied.
 
     Whichever of the two click processes second checks the pair with the map writer's own
@@ -269,7 +282,7 @@ def threshold_options(occupied: float | None = None, free: float | None = None,
     return decorate
 
 
-def _output_prefix(ctx: click.Context, param: click.Parameter, value: str | None) -> Any:
+def _output_prefix(ctx: click.Context, param: click.Parameter, value: str | None) -> Path | None:
     """Callback of ``-o PREFIX``: a file prefix (a Path) whose folder exists or can be made.
 
     It also tells Ctrl-C's message which files the command will replace

@@ -17,7 +17,7 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,6 +26,10 @@ from gridmap_cli.core.records import Pose2D, PosedScan, kernel_batch
 from gridmap_cli.errors import InputError, ParameterError
 from gridmap_cli.mapping.kernel_process import KernelProcess, start_helper
 from gridmap_cli.mapping.settings import BuildStats, ModelSettings, ProgressCallback
+
+if TYPE_CHECKING:
+    from gridmap_cli.core.grid import OccupancyGrid
+    from gridmap_cli.core.sensor_model import SensorModel
 
 BATCH_SCANS = 128
 
@@ -161,10 +165,11 @@ class BatchInserter:
     MAX_IN_FLIGHT_PROCESS = 32
     MAX_IN_FLIGHT_BYTES = 16 << 20
 
-    def __init__(self, new_grid: Callable[[], Any], models: dict[str, Any],
+    def __init__(self, new_grid: Callable[[], OccupancyGrid], models: dict[str, SensorModel],
                  settings: ModelSettings, on_progress: ProgressCallback | None,
                  kernel: str | KernelProcess = "thread") -> None:
-        self.grid: Any = None  # in-process only: a helper process makes and holds its own
+        # in-process only: a helper process makes and holds its own
+        self.grid: OccupancyGrid | None = None
         self.models = models
         self.settings = settings
         self.on_progress = on_progress
@@ -193,11 +198,11 @@ class BatchInserter:
         else:
             from gridmap_cli.core import raycast
 
-            self.grid = new_grid()
+            self.grid = grid = new_grid()
             self.max_in_flight = self.MAX_IN_FLIGHT
-            self._insert_scans = self.grid.insert_scans
+            self._insert_scans = grid.insert_scans
             # overlaps opening the log (in a thread)
-            self.worker.submit(raycast.warm_up, self.grid.kernel_planes)
+            self.worker.submit(raycast.warm_up, grid.kernel_planes)
 
     def add(self, posed: PosedScan) -> None:
         """Queue one scan in its sensor model's batch; a full batch goes to the kernel."""
@@ -220,7 +225,7 @@ class BatchInserter:
         for key in list(self.batches):
             self._submit(models[key], self.batches.pop(key))
 
-    def _submit(self, model: Any, batch: list[PosedScan]) -> None:
+    def _submit(self, model: SensorModel, batch: list[PosedScan]) -> None:
         """Send one batch to the worker (waiting while too many are in flight).
 
         The batch becomes the kernel's arrays as in ``OccupancyGrid.insert_posed_scans``
@@ -248,9 +253,10 @@ class BatchInserter:
         while self.in_flight:
             self._collect_oldest()
 
-    def result(self) -> Any:
+    def result(self) -> OccupancyGrid:
         """The grid with every scan inserted (call after :meth:`finish`)."""
         if self.helper is None:
+            assert self.grid is not None  # made here when there is no helper
             return self.grid
         return self.worker.submit(self.helper.grid).result()
 

@@ -23,12 +23,16 @@ import pickle
 import subprocess
 import sys
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from gridmap_cli import errors
 from gridmap_cli.errors import GridmapError, ParameterError
+
+if TYPE_CHECKING:
+    from gridmap_cli.core.grid import OccupancyGrid
+    from gridmap_cli.core.kernel_types import InsertStats
 
 __all__ = ["HELPER_MIN_BYTES", "KernelProcess", "can_start", "choose_kernel", "start_helper"]
 
@@ -140,18 +144,18 @@ class KernelProcess:
         self._requests: IO[bytes] = self._child.stdin
         self._replies: IO[bytes] = self._child.stdout
 
-    def start(self, grid: Any) -> None:
+    def start(self, grid: OccupancyGrid | Callable[[], OccupancyGrid]) -> None:
         """Hand the helper the grid to insert into (waits until its kernel is loaded).
 
         ``grid`` may be a picklable function that makes the grid in the helper instead.
         """
         self._call("grid", grid)
 
-    def insert_scans(self, *args: Any, **kwargs: Any) -> Any:
+    def insert_scans(self, *args: Any, **kwargs: Any) -> InsertStats:
         """``grid.insert_scans(*args, **kwargs)`` in the helper; returns its InsertStats."""
         return self._call("insert", args, kwargs)
 
-    def grid(self) -> Any:
+    def grid(self) -> OccupancyGrid:
         """The helper's grid with everything inserted, handed over (call it last).
 
         The helper keeps no reference to it; its log-odds array arrives through a shared
