@@ -11,13 +11,19 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 from click.core import ParameterSource
 
 from gridmap_cli.cli.build import _pose_options, _reading_options
 from gridmap_cli.cli.options import format_option, json_option, quiet_option
+
+if TYPE_CHECKING:  # annotations only: the command imports its modules when it runs
+    from gridmap_cli.core.records import Pose2D
+    from gridmap_cli.mapping.settings import BuildStats
+    from gridmap_cli.maps.loading import LoadedMap
+    from gridmap_cli.maps.mcap_export import ExportSummary
 
 MCAP_SUFFIX = ".mcap"
 
@@ -137,7 +143,7 @@ def _refuse_reading_options_without_log(ctx: click.Context, logs: tuple[Path, ..
         raise ParameterError(f"{given[0].opts[-1]} says how to read the logs: it needs --log")
 
 
-def _load(loaded: Any, quiet: bool) -> Any:
+def _load(loaded: LoadedMap, quiet: bool) -> LoadedMap:
     """The loaded map; its notes printed as warnings, but for the ignored yaw (published)."""
     if not quiet:
         yaw_note = f"{loaded.yaml_path}: origin yaw "
@@ -160,8 +166,8 @@ def _refuse_overwriting_inputs(target: Path, sources: list[Path | None]) -> None
             raise ParameterError(f"-o {target}: is an input ({source}); choose another file")
 
 
-def _report(summary: Any, stats: Any, loaded: Any,
-            trajectory: list[Any] | None) -> dict[str, Any]:
+def _report(summary: ExportSummary, stats: BuildStats | None, loaded: LoadedMap,
+            trajectory: list[tuple[int, Pose2D]] | None) -> dict[str, Any]:
     """The export as a JSON-ready dict, with the warnings the user should read."""
     from gridmap_cli.maps.mcap_export import MOUNT_TOLERANCE, SCAN_TOPIC
 

@@ -14,13 +14,17 @@ import sys
 import threading
 import time
 from types import TracebackType
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, TextIO
+
+if TYPE_CHECKING:  # for the annotations only: this module stays free of numpy
+    from gridmap_cli.mapping.settings import BuildStats
+    from gridmap_cli.readers.base import ReadProgress
 
 REDRAW_SECONDS = 0.2
 ETA_AFTER_SECONDS = 1.0  # a time left is shown once the rate has been measured this long
 
 
-def describe_read(read: Any) -> str:
+def describe_read(read: ReadProgress | None) -> str:
     """``45% (6021/13631 messages)``, ``12% (3.1/26.8 MB)``, or just what has been done."""
     if read is None:
         return ""
@@ -33,7 +37,7 @@ def describe_read(read: Any) -> str:
     return f"{min(100.0, 100.0 * read.done / read.total):.0f}% ({done}/{total} {unit})"
 
 
-def seconds_left(read: Any, elapsed: float) -> float | None:
+def seconds_left(read: ReadProgress | None, elapsed: float) -> float | None:
     """The time left at the rate so far (None until it can be told)."""
     if read is None or not read.total or read.done <= 0 or elapsed < ETA_AFTER_SECONDS:
         return None
@@ -52,8 +56,8 @@ class ProgressLine:
         self.enabled = enabled
         self.stream = stream if stream is not None else sys.stderr
         self.started = time.monotonic()
-        self._stats: Any = None
-        self._read: Any = None
+        self._stats: BuildStats | None = None
+        self._read: ReadProgress | None = None
         self._stage = ""
         self._log_started = self.started
         self._log_key: tuple[str, int] | None = None
@@ -74,11 +78,11 @@ class ProgressLine:
 
     # -- the callbacks ---------------------------------------------------------------
 
-    def update(self, stats: Any) -> None:
+    def update(self, stats: BuildStats) -> None:
         """A build's statistics (``on_progress`` of ``build_map``)."""
         self._stats = stats
 
-    def read(self, progress: Any) -> None:
+    def read(self, progress: ReadProgress | None) -> None:
         """A reader's progress (``on_progress`` of ``inspect_log``)."""
         self._read = progress
 
