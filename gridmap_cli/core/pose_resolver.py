@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
-from typing import ClassVar
+from typing import ClassVar, TypedDict
 
 from gridmap_cli.core.records import (
     IDENTITY_POSE,
@@ -63,6 +63,8 @@ __all__ = [
     "SOURCES",
     "STALE",
     "PoseResolver",
+    "ResolverLimits",
+    "ResolverOptions",
     "choose_fixed_frame",
     "choose_pose_source",
     "interpolate_pose2d",
@@ -225,6 +227,24 @@ def check_finite_pose(name: str, pose: Pose2D | None) -> None:
 def where_of(scan: Scan) -> str:
     """Where a scan is, for messages: its record, else its stamp."""
     return scan.where or f"scan at {scan.stamp_ns / 1e9:.6f} s"
+
+
+class ResolverLimits(TypedDict, total=False):
+    """The limits every pose source shares (keyword options of :class:`PoseResolver`)."""
+
+    gap_motion: tuple[float, float] | None
+    wait_ns: int
+    max_pending: int
+    window_ns: int
+    log_edges: Iterable[tuple[str, str, bool]]
+
+
+class ResolverOptions(ResolverLimits, total=False):
+    """Every keyword option of :class:`PoseResolver`, as the pose sources pass them on."""
+
+    base_frame: str | None
+    sensor_offset: Pose2D | None
+    max_gap_ns: int
 
 
 class PoseResolver:

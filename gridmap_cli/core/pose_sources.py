@@ -12,12 +12,14 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Iterable, Iterator
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 from gridmap_cli.core.pose_resolver import (
     DEFAULT_MAX_GAP_NS,
     SOURCES,
     PoseResolver,
+    ResolverLimits,
+    ResolverOptions,
     TrajectorySample,
     check_finite_pose,
     choose_fixed_frame,
@@ -49,6 +51,9 @@ from gridmap_cli.core.tf_buffer import (
 from gridmap_cli.core.transform3d import normalize, to_planar
 from gridmap_cli.errors import ParameterError
 
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
+
 __all__ = [
     "FixedPose",
     "InlinePoses",
@@ -70,7 +75,7 @@ def pose_resolver(
     fixed_pose: Pose2D | None = None,
     sensor_offset: Pose2D | None = None,
     max_gap_ns: int = DEFAULT_MAX_GAP_NS,
-    **common: Any,
+    **common: Unpack[ResolverLimits],
 ) -> PoseResolver:
     """The resolver of ``source``, given what that source needs (the rest is ignored).
 
@@ -94,8 +99,10 @@ def pose_resolver(
     """
     if source not in SOURCES:
         raise ParameterError(f"unknown pose source {source!r}; known sources: {', '.join(SOURCES)}")
-    options = dict(base_frame=base_frame, sensor_offset=sensor_offset, max_gap_ns=max_gap_ns,
-                   **common)
+    options: ResolverOptions = {
+        "base_frame": base_frame, "sensor_offset": sensor_offset, "max_gap_ns": max_gap_ns,
+        **common,
+    }
     if source == "inline":
         return InlinePoses(**options)
     if source == "fixed":
@@ -132,7 +139,7 @@ class FixedPose(PoseResolver):
 
     source = "fixed"
 
-    def __init__(self, fixed_pose: Pose2D | None, **options: Any) -> None:
+    def __init__(self, fixed_pose: Pose2D | None, **options: Unpack[ResolverOptions]) -> None:
         if fixed_pose is None:
             raise ParameterError("pose source 'fixed' needs a pose (--pose x,y,yaw)")
         check_finite_pose("fixed pose", fixed_pose)
@@ -150,7 +157,9 @@ class TrajectoryPoses(PoseResolver):
     source = "trajectory"
     hint = "do the trajectory's stamps cover the log's?"
 
-    def __init__(self, trajectory: Iterable[TrajectorySample] | None, **options: Any) -> None:
+    def __init__(
+        self, trajectory: Iterable[TrajectorySample] | None, **options: Unpack[ResolverOptions]
+    ) -> None:
         if trajectory is None:
             raise ParameterError("pose source 'trajectory' needs a trajectory (--trajectory)")
         super().__init__(**options)
@@ -188,7 +197,7 @@ class WaitingPoses(PoseResolver):
     end (before the first sample or without any) is known only later.
     """
 
-    def __init__(self, **options: Any) -> None:
+    def __init__(self, **options: Unpack[ResolverOptions]) -> None:
         super().__init__(**options)
         self._pending: deque[Scan] = deque()
         self.max_pending_seen = 0
@@ -276,7 +285,7 @@ class OdomPoses(WaitingPoses):
     source = "odom"
     hint = "is --odom-topic right?"
 
-    def __init__(self, odom_topic: str | None = None, **options: Any) -> None:
+    def __init__(self, odom_topic: str | None = None, **options: Unpack[ResolverOptions]) -> None:
         super().__init__(**options)
         self.odom_topic = odom_topic
         self.pose_frame = ""  # the samples' frame
@@ -331,7 +340,7 @@ class TfPoses(WaitingPoses):
     source = "tf"
     hint = "is --fixed-frame right?"
 
-    def __init__(self, fixed_frame: str | None = None, **options: Any) -> None:
+    def __init__(self, fixed_frame: str | None = None, **options: Unpack[ResolverOptions]) -> None:
         super().__init__(**options)
         self.fixed_frame = frame_name(fixed_frame) if fixed_frame else None
         self._routes: dict[str, tuple[int, _TfRoute | None]] = {}
