@@ -13,9 +13,12 @@ often it is referred to, so the check costs what the file's size does.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gridmap_cli.errors import InputError, excerpt
+
+if TYPE_CHECKING:  # yaml itself is imported when a document is read
+    from yaml import Node
 
 MAX_ALIAS_VALUES = 100_000
 """Values aliases may add to a document when copied out (map YAMLs and rosbag2 metadata
@@ -59,7 +62,7 @@ def load_yaml(path: Path, text: str, where: str = "") -> Any:
         loader.dispose()
 
 
-def _children(node: Any) -> list[Any]:
+def _children(node: Node) -> list[Node]:
     import yaml
 
     if isinstance(node, yaml.SequenceNode):
@@ -69,7 +72,7 @@ def _children(node: Any) -> list[Any]:
     return []
 
 
-def _check_aliases(at: str, root: Any) -> None:
+def _check_aliases(at: str, root: Node) -> None:
     """Refuse a node graph whose aliases, copied out, add over :data:`MAX_ALIAS_VALUES` values.
 
     Each node's expanded size is computed once (post-order, without recursion), so a bomb
@@ -77,8 +80,8 @@ def _check_aliases(at: str, root: Any) -> None:
     """
     sizes: dict[int, int] = {}
     open_nodes: set[int] = set()
-    stack: list[tuple[Any, bool]] = [(root, False)]
-    first_big: Any = None
+    stack: list[tuple[Node, bool]] = [(root, False)]
+    first_big: Node | None = None
     while stack:
         node, finished = stack.pop()
         key = id(node)
