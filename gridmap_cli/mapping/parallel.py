@@ -28,13 +28,16 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gridmap_cli.errors import GridmapError, InputError, ParameterError
 from gridmap_cli.mapping.insertion import Trajectory
 from gridmap_cli.mapping.kernel_process import usable_cpus
 from gridmap_cli.mapping.parts import BuildJob, Part, PartResult, combine, plan_parts, raise_failure
 from gridmap_cli.mapping.pipeline import BuildResult, check_observed
+
+if TYPE_CHECKING:  # distributed is imported only for a cluster (the dask extra)
+    from distributed import Client, LocalCluster
 
 INSTALL_HINT = "parallel builds need Dask: pip install 'gridmap-cli[dask]'"
 ALLOWED_WORKER_DEATHS = 2
@@ -205,7 +208,7 @@ class _WorkerWatch:
     without workers would keep the parts waiting forever, in silence.
     """
 
-    def __init__(self, client: Any, timeout: float, scheduler: str | None,
+    def __init__(self, client: Client, timeout: float, scheduler: str | None,
                  on_parts: PartsCallback | None) -> None:
         self.client, self.timeout, self.on_parts = client, timeout, on_parts
         self.scheduler = scheduler
@@ -257,7 +260,7 @@ class _Reruns:
     are submitted, so that none is missed.
     """
 
-    def __init__(self, client: Any, keys: Sequence[str]) -> None:
+    def __init__(self, client: Client, keys: Sequence[str]) -> None:
         self.client, self.keys = client, set(keys)
         self.died: set[str] = set()
         self.errors: set[str] = set()
@@ -310,7 +313,7 @@ def _run_telling_errors(run: Callable[[Part, BuildJob], PartResult], part: Part,
         raise
 
 
-def _run_dask(client: Any, parts: list[Part], job: BuildJob,
+def _run_dask(client: Client, parts: list[Part], job: BuildJob,
               watch: _WorkerWatch) -> tuple[PartResult, tuple[int, dict[str, int]]]:
     import asyncio
 
@@ -362,10 +365,10 @@ class _cluster:
 
     def __init__(self, workers: int | None, scheduler: str | None, dashboard: bool) -> None:
         self.workers, self.scheduler, self.dashboard = workers, scheduler, dashboard
-        self.client: Any = None
-        self.local: Any = None
+        self.client: Client | None = None
+        self.local: LocalCluster | None = None
 
-    def __enter__(self) -> Any:
+    def __enter__(self) -> Client:
         try:
             import dask
             import distributed
