@@ -23,7 +23,7 @@ import json
 import os
 from collections.abc import Collection, Iterator
 from pathlib import Path
-from typing import IO, Any, ClassVar, NamedTuple
+from typing import IO, TYPE_CHECKING, ClassVar, NamedTuple
 
 from gridmap_cli.errors import FormatError, InputError, excerpt, quoted
 from gridmap_cli.readers import dependency_internals as internals
@@ -36,6 +36,10 @@ from gridmap_cli.readers.container import (
 )
 from gridmap_cli.readers.message_types import normalize_msgtype
 from gridmap_cli.readers.typestore import bind, build_typestore
+
+if TYPE_CHECKING:  # mcap itself is imported when a file is read
+    from mcap.records import Channel, McapRecord, Message, Schema
+    from mcap.summary import Summary
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -70,8 +74,8 @@ class McapFile:
         self.ros_distro = ros_distro
         self.notes: list[str] = []
         self._damage: tuple[int, str] | None = None
-        self._channels: dict[int, Any] = {}
-        self._schemas: dict[int, Any] = {}
+        self._channels: dict[int, Channel] = {}
+        self._schemas: dict[int, Schema] = {}
         self._counts: dict[int, int] = {}
         self._span: tuple[int, int] | None = None
         try:
@@ -146,7 +150,7 @@ class McapFile:
 
     # -- summary / linear pass --------------------------------------------------------------
 
-    def _read_summary(self) -> Any:
+    def _read_summary(self) -> Summary | None:
         from mcap.reader import SeekingReader
 
         stream = self._file()
@@ -173,7 +177,7 @@ class McapFile:
                 self._span = (stats.message_start_time, stats.message_end_time)
         return summary
 
-    def _linear_records(self) -> Iterator[Any]:
+    def _linear_records(self) -> Iterator[McapRecord | _OlderComplete]:
         """Yield the file's Schema, Channel and Message records in file order.
 
         Chunks are split (their CRC checked). Before each chunk and each message outside a
@@ -228,7 +232,7 @@ class McapFile:
         if first is not None and last is not None:
             self._span = (first, last)
 
-    def _linear_messages(self, topics: Collection[str]) -> Iterator[tuple[int, Any]]:
+    def _linear_messages(self, topics: Collection[str]) -> Iterator[tuple[int, Message]]:
         """``(channel id, message)`` of ``topics`` in log-time order, read linearly.
 
         The channels are those of the linear pass at opening. Raises :class:`McapDamage`
@@ -237,7 +241,7 @@ class McapFile:
         from mcap.records import Message
 
         wanted = {c.id for c in self._channels.values() if c.topic in topics}
-        heap: list[tuple[int, int, Any]] = []
+        heap: list[tuple[int, int, Message]] = []
         order = 0
         for record in self._linear_records():
             if isinstance(record, Message):
@@ -256,7 +260,7 @@ class McapFile:
 
     # -- decoding ---------------------------------------------------------------------------
 
-    def _channel_type(self, channel: Any) -> str:
+    def _channel_type(self, channel: Channel) -> str:
         schema = self._schemas.get(channel.schema_id)
         name = schema.name if schema is not None else ""
         return normalize_msgtype(name) if channel.message_encoding != "json" else name
