@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Collection, Iterator
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 from gridmap_cli.errors import FormatError, InputError
 from gridmap_cli.readers import dependency_internals as internals
@@ -38,11 +38,17 @@ from gridmap_cli.readers.message_types import ROS_TYPES, normalize_msgtype
 from gridmap_cli.readers.rosbag2_metadata import METADATA_FILE, read_metadata
 from gridmap_cli.readers.typestore import bind, build_typestore
 
+if TYPE_CHECKING:  # rosbags itself is imported when a bag is opened
+    from rosbags.interfaces import Connection
+    from rosbags.rosbag1 import Reader as Bag1Reader
+    from rosbags.rosbag2 import Reader as Bag2Reader
+    from rosbags.typesys.store import Typestore
+
 
 class RosbagsContainer:
     """A :class:`~gridmap_cli.readers.container.Container` over an open rosbags reader."""
 
-    def __init__(self, reader: Any, label: str, ros1: bool) -> None:
+    def __init__(self, reader: Bag1Reader | Bag2Reader, label: str, ros1: bool) -> None:
         self.reader = reader
         self.label = label
         self.ros1 = ros1
@@ -91,7 +97,7 @@ class RosbagsContainer:
                                                          stop=stop):
             yield streams[conn.id], raw
 
-    def _typestore(self, connections: list[Any]) -> Any:
+    def _typestore(self, connections: list[Connection]) -> Typestore:
         """One typestore for every convertible type of the bag.
 
         ``describe`` and ``events`` then share it (``build_typestore`` caches it).

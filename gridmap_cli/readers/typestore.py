@@ -8,9 +8,12 @@ of the log's ROS 2 distro (Humble when unknown).
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gridmap_cli.errors import InputError, excerpt
+
+if TYPE_CHECKING:  # rosbags itself is imported when a store is built
+    from rosbags.typesys.store import Typestore
 
 
 def bind(deserialize: Callable[[bytes, str], Any], msgtype: str) -> Callable[[bytes], Any]:
@@ -34,7 +37,7 @@ def build_typestore(
     definitions: Sequence[tuple[str, str, str]],
     needed: Iterable[str],
     ros_distro: str | None = None,
-) -> Any:
+) -> Typestore:
     """Return a rosbags typestore able to decode the ``needed`` message types.
 
     Args:
@@ -56,7 +59,9 @@ def build_typestore(
     return store
 
 
-_TYPESTORES: dict[tuple[Any, ...], Any] = {}
+_TYPESTORES: dict[
+    tuple[tuple[tuple[str, str, str], ...], frozenset[str], str | None], Typestore
+] = {}
 
 
 def _build_typestore(
@@ -64,7 +69,7 @@ def _build_typestore(
     definitions: Sequence[tuple[str, str, str]],
     needed: Iterable[str],
     ros_distro: str | None,
-) -> Any:
+) -> Typestore:
     from rosbags.typesys import (
         Stores,
         TypesysError,
