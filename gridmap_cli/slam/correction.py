@@ -1,0 +1,245 @@
+"""The correction pipeline: local SLAM, loop search, pose-graph optimisation, every scan's pose.
+
+:func:`correct_trajectory` consumes posed scans once, in time order (it keeps only
+keyframe points and 32 bytes per scan), and returns the corrected base pose of every
+scan. Stages, each reported to ``on_progress(stage, done, total)``:
+
+1. ``matching``: local SLAM (:class:`~gridmap_cli.slam.local_slam.LocalSlam`);
+2. ``loop search``: every sampled keyframe against the submaps near it, in a wide window
+   (drift after local SLAM can be metres), then, after a first optimisation, a second,
+   narrow search for more keyframes around the corrected estimate;
+3. ``optimisation``: GTSAM (:mod:`~gridmap_cli.slam.graph`) after each search, followed by
+   the consistency check: closures the optimised graph disagrees with by more than the
+   allowed residual (a wrong match, e.g. two identical rooms) are dropped and the graph
+   is solved again without them, until every remaining closure agrees.
+
+Scans between keyframes keep their matched pose relative to their keyframe.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterable
+
+import numpy as np
+
+from gridmap_cli.core.records import PosedScan
+from gridmap_cli.slam.graph import Edge, optimise, require_gtsam
+from gridmap_cli.slam.local_slam import LocalSlam
+from gridmap_cli.slam.submaps import Submap
+from gridmap_cli.slam.loops import Candidate, LoopMatcher
+from gridmap_cli.slam.poses import between, compose, compose_many, wrap
+from gridmap_cli.slam.settings import (
+    CorrectedPoses,
+    CorrectionResult,
+    CorrectionSettings,
+    CorrectionStats,
+    LoopClosure,
+)
+
+ProgressCallback = Callable[[str, int, "int | None"], None]
+
+_REPORT_EVERY = 200  # scans between two progress reports while matching
+_MIN_STRETCH = 3  # consecutive failed scans worth a warning
+
+
+def correct_trajectory(posed_scans: Iterable[PosedScan],
+                       settings: CorrectionSettings | None = None,
+                       on_progress: ProgressCallback | None = None) -> CorrectionResult:
+    """Correct the base poses of one log's scans (see the module docstring).
+
+    Raises:
+        ImportError: GTSAM is not installed (the message says how to install it).
+    """
+    require_gtsam()
+    settings = settings or CorrectionSettings()
+    stats = CorrectionStats()
+    report = on_progress or (lambda stage, done, total: None)
+
+    started = time.perf_counter()
+    slam = LocalSlam(settings)
+    for count, scan in enumerate(posed_scans, start=1):
+        slam.add(scan)
+        if count % _REPORT_EVERY == 0:
+            report("matching", count, None)
+    slam.finish()
+    stats.scans = len(slam.links.stamp_ns)
+    report("matching", stats.scans, stats.scans)
+    stats.add_time("matching", time.perf_counter() - started)
+    if stats.scans == 0:
+        return CorrectionResult(CorrectedPoses(np.zeros(0, np.int64), np.zeros(0), np.zeros(0),
+                                               np.zeros(0)), stats, [])
+    keyframes, submaps = slam.keyframes, slam.submaps
+    stats.keyframes, stats.submaps = len(keyframes), len(submaps)
+    _failed_stretches(slam, stats)
+
+    t0 = time.perf_counter()
+    sequential = _sequential_edges(slam, settings)
+    estimate, accepted = _close_loops(slam, sequential, settings, stats, report)
+    stats.loops_accepted = len(accepted)
+    stats.add_time("loops and optimisation", time.perf_counter() - t0)
+
+    links = slam.links
+    kf = np.asarray(links.keyframe, dtype=np.int64)
+    poses = compose_many(estimate[kf], np.asarray(links.relative, dtype=np.float64))
+    stamps = np.asarray(links.stamp_ns, dtype=np.int64)
+    closures = [LoopClosure(keyframes.scan_index[c.anchor], keyframes.scan_index[c.keyframe],
+                            keyframes.stamp_ns[c.anchor], keyframes.stamp_ns[c.keyframe],
+                            c.score) for c in accepted]
+    if not accepted and len(keyframes) > settings.submap_keyframes:
+        stats.warnings.append("no loop closure found: the trajectory is local SLAM's alone")
+    return CorrectionResult(CorrectedPoses(stamps, poses[:, 0], poses[:, 1], poses[:, 2]),
+                            stats, closures)
+
+
+def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings) -> list[Edge]:
+    """Local SLAM's increments between consecutive keyframes (looser where matching failed)."""
+    k = slam.keyframes
+    edges = []
+    for i in range(1, len(k)):
+        loose = 1.0 if k.matched[i] else 10.0
+        edges.append(Edge(i - 1, i, between(k.local[i - 1], k.local[i]),
+                          settings.sequential_sigma * loose,
+                          settings.sequential_angle_sigma * loose))
+    return edges
+
+
+def _close_loops(slam: LocalSlam, sequential: list[Edge], settings: CorrectionSettings,
+                 stats: CorrectionStats, report: ProgressCallback
+                 ) -> tuple[np.ndarray, list[Candidate]]:
+    """Search closures keyframe by keyframe in time order, optimising as they come.
+
+    The estimate of keyframe ``k`` is the optimised pose of the keyframe before it plus
+    local SLAM's increment, so the drift a search must cover is only what accumulated
+    since the last correction. Returns the optimised keyframe poses and the kept closures.
+    """
+    s = settings
+    keyframes, submaps = slam.keyframes, slam.submaps
+    n = len(keyframes)
+    local = np.asarray(keyframes.local, dtype=np.float64)
+    estimate = local.copy()
+    home = _home_submaps(submaps, n)
+    matcher = LoopMatcher(keyframes, submaps, s)
+    accepted: list[Candidate] = []
+    pending = 0
+    urgent = False
+    for k in range(1, n):
+        estimate[k] = compose(tuple(estimate[k - 1]), between(tuple(local[k - 1]),
+                                                              tuple(local[k])))
+        if k % _REPORT_EVERY == 0:
+            report("loop search", k, n)
+        if k % s.loop_every:
+            continue
+        for number in _nearby_submaps(estimate, k, home, submaps, s):
+            anchor = submaps[number].first
+            predicted = compose(tuple(local[anchor]), between(tuple(estimate[anchor]),
+                                                              tuple(estimate[k])))
+            found = matcher.match(number, k, predicted, s.loop_window, s.loop_angle)
+            if found is None:
+                continue
+            accepted.append(found)
+            pending += 1
+            off = between(predicted, compose(tuple(local[anchor]), found.relative))
+            if (math.hypot(off[0], off[1]) > s.max_loop_residual
+                    or abs(off[2]) > s.max_loop_angle_residual):
+                urgent = True
+        if pending and (urgent or pending >= s.optimise_every):
+            t0 = time.perf_counter()
+            edges = sequential[:k]
+            part, accepted, rejected, error = _solve(estimate[: k + 1], edges, accepted, s)
+            estimate[: k + 1] = part
+            stats.loops_rejected += rejected
+            stats.add_time("optimisation", time.perf_counter() - t0)
+            pending, urgent = 0, False
+    stats.loops_tried = matcher.searches
+    report("loop search", n, n)
+    report("optimisation", 0, 1)
+    t0 = time.perf_counter()
+    estimate, accepted, rejected, error = _solve(estimate, sequential, accepted, s)
+    stats.loops_rejected += rejected
+    stats.final_error = error
+    stats.add_time("optimisation", time.perf_counter() - t0)
+    report("optimisation", 1, 1)
+    return estimate, accepted
+
+
+def _home_submaps(submaps: list[Submap], n: int) -> np.ndarray:
+    """For each keyframe, the submap it is most central in."""
+    home = np.zeros(n, dtype=np.int64)
+    best = np.full(n, np.inf)
+    for number, submap in enumerate(submaps):
+        idx = np.arange(submap.first, submap.last + 1)
+        off = np.abs(idx - 0.5 * (submap.first + submap.last))
+        better = off < best[idx]
+        home[idx[better]] = number
+        best[idx[better]] = off[better]
+    return home
+
+
+def _nearby_submaps(estimate: np.ndarray, k: int, home: np.ndarray, submaps: list[Submap],
+                    settings: CorrectionSettings) -> list[int]:
+    """The finished submaps nearest keyframe ``k``'s estimate (those local SLAM did not use)."""
+    s = settings
+    limit = k - 2 * s.submap_keyframes  # submaps ending before: long finished
+    if limit <= 0:
+        return []
+    d = np.hypot(*(estimate[:limit, :2] - estimate[k, :2]).T)
+    close = np.flatnonzero(d <= s.loop_max_distance)
+    chosen: list[int] = []
+    for j in close[np.argsort(d[close], kind="stable")]:
+        number = int(home[j])
+        if number not in chosen and submaps[number].last < k - s.submap_keyframes:
+            chosen.append(number)
+            if len(chosen) >= s.loop_submaps:
+                break
+    return chosen
+
+
+def _solve(estimate: np.ndarray, sequential: list[Edge], candidates: list[Candidate],
+           settings: CorrectionSettings) -> tuple[np.ndarray, list[Candidate], int, float]:
+    """Optimise with the candidates, dropping those the result disagrees with, until none.
+
+    Returns ``(poses, kept candidates, number dropped, final error)``.
+    """
+    kept = list(candidates)
+    dropped = 0
+    while True:
+        edges = sequential + [Edge(c.anchor, c.keyframe, c.relative, settings.loop_sigma,
+                                   settings.loop_angle_sigma, settings.huber) for c in kept]
+        poses, error = optimise(estimate, edges)
+        bad = []
+        for i, c in enumerate(kept):
+            got = between(tuple(poses[c.anchor]), tuple(poses[c.keyframe]))
+            off = between(c.relative, got)
+            t_ratio = math.hypot(off[0], off[1]) / settings.max_loop_residual
+            a_ratio = abs(wrap(off[2])) / settings.max_loop_angle_residual
+            if max(t_ratio, a_ratio) > 1.0:
+                bad.append((max(t_ratio, a_ratio), i))
+        if not bad:
+            return poses, kept, dropped, error
+        # drop the worst half of the disagreeing closures, then solve again
+        bad.sort(reverse=True)
+        worst = {i for _, i in bad[: max(1, len(bad) // 2)]}
+        dropped += len(worst)
+        kept = [c for i, c in enumerate(kept) if i not in worst]
+
+
+def _failed_stretches(slam: LocalSlam, stats: CorrectionStats) -> None:
+    """Record runs of scans whose matching failed (odometry kept there) and warn of them."""
+    failed = slam.links.failed
+    stamps = slam.links.stamp_ns
+    start = None
+    t0 = stamps[0]
+    for i in range(1, len(failed) + 1):
+        bad = i < len(failed) and failed[i]
+        if bad and start is None:
+            start = i
+        elif not bad and start is not None:
+            if i - start >= _MIN_STRETCH:
+                stats.failed_stretches.append((stamps[start], stamps[i - 1]))
+                stats.warnings.append(
+                    f"scan matching failed for scans {start}-{i - 1} "
+                    f"({(stamps[start] - t0) / 1e9:.1f}-{(stamps[i - 1] - t0) / 1e9:.1f} s "
+                    f"after the first): odometry kept there")
+            start = None

@@ -1,0 +1,74 @@
+"""The pose graph, optimised by GTSAM: the one module of gridmap that imports it.
+
+Nodes are keyframe base poses (``Pose2``); edges are ``BetweenFactorPose2``: local-SLAM
+increments between consecutive keyframes (Gaussian) and loop closures (Gaussian inside a
+robust Huber kernel, so one wrong closure pulls with a bounded force). The first node is
+held by a tight prior (the graph has a gauge freedom otherwise). Levenberg-Marquardt
+solves it; the factors are kept here as plain values so a rejected closure is left out of
+the next solve by rebuilding the graph (cheap: a few thousand factors).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gridmap_cli.slam.poses import Pose, PoseArray
+
+try:
+    import gtsam
+except ImportError:  # pragma: no cover - exercised only without the extra
+    gtsam = None
+
+
+def require_gtsam() -> None:
+    """Raise ``ImportError`` with the install hint when GTSAM is missing."""
+    if gtsam is None:
+        raise ImportError("pose correction needs GTSAM: pip install 'gridmap-cli[correct]'")
+
+
+@dataclass(frozen=True)
+class Edge:
+    """A relative-pose measurement ``a^-1 ∘ b`` with its standard deviations."""
+
+    a: int
+    b: int
+    measured: Pose
+    sigma: float
+    angle_sigma: float
+    robust: float = 0.0  # Huber threshold in sigmas; 0 = plain Gaussian
+
+
+def optimise(initial: PoseArray, edges: list[Edge], iterations: int = 100
+             ) -> tuple[PoseArray, float]:
+    """Optimise the graph from ``initial`` poses: ``(poses, final error)``."""
+    require_gtsam()
+    graph = gtsam.NonlinearFactorGraph()
+    values = gtsam.Values()
+    for i, (x, y, yaw) in enumerate(initial):
+        values.insert(i, gtsam.Pose2(float(x), float(y), float(yaw)))
+    prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-4, 1e-4, 1e-5]))
+    x0, y0, a0 = initial[0]
+    graph.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(float(x0), float(y0), float(a0)), prior))
+    models: dict[tuple[float, float, float], object] = {}
+    for e in edges:
+        key = (e.sigma, e.angle_sigma, e.robust)
+        model = models.get(key)
+        if model is None:
+            model = gtsam.noiseModel.Diagonal.Sigmas(np.array([e.sigma, e.sigma, e.angle_sigma]))
+            if e.robust > 0:
+                model = gtsam.noiseModel.Robust.Create(
+                    gtsam.noiseModel.mEstimator.Huber.Create(e.robust), model)
+            models[key] = model
+        graph.add(gtsam.BetweenFactorPose2(e.a, e.b, gtsam.Pose2(*e.measured), model))
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(iterations)
+    params.setRelativeErrorTol(1e-6)
+    params.setAbsoluteErrorTol(1e-6)
+    result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    out = np.empty_like(initial)
+    for i in range(len(initial)):
+        p = result.atPose2(i)
+        out[i] = (p.x(), p.y(), p.theta())
+    return out, float(graph.error(result))

@@ -1,0 +1,78 @@
+"""Keyframes and submaps: what local SLAM keeps of the log, and the grids it matches against.
+
+A keyframe keeps only what matching needs: its points (float32, base frame), its
+local-SLAM pose, its odometry pose and its stamp (about 1.4 kB for a 180-beam scan). A
+submap is a run of consecutive keyframes; its likelihood grid lives only while the submap
+is active (local SLAM inserts into it) and is rebuilt from the keyframes, one submap at a
+time, when the loop search needs it, so the correction holds every point once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gridmap_cli.slam.likelihood import LikelihoodGrid
+from gridmap_cli.slam.points import PointArray
+from gridmap_cli.slam.poses import Pose
+
+
+def to_world(points: PointArray, pose: Pose) -> NDArray[np.float64]:
+    """``(n, 2)`` points in a frame at ``pose``, in world coordinates (float64)."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    p = points.astype(np.float64)
+    return np.stack([pose[0] + c * p[:, 0] - s * p[:, 1],
+                     pose[1] + s * p[:, 0] + c * p[:, 1]], axis=1)
+
+
+@dataclass
+class Keyframes:
+    """The keyframes of one chain, as parallel lists (index = keyframe number)."""
+
+    points: list[PointArray] = field(default_factory=list)
+    local: list[Pose] = field(default_factory=list)
+    odometry: list[Pose] = field(default_factory=list)
+    stamp_ns: list[int] = field(default_factory=list)
+    scan_index: list[int] = field(default_factory=list)
+    matched: list[bool] = field(default_factory=list)
+
+    def add(self, points: PointArray, local: Pose, odometry: Pose, stamp_ns: int,
+            scan_index: int, matched: bool) -> int:
+        """Append a keyframe; return its number."""
+        self.points.append(points)
+        self.local.append(local)
+        self.odometry.append(odometry)
+        self.stamp_ns.append(stamp_ns)
+        self.scan_index.append(scan_index)
+        self.matched.append(matched)
+        return len(self.local) - 1
+
+    def __len__(self) -> int:
+        return len(self.local)
+
+
+@dataclass
+class Submap:
+    """Keyframes ``first .. last`` (inclusive); ``grid`` while active, else ``None``."""
+
+    first: int
+    last: int
+    grid: LikelihoodGrid | None = None
+
+    @property
+    def size(self) -> int:
+        """Keyframes inserted so far."""
+        return self.last - self.first + 1
+
+
+def build_grid(keyframes: Keyframes, first: int, last: int, resolution: float,
+               sigma: float) -> LikelihoodGrid:
+    """The likelihood grid of keyframes ``first..last`` at their local-SLAM poses."""
+    grid = LikelihoodGrid(resolution, sigma)
+    world = [to_world(keyframes.points[k], keyframes.local[k]) for k in range(first, last + 1)]
+    world = [w for w in world if len(w)]
+    if world:
+        grid.insert(np.concatenate(world))
+    return grid
