@@ -31,7 +31,9 @@ rooms' diagonals and the views through the inner doors).
 Public API (imported by the sample generators of every format; keep it stable):
 :data:`WALLS`, :data:`BOUNDS`, :func:`trajectory`, :func:`cast`, :func:`scan_angles`,
 :func:`truth_grid`; helpers :func:`stamp_ns`, :func:`add_noise`, constants :data:`T0`,
-:data:`DT`.
+:data:`DT`. For pose correction's tests: :data:`LOOP_WAYPOINTS` (a route driving a loop
+twice) and :func:`drifting_odometry` (odometry with a scale error, a heading bias and
+noise per metre).
 """
 
 from __future__ import annotations
@@ -157,13 +159,16 @@ _WAYPOINTS: list[tuple[float, float]] = [
 ]
 
 
-def _catmull_rom(u: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _catmull_rom(
+    u: NDArray[np.float64], waypoints: list[tuple[float, float]] | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Evaluate the uniform Catmull-Rom spline and its derivative at parameters ``u``.
 
-    ``u`` runs from 0 (first waypoint) to ``len(_WAYPOINTS) - 1`` (last one); the end
-    points are duplicated so the curve passes through every waypoint.
+    ``u`` runs from 0 (first waypoint) to ``len(waypoints) - 1`` (last one); the end
+    points are duplicated so the curve passes through every waypoint. ``waypoints``
+    defaults to the sample tour's.
     """
-    pts = np.asarray(_WAYPOINTS, dtype=np.float64)
+    pts = np.asarray(_WAYPOINTS if waypoints is None else waypoints, dtype=np.float64)
     padded = np.vstack([pts[:1], pts, pts[-1:]])
     seg = np.clip(np.floor(u).astype(np.int64), 0, len(pts) - 2)
     t = (u - seg)[:, None]
@@ -182,11 +187,15 @@ def _catmull_rom(u: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[n
     return pos, vel
 
 
-def trajectory(n_scans: int) -> list[tuple[float, float, float, float]]:
+def trajectory(
+    n_scans: int, waypoints: list[tuple[float, float]] | None = None
+) -> list[tuple[float, float, float, float]]:
     """Return ``n_scans`` robot poses along the fixed tour, equally spaced in arc length.
 
     Args:
         n_scans: number of samples (>= 1); the first is the tour's start, the last its end.
+        waypoints: another route through the building (e.g. :data:`LOOP_WAYPOINTS`);
+            the samples' tour by default.
 
     Returns:
         ``(t, x, y, yaw)`` tuples: ``t = T0 + i * DT`` seconds (exact: 4 Hz from
@@ -195,19 +204,79 @@ def trajectory(n_scans: int) -> list[tuple[float, float, float, float]]:
     """
     if n_scans < 1:
         raise ValueError("n_scans must be >= 1")
-    n_seg = len(_WAYPOINTS) - 1
+    n_seg = len(_WAYPOINTS if waypoints is None else waypoints) - 1
     dense_u = np.linspace(0.0, float(n_seg), n_seg * 400 + 1)
-    dense_pos, _ = _catmull_rom(dense_u)
+    dense_pos, _ = _catmull_rom(dense_u, waypoints)
     steps = np.hypot(*np.diff(dense_pos, axis=0).T)
     arc = np.concatenate([[0.0], np.cumsum(steps)])
     targets = np.array([0.0]) if n_scans == 1 else np.linspace(0.0, arc[-1], n_scans)
     u = np.interp(targets, arc, dense_u)
-    pos, vel = _catmull_rom(u)
+    pos, vel = _catmull_rom(u, waypoints)
     out: list[tuple[float, float, float, float]] = []
     for i in range(n_scans):
         yaw = math.atan2(float(vel[i, 1]), float(vel[i, 0]))
         yaw = (yaw + math.pi) % (2.0 * math.pi) - math.pi
         out.append((T0 + i * DT, float(pos[i, 0]), float(pos[i, 1]), yaw))
+    return out
+
+
+# A loop through the building, driven twice: corridor east -> D2 -> room B -> D6 -> room A
+# -> D1 -> corridor, then the same again (two loop closures for pose correction's tests).
+_LAP: list[tuple[float, float]] = [
+    (-2.4, 1.0),
+    (-1.0, 1.0),
+    (1.0, 1.0),
+    (3.0, 1.0),
+    (4.5, 1.0),
+    (5.0, 0.6),
+    (5.0, 0.0),  # D2
+    (5.0, -0.6),
+    (4.6, -1.8),
+    (3.0, -2.5),
+    (1.6, -2.5),
+    (1.0, -2.5),  # D6
+    (0.4, -2.5),
+    (-1.0, -2.3),
+    (-2.4, -1.4),
+    (-3.0, -0.6),
+    (-3.0, 0.0),  # D1
+    (-3.0, 0.6),
+]
+LOOP_WAYPOINTS: list[tuple[float, float]] = [*_LAP, *_LAP, (-2.4, 1.0), (-1.0, 1.0)]
+
+
+def drifting_odometry(
+    truth: list[tuple[float, float, float, float]],
+    scale_error: float = 0.03,
+    heading_bias: float = math.radians(2.0),
+    noise_per_m: float = 0.01,
+    seed: int = 0,
+) -> list[tuple[float, float, float]]:
+    """Wheel odometry along ``truth`` (``trajectory``'s samples) that drifts as real ones do.
+
+    Each step's travel is read ``1 + scale_error`` times too long, its heading change
+    gets ``heading_bias`` radians per metre travelled added (a wheel-radius mismatch) plus
+    Gaussian noise of ``noise_per_m`` (metres and radians per sqrt-metre) on each
+    component, from a fixed-seed generator. The odometry starts at the first true pose.
+    Returns ``(x, y, yaw)`` per sample.
+    """
+    rng = np.random.default_rng(seed)
+    _, x0, y0, a0 = truth[0]
+    out = [(x0, y0, a0)]
+    x, y, a = x0, y0, a0
+    for (_, xa, ya, aa), (_, xb, yb, ab) in zip(truth, truth[1:]):
+        c, s = math.cos(aa), math.sin(aa)
+        dx, dy = c * (xb - xa) + s * (yb - ya), -s * (xb - xa) + c * (yb - ya)
+        da = (ab - aa + math.pi) % (2.0 * math.pi) - math.pi
+        dist = math.hypot(dx, dy)
+        sd = noise_per_m * math.sqrt(dist)
+        dx = dx * (1.0 + scale_error) + rng.normal(0.0, sd)
+        dy = dy * (1.0 + scale_error) + rng.normal(0.0, sd)
+        da = da + heading_bias * dist + rng.normal(0.0, sd)
+        c, s = math.cos(a), math.sin(a)
+        x, y = x + c * dx - s * dy, y + s * dx + c * dy
+        a = (a + da + math.pi) % (2.0 * math.pi) - math.pi
+        out.append((x, y, a))
     return out
 
 

@@ -110,9 +110,11 @@ def _close_loops(slam: LocalSlam, sequential: list[Edge], settings: CorrectionSe
                  ) -> tuple[np.ndarray, list[Candidate]]:
     """Search closures keyframe by keyframe in time order, optimising as they come.
 
-    The estimate of keyframe ``k`` is the optimised pose of the keyframe before it plus
-    local SLAM's increment, so the drift a search must cover is only what accumulated
-    since the last correction. Returns the optimised keyframe poses and the kept closures.
+    The estimate of keyframe ``k`` is the estimate of the keyframe before it plus local
+    SLAM's increment. The graph is solved when a closure disagrees with the estimate (at
+    most every ``optimise_gap`` keyframes), after ``optimise_every`` closures, and at the
+    end, so the drift a search must cover is only what accumulated since the last
+    correction. Returns the optimised keyframe poses and the kept closures.
     """
     s = settings
     keyframes, submaps = slam.keyframes, slam.submaps
@@ -122,36 +124,47 @@ def _close_loops(slam: LocalSlam, sequential: list[Edge], settings: CorrectionSe
     home = _home_submaps(submaps, n)
     matcher = LoopMatcher(keyframes, submaps, s)
     accepted: list[Candidate] = []
-    pending = 0
-    urgent = False
+    pending, urgent, solved_at = 0, False, 0
+    travelled = 0.0  # metres since the last closure: the drift the search must cover
     for k in range(1, n):
-        estimate[k] = compose(tuple(estimate[k - 1]), between(tuple(local[k - 1]),
-                                                              tuple(local[k])))
+        step = between(tuple(local[k - 1]), tuple(local[k]))
+        estimate[k] = compose(tuple(estimate[k - 1]), step)
+        travelled += math.hypot(step[0], step[1])
         if k % _REPORT_EVERY == 0:
             report("loop search", k, n)
         if k % s.loop_every:
             continue
-        for number in _nearby_submaps(estimate, k, home, submaps, s):
+        window = min(s.loop_window, s.loop_base_window + s.loop_drift * travelled)
+        angle = min(s.loop_angle, s.loop_base_angle + s.loop_angle_drift * travelled)
+        best: Candidate | None = None
+        for number in _nearby_submaps(estimate, k, home, submaps, s.loop_max_distance, s):
             anchor = submaps[number].first
             predicted = compose(tuple(local[anchor]), between(tuple(estimate[anchor]),
                                                               tuple(estimate[k])))
-            found = matcher.match(number, k, predicted, s.loop_window, s.loop_angle)
+            found = matcher.match(number, k, predicted, window, angle)
             if found is None:
                 continue
             accepted.append(found)
+            travelled = 0.0
             pending += 1
-            off = between(predicted, compose(tuple(local[anchor]), found.relative))
-            if (math.hypot(off[0], off[1]) > s.max_loop_residual
-                    or abs(off[2]) > s.max_loop_angle_residual):
-                urgent = True
-        if pending and (urgent or pending >= s.optimise_every):
+            if best is None or found.score > best.score:
+                best = found
+        if best is not None:
+            anchor = best.anchor
+            predicted = compose(tuple(local[anchor]), between(tuple(estimate[anchor]),
+                                                              tuple(estimate[k])))
+            off = between(predicted, compose(tuple(local[anchor]), best.relative))
+            urgent = urgent or (math.hypot(off[0], off[1]) > s.max_loop_residual
+                                or abs(off[2]) > s.max_loop_angle_residual)
+        if pending and ((urgent and k - solved_at >= s.optimise_gap)
+                        or pending >= s.optimise_every):
             t0 = time.perf_counter()
             edges = sequential[:k]
             part, accepted, rejected, error = _solve(estimate[: k + 1], edges, accepted, s)
             estimate[: k + 1] = part
             stats.loops_rejected += rejected
             stats.add_time("optimisation", time.perf_counter() - t0)
-            pending, urgent = 0, False
+            pending, urgent, solved_at = 0, False, k
     stats.loops_tried = matcher.searches
     report("loop search", n, n)
     report("optimisation", 0, 1)
@@ -178,14 +191,14 @@ def _home_submaps(submaps: list[Submap], n: int) -> np.ndarray:
 
 
 def _nearby_submaps(estimate: np.ndarray, k: int, home: np.ndarray, submaps: list[Submap],
-                    settings: CorrectionSettings) -> list[int]:
+                    radius: float, settings: CorrectionSettings) -> list[int]:
     """The finished submaps nearest keyframe ``k``'s estimate (those local SLAM did not use)."""
     s = settings
     limit = k - 2 * s.submap_keyframes  # submaps ending before: long finished
     if limit <= 0:
         return []
     d = np.hypot(*(estimate[:limit, :2] - estimate[k, :2]).T)
-    close = np.flatnonzero(d <= s.loop_max_distance)
+    close = np.flatnonzero(d <= radius)
     chosen: list[int] = []
     for j in close[np.argsort(d[close], kind="stable")]:
         number = int(home[j])

@@ -74,10 +74,16 @@ class LocalSlam:
             outcome = MatchOutcome(odometry if s.odometry else (0.0, 0.0, 0.0), True, 1.0)
         else:
             prediction = self._predict(odometry)
-            outcome = self._match(points, prediction)
+            outcome = self._match(points, prediction, s.odometry)
+            if not outcome.ok and s.odometry and outcome.reason == "low score":
+                # odometry can stall and then jump (seen in real logs): try the motion
+                # of the last matched step in the scan-only window before giving up
+                second = self._match(points, compose(self._previous, self._velocity), False)
+                if second.ok:
+                    outcome = second
         pose = outcome.pose
-        if self._previous is not None and not s.odometry:
-            self._velocity = between(self._previous, pose)
+        if self._previous is not None:
+            self._velocity = between(self._previous, pose) if outcome.ok else (0.0, 0.0, 0.0)
         self._previous, self._previous_odometry = pose, odometry
         if self._is_keyframe(pose, scan.stamp_ns):
             k = self.keyframes.add(points, pose, odometry, scan.stamp_ns, index, outcome.ok)
@@ -101,7 +107,8 @@ class LocalSlam:
             return compose(self._previous, between(self._previous_odometry, odometry))
         return compose(self._previous, self._velocity)
 
-    def _match(self, points: np.ndarray, prediction: Pose) -> MatchOutcome:
+    def _match(self, points: np.ndarray, prediction: Pose, narrow: bool) -> MatchOutcome:
+        """Match around ``prediction``: the odometry window when ``narrow``, else the wide one."""
         s = self.settings
         if not self.active or self.active[0].grid is None or self.active[0].grid.empty:
             return MatchOutcome(prediction, False, 0.0, "no map yet")
@@ -110,14 +117,14 @@ class LocalSlam:
         grid: LikelihoodGrid = self.active[0].grid
         inv_res = 1.0 / s.resolution
         ox, oy = grid.offset
-        if s.search_below > 0:
+        if s.search_below > 0 and narrow:
             pose, score, normal = refine(grid.field, inv_res, ox, oy, points,
                                          np.asarray(prediction), s.w_occupied,
                                          s.w_translation, s.w_rotation, 20)
             if score >= s.search_below:
                 return self._checked(pose, score, normal, prediction)
-        window = s.local_window if s.odometry else s.scan_only_window
-        angle = s.local_angle if s.odometry else s.scan_only_angle
+        window = s.local_window if narrow else s.scan_only_window
+        angle = s.local_angle if narrow else s.scan_only_angle
         step = angular_step(points, s.resolution)
         n_angles = max(1, math.ceil(angle / step))
         angles = np.linspace(-n_angles * step, n_angles * step, 2 * n_angles + 1)

@@ -14,7 +14,7 @@ offsets ``dx, dy`` in ``[-window, window]``:
   (ties aside), a small fraction of the work;
 * :func:`refine` then fits the pose continuously (Cartographer's Ceres scan matcher as the
   model): Gauss-Newton with Levenberg damping on ``Σ (w_o/√n (1 - M(p)))²`` over the points,
-  ``M`` bilinear in the grid, plus ``w_t² |t - t₀|² + w_r² (θ - θ₀)²`` against the start.
+  ``M`` bicubic in the grid, plus ``w_t² |t - t₀|² + w_r² (θ - θ₀)²`` against the start.
 
 Kernels are compiled with ``cache=True``, ``nogil``, no fastmath (as :mod:`gridmap_cli.core.raycast`).
 """
@@ -155,20 +155,36 @@ def bnb_search(pyramid: NDArray[np.float32], cells: NDArray[np.int32], window: i
 
 
 @numba.njit(**_JIT, inline="always")
-def _bilinear(field: NDArray[np.float32], u: float, v: float) -> tuple[float, float, float]:
-    """Value and gradient (per cell) of the grid, bilinear between cell centres, 0 outside."""
+def _cubic(p0: float, p1: float, p2: float, p3: float, t: float) -> tuple[float, float]:
+    """Catmull-Rom (Keys, a = -0.5) interpolation between ``p1`` and ``p2``: value, slope."""
+    a = 0.5 * (p2 - p0)
+    b = p0 - 2.5 * p1 + 2.0 * p2 - 0.5 * p3
+    c = -0.5 * p0 + 1.5 * p1 - 1.5 * p2 + 0.5 * p3
+    return p1 + t * (a + t * (b + t * c)), a + t * (2.0 * b + 3.0 * t * c)
+
+
+@numba.njit(**_JIT, inline="always")
+def _bicubic(field: NDArray[np.float32], u: float, v: float) -> tuple[float, float, float]:
+    """Value and gradient (per cell) of the grid, bicubic between cell centres, 0 outside.
+
+    Cartographer's refinement interpolates bicubically too: bilinear interpolation of a
+    peaked field puts its maxima on cell centres, which snaps each wall to the lattice.
+    """
     height, width = field.shape
     fu, fv = u - 0.5, v - 0.5
     i0, j0 = int(math.floor(fu)), int(math.floor(fv))
     tu, tv = fu - i0, fv - j0
+    rows = np.zeros(4)
+    slopes = np.zeros(4)
     q = np.zeros(4)
-    for k in range(4):
-        i, j = i0 + (k & 1), j0 + (k >> 1)
-        if 0 <= i < width and 0 <= j < height:
-            q[k] = field[j, i]
-    value = (q[0] * (1 - tu) + q[1] * tu) * (1 - tv) + (q[2] * (1 - tu) + q[3] * tu) * tv
-    du = (q[1] - q[0]) * (1 - tv) + (q[3] - q[2]) * tv
-    dv = (q[2] - q[0]) * (1 - tu) + (q[3] - q[1]) * tu
+    for r in range(4):
+        j = j0 - 1 + r
+        for k in range(4):
+            i = i0 - 1 + k
+            q[k] = field[j, i] if 0 <= i < width and 0 <= j < height else 0.0
+        rows[r], slopes[r] = _cubic(q[0], q[1], q[2], q[3], tu)
+    value, dv = _cubic(rows[0], rows[1], rows[2], rows[3], tv)
+    du, _ = _cubic(slopes[0], slopes[1], slopes[2], slopes[3], tv)
     return value, du, dv
 
 
@@ -208,7 +224,7 @@ def _evaluate(field: NDArray[np.float32], inv_res: float, ox: int, oy: int,
     for k in range(n):
         px, py = points[k, 0], points[k, 1]
         wx, wy = pose[0] + c * px - s * py, pose[1] + s * px + c * py
-        value, du, dv = _bilinear(field, wx * inv_res - ox, wy * inv_res - oy)
+        value, du, dv = _bicubic(field, wx * inv_res - ox, wy * inv_res - oy)
         mean += value
         r = scale * (1.0 - value)
         jac[0] = -scale * du * inv_res

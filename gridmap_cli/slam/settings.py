@@ -42,18 +42,21 @@ class CorrectionSettings:
         min_constraint: a match whose weakest direction (smallest eigenvalue of the
             points' normal matrix, per point and cell²) is below this is degenerate (a
             featureless corridor): odometry is kept for that scan.
-        loop_window, loop_angle: branch-and-bound search window of loop closures.
+        loop_window, loop_angle: the largest branch-and-bound window of loop closures
+            (half-widths). The window grows with the distance travelled since the last
+            closure, from ``loop_base_window``/``loop_base_angle`` by ``loop_drift`` metres
+            and ``loop_angle_drift`` radians per metre: drift accumulates with travel.
         loop_depth: levels of the max pyramid (the coarsest step is ``2^depth`` cells).
         loop_min_score: loop candidates must score at least this (mean likelihood).
         loop_quick_score: a keyframe whose predicted pose, refined, scores at least this
             in the submap is taken as matched there without the window search.
         loop_every: search loop closures for every ``loop_every``-th keyframe.
-        loop_max_distance: a submap is searched for a keyframe estimated within this of
-            one of the submap's keyframes.
+        loop_max_distance: a submap is searched for a keyframe estimated within this
+            (plus the window) of one of the submap's keyframes.
         loop_submaps: at most this many submaps (the nearest) are searched per keyframe.
-        optimise_every: the graph is optimised after this many new closures at the latest
-            (and at once when a closure disagrees with the estimate by more than the
-            allowed residual).
+        optimise_every: the graph is optimised after this many new closures at the latest,
+        optimise_gap: and when a closure disagrees with the estimate by more than the
+            allowed residual, if this many keyframes passed since the last solve.
         sequential_sigma, sequential_angle_sigma: noise of the local-SLAM increments between
             consecutive keyframes, per keyframe step.
         loop_sigma, loop_angle_sigma: noise of a loop closure.
@@ -85,6 +88,10 @@ class CorrectionSettings:
     min_constraint: float = 0.0
     loop_window: float = 7.0
     loop_angle: float = math.radians(30.0)
+    loop_base_window: float = 7.0
+    loop_base_angle: float = math.radians(30.0)
+    loop_drift: float = 0.05
+    loop_angle_drift: float = math.radians(0.3)
     loop_depth: int = 7
     loop_min_score: float = 0.55
     loop_quick_score: float = 0.6
@@ -92,6 +99,7 @@ class CorrectionSettings:
     loop_max_distance: float = 2.0
     loop_submaps: int = 2
     optimise_every: int = 50
+    optimise_gap: int = 10
     sequential_sigma: float = 0.02
     sequential_angle_sigma: float = math.radians(0.5)
     loop_sigma: float = 0.05

@@ -1,0 +1,50 @@
+"""Simulated posed scans for the pose-correction tests (sample_logs/simulator.py's building)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gridmap_cli.core.records import Pose2D, PosedScan
+from sample_logs import simulator
+
+MAX_RANGE = 8.0
+
+
+def simulated_run(n_scans: int = 600, *, odometry: bool = True, seed: int = 0,
+                  walls: np.ndarray | None = None, waypoints=None, blind: range = range(0),
+                  **drift) -> tuple[list[PosedScan], np.ndarray]:
+    """Scans along the loop route with drifting odometry, and the true ``(n, 3)`` poses.
+
+    ``odometry=False``: every base pose is the identity (a scan-only log). Scans whose
+    index is in ``blind`` see nothing (every beam ``inf``: open space).
+    """
+    truth = simulator.trajectory(n_scans, waypoints or simulator.LOOP_WAYPOINTS)
+    odo = simulator.drifting_odometry(truth, seed=seed, **drift)
+    angles = simulator.scan_angles(360)
+    scans = []
+    for i, ((t, x, y, yaw), (ox, oy, oa)) in enumerate(zip(truth, odo)):
+        ranges = simulator.cast(x, y, yaw, angles, MAX_RANGE, walls)
+        ranges = simulator.add_noise(ranges, 0.01, seed=seed * 100_000 + i)
+        if i in blind:
+            ranges = np.full_like(ranges, math.inf)
+        base = Pose2D(ox, oy, oa) if odometry else Pose2D(0.0, 0.0, 0.0)
+        scans.append(PosedScan(simulator.stamp_ns(t), base, base, angles, ranges,
+                               range_min=0.05, range_max=MAX_RANGE))
+    return scans, np.asarray([p[1:] for p in truth])
+
+
+def position_errors(poses, truth: np.ndarray) -> np.ndarray:
+    """Distance of each corrected position from the truth (m)."""
+    return np.hypot(poses.x - truth[:, 0], poses.y - truth[:, 1])
+
+
+def aligned_to_first(poses, truth: np.ndarray) -> np.ndarray:
+    """The corrected poses moved so the first one sits on the first true pose, ``(n, 3)``."""
+    from gridmap_cli.slam.poses import between, compose_many
+
+    p = np.stack([poses.x, poses.y, poses.yaw], axis=1)
+    offset = np.asarray(between(tuple(p[0]), (0.0, 0.0, 0.0)))
+    moved = compose_many(np.asarray(tuple(truth[0])), compose_many(offset, p))
+    return moved
