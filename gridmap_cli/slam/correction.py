@@ -50,7 +50,7 @@ def correct_trajectory(posed_scans: Iterable[PosedScan],
     """Correct the base poses of one log's scans (see the module docstring).
 
     Raises:
-        ImportError: GTSAM is not installed (the message says how to install it).
+        ParameterError: GTSAM is not installed (exit 2; the message says how to install it).
     """
     require_gtsam()
     settings = settings or CorrectionSettings()
@@ -125,27 +125,29 @@ def _close_loops(slam: LocalSlam, sequential: list[Edge], settings: CorrectionSe
     matcher = LoopMatcher(keyframes, submaps, s)
     accepted: list[Candidate] = []
     pending, urgent, solved_at = 0, False, 0
-    travelled = 0.0  # metres since the last closure: the drift the search must cover
+    # path length along the chain: the relative pose of two keyframes is uncertain by
+    # what local SLAM can drift over the path between them (an upper bound once loops
+    # are closed in between), so the search window grows with it
+    path = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(local[:, :2], axis=0).T))])
     for k in range(1, n):
-        step = between(tuple(local[k - 1]), tuple(local[k]))
-        estimate[k] = compose(tuple(estimate[k - 1]), step)
-        travelled += math.hypot(step[0], step[1])
+        estimate[k] = compose(tuple(estimate[k - 1]), between(tuple(local[k - 1]),
+                                                              tuple(local[k])))
         if k % _REPORT_EVERY == 0:
             report("loop search", k, n)
         if k % s.loop_every:
             continue
-        window = min(s.loop_window, s.loop_base_window + s.loop_drift * travelled)
-        angle = min(s.loop_angle, s.loop_base_angle + s.loop_angle_drift * travelled)
         best: Candidate | None = None
         for number in _nearby_submaps(estimate, k, home, submaps, s.loop_max_distance, s):
             anchor = submaps[number].first
+            travelled = path[k] - path[submaps[number].last]
+            window = min(s.loop_window, s.loop_base_window + s.loop_drift * travelled)
+            angle = min(s.loop_angle, s.loop_base_angle + s.loop_angle_drift * travelled)
             predicted = compose(tuple(local[anchor]), between(tuple(estimate[anchor]),
                                                               tuple(estimate[k])))
             found = matcher.match(number, k, predicted, window, angle)
             if found is None:
                 continue
             accepted.append(found)
-            travelled = 0.0
             pending += 1
             if best is None or found.score > best.score:
                 best = found

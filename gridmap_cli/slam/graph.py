@@ -16,16 +16,21 @@ import numpy as np
 
 from gridmap_cli.slam.poses import Pose, PoseArray
 
+from gridmap_cli.errors import ParameterError
+
 try:
     import gtsam
 except ImportError:  # pragma: no cover - exercised only without the extra
     gtsam = None
 
+INSTALL_HINT = "pose correction needs GTSAM: pip install 'gridmap-cli[correct]'"
+
 
 def require_gtsam() -> None:
-    """Raise ``ImportError`` with the install hint when GTSAM is missing."""
+    """Raise :class:`~gridmap_cli.errors.ParameterError` (exit 2) with the install hint
+    when GTSAM is missing: asking for correction without it is a usage error."""
     if gtsam is None:
-        raise ImportError("pose correction needs GTSAM: pip install 'gridmap-cli[correct]'")
+        raise ParameterError(INSTALL_HINT)
 
 
 @dataclass(frozen=True)

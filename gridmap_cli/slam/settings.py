@@ -43,9 +43,11 @@ class CorrectionSettings:
             points' normal matrix, per point and cell²) is below this is degenerate (a
             featureless corridor): odometry is kept for that scan.
         loop_window, loop_angle: the largest branch-and-bound window of loop closures
-            (half-widths). The window grows with the distance travelled since the last
-            closure, from ``loop_base_window``/``loop_base_angle`` by ``loop_drift`` metres
-            and ``loop_angle_drift`` radians per metre: drift accumulates with travel.
+            (half-widths). The window grows with the path travelled between the submap and
+            the keyframe, from ``loop_base_window``/``loop_base_angle`` by ``loop_drift``
+            metres and ``loop_angle_drift`` radians per metre: local SLAM cannot have
+            drifted more than that, so a match outside it (perceptual aliasing: another,
+            identical room) is never even searched for.
         loop_depth: levels of the max pyramid (the coarsest step is ``2^depth`` cells).
         loop_min_score: loop candidates must score at least this (mean likelihood).
         loop_quick_score: a keyframe whose predicted pose, refined, scores at least this
@@ -88,10 +90,10 @@ class CorrectionSettings:
     min_constraint: float = 0.0
     loop_window: float = 7.0
     loop_angle: float = math.radians(30.0)
-    loop_base_window: float = 7.0
-    loop_base_angle: float = math.radians(30.0)
+    loop_base_window: float = 0.5
+    loop_base_angle: float = math.radians(5.0)
     loop_drift: float = 0.05
-    loop_angle_drift: float = math.radians(0.3)
+    loop_angle_drift: float = math.radians(0.5)
     loop_depth: int = 7
     loop_min_score: float = 0.55
     loop_quick_score: float = 0.6

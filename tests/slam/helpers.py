@@ -48,3 +48,25 @@ def aligned_to_first(poses, truth: np.ndarray) -> np.ndarray:
     offset = np.asarray(between(tuple(p[0]), (0.0, 0.0, 0.0)))
     moved = compose_many(np.asarray(tuple(truth[0])), compose_many(offset, p))
     return moved
+
+
+def _box(x0: float, y0: float, x1: float, y1: float) -> list[tuple[float, float, float, float]]:
+    return [(x0, y0, x1, y0), (x1, y0, x1, y1), (x1, y1, x0, y1), (x0, y1, x0, y0)]
+
+
+#: Two identical 4 x 4 m rooms (A at x 0..4, B at x 6..10, each with the same box in the
+#: same place and a door in its south wall) over a 10 m corridor: from inside, B looks
+#: exactly like A moved 6 m east (perceptual aliasing).
+TWIN_ROOMS = np.asarray([
+    (0.0, -2.0, 10.0, -2.0), (0.0, -2.0, 0.0, 4.0), (10.0, -2.0, 10.0, 4.0),
+    (0.0, 4.0, 4.0, 4.0), (4.0, 0.0, 4.0, 4.0), (6.0, 4.0, 10.0, 4.0), (6.0, 0.0, 6.0, 4.0),
+    (0.0, 0.0, 1.5, 0.0), (2.5, 0.0, 7.5, 0.0), (8.5, 0.0, 10.0, 0.0),
+    *_box(1.0, 2.5, 1.6, 3.1), *_box(7.0, 2.5, 7.6, 3.1),
+], dtype=np.float64)
+
+_ROOM_TOUR = [(2.0, 0.6), (2.9, 1.4), (3.0, 2.8), (2.2, 3.4), (0.8, 2.0), (1.4, 1.0),
+              (2.0, 0.6)]
+TWIN_ROUTE = [(2.0, 1.6), *_ROOM_TOUR, (2.0, 0.0), (2.0, -0.6), (3.0, -1.0), (7.0, -1.0),
+              (8.0, -0.6), (8.0, 0.0), *[(x + 6.0, y) for x, y in _ROOM_TOUR], (8.0, 0.0),
+              (8.0, -0.6), (7.0, -1.0), (3.0, -1.0), (2.0, -0.6), (2.0, 0.0), *_ROOM_TOUR,
+              (2.0, 1.6)]
