@@ -131,6 +131,7 @@ def main() -> int:
         bag, rel = LOGS[name]
         relations = read_relations(REAL / "relations" / rel)
         started = time.perf_counter()
+        cpu0 = time.process_time()
         odometry = []
         mount = (0.0, 0.0, 0.0)
         result = None
@@ -155,6 +156,7 @@ def main() -> int:
             result = correct_trajectory(tap(posed_scans(REAL / "ros1_bags" / bag)),
                                         settings=CorrectionSettings())
         wall = time.perf_counter() - started
+        cpu = time.process_time() - cpu0
         odo = np.asarray(odometry, dtype=np.float64)
         stamps = odo[:, 0] / 1e9
         variants = [("odometry", odo[:, 1], odo[:, 2], odo[:, 3])]
@@ -168,22 +170,24 @@ def main() -> int:
             for frame, fx, fy, fyaw in frames:
                 et, er = relation_errors(stamps, fx, fy, fyaw, relations)
                 rows.append((name, label, frame, et.mean(), et.std(), er.mean(), er.std(),
-                             wall if label == "corrected" else float("nan")))
+                             wall if label == "corrected" else float("nan"),
+                             cpu if label == "corrected" else float("nan")))
         if result is not None:
             st = result.stats
             print(f"{name}: {st.summary()}", file=sys.stderr)
             for w in st.warnings:
                 print(f"  warning: {w}", file=sys.stderr)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print("| log | poses | frame | trans (m) | rot (deg) | wall (s) | Cartographer trans / rot "
-          "/ wall | today (odometry) |")
-    print("|---|---|---|---|---|---|---|---|")
-    for name, label, frame, tm, ts, rm, rs, wall in rows:
+    print("| log | poses | frame | trans (m) | rot (deg) | wall (s) | CPU (s) | Cartographer "
+          "trans / rot / wall | today (odometry) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, label, frame, tm, ts, rm, rs, wall, cpu in rows:
         pub, today = PUBLISHED[name], TODAY[name]
         wall_s = "" if math.isnan(wall) else f"{wall:.1f}"
+        cpu_s = "" if math.isnan(cpu) else f"{cpu:.1f}"
         print(f"| {name} | {label} | {frame} | {tm:.4f} ± {ts:.4f} | {rm:.3f} ± {rs:.3f} | "
-              f"{wall_s} | {pub[0]:.4f} / {pub[2]:.3f} / {pub[4]} | {today[0]:.3f} / "
-              f"{today[2]:.2f} |")
+              f"{wall_s} | {cpu_s} | {pub[0]:.4f} / {pub[2]:.3f} / {pub[4]} | "
+              f"{today[0]:.3f} / {today[2]:.2f} |")
     print(f"peak RSS {peak:.0f} MiB", file=sys.stderr)
     return 0
 

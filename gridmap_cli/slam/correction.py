@@ -18,6 +18,7 @@ Scans between keyframes keep their matched pose relative to their keyframe.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Iterable
@@ -42,6 +43,7 @@ ProgressCallback = Callable[[str, int, "int | None"], None]
 
 _REPORT_EVERY = 200  # scans between two progress reports while matching
 _MIN_STRETCH = 3  # consecutive failed scans worth a warning
+_CAREFUL_ROUNDS = 3  # rounds of the final solve that drop only the worst half
 
 
 def correct_trajectory(posed_scans: Iterable[PosedScan],
@@ -111,10 +113,10 @@ def _close_loops(slam: LocalSlam, sequential: list[Edge], settings: CorrectionSe
     """Search closures keyframe by keyframe in time order, optimising as they come.
 
     The estimate of keyframe ``k`` is the estimate of the keyframe before it plus local
-    SLAM's increment. The graph is solved when a closure disagrees with the estimate (at
-    most every ``optimise_gap`` keyframes), after ``optimise_every`` closures, and at the
-    end, so the drift a search must cover is only what accumulated since the last
-    correction. Returns the optimised keyframe poses and the kept closures.
+    SLAM's increment. The graph is solved soon (``urgent_gap`` keyframes) after a closure
+    that disagrees with the estimate, so the drift a search must cover is only what
+    accumulated since; else after ``optimise_every`` closures or ``optimise_gap``
+    keyframes, and at the end. Returns the optimised keyframe poses and the kept closures.
     """
     s = settings
     keyframes, submaps = slam.keyframes, slam.submaps
@@ -124,7 +126,7 @@ def _close_loops(slam: LocalSlam, sequential: list[Edge], settings: CorrectionSe
     home = _home_submaps(submaps, n)
     matcher = LoopMatcher(keyframes, submaps, s)
     accepted: list[Candidate] = []
-    pending, urgent, solved_at = 0, False, 0
+    pending, solved_at, urgent = 0, 0, False
     # path length along the chain: the relative pose of two keyframes is uncertain by
     # what local SLAM can drift over the path between them (an upper bound once loops
     # are closed in between), so the search window grows with it
@@ -158,15 +160,16 @@ def _close_loops(slam: LocalSlam, sequential: list[Edge], settings: CorrectionSe
             off = between(predicted, compose(tuple(local[anchor]), best.relative))
             urgent = urgent or (math.hypot(off[0], off[1]) > s.max_loop_residual
                                 or abs(off[2]) > s.max_loop_angle_residual)
-        if pending and ((urgent and k - solved_at >= s.optimise_gap)
-                        or pending >= s.optimise_every):
+        if pending and (pending >= s.optimise_every or k - solved_at >= s.optimise_gap
+                        or (urgent and k - solved_at >= s.urgent_gap)):
             t0 = time.perf_counter()
             edges = sequential[:k]
-            part, accepted, rejected, error = _solve(estimate[: k + 1], edges, accepted, s)
+            part, accepted, rejected, error = _solve(estimate[: k + 1], edges, accepted, s,
+                                                     final=False)
             estimate[: k + 1] = part
             stats.loops_rejected += rejected
             stats.add_time("optimisation", time.perf_counter() - t0)
-            pending, urgent, solved_at = 0, False, k
+            pending, solved_at, urgent = 0, k, False
     stats.loops_tried = matcher.searches
     report("loop search", n, n)
     report("optimisation", 0, 1)
@@ -212,14 +215,19 @@ def _nearby_submaps(estimate: np.ndarray, k: int, home: np.ndarray, submaps: lis
 
 
 def _solve(estimate: np.ndarray, sequential: list[Edge], candidates: list[Candidate],
-           settings: CorrectionSettings) -> tuple[np.ndarray, list[Candidate], int, float]:
+           settings: CorrectionSettings, final: bool = True
+           ) -> tuple[np.ndarray, list[Candidate], int, float]:
     """Optimise with the candidates, dropping those the result disagrees with, until none.
 
+    The final solve drops the worst half of the disagreeing closures per round (a wrong
+    closure can drag right ones off while it is in), for a few rounds, then all that
+    still disagree; the intermediate ones, only for keeping the estimate good for the
+    search, drop all of them at once.
     Returns ``(poses, kept candidates, number dropped, final error)``.
     """
     kept = list(candidates)
     dropped = 0
-    while True:
+    for rounds in itertools.count():
         edges = sequential + [Edge(c.anchor, c.keyframe, c.relative, settings.loop_sigma,
                                    settings.loop_angle_sigma, settings.huber) for c in kept]
         poses, error = optimise(estimate, edges)
@@ -235,7 +243,8 @@ def _solve(estimate: np.ndarray, sequential: list[Edge], candidates: list[Candid
             return poses, kept, dropped, error
         # drop the worst half of the disagreeing closures, then solve again
         bad.sort(reverse=True)
-        worst = {i for _, i in bad[: max(1, len(bad) // 2)]}
+        careful = final and rounds < _CAREFUL_ROUNDS
+        worst = {i for _, i in bad[: max(1, len(bad) // 2) if careful else len(bad)]}
         dropped += len(worst)
         kept = [c for i, c in enumerate(kept) if i not in worst]
 

@@ -164,27 +164,38 @@ def _cubic(p0: float, p1: float, p2: float, p3: float, t: float) -> tuple[float,
 
 
 @numba.njit(**_JIT, inline="always")
+def _at(field: NDArray[np.float32], i: int, j: int) -> float:
+    """``field[j, i]``, 0 outside."""
+    if 0 <= i < field.shape[1] and 0 <= j < field.shape[0]:
+        return field[j, i]
+    return 0.0
+
+
+@numba.njit(**_JIT, inline="always")
+def _row(field: NDArray[np.float32], i0: int, j: int, t: float) -> tuple[float, float]:
+    """Cubic interpolation along row ``j`` between columns ``i0`` and ``i0 + 1``."""
+    if 1 <= i0 < field.shape[1] - 2 and 0 <= j < field.shape[0]:
+        return _cubic(field[j, i0 - 1], field[j, i0], field[j, i0 + 1], field[j, i0 + 2], t)
+    return _cubic(_at(field, i0 - 1, j), _at(field, i0, j), _at(field, i0 + 1, j),
+                  _at(field, i0 + 2, j), t)
+
+
+@numba.njit(**_JIT, inline="always")
 def _bicubic(field: NDArray[np.float32], u: float, v: float) -> tuple[float, float, float]:
     """Value and gradient (per cell) of the grid, bicubic between cell centres, 0 outside.
 
     Cartographer's refinement interpolates bicubically too: bilinear interpolation of a
     peaked field puts its maxima on cell centres, which snaps each wall to the lattice.
     """
-    height, width = field.shape
     fu, fv = u - 0.5, v - 0.5
     i0, j0 = int(math.floor(fu)), int(math.floor(fv))
     tu, tv = fu - i0, fv - j0
-    rows = np.zeros(4)
-    slopes = np.zeros(4)
-    q = np.zeros(4)
-    for r in range(4):
-        j = j0 - 1 + r
-        for k in range(4):
-            i = i0 - 1 + k
-            q[k] = field[j, i] if 0 <= i < width and 0 <= j < height else 0.0
-        rows[r], slopes[r] = _cubic(q[0], q[1], q[2], q[3], tu)
-    value, dv = _cubic(rows[0], rows[1], rows[2], rows[3], tv)
-    du, _ = _cubic(slopes[0], slopes[1], slopes[2], slopes[3], tv)
+    r0, s0 = _row(field, i0, j0 - 1, tu)
+    r1, s1 = _row(field, i0, j0, tu)
+    r2, s2 = _row(field, i0, j0 + 1, tu)
+    r3, s3 = _row(field, i0, j0 + 2, tu)
+    value, dv = _cubic(r0, r1, r2, r3, tv)
+    du, _ = _cubic(s0, s1, s2, s3, tv)
     return value, du, dv
 
 

@@ -56,9 +56,10 @@ class CorrectionSettings:
         loop_max_distance: a submap is searched for a keyframe estimated within this
             (plus the window) of one of the submap's keyframes.
         loop_submaps: at most this many submaps (the nearest) are searched per keyframe.
-        optimise_every: the graph is optimised after this many new closures at the latest,
-        optimise_gap: and when a closure disagrees with the estimate by more than the
-            allowed residual, if this many keyframes passed since the last solve.
+        optimise_every, optimise_gap: the graph is solved after this many new closures, or
+            this many keyframes after the last solve when a closure came since;
+        urgent_gap: and this many keyframes after the last solve when a closure disagreed
+            with the estimate by more than the allowed residual.
         sequential_sigma, sequential_angle_sigma: noise of the local-SLAM increments between
             consecutive keyframes, per keyframe step.
         loop_sigma, loop_angle_sigma: noise of a loop closure.
@@ -100,8 +101,9 @@ class CorrectionSettings:
     loop_every: int = 3
     loop_max_distance: float = 2.0
     loop_submaps: int = 2
-    optimise_every: int = 50
-    optimise_gap: int = 10
+    optimise_every: int = 100
+    optimise_gap: int = 300
+    urgent_gap: int = 30
     sequential_sigma: float = 0.02
     sequential_angle_sigma: float = math.radians(0.5)
     loop_sigma: float = 0.05

@@ -112,10 +112,10 @@ def test_refinement_recovers_a_sub_cell_offset() -> None:
                     1).astype(np.float32)
     pose, score, normal = refine(grid.field, 1 / RES, *grid.offset, scan,
                                  np.zeros(3), 1.0, 0.0, 0.0, 50)
-    assert pose[0] == pytest.approx(true[0], abs=0.004)
-    assert pose[1] == pytest.approx(true[1], abs=0.004)
-    assert pose[2] == pytest.approx(true[2], abs=0.002)
-    assert score > 0.9
+    assert pose[0] == pytest.approx(true[0], abs=0.001)
+    assert pose[1] == pytest.approx(true[1], abs=0.001)
+    assert pose[2] == pytest.approx(true[2], abs=0.0005)
+    assert score > 0.85  # interpolated between cell centres: a point itself scores below 1
     # a closed room pins down every direction
     assert np.linalg.eigvalsh(normal[:2, :2])[0] > 0
 
