@@ -11,6 +11,7 @@ are reported, in the base frame and (where the laser sits elsewhere) the laser f
     python benchmarks/bench_correct.py                # all five, corrected and raw odometry
     python benchmarks/bench_correct.py intel aces     # some of them
     python benchmarks/bench_correct.py --raw-only     # only the odometry (checks the metric)
+    python benchmarks/bench_correct.py intel --write /tmp/traj   # and keep the trajectory
 """
 
 from __future__ import annotations
@@ -122,6 +123,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("logs", nargs="*", default=list(LOGS))
     parser.add_argument("--raw-only", action="store_true", help="score only the odometry")
+    parser.add_argument("--write", type=Path, metavar="DIR",
+                        help="write DIR/NAME.trajectory.csv (for gridmap build --trajectory)")
     args = parser.parse_args()
     if not REAL.is_dir():
         print(f"{REAL} is absent", file=sys.stderr)
@@ -144,7 +147,7 @@ def main() -> int:
         else:
             from gridmap_cli.slam import CorrectionSettings, correct_trajectory
 
-            def tap(scans):
+            def tap(scans, odometry=odometry):
                 nonlocal mount
                 for scan in scans:
                     odometry.append((scan.stamp_ns, scan.base_pose.x, scan.base_pose.y,
@@ -163,6 +166,15 @@ def main() -> int:
         if result is not None:
             p = result.poses
             variants.append(("corrected", p.x, p.y, p.yaw))
+            if args.write is not None:
+                from gridmap_cli.core.records import Pose2D
+                from gridmap_cli.trajectories import write_trajectory_csv
+
+                args.write.mkdir(parents=True, exist_ok=True)
+                poses = zip(p.stamp_ns, p.x, p.y, p.yaw, strict=True)
+                write_trajectory_csv(args.write / f"{name}.trajectory.csv",
+                                     ((int(t), Pose2D(float(x), float(y), float(a)))
+                                      for t, x, y, a in poses))
         for label, x, y, yaw in variants:
             frames = [("base", x, y, yaw)]
             if math.hypot(mount[0], mount[1]) > 1e-9 or abs(mount[2]) > 1e-9:

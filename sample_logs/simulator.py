@@ -38,6 +38,7 @@ noise per metre).
 
 from __future__ import annotations
 
+import itertools
 import math
 from fractions import Fraction
 
@@ -264,7 +265,7 @@ def drifting_odometry(
     _, x0, y0, a0 = truth[0]
     out = [(x0, y0, a0)]
     x, y, a = x0, y0, a0
-    for (_, xa, ya, aa), (_, xb, yb, ab) in zip(truth, truth[1:]):
+    for (_, xa, ya, aa), (_, xb, yb, ab) in itertools.pairwise(truth):
         c, s = math.cos(aa), math.sin(aa)
         dx, dy = c * (xb - xa) + s * (yb - ya), -s * (xb - xa) + c * (yb - ya)
         da = (ab - aa + math.pi) % (2.0 * math.pi) - math.pi

@@ -28,7 +28,6 @@ import numpy as np
 from gridmap_cli.core.records import PosedScan
 from gridmap_cli.slam.graph import Edge, optimise, require_gtsam
 from gridmap_cli.slam.local_slam import LocalSlam
-from gridmap_cli.slam.submaps import Submap
 from gridmap_cli.slam.loops import Candidate, LoopMatcher
 from gridmap_cli.slam.poses import between, compose, compose_many, wrap
 from gridmap_cli.slam.settings import (
@@ -38,6 +37,7 @@ from gridmap_cli.slam.settings import (
     CorrectionStats,
     LoopClosure,
 )
+from gridmap_cli.slam.submaps import Submap
 
 ProgressCallback = Callable[[str, int, "int | None"], None]
 
@@ -126,7 +126,7 @@ def _close_loops(slam: LocalSlam, sequential: list[Edge], settings: CorrectionSe
     home = _home_submaps(submaps, n)
     matcher = LoopMatcher(keyframes, submaps, s)
     accepted: list[Candidate] = []
-    pending, solved_at, urgent = 0, 0, False
+    pending, solved_at, urgent, last_closed = 0, 0, False, 0
     # path length along the chain: the relative pose of two keyframes is uncertain by
     # what local SLAM can drift over the path between them (an upper bound once loops
     # are closed in between), so the search window grows with it
@@ -139,7 +139,11 @@ def _close_loops(slam: LocalSlam, sequential: list[Edge], settings: CorrectionSe
         if k % s.loop_every:
             continue
         best: Candidate | None = None
-        for number in _nearby_submaps(estimate, k, home, submaps, s.loop_max_distance, s):
+        # the longer since the last closure, the farther the estimate may have drifted
+        # from the places it revisits: search farther (with the window's allowance)
+        radius = s.loop_max_distance + min(s.loop_window,
+                                           s.loop_drift * (path[k] - path[last_closed]))
+        for number in _nearby_submaps(estimate, k, home, submaps, radius, s):
             anchor = submaps[number].first
             travelled = path[k] - path[submaps[number].last]
             window = min(s.loop_window, s.loop_base_window + s.loop_drift * travelled)
@@ -151,6 +155,7 @@ def _close_loops(slam: LocalSlam, sequential: list[Edge], settings: CorrectionSe
                 continue
             accepted.append(found)
             pending += 1
+            last_closed = k
             if best is None or found.score > best.score:
                 best = found
         if best is not None:

@@ -14,9 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gridmap_cli.slam.poses import Pose, PoseArray
-
 from gridmap_cli.errors import ParameterError
+from gridmap_cli.slam.poses import Pose, PoseArray
 
 try:
     import gtsam
@@ -27,8 +26,10 @@ INSTALL_HINT = "pose correction needs GTSAM: pip install 'gridmap-cli[correct]'"
 
 
 def require_gtsam() -> None:
-    """Raise :class:`~gridmap_cli.errors.ParameterError` (exit 2) with the install hint
-    when GTSAM is missing: asking for correction without it is a usage error."""
+    """Raise :class:`~gridmap_cli.errors.ParameterError` (exit 2) when GTSAM is missing.
+
+    Asking for correction without it is a usage error; the message has the install hint.
+    """
     if gtsam is None:
         raise ParameterError(INSTALL_HINT)
 

@@ -35,7 +35,7 @@ def _splat(field: NDArray[np.float32], us: NDArray[np.float64], vs: NDArray[np.f
     inv = -0.5 / (sigma_cells * sigma_cells)
     for k in range(us.shape[0]):
         u, v = us[k], vs[k]
-        ci, cj = int(math.floor(u)), int(math.floor(v))
+        ci, cj = math.floor(u), math.floor(v)
         for j in range(max(cj - radius, 0), min(cj + radius + 1, height)):
             dv = j + 0.5 - v
             for i in range(max(ci - radius, 0), min(ci + radius + 1, width)):
@@ -67,8 +67,11 @@ def _pool(fine: NDArray[np.float32], half: int) -> NDArray[np.float32]:
 
 
 def max_pyramid(field: NDArray[np.float32], depth: int) -> NDArray[np.float32]:
-    """Levels ``0..depth`` stacked as ``(depth + 1, h, w)``: level ``d`` is the max of the
-    fine cells ``[i, i + 2^d) x [j, j + 2^d)`` (cells outside the grid count as 0)."""
+    """Levels ``0..depth`` of the max pyramid, stacked as ``(depth + 1, h, w)``.
+
+    Level ``d`` is the max of the fine cells ``[i, i + 2^d) x [j, j + 2^d)`` (cells
+    outside the grid count as 0).
+    """
     levels = np.empty((depth + 1, *field.shape), dtype=np.float32)
     levels[0] = field
     for d in range(1, depth + 1):

@@ -27,7 +27,7 @@ from gridmap_cli.slam.matching import exhaustive_search, point_cells, refine
 from gridmap_cli.slam.points import angular_step, scan_points
 from gridmap_cli.slam.poses import Pose, between, compose, wrap
 from gridmap_cli.slam.settings import CorrectionSettings
-from gridmap_cli.slam.submaps import Keyframes, Submap, to_world
+from gridmap_cli.slam.submaps import Keyframes, Submap, map_points
 
 
 @dataclass
@@ -166,7 +166,7 @@ class LocalSlam:
             submap = Submap(k, k - 1, LikelihoodGrid(s.resolution, s.sigma))
             self.submaps.append(submap)
             self.active.append(submap)
-        world = to_world(points, pose)
+        world = map_points(points, pose, s.fill_gap, s.resolution)
         for submap in self.active:
             assert submap.grid is not None
             submap.grid.insert(world)

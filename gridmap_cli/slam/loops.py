@@ -50,6 +50,8 @@ class LoopMatcher:
         self.submaps = submaps
         self.settings = settings
         self.searches = 0
+        self.degenerate = 0
+        self.constraints: list[float] = []
         self._cache: OrderedDict[int, tuple[LikelihoodGrid, np.ndarray]] = OrderedDict()
 
     def _grid(self, number: int) -> tuple[LikelihoodGrid, np.ndarray]:
@@ -58,7 +60,8 @@ class LoopMatcher:
             return self._cache[number]
         s = self.settings
         submap = self.submaps[number]
-        grid = build_grid(self.keyframes, submap.first, submap.last, s.resolution, s.sigma)
+        grid = build_grid(self.keyframes, submap.first, submap.last, s.resolution, s.sigma,
+                          s.fill_gap)
         pyramid = max_pyramid(grid.field, s.loop_depth)
         self._cache[number] = (grid, pyramid)
         if len(self._cache) > _CACHED_SUBMAPS:
@@ -78,8 +81,9 @@ class LoopMatcher:
         inv_res = 1.0 / s.resolution
         ox, oy = grid.offset
         self.searches += 1
-        pose, score, _ = refine(grid.field, inv_res, ox, oy, points, np.asarray(predicted),
-                                s.w_occupied, s.w_translation, s.w_rotation, 20)
+        pose, score, normal = refine(grid.field, inv_res, ox, oy, points,
+                                     np.asarray(predicted), s.w_occupied, s.w_translation,
+                                     s.w_rotation, 20)
         if score < s.loop_quick_score:
             step = angular_step(points, s.resolution)
             n_angles = max(1, math.ceil(angle / step))
@@ -93,10 +97,17 @@ class LoopMatcher:
             start = np.array([predicted[0] + dx * s.resolution,
                               predicted[1] + dy * s.resolution,
                               wrap(predicted[2] + angles[a])])
-            pose, score, _ = refine(grid.field, inv_res, ox, oy, points, start,
-                                    s.w_occupied, s.w_translation, s.w_rotation, 20)
+            pose, score, normal = refine(grid.field, inv_res, ox, oy, points, start,
+                                         s.w_occupied, s.w_translation, s.w_rotation, 20)
             if score < s.loop_min_score:
                 return None
+        # a match that does not pin the pose down (a corridor: any shift along it scores
+        # the same) is no evidence of where the keyframe is
+        weakest = float(np.linalg.eigvalsh(normal[:2, :2])[0]) * s.resolution**2
+        self.constraints.append(weakest)
+        if weakest < s.loop_min_constraint:
+            self.degenerate += 1
+            return None
         matched = (float(pose[0]), float(pose[1]), float(pose[2]))
         anchor = self.submaps[number].first
         return Candidate(number, anchor, k, between(self.keyframes.local[anchor], matched),

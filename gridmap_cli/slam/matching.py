@@ -16,7 +16,8 @@ offsets ``dx, dy`` in ``[-window, window]``:
   model): Gauss-Newton with Levenberg damping on ``Σ (w_o/√n (1 - M(p)))²`` over the points,
   ``M`` bicubic in the grid, plus ``w_t² |t - t₀|² + w_r² (θ - θ₀)²`` against the start.
 
-Kernels are compiled with ``cache=True``, ``nogil``, no fastmath (as :mod:`gridmap_cli.core.raycast`).
+Kernels are compiled with ``cache=True``, ``nogil``, no fastmath (as
+:mod:`gridmap_cli.core.raycast`).
 """
 
 from __future__ import annotations
@@ -41,8 +42,8 @@ def point_cells(points: NDArray[np.float32], x: float, y: float, yaw: float,
         c, s = math.cos(yaw + angles[a]), math.sin(yaw + angles[a])
         for k in range(n):
             px, py = points[k, 0], points[k, 1]
-            out[a, k, 0] = int(math.floor((x + c * px - s * py) * inv_res)) - ox
-            out[a, k, 1] = int(math.floor((y + s * px + c * py) * inv_res)) - oy
+            out[a, k, 0] = math.floor((x + c * px - s * py) * inv_res) - ox
+            out[a, k, 1] = math.floor((y + s * px + c * py) * inv_res) - oy
     return out
 
 
@@ -141,7 +142,8 @@ def bnb_search(pyramid: NDArray[np.float32], cells: NDArray[np.int32], window: i
                 # insertion sort, ascending, so the best child is pushed last
                 p = nc
                 while p > 0 and child_b[p - 1] > b:
-                    child_b[p], child_x[p], child_y[p] = child_b[p - 1], child_x[p - 1], child_y[p - 1]
+                    child_b[p] = child_b[p - 1]
+                    child_x[p], child_y[p] = child_x[p - 1], child_y[p - 1]
                     p -= 1
                 child_b[p], child_x[p], child_y[p] = b, cx, cy
                 nc += 1
@@ -188,7 +190,7 @@ def _bicubic(field: NDArray[np.float32], u: float, v: float) -> tuple[float, flo
     peaked field puts its maxima on cell centres, which snaps each wall to the lattice.
     """
     fu, fv = u - 0.5, v - 0.5
-    i0, j0 = int(math.floor(fu)), int(math.floor(fv))
+    i0, j0 = math.floor(fu), math.floor(fv)
     tu, tv = fu - i0, fv - j0
     r0, s0 = _row(field, i0, j0 - 1, tu)
     r1, s1 = _row(field, i0, j0, tu)

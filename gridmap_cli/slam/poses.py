@@ -29,7 +29,7 @@ def compose(a: Pose, b: Pose) -> Pose:
 
 
 def inverse(a: Pose) -> Pose:
-    """``a^-1``: ``compose(a, inverse(a))`` is the identity."""
+    """The pose that undoes ``a``: composed with ``a``, the identity."""
     c, s = math.cos(a[2]), math.sin(a[2])
     return (-(c * a[0] + s * a[1]), s * a[0] - c * a[1], wrap(-a[2]))
 

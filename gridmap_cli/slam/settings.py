@@ -24,7 +24,9 @@ class CorrectionSettings:
         resolution: cell size of the matching grids.
         sigma: fall-off of the likelihood around each point (Gaussian sigma).
         min_range, max_range: returns outside this band are not matched.
-        voxel: points are thinned to one per square of this size.
+        voxel: points are thinned to keep consecutive ones at least this far apart.
+        fill_gap: submaps fill the wall between consecutive points closer than this
+            (0: points only).
         keyframe_distance, keyframe_angle, keyframe_seconds: a scan becomes a keyframe
             (a graph node, inserted into the submaps) when it moved this far, turned this
             much, or this long passed since the last keyframe (Cartographer's motion filter).
@@ -50,11 +52,15 @@ class CorrectionSettings:
             identical room) is never even searched for.
         loop_depth: levels of the max pyramid (the coarsest step is ``2^depth`` cells).
         loop_min_score: loop candidates must score at least this (mean likelihood).
+        loop_min_constraint: loop matches whose weakest translation direction (smallest
+            eigenvalue of the points' normal matrix, per point, in cells) is below this
+            are degenerate (a corridor) and dropped.
         loop_quick_score: a keyframe whose predicted pose, refined, scores at least this
             in the submap is taken as matched there without the window search.
         loop_every: search loop closures for every ``loop_every``-th keyframe.
-        loop_max_distance: a submap is searched for a keyframe estimated within this
-            (plus the window) of one of the submap's keyframes.
+        loop_max_distance: a submap is searched for a keyframe estimated within this of
+            one of the submap's keyframes, plus ``loop_drift`` per metre travelled since
+            the last closure (at most ``loop_window``).
         loop_submaps: at most this many submaps (the nearest) are searched per keyframe.
         optimise_every, optimise_gap: the graph is solved after this many new closures, or
             this many keyframes after the last solve when a closure came since;
@@ -74,6 +80,7 @@ class CorrectionSettings:
     min_range: float = 0.1
     max_range: float = 30.0
     voxel: float = 0.05
+    fill_gap: float = 0.0
     keyframe_distance: float = 0.2
     keyframe_angle: float = math.radians(2.0)
     keyframe_seconds: float = 5.0
@@ -97,6 +104,7 @@ class CorrectionSettings:
     loop_angle_drift: float = math.radians(0.5)
     loop_depth: int = 7
     loop_min_score: float = 0.55
+    loop_min_constraint: float = 0.0
     loop_quick_score: float = 0.6
     loop_every: int = 3
     loop_max_distance: float = 2.0

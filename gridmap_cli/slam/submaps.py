@@ -9,8 +9,10 @@ time, when the loop search needs it, so the correction holds every point once.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -25,6 +27,44 @@ def to_world(points: PointArray, pose: Pose) -> NDArray[np.float64]:
     p = points.astype(np.float64)
     return np.stack([pose[0] + c * p[:, 0] - s * p[:, 1],
                      pose[1] + s * p[:, 0] + c * p[:, 1]], axis=1)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def fill_walls(points: NDArray[np.float64], max_gap: float, step: float) -> NDArray[np.float64]:
+    """The points plus points every ``step`` between consecutive ones under ``max_gap`` apart.
+
+    A wall seen from far is a row of dots a beam step apart; a grid of dots scores a scan
+    from another pose (whose beams hit the wall elsewhere) as if nothing were there.
+    """
+    n = points.shape[0]
+    extra = 0
+    for k in range(1, n):
+        d = math.hypot(points[k, 0] - points[k - 1, 0], points[k, 1] - points[k - 1, 1])
+        if step < d <= max_gap:
+            extra += int(d / step)
+    out = np.empty((n + extra, 2))
+    m = 0
+    for k in range(n):
+        if k > 0:
+            dx, dy = points[k, 0] - points[k - 1, 0], points[k, 1] - points[k - 1, 1]
+            d = math.hypot(dx, dy)
+            if step < d <= max_gap:
+                parts = int(d / step)
+                for q in range(1, parts + 1):
+                    t = q / (parts + 1)
+                    out[m, 0] = points[k - 1, 0] + t * dx
+                    out[m, 1] = points[k - 1, 1] + t * dy
+                    m += 1
+        out[m, 0], out[m, 1] = points[k, 0], points[k, 1]
+        m += 1
+    return out
+
+
+def map_points(points: PointArray, pose: Pose, max_gap: float, step: float
+               ) -> NDArray[np.float64]:
+    """A keyframe's points as a submap takes them: in the world, walls filled."""
+    world = to_world(points, pose)
+    return fill_walls(world, max_gap, step) if max_gap > 0 and len(world) else world
 
 
 @dataclass
@@ -68,10 +108,11 @@ class Submap:
 
 
 def build_grid(keyframes: Keyframes, first: int, last: int, resolution: float,
-               sigma: float) -> LikelihoodGrid:
+               sigma: float, max_gap: float) -> LikelihoodGrid:
     """The likelihood grid of keyframes ``first..last`` at their local-SLAM poses."""
     grid = LikelihoodGrid(resolution, sigma)
-    world = [to_world(keyframes.points[k], keyframes.local[k]) for k in range(first, last + 1)]
+    world = [map_points(keyframes.points[k], keyframes.local[k], max_gap, resolution)
+             for k in range(first, last + 1)]
     world = [w for w in world if len(w)]
     if world:
         grid.insert(np.concatenate(world))

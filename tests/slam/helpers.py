@@ -24,7 +24,7 @@ def simulated_run(n_scans: int = 600, *, odometry: bool = True, seed: int = 0,
     odo = simulator.drifting_odometry(truth, seed=seed, **drift)
     angles = simulator.scan_angles(360)
     scans = []
-    for i, ((t, x, y, yaw), (ox, oy, oa)) in enumerate(zip(truth, odo)):
+    for i, ((t, x, y, yaw), (ox, oy, oa)) in enumerate(zip(truth, odo, strict=True)):
         ranges = simulator.cast(x, y, yaw, angles, MAX_RANGE, walls)
         ranges = simulator.add_noise(ranges, 0.01, seed=seed * 100_000 + i)
         if i in blind:

@@ -13,9 +13,14 @@ from gridmap_cli.core.records import GridMap
 from gridmap_cli.slam import CorrectionResult, CorrectionSettings, correct_trajectory
 from gridmap_cli.slam.poses import between
 from sample_logs.simulator import BOUNDS, truth_grid
-
 from tests.helpers_maps import dilate, known, occupied
-from tests.slam.helpers import TWIN_ROOMS, TWIN_ROUTE, aligned_to_first, position_errors, simulated_run
+from tests.slam.helpers import (
+    TWIN_ROOMS,
+    TWIN_ROUTE,
+    aligned_to_first,
+    position_errors,
+    simulated_run,
+)
 
 
 @cache
@@ -51,14 +56,15 @@ def test_every_scan_gets_a_pose_in_input_order() -> None:
 
 RES = 0.1
 ORIGIN = (BOUNDS[0] - 1.0 - RES / 2, BOUNDS[1] - 1.0 - RES / 2)
-SIZE = (round((BOUNDS[2] - BOUNDS[0] + 2.0) / RES) + 1, round((BOUNDS[3] - BOUNDS[1] + 2.0) / RES) + 1)
+SIZE = (round((BOUNDS[2] - BOUNDS[0] + 2.0) / RES) + 1,
+        round((BOUNDS[3] - BOUNDS[1] + 2.0) / RES) + 1)
 
 
 def _map(scans, poses: np.ndarray) -> GridMap:
     """The exact kernel's map of the scans at ``poses`` (the build's insertion, on a fixed grid
     whose cell centres lie on the walls, as tests/test_accuracy.py lays it out)."""
     grid = OccupancyGrid.from_corner(SIZE[0], SIZE[1], RES, ORIGIN)
-    for scan, (x, y, yaw) in zip(scans, poses):
+    for scan, (x, y, yaw) in zip(scans, poses, strict=True):
         grid.insert_scan((x, y, yaw), scan.angles, scan.ranges, range_min=scan.range_min,
                          range_max=scan.range_max)
     return grid.to_map(margin_cells=0, crop=False)

@@ -87,16 +87,16 @@ def test_branch_and_bound_finds_the_exhaustive_optimum(seed: int, dx: float, dy:
     assert found[3] == pytest.approx(brute[3], abs=1e-12)
     # the same candidate unless two score exactly the same
     if found[:3] != brute[:3]:
-        from gridmap_cli.slam.matching import exhaustive_search as _ex
-        single = point_cells(scan, found[1] * RES, found[2] * RES, 0.0, angles[found[0]:found[0] + 1],
+        a = found[0]
+        single = point_cells(scan, found[1] * RES, found[2] * RES, angles[a], np.zeros(1),
                              1 / RES, *grid.offset)
-        assert _ex(grid.field, single, 0)[3] == pytest.approx(brute[3], abs=1e-12)
+        assert exhaustive_search(grid.field, single, 0)[3] == pytest.approx(brute[3], abs=1e-12)
 
 
 def test_branch_and_bound_gives_up_below_the_minimum_score() -> None:
     grid = LikelihoodGrid(RES, 0.05)
     grid.insert(_room(1))
-    far = (_room(1) + [30.0, 30.0]).astype(np.float32)  # nothing of it lands on the grid
+    far = ([*_room(1), 30.0, 30.0]).astype(np.float32)  # nothing of it lands on the grid
     cells = point_cells(far, 0.0, 0.0, 0.0, np.zeros(1), 1 / RES, *grid.offset)
     assert bnb_search(max_pyramid(grid.field, 3), cells, 8, 0.1)[3] == -1.0
 

@@ -11,7 +11,7 @@ import numpy as np
 from gridmap_cli.slam import correct_trajectory
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from bench_correct import posed_scans, read_relations, relation_errors  # noqa: E402
+from bench_correct import posed_scans, read_relations, relation_errors
 
 SCANS = 4000  # the first 13 minutes of 45: one tour of the lab, loops included
 
@@ -29,12 +29,13 @@ def test_intel_relations_error_after_correction(real_logs: Path) -> None:
     p = result.poses
     stamps = p.stamp_ns / 1e9
     relations = read_relations(real_logs / "relations" / "intel.relations")
-    inside = (relations[:, :2].min(axis=1) >= stamps[0]) & (relations[:, :2].max(axis=1) <= stamps[-1])
+    inside = ((relations[:, :2].min(axis=1) >= stamps[0])
+              & (relations[:, :2].max(axis=1) <= stamps[-1]))
     relations = relations[inside]
     assert len(relations) > 500
     trans, rot = relation_errors(stamps, p.x, p.y, p.yaw, relations)
     odo = np.asarray(odometry)
-    raw_trans, raw_rot = relation_errors(stamps, odo[:, 0], odo[:, 1], odo[:, 2], relations)
+    raw_trans, _ = relation_errors(stamps, odo[:, 0], odo[:, 1], odo[:, 2], relations)
     # measured (see benchmarks/README.md): odometry MEASURED_RAW, corrected MEASURED
     assert raw_trans.mean() > 0.5
     assert trans.mean() < 0.04 and rot.mean() < 0.6
