@@ -77,7 +77,7 @@ def correct_trajectory(posed_scans: Iterable[PosedScan],
     _failed_stretches(slam, stats)
 
     t0 = time.perf_counter()
-    sequential = _sequential_edges(slam, settings)
+    sequential = _sequential_edges(slam, settings, stats)
     estimate, accepted = _close_loops(slam, sequential, settings, stats, report)
     stats.loops_accepted = len(accepted)
     stats.add_time("loops and optimisation", time.perf_counter() - t0)
@@ -95,8 +95,16 @@ def correct_trajectory(posed_scans: Iterable[PosedScan],
                             stats, closures)
 
 
-def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings) -> list[Edge]:
-    """Local SLAM's increments between consecutive keyframes (looser where matching failed)."""
+def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings,
+                      stats: CorrectionStats | None = None) -> list[Edge]:
+    """Local SLAM's increments between consecutive keyframes (looser where matching failed),
+    and, with odometry, the odometry's increments too, weighted by how well they agree.
+
+    The odometry's noise is not a parameter: it is measured on the log, as the robust
+    spread (1.4826 MAD) of the difference between its increments and local SLAM's. Good
+    odometry (a small spread) then holds local SLAM where scans match poorly; bad odometry
+    (a large spread) weighs nothing next to the scans.
+    """
     k = slam.keyframes
     edges = []
     for i in range(1, len(k)):
@@ -104,6 +112,17 @@ def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings) -> list[Edg
         edges.append(Edge(i - 1, i, between(k.local[i - 1], k.local[i]),
                           settings.sequential_sigma * loose,
                           settings.sequential_angle_sigma * loose))
+    if not settings.odometry or not settings.odometry_edges or len(k) < 10:
+        return edges
+    odo = [between(k.odometry[i - 1], k.odometry[i]) for i in range(1, len(k))]
+    off = np.asarray([between(o, e.measured) for o, e in zip(odo, edges, strict=True)])
+    scale = 1.4826 * settings.odometry_doubt
+    sigma = max(scale * float(np.median(np.hypot(off[:, 0], off[:, 1]))), 1e-3)
+    angle_sigma = max(scale * settings.odometry_angle_doubt
+                      * float(np.median(np.abs(off[:, 2]))), 1e-4)
+    if stats is not None:
+        stats.odometry_sigma = (sigma, angle_sigma)
+    edges += [Edge(i - 1, i, odo[i - 1], sigma, angle_sigma) for i in range(1, len(k))]
     return edges
 
 
@@ -168,7 +187,7 @@ def _close_loops(slam: LocalSlam, sequential: list[Edge], settings: CorrectionSe
         if pending and (pending >= s.optimise_every or k - solved_at >= s.optimise_gap
                         or (urgent and k - solved_at >= s.urgent_gap)):
             t0 = time.perf_counter()
-            edges = sequential[:k]
+            edges = [e for e in sequential if e.b <= k]
             part, accepted, rejected, error = _solve(estimate[: k + 1], edges, accepted, s,
                                                      final=False)
             estimate[: k + 1] = part

@@ -61,7 +61,7 @@ class LoopMatcher:
         s = self.settings
         submap = self.submaps[number]
         grid = build_grid(self.keyframes, submap.first, submap.last, s.resolution, s.sigma,
-                          s.fill_gap)
+                          s.loop_fill_gap)
         pyramid = max_pyramid(grid.field, s.loop_depth)
         self._cache[number] = (grid, pyramid)
         if len(self._cache) > _CACHED_SUBMAPS:

@@ -26,7 +26,7 @@ class CorrectionSettings:
         min_range, max_range: returns outside this band are not matched.
         voxel: points are thinned to keep consecutive ones at least this far apart.
         fill_gap: submaps fill the wall between consecutive points closer than this
-            (0: points only).
+            (0: points only), ``loop_fill_gap`` in the grids of the loop search.
         keyframe_distance, keyframe_angle, keyframe_seconds: a scan becomes a keyframe
             (a graph node, inserted into the submaps) when it moved this far, turned this
             much, or this long passed since the last keyframe (Cartographer's motion filter).
@@ -66,6 +66,10 @@ class CorrectionSettings:
             this many keyframes after the last solve when a closure came since;
         urgent_gap: and this many keyframes after the last solve when a closure disagreed
             with the estimate by more than the allowed residual.
+        odometry_edges: whether the graph also holds the odometry's increments (with a
+            noise measured on the log, see :mod:`~gridmap_cli.slam.correction`),
+            ``odometry_doubt`` times that noise (``odometry_angle_doubt`` more in heading:
+            a heading error grows into position error with every metre).
         sequential_sigma, sequential_angle_sigma: noise of the local-SLAM increments between
             consecutive keyframes, per keyframe step.
         loop_sigma, loop_angle_sigma: noise of a loop closure.
@@ -81,6 +85,7 @@ class CorrectionSettings:
     max_range: float = 30.0
     voxel: float = 0.05
     fill_gap: float = 0.0
+    loop_fill_gap: float = 0.0
     keyframe_distance: float = 0.2
     keyframe_angle: float = math.radians(2.0)
     keyframe_seconds: float = 5.0
@@ -112,6 +117,9 @@ class CorrectionSettings:
     optimise_every: int = 100
     optimise_gap: int = 300
     urgent_gap: int = 30
+    odometry_edges: bool = True
+    odometry_doubt: float = 1.0
+    odometry_angle_doubt: float = 1.0
     sequential_sigma: float = 0.02
     sequential_angle_sigma: float = math.radians(0.5)
     loop_sigma: float = 0.05
@@ -160,6 +168,7 @@ class CorrectionStats:
     loops_accepted: int = 0
     loops_rejected: int = 0
     final_error: float = math.nan
+    odometry_sigma: tuple[float, float] | None = None
     seconds: dict[str, float] = field(default_factory=dict)
     failed_stretches: list[tuple[int, int]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)

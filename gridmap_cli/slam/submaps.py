@@ -24,47 +24,54 @@ from gridmap_cli.slam.poses import Pose
 def to_world(points: PointArray, pose: Pose) -> NDArray[np.float64]:
     """``(n, 2)`` points in a frame at ``pose``, in world coordinates (float64)."""
     c, s = np.cos(pose[2]), np.sin(pose[2])
-    p = points.astype(np.float64)
+    p = np.asarray(points, dtype=np.float64)
     return np.stack([pose[0] + c * p[:, 0] - s * p[:, 1],
                      pose[1] + s * p[:, 0] + c * p[:, 1]], axis=1)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def fill_walls(points: NDArray[np.float64], max_gap: float, step: float) -> NDArray[np.float64]:
-    """The points plus points every ``step`` between consecutive ones under ``max_gap`` apart.
+def fill_walls(points: NDArray[np.float32], max_gap: float, step: float,
+               slant: float) -> NDArray[np.float64]:
+    """The points (base frame) plus points every ``step`` between neighbours on one surface.
 
     A wall seen from far is a row of dots a beam step apart; a grid of dots scores a scan
-    from another pose (whose beams hit the wall elsewhere) as if nothing were there.
+    from another pose (whose beams hit the wall elsewhere) as if nothing were there. Two
+    consecutive points are taken as one surface when their gap is under ``max_gap`` and
+    under ``slant`` times the arc ``r Δθ`` between them (at most ``acos(1/slant)`` of
+    incidence): a depth jump (a doorway, a person before a wall) is never filled.
     """
     n = points.shape[0]
+    fill = np.zeros(n, dtype=np.int64)
     extra = 0
     for k in range(1, n):
-        d = math.hypot(points[k, 0] - points[k - 1, 0], points[k, 1] - points[k - 1, 1])
+        ax, ay = points[k - 1, 0], points[k - 1, 1]
+        bx, by = points[k, 0], points[k, 1]
+        d = math.hypot(bx - ax, by - ay)
         if step < d <= max_gap:
-            extra += int(d / step)
+            r = 0.5 * (math.hypot(ax, ay) + math.hypot(bx, by))
+            arc = r * abs(math.atan2(ax * by - ay * bx, ax * bx + ay * by))
+            if d <= slant * arc:
+                fill[k] = int(d / step)
+                extra += fill[k]
     out = np.empty((n + extra, 2))
     m = 0
     for k in range(n):
-        if k > 0:
-            dx, dy = points[k, 0] - points[k - 1, 0], points[k, 1] - points[k - 1, 1]
-            d = math.hypot(dx, dy)
-            if step < d <= max_gap:
-                parts = int(d / step)
-                for q in range(1, parts + 1):
-                    t = q / (parts + 1)
-                    out[m, 0] = points[k - 1, 0] + t * dx
-                    out[m, 1] = points[k - 1, 1] + t * dy
-                    m += 1
+        for q in range(1, fill[k] + 1):
+            t = q / (fill[k] + 1)
+            out[m, 0] = points[k - 1, 0] + t * (points[k, 0] - points[k - 1, 0])
+            out[m, 1] = points[k - 1, 1] + t * (points[k, 1] - points[k - 1, 1])
+            m += 1
         out[m, 0], out[m, 1] = points[k, 0], points[k, 1]
         m += 1
     return out
 
 
-def map_points(points: PointArray, pose: Pose, max_gap: float, step: float
-               ) -> NDArray[np.float64]:
-    """A keyframe's points as a submap takes them: in the world, walls filled."""
-    world = to_world(points, pose)
-    return fill_walls(world, max_gap, step) if max_gap > 0 and len(world) else world
+def map_points(points: PointArray, pose: Pose, max_gap: float, step: float,
+               slant: float = 2.5) -> NDArray[np.float64]:
+    """A keyframe's points as a submap takes them: walls filled, in the world."""
+    if max_gap > 0 and len(points):
+        return to_world(fill_walls(points, max_gap, step, slant), pose)
+    return to_world(points, pose)
 
 
 @dataclass
