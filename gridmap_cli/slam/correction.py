@@ -37,7 +37,7 @@ from gridmap_cli.slam.settings import (
     CorrectionStats,
     LoopClosure,
 )
-from gridmap_cli.slam.submaps import Submap
+from gridmap_cli.slam.submaps import Keyframes, Submap
 
 ProgressCallback = Callable[[str, int, "int | None"], None]
 
@@ -88,7 +88,7 @@ def correct_trajectory(posed_scans: Iterable[PosedScan],
     stamps = np.asarray(links.stamp_ns, dtype=np.int64)
     closures = [LoopClosure(keyframes.scan_index[c.anchor], keyframes.scan_index[c.keyframe],
                             keyframes.stamp_ns[c.anchor], keyframes.stamp_ns[c.keyframe],
-                            c.score) for c in accepted]
+                            c.relative, c.score) for c in accepted]
     if not accepted and len(keyframes) > settings.submap_keyframes:
         stats.warnings.append("no loop closure found: the trajectory is local SLAM's alone")
     return CorrectionResult(CorrectedPoses(stamps, poses[:, 0], poses[:, 1], poses[:, 2]),
@@ -97,13 +97,16 @@ def correct_trajectory(posed_scans: Iterable[PosedScan],
 
 def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings,
                       stats: CorrectionStats | None = None) -> list[Edge]:
-    """Local SLAM's increments between consecutive keyframes (looser where matching failed),
-    and, with odometry, the odometry's increments too, weighted by how well they agree.
+    """The chain's edges: local SLAM's increments, and the odometry's, weighted by agreement.
+
+    Local SLAM's increments join consecutive keyframes (looser where matching failed).
 
     The odometry's noise is not a parameter: it is measured on the log, as the robust
-    spread (1.4826 MAD) of the difference between its increments and local SLAM's. Good
-    odometry (a small spread) then holds local SLAM where scans match poorly; bad odometry
-    (a large spread) weighs nothing next to the scans.
+    spread (1.4826 MAD) of the difference between its increments and local SLAM's over
+    spans of ``odometry_span`` keyframes (long enough for a scale error or a heading bias
+    to show, which per-step differences hide in the noise). Good odometry (a small spread)
+    then holds local SLAM where scans match poorly; bad odometry (a large spread) weighs
+    nothing next to the scans.
     """
     k = slam.keyframes
     edges = []
@@ -112,18 +115,35 @@ def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings,
         edges.append(Edge(i - 1, i, between(k.local[i - 1], k.local[i]),
                           settings.sequential_sigma * loose,
                           settings.sequential_angle_sigma * loose))
-    if not settings.odometry or not settings.odometry_edges or len(k) < 10:
+    if not settings.odometry or not settings.odometry_edges or len(k) < 3 * settings.odometry_span:
         return edges
-    odo = [between(k.odometry[i - 1], k.odometry[i]) for i in range(1, len(k))]
-    off = np.asarray([between(o, e.measured) for o, e in zip(odo, edges, strict=True)])
-    scale = 1.4826 * settings.odometry_doubt
-    sigma = max(scale * float(np.median(np.hypot(off[:, 0], off[:, 1]))), 1e-3)
-    angle_sigma = max(scale * settings.odometry_angle_doubt
-                      * float(np.median(np.abs(off[:, 2]))), 1e-4)
+    span = settings.odometry_span
+    pairs = list(range(0, len(k) - span, span))
+    odo = [between(k.odometry[i], k.odometry[i + span]) for i in pairs]
+    sigma, angle_sigma = _disagreement(k, span)
+    long_span = 10 * span
+    if len(k) > 3 * long_span:
+        # a bias (scale, heading) grows linearly with the span, noise with its root: take
+        # the noise that explains the disagreement over ten spans as well
+        long_sigma, long_angle = _disagreement(k, long_span)
+        sigma = max(sigma, long_sigma / math.sqrt(10.0))
+        angle_sigma = max(angle_sigma, long_angle / math.sqrt(10.0))
+    sigma = max(settings.odometry_doubt * sigma, 1e-3)
+    angle_sigma = max(settings.odometry_doubt * settings.odometry_angle_doubt * angle_sigma,
+                      1e-4)
     if stats is not None:
         stats.odometry_sigma = (sigma, angle_sigma)
-    edges += [Edge(i - 1, i, odo[i - 1], sigma, angle_sigma) for i in range(1, len(k))]
+    edges += [Edge(i, i + span, o, sigma, angle_sigma) for i, o in zip(pairs, odo, strict=True)]
     return edges
+
+
+def _disagreement(k: Keyframes, span: int) -> tuple[float, float]:
+    """Robust spread (1.4826 MAD) of odometry against local SLAM over ``span`` keyframes."""
+    off = np.asarray([between(between(k.odometry[i], k.odometry[i + span]),
+                              between(k.local[i], k.local[i + span]))
+                      for i in range(0, len(k) - span, span)])
+    return (1.4826 * float(np.median(np.hypot(off[:, 0], off[:, 1]))),
+            1.4826 * float(np.median(np.abs(off[:, 2]))))
 
 
 def _close_loops(slam: LocalSlam, sequential: list[Edge], settings: CorrectionSettings,

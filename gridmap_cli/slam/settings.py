@@ -66,7 +66,8 @@ class CorrectionSettings:
             this many keyframes after the last solve when a closure came since;
         urgent_gap: and this many keyframes after the last solve when a closure disagreed
             with the estimate by more than the allowed residual.
-        odometry_edges: whether the graph also holds the odometry's increments (with a
+        odometry_edges: whether the graph also holds the odometry's increments over
+            ``odometry_span`` keyframes (with a
             noise measured on the log, see :mod:`~gridmap_cli.slam.correction`),
             ``odometry_doubt`` times that noise (``odometry_angle_doubt`` more in heading:
             a heading error grows into position error with every metre).
@@ -118,6 +119,7 @@ class CorrectionSettings:
     optimise_gap: int = 300
     urgent_gap: int = 30
     odometry_edges: bool = True
+    odometry_span: int = 10
     odometry_doubt: float = 1.0
     odometry_angle_doubt: float = 1.0
     sequential_sigma: float = 0.02
@@ -146,14 +148,16 @@ class CorrectedPoses:
 class LoopClosure:
     """An accepted loop closure: keyframe ``scan_b`` matched into the submap of ``scan_a``.
 
-    ``scan_a``/``scan_b`` are input scan indices (``scan_a`` the submap's anchor), with
-    their stamps; ``score`` the match's mean likelihood.
+    ``scan_a``/``scan_b`` are input scan indices (``scan_a`` the submap's anchor, its
+    first keyframe), with their stamps; ``relative`` the matched base pose of ``scan_b``
+    seen from ``scan_a``'s (``(x, y, yaw)``); ``score`` the match's mean likelihood.
     """
 
     scan_a: int
     scan_b: int
     stamp_a_ns: int
     stamp_b_ns: int
+    relative: tuple[float, float, float]
     score: float
 
 

@@ -96,7 +96,7 @@ def test_branch_and_bound_finds_the_exhaustive_optimum(seed: int, dx: float, dy:
 def test_branch_and_bound_gives_up_below_the_minimum_score() -> None:
     grid = LikelihoodGrid(RES, 0.05)
     grid.insert(_room(1))
-    far = ([*_room(1), 30.0, 30.0]).astype(np.float32)  # nothing of it lands on the grid
+    far = (_room(1) + np.array([30.0, 30.0])).astype(np.float32)  # all off the grid
     cells = point_cells(far, 0.0, 0.0, 0.0, np.zeros(1), 1 / RES, *grid.offset)
     assert bnb_search(max_pyramid(grid.field, 3), cells, 8, 0.1)[3] == -1.0
 
