@@ -80,7 +80,8 @@ def correct_trajectory(posed_scans: Iterable[PosedScan],
     sequential = _sequential_edges(slam, settings, stats)
     estimate, accepted = _close_loops(slam, sequential, settings, stats, report)
     stats.loops_accepted = len(accepted)
-    stats.add_time("loops and optimisation", time.perf_counter() - t0)
+    # the loop search is what the closing took beyond its solves
+    stats.add_time("loop search", time.perf_counter() - t0 - stats.seconds.get("optimisation", 0))
 
     links = slam.links
     kf = np.asarray(links.keyframe, dtype=np.int64)

@@ -167,3 +167,21 @@ def test_without_gtsam_correction_says_how_to_install_it(monkeypatch) -> None:
     with pytest.raises(ParameterError, match=r"pip install 'gridmap-cli\[correct\]'") as info:
         correct_trajectory(iter([]))
     assert info.value.exit_code == 2
+
+
+def test_progress_and_statistics_name_every_stage() -> None:
+    scans, _ = simulated_run(300)
+    seen: list[tuple[str, int, int | None]] = []
+    result = correct_trajectory(scans, on_progress=lambda *a: seen.append(a))
+    stages = {stage for stage, _, _ in seen}
+    assert {"matching", "loop search", "optimisation"} <= stages
+    # every stage ends complete, counts never exceed their totals
+    for stage in ("matching", "loop search", "optimisation"):
+        last = [(d, t) for s, d, t in seen if s == stage][-1]
+        assert last[1] is not None and last[0] == last[1]
+    assert all(t is None or 0 <= d <= t for _, d, t in seen)
+    assert set(result.stats.seconds) == {"matching", "loop search", "optimisation"}
+    summary = result.stats.summary()
+    assert f"{result.stats.keyframes} keyframes" in summary and "loop closures" in summary
+    as_dict = result.stats.as_dict()
+    assert as_dict["loop_closures"]["accepted"] == len(result.loop_closures)
