@@ -18,7 +18,6 @@ Scans between keyframes keep their matched pose relative to their keyframe.
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
 from collections.abc import Callable, Iterable
@@ -272,7 +271,9 @@ def _solve(estimate: np.ndarray, sequential: list[Edge], candidates: list[Candid
     """
     kept = list(candidates)
     dropped = 0
-    for rounds in itertools.count():
+    rounds = -1
+    while True:
+        rounds += 1
         edges = sequential + [Edge(c.anchor, c.keyframe, c.relative, settings.loop_sigma,
                                    settings.loop_angle_sigma, settings.huber) for c in kept]
         poses, error = optimise(estimate, edges)

@@ -11,12 +11,14 @@ the next solve by rebuilding the graph (cheap: a few thousand factors).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from gridmap_cli.errors import ParameterError
 from gridmap_cli.slam.poses import Pose, PoseArray
 
+gtsam: Any
 try:
     import gtsam
 except ImportError:  # pragma: no cover - exercised only without the extra
@@ -57,7 +59,7 @@ def optimise(initial: PoseArray, edges: list[Edge], iterations: int = 100
     prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-4, 1e-4, 1e-5]))
     x0, y0, a0 = initial[0]
     graph.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(float(x0), float(y0), float(a0)), prior))
-    models: dict[tuple[float, float, float], object] = {}
+    models: dict[tuple[float, float, float], Any] = {}
     for e in edges:
         key = (e.sigma, e.angle_sigma, e.robust)
         model = models.get(key)

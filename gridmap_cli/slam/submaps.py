@@ -21,7 +21,7 @@ from gridmap_cli.slam.points import PointArray
 from gridmap_cli.slam.poses import Pose
 
 
-def to_world(points: PointArray, pose: Pose) -> NDArray[np.float64]:
+def to_world(points: NDArray[np.floating], pose: Pose) -> NDArray[np.float64]:
     """``(n, 2)`` points in a frame at ``pose``, in world coordinates (float64)."""
     c, s = np.cos(pose[2]), np.sin(pose[2])
     p = np.asarray(points, dtype=np.float64)
