@@ -23,16 +23,13 @@ Kernels are compiled with ``cache=True``, ``nogil``, no fastmath (as
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-_JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 
-
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def point_cells(points: NDArray[np.float32], x: float, y: float, yaw: float,
                 angles: NDArray[np.float64], inv_res: float, ox: int, oy: int
                 ) -> NDArray[np.int32]:
@@ -48,7 +45,7 @@ def point_cells(points: NDArray[np.float32], x: float, y: float, yaw: float,
     return out
 
 
-@numba.njit(**_JIT, inline="always")
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _cell_score(grid: NDArray[np.float32], cells: NDArray[np.int32], a: int, dx: int,
                 dy: int) -> float:
     height, width = grid.shape
@@ -61,7 +58,7 @@ def _cell_score(grid: NDArray[np.float32], cells: NDArray[np.int32], a: int, dx:
     return total / max(cells.shape[1], 1)
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def exhaustive_search(field: NDArray[np.float32], cells: NDArray[np.int32],
                       window: int) -> tuple[int, int, int, float]:
     """The best ``(angle index, dx, dy, score)`` over every candidate (first best on ties)."""
@@ -75,7 +72,7 @@ def exhaustive_search(field: NDArray[np.float32], cells: NDArray[np.int32],
     return best
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def bnb_search(pyramid: NDArray[np.float32], cells: NDArray[np.int32], window: int,
                min_score: float) -> tuple[int, int, int, float]:
     """Branch and bound: the best ``(angle index, dx, dy, score)`` scoring above ``min_score``.
@@ -157,7 +154,7 @@ def bnb_search(pyramid: NDArray[np.float32], cells: NDArray[np.int32], window: i
     return best_a, best_dx, best_dy, best
 
 
-@numba.njit(**_JIT, inline="always")
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _cubic(p0: float, p1: float, p2: float, p3: float, t: float) -> tuple[float, float]:
     """Catmull-Rom (Keys, a = -0.5) interpolation between ``p1`` and ``p2``: value, slope."""
     a = 0.5 * (p2 - p0)
@@ -166,15 +163,15 @@ def _cubic(p0: float, p1: float, p2: float, p3: float, t: float) -> tuple[float,
     return p1 + t * (a + t * (b + t * c)), a + t * (2.0 * b + 3.0 * t * c)
 
 
-@numba.njit(**_JIT, inline="always")
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _at(field: NDArray[np.float32], i: int, j: int) -> float:
     """``field[j, i]``, 0 outside."""
     if 0 <= i < field.shape[1] and 0 <= j < field.shape[0]:
-        return field[j, i]
+        return float(field[j, i])
     return 0.0
 
 
-@numba.njit(**_JIT, inline="always")
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _row(field: NDArray[np.float32], i0: int, j: int, t: float) -> tuple[float, float]:
     """Cubic interpolation along row ``j`` between columns ``i0`` and ``i0 + 1``."""
     if 1 <= i0 < field.shape[1] - 2 and 0 <= j < field.shape[0]:
@@ -183,7 +180,7 @@ def _row(field: NDArray[np.float32], i0: int, j: int, t: float) -> tuple[float, 
                   _at(field, i0 + 2, j), t)
 
 
-@numba.njit(**_JIT, inline="always")
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _bicubic(field: NDArray[np.float32], u: float, v: float) -> tuple[float, float, float]:
     """Value and gradient (per cell) of the grid, bicubic between cell centres, 0 outside.
 
@@ -202,7 +199,7 @@ def _bicubic(field: NDArray[np.float32], u: float, v: float) -> tuple[float, flo
     return value, du, dv
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _solve3(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
     """Solve the 3 x 3 system ``a x = b`` by Cramer's rule (``a`` symmetric positive)."""
     det = (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1])
@@ -221,7 +218,7 @@ def _solve3(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float6
     return x
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _evaluate(field: NDArray[np.float32], inv_res: float, ox: int, oy: int,
               points: NDArray[np.float32], pose: NDArray[np.float64],
               start: NDArray[np.float64], scale: float, prior: NDArray[np.float64]
@@ -259,7 +256,7 @@ def _evaluate(field: NDArray[np.float32], inv_res: float, ox: int, oy: int,
     return cost, g, h, h_pts, mean / max(n, 1)
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def refine(field: NDArray[np.float32], inv_res: float, ox: int, oy: int,
            points: NDArray[np.float32], start: NDArray[np.float64], w_occupied: float,
            w_translation: float, w_rotation: float, iterations: int

@@ -6,9 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-from gridmap_cli.build.pipeline import PoseSettings, build_map
-from gridmap_cli.build.planning import plan_log
 from gridmap_cli.core.records import Pose2D
+from gridmap_cli.mapping.pipeline import PoseSettings, build_map
+from gridmap_cli.mapping.pipeline import posed_scans as log_pass
+from gridmap_cli.mapping.planning import plan_log
+from gridmap_cli.mapping.settings import BuildStats
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.registry import open_log
 from gridmap_cli.slam import CorrectionSettings, correct_trajectory
@@ -20,8 +22,7 @@ FIXED = PoseSettings(fixed_pose=Pose2D(0.0, 0.0, 0.0))
 def _scans(path: Path):
     options = ReadOptions()
     with open_log(path, options, None) as reader:
-        reader.options, resolver = plan_log(reader, FIXED, options)
-        yield from resolver.resolve(reader.events())
+        yield from log_pass(reader, plan_log(reader, FIXED, options), BuildStats())
 
 
 def test_a_scan_only_bag_gets_a_crisp_map_from_matching_alone(real_logs: Path,
