@@ -61,6 +61,7 @@ class LocalSlam:
         self.links = ScanLinks()
         self._previous: Pose | None = None
         self._previous_odometry: Pose | None = None
+        self._odometry_anchor: Pose | None = None
         self._velocity: Pose = (0.0, 0.0, 0.0)
         self._last_stamp = 0
 
@@ -84,7 +85,13 @@ class LocalSlam:
         pose = outcome.pose
         if self._previous is not None:
             self._velocity = between(self._previous, pose) if outcome.ok else (0.0, 0.0, 0.0)
-        self._previous, self._previous_odometry = pose, odometry
+        self._previous = pose
+        last = self._previous_odometry
+        if last is None or odometry != last:
+            # odometry that stalls repeats its last pose and then jumps by all the motion
+            # since (seen in mit-csail): predict from the pose it last moved at, so that
+            # the motion matched during the stall is not counted twice
+            self._odometry_anchor, self._previous_odometry = pose, odometry
         if self._is_keyframe(pose, scan.scan.stamp_ns):
             k = self.keyframes.add(points, pose, odometry, scan.scan.stamp_ns, index, outcome.ok)
             self._insert(k, points, pose)
@@ -104,7 +111,12 @@ class LocalSlam:
     def _predict(self, odometry: Pose) -> Pose:
         assert self._previous is not None and self._previous_odometry is not None
         if self.settings.odometry:
-            return compose(self._previous, between(self._previous_odometry, odometry))
+            assert self._odometry_anchor is not None
+            stalled = between(self._odometry_anchor, self._previous)
+            if not self._is_motion(stalled):
+                # a stop, not a stall: the matches' jitter while standing is not motion
+                return compose(self._previous, between(self._previous_odometry, odometry))
+            return compose(self._odometry_anchor, between(self._previous_odometry, odometry))
         return compose(self._previous, self._velocity)
 
     def _match(self, points: np.ndarray, prediction: Pose, narrow: bool) -> MatchOutcome:
@@ -149,6 +161,12 @@ class LocalSlam:
             if weakest < s.min_constraint:
                 return MatchOutcome(prediction, False, score, "degenerate")
         return MatchOutcome(result, True, score)
+
+    def _is_motion(self, motion: Pose) -> bool:
+        """Whether ``motion`` is as large as the motion filter's thresholds."""
+        s = self.settings
+        return (math.hypot(motion[0], motion[1]) >= s.keyframe_distance
+                or abs(wrap(motion[2])) >= s.keyframe_angle)
 
     def _is_keyframe(self, pose: Pose, stamp_ns: int) -> bool:
         s = self.settings

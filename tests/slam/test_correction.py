@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from functools import cache
 
 import numpy as np
@@ -11,7 +12,8 @@ import pytest
 from gridmap_cli.core.grid import OccupancyGrid
 from gridmap_cli.core.records import GridMap
 from gridmap_cli.slam import CorrectionResult, CorrectionSettings, correct_trajectory
-from gridmap_cli.slam.poses import between
+from gridmap_cli.slam.local_slam import LocalSlam
+from gridmap_cli.slam.poses import between, compose
 from sample_logs.simulator import BOUNDS, truth_grid
 from tests.helpers_maps import dilate, known, occupied
 from tests.slam.helpers import (
@@ -185,3 +187,30 @@ def test_progress_and_statistics_name_every_stage() -> None:
     assert f"{result.stats.keyframes} keyframes" in summary and "loop closures" in summary
     as_dict = result.stats.as_dict()
     assert as_dict["loop_closures"]["accepted"] == len(result.loop_closures)
+
+
+def test_odometry_that_stalls_and_then_jumps_is_not_counted_twice() -> None:
+    # odometry that repeats its last pose for a few scans and then jumps by all the motion
+    # since (mit-csail does this in a turn): the motion matched during the stall must not
+    # be added again when the odometry catches up
+    scans, truth = simulated_run(600, noise_per_m=0.0, scale_error=0.0, heading_bias=0.0)
+    turn = np.abs(np.angle(np.exp(1j * np.diff(truth[:, 2]))))
+    start = int(np.flatnonzero(turn > math.radians(2.0))[40])
+    stalled = list(scans)
+    for i in range(start + 1, start + 6):  # five scans with the odometry stuck
+        stalled[i] = replace(scans[i], base_pose=scans[start].base_pose,
+                             sensor_pose=scans[start].sensor_pose)
+    slam = LocalSlam(CorrectionSettings())
+    for scan in stalled[: start + 30]:
+        slam.add(scan)
+    links = slam.links
+    end = start + 29
+    kf = slam.keyframes.local[links.keyframe[end]]
+    got = between(compose(slam.keyframes.local[links.keyframe[start]],
+                          links.relative[start]), compose(kf, links.relative[end]))
+    true = between(tuple(truth[start]), tuple(truth[end]))
+    off = between(true, got)
+    # the robot moved during the stall: more than the matching window
+    assert math.hypot(*(truth[start + 6, :2] - truth[start, :2])) > 0.2
+    assert math.hypot(off[0], off[1]) < 0.05
+    assert abs(math.degrees(off[2])) < 1.0
