@@ -59,15 +59,15 @@ TODAY = {
 
 def posed_scans(path: Path) -> Iterator:
     """The bag's scans with their resolved poses, exactly as ``gridmap build`` gets them."""
-    from gridmap_cli.build.planning import plan_log
-    from gridmap_cli.build.settings import PoseSettings
+    from gridmap_cli.mapping.pipeline import posed_scans as log_pass
+    from gridmap_cli.mapping.planning import plan_log
+    from gridmap_cli.mapping.settings import BuildStats, PoseSettings
     from gridmap_cli.readers.base import ReadOptions
     from gridmap_cli.readers.registry import open_log
 
     options = ReadOptions()
     with open_log(path, options, None) as reader:
-        reader.options, resolver = plan_log(reader, PoseSettings(), options)
-        yield from resolver.resolve(reader.events())
+        yield from log_pass(reader, plan_log(reader, PoseSettings(), options), BuildStats())
 
 
 def read_relations(path: Path) -> np.ndarray:
@@ -140,7 +140,7 @@ def main() -> int:
         result = None
         if args.raw_only:
             for scan in posed_scans(REAL / "ros1_bags" / bag):
-                odometry.append((scan.stamp_ns, scan.base_pose.x, scan.base_pose.y,
+                odometry.append((scan.scan.stamp_ns, scan.base_pose.x, scan.base_pose.y,
                                  scan.base_pose.yaw))
                 m = scan.base_pose.inverse().compose(scan.sensor_pose)
                 mount = (m.x, m.y, m.yaw)
@@ -150,7 +150,7 @@ def main() -> int:
             def tap(scans, odometry=odometry):
                 nonlocal mount
                 for scan in scans:
-                    odometry.append((scan.stamp_ns, scan.base_pose.x, scan.base_pose.y,
+                    odometry.append((scan.scan.stamp_ns, scan.base_pose.x, scan.base_pose.y,
                                      scan.base_pose.yaw))
                     m = scan.base_pose.inverse().compose(scan.sensor_pose)
                     mount = (m.x, m.y, m.yaw)

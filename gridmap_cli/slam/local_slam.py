@@ -85,15 +85,15 @@ class LocalSlam:
         if self._previous is not None:
             self._velocity = between(self._previous, pose) if outcome.ok else (0.0, 0.0, 0.0)
         self._previous, self._previous_odometry = pose, odometry
-        if self._is_keyframe(pose, scan.stamp_ns):
-            k = self.keyframes.add(points, pose, odometry, scan.stamp_ns, index, outcome.ok)
+        if self._is_keyframe(pose, scan.scan.stamp_ns):
+            k = self.keyframes.add(points, pose, odometry, scan.scan.stamp_ns, index, outcome.ok)
             self._insert(k, points, pose)
         k = len(self.keyframes) - 1
-        self.links.stamp_ns.append(scan.stamp_ns)
+        self.links.stamp_ns.append(scan.scan.stamp_ns)
         self.links.keyframe.append(k)
         self.links.relative.append(between(self.keyframes.local[k], pose))
         self.links.failed.append(not outcome.ok)
-        self._last_stamp = scan.stamp_ns
+        self._last_stamp = scan.scan.stamp_ns
 
     def finish(self) -> None:
         """Close the active submaps (their grids are dropped)."""

@@ -24,10 +24,10 @@ PointArray = NDArray[np.float32]
 def scan_points(scan: PosedScan, min_range: float, max_range: float,
                 voxel: float) -> PointArray:
     """The valid returns of ``scan`` as ``(n, 2)`` float32 points in its base frame."""
-    ranges = np.asarray(scan.ranges, dtype=np.float64)
+    ranges = np.asarray(scan.scan.ranges, dtype=np.float64)
     angles = np.asarray(scan.angles, dtype=np.float64)
-    low = max(scan.range_min, min_range, 1e-6)
-    high = min(scan.range_max, max_range)
+    low = max(scan.scan.range_min, min_range, 1e-6)
+    high = min(scan.scan.range_max, max_range)
     with np.errstate(invalid="ignore"):
         ok = np.isfinite(ranges) & np.isfinite(angles) & (ranges >= low) & (ranges < high)
     r, a = ranges[ok], angles[ok]

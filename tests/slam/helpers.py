@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from gridmap_cli.core.records import Pose2D, PosedScan
+from gridmap_cli.core.records import Pose2D, PosedScan, Scan
 from sample_logs import simulator
 
 MAX_RANGE = 8.0
@@ -30,8 +30,8 @@ def simulated_run(n_scans: int = 600, *, odometry: bool = True, seed: int = 0,
         if i in blind:
             ranges = np.full_like(ranges, math.inf)
         base = Pose2D(ox, oy, oa) if odometry else Pose2D(0.0, 0.0, 0.0)
-        scans.append(PosedScan(simulator.stamp_ns(t), base, base, angles, ranges,
-                               range_min=0.05, range_max=MAX_RANGE))
+        scans.append(PosedScan(Scan(simulator.stamp_ns(t), angles, ranges, range_min=0.05,
+                                    range_max=MAX_RANGE), base, base))
     return scans, np.asarray([p[1:] for p in truth])
 
 

@@ -50,7 +50,7 @@ def test_drifting_odometry_is_corrected_to_centimetres() -> None:
 def test_every_scan_gets_a_pose_in_input_order() -> None:
     scans, _, result = _loop_run()
     assert len(result.poses) == len(scans) == result.stats.scans
-    assert result.poses.stamp_ns.tolist() == [s.stamp_ns for s in scans]
+    assert result.poses.stamp_ns.tolist() == [s.scan.stamp_ns for s in scans]
     assert result.poses.stamp_ns.dtype == np.int64
 
 
@@ -63,10 +63,10 @@ SIZE = (round((BOUNDS[2] - BOUNDS[0] + 2.0) / RES) + 1,
 def _map(scans, poses: np.ndarray) -> GridMap:
     """The exact kernel's map of the scans at ``poses`` (the build's insertion, on a fixed grid
     whose cell centres lie on the walls, as tests/test_accuracy.py lays it out)."""
-    grid = OccupancyGrid.from_corner(SIZE[0], SIZE[1], RES, ORIGIN)
+    grid = OccupancyGrid.from_origin(SIZE[0], SIZE[1], RES, ORIGIN)
     for scan, (x, y, yaw) in zip(scans, poses, strict=True):
-        grid.insert_scan((x, y, yaw), scan.angles, scan.ranges, range_min=scan.range_min,
-                         range_max=scan.range_max)
+        grid.insert_scan((x, y, yaw), scan.angles, scan.scan.ranges,
+                         range_min=scan.scan.range_min, range_max=scan.scan.range_max)
     return grid.to_map(margin_cells=0, crop=False)
 
 
@@ -115,7 +115,7 @@ def test_scans_that_never_match_keep_the_odometry_and_are_reported() -> None:
         # the odometry step, bent only by what the graph spreads along it to close the loop
         assert got == pytest.approx(want, abs=5e-3)
     stretches = result.stats.failed_stretches
-    assert (scans[blind.start].stamp_ns, scans[blind.stop - 1].stamp_ns) in stretches
+    assert (scans[blind.start].scan.stamp_ns, scans[blind.stop - 1].scan.stamp_ns) in stretches
     assert any(f"scans {blind.start}-{blind.stop - 1}" in w and "odometry kept" in w
                for w in result.stats.warnings)
     assert "odometry kept" in result.stats.summary()
