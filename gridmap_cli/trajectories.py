@@ -96,6 +96,21 @@ def _format_arrays(stamps: NDArray[np.int64], poses: NDArray[np.float64]) -> str
     return "\n".join([HEADER, *rows]) + "\n"
 
 
+def format_tum(stamps: NDArray[np.int64], poses: NDArray[np.float64]) -> str:
+    """The TUM text (``t x y z qx qy qz qw``) of planar base poses, for evo and friends.
+
+    ``t`` is the stamp in seconds written exactly to the nanosecond (``1.000000001``);
+    ``z`` is 0 and the quaternion is the yaw's rotation about z:
+    ``(0, 0, sin(yaw/2), cos(yaw/2))``. :func:`read_tum` reads it back.
+    """
+    seconds, nanos = np.divmod(np.asarray(stamps, dtype=np.int64), 1_000_000_000)
+    half = 0.5 * poses[:, 2]
+    rows = map("{}.{:09d} {!r} {!r} 0.0 0.0 0.0 {!r} {!r}".format, seconds.tolist(),
+               nanos.tolist(), poses[:, 0].tolist(), poses[:, 1].tolist(),
+               np.sin(half).tolist(), np.cos(half).tolist())
+    return "".join(f"{row}\n" for row in rows)
+
+
 def write_trajectory_csv(path: str | Path, poses: Iterable[tuple[int, Pose2D]]) -> Path:
     """Write the trajectory CSV to ``path`` atomically; return the path."""
     return write_file_atomic(path, format_trajectory_csv(poses).encode("utf-8"))

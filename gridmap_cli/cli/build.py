@@ -39,6 +39,7 @@ from gridmap_cli.cli.parallel_options import Parallel, parallel_options, run_bui
 if TYPE_CHECKING:
     from gridmap_cli.core.records import Pose2D
     from gridmap_cli.mapping.kernel_process import KernelProcess
+    from gridmap_cli.slam import CorrectionSettings
 
 
 def _scan_topics(ctx: click.Context, param: click.Parameter,
@@ -147,6 +148,13 @@ _pose_options = option_group(
     click.option("--max-gap", default=0.5, type=float,
                  help="Skip scans whose pose would be interpolated across a gap longer "
                       "than this (s)."),
+    click.option("--correct", is_flag=True,
+                 help="Correct the log's poses first (scan matching, loop closure, pose-graph "
+                      "optimisation; one log; needs gridmap-cli[correct]), then build the map "
+                      "at the corrected poses. Also writes PREFIX.trajectory.tum and "
+                      "PREFIX.loops.csv; a scan-only log is posed by scan matching alone. "
+                      "Not with --trajectory, --pose or --workers/--scheduler: rebuild from "
+                      "PREFIX.trajectory.csv for those."),
 )
 """Where the poses come from, and the time window of scans to use."""
 
@@ -183,7 +191,7 @@ def build(
     sensor_offset: Pose2D | None, odom_topic: str | None, pose_source: str,
     fixed_frame: str | None, base_frame: str | None, start_s: float | None,
     end_s: float | None, trajectory: Path | None, fixed_pose: Pose2D | None, max_gap: float,
-    quiet: bool, as_json: bool, parallel: Parallel,
+    correct: bool, quiet: bool, as_json: bool, parallel: Parallel,
 ) -> None:
     """Build an occupancy-grid map from one or more laser-scan logs.
 
@@ -201,7 +209,9 @@ def build(
       gridmap build sample_logs/building.mcap --trajectory floor.trajectory.csv -o clean
       gridmap build sample_logs/building.bag --start 2 --end 8 -r 0.1 -o part
       gridmap build sample_logs/building.mcap sample_logs/building.bag --workers 2 -o /tmp/two
+      gridmap build sample_logs/building.bag --correct -o /tmp/corrected
     """
+    settings = _correction(correct, parallel)
     kernel = _kernel(logs, parallel)  # first: a helper loads the kernel during the imports
     try:
         from gridmap_cli.cli.progress import ProgressLine
@@ -223,8 +233,10 @@ def build(
         )
         extents = Extents(size=size, origin=origin, margin_cells=margin)
         with ProgressLine(enabled=not quiet and sys.stderr.isatty()) as progress:
+            more = {"correct": settings} if settings is not None else {}
             result = run_build(build_map, list(logs), parallel, progress, kernel=kernel,
-                               resolution=resolution, model=model, extents=extents, **reading)
+                               resolution=resolution, model=model, extents=extents, **reading,
+                               **more)
             progress.stage(f"writing {output_prefix(prefix)}.* "
                            f"({result.map.width} x {result.map.height} cells)")
             written = result.write(prefix, mode=mode, occupied_thresh=occupied_thresh,
@@ -240,6 +252,28 @@ def build(
         for warning in result.stats.warnings:
             click.echo(f"gridmap: warning: {warning}", err=True)
         click.echo(result.summary_line(output_prefix(prefix)), err=True)
+
+
+def _correction(correct: bool, parallel: Parallel) -> CorrectionSettings | None:
+    """The correction's settings for ``--correct`` (None without it), checked before reading.
+
+    Raises:
+        click.UsageError: with --workers/--scheduler (the correction is one serial pass;
+            rebuild in parts from its trajectory).
+        ParameterError: GTSAM is not installed (the message says how to install it).
+    """
+    if not correct:
+        return None
+    if parallel.wanted:
+        raise click.UsageError(
+            "--correct runs serially and does not go with --workers/--scheduler/"
+            "--keep-evidence; correct first, then rebuild in parts with --trajectory "
+            "PREFIX.trajectory.csv")
+    from gridmap_cli.slam import CorrectionSettings
+    from gridmap_cli.slam.graph import require_gtsam
+
+    require_gtsam()
+    return CorrectionSettings()
 
 
 def _kernel(logs: tuple[Path, ...], parallel: Parallel) -> str | KernelProcess:

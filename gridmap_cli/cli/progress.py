@@ -56,7 +56,7 @@ class ProgressLine:
         self._read: Any = None
         self._stage = ""
         self._log_started = self.started
-        self._log_key: tuple[str, int] | None = None
+        self._log_key: tuple[str, int, str] | None = None
         self._shown = False
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -103,8 +103,8 @@ class ProgressLine:
         read = stats.read if stats is not None else self._read
         parts = []
         if stats is not None and stats.log_name:
-            key = (stats.log_name, stats.log_number)
-            if key != self._log_key:  # a new log: its time left counts from now
+            key = (stats.log_name, stats.log_number, stats.phase)
+            if key != self._log_key:  # a new log or pass: its time left counts from now
                 if self._log_key is not None:
                     self._log_started = now
                 self._log_key = key
@@ -112,6 +112,8 @@ class ProgressLine:
             if stats.log_count > 1:
                 log += f" ({stats.log_number}/{stats.log_count})"
             parts.append(log)
+            if stats.phase:
+                parts.append(stats.phase)
         parts.append(describe_read(read))
         if stats is not None:
             if stats.stage != "reading":

@@ -17,13 +17,22 @@ import functools
 import os
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from gridmap_cli.core.evidence import Evidence
 from gridmap_cli.core.records import GridMap, PosedScan
 from gridmap_cli.errors import InputError, ParameterError, PoseError
 from gridmap_cli.json_numbers import along
+from gridmap_cli.mapping.correction import (
+    LogCorrection,
+    check_correction,
+    correct_log,
+    described,
+    loop_lines,
+    plan_correction,
+)
 from gridmap_cli.mapping.insertion import BatchInserter, Trajectory, short_switch_interval
 from gridmap_cli.mapping.kernel_process import KernelProcess, choose_kernel
 from gridmap_cli.mapping.memory import check_map_memory, growth_budget
@@ -40,6 +49,9 @@ from gridmap_cli.mapping.settings import (
 from gridmap_cli.maps.raster import DEFAULT_FREE_THRESH, DEFAULT_OCCUPIED_THRESH
 from gridmap_cli.readers.base import LogReader, ReadOptions, ReadProgress
 from gridmap_cli.readers.registry import open_log
+
+if TYPE_CHECKING:
+    from gridmap_cli.slam import CorrectionSettings
 
 __all__ = [
     "BuildResult",
@@ -65,13 +77,15 @@ class BuildResult:
     :meth:`write` writes the map files; :meth:`summary` and :meth:`summary_line` describe
     the build. ``evidence`` holds the composed update of every cell of ``map`` when the
     build kept it (parallel builds, ``--keep-evidence``): the sidecar keeps it, so later
-    merges are exact.
+    merges are exact. ``corrections`` say what pose correction did to each log (a build
+    with ``correct``; empty otherwise).
     """
 
     map: GridMap
     trajectory: Trajectory
     stats: BuildStats
     evidence: Evidence | None = None
+    corrections: list[LogCorrection] = field(default_factory=list)
 
     def write(
         self,
@@ -82,6 +96,9 @@ class BuildResult:
         free_thresh: float = DEFAULT_FREE_THRESH,
     ) -> list[Path]:
         """Write PREFIX.pgm, .png, .yaml, .npy, .logodds.npz and .trajectory.csv, all or none.
+
+        A corrected build also writes PREFIX.trajectory.tum (the corrected trajectory in
+        TUM, for evo) and PREFIX.loops.csv (its accepted loop closures).
 
         A trailing ``.yaml``/``.pgm``/``.png``/``.npy`` on ``prefix`` is dropped, and a missing
         folder is made (as ``mkdir -p``; removed again if the writing fails). The image
@@ -101,7 +118,8 @@ class BuildResult:
         with output_dir(output_prefix(prefix).parent):
             return write_map(self.map, Path(prefix), mode=mode, occupied_thresh=occupied_thresh,
                              free_thresh=free_thresh, trajectory=self.trajectory,
-                             evidence=self.evidence)
+                             evidence=self.evidence, tum=bool(self.corrections),
+                             loops=loop_lines(self.corrections) if self.corrections else None)
 
     def summary(self, written: Sequence[Path] = ()) -> dict[str, object]:
         """The build as a JSON-ready dict (``gridmap build --json``)."""
@@ -127,6 +145,8 @@ class BuildResult:
             "seconds": round(s.seconds, 3),
             "files": [str(p) for p in written],
             "warnings": list(s.warnings),
+            **({"correction": [c.summary() for c in self.corrections]}
+               if self.corrections else {}),
         }
 
     def summary_line(self, prefix: Path) -> str:
@@ -138,9 +158,11 @@ class BuildResult:
             skipped += f" ({reasons})"
         bad = f", {s.bad_records} bad records skipped" if s.bad_records else ""
         sources = "; ".join(s.pose_sources)
+        corrected = "".join(f"; correction ({c.log.name}): {c.result.stats.summary()}"
+                            for c in self.corrections)
         return (
             f"gridmap: {prefix}.*: {s.scans_used} scans used, {skipped}{bad}; poses: "
-            f"{sources}; map "
+            f"{sources}{corrected}; map "
             f"{m.width} x {m.height} cells = {m.width * m.resolution:.2f} x "
             f"{m.height * m.resolution:.2f} m at {m.resolution:g} m; {s.seconds:.2f} s"
         )
@@ -159,6 +181,7 @@ def build_map(
     window: TimeWindow | None = None,
     on_progress: ProgressCallback | None = None,
     kernel: str | KernelProcess = "auto",
+    correct: CorrectionSettings | None = None,
 ) -> BuildResult:
     """Build one map from ``logs``, streaming each through its reader and the pose resolver.
 
@@ -174,6 +197,11 @@ def build_map(
     off; or a helper the caller started already (``gridmap build`` starts it before its
     imports, see :func:`~gridmap_cli.mapping.kernel_process.start_helper`), which the build
     closes when it ends. The map is the same.
+
+    ``correct``: correct each log's poses first (:mod:`~gridmap_cli.mapping.correction`:
+    scan matching, loop closure, pose-graph optimisation; one log only), then build the
+    map with every scan at its corrected pose. The result's ``corrections`` say what was
+    done; its trajectory is the corrected one.
 
     Raises:
         GridmapError: bad input (the message names the file and record), impossible
@@ -191,6 +219,8 @@ def build_map(
     logs = [Path(logs)] if isinstance(logs, (str, os.PathLike)) else [Path(p) for p in logs]
     if not logs:
         raise ParameterError("no log given")
+    if correct is not None:
+        check_correction(logs, poses)
     started = time.perf_counter()
     models = _sensor_models(SensorModel, model)
     if extents.size is not None:
@@ -211,6 +241,7 @@ def build_map(
     inserter = BatchInserter(new_grid, models, model, on_progress, where)
     stats = inserter.stats
     stats.log_count = len(logs)
+    corrections: list[LogCorrection] = []
 
     def report(progress: object) -> None:
         stats.read = progress  # type: ignore[assignment]
@@ -222,12 +253,20 @@ def build_map(
             for number, path in enumerate(logs, start=1):
                 stats.log_name, stats.log_number, stats.read = path.name, number, None
                 with open_log(path, read_options, format_name) as reader:
-                    plan = plan_log(reader, poses, read_options)
-                    stats.pose_sources.append(f"{path.name}: {plan.describe()}")
-                    # Pose correction (issue 13) goes here, as one call: a first pass's
-                    # posed scans in, the corrected base poses out, posed from them again:
-                    #   plan = plan.with_trajectory(correct_trajectory(posed_scans(...)))
-                    for posed in posed_scans(reader, plan, stats, window, report, path):
+                    if correct is None:
+                        plan = plan_log(reader, poses, read_options)
+                        stats.pose_sources.append(f"{path.name}: {plan.describe()}")
+                    else:
+                        # pose correction (issue 13): a first pass's posed scans in, the
+                        # corrected base poses out, the map's pass posed from them
+                        first, settings = plan_correction(reader, poses, read_options, correct)
+                        corrected = correct_log(reader, first, settings, stats, window,
+                                                report, path)
+                        corrections.append(corrected)
+                        plan = corrected.plan
+                        stats.pose_sources.append(f"{path.name}: {described(first)}")
+                    for posed in posed_scans(reader, plan, stats, window, report, path,
+                                             count_reader=correct is None):
                         inserter.add(posed)
                     stats.stage = "ray casting the last scans"
                     report(stats.read)
@@ -245,16 +284,19 @@ def build_map(
     result_map = grid.to_map(margin_cells=extents.margin_cells, crop=extents.size is None,
                              share=True)
     stats.seconds = time.perf_counter() - started
-    return BuildResult(result_map, inserter.trajectory, stats)
+    return BuildResult(result_map, inserter.trajectory, stats, corrections=corrections)
 
 
 def posed_scans(reader: LogReader, plan: LogPlan, stats: BuildStats,
                 window: TimeWindow | None = None,
                 report: Callable[[ReadProgress | None], None] | None = None,
-                log: Path | None = None) -> Iterator[PosedScan]:
+                log: Path | None = None, *, count_reader: bool = True) -> Iterator[PosedScan]:
     """One pass over an open log as ``plan`` says: its scans with their poses, in order.
 
     ``log`` is the log as the caller named it, for messages (default: the reader's path).
+    ``count_reader=False``: the reader's bad records and warnings are not added to
+    ``stats`` (a second pass: the reader keeps counting across passes, and the first pass
+    counted them).
 
     The events stream from the reader (``report`` is told how far it has got) through the
     time window into a new pose resolver. ``stats`` counts the scans read and, once the
@@ -276,8 +318,9 @@ def posed_scans(reader: LogReader, plan: LogPlan, stats: BuildStats,
         raise PoseError(f"{log}: {err}") from None
     for reason, count in resolver.skipped.items():
         stats.skip(reason, count)
-    stats.bad_records += reader.read_stats.skipped_bad
-    stats.warnings.extend(reader.read_stats.warnings)
+    if count_reader:
+        stats.bad_records += reader.read_stats.skipped_bad
+        stats.warnings.extend(reader.read_stats.warnings)
     stats.warnings.extend(f"{log.name}: {w}" for w in resolver.warnings)
 
 

@@ -224,8 +224,10 @@ class TimeWindow:
 class BuildStats:
     """What a build did, for the one-line summary and ``--json``, and where it is now.
 
-    ``stage``, ``log_name``, ``log_number``, ``log_count`` and ``read`` say where a running
-    build is, for a progress display; the summary does not include them.
+    ``stage``, ``phase``, ``log_name``, ``log_number``, ``log_count`` and ``read`` say where
+    a running build is, for a progress display; the summary does not include them.
+    ``phase`` names the pass over the current log when there are several (pose
+    correction's stages, then ``map``); '' otherwise.
     """
 
     logs: int = 0
@@ -240,6 +242,7 @@ class BuildStats:
     seconds: float = 0.0
     scan_spans: dict[str, tuple[int, int]] = field(default_factory=dict)
     stage: str = "reading"
+    phase: str = ""
     log_name: str = ""
     log_number: int = 0
     log_count: int = 0

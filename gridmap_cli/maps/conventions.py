@@ -37,6 +37,10 @@ LEGACY_LOGODDS_SUFFIX = ".logodds.npy"
 """The plain float32 sidecar of older builds (read, no longer written)."""
 TRAJECTORY_SUFFIX = ".trajectory.csv"
 """The build's trajectory: ``PREFIX.trajectory.csv``."""
+TUM_SUFFIX = ".trajectory.tum"
+"""A corrected build's trajectory in TUM (``t x y z qx qy qz qw``): ``PREFIX.trajectory.tum``."""
+LOOPS_SUFFIX = ".loops.csv"
+"""A corrected build's accepted loop closures: ``PREFIX.loops.csv``."""
 IMAGE_SUFFIXES: tuple[str, ...] = (".pgm", ".png")
 """The map images a build writes: ``PREFIX.pgm`` and ``PREFIX.png``."""
 MAP_SUFFIXES: tuple[str, ...] = (*YAML_SUFFIXES, NPY_SUFFIX)

@@ -36,11 +36,14 @@ from gridmap_cli.atomic import OutputSet
 from gridmap_cli.core.evidence import Evidence
 from gridmap_cli.core.records import MAX_CELLS_PER_SIDE, GridMap, Pose2D
 from gridmap_cli.errors import ParameterError
+from gridmap_cli.loop_closures import LoopLine, format_loops_csv
 from gridmap_cli.maps.conventions import (
     IMAGE_SUFFIXES,
     LOGODDS_SUFFIX,
+    LOOPS_SUFFIX,
     NPY_SUFFIX,
     TRAJECTORY_SUFFIX,
+    TUM_SUFFIX,
     YAML_SUFFIXES,
 )
 from gridmap_cli.maps.descriptor import format_map_yaml
@@ -55,7 +58,7 @@ from gridmap_cli.maps.raster import (
     rasterize,
     validate_thresholds,
 )
-from gridmap_cli.trajectories import format_trajectory_csv
+from gridmap_cli.trajectories import format_trajectory_csv, format_tum
 
 log = logging.getLogger(__name__)
 
@@ -84,6 +87,8 @@ def map_output_paths(prefix: str | Path) -> dict[str, Path]:
         "npy": named(NPY_SUFFIX),
         "logodds": named(LOGODDS_SUFFIX),
         "trajectory": named(TRAJECTORY_SUFFIX),
+        "tum": named(TUM_SUFFIX),
+        "loops": named(LOOPS_SUFFIX),
     }
 
 
@@ -97,6 +102,8 @@ def write_map(
     trajectory: Iterable[tuple[int, Pose2D]] | None = None,
     yaml_image: str | None = None,
     evidence: Evidence | None = None,
+    tum: bool = False,
+    loops: Iterable[LoopLine] | None = None,
 ) -> list[Path]:
     """Write PREFIX.pgm, .png, .yaml, .npy (+ .logodds.npz, + .trajectory.csv) as one set.
 
@@ -112,9 +119,12 @@ def write_map(
             for trinary and raw (as map_saver), the PNG for scale.
         evidence: the map's composed updates (same window), kept in the sidecar instead of
             its values, so that later merges are exact.
+        tum: also write the trajectory as PREFIX.trajectory.tum (TUM, for evo).
+        loops: accepted loop closures to write as PREFIX.loops.csv (a corrected build).
 
     Returns:
-        The paths written, in the order pgm, png, yaml, npy, [logodds], [trajectory].
+        The paths written, in the order pgm, png, yaml, npy, [logodds], [trajectory],
+        [tum], [loops].
 
     Raises:
         ParameterError: bad mode, thresholds, image choice or map (nothing is written).
@@ -153,6 +163,8 @@ def write_map(
         free_thresh=free,
     )
     csv_text = format_trajectory_csv(trajectory) if trajectory is not None else None
+    tum_text = format_tum(*_arrays(trajectory)) if tum and trajectory is not None else None
+    loops_text = format_loops_csv(loops) if loops is not None else None
     if map.log_odds is not None and map.log_odds.shape != occupancy.shape:
         raise ParameterError(
             f"log-odds shape {map.log_odds.shape} differs from the grid's {occupancy.shape}"
@@ -168,8 +180,24 @@ def write_map(
                                                              evidence))
         if csv_text is not None:
             out.write_text(paths["trajectory"], csv_text)
+        if tum_text is not None:
+            out.write_text(paths["tum"], tum_text)
+        if loops_text is not None:
+            out.write_text(paths["loops"], loops_text)
         written = out.targets
     return written
+
+
+def _arrays(trajectory: Iterable[tuple[int, Pose2D]]
+            ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """A trajectory as ``(N,)`` stamps and ``(N, 3)`` poses (a build's gives them at once)."""
+    arrays = getattr(trajectory, "arrays", None)
+    if callable(arrays):
+        return arrays()  # type: ignore[no-any-return]
+    pairs = list(trajectory)
+    stamps = np.asarray([stamp for stamp, _pose in pairs], dtype=np.int64)
+    poses = np.asarray([(p.x, p.y, p.yaw) for _stamp, p in pairs], dtype=np.float64)
+    return stamps, poses.reshape(len(pairs), 3)
 
 
 ROW_BLOCK_CELLS = 1 << 22

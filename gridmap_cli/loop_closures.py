@@ -1,0 +1,77 @@
+"""The loop closures a corrected build accepted: ``PREFIX.loops.csv``, written and read.
+
+One line per accepted closure, so a user (and ``gridmap render --loop-closures``) can see
+which places the correction tied together::
+
+    stamp_a_ns,stamp_b_ns,score,x_a,y_a,x_b,y_b
+    1700000000000000000,1700000090000000000,0.71,0.5,-1.25,0.52,-1.3
+
+``stamp_a_ns`` is the submap's first keyframe, ``stamp_b_ns`` the keyframe matched into
+it, ``score`` the match's mean likelihood (0..1), and ``x``/``y`` the corrected base
+positions (metres, map frame) of the two scans, as in ``PREFIX.trajectory.csv``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+from gridmap_cli.errors import InputError
+
+HEADER = "stamp_a_ns,stamp_b_ns,score,x_a,y_a,x_b,y_b"
+
+
+@dataclass(frozen=True)
+class LoopLine:
+    """One accepted loop closure between two scans, at their corrected positions."""
+
+    stamp_a_ns: int
+    stamp_b_ns: int
+    score: float
+    a: tuple[float, float]
+    b: tuple[float, float]
+
+
+def format_loops_csv(loops: Iterable[LoopLine]) -> str:
+    """The CSV text of ``loops``, header included (floats shortest round-trip)."""
+    lines = [HEADER]
+    lines.extend(f"{c.stamp_a_ns},{c.stamp_b_ns},{c.score!r},{c.a[0]!r},{c.a[1]!r},"
+                 f"{c.b[0]!r},{c.b[1]!r}" for c in loops)
+    return "\n".join(lines) + "\n"
+
+
+def read_loops_csv(path: str | Path) -> list[LoopLine]:
+    """The loop closures of a ``PREFIX.loops.csv``.
+
+    Raises:
+        InputError: unreadable file, another header, or a line without its 7 values
+            (naming the file and line).
+    """
+    source = Path(path)
+    try:
+        text = source.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(f"{source}: cannot read loop closures: {err}") from err
+    lines = text.splitlines()
+    if not lines or lines[0].replace(" ", "") != HEADER:
+        raise InputError(f"{source}: line 1: expected the header {HEADER!r}")
+    loops = []
+    for number, raw in enumerate(lines[1:], start=2):
+        if not raw.strip():
+            continue
+        fields = [f.strip() for f in raw.split(",")]
+        try:
+            if len(fields) != 7:
+                raise ValueError
+            values = [float(f) for f in fields[2:]]
+            loop = LoopLine(int(fields[0]), int(fields[1]), values[0], (values[1], values[2]),
+                            (values[3], values[4]))
+        except ValueError:
+            raise InputError(f"{source}: line {number}: expected {HEADER}, got "
+                             f"{raw[:80]!r}") from None
+        if not all(math.isfinite(v) for v in values):
+            raise InputError(f"{source}: line {number}: non-finite value in {raw[:80]!r}")
+        loops.append(loop)
+    return loops
