@@ -28,22 +28,30 @@ if TYPE_CHECKING:
               metavar="[FILE]",
               help="Draw the trajectory on top: FILE (a build's trajectory CSV, or TUM), or "
                    "the build's PREFIX.trajectory.csv beside the map when no FILE is given.")
+@click.option("--loop-closures", "loops_opt", is_flag=False, flag_value="", default=None,
+              metavar="[FILE]",
+              help="Draw the loop closures a corrected build accepted (orange lines between "
+                   "the places tied together): FILE, or PREFIX.loops.csv beside the map "
+                   "when no FILE is given (gridmap build --correct writes it).")
 @click.option("--scale-bar/--no-scale-bar", default=True, help="Draw a scale bar in metres.")
 @map_reading_options
 def render(map_path: Path, output: Path | None, style: str, scale: int,
-           trajectory_opt: str | None, scale_bar: bool, overrides: MapOverrides) -> None:
+           trajectory_opt: str | None, loops_opt: str | None, scale_bar: bool,
+           overrides: MapOverrides) -> None:
     """Draw a map (a .npy grid, or a map_server YAML) as a picture, north up.
 
     Resolution and origin come from the YAML beside a .npy; a .npy without one needs
     --resolution and --origin. A warning says when the map's thresholds read its unknown
     grey as free (Nav2 Humble saves such maps): --free-thresh 0.196 draws it unknown.
 
-    The examples read the map 'gridmap build sample_logs/building.csv -o /tmp/demo' writes.
+    The examples read the maps 'gridmap build sample_logs/building.csv -o /tmp/demo' and
+    'gridmap build sample_logs/building.bag --correct -o /tmp/corrected' write.
 
     \b
     Examples:
       gridmap render /tmp/demo.npy -o /tmp/demo_big.png --scale 4 --trajectory
       gridmap render /tmp/demo.yaml --style probability -o /tmp/demo_p.png
+      gridmap render /tmp/corrected.yaml --trajectory --loop-closures -o /tmp/loops.png
     """
     from gridmap_cli.errors import InputError
     from gridmap_cli.maps.rendering import picture_wants_color, render_map, save_picture
@@ -58,8 +66,20 @@ def render(map_path: Path, output: Path | None, style: str, scale: int,
                 f"{map_path}: no trajectory beside the map; pass --trajectory FILE"
             )
         trajectory = _read_trajectory(path)
+    loops = None
+    if loops_opt is not None:
+        from gridmap_cli.loop_closures import read_loops_csv
+
+        path = Path(loops_opt) if loops_opt else loaded.loops_path
+        if path is None:
+            raise InputError(
+                f"{map_path}: no loop closures beside the map (gridmap build --correct writes "
+                "PREFIX.loops.csv); pass --loop-closures FILE"
+            )
+        loops = [(c.a, c.b) for c in read_loops_csv(path)]
     picture = render_map(
-        loaded.map, style=style, scale=scale, trajectory=trajectory, scale_bar=scale_bar,
+        loaded.map, style=style, scale=scale, trajectory=trajectory, loops=loops,
+        scale_bar=scale_bar,
         color=picture_wants_color(out), occupied_thresh=loaded.occupied_thresh,
         free_thresh=loaded.free_thresh,
     )

@@ -60,6 +60,7 @@ from gridmap_cli.maps.conventions import (
     DEFAULT_OCCUPIED_THRESH,
     LEGACY_LOGODDS_SUFFIX,
     LOGODDS_SUFFIX,
+    LOOPS_SUFFIX,
     MAP_IMAGE_SUFFIXES,
     NPY_SUFFIX,
     TRAJECTORY_SUFFIX,
@@ -210,6 +211,8 @@ class LoadedMap:
             its composed updates, when it kept them.
         trajectory_path: ``PREFIX.trajectory.csv`` beside the map (same stem as the YAML or
             the ``.npy``), when it exists; ``render --trajectory`` can draw it.
+        loops_path: ``PREFIX.loops.csv`` beside the map (a corrected build's loop closures),
+            when it exists; ``render --loop-closures`` draws them.
         notes: what the user should know about how the map reads (warnings): thresholds
             that misread the unknown grey, an ignored yaw, a sidecar left out.
     """
@@ -225,6 +228,7 @@ class LoadedMap:
     npy_path: Path | None = None
     logodds_path: Path | None = None
     trajectory_path: Path | None = None
+    loops_path: Path | None = None
     notes: tuple[str, ...] = ()
     thresholds_from: tuple[str, str] = ("", "")
 
@@ -323,6 +327,7 @@ def _load_yaml_map(descriptor: MapDescriptor, overrides: MapOverrides) -> Loaded
         image_path=image_path,
         logodds_path=logodds_path,
         trajectory_path=_trajectory_beside(prefix),
+        loops_path=_loops_beside(prefix),
         notes=(*grey_notes, *_yaw_note(descriptor), *notes),
         thresholds_from=overrides.sources(*sources),
     )
@@ -358,6 +363,11 @@ def sidecar_beside(prefix: Path) -> Path | None:
 
 def _trajectory_beside(prefix: Path) -> Path | None:
     path = prefix.with_name(prefix.name + TRAJECTORY_SUFFIX)
+    return path if path.is_file() else None
+
+
+def _loops_beside(prefix: Path) -> Path | None:
+    path = prefix.with_name(prefix.name + LOOPS_SUFFIX)
     return path if path.is_file() else None
 
 
@@ -432,6 +442,7 @@ def _load_npy_map(path: Path, overrides: MapOverrides) -> LoadedMap:
         npy_path=path,
         logodds_path=logodds_path,
         trajectory_path=_trajectory_beside(prefix),
+        loops_path=_loops_beside(prefix),
         notes=notes,
         thresholds_from=overrides.sources(*sources),
     )

@@ -50,6 +50,8 @@ UNKNOWN_COLOR = (160, 190, 220)
 TRAJECTORY_COLOR = (220, 20, 60)
 START_COLOR = (0, 160, 0)
 END_COLOR = (0, 70, 220)
+LOOP_COLOR = (255, 140, 0)
+"""Loop closures: a line between the two places a corrected build tied together."""
 PICTURE_SUFFIXES: tuple[str, ...] = (".png", ".pgm")
 _PIXEL_LIMIT = 1 << 22
 MAX_PICTURE_PIXELS = 1 << 30  # 1 G pixels: 3 GiB as RGB, already more than is sensible
@@ -131,6 +133,7 @@ def render_map(
     occupied_thresh: float = DEFAULT_OCCUPIED_THRESH,
     free_thresh: float = DEFAULT_FREE_THRESH,
     line_width: int | None = None,
+    loops: Iterable[tuple[tuple[float, float], tuple[float, float]]] | None = None,
 ) -> NDArray[np.uint8]:
     """Draw ``map`` as a picture, north up.
 
@@ -148,6 +151,8 @@ def render_map(
         occupied_thresh: saver occupied threshold for the ``trinary`` style.
         free_thresh: saver free threshold for the ``trinary`` style.
         line_width: trajectory width in pixels (default: about half a cell, at least 1).
+        loops: loop closures to draw, each a line between two ``(x, y)`` world points
+            (orange, drawn over the trajectory, the width of its line).
 
     Returns:
         ``uint8`` ``(H, W)`` when grey, ``(H, W, 3)`` when colour is used
@@ -171,13 +176,14 @@ def render_map(
             f"than the {MAX_PICTURE_PIXELS:,} a picture may have; use a smaller --scale"
         )
     points = [_xy(item) for item in trajectory] if trajectory is not None else []
+    links = [(_xy(a), _xy(b)) for a, b in loops] if loops is not None else []
 
     picture = _base_picture(map, name, color, occupied_thresh, free_thresh)
-    if color and points and picture.ndim == 2:
+    if color and (points or links) and picture.ndim == 2:
         picture = np.repeat(picture[:, :, None], 3, axis=2)
     if scale > 1:
         picture = np.repeat(np.repeat(picture, scale, axis=0), scale, axis=1)
-    if not points and not scale_bar:
+    if not points and not links and not scale_bar:
         return np.ascontiguousarray(picture)
 
     image = Image.fromarray(np.ascontiguousarray(picture))
@@ -187,15 +193,16 @@ def render_map(
     def ink(colour: tuple[int, int, int]) -> Any:
         return colour if rgb else 0
 
-    if points:
+    def pixel(x: float, y: float) -> tuple[int, int]:
         # far-away points are pulled in (pillow draws with C ints); lines stay the same
         # within the picture unless a point is millions of pixels away
-        limit = _PIXEL_LIMIT
-        pixels = [
-            (min(max(px, -limit), limit), min(max(py, -limit), limit))
-            for px, py in (world_to_pixel(map, x, y, scale) for x, y in points)
-        ]
-        width = line_width if line_width is not None else max(1, round(scale / 2))
+        px, py = world_to_pixel(map, x, y, scale)
+        return (min(max(px, -_PIXEL_LIMIT), _PIXEL_LIMIT),
+                min(max(py, -_PIXEL_LIMIT), _PIXEL_LIMIT))
+
+    width = line_width if line_width is not None else max(1, round(scale / 2))
+    if points:
+        pixels = [pixel(x, y) for x, y in points]
         if len(pixels) > 1:
             draw.line(pixels, fill=ink(TRAJECTORY_COLOR), width=width)
         radius = max(2, scale, width + 1)
@@ -207,6 +214,8 @@ def render_map(
             outline=ink(END_COLOR),
         )
         draw.ellipse((sx - radius, sy - radius, sx + radius, sy + radius), fill=ink(START_COLOR))
+    for a, b in links:
+        draw.line([pixel(*a), pixel(*b)], fill=ink(LOOP_COLOR), width=width)
 
     if scale_bar:
         draw_scale_bar(draw, image.size, map.resolution / scale, rgb)
