@@ -148,15 +148,17 @@ _pose_options = option_group(
     click.option("--max-gap", default=0.5, type=float,
                  help="Skip scans whose pose would be interpolated across a gap longer "
                       "than this (s)."),
-    click.option("--correct", is_flag=True,
-                 help="Correct the log's poses first (scan matching, loop closure, pose-graph "
-                      "optimisation; one log; needs gridmap-cli[correct]), then build the map "
-                      "at the corrected poses. Also writes PREFIX.trajectory.tum and "
-                      "PREFIX.loops.csv; a scan-only log is posed by scan matching alone. "
-                      "Not with --trajectory, --pose or --workers/--scheduler: rebuild from "
-                      "PREFIX.trajectory.csv for those."),
 )
 """Where the poses come from, and the time window of scans to use."""
+
+_correct_option = click.option(
+    "--correct", is_flag=True,
+    help="Correct the log's poses first (scan matching, loop closure, pose-graph "
+         "optimisation; one log; needs gridmap-cli[correct]), then build the map at the "
+         "corrected poses. Also writes PREFIX.trajectory.tum and PREFIX.loops.csv; a "
+         "scan-only log is posed by scan matching alone. Not with --trajectory, --pose or "
+         "--workers/--scheduler: rebuild from PREFIX.trajectory.csv for those.")
+"""--correct: pose correction before the map (build only; export replays the log's poses)."""
 
 
 @click.command(context_settings={"show_default": True})
@@ -173,6 +175,7 @@ _pose_options = option_group(
 @_map_options
 @_reading_options
 @_pose_options
+@_correct_option
 @quiet_option
 @json_option(help="Print the summary as JSON on stdout.")
 @parallel_options
