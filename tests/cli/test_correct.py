@@ -349,3 +349,23 @@ def test_reader_warnings_are_counted_once(real_logs: Path, tmp_path: Path) -> No
     index = [w for w in warnings if "index record" in w]
     assert len(index) == 2 and len(set(index)) == 2
     assert sum("index record" in line for line in result.stderr.splitlines()) == 2
+
+
+def test_intel_corrected_build_meets_the_relations(real_logs: Path, tmp_path: Path) -> None:
+    """The real Intel lab bag, whole: ``build --correct`` (about 40 s here) scored with the
+    Freiburg relations as benchmarks/bench_correct.py scores it."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_correct import read_relations, relation_errors
+
+    bag = real_logs / "ros1_bags" / "intel.orig.bag"
+    result = ok(run("build", bag, "--correct", "--json", "-o", tmp_path / "intel", "-q"))
+    (c,) = json.loads(result.stdout)["correction"]
+    assert c["loop_closures"]["accepted"] > 100
+    stamps = np.asarray(_stamps(tmp_path / "intel"), dtype=np.int64)
+    poses = _trajectory(tmp_path / "intel")
+    relations = read_relations(real_logs / "relations" / "intel.relations")
+    trans, rot = relation_errors((stamps - stamps[0]) / 1e9, poses[:, 1], poses[:, 2],
+                                 poses[:, 3], np.column_stack([
+                                     relations[:, :2] - stamps[0] / 1e9, relations[:, 2:]]))
+    # measured at this commit: 0.040 +- 0.043 m, 0.57 +- 0.96 deg (odometry: 7.4 m, 39 deg)
+    assert trans.mean() < 0.06 and rot.mean() < 0.8
