@@ -118,7 +118,8 @@ class ProgressLine:
         if stats is not None:
             if stats.stage != "reading":
                 parts.append(stats.stage)
-            parts.append(f"{stats.scans_used} scans used")
+            if stats.phase in ("", "map"):  # none are used while the poses are corrected
+                parts.append(f"{stats.scans_used} scans used")
         parts.append(elapsed)
         left = seconds_left(read, now - self._log_started)
         if left is not None:

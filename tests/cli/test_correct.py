@@ -274,11 +274,13 @@ def test_progress_line_shows_the_stage_its_percentage_and_time_left() -> None:
     line.text(now=line.started)  # the stage starts now
     text = line.text(now=line.started + 4.0)
     assert "correcting: loop search" in text and "25% (50/200 keyframes)" in text
+    assert "scans used" not in text  # none are, yet
     assert "about 12 s left" in text  # 50 in 4 s: 150 more in 12 s
     stats.phase = "map"  # the next stage's time left counts from its own start
     stats.read = ReadProgress(10, 100, "messages")
     text = line.text(now=line.started + 6.0)
     assert "map" in text and "left" not in text  # measured too briefly to tell
+    assert "0 scans used" in text
     assert "about 18 s left" in line.text(now=line.started + 8.0)
 
 
