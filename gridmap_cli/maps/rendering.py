@@ -202,12 +202,12 @@ def render_map(
 
     width = line_width if line_width is not None else max(1, round(scale / 2))
     if points:
-        pixels = [pixel(x, y) for x, y in points]
-        if len(pixels) > 1:
-            draw.line(pixels, fill=ink(TRAJECTORY_COLOR), width=width)
+        path = [pixel(x, y) for x, y in points]
+        if len(path) > 1:
+            draw.line(path, fill=ink(TRAJECTORY_COLOR), width=width)
         radius = max(2, scale, width + 1)
-        sx, sy = pixels[0]
-        ex, ey = pixels[-1]
+        sx, sy = path[0]
+        ex, ey = path[-1]
         draw.rectangle(
             (ex - radius, ey - radius, ex + radius, ey + radius),
             fill=ink(END_COLOR) if rgb else None,
