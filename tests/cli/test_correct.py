@@ -371,3 +371,16 @@ def test_intel_corrected_build_meets_the_relations(real_logs: Path, tmp_path: Pa
                                      relations[:, :2] - stamps[0] / 1e9, relations[:, 2:]]))
     # measured at this commit: 0.040 +- 0.043 m, 0.57 +- 0.96 deg (odometry: 7.4 m, 39 deg)
     assert trans.mean() < 0.06 and rot.mean() < 0.8
+
+
+def test_bad_records_are_counted_once(tmp_path: Path) -> None:
+    lines = (SAMPLES / "building.csv").read_text().splitlines(keepends=True)
+    lines[500] = "not,a,scan,line,at,all\n"
+    log = tmp_path / "bad.csv"
+    log.write_text("".join(lines))
+    plain = json.loads(ok(run("build", log, "--skip-bad", "--json", "-o", tmp_path / "a",
+                              "-q")).stdout)
+    fixed = json.loads(ok(run("build", log, "--skip-bad", "--correct", "--json", "-o",
+                              tmp_path / "b", "-q")).stdout)
+    assert plain["bad_records_skipped"] == fixed["bad_records_skipped"] == 1
+    assert fixed["warnings"] == plain["warnings"]
