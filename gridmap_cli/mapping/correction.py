@@ -40,12 +40,18 @@ _UNITS = {"matching": "scans", "loop search": "keyframes", "optimisation": "solv
 
 @dataclass
 class LogCorrection:
-    """One log's correction: the plan its map is built from and what the correction did."""
+    """One log's correction: the plan its map is built from and what the correction did.
+
+    ``seconds`` is the correction's time (its first pass included), ``finished`` when it
+    ended (``time.perf_counter``), ``map_seconds`` the map's pass over the log after it.
+    """
 
     log: Path
     plan: LogPlan
     result: CorrectionResult
     seconds: float
+    finished: float = 0.0
+    map_seconds: float = 0.0
 
     def summary(self) -> dict[str, object]:
         """What the correction did, for ``--json``: the slam statistics plus the log."""
@@ -57,6 +63,7 @@ class LogCorrection:
             "odometry_kept_s": [[round((a - start) / 1e9, 3), round((b - start) / 1e9, 3)]
                                 for a, b in stats.failed_stretches],
             "total_seconds": round(self.seconds, 3),
+            "map_seconds": round(self.map_seconds, 3),
         }
 
 
@@ -114,8 +121,9 @@ def correct_log(reader: LogReader, plan: LogPlan, settings: CorrectionSettings,
                   for t, x, y, a in zip(poses.stamp_ns.tolist(), poses.x.tolist(),
                                         poses.y.tolist(), poses.yaw.tolist(), strict=True)]
     stats.phase = "map"
-    return LogCorrection(log, plan.with_trajectory(trajectory), result,
-                         time.perf_counter() - started)
+    finished = time.perf_counter()
+    return LogCorrection(log, plan.with_trajectory(trajectory), result, finished - started,
+                         finished)
 
 
 def check_correction(logs: Sequence[Path], poses: PoseSettings) -> None:

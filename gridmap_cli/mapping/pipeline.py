@@ -158,8 +158,8 @@ class BuildResult:
             skipped += f" ({reasons})"
         bad = f", {s.bad_records} bad records skipped" if s.bad_records else ""
         sources = "; ".join(s.pose_sources)
-        corrected = "".join(f"; correction ({c.log.name}): {c.result.stats.summary()}"
-                            for c in self.corrections)
+        corrected = "".join(f"; correction ({c.log.name}): {c.result.stats.summary()}, "
+                            f"map pass {c.map_seconds:.1f} s" for c in self.corrections)
         return (
             f"gridmap: {prefix}.*: {s.scans_used} scans used, {skipped}{bad}; poses: "
             f"{sources}{corrected}; map "
@@ -271,6 +271,8 @@ def build_map(
                     stats.stage = "ray casting the last scans"
                     report(stats.read)
                     inserter.finish()
+                    if correct is not None:
+                        corrected.map_seconds = time.perf_counter() - corrected.finished
                     stats.stage = "reading"
                     stats.logs += 1
         grid = inserter.result()

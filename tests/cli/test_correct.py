@@ -160,6 +160,7 @@ def test_json_says_what_correction_did(corrected) -> None:
     assert loops["rejected"] >= 0
     assert math.isfinite(c["final_error"]) and c["final_error"] >= 0
     assert {"matching", "optimisation"} <= set(c["seconds"])
+    assert 0 < c["map_seconds"] < summary["seconds"]
     assert all(v >= 0 for v in c["seconds"].values())
     assert c["odometry_kept_s"] == [] and c["failed_stretches_ns"] == []
     assert summary["pose_sources"] == ["drift.mcap: odom (/odom), corrected"]
