@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 
 from gridmap_cli.core.evidence import Evidence
 from gridmap_cli.core.records import GridMap, PosedScan
+from gridmap_cli.core.sensor_model import SensorModel
 from gridmap_cli.errors import InputError, ParameterError, PoseError
 from gridmap_cli.json_numbers import along
 from gridmap_cli.mapping.correction import (
@@ -208,8 +209,6 @@ def build_map(
             parameters, or no scan that could be placed.
     """
     from gridmap_cli.core.grid import DEFAULT_MAX_CELLS, OccupancyGrid, check_size
-    from gridmap_cli.core.sensor_model import SensorModel
-
     read_options = read_options or ReadOptions()
     model = model or ModelSettings()
     poses = poses or PoseSettings()
@@ -222,7 +221,7 @@ def build_map(
     if correct is not None:
         check_correction(logs, poses)
     started = time.perf_counter()
-    models = _sensor_models(SensorModel, model)
+    models = _sensor_models(model)
     if extents.size is not None:
         assert extents.origin is not None  # Extents refuses one without the other
         # checked here: the grid itself may be made in the helper process, after decoding began
@@ -243,8 +242,8 @@ def build_map(
     stats.log_count = len(logs)
     corrections: list[LogCorrection] = []
 
-    def report(progress: object) -> None:
-        stats.read = progress  # type: ignore[assignment]
+    def report(progress: ReadProgress | None) -> None:
+        stats.read = progress
         if on_progress is not None:
             on_progress(stats)
 
@@ -368,19 +367,19 @@ def _seconds(ns: int) -> str:
     return f"{ns / 1e9:.3f}".rstrip("0").rstrip(".")
 
 
-def _sensor_models(sensor_model_cls: type, model: ModelSettings) -> dict[str, object]:
+def _sensor_models(model: ModelSettings) -> dict[str, SensorModel]:
     """The default sensor model (key '') and one per topic with its own accuracy."""
     clamp = {"clamp_min": model.clamp[0], "clamp_max": model.clamp[1]}
 
-    def make(accuracy: float) -> object:
-        return sensor_model_cls.from_accuracy(
+    def make(accuracy: float) -> SensorModel:
+        return SensorModel.from_accuracy(
             accuracy, clear_no_return=model.clear_no_return, **clamp
         )
 
     if model.accuracy is not None:
         default = make(model.accuracy)
     else:
-        default = sensor_model_cls.from_probabilities(
+        default = SensorModel.from_probabilities(
             model.hit, model.miss, clear_no_return=model.clear_no_return, **clamp
         )
     models = {"": default}
