@@ -194,7 +194,7 @@ def _arrays(trajectory: Iterable[tuple[int, Pose2D]]
     """A trajectory as ``(N,)`` stamps and ``(N, 3)`` poses (a build's gives them at once)."""
     arrays = getattr(trajectory, "arrays", None)
     if callable(arrays):
-        return arrays()  # type: ignore[no-any-return]
+        return arrays()
     pairs = list(trajectory)
     stamps = np.asarray([stamp for stamp, _pose in pairs], dtype=np.int64)
     poses = np.asarray([(p.x, p.y, p.yaw) for _stamp, p in pairs], dtype=np.float64)
