@@ -18,7 +18,6 @@ Scans between keyframes keep their matched pose relative to their keyframe.
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
 from collections.abc import Callable, Iterable
@@ -37,7 +36,7 @@ from gridmap_cli.slam.settings import (
     CorrectionStats,
     LoopClosure,
 )
-from gridmap_cli.slam.submaps import Submap
+from gridmap_cli.slam.submaps import Keyframes, Submap
 
 ProgressCallback = Callable[[str, int, "int | None"], None]
 
@@ -77,10 +76,11 @@ def correct_trajectory(posed_scans: Iterable[PosedScan],
     _failed_stretches(slam, stats)
 
     t0 = time.perf_counter()
-    sequential = _sequential_edges(slam, settings)
+    sequential = _sequential_edges(slam, settings, stats)
     estimate, accepted = _close_loops(slam, sequential, settings, stats, report)
     stats.loops_accepted = len(accepted)
-    stats.add_time("loops and optimisation", time.perf_counter() - t0)
+    # the loop search is what the closing took beyond its solves
+    stats.add_time("loop search", time.perf_counter() - t0 - stats.seconds.get("optimisation", 0))
 
     links = slam.links
     kf = np.asarray(links.keyframe, dtype=np.int64)
@@ -88,15 +88,26 @@ def correct_trajectory(posed_scans: Iterable[PosedScan],
     stamps = np.asarray(links.stamp_ns, dtype=np.int64)
     closures = [LoopClosure(keyframes.scan_index[c.anchor], keyframes.scan_index[c.keyframe],
                             keyframes.stamp_ns[c.anchor], keyframes.stamp_ns[c.keyframe],
-                            c.score) for c in accepted]
+                            c.relative, c.score) for c in accepted]
     if not accepted and len(keyframes) > settings.submap_keyframes:
         stats.warnings.append("no loop closure found: the trajectory is local SLAM's alone")
     return CorrectionResult(CorrectedPoses(stamps, poses[:, 0], poses[:, 1], poses[:, 2]),
                             stats, closures)
 
 
-def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings) -> list[Edge]:
-    """Local SLAM's increments between consecutive keyframes (looser where matching failed)."""
+def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings,
+                      stats: CorrectionStats | None = None) -> list[Edge]:
+    """The chain's edges: local SLAM's increments, and the odometry's, weighted by agreement.
+
+    Local SLAM's increments join consecutive keyframes (looser where matching failed).
+
+    The odometry's noise is not a parameter: it is measured on the log, as the robust
+    spread (1.4826 MAD) of the difference between its increments and local SLAM's over
+    spans of ``odometry_span`` keyframes (long enough for a scale error or a heading bias
+    to show, which per-step differences hide in the noise). Good odometry (a small spread)
+    then holds local SLAM where scans match poorly; bad odometry (a large spread) weighs
+    nothing next to the scans.
+    """
     k = slam.keyframes
     edges = []
     for i in range(1, len(k)):
@@ -104,7 +115,35 @@ def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings) -> list[Edg
         edges.append(Edge(i - 1, i, between(k.local[i - 1], k.local[i]),
                           settings.sequential_sigma * loose,
                           settings.sequential_angle_sigma * loose))
+    if not settings.odometry or not settings.odometry_edges or len(k) < 3 * settings.odometry_span:
+        return edges
+    span = settings.odometry_span
+    pairs = list(range(0, len(k) - span, span))
+    odo = [between(k.odometry[i], k.odometry[i + span]) for i in pairs]
+    sigma, angle_sigma = _disagreement(k, span)
+    long_span = 10 * span
+    if len(k) > 3 * long_span:
+        # a bias (scale, heading) grows linearly with the span, noise with its root: take
+        # the noise that explains the disagreement over ten spans as well
+        long_sigma, long_angle = _disagreement(k, long_span)
+        sigma = max(sigma, long_sigma / math.sqrt(10.0))
+        angle_sigma = max(angle_sigma, long_angle / math.sqrt(10.0))
+    sigma = max(settings.odometry_doubt * sigma, 1e-3)
+    angle_sigma = max(settings.odometry_doubt * settings.odometry_angle_doubt * angle_sigma,
+                      1e-4)
+    if stats is not None:
+        stats.odometry_sigma = (sigma, angle_sigma)
+    edges += [Edge(i, i + span, o, sigma, angle_sigma) for i, o in zip(pairs, odo, strict=True)]
     return edges
+
+
+def _disagreement(k: Keyframes, span: int) -> tuple[float, float]:
+    """Robust spread (1.4826 MAD) of odometry against local SLAM over ``span`` keyframes."""
+    off = np.asarray([between(between(k.odometry[i], k.odometry[i + span]),
+                              between(k.local[i], k.local[i + span]))
+                      for i in range(0, len(k) - span, span)])
+    return (1.4826 * float(np.median(np.hypot(off[:, 0], off[:, 1]))),
+            1.4826 * float(np.median(np.abs(off[:, 2]))))
 
 
 def _close_loops(slam: LocalSlam, sequential: list[Edge], settings: CorrectionSettings,
@@ -168,7 +207,7 @@ def _close_loops(slam: LocalSlam, sequential: list[Edge], settings: CorrectionSe
         if pending and (pending >= s.optimise_every or k - solved_at >= s.optimise_gap
                         or (urgent and k - solved_at >= s.urgent_gap)):
             t0 = time.perf_counter()
-            edges = sequential[:k]
+            edges = [e for e in sequential if e.b <= k]
             part, accepted, rejected, error = _solve(estimate[: k + 1], edges, accepted, s,
                                                      final=False)
             estimate[: k + 1] = part
@@ -232,7 +271,9 @@ def _solve(estimate: np.ndarray, sequential: list[Edge], candidates: list[Candid
     """
     kept = list(candidates)
     dropped = 0
-    for rounds in itertools.count():
+    rounds = -1
+    while True:
+        rounds += 1
         edges = sequential + [Edge(c.anchor, c.keyframe, c.relative, settings.loop_sigma,
                                    settings.loop_angle_sigma, settings.huber) for c in kept]
         poses, error = optimise(estimate, edges)
