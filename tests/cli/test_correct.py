@@ -370,7 +370,7 @@ def test_intel_corrected_build_meets_the_relations(real_logs: Path, tmp_path: Pa
     trans, rot = relation_errors((stamps - stamps[0]) / 1e9, poses[:, 1], poses[:, 2],
                                  poses[:, 3], np.column_stack([
                                      relations[:, :2] - stamps[0] / 1e9, relations[:, 2:]]))
-    # measured at this commit: 0.040 +- 0.043 m, 0.57 +- 0.96 deg (odometry: 7.4 m, 39 deg)
+    # measured: 0.038 +- 0.037 m, 0.57 +- 0.96 deg (odometry: 7.4 m, 39 deg; 36-51 s here)
     assert trans.mean() < 0.06 and rot.mean() < 0.8
 
 
