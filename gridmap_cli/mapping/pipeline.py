@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gridmap_cli.core.evidence import Evidence
-from gridmap_cli.core.records import GridMap, PosedScan
+from gridmap_cli.core.records import GridMap, LogEvent, PosedScan
 from gridmap_cli.core.sensor_model import SensorModel
 from gridmap_cli.errors import InputError, ParameterError, PoseError
 from gridmap_cli.json_numbers import along
@@ -291,13 +291,16 @@ def build_map(
 def posed_scans(reader: LogReader, plan: LogPlan, stats: BuildStats,
                 window: TimeWindow | None = None,
                 report: Callable[[ReadProgress | None], None] | None = None,
-                log: Path | None = None, *, count_reader: bool = True) -> Iterator[PosedScan]:
+                log: Path | None = None, *, count_reader: bool = True,
+                tap: Callable[[Iterator[LogEvent]], Iterator[LogEvent]] | None = None,
+                ) -> Iterator[PosedScan]:
     """One pass over an open log as ``plan`` says: its scans with their poses, in order.
 
     ``log`` is the log as the caller named it, for messages (default: the reader's path).
     ``count_reader=False``: the reader's bad records and warnings are not added to
     ``stats`` (a second pass: the reader keeps counting across passes, and the first pass
-    counted them).
+    counted them). ``tap`` sees the events inside the time window on their way to the
+    resolver (the replay notes each topic's sensor frame there) and yields them on.
 
     The events stream from the reader (``report`` is told how far it has got) through the
     time window into a new pose resolver. ``stats`` counts the scans read and, once the
@@ -313,8 +316,11 @@ def posed_scans(reader: LogReader, plan: LogPlan, stats: BuildStats,
     events = reader.events(plan.read)
     if report is not None:
         events = reporting(events, reader, report)
+    events = scan_filter(events, stats, window, name=str(log))
+    if tap is not None:
+        events = tap(events)
     try:
-        yield from resolver.resolve(scan_filter(events, stats, window, name=str(log)))
+        yield from resolver.resolve(events)
     except PoseError as err:
         raise PoseError(f"{log}: {err}") from None
     for reason, count in resolver.skipped.items():

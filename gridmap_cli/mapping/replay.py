@@ -18,12 +18,12 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
-from gridmap_cli.core.pose_resolver import PoseResolver
 from gridmap_cli.core.records import LogEvent, PosedScan, Scan
-from gridmap_cli.errors import ParameterError, PoseError
-from gridmap_cli.mapping.planning import plan_log, reporting, scan_filter
+from gridmap_cli.errors import ParameterError
+from gridmap_cli.mapping.pipeline import posed_scans
+from gridmap_cli.mapping.planning import plan_log
 from gridmap_cli.mapping.settings import BuildStats, PoseSettings, ProgressCallback, TimeWindow
-from gridmap_cli.readers.base import LogReader, ReadOptions, ReadProgress
+from gridmap_cli.readers.base import ReadOptions, ReadProgress
 from gridmap_cli.readers.registry import open_log
 
 
@@ -86,16 +86,6 @@ def _one_log(
         if on_progress is not None:
             on_progress(stats)
 
-    events = reporting(reader.events(plan.read), reader, report)
-    return _resolved(number, path, events, reader, plan.resolver(), window, stats)
-
-
-def _resolved(
-    number: int, path: Path, events: Iterator[LogEvent], reader: LogReader,
-    resolver: PoseResolver,
-    window: TimeWindow | None,
-    stats: BuildStats,
-) -> Iterator[tuple[int, int, int, ReplayedScan]]:
     frames: dict[str, str] = {}
 
     def noting_frames(events: Iterator[LogEvent]) -> Iterator[LogEvent]:
@@ -105,18 +95,9 @@ def _resolved(
                 frames.setdefault(event.topic, event.frame_id)
             yield event
 
-    scans = noting_frames(scan_filter(events, stats, window, name=str(path)))
     order = itertools.count()
-    try:
-        for posed in resolver.resolve(scans):
-            stats.scans_used += 1
-            yield posed.scan.stamp_ns, number, next(order), ReplayedScan(
-                posed, frames.get(posed.scan.topic, ""))
-    except PoseError as err:
-        raise PoseError(f"{path}: {err}") from None
-    for reason, count in resolver.skipped.items():
-        stats.skip(reason, count)
-    stats.bad_records += reader.read_stats.skipped_bad
-    stats.warnings.extend(reader.read_stats.warnings)
-    stats.warnings.extend(f"{path.name}: {w}" for w in resolver.warnings)
+    for posed in posed_scans(reader, plan, stats, window, report, path, tap=noting_frames):
+        stats.scans_used += 1
+        yield posed.scan.stamp_ns, number, next(order), ReplayedScan(
+            posed, frames.get(posed.scan.topic, ""))
     stats.logs += 1
