@@ -67,25 +67,18 @@ def _with_overrides(command: Callable[..., Any], several: bool,
         ),
     ] if thresholds else []
     if several:
-        options += [
-            click.option("-r", "--resolution", type=float, default=None,
-                         callback=resolution_value,
-                         help="Metres per cell of each .npy with no YAML beside it (with "
-                              "--origin); a map with its YAML keeps the YAML's."),
-            click.option("--origin", type=FloatPairType("X,Y"), default=None,
-                         help="World X,Y of the lower-left corner of each .npy with no YAML "
-                              "beside it."),
-        ]
+        resolution_help = ("Metres per cell of each .npy with no YAML beside it (with "
+                           "--origin); a map with its YAML keeps the YAML's.")
+        origin_help = "World X,Y of the lower-left corner of each .npy with no YAML beside it."
     else:
-        options += [
-            click.option("-r", "--resolution", type=float, default=None,
-                         callback=resolution_value,
-                         help="Metres per cell instead of the YAML's (with --origin: a .npy "
-                              "with no YAML beside it)."),
-            click.option("--origin", type=FloatPairType("X,Y"), default=None,
-                         help="World X,Y of the map's lower-left corner instead of the "
-                              "YAML's."),
-        ]
+        resolution_help = ("Metres per cell instead of the YAML's (with --origin: a .npy "
+                           "with no YAML beside it).")
+        origin_help = "World X,Y of the map's lower-left corner instead of the YAML's."
+    options += [
+        click.option("-r", "--resolution", type=float, default=None,
+                     callback=resolution_value, help=resolution_help),
+        click.option("--origin", type=FloatPairType("X,Y"), default=None, help=origin_help),
+    ]
     for option in reversed(options):
         with_overrides = option(with_overrides)
     return with_overrides

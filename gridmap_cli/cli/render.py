@@ -53,30 +53,23 @@ def render(map_path: Path, output: Path | None, style: str, scale: int,
       gridmap render /tmp/demo.yaml --style probability -o /tmp/demo_p.png
       gridmap render /tmp/corrected.yaml --trajectory --loop-closures -o /tmp/loops.png
     """
-    from gridmap_cli.errors import InputError
     from gridmap_cli.maps.rendering import picture_wants_color, render_map, save_picture
 
     loaded = load_map_and_warn(map_path, overrides)
     out = output or _default_output(map_path)
     trajectory = None
     if trajectory_opt is not None:
-        path = Path(trajectory_opt) if trajectory_opt else loaded.trajectory_path
-        if path is None:
-            raise InputError(
-                f"{map_path}: no trajectory beside the map; pass --trajectory FILE"
-            )
-        trajectory = _read_trajectory(path)
+        trajectory = _read_trajectory(_beside_or_given(
+            trajectory_opt, loaded.trajectory_path, map_path,
+            "no trajectory beside the map; pass --trajectory FILE"))
     loops = None
     if loops_opt is not None:
         from gridmap_cli.loop_closures import read_loops_csv
 
-        path = Path(loops_opt) if loops_opt else loaded.loops_path
-        if path is None:
-            raise InputError(
-                f"{map_path}: no loop closures beside the map (gridmap build --correct writes "
-                "PREFIX.loops.csv); pass --loop-closures FILE"
-            )
-        loops = [(c.a, c.b) for c in read_loops_csv(path)]
+        loops = [(c.a, c.b) for c in read_loops_csv(_beside_or_given(
+            loops_opt, loaded.loops_path, map_path,
+            "no loop closures beside the map (gridmap build --correct writes "
+            "PREFIX.loops.csv); pass --loop-closures FILE"))]
     picture = render_map(
         loaded.map, style=style, scale=scale, trajectory=trajectory, loops=loops,
         scale_bar=scale_bar,
@@ -85,6 +78,16 @@ def render(map_path: Path, output: Path | None, style: str, scale: int,
     )
     save_picture(picture, out)
     click.echo(str(out))
+
+
+def _beside_or_given(given: str, beside: Path | None, map_path: Path, missing: str) -> Path:
+    """The file an option names, or (the option given bare) the one beside the map."""
+    from gridmap_cli.errors import InputError
+
+    path = Path(given) if given else beside
+    if path is None:
+        raise InputError(f"{map_path}: {missing}")
+    return path
 
 
 def _default_output(map_path: Path) -> Path:
