@@ -9,8 +9,12 @@ so ``gridmap --help`` and ``gridmap query`` start fast.
 
 from __future__ import annotations
 
+import atexit
+import contextlib
+import os
 import sys
-from typing import Any
+import threading
+from typing import Any, NoReturn
 
 import click
 
@@ -96,6 +100,45 @@ def _register() -> None:
 _register()
 
 
-def main() -> None:  # pragma: no cover - thin wrapper for entry points that want a function
-    """Run the command line (``sys.exit`` with its status)."""
-    sys.exit(cli.main(prog_name="gridmap"))
+def main() -> None:
+    """Run the command line as the ``gridmap`` script and ``python -m gridmap_cli`` do.
+
+    When the command has finished, the process ends at once (:func:`exit_now`) instead of
+    tearing the interpreter down: with numba's LLVM loaded that tear-down is 0.1-0.4 s of
+    a build of a small log, after its last output. A command that fails with a bug (not a
+    :class:`GridmapError`) keeps its traceback and the ordinary exit.
+    """
+    try:
+        cli.main(prog_name="gridmap")
+    except SystemExit as done:
+        exit_now(done.code)
+    exit_now(0)  # pragma: no cover - click's standalone mode always raises SystemExit
+
+
+def exit_now(code: object) -> NoReturn:
+    """End the process with ``sys.exit``'s status for ``code``, skipping the tear-down.
+
+    What a normal exit does that matters is done first: other threads are waited for (or
+    the ordinary exit is taken while one still runs), ``atexit`` handlers run (temporary
+    files, helper processes, shared files) and stdout/stderr are flushed; a failed flush
+    of stdout (a closed pipe) gives status 120, as Python's own exit does. Not skipped:
+    only freeing memory and modules, which the operating system does anyway.
+    """
+    if code is None:
+        status = 0
+    elif isinstance(code, int):
+        status = code
+    else:  # sys.exit("message"): the message on stderr, status 1
+        print(code, file=sys.stderr)
+        status = 1
+    if any(t.is_alive() and not t.daemon for t in threading.enumerate()
+           if t is not threading.main_thread()):
+        sys.exit(status)  # the interpreter waits for them: keep its ordinary exit
+    atexit._run_exitfuncs()
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        status = status or 120
+    with contextlib.suppress(OSError, ValueError):
+        sys.stderr.flush()
+    os._exit(status)
