@@ -127,6 +127,13 @@ def short_switch_interval() -> Iterator[None]:
                 sys.setswitchinterval(_SWITCH_USERS[1])
 
 
+def _load_kernel(planes: int) -> None:
+    """Import the kernel (numba) and load its compiled code for grids of ``planes``."""
+    from gridmap_cli.core import raycast
+
+    raycast.warm_up(planes)
+
+
 class _InlineExecutor:
     """The one method of an executor that :class:`BatchInserter` uses, run in the caller."""
 
@@ -196,13 +203,12 @@ class BatchInserter:
             self.in_flight.append((self.worker.submit(self.helper.start, new_grid),
                                    _HANDOVER, 0))
         else:
-            from gridmap_cli.core import raycast
-
             self.grid = grid = new_grid()
             self.max_in_flight = self.MAX_IN_FLIGHT
             self._insert_scans = grid.insert_scans
-            # overlaps opening the log (in a thread)
-            self.worker.submit(raycast.warm_up, grid.kernel_planes)
+            # numba is imported and the kernel loaded on the worker, while this thread
+            # opens and reads the log
+            self.worker.submit(_load_kernel, grid.kernel_planes)
 
     def add(self, posed: PosedScan) -> None:
         """Queue one scan in its sensor model's batch; a full batch goes to the kernel."""
