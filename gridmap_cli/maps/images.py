@@ -23,15 +23,17 @@ from __future__ import annotations
 import struct
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import TYPE_CHECKING, BinaryIO
 
 import numpy as np
 from numpy.typing import NDArray
-from PIL import Image, UnidentifiedImageError
 
 from gridmap_cli.errors import FormatError, InputError, ParameterError, excerpt
 from gridmap_cli.maps.limits import check_map_size, ensure_memory, memory_error
 from gridmap_cli.maps.raster import RasterImage
+
+if TYPE_CHECKING:  # pillow is imported when a map is read: writing one needs none of it
+    from PIL import Image
 
 
 def encode_pgm_gray(gray: NDArray[np.uint8]) -> bytes:
@@ -96,11 +98,14 @@ _STRIP_PIXELS = 1 << 20
 _PILLOW_BYTES_PER_PIXEL = {"1": 1, "L": 1, "P": 1, "I;16": 2, "I;16L": 2, "I;16B": 2, "I;16N": 2}
 """Bytes a pixel takes in pillow's decoded image, by mode (4 for every other mode)."""
 _ALPHA_MODES = ("LA", "La", "RGBA", "RGBa", "PA")
-_PILLOW_ERRORS = (
-    OSError, ValueError, EOFError, SyntaxError, IndexError, TypeError, struct.error,
-    Image.DecompressionBombError,
-)
-"""What pillow raises on damaged files (several plugins let their parsing errors through)."""
+
+
+def _pillow_errors() -> tuple[type[BaseException], ...]:
+    """What pillow raises on damaged files (several plugins let their parsing errors through)."""
+    from PIL import Image
+
+    return (OSError, ValueError, EOFError, SyntaxError, IndexError, TypeError, struct.error,
+            Image.DecompressionBombError)
 
 
 def _open_with_pillow(handle: BinaryIO, path: Path) -> Image.Image:
@@ -113,6 +118,8 @@ def _open_with_pillow(handle: BinaryIO, path: Path) -> Image.Image:
     ``Image.OPEN``: the same lookup ``Image.open`` does, pillow >= 10) and never changes
     the setting. This is the one place gridmap relies on that registry.
     """
+    from PIL import Image, UnidentifiedImageError
+
     prefix = handle.read(16)
     Image.preinit()
     for full_registry in (False, True):
@@ -196,7 +203,7 @@ class MapImage:
             extrema = image.getextrema() if _is_wide(image.mode) else None
         except MemoryError:
             raise memory_error(self.description, self.decoded_bytes) from None
-        except _PILLOW_ERRORS as err:
+        except _pillow_errors() as err:
             raise InputError(f"{self.path}: cannot read map image: {excerpt(str(err))}") from err
         # one band (the wide modes): extrema is (min, max)
         top = extrema[1] if isinstance(extrema, tuple) else None
@@ -236,6 +243,8 @@ def open_map_image(path: Path) -> MapImage:
             (:func:`~gridmap_cli.maps.limits.check_map_size`).
         FormatError: pillow cannot read the format.
     """
+    from PIL import UnidentifiedImageError
+
     try:
         handle = open(path, "rb")  # noqa: SIM115 - MapImage closes it
     except FileNotFoundError:
@@ -249,7 +258,7 @@ def open_map_image(path: Path) -> MapImage:
         handle.close()
         if isinstance(err, UnidentifiedImageError):
             raise FormatError(f"{path}: not an image format pillow can read") from err
-        if isinstance(err, _PILLOW_ERRORS) and not isinstance(err, InputError):
+        if isinstance(err, _pillow_errors()) and not isinstance(err, InputError):
             raise InputError(f"{path}: cannot read map image: {excerpt(str(err))}") from err
         raise
     return MapImage(path, handle, image)
