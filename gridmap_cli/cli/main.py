@@ -118,11 +118,14 @@ def main() -> None:
 def exit_now(code: object) -> NoReturn:
     """End the process with ``sys.exit``'s status for ``code``, skipping the tear-down.
 
-    What a normal exit does that matters is done first: other threads are waited for (or
-    the ordinary exit is taken while one still runs), ``atexit`` handlers run (temporary
+    What a normal exit does that matters is done first: ``atexit`` handlers run (temporary
     files, helper processes, shared files) and stdout/stderr are flushed; a failed flush
-    of stdout (a closed pipe) gives status 120, as Python's own exit does. Not skipped:
-    only freeing memory and modules, which the operating system does anyway.
+    of stdout (a closed pipe) gives status 120, as Python's own exit does. Skipped: freeing
+    memory and modules, which the operating system does anyway, and so the finalizers of
+    objects still alive (a file left open would not be flushed: every file gridmap writes
+    is closed, or renamed into place, before its command returns). The ordinary exit
+    is taken while another thread still runs (the interpreter waits for it) and under a
+    profiler or tracer (``python -m cProfile``, a debugger: they report at the end).
     """
     if code is None:
         status = 0
@@ -131,9 +134,10 @@ def exit_now(code: object) -> NoReturn:
     else:  # sys.exit("message"): the message on stderr, status 1
         print(code, file=sys.stderr)
         status = 1
-    if any(t.is_alive() and not t.daemon for t in threading.enumerate()
-           if t is not threading.main_thread()):
-        sys.exit(status)  # the interpreter waits for them: keep its ordinary exit
+    if sys.getprofile() is not None or sys.gettrace() is not None or any(
+            t.is_alive() and not t.daemon for t in threading.enumerate()
+            if t is not threading.main_thread()):
+        sys.exit(status)
     atexit._run_exitfuncs()
     try:
         sys.stdout.flush()

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import pstats
 import subprocess
 import sys
 from pathlib import Path
@@ -69,6 +70,16 @@ def test_the_script_waits_for_a_thread_still_running() -> None:
     proc = _python(code, "--version")
     assert proc.returncode == 0
     assert proc.stdout == f"gridmap, version {__version__}\nthread done\n"
+
+
+def test_a_profiler_still_gets_its_report(tmp_path: Path) -> None:
+    """Under ``python -m cProfile`` the ordinary exit is kept: the profile is written."""
+    proc = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(tmp_path / "p"), "-m",
+                           "gridmap_cli", "--version"], capture_output=True, text=True,
+                          timeout=120, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == f"gridmap, version {__version__}\n"
+    assert "gridmap_cli" in str(pstats.Stats(str(tmp_path / "p")).stats)
 
 
 def test_a_build_through_the_script_writes_its_json_and_maps(tmp_path: Path) -> None:
