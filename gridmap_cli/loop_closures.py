@@ -9,6 +9,10 @@ which places the correction tied together::
 ``stamp_a_ns`` is the submap's first keyframe, ``stamp_b_ns`` the keyframe matched into
 it, ``score`` the match's mean likelihood (0..1), and ``x``/``y`` the corrected base
 positions (metres, map frame) of the two scans, as in ``PREFIX.trajectory.csv``.
+
+A build of several logs adds two columns, ``log_a,log_b``: the stem of the log each scan
+belongs to (as in its ``PREFIX.<stem>.trajectory.csv``); a closure between two logs is one
+whose two names differ.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from pathlib import Path
 from gridmap_cli.errors import InputError
 
 HEADER = "stamp_a_ns,stamp_b_ns,score,x_a,y_a,x_b,y_b"
+LOGS_HEADER = HEADER + ",log_a,log_b"
 
 
 @dataclass(frozen=True)
@@ -32,13 +37,21 @@ class LoopLine:
     score: float
     a: tuple[float, float]
     b: tuple[float, float]
+    log_a: str = ""
+    log_b: str = ""
 
 
 def format_loops_csv(loops: Iterable[LoopLine]) -> str:
-    """The CSV text of ``loops``, header included (floats shortest round-trip)."""
-    lines = [HEADER]
+    """The CSV text of ``loops``, header included (floats shortest round-trip).
+
+    With the logs' names (a build of several logs) when any line has them.
+    """
+    loops = list(loops)
+    named = any(c.log_a or c.log_b for c in loops)
+    lines = [LOGS_HEADER if named else HEADER]
     lines.extend(f"{c.stamp_a_ns},{c.stamp_b_ns},{c.score!r},{c.a[0]!r},{c.a[1]!r},"
-                 f"{c.b[0]!r},{c.b[1]!r}" for c in loops)
+                 f"{c.b[0]!r},{c.b[1]!r}" + (f",{c.log_a},{c.log_b}" if named else "")
+                 for c in loops)
     return "\n".join(lines) + "\n"
 
 
@@ -55,21 +68,23 @@ def read_loops_csv(path: str | Path) -> list[LoopLine]:
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"{source}: cannot read loop closures: {err}") from err
     lines = text.splitlines()
-    if not lines or lines[0].replace(" ", "") != HEADER:
+    header = lines[0].replace(" ", "") if lines else ""
+    if header not in (HEADER, LOGS_HEADER):
         raise InputError(f"{source}: line 1: expected the header {HEADER!r}")
+    width = 9 if header == LOGS_HEADER else 7
     loops = []
     for number, raw in enumerate(lines[1:], start=2):
         if not raw.strip():
             continue
         fields = [f.strip() for f in raw.split(",")]
         try:
-            if len(fields) != 7:
+            if len(fields) != width:
                 raise ValueError
-            values = [float(f) for f in fields[2:]]
+            values = [float(f) for f in fields[2:7]]
             loop = LoopLine(int(fields[0]), int(fields[1]), values[0], (values[1], values[2]),
-                            (values[3], values[4]))
+                            (values[3], values[4]), *fields[7:])
         except ValueError:
-            raise InputError(f"{source}: line {number}: expected {HEADER}, got "
+            raise InputError(f"{source}: line {number}: expected {header}, got "
                              f"{raw[:80]!r}") from None
         if not all(math.isfinite(v) for v in values):
             raise InputError(f"{source}: line {number}: non-finite value in {raw[:80]!r}")

@@ -96,6 +96,15 @@ def _format_arrays(stamps: NDArray[np.int64], poses: NDArray[np.float64]) -> str
     return "\n".join([HEADER, *rows]) + "\n"
 
 
+def format_trajectory_arrays(stamps: NDArray[np.int64], poses: NDArray[np.float64]) -> str:
+    """The CSV text of ``(N,)`` stamps and ``(N, 3)`` x, y, yaw poses, header included.
+
+    Raises:
+        OutputError: a pose is not finite.
+    """
+    return _format_arrays(stamps, poses)
+
+
 def format_tum(stamps: NDArray[np.int64], poses: NDArray[np.float64]) -> str:
     """The TUM text (``t x y z qx qy qz qw``) of planar base poses, for evo and friends.
 

@@ -396,3 +396,63 @@ def truth_grid(
     inside_y = (cy > YMIN) & (cy < YMAX)
     inside = inside_y[:, None] & inside_x[None, :]
     return occupied, inside
+
+
+# A second robot's route for the joined-logs tests: the loop above driven the other way
+# round, from the corridor's east end (it overlaps LOOP_WAYPOINTS everywhere but there).
+SECOND_ROBOT_WAYPOINTS: list[tuple[float, float]] = [
+    (7.8, 1.0),
+    (6.3, 1.0),
+    (4.5, 1.0),
+    (3.0, 1.0),
+    (1.0, 1.0),
+    (-1.0, 1.0),
+    (-2.4, 1.0),
+    (-3.0, 0.6),
+    (-3.0, 0.0),  # D1
+    (-3.0, -0.6),
+    (-2.4, -1.4),
+    (-1.0, -2.3),
+    (0.4, -2.5),
+    (1.0, -2.5),  # D6
+    (1.6, -2.5),
+    (3.0, -2.5),
+    (4.6, -1.8),
+    (5.0, -0.6),
+    (5.0, 0.0),  # D2
+    (5.0, 0.6),
+    (6.3, 1.0),
+    (7.8, 1.0),
+]
+
+# A route that never meets the two above: rooms C and D, north of the corridor, whose
+# doors it does not pass (for the tests of a log that cannot be joined).
+NORTH_ROOMS_WAYPOINTS: list[tuple[float, float]] = [
+    (-4.0, 3.4),
+    (-3.0, 4.6),
+    (-4.6, 5.2),
+    (-5.6, 4.0),
+    (-4.0, 3.4),
+]
+
+
+def rebase(
+    poses: list[tuple[float, float, float]], start: tuple[float, float, float]
+) -> list[tuple[float, float, float]]:
+    """The same motion (``drifting_odometry``'s poses) started at ``start`` instead.
+
+    ``start = (0, 0, 0)`` is odometry that begins at its own origin, as a second robot's
+    does; the first true pose plus an error is a shared frame with an offset error.
+    """
+    x0, y0, a0 = poses[0]
+    c0, s0 = math.cos(a0), math.sin(a0)
+    sx, sy, sa = start
+    cs, ss = math.cos(sa), math.sin(sa)
+    out = []
+    for x, y, a in poses:
+        # the pose relative to the first one, then composed onto ``start``
+        dx, dy = c0 * (x - x0) + s0 * (y - y0), -s0 * (x - x0) + c0 * (y - y0)
+        da = a - a0
+        out.append((sx + cs * dx - ss * dy, sy + ss * dx + cs * dy,
+                    (sa + da + math.pi) % (2.0 * math.pi) - math.pi))
+    return out

@@ -27,11 +27,14 @@ from gridmap_cli.core.sensor_model import SensorModel
 from gridmap_cli.errors import InputError, ParameterError, PoseError
 from gridmap_cli.json_numbers import along
 from gridmap_cli.mapping.correction import (
+    JointCorrection,
     LogCorrection,
     check_correction,
     correct_log,
+    correct_logs,
     described,
     loop_lines,
+    per_log_trajectories,
     plan_correction,
 )
 from gridmap_cli.mapping.insertion import BatchInserter, Trajectory, short_switch_interval
@@ -87,6 +90,7 @@ class BuildResult:
     stats: BuildStats
     evidence: Evidence | None = None
     corrections: list[LogCorrection] = field(default_factory=list)
+    joint: JointCorrection | None = None
 
     def write(
         self,
@@ -99,7 +103,11 @@ class BuildResult:
         """Write PREFIX.pgm, .png, .yaml, .npy, .logodds.npz and .trajectory.csv, all or none.
 
         A corrected build also writes PREFIX.trajectory.tum (the corrected trajectory in
-        TUM, for evo) and PREFIX.loops.csv (its accepted loop closures).
+        TUM, for evo) and PREFIX.loops.csv (its accepted loop closures); a build
+        correcting several logs writes each log's trajectory as
+        PREFIX.<log stem>.trajectory.csv and .tum (PREFIX.trajectory.csv has them all, in
+        log order; no combined TUM: evo takes one robot per file) and names the logs in
+        PREFIX.loops.csv.
 
         A trailing ``.yaml``/``.pgm``/``.png``/``.npy`` on ``prefix`` is dropped, and a missing
         folder is made (as ``mkdir -p``; removed again if the writing fails). The image
@@ -119,8 +127,11 @@ class BuildResult:
         with output_dir(output_prefix(prefix).parent):
             return write_map(self.map, Path(prefix), mode=mode, occupied_thresh=occupied_thresh,
                              free_thresh=free_thresh, trajectory=self.trajectory,
-                             evidence=self.evidence, tum=bool(self.corrections),
-                             loops=loop_lines(self.corrections) if self.corrections else None)
+                             evidence=self.evidence,
+                             tum=bool(self.corrections) and self.joint is None,
+                             loops=loop_lines(self.corrections, self.joint)
+                             if self.corrections else None,
+                             per_log=per_log_trajectories(self.joint) if self.joint else ())
 
     def summary(self, written: Sequence[Path] = ()) -> dict[str, object]:
         """The build as a JSON-ready dict (``gridmap build --json``)."""
@@ -148,6 +159,7 @@ class BuildResult:
             "warnings": list(s.warnings),
             **({"correction": [c.summary() for c in self.corrections]}
                if self.corrections else {}),
+            **({"joined": self.joint.summary()} if self.joint is not None else {}),
         }
 
     def summary_line(self, prefix: Path) -> str:
@@ -161,6 +173,8 @@ class BuildResult:
         sources = "; ".join(s.pose_sources)
         corrected = "".join(f"; correction ({c.log.name}): {c.result.stats.summary()}, "
                             f"map pass {c.map_seconds:.1f} s" for c in self.corrections)
+        if self.joint is not None:
+            corrected += f"; {self.joint.summary_line()}"
         return (
             f"gridmap: {prefix}.*: {s.scans_used} scans used, {skipped}{bad}; poses: "
             f"{sources}{corrected}; map "
@@ -200,9 +214,12 @@ def build_map(
     closes when it ends. The map is the same.
 
     ``correct``: correct each log's poses first (:mod:`~gridmap_cli.mapping.correction`:
-    scan matching, loop closure, pose-graph optimisation; one log only), then build the
-    map with every scan at its corrected pose. The result's ``corrections`` say what was
-    done; its trajectory is the corrected one.
+    scan matching, loop closure, pose-graph optimisation), then build the map with every
+    scan at its corrected pose. Several logs are chains corrected together
+    (:func:`~gridmap_cli.mapping.correction.correct_logs`): joined into one frame by loop
+    closures between them where they overlap, else each at its own poses. The result's
+    ``corrections`` say what was done (and ``joint`` how logs were joined); its
+    trajectory is the corrected one.
 
     Raises:
         GridmapError: bad input (the message names the file and record), impossible
@@ -247,14 +264,25 @@ def build_map(
         if on_progress is not None:
             on_progress(stats)
 
+    joint: JointCorrection | None = None
     try:
         with short_switch_interval():
+            if correct is not None and len(logs) > 1:
+                joint = correct_logs(
+                    logs, lambda p: open_log(p, read_options, format_name), poses,
+                    read_options, correct, stats, window, report)
             for number, path in enumerate(logs, start=1):
                 stats.log_name, stats.log_number, stats.read = path.name, number, None
                 with open_log(path, read_options, format_name) as reader:
                     if correct is None:
                         plan = plan_log(reader, poses, read_options)
                         stats.pose_sources.append(f"{path.name}: {plan.describe()}")
+                    elif joint is not None:
+                        corrected = joint.logs[number - 1]
+                        corrections.append(corrected)
+                        plan = corrected.plan
+                        corrected.finished = time.perf_counter()
+                        stats.pose_sources.append(f"{path.name}: {corrected.pose_source}")
                     else:
                         # pose correction (issue 13): a first pass's posed scans in, the
                         # corrected base poses out, the map's pass posed from them
@@ -285,7 +313,8 @@ def build_map(
     result_map = grid.to_map(margin_cells=extents.margin_cells, crop=extents.size is None,
                              share=True)
     stats.seconds = time.perf_counter() - started
-    return BuildResult(result_map, inserter.trajectory, stats, corrections=corrections)
+    return BuildResult(result_map, inserter.trajectory, stats, corrections=corrections,
+                       joint=joint)
 
 
 def posed_scans(reader: LogReader, plan: LogPlan, stats: BuildStats,

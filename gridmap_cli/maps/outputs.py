@@ -27,7 +27,7 @@ from __future__ import annotations
 import itertools
 import logging
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -59,7 +59,7 @@ from gridmap_cli.maps.raster import (
     rasterize,
     validate_thresholds,
 )
-from gridmap_cli.trajectories import format_trajectory_csv, format_tum
+from gridmap_cli.trajectories import format_trajectory_arrays, format_trajectory_csv, format_tum
 
 log = logging.getLogger(__name__)
 
@@ -105,6 +105,7 @@ def write_map(
     evidence: Evidence | None = None,
     tum: bool = False,
     loops: Iterable[LoopLine] | None = None,
+    per_log: Sequence[tuple[str, NDArray[np.int64], NDArray[np.float64]]] = (),
 ) -> list[Path]:
     """Write PREFIX.pgm, .png, .yaml, .npy (+ .logodds.npz, + .trajectory.csv) as one set.
 
@@ -122,10 +123,12 @@ def write_map(
             its values, so that later merges are exact.
         tum: also write the trajectory as PREFIX.trajectory.tum (TUM, for evo).
         loops: accepted loop closures to write as PREFIX.loops.csv (a corrected build).
+        per_log: ``(name, stamps, poses)`` per log of a build correcting several: each
+            also written as PREFIX.<name>.trajectory.csv and PREFIX.<name>.trajectory.tum.
 
     Returns:
         The paths written, in the order pgm, png, yaml, npy, [logodds], [trajectory],
-        [tum], [loops].
+        [tum], [loops], [each log's csv and tum].
 
     Raises:
         ParameterError: bad mode, thresholds, image choice or map (nothing is written).
@@ -185,6 +188,11 @@ def write_map(
             out.write_text(paths["tum"], tum_text)
         if loops_text is not None:
             out.write_text(paths["loops"], loops_text)
+        for log_name, stamps, poses in per_log:
+            stem = paths["trajectory"].name[: -len(TRAJECTORY_SUFFIX)] + f".{log_name}"
+            out.write_text(paths["trajectory"].with_name(stem + TRAJECTORY_SUFFIX),
+                           format_trajectory_arrays(stamps, poses))
+            out.write_text(paths["tum"].with_name(stem + TUM_SUFFIX), format_tum(stamps, poses))
         written = out.targets
     return written
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -58,23 +58,10 @@ def correct_trajectory(posed_scans: Iterable[PosedScan],
     stats = CorrectionStats()
     report = on_progress or (lambda stage, done, total: None)
 
-    started = time.perf_counter()
-    slam = LocalSlam(settings)
-    for count, scan in enumerate(posed_scans, start=1):
-        slam.add(scan)
-        if count % _REPORT_EVERY == 0:
-            report("matching", count, None)
-    slam.finish()
-    stats.scans = len(slam.links.stamp_ns)
-    report("matching", stats.scans, stats.scans)
-    stats.add_time("matching", time.perf_counter() - started)
+    slam = track(posed_scans, settings, stats, report)
     if stats.scans == 0:
-        return CorrectionResult(CorrectedPoses(np.zeros(0, np.int64), np.zeros(0), np.zeros(0),
-                                               np.zeros(0)), stats, [])
-    keyframes, submaps = slam.keyframes, slam.submaps
-    stats.keyframes, stats.submaps = len(keyframes), len(submaps)
-    _failed_stretches(slam, stats)
-
+        return CorrectionResult(no_poses(), stats, [])
+    keyframes = slam.keyframes
     t0 = time.perf_counter()
     sequential = _sequential_edges(slam, settings, stats)
     estimate, accepted = _close_loops(slam, sequential, settings, stats, report)
@@ -93,6 +80,30 @@ def correct_trajectory(posed_scans: Iterable[PosedScan],
         stats.warnings.append("no loop closure found: the trajectory is local SLAM's alone")
     return CorrectionResult(CorrectedPoses(stamps, poses[:, 0], poses[:, 1], poses[:, 2]),
                             stats, closures)
+
+
+def track(posed_scans: Iterable[PosedScan], settings: CorrectionSettings,
+          stats: CorrectionStats, report: ProgressCallback) -> LocalSlam:
+    """Local SLAM over one chain's scans (stage ``matching``), counted into ``stats``."""
+    started = time.perf_counter()
+    slam = LocalSlam(settings)
+    for count, scan in enumerate(posed_scans, start=1):
+        slam.add(scan)
+        if count % _REPORT_EVERY == 0:
+            report("matching", count, None)
+    slam.finish()
+    stats.scans = len(slam.links.stamp_ns)
+    report("matching", stats.scans, stats.scans)
+    stats.add_time("matching", time.perf_counter() - started)
+    if stats.scans:
+        stats.keyframes, stats.submaps = len(slam.keyframes), len(slam.submaps)
+        _failed_stretches(slam, stats)
+    return slam
+
+
+def no_poses() -> CorrectedPoses:
+    """The corrected poses of a chain without scans."""
+    return CorrectedPoses(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros(0))
 
 
 def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings,
@@ -259,7 +270,7 @@ def _nearby_submaps(estimate: np.ndarray, k: int, home: np.ndarray, submaps: lis
 
 
 def _solve(estimate: np.ndarray, sequential: list[Edge], candidates: list[Candidate],
-           settings: CorrectionSettings, final: bool = True
+           settings: CorrectionSettings, final: bool = True, anchors: Sequence[int] = (0,)
            ) -> tuple[np.ndarray, list[Candidate], int, float]:
     """Optimise with the candidates, dropping those the result disagrees with, until none.
 
@@ -267,6 +278,7 @@ def _solve(estimate: np.ndarray, sequential: list[Edge], candidates: list[Candid
     closure can drag right ones off while it is in), for a few rounds, then all that
     still disagree; the intermediate ones, only for keeping the estimate good for the
     search, drop all of them at once.
+    ``anchors``: the nodes held by a prior (:func:`~gridmap_cli.slam.graph.optimise`).
     Returns ``(poses, kept candidates, number dropped, final error)``.
     """
     kept = list(candidates)
@@ -276,7 +288,7 @@ def _solve(estimate: np.ndarray, sequential: list[Edge], candidates: list[Candid
         rounds += 1
         edges = sequential + [Edge(c.anchor, c.keyframe, c.relative, settings.loop_sigma,
                                    settings.loop_angle_sigma, settings.huber) for c in kept]
-        poses, error = optimise(estimate, edges)
+        poses, error = optimise(estimate, edges, anchors=anchors)
         bad = []
         for i, c in enumerate(kept):
             got = between(tuple(poses[c.anchor]), tuple(poses[c.keyframe]))

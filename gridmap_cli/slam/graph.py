@@ -3,13 +3,15 @@
 Nodes are keyframe base poses (``Pose2``); edges are ``BetweenFactorPose2``: local-SLAM
 increments between consecutive keyframes (Gaussian) and loop closures (Gaussian inside a
 robust Huber kernel, so one wrong closure pulls with a bounded force). The first node is
-held by a tight prior (the graph has a gauge freedom otherwise). Levenberg-Marquardt
+held by a tight prior (the graph has a gauge freedom otherwise); a graph of several chains
+that are not all joined holds the first node of each part (``anchors``). Levenberg-Marquardt
 solves it; the factors are kept here as plain values so a rejected closure is left out of
 the next solve by rebuilding the graph (cheap: a few thousand factors).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,17 +50,23 @@ class Edge:
     robust: float = 0.0  # Huber threshold in sigmas; 0 = plain Gaussian
 
 
-def optimise(initial: PoseArray, edges: list[Edge], iterations: int = 100
-             ) -> tuple[PoseArray, float]:
-    """Optimise the graph from ``initial`` poses: ``(poses, final error)``."""
+def optimise(initial: PoseArray, edges: list[Edge], iterations: int = 100,
+             anchors: Sequence[int] = (0,)) -> tuple[PoseArray, float]:
+    """Optimise the graph from ``initial`` poses: ``(poses, final error)``.
+
+    ``anchors``: the nodes held at their initial poses by a tight prior (one per part of
+    the graph that no edge joins to another).
+    """
     require_gtsam()
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
     for i, (x, y, yaw) in enumerate(initial):
         values.insert(i, gtsam.Pose2(float(x), float(y), float(yaw)))
     prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-4, 1e-4, 1e-5]))
-    x0, y0, a0 = initial[0]
-    graph.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(float(x0), float(y0), float(a0)), prior))
+    for node in anchors:
+        x0, y0, a0 = initial[node]
+        graph.add(gtsam.PriorFactorPose2(int(node), gtsam.Pose2(float(x0), float(y0),
+                                                                float(a0)), prior))
     models: dict[tuple[float, float, float], Any] = {}
     for e in edges:
         key = (e.sigma, e.angle_sigma, e.robust)

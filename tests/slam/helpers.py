@@ -14,14 +14,18 @@ MAX_RANGE = 8.0
 
 def simulated_run(n_scans: int = 600, *, odometry: bool = True, seed: int = 0,
                   walls: np.ndarray | None = None, waypoints=None, blind: range = range(0),
+                  start: tuple[float, float, float] | None = None,
                   **drift) -> tuple[list[PosedScan], np.ndarray]:
     """Scans along the loop route with drifting odometry, and the true ``(n, 3)`` poses.
 
     ``odometry=False``: every base pose is the identity (a scan-only log). Scans whose
-    index is in ``blind`` see nothing (every beam ``inf``: open space).
+    index is in ``blind`` see nothing (every beam ``inf``: open space). ``start``: the
+    odometry begins there instead of at the first true pose (``simulator.rebase``).
     """
     truth = simulator.trajectory(n_scans, waypoints or simulator.LOOP_WAYPOINTS)
     odo = simulator.drifting_odometry(truth, seed=seed, **drift)
+    if start is not None:
+        odo = simulator.rebase(odo, start)
     angles = simulator.scan_angles(360)
     scans = []
     for i, ((t, x, y, yaw), (ox, oy, oa)) in enumerate(zip(truth, odo, strict=True)):
