@@ -68,7 +68,7 @@ class GlobalSearchSettings:
             match found uses them all).
     """
 
-    min_score: float = 0.65
+    min_score: float = 0.8
     every: int = 4
     max_searches: int = 400
     agree_distance: float = 0.3
