@@ -154,10 +154,13 @@ _pose_options = option_group(
 _correct_option = click.option(
     "--correct", is_flag=True,
     help="Correct the log's poses first (scan matching, loop closure, pose-graph "
-         "optimisation; one log; needs gridmap-cli[correct]), then build the map at the "
-         "corrected poses. Also writes PREFIX.trajectory.tum and PREFIX.loops.csv; a "
-         "scan-only log is posed by scan matching alone. Not with --trajectory, --pose or "
-         "--workers/--scheduler: rebuild from PREFIX.trajectory.csv for those.")
+         "optimisation; needs gridmap-cli[correct]), then build the map at the corrected "
+         "poses. Also writes PREFIX.trajectory.tum and PREFIX.loops.csv; a scan-only log "
+         "is posed by scan matching alone. Several logs: each is a chain of its own, "
+         "joined into the first log's frame by loop closures where they overlap (a log "
+         "that cannot be joined keeps its own poses, with a warning); each log's "
+         "trajectory in PREFIX.<log stem>.trajectory.csv/.tum. Not with --trajectory, "
+         "--pose or --workers/--scheduler: rebuild from PREFIX.trajectory.csv for those.")
 """--correct: pose correction before the map (build only; export replays the log's poses)."""
 
 
@@ -213,6 +216,7 @@ def build(
       gridmap build sample_logs/building.bag --start 2 --end 8 -r 0.1 -o part
       gridmap build sample_logs/building.mcap sample_logs/building.bag --workers 2 -o /tmp/two
       gridmap build sample_logs/building.bag --correct -o /tmp/corrected
+      gridmap build sample_logs/building.bag sample_logs/building.mcap --correct -o /tmp/joined
     """
     settings = _correction(correct, parallel)
     kernel = _kernel(logs, parallel)  # first: a helper loads the kernel during the imports

@@ -163,12 +163,13 @@ class JointCorrection:
         return "logs: " + (", ".join(parts) if parts else "one chain")
 
 
-def shares_frame(plan: LogPlan) -> bool:
-    """Whether a log's poses are in a frame other logs can share (a ``map`` frame).
+def shares_frame(plan: LogPlan) -> bool | None:
+    """Whether a log's poses are in a frame other logs share (see ``ChainCorrection.add``).
 
-    Inline poses and TF in a ``map`` frame are placed in a common frame; odometry (and TF
-    whose root is an ``odom`` frame) starts at each robot's own origin, and a scan-only
-    log has no frame at all: those are joined by a search with no prior.
+    ``True``: inline poses and TF in a ``map`` frame (a common frame: the fleet
+    simulator's robots, logs localised in one map). ``False``: a scan-only log (no frame
+    at all). ``None``: odometry, or TF rooted in an ``odom`` frame, which may continue
+    another log's frame (one robot's run split in two) or start at its own origin.
     """
     from gridmap_cli.core.tf_buffer import frame_name
 
@@ -176,7 +177,9 @@ def shares_frame(plan: LogPlan) -> bool:
         return False
     if plan.source == "inline":
         return True
-    return plan.source == "tf" and frame_name(plan.fixed_frame or "map") == "map"
+    if plan.source == "tf" and frame_name(plan.fixed_frame or "map") == "map":
+        return True
+    return None
 
 
 def correct_logs(logs: Sequence[Path],
@@ -302,14 +305,22 @@ def per_log_trajectories(joint: JointCorrection
 
 
 def log_stems(logs: Sequence[Path]) -> dict[Path, str]:
-    """Each log's name in its own files: its stem, numbered ``-2``, ``-3``... when repeated."""
+    """Each log's name in its own files: its stem (``run`` for ``run.bag``).
+
+    Logs whose stems are the same (``run.bag``, ``run.mcap``) go by their file names, and
+    names still the same (``a/run.bag``, ``b/run.bag``) are numbered ``-2``, ``-3``...
+    """
+    counts: dict[str, int] = {}
+    for log in logs:
+        counts[log.stem] = counts.get(log.stem, 0) + 1
     stems: dict[Path, str] = {}
     used: set[str] = set()
     for log in logs:
-        stem, n = log.stem, 1
+        base = log.stem if counts[log.stem] == 1 else log.name
+        stem, n = base, 1
         while stem in used:
             n += 1
-            stem = f"{log.stem}-{n}"
+            stem = f"{base}-{n}"
         used.add(stem)
         stems[log] = stem
     return stems

@@ -11,7 +11,9 @@ chain's local SLAM, its own submaps and odometry edges, while its log is open) a
    ``j`` in ``i`` (both logs in one shared frame, or both already joined through a
    third), around that prior with the usual window (7 m, 30°), narrowed once matches
    agree; with none (each odometry starts at its own origin), by whole-submap searches
-   with no prior until several agree on one placement, then windowed around it;
+   with no prior until several agree on one placement, then windowed around it; odometry
+   that may or may not continue the other's frame is tried around its poses as they
+   are, then with no prior;
 3. the consistency check (:func:`~gridmap_cli.slam.global_search.agreeing_placement`):
    only matches agreeing on one placement, unambiguously, join two chains;
 4. one GTSAM graph for all chains (every chain's odometry and local-SLAM edges, its own
@@ -22,6 +24,7 @@ chain's local SLAM, its own submaps and odometry edges, while its log is open) a
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -121,7 +124,7 @@ class _Chain:
     slam: LocalSlam
     settings: CorrectionSettings
     stats: CorrectionStats
-    shared: bool
+    shared: bool | None
     estimate: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     accepted: list[Candidate] = field(default_factory=list)
     sequential: list[Edge] = field(default_factory=list)
@@ -155,12 +158,15 @@ class ChainCorrection:
         self._chains: list[_Chain] = []
 
     def add(self, posed_scans: Iterable[PosedScan], *, settings: CorrectionSettings | None = None,
-            shared_frame: bool = False) -> int:
+            shared_frame: bool | None = None) -> int:
         """Track one chain's scans (time order; consumed once); return its number.
 
-        ``settings``: this chain's (e.g. ``odometry=False`` for a scan-only log);
-        ``shared_frame``: its poses are in a frame shared with the other chains that say so
-        (a common ``map`` frame), which places it before any match.
+        ``settings``: this chain's (e.g. ``odometry=False`` for a scan-only log).
+        ``shared_frame``: ``True``, its poses are in a frame shared with the other chains
+        that say so (a common ``map`` frame): that places it, and matches are searched
+        around it only; ``False``, they are not (a scan-only log): searched with no prior;
+        ``None`` (odometry: it may continue another log's frame, or start at its own
+        origin): around the poses as they are first, with no prior if nothing agrees.
         """
         s = settings or self.settings
         stats = CorrectionStats()
@@ -207,14 +213,26 @@ class ChainCorrection:
                  and chains[j].stats.scans and len(chains[i].slam.submaps)]
         for done, (i, j) in enumerate(pairs):
             self.report("joining chains", done, len(pairs))
+            flags = (chains[i].shared, chains[j].shared)
             if root[i] == root[j]:
                 prior: Pose | None = compose(inverse(place[i]), place[j])
+                matches, tried = self._pair(i, j, prior, confirmed=True)
                 how = "joined"
-            elif chains[i].shared and chains[j].shared:
-                prior, how = (0.0, 0.0, 0.0), "prior"
+            elif False in flags:
+                matches, tried = self._pair(i, j, None)
+                how = "global"
             else:
-                prior, how = None, "global"
-            matches, tried = self._pair(i, j, prior, confirmed=how == "joined")
+                # a shared frame (both say so) is trusted; odometry that may continue
+                # another log's frame is tried, and searched with no prior if that fails
+                trusted = flags == (True, True)
+                matches, tried = self._pair(i, j, (0.0, 0.0, 0.0), trusted=trusted)
+                how = "prior"
+                if matches and not trusted and not self._near_prior(matches):
+                    matches = []
+                if not matches and not trusted:
+                    matches, more = self._pair(i, j, None)
+                    tried += more
+                    how = "global"
             searches += tried
             if not matches:
                 continue
@@ -231,8 +249,8 @@ class ChainCorrection:
         self.report("joining chains", len(pairs), len(pairs))
         return cross, joins, searches
 
-    def _pair(self, i: int, j: int, prior: Pose | None, confirmed: bool
-              ) -> tuple[list[_Match], int]:
+    def _pair(self, i: int, j: int, prior: Pose | None, confirmed: bool = False,
+              trusted: bool = True) -> tuple[list[_Match], int]:
         """Chain ``j``'s keyframes in chain ``i``'s submaps: matches and searches made.
 
         The matches returned are those agreeing on one placement of ``j`` in ``i`` (none
@@ -240,6 +258,8 @@ class ChainCorrection:
 
         Once matches agree, the search follows the latest agreeing match's placement
         with the loop search's drift gate (the window grows with ``j``'s path since it).
+        Until then, matches around a prior that is not ``trusted`` must score as high as
+        the search with no prior's, and the searches stop at ``max_searches``.
         """
         a, b = self._chains[i], self._chains[j]
         s, g = self.settings, self.search
@@ -294,8 +314,8 @@ class ChainCorrection:
                     continue
                 anchor = a.slam.submaps[number].first
                 predicted = compose(local_a[anchor], between(tuple(a.estimate[anchor]), where))
-                found = finder.search_near(number, points[k], predicted, window, angle,
-                                           s.loop_min_score)
+                least = s.loop_min_score if confirmed or trusted else g.min_score
+                found = finder.search_near(number, points[k], predicted, window, angle, least)
                 if found is None:
                     continue
                 match = record(k, found)
@@ -303,6 +323,8 @@ class ChainCorrection:
                                        tuple(b.estimate[k]), 0.0, g):
                     placement, anchor_path = match.placement, path[k]
             if not confirmed:
+                if finder.searches >= g.max_searches:
+                    break
                 latest = self._agreed(matches, b, path)
                 if latest is not None:
                     placement, confirmed = latest.placement, True
@@ -314,6 +336,12 @@ class ChainCorrection:
         if final is None:
             return [], finder.searches
         return [matches[m] for m in final.members], finder.searches
+
+    def _near_prior(self, matches: list[_Match]) -> bool:
+        """Whether the matches' placement is within the untrusted prior's tolerance."""
+        x, y, yaw = _mean_placement(matches)
+        return (math.hypot(x, y) <= self.search.prior_distance
+                and abs(yaw) <= self.search.prior_angle)
 
     def _agreed(self, matches: list[_Match], b: _Chain, path: np.ndarray) -> _Match | None:
         """The latest match of those agreeing on a placement, if enough do."""
@@ -428,7 +456,7 @@ class ChainCorrection:
 
 
 def correct_chains(chains: Sequence[Iterable[PosedScan]],
-                   shared_frame: bool | Sequence[bool] = False,
+                   shared_frame: bool | Sequence[bool | None] | None = None,
                    settings: CorrectionSettings | None = None,
                    search: GlobalSearchSettings | None = None,
                    on_progress: ProgressCallback | None = None) -> ChainsResult:
@@ -438,8 +466,8 @@ def correct_chains(chains: Sequence[Iterable[PosedScan]],
     with the others (see :meth:`ChainCorrection.add`).
     """
     joint = ChainCorrection(settings, search, on_progress)
-    shared = ([shared_frame] * len(chains) if isinstance(shared_frame, bool)
-              else list(shared_frame))
+    shared = (list(shared_frame) if isinstance(shared_frame, Sequence)
+              else [shared_frame] * len(chains))
     for scans, flag in zip(chains, shared, strict=True):
         joint.add(scans, shared_frame=flag)
     return joint.finish()

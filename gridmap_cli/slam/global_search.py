@@ -62,6 +62,11 @@ class GlobalSearchSettings:
         min_agreeing: keyframes that must agree on a placement before chains are joined.
         ambiguity: the winning placement needs this many times the keyframes of any
             placement disagreeing with it.
+        prior_distance, prior_angle: a placement found around a prior that is not trusted
+            (odometry that may continue another log's frame) is kept only this close to
+            it: a frame that really continues needs no more, and a wrong match within the
+            window (the truth may lie outside it) is no evidence; beyond, the search with
+            no prior decides.
         depth: levels of the max pyramid of the whole-submap search.
         points: a keyframe's points thinned (evenly along the scan) to at most this many
             for the whole-submap search (its cost grows with them; the refinement of the
@@ -77,6 +82,8 @@ class GlobalSearchSettings:
     agree_angle_drift: float = math.radians(0.5)
     min_agreeing: int = 3
     ambiguity: float = 2.0
+    prior_distance: float = 1.0
+    prior_angle: float = math.radians(10.0)
     depth: int = 7
     points: int = 100
 

@@ -33,9 +33,11 @@ N_SCANS = 600
 MAX_RANGE = 8.0
 
 
-def _write_log(path: Path, *, odometry: bool) -> np.ndarray:
+def _write_log(path: Path, *, odometry: bool, n_scans: int = N_SCANS, waypoints=None,
+               start: tuple[float, float, float] | None = None, seed: int = 0) -> np.ndarray:
     """A simulated run as MCAP: /scan (frame base_link) and, with ``odometry``, /odom.
 
+    The loop route by default; ``start``: the odometry begins there (``simulator.rebase``).
     Returns the true ``(n, 4)`` poses ``(stamp_ns, x, y, yaw)`` (the stamps as float: use
     :func:`_stamps` for the exact ones).
     """
@@ -43,8 +45,10 @@ def _write_log(path: Path, *, odometry: bool) -> np.ndarray:
 
     store = get_typestore(Stores.ROS2_HUMBLE)
     t = store.types
-    truth = simulator.trajectory(N_SCANS, simulator.LOOP_WAYPOINTS)
-    odo = simulator.drifting_odometry(truth, seed=0)
+    truth = simulator.trajectory(n_scans, waypoints or simulator.LOOP_WAYPOINTS)
+    odo = simulator.drifting_odometry(truth, seed=seed)
+    if start is not None:
+        odo = simulator.rebase(odo, start)
     angles = simulator.scan_angles(360)
     zero36 = np.zeros(36)
 
@@ -289,17 +293,71 @@ def test_progress_line_shows_the_stage_its_percentage_and_time_left() -> None:
     (["--trajectory", "PLACEHOLDER"], "--trajectory"),
     (["--pose", "0,0,0"], "--pose"),
     (["--workers", "2"], "--workers"),
-    (["SECOND"], "one log at a time"),
 ])
 def test_bad_usage_exits_2(tmp_path: Path, extra: list[str], fragment: str) -> None:
     traj = tmp_path / "t.csv"
     traj.write_text("stamp_ns,x,y,yaw\n0,0.0,0.0,0.0\n")
     args = [str(traj) if a == "PLACEHOLDER" else a for a in extra]
-    args = [str(SAMPLES / "building.mcap") if a == "SECOND" else a for a in args]
     result = run("build", SAMPLES / "building.bag", "--correct", *args, "-o", tmp_path / "m")
     line = fails(result, 2, fragment)
     assert "--correct" in line
     assert not list(tmp_path.glob("m.*"))
+
+
+def _per_log(prefix: Path, stem: str) -> np.ndarray:
+    return np.genfromtxt(f"{prefix}.{stem}.trajectory.csv", delimiter=",", skip_header=1,
+                         dtype=np.float64)
+
+
+def test_two_robots_are_joined_into_one_map(corrected, tmp_path: Path) -> None:
+    # robot A is the drifting loop; robot B drives it the other way round, its odometry
+    # starting at its own origin (0, 0, 0): joined by the search with no prior
+    _, log_a, truth_a, _ = corrected
+    log_b = tmp_path / "second.mcap"
+    truth_b = _write_log(log_b, odometry=True, n_scans=300, seed=1, start=(0.0, 0.0, 0.0),
+                         waypoints=simulator.SECOND_ROBOT_WAYPOINTS)
+    result = ok(run("build", log_a, log_b, "--correct", "--json", "-o", tmp_path / "both"))
+    summary = json.loads(result.stdout)
+    joined = summary["joined"]
+    assert joined["groups"] == [[str(log_a), str(log_b)]] and joined["unjoined"] == []
+    assert [(j["log"], j["to"]) for j in joined["joins"]] == [(str(log_b), str(log_a))]
+    assert joined["joins"][0]["closures"] >= 10
+    assert "second.mcap joined to drift.mcap by" in result.stderr
+    # each log's trajectory in its own files, in the first log's frame: the truth's
+    for stem, truth in (("drift", truth_a), ("second", truth_b)):
+        poses = _per_log(tmp_path / "both", stem)
+        assert len(poses) == len(truth)
+        errors = np.hypot(poses[:, 1] - truth[:, 1], poses[:, 2] - truth[:, 2])
+        assert errors.mean() < 0.06 and errors.max() < 0.15
+        tum = list(read_tum(tmp_path / f"both.{stem}.trajectory.tum"))
+        assert len(tum) == len(truth)
+    # the combined trajectory has both logs, in log order
+    assert len(_trajectory(tmp_path / "both")) == len(truth_a) + len(truth_b)
+    assert not (tmp_path / "both.trajectory.tum").exists()
+    # the loops file names the logs; closures between them are there
+    loops = read_loops_csv(tmp_path / "both.loops.csv")
+    assert {(c.log_a, c.log_b) for c in loops} >= {("drift", "second")}
+    assert _wall_agreement(_map(tmp_path / "both")) > 0.95
+
+
+def test_a_log_that_cannot_be_joined_is_built_at_its_own_poses(corrected,
+                                                                 tmp_path: Path) -> None:
+    _, log_a, _, _ = corrected
+    log_c = tmp_path / "north.mcap"
+    truth_c = _write_log(log_c, odometry=True, n_scans=100, seed=2,
+                         waypoints=simulator.NORTH_ROOMS_WAYPOINTS)
+    result = ok(run("build", log_a, log_c, "--correct", "--json", "-o", tmp_path / "apart"))
+    summary = json.loads(result.stdout)
+    assert summary["joined"]["unjoined"] == [str(log_c)]
+    assert summary["joined"]["joins"] == []
+    warnings = [w for w in summary["warnings"] if "not joined" in w]
+    assert len(warnings) == 1 and str(log_c) in warnings[0]
+    assert f"warning: {log_c}: not joined" in result.stderr
+    # both logs are in the map; the unjoined one where its odometry (which starts at the
+    # true pose here) puts it, corrected by its own matching
+    poses = _per_log(tmp_path / "apart", "north")
+    assert np.hypot(poses[:, 1] - truth_c[:, 1], poses[:, 2] - truth_c[:, 2]).mean() < 0.3
+    assert summary["scans_used"] == N_SCANS + 100
 
 
 def test_without_gtsam_a_one_line_install_hint(tmp_path: Path) -> None:
