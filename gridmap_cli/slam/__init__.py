@@ -10,7 +10,9 @@ Pure: numpy, numba and GTSAM; no files, no click. The build calls::
 :mod:`.points` (scan -> points), :mod:`.likelihood` (grids and their max pyramid),
 :mod:`.matching` (the numba kernels), :mod:`.submaps` and :mod:`.local_slam` (local SLAM),
 :mod:`.loops` (branch-and-bound loop search), :mod:`.graph` (GTSAM, its only importer),
-:mod:`.correction` (the pipeline).
+:mod:`.correction` (the pipeline), :mod:`.chains` (several logs, each a chain, joined by
+loop closures) and :mod:`.global_search` (the whole-submap search with no prior, and the
+consistency check before chains are joined).
 """
 
 from __future__ import annotations
