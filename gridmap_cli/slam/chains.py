@@ -24,6 +24,7 @@ chain's local SLAM, its own submaps and odometry edges, while its log is open) a
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -61,6 +62,8 @@ from gridmap_cli.slam.settings import (
 )
 
 ProgressCallback = Callable[[str, int, "int | None"], None]
+
+_NO_MOTION: Pose = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -224,10 +227,13 @@ class ChainCorrection:
             else:
                 # a shared frame (both say so) is trusted; odometry that may continue
                 # another log's frame is tried, and searched with no prior if that fails
-                trusted = flags == (True, True)
-                matches, tried = self._pair(i, j, (0.0, 0.0, 0.0), trusted=trusted)
+                # (a run split in two continues as one log would: trusted as much)
+                start = self._continuing(i, j) if flags != (True, True) else None
+                trusted = start is None or start != _NO_MOTION
+                start = start or _NO_MOTION
+                matches, tried = self._pair(i, j, start, trusted=trusted)
                 how = "prior"
-                if matches and not trusted and not self._near_prior(matches):
+                if matches and not trusted and not self._near_prior(matches, start):
                     matches = []
                 if not matches and not trusted:
                     matches, more = self._pair(i, j, None)
@@ -267,6 +273,7 @@ class ChainCorrection:
         points = b.slam.keyframes.points
         local_a = a.slam.keyframes.local
         path = _path(b.estimate)
+        path_a = _path(a.estimate)
         matches: list[_Match] = []
         seen: set[tuple[int, int]] = set()
 
@@ -284,6 +291,10 @@ class ChainCorrection:
         placement = prior
         if placement is None:
             # no prior: whole-submap searches until enough matches agree on a placement
+            # and enough keyframes matched for a rival placement to show (a repeating
+            # building: the first agreeing few may be the wrong corridor); decided on
+            # these matches alone (the windowed search after it only looks near it)
+            matched: set[int] = set()
             for k in range(0, len(b.estimate), g.every):
                 for number in range(len(a.slam.submaps)):
                     if finder.searches >= g.max_searches:
@@ -291,9 +302,10 @@ class ChainCorrection:
                     found = finder.search(number, points[k], g.min_score, g.points)
                     if found is not None:
                         record(k, found)
-                latest = self._agreed(matches, b, path)
-                if latest is not None or finder.searches >= g.max_searches:
+                        matched.add(k)
+                if len(matched) >= g.decide_after or finder.searches >= g.max_searches:
                     break
+            latest = self._agreed(matches, b, path, path_a, g.no_prior_agreeing)
             if latest is None:
                 return [], finder.searches
             placement, confirmed = latest.placement, True
@@ -325,32 +337,65 @@ class ChainCorrection:
             if not confirmed:
                 if finder.searches >= g.max_searches:
                     break
-                latest = self._agreed(matches, b, path)
+                latest = self._agreed(matches, b, path, path_a)
                 if latest is not None:
                     placement, confirmed = latest.placement, True
                     anchor_path = path[latest.keyframe]
+        if prior is None:
+            # decided already: keep the matches agreeing with the latest agreed placement
+            # (the windowed ones are near it by construction: no rival among them)
+            assert latest is not None
+            kept = [m for m in matches
+                    if agree(latest.placement, tuple(b.estimate[latest.keyframe]),
+                             m.placement, tuple(b.estimate[m.keyframe]),
+                             abs(path[m.keyframe] - path[latest.keyframe])
+                             + abs(path_a[m.anchor] - path_a[latest.anchor]), g)]
+            return kept, finder.searches
         final = agreeing_placement([m.placement for m in matches],
                                    [tuple(b.estimate[m.keyframe]) for m in matches],
                                    [m.keyframe for m in matches], g,
-                                   [path[m.keyframe] for m in matches])
+                                   [path[m.keyframe] for m in matches],
+                                   [path_a[m.anchor] for m in matches])
         if final is None:
             return [], finder.searches
         return [matches[m] for m in final.members], finder.searches
 
-    def _near_prior(self, matches: list[_Match]) -> bool:
+    def _continuing(self, i: int, j: int) -> Pose:
+        """Where chain ``j`` lies in chain ``i`` if its odometry continues ``i``'s.
+
+        When ``j`` starts after ``i`` ends (one robot's run split in two), its odometry
+        frame is ``i``'s: ``j`` lies where ``i``'s correction at its last keyframe moves
+        the odometry (``estimate ∘ odometry⁻¹`` there), however far the odometry has
+        drifted by then. Otherwise (two robots at the same time) the poses as they are.
+        """
+        a, b = self._chains[i], self._chains[j]
+        ka, kb = a.slam.keyframes, b.slam.keyframes
+        if not len(ka) or not len(kb) or kb.stamp_ns[0] < ka.stamp_ns[-1]:
+            return _NO_MOTION
+        return compose(tuple(a.estimate[-1]), inverse(ka.odometry[-1]))
+
+    def _near_prior(self, matches: list[_Match], prior: Pose) -> bool:
         """Whether the matches' placement is within the untrusted prior's tolerance."""
-        x, y, yaw = _mean_placement(matches)
+        x, y, yaw = between(prior, _mean_placement(matches))
         return (math.hypot(x, y) <= self.search.prior_distance
                 and abs(yaw) <= self.search.prior_angle)
 
-    def _agreed(self, matches: list[_Match], b: _Chain, path: np.ndarray) -> _Match | None:
-        """The latest match of those agreeing on a placement, if enough do."""
-        if len(matches) < self.search.min_agreeing:
+    def _agreed(self, matches: list[_Match], b: _Chain, path: np.ndarray,
+                path_a: np.ndarray, least: int | None = None) -> _Match | None:
+        """The latest match of those agreeing on a placement, if enough keyframes agree.
+
+        Enough: ``least``, by default ``min_agreeing``.
+        """
+        g = self.search
+        if least is not None:
+            g = dataclasses.replace(g, min_agreeing=least)
+        if len(matches) < g.min_agreeing:
             return None
         found = agreeing_placement([m.placement for m in matches],
                                    [tuple(b.estimate[m.keyframe]) for m in matches],
-                                   [m.keyframe for m in matches], self.search,
-                                   [path[m.keyframe] for m in matches])
+                                   [m.keyframe for m in matches], g,
+                                   [path[m.keyframe] for m in matches],
+                                   [path_a[m.anchor] for m in matches])
         if found is None:
             return None
         return matches[max(found.members, key=lambda m: matches[m].keyframe)]

@@ -54,12 +54,17 @@ class GlobalSearchSettings:
         every: keyframes of a chain searched with no prior (every ``every``-th).
         max_searches: whole-submap searches per pair of chains at most (bounds the time
             a pair that does not overlap costs).
+        decide_after: the search with no prior goes on until this many keyframes found a
+            match (or the searches run out) before it decides, so that a rival placement
+            (the same corridor elsewhere) has its chance to show.
         agree_distance, agree_angle: two matches agree on a placement when they put a
             keyframe within this of each other, plus ``agree_drift`` metres and
             ``agree_angle_drift`` radians per metre of the searched chain's path between
             their keyframes (what its local SLAM can drift there, as the loop search's
-            drift gate).
-        min_agreeing: keyframes that must agree on a placement before chains are joined.
+            drift gate), at most ``agree_max_distance`` and ``agree_max_angle``.
+        min_agreeing: keyframes that must agree on a placement before chains are joined
+            (around a prior); ``no_prior_agreeing`` with no prior (a repeating building
+            gave a wrong placement 4 keyframes against the truth's 2, on aces).
         ambiguity: the winning placement needs this many times the keyframes of any
             placement disagreeing with it.
         prior_distance, prior_angle: a placement found around a prior that is not trusted
@@ -76,11 +81,15 @@ class GlobalSearchSettings:
     min_score: float = 0.8
     every: int = 4
     max_searches: int = 400
+    decide_after: int = 12
     agree_distance: float = 0.3
     agree_angle: float = math.radians(3.0)
     agree_drift: float = 0.05
     agree_angle_drift: float = math.radians(0.5)
+    agree_max_distance: float = 3.0
+    agree_max_angle: float = math.radians(15.0)
     min_agreeing: int = 3
+    no_prior_agreeing: int = 6
     ambiguity: float = 2.0
     prior_distance: float = 1.0
     prior_angle: float = math.radians(10.0)
@@ -223,7 +232,7 @@ class Placement:
 
     ``transform`` maps the searched chain's frame into the other's; ``members`` are the
     agreeing matches' indices, ``support`` the distinct keyframes among them, ``rival``
-    the support of the best disagreeing placement.
+    the support of the best disagreeing placement among the matches disagreeing too.
     """
 
     transform: Pose
@@ -239,12 +248,15 @@ def placement_of(matched: Pose, keyframe_estimate: Pose) -> Pose:
 
 def agreeing_placement(placements: Sequence[Pose], estimates: Sequence[Pose],
                        keyframes: Sequence[int], settings: GlobalSearchSettings,
-                       path: Sequence[float] | None = None) -> Placement | None:
+                       path: Sequence[float] | None = None,
+                       other_path: Sequence[float] | None = None) -> Placement | None:
     """The placement enough matches agree on, unambiguously (see the module docstring).
 
     ``placements[m]`` is what match ``m`` implies (:func:`placement_of`), ``estimates[m]``
     the pose of its keyframe in the searched chain's frame, ``keyframes[m]`` its number,
-    ``path[m]`` the searched chain's path length there (metres; none: no drift allowed).
+    ``path[m]`` the searched chain's path length there (metres; none: no drift allowed),
+    ``other_path[m]`` the other chain's at the submap matched into (its estimate drifts
+    along its own path as well, until its loops are closed).
     Two matches agree when each one's placement puts the other's keyframe within the
     agreement bounds of where the other's placement puts it (:func:`agree`). Returns None
     when fewer than ``min_agreeing`` distinct keyframes agree, or when a disagreeing
@@ -254,14 +266,20 @@ def agreeing_placement(placements: Sequence[Pose], estimates: Sequence[Pose],
     if n == 0:
         return None
     along = list(path) if path is not None else [0.0] * n
+    other = list(other_path) if other_path is not None else [0.0] * n
     ok = np.zeros((n, n), dtype=bool)
     for a in range(n):
         for b in range(a, n):
+            travelled = abs(along[a] - along[b]) + abs(other[a] - other[b])
             ok[a, b] = ok[b, a] = agree(placements[a], estimates[a], placements[b],
-                                        estimates[b], abs(along[a] - along[b]), settings)
+                                        estimates[b], travelled, settings)
     support = [len({keyframes[int(m)] for m in np.flatnonzero(ok[a])}) for a in range(n)]
     best = max(range(n), key=lambda a: (support[a], -a))
-    rival = max((support[a] for a in range(n) if not ok[best, a]), default=0)
+    # a rival is a placement the winner disagrees with, counting only the matches that
+    # disagree with the winner too: the far end of one drifting chain's placements agrees
+    # with most of the winner's matches (no rival), a second room with none of them
+    rival = max((len({keyframes[int(m)] for m in np.flatnonzero(ok[a] & ~ok[best])})
+                 for a in range(n) if not ok[best, a]), default=0)
     if support[best] < settings.min_agreeing or support[best] < settings.ambiguity * rival:
         return None
     members = tuple(int(m) for m in np.flatnonzero(ok[best]))
@@ -275,8 +293,10 @@ def agree(pa: Pose, at_a: Pose, pb: Pose, at_b: Pose, travelled: float,
     The keyframes are at ``at_a`` and ``at_b`` in the searched chain; the bounds widen by
     the drift allowance for the ``travelled`` metres of path between them.
     """
-    distance = settings.agree_distance + settings.agree_drift * travelled
-    angle = settings.agree_angle + settings.agree_angle_drift * travelled
+    distance = min(settings.agree_distance + settings.agree_drift * travelled,
+                   settings.agree_max_distance)
+    angle = min(settings.agree_angle + settings.agree_angle_drift * travelled,
+                settings.agree_max_angle)
     for at in (at_a, at_b):
         off = between(compose(pa, at), compose(pb, at))
         if math.hypot(off[0], off[1]) > distance or abs(wrap(off[2])) > angle:
