@@ -7,6 +7,13 @@ same log posed from the corrected base poses (:meth:`LogPlan.with_trajectory`, a
 ``--trajectory`` does, the laser's mount still from the log), so the map is built by the
 exact kernel as any other build.
 
+Several logs (:func:`correct_logs`): every log's first pass feeds one chain of
+:class:`gridmap_cli.slam.chains.ChainCorrection` (its own local SLAM), then the chains are
+joined by loop closures between them and optimised as one graph, and each log's map
+pass is posed from its chain's corrected poses (:class:`JointCorrection` says which logs
+were joined, for the summary and ``--json``; each log's trajectory also gets files of its
+own, :func:`per_log_trajectories`).
+
 The reader counts its bad records and warnings across passes; the first pass counts them
 into the build's statistics, and the map's pass must not count them again
 (``posed_scans(..., count_reader=False)``).
