@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_correct import LOGS, REAL, read_relations, relation_errors  # noqa: E402
+from bench_correct import LOGS, REAL, read_relations, relation_errors
 
 
 def split_bag(source: Path, folder: Path) -> tuple[Path, Path]:
