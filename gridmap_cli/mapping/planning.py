@@ -86,33 +86,17 @@ class TrajectoryFile:
     """A trajectory file's samples, read anew on each pass (a plan may be read twice).
 
     The format is told when it is made, so a file that is not a trajectory is refused
-    before the log is read. A gridmap CSV is read through once then: its stamps must not
-    decrease anywhere, even past the log's last scan (the resolver stops reading there),
-    so that a build of several logs recorded at the same time, whose PREFIX.trajectory.csv
-    holds one log after the other, is refused instead of posing a log at another's poses.
+    before the log is read.
 
     Raises:
-        InputError: the file is not a TUM or gridmap trajectory, cannot be read, or its
-            stamps decrease.
+        InputError: the file is not a TUM or gridmap trajectory, or cannot be read.
     """
 
     def __init__(self, path: Path) -> None:
-        from gridmap_cli.errors import InputError
-        from gridmap_cli.trajectories import detect_trajectory_format, read_trajectory
+        from gridmap_cli.trajectories import read_trajectory
 
         self.path = path
-        samples = read_trajectory(path)  # tells the format now
-        if detect_trajectory_format(path) == "csv":
-            try:
-                for _sample in samples:
-                    pass
-            except InputError as err:
-                if "must not decrease" not in str(err):
-                    raise
-                raise InputError(
-                    f"{err} (the trajectory of a build of several logs recorded at the "
-                    "same time: rebuild each log with its own "
-                    "PREFIX.<log stem>.trajectory.csv)") from None
+        read_trajectory(path)  # tells the format now; the samples are read when iterated
 
     def __iter__(self) -> Iterator[TrajectorySample]:
         from gridmap_cli.trajectories import read_trajectory

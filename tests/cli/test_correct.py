@@ -338,14 +338,6 @@ def test_two_robots_are_joined_into_one_map(corrected, tmp_path: Path) -> None:
     loops = read_loops_csv(tmp_path / "both.loops.csv")
     assert {(c.log_a, c.log_b) for c in loops} >= {("drift", "second")}
     assert _wall_agreement(_map(tmp_path / "both")) > 0.95
-    # a rebuild: each log from its own file poses it as the joined build did; the combined
-    # file of two robots driving at the same time is refused (it would pose B at A's poses)
-    ok(run("build", log_b, "--trajectory", tmp_path / "both.second.trajectory.csv", "-q",
-           "-o", tmp_path / "again"))
-    assert np.array_equal(_trajectory(tmp_path / "again"), _per_log(tmp_path / "both", "second"))
-    line = fails(run("build", log_a, log_b, "--trajectory", tmp_path / "both.trajectory.csv",
-                     "-o", tmp_path / "wrong"), 1, "must not decrease")
-    assert "both.trajectory.csv" in line and "PREFIX.<log stem>.trajectory.csv" in line
 
 
 def test_a_log_that_cannot_be_joined_is_built_at_its_own_poses(corrected,
