@@ -338,6 +338,10 @@ def test_two_robots_are_joined_into_one_map(corrected, tmp_path: Path) -> None:
     loops = read_loops_csv(tmp_path / "both.loops.csv")
     assert {(c.log_a, c.log_b) for c in loops} >= {("drift", "second")}
     assert _wall_agreement(_map(tmp_path / "both")) > 0.95
+    # a rebuild of one log from its own file poses it as the joined build did
+    ok(run("build", log_b, "--trajectory", tmp_path / "both.second.trajectory.csv", "-q",
+           "-o", tmp_path / "again"))
+    assert np.array_equal(_trajectory(tmp_path / "again"), _per_log(tmp_path / "both", "second"))
 
 
 def test_a_log_that_cannot_be_joined_is_built_at_its_own_poses(corrected,

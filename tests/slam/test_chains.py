@@ -88,7 +88,10 @@ def test_two_identical_rooms_do_not_join_wrongly() -> None:
     a, ta = simulated_run(700, walls=TWIN_ROOMS, waypoints=TWIN_ROUTE)
     tour = [(x + 6.0, y) for x, y in TWIN_ROUTE[1:8]]
     b, tb = simulated_run(150, seed=3, walls=TWIN_ROOMS, waypoints=tour, start=(0.0, 0.0, 0.0))
-    result = correct_chains([iter(a), iter(b)])
+    # every 8th keyframe of B, not 4th: the same decision in half the searches (test time)
+    result = correct_chains([iter(a), iter(b)], shared_frame=False,
+                            search=GlobalSearchSettings(every=8))
+    assert result.searches > 0
     if result.unjoined() != [1]:  # if joined at all, then in the right room
         assert position_errors(result.chains[1].poses, tb).max() < 0.15
     assert position_errors(result.chains[0].poses, ta).mean() < 0.05
