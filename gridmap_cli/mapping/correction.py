@@ -46,7 +46,8 @@ SCAN_ONLY = "none (scan matching alone)"
 """The pose source a scan-only log's correction starts from, as the summary names it."""
 
 #: what each stage of the correction counts, for the progress line
-_UNITS = {"matching": "scans", "loop search": "keyframes", "optimisation": "solves"}
+_UNITS = {"matching": "scans", "loop search": "keyframes", "optimisation": "solves",
+          "joining chains": "pairs of logs"}
 
 
 @dataclass
