@@ -6,9 +6,15 @@ gridmap reaches past the public API of two libraries where the public API cannot
   reader, overriding its ``read_index_data(pos, indexes)`` with one built from the module's
   private ``Header``, ``IndexData``, ``RecordType``, ``read_bytes`` and ``read_uint32`` and
   the reader's ``bio`` (to trust an index record's entry count over its declared length, as
-  ROS's ``rosbag`` does), and wraps each ``Chunk.decompressor`` with ``Chunk._replace`` (to
-  keep recently decompressed chunks). :func:`bag1_open_problem` tells a truncated or
-  unindexed bag by the text of rosbags' ``ReaderError`` ("not indexed", "Got only").
+  ROS's ``rosbag`` does). :func:`bag1_open_problem` tells a truncated or unindexed bag by
+  the text of rosbags' ``ReaderError`` ("not indexed", "Got only"). gridmap walks a ROS 1
+  bag's messages itself (:mod:`.ros1_chunks`, to decompress chunks in threads), from the
+  open reader's ``indexes`` (connection id -> sorted ``IndexData(time, chunk_pos, offset)``)
+  and ``chunks`` (chunk position -> ``Chunk(datasize, datapos, decompressor)``) and its
+  file ``bio``, through :func:`bag1_message_index`, :func:`bag1_chunk_table` and
+  :func:`bag1_fileno`; a message record it does not
+  find in the usual shape is read by :func:`bag1_read_record`, which is rosbags' own code
+  of ``Reader.messages`` for one record (its checks, its errors).
 * mcap: :func:`chunk_records` calls ``mcap.stream_reader.breakup_chunk`` (undocumented) to
   split a chunk with its CRC checked; :func:`indexed_messages` hands an already read summary
   to a ``SeekingReader`` through its private ``_summary``.
@@ -22,18 +28,14 @@ from __future__ import annotations
 
 import contextlib
 import struct
-from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator
+from io import BytesIO
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from mcap.records import Channel, Chunk, McapRecord, Message, Schema
     from mcap.summary import Summary
-
-#: Decompressed ROS 1 chunks kept for reuse: at most this many, and this many bytes.
-KEPT_CHUNKS = 8
-KEPT_CHUNK_BYTES = 64 << 20
 
 _INDEX_ENTRY = struct.Struct("<LLL")  # sec, nsec, offset of one ROS 1 index entry
 
@@ -43,7 +45,7 @@ _INDEX_ENTRY = struct.Struct("<LLL")  # sec, nsec, offset of one ROS 1 index ent
 
 
 def open_tolerant_bag1(path: Path) -> Any:
-    """Return an open rosbags ROS 1 reader that tolerates bad index lengths and keeps chunks.
+    """Return an open rosbags ROS 1 reader that tolerates bad index lengths.
 
     Its ``index_notes`` lists the index records whose declared length was wrong. Raises what
     ``rosbags.rosbag1.Reader.open`` raises (see :func:`bag1_open_problem`), the file closed.
@@ -92,8 +94,7 @@ def _tolerant_bag1_class() -> type:
         """rosbags' ROS 1 reader, trusting an index record's entry count over its length.
 
         ROS's ``rosbag`` reads ``count`` entries of 12 bytes and ignores the declared data
-        length; rosbags asserts they agree. Also, the last few decompressed chunks are
-        kept (see :meth:`open`). Everything else is rosbags' code.
+        length; rosbags asserts they agree. Everything else is rosbags' code.
         """
 
         index_notes: list[str]
@@ -101,15 +102,6 @@ def _tolerant_bag1_class() -> type:
         def open(self) -> None:
             self.index_notes = []
             super().open()
-            # rosbags yields messages in time order across connections; where chunks
-            # overlap in time it switches back and forth between them and decompresses
-            # each again (intel.orig.bag: 68 bz2 decompressions of 45 chunks). The last
-            # few chunks used are kept, within a memory bound.
-            recent: OrderedDict[int, bytes] = OrderedDict()
-            self.chunks = {
-                pos: chunk._replace(decompressor=_memoised(recent, pos, chunk.decompressor))
-                for pos, chunk in self.chunks.items()
-            }
 
         def read_index_data(self, pos: int, indexes: dict[int, list[Any]]) -> None:
             assert self.bio
@@ -134,24 +126,50 @@ def _tolerant_bag1_class() -> type:
     return TolerantBag1Reader
 
 
-def _memoised(
-    recent: OrderedDict[int, bytes], pos: int, decompress: Callable[[bytes], bytes]
-) -> Callable[[bytes], bytes]:
-    """``decompress`` for the chunk at ``pos``, remembering its result in ``recent``."""
+def bag1_message_index(reader: Any, connection_id: int) -> list[tuple[int, int, int]]:
+    """A connection's index entries ``(time_ns, chunk_pos, offset)`` in time order."""
+    return reader.indexes[connection_id]  # type: ignore[no-any-return]
 
-    def run(data: bytes) -> bytes:
-        raw = recent.get(pos)
-        if raw is None:
-            raw = recent[pos] = decompress(data)
-            while len(recent) > 1 and (
-                len(recent) > KEPT_CHUNKS or sum(map(len, recent.values())) > KEPT_CHUNK_BYTES
-            ):
-                recent.popitem(last=False)
-        else:
-            recent.move_to_end(pos)
-        return raw
 
-    return run
+def bag1_fileno(reader: Any) -> int:
+    """The descriptor of the open reader's file (chunks are read from it with ``pread``)."""
+    return reader.bio.fileno()  # type: ignore[no-any-return]
+
+
+def bag1_chunk_table(reader: Any) -> dict[int, tuple[int, int, Callable[[bytes], bytes]]]:
+    """Each chunk's ``(datapos, datasize, decompressor)`` by the chunk's file position."""
+    return {pos: (chunk.datapos, chunk.datasize, chunk.decompressor)
+            for pos, chunk in reader.chunks.items()}
+
+
+def bag1_reader_error(text: str) -> Exception:
+    """A rosbags ``ReaderError`` with ``text`` (what its own reads raise on a short file)."""
+    from rosbags.rosbag1.reader import ReaderError
+
+    return ReaderError(text)
+
+
+def bag1_read_record(chunk: bytes, offset: int, time: int) -> tuple[int, bytes]:
+    """The message record at ``offset`` of a decompressed chunk: its connection id and data.
+
+    rosbags' ``Reader.messages`` for one index entry (skipping connection records, checking
+    the op and the time), with its errors: ``ReaderError``, ``AssertionError``.
+    """
+    from rosbags.rosbag1.reader import Header, ReaderError, RecordType, read_bytes, read_uint32
+
+    stream = BytesIO(chunk)
+    stream.seek(offset)
+    while True:
+        header = Header.read(stream)
+        have = header.get_uint8("op")
+        if have != RecordType.CONNECTION:
+            break
+        stream.seek(read_uint32(stream), 1)
+    if have != RecordType.MSGDATA:
+        raise ReaderError("Expected to find message data.")
+    data = read_bytes(stream, read_uint32(stream))
+    assert time == header.get_time("time")
+    return header.get_uint32("conn"), data
 
 
 # --------------------------------------------------------------------------------------------

@@ -27,14 +27,17 @@ from typing import TYPE_CHECKING, ClassVar
 
 from gridmap_cli.errors import FormatError, InputError
 from gridmap_cli.readers import dependency_internals as internals
+from gridmap_cli.readers import raw_ros1
 from gridmap_cli.readers.base import ReadOptions, TopicInfo
 from gridmap_cli.readers.container import (
     Container,
     ContainerReader,
     MessageStream,
+    RawConverter,
     describe_err,
 )
 from gridmap_cli.readers.message_types import ROS_TYPES, normalize_msgtype
+from gridmap_cli.readers.ros1_chunks import bag1_messages
 from gridmap_cli.readers.rosbag2_metadata import METADATA_FILE, read_metadata
 from gridmap_cli.readers.typestore import bind, build_typestore
 
@@ -89,13 +92,28 @@ class RosbagsContainer:
         deserialize = store.deserialize_ros1 if self.ros1 else store.deserialize_cdr
         streams = {
             c.id: MessageStream(c.topic, normalize_msgtype(c.msgtype),
-                                bind(deserialize, c.msgtype))
+                                bind(deserialize, c.msgtype),
+                                self._raw_converter(c, store) if self.ros1 else None)
             for c in connections
         }
+        if self.ros1:  # chunks decompressed ahead in threads, from rosbags' index
+            for conn_id, raw in bag1_messages(self.reader, [c.id for c in connections],
+                                              window):
+                yield streams[conn_id], raw
+            return
         start, stop = window or (None, None)
         for conn, _log_time, raw in self.reader.messages(connections=connections, start=start,
                                                          stop=stop):
             yield streams[conn.id], raw
+
+    @staticmethod
+    def _raw_converter(conn: Connection, store: Typestore) -> RawConverter | None:
+        """The raw converter of a ROS 1 connection, when its definition is standard."""
+        try:
+            used_md5 = store.generate_msgdef(conn.msgtype, ros_version=1)[1]
+        except Exception:  # a definition rosbags cannot restate: the library decodes
+            used_md5 = None
+        return raw_ros1.converter_for(normalize_msgtype(conn.msgtype), conn.digest, used_md5)
 
     def _typestore(self, connections: list[Connection]) -> Typestore:
         """One typestore for every convertible type of the bag.

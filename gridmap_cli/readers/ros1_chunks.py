@@ -1,0 +1,187 @@
+"""A ROS 1 bag's messages in log-time order, its chunks decompressed ahead in threads.
+
+rosbags' ``Reader.messages`` decompresses each chunk in the reading thread when its first
+message is due (and again each time the time order switches back to a chunk it left),
+then parses every record header with its generic header class. Here, from the same
+index rosbags read when opening the bag (:func:`~.dependency_internals.bag1_message_index`):
+
+* the index entries of the wanted connections are merged in time order as rosbags merges
+  them (``heapq.merge``: ties keep the connections' order; one stable sort here);
+* chunks are read (``os.pread``) and decompressed in a small thread pool, a few chunks
+  ahead of the one being read (bz2, lz4 and zlib release the GIL), each chunk kept until
+  its last message is read, within :data:`KEPT_BYTES` (past it, the chunk used longest
+  ago is dropped and decompressed again if needed: memory stays bounded whatever the
+  overlap of the chunks' time ranges);
+* a message record in its usual shape (header fields ``op``, ``conn``, ``time``) is sliced
+  directly; any other (connection records before it, other fields, a mismatch) is read by
+  rosbags' own code (:func:`~.dependency_internals.bag1_read_record`), with its errors.
+
+The result is what ``Reader.messages(connections, start, stop)`` yields: the connection id
+of each message record and its bytes.
+"""
+
+from __future__ import annotations
+
+import operator
+import os
+import struct
+from collections import OrderedDict
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from gridmap_cli.readers import dependency_internals as internals
+
+#: Decompressed chunks kept at once (read ahead or awaiting more of their messages), bytes.
+KEPT_BYTES = 256 << 20
+#: Threads decompressing chunks (at most; fewer on a machine with fewer cores).
+THREADS = 4
+
+_U32 = struct.Struct("<I")
+
+
+def _threads() -> int:
+    return max(1, min(THREADS, os.cpu_count() or 1))
+
+
+def _merged(reader: Any, connection_ids: list[int], window: tuple[int, int] | None
+            ) -> tuple[list[int], list[int], list[int]]:
+    """Times, chunk positions and offsets of the wanted messages, in rosbags' order."""
+    lists = [internals.bag1_message_index(reader, cid) for cid in connection_ids]
+    count = sum(map(len, lists))
+    flat = np.fromiter((value for entries in lists for entry in entries for value in entry),
+                       dtype=np.int64, count=3 * count).reshape(count, 3)
+    flat = flat[np.argsort(flat[:, 0], kind="stable")]
+    if window is not None:
+        start, stop = window
+        flat = flat[(flat[:, 0] >= start) & (flat[:, 0] < stop)]
+    return flat[:, 0].tolist(), flat[:, 1].tolist(), flat[:, 2].tolist()
+
+
+class _Shape:
+    """The byte layout of the usual message record header, learned from the first one.
+
+    A bag writer writes every message record header alike (the fields ``op``, ``conn`` and
+    ``time`` in one order, only their values change): one :class:`struct.Struct` then reads
+    a record whose fixed bytes (lengths, names) match the learned ones.
+    """
+
+    def __init__(self, names: tuple[bytes, ...]) -> None:
+        value = {b"op": "B", b"conn": "I", b"time": "II"}
+        sizes = {b"op": 1, b"conn": 4, b"time": 8}
+        fmt, fixed, index = "<I", [sum(4 + len(n) + 1 + sizes[n] for n in names)], 1
+        self.fixed_at = [0]
+        for name in names:
+            fmt += f"I{len(name) + 1}s{value[name]}"
+            fixed += [len(name) + 1 + sizes[name], name + b"="]
+            self.fixed_at += [index, index + 1]
+            at = index + 2
+            if name == b"op":
+                self.op = at
+            elif name == b"conn":
+                self.conn = at
+            else:
+                self.sec = at
+            index = at + len(value[name])
+        self.struct = struct.Struct(fmt + "I")
+        self.fixed = tuple(fixed)
+        self.fixed_of = operator.itemgetter(*self.fixed_at)
+
+    def read(self, chunk: bytes, offset: int, time: int) -> tuple[int, bytes] | None:
+        """(connection id, data) of a record of this shape at ``offset``, or None."""
+        try:
+            values = self.struct.unpack_from(chunk, offset)
+        except struct.error:
+            return None
+        if (self.fixed_of(values) != self.fixed or values[self.op] != 2
+                or values[self.sec] * 1_000_000_000 + values[self.sec + 1] != time):
+            return None
+        begin = offset + self.struct.size
+        end = begin + values[-1]
+        if end > len(chunk):
+            return None
+        return values[self.conn], chunk[begin:end]
+
+
+def _learn_shape(chunk: bytes, offset: int) -> _Shape | None:
+    """The shape of the message record header at ``offset`` if it is the usual one."""
+    try:
+        (size,) = _U32.unpack_from(chunk, offset)
+        pos, end, names = offset + 4, offset + 4 + size, []
+        while pos < end:
+            (length,) = _U32.unpack_from(chunk, pos)
+            equals = chunk.find(b"=", pos + 4, pos + 4 + length)
+            if equals < 0:
+                return None
+            names.append(chunk[pos + 4:equals])
+            pos += 4 + length
+    except struct.error:
+        return None
+    if sorted(names) != [b"conn", b"op", b"time"]:
+        return None
+    return _Shape(tuple(names))
+
+
+def _load(fileno: int, datapos: int, datasize: int,
+          decompress: Callable[[bytes], bytes]) -> bytes:
+    """Read and decompress one chunk (in a pool thread)."""
+    data = os.pread(fileno, datasize, datapos)
+    if len(data) != datasize:
+        raise internals.bag1_reader_error(f"Got only {len(data)} of requested {datasize} bytes.")
+    return decompress(data)
+
+
+def bag1_messages(reader: Any, connection_ids: list[int],
+                  window: tuple[int, int] | None = None) -> Iterator[tuple[int, bytes]]:
+    """``(connection id, raw message)`` of the wanted connections, in rosbags' order.
+
+    ``reader`` is an open rosbags ROS 1 reader; ``window`` keeps log times in
+    ``[start, stop)``. Raises what rosbags would raise reading the same messages (a damaged
+    chunk, a record that is not a message).
+    """
+    times, positions, offsets = _merged(reader, connection_ids, window)
+    if not times:
+        return
+    table = internals.bag1_chunk_table(reader)
+    fileno = internals.bag1_fileno(reader)
+    last_use = {pos: index for index, pos in enumerate(positions)}
+    order = list(dict.fromkeys(positions))  # chunks by first use
+    ahead = 2 * _threads()
+    pool = ThreadPoolExecutor(max_workers=_threads(), thread_name_prefix="gridmap-bag1")
+    pending: dict[int, Future[bytes]] = {}
+    kept: OrderedDict[int, bytes] = OrderedDict()
+    submitted = 0  # chunks of ``order`` submitted so far
+
+    def chunk_at(pos: int) -> bytes:
+        nonlocal submitted
+        data = kept.get(pos)
+        if data is not None:
+            return data
+        while submitted < len(order) and len(pending) < ahead + 1:
+            nxt = order[submitted]
+            submitted += 1
+            if nxt not in kept:
+                pending[nxt] = pool.submit(_load, fileno, *table[nxt])
+        future = pending.pop(pos, None)
+        data = future.result() if future is not None else _load(fileno, *table[pos])
+        kept[pos] = data
+        while len(kept) > 1 and sum(map(len, kept.values())) > KEPT_BYTES:
+            kept.popitem(last=False)
+        return data
+
+    shape: _Shape | None = None
+    try:
+        for index, (time, pos, offset) in enumerate(zip(times, positions, offsets, strict=True)):
+            chunk = chunk_at(pos)
+            kept.move_to_end(pos)
+            record = shape.read(chunk, offset, time) if shape is not None else None
+            if record is None:
+                record = internals.bag1_read_record(chunk, offset, time)
+                shape = shape or _learn_shape(chunk, offset)
+            if last_use[pos] == index:
+                del kept[pos]
+            yield record
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
