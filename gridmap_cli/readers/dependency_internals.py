@@ -27,17 +27,17 @@ still exists and behaves, and names the pin to revisit when an upgrade breaks on
 from __future__ import annotations
 
 import contextlib
-import struct
+import itertools
 from collections.abc import Callable, Iterable, Iterator
 from io import BytesIO
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
+import numpy as np
+
 if TYPE_CHECKING:
     from mcap.records import Channel, Chunk, McapRecord, Message, Schema
     from mcap.summary import Summary
-
-_INDEX_ENTRY = struct.Struct("<LLL")  # sec, nsec, offset of one ROS 1 index entry
 
 
 # --------------------------------------------------------------------------------------------
@@ -117,10 +117,10 @@ def _tolerant_bag1_class() -> type:
                     f"{declared} bytes for {count} entries (expected {count * 12}); "
                     "trusted the entry count, as ROS's rosbag does"
                 )
-            data = read_bytes(self.bio, count * 12)
-            index = indexes[conn]
-            for sec, nsec, offset in _INDEX_ENTRY.iter_unpack(data):
-                index.append(IndexData(sec * 1_000_000_000 + nsec, pos, offset))
+            entries = np.frombuffer(read_bytes(self.bio, count * 12), "<u4").reshape(count, 3)
+            times = entries[:, 0].astype(np.int64) * 1_000_000_000 + entries[:, 1]
+            indexes[conn].extend(map(IndexData, times.tolist(), itertools.repeat(pos, count),
+                                     entries[:, 2].tolist()))
 
     _TOLERANT_BAG1.append(TolerantBag1Reader)
     return TolerantBag1Reader

@@ -1,0 +1,133 @@
+"""Decoding against the decompression floor (issue 16): ROS 1 (and, from decmcap, MCAP).
+
+For ``intel.orig.bag`` from ``../shared/real_logs`` (skipped when absent), measured in one
+run, interleaved (round after round of every figure), best of ``--repeat``:
+
+* **floor**: bz2-decompressing every chunk of the bag, one thread, in this process (the
+  compressed bytes read beforehand);
+* **rosbags raw**: rosbags' ``Reader.messages()`` over every connection, no deserialising;
+* **gridmap read**: ``Rosbag1Reader.events()`` of the build's topics (a TF build: scans
+  and transforms), to records, in this process (imports already loaded);
+* **build**: ``python -m gridmap_cli build intel.orig.bag`` in a fresh process, as a user
+  runs it (wall, and CPU seconds of the process tree: user + system of it and its helper);
+
+then the goal's ratio, build / floor (wall), and the same with CPU seconds. The machine is
+shared: the load average is printed before and after. Run from the project root::
+
+    python benchmarks/bench_decode.py --repeat 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+INTEL = ROOT.parent / "shared" / "real_logs" / "ros1_bags" / "intel.orig.bag"
+
+Figure = tuple[float, float]
+"""(wall seconds, CPU seconds)."""
+
+
+def timed(work: Callable[[], object]) -> Figure:
+    """Wall and CPU seconds (every thread of this process) of ``work()``."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    work()
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
+def chunk_bytes(path: Path) -> list[tuple[Callable[[bytes], bytes], bytes]]:
+    """Each chunk's decompressor and compressed bytes, read from the file."""
+    from rosbags.rosbag1 import Reader
+
+    with Reader(path) as reader, path.open("rb") as stream:
+        out = []
+        for chunk in reader.chunks.values():
+            stream.seek(chunk.datapos)
+            out.append((chunk.decompressor, stream.read(chunk.datasize)))
+        return out
+
+
+def floor(chunks: list[tuple[Callable[[bytes], bytes], bytes]]) -> Figure:
+    """Decompress every chunk in one thread."""
+    return timed(lambda: [decompress(data) for decompress, data in chunks])
+
+
+def rosbags_raw(path: Path) -> Figure:
+    """rosbags' raw message iteration, every connection."""
+    from rosbags.rosbag1 import Reader
+
+    def work() -> None:
+        with Reader(path) as reader:
+            for _ in reader.messages():
+                pass
+
+    return timed(work)
+
+
+def gridmap_read(path: Path) -> Figure:
+    """gridmap's read of a TF build's topics, to records."""
+    from gridmap_cli.readers.base import ReadPlan
+    from gridmap_cli.readers.rosbag_log import Rosbag1Reader
+
+    def work() -> None:
+        with Rosbag1Reader(path) as reader:
+            for _ in reader.events(ReadPlan(pose_source="tf")):
+                pass
+
+    return timed(work)
+
+
+def build(path: Path, out: str) -> Figure:
+    """``gridmap build`` in a fresh process: wall, and CPU of its process tree."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "gridmap_cli", "build", "--quiet", str(path),
+                    "-o", out], check=True)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
+
+
+def ros1_figures(repeat: int) -> dict[str, Figure]:
+    """Best (wall, CPU) of each ROS 1 figure over ``repeat`` interleaved rounds."""
+    chunks = chunk_bytes(INTEL)
+    runs: dict[str, list[Figure]] = {"floor": [], "rosbags raw": [], "gridmap read": [],
+                                     "build": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        build(INTEL, f"{tmp}/warm")  # the kernel's compile cache filled, files cached
+        for _ in range(repeat):
+            runs["floor"].append(floor(chunks))
+            runs["rosbags raw"].append(rosbags_raw(INTEL))
+            runs["gridmap read"].append(gridmap_read(INTEL))
+            runs["build"].append(build(INTEL, f"{tmp}/intel"))
+    return {name: (min(r[0] for r in got), min(r[1] for r in got)) for name, got in runs.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    if INTEL.exists():
+        figures = ros1_figures(args.repeat)
+        print(f"{INTEL.name}, best of {args.repeat} interleaved rounds:")
+        for name, (wall, cpu) in figures.items():
+            print(f"  {name:<14} {wall:6.2f} s wall  {cpu:6.2f} s CPU")
+        (fw, fc), (bw, bc) = figures["floor"], figures["build"]
+        print(f"  build / floor  {bw / fw:6.2f}x wall  {bc / fc:6.2f}x CPU   (goal: 2x)")
+    else:
+        print(f"{INTEL} is absent: nothing measured")
+    print(f"load average after:  {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+
+
+if __name__ == "__main__":
+    main()
