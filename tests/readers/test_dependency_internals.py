@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import inspect
+import os
 import struct
 from pathlib import Path
 
@@ -77,7 +78,7 @@ def test_rosbag1_private_names_exist() -> None:
     )
 
 
-def test_tolerant_reader_reads_a_bag_and_keeps_its_chunks(tmp_path: Path) -> None:
+def test_tolerant_reader_reads_a_bag(tmp_path: Path) -> None:
     path = write_bag(tmp_path / "run.bag")
     reader = internals.open_tolerant_bag1(path)
     try:
@@ -91,6 +92,35 @@ def test_tolerant_reader_reads_a_bag_and_keeps_its_chunks(tmp_path: Path) -> Non
     assert texts == [f"message {i}" for i in range(5)], revisit(
         "rosbags", "the ROS 1 reader subclass no longer reads a bag"
     )
+
+
+def test_rosbag1_index_chunks_and_records_for_gridmaps_own_walk(tmp_path: Path) -> None:
+    """What ros1_chunks takes from an open reader: index entries, chunk table, file, records."""
+    path = write_bag(tmp_path / "run.bag")
+    reader = internals.open_tolerant_bag1(path)
+    try:
+        (conn,) = reader.connections
+        entries = internals.bag1_message_index(reader, conn.id)
+        table = internals.bag1_chunk_table(reader)
+        fileno = internals.bag1_fileno(reader)
+        times = [time for time, _pos, _offset in entries]
+        assert times == [1_000_000_000 + i for i in range(5)], revisit(
+            "rosbags", "Reader.indexes no longer holds (time, chunk_pos, offset) entries")
+        texts = []
+        for time, chunk_pos, offset in entries:
+            datapos, datasize, decompress = table[chunk_pos]
+            chunk = decompress(os.pread(fileno, datasize, datapos))
+            conn_id, data = internals.bag1_read_record(chunk, offset, time)
+            assert conn_id == conn.id
+            texts.append(ROS1.deserialize_ros1(data, conn.msgtype).data)
+        assert texts == [f"message {i}" for i in range(5)], revisit(
+            "rosbags", "Reader.chunks or the message record layout changed")
+        with pytest.raises(AssertionError):  # the record's time is not the index's
+            internals.bag1_read_record(chunk, offset, time + 1)
+        assert "Got only 3 of requested 4 bytes" in str(
+            internals.bag1_reader_error("Got only 3 of requested 4 bytes."))
+    finally:
+        reader.close()
 
 
 def test_tolerant_reader_trusts_the_entry_count(tmp_path: Path) -> None:
