@@ -14,7 +14,7 @@ run, interleaved (round after round of every figure), best of ``--repeat``:
 then the goal's ratio, build / floor (wall), and the same with CPU seconds. The machine is
 shared: the load average is printed before and after. Run from the project root::
 
-    python benchmarks/bench_decode.py --repeat 5
+    python benchmarks/bench_decode.py --repeat 5 [--before /work/main]
 """
 
 from __future__ import annotations
@@ -85,45 +85,64 @@ def gridmap_read(path: Path) -> Figure:
     return timed(work)
 
 
-def build(path: Path, out: str) -> Figure:
-    """``gridmap build`` in a fresh process: wall, and CPU of its process tree."""
+def build(path: Path, out: str, code: Path | None = None) -> Figure:
+    """``gridmap build`` in a fresh process: wall, and CPU of its process tree.
+
+    ``code``: the project tree to run (its ``gridmap_cli`` first on PYTHONPATH), else this one.
+    """
+    env = dict(os.environ, PYTHONPATH=str(code or ROOT))
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     subprocess.run([sys.executable, "-m", "gridmap_cli", "build", "--quiet", str(path),
-                    "-o", out], check=True)
+                    "-o", out], check=True, env=env)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return wall, cpu
 
 
-def ros1_figures(repeat: int) -> dict[str, Figure]:
-    """Best (wall, CPU) of each ROS 1 figure over ``repeat`` interleaved rounds."""
+def ros1_figures(repeat: int, before: Path | None = None) -> dict[str, Figure]:
+    """Best (wall, CPU) of each ROS 1 figure over ``repeat`` interleaved rounds.
+
+    ``before``: another project tree (say, main's) whose build is measured in the same rounds.
+    """
     chunks = chunk_bytes(INTEL)
     runs: dict[str, list[Figure]] = {"floor": [], "rosbags raw": [], "gridmap read": [],
                                      "build": []}
+    if before is not None:
+        runs["build (before)"] = []
     with tempfile.TemporaryDirectory() as tmp:
         build(INTEL, f"{tmp}/warm")  # the kernel's compile cache filled, files cached
+        if before is not None:
+            build(INTEL, f"{tmp}/warm", before)
         for _ in range(repeat):
             runs["floor"].append(floor(chunks))
             runs["rosbags raw"].append(rosbags_raw(INTEL))
             runs["gridmap read"].append(gridmap_read(INTEL))
             runs["build"].append(build(INTEL, f"{tmp}/intel"))
+            if before is not None:
+                runs["build (before)"].append(build(INTEL, f"{tmp}/before", before))
     return {name: (min(r[0] for r in got), min(r[1] for r in got)) for name, got in runs.items()}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--before", type=Path, default=None,
+                        help="another project tree (e.g. /work/main) whose build is measured "
+                             "in the same rounds")
     args = parser.parse_args()
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if INTEL.exists():
-        figures = ros1_figures(args.repeat)
+        figures = ros1_figures(args.repeat, args.before)
         print(f"{INTEL.name}, best of {args.repeat} interleaved rounds:")
         for name, (wall, cpu) in figures.items():
             print(f"  {name:<14} {wall:6.2f} s wall  {cpu:6.2f} s CPU")
         (fw, fc), (bw, bc) = figures["floor"], figures["build"]
         print(f"  build / floor  {bw / fw:6.2f}x wall  {bc / fc:6.2f}x CPU   (goal: 2x)")
+        if "build (before)" in figures:
+            ow, oc = figures["build (before)"]
+            print(f"  before / floor {ow / fw:6.2f}x wall  {oc / fc:6.2f}x CPU")
     else:
         print(f"{INTEL} is absent: nothing measured")
     print(f"load average after:  {' '.join(f'{x:.2f}' for x in os.getloadavg())}")

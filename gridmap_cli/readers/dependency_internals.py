@@ -128,12 +128,12 @@ def _tolerant_bag1_class() -> type:
 
 def bag1_message_index(reader: Any, connection_id: int) -> list[tuple[int, int, int]]:
     """A connection's index entries ``(time_ns, chunk_pos, offset)`` in time order."""
-    return reader.indexes[connection_id]  # type: ignore[no-any-return]
+    return reader.indexes[connection_id]
 
 
 def bag1_fileno(reader: Any) -> int:
     """The descriptor of the open reader's file (chunks are read from it with ``pread``)."""
-    return reader.bio.fileno()  # type: ignore[no-any-return]
+    return reader.bio.fileno()
 
 
 def bag1_chunk_table(reader: Any) -> dict[int, tuple[int, int, Callable[[bytes], bytes]]]:

@@ -8,10 +8,11 @@ index rosbags read when opening the bag (:func:`~.dependency_internals.bag1_mess
 * the index entries of the wanted connections are merged in time order as rosbags merges
   them (``heapq.merge``: ties keep the connections' order; one stable sort here);
 * chunks are read (``os.pread``) and decompressed in a small thread pool, a few chunks
-  ahead of the one being read (bz2, lz4 and zlib release the GIL), each chunk kept until
-  its last message is read, within :data:`KEPT_BYTES` (past it, the chunk used longest
-  ago is dropped and decompressed again if needed: memory stays bounded whatever the
-  overlap of the chunks' time ranges);
+  ahead of the one being read (bz2 and lz4 release the GIL), within
+  :data:`READ_AHEAD_BYTES`, each chunk kept until its last message is read, within
+  :data:`KEPT_BYTES` (past it, the chunk used longest ago is dropped and decompressed again
+  if needed: memory stays bounded whatever the chunk size and the overlap of the chunks'
+  time ranges);
 * a message record in its usual shape (header fields ``op``, ``conn``, ``time``) is sliced
   directly; any other (connection records before it, other fields, a mismatch) is read by
   rosbags' own code (:func:`~.dependency_internals.bag1_read_record`), with its errors.
@@ -34,8 +35,12 @@ import numpy as np
 
 from gridmap_cli.readers import dependency_internals as internals
 
-#: Decompressed chunks kept at once (read ahead or awaiting more of their messages), bytes.
-KEPT_BYTES = 256 << 20
+#: Decompressed chunks kept at once for their messages still to come, bytes (a chunk
+#: dropped past it is decompressed again when one of its messages comes).
+KEPT_BYTES = 64 << 20
+#: Chunks decompressed ahead: at most this many bytes (estimated from the largest
+#: decompressed / compressed ratio so far), besides the one being read.
+READ_AHEAD_BYTES = 64 << 20
 #: Threads decompressing chunks (at most; fewer on a machine with fewer cores).
 THREADS = 4
 
@@ -71,7 +76,8 @@ class _Shape:
     def __init__(self, names: tuple[bytes, ...]) -> None:
         value = {b"op": "B", b"conn": "I", b"time": "II"}
         sizes = {b"op": 1, b"conn": 4, b"time": 8}
-        fmt, fixed, index = "<I", [sum(4 + len(n) + 1 + sizes[n] for n in names)], 1
+        fixed: list[int | bytes] = [sum(4 + len(n) + 1 + sizes[n] for n in names)]
+        fmt, index = "<I", 1
         self.fixed_at = [0]
         for name in names:
             fmt += f"I{len(name) + 1}s{value[name]}"
@@ -153,19 +159,26 @@ def bag1_messages(reader: Any, connection_ids: list[int],
     pending: dict[int, Future[bytes]] = {}
     kept: OrderedDict[int, bytes] = OrderedDict()
     submitted = 0  # chunks of ``order`` submitted so far
+    ratio = [8.0]  # decompressed / compressed size: the largest seen (bz2's usual at first)
+
+    def estimate(pos: int) -> float:
+        return table[pos][1] * ratio[0]
 
     def chunk_at(pos: int) -> bytes:
         nonlocal submitted
         data = kept.get(pos)
         if data is not None:
             return data
-        while submitted < len(order) and len(pending) < ahead + 1:
+        while submitted < len(order) and len(pending) < ahead and (
+                not pending or sum(map(estimate, pending)) + estimate(order[submitted])
+                <= READ_AHEAD_BYTES):
             nxt = order[submitted]
             submitted += 1
             if nxt not in kept:
                 pending[nxt] = pool.submit(_load, fileno, *table[nxt])
         future = pending.pop(pos, None)
         data = future.result() if future is not None else _load(fileno, *table[pos])
+        ratio[0] = max(ratio[0], len(data) / max(1, table[pos][1]))
         kept[pos] = data
         while len(kept) > 1 and sum(map(len, kept.values())) > KEPT_BYTES:
             kept.popitem(last=False)

@@ -351,8 +351,9 @@ def test_generated_bags_read_as_rosbags(tmp_path_factory, raw_decoding_checked, 
     assert raw_decoding_checked.checked > checked  # the read itself went through the check
 
 
-def test_chunks_dropped_past_the_memory_bound_are_read_again(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize(("kept", "ahead"), [(1, 64 << 20), (64 << 20, 1), (1, 1)])
+def test_chunks_dropped_past_the_memory_bounds_are_read_again(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, kept: int, ahead: int) -> None:
     path = tmp_path / "overlap.bag"
     writer = Writer1(path)
     writer.chunk_threshold = 300
@@ -362,7 +363,8 @@ def test_chunks_dropped_past_the_memory_bound_are_read_again(
         for i in range(60):  # times interleave across chunks: 0, 59, 1, 58, ...
             writer.write(conn, 10**9 + (i // 2 if i % 2 == 0 else 59 - i // 2),
                          STORE.serialize_ros1(msg, "std_msgs/msg/String"))
-    monkeypatch.setattr(ros1_chunks, "KEPT_BYTES", 1)
+    monkeypatch.setattr(ros1_chunks, "KEPT_BYTES", kept)
+    monkeypatch.setattr(ros1_chunks, "READ_AHEAD_BYTES", ahead)
     expected = _rosbags_order(path, {"/chatter"})
     assert len(expected) == 60
     assert _gridmaps_order(path, {"/chatter"}) == expected
