@@ -8,6 +8,8 @@ run, interleaved (round after round of every figure), best of ``--repeat``:
 * **rosbags raw**: rosbags' ``Reader.messages()`` over every connection, no deserialising;
 * **gridmap read**: ``Rosbag1Reader.events()`` of the build's topics (a TF build: scans
   and transforms), to records, in this process (imports already loaded);
+* **read + poses**: the same read with each scan's pose resolved (the TF buffer), as a
+  build's pass over the log, in this process, without ray casting;
 * **build**: ``python -m gridmap_cli build intel.orig.bag`` in a fresh process, as a user
   runs it (wall, and CPU seconds of the process tree: user + system of it and its helper);
 
@@ -85,6 +87,24 @@ def gridmap_read(path: Path) -> Figure:
     return timed(work)
 
 
+def gridmap_posed(path: Path) -> Figure:
+    """gridmap's read with the poses resolved (TF buffer), as a build's pass: no ray casting."""
+    from gridmap_cli.mapping.pipeline import posed_scans
+    from gridmap_cli.mapping.planning import plan_log
+    from gridmap_cli.mapping.settings import BuildStats, PoseSettings
+    from gridmap_cli.readers.base import ReadOptions
+    from gridmap_cli.readers.registry import open_log
+
+    def work() -> None:
+        options = ReadOptions()
+        with open_log(path, options) as reader:
+            for _ in posed_scans(reader, plan_log(reader, PoseSettings(), options),
+                                 BuildStats()):
+                pass
+
+    return timed(work)
+
+
 def build(path: Path, out: str, code: Path | None = None) -> Figure:
     """``gridmap build`` in a fresh process: wall, and CPU of its process tree.
 
@@ -108,7 +128,7 @@ def ros1_figures(repeat: int, before: Path | None = None) -> dict[str, Figure]:
     """
     chunks = chunk_bytes(INTEL)
     runs: dict[str, list[Figure]] = {"floor": [], "rosbags raw": [], "gridmap read": [],
-                                     "build": []}
+                                     "read + poses": [], "build": []}
     if before is not None:
         runs["build (before)"] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -119,6 +139,7 @@ def ros1_figures(repeat: int, before: Path | None = None) -> dict[str, Figure]:
             runs["floor"].append(floor(chunks))
             runs["rosbags raw"].append(rosbags_raw(INTEL))
             runs["gridmap read"].append(gridmap_read(INTEL))
+            runs["read + poses"].append(gridmap_posed(INTEL))
             runs["build"].append(build(INTEL, f"{tmp}/intel"))
             if before is not None:
                 runs["build (before)"].append(build(INTEL, f"{tmp}/before", before))

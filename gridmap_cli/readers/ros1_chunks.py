@@ -159,6 +159,7 @@ def bag1_messages(reader: Any, connection_ids: list[int],
     pending: dict[int, Future[bytes]] = {}
     kept: OrderedDict[int, bytes] = OrderedDict()
     submitted = 0  # chunks of ``order`` submitted so far
+    loaded: set[int] = set()  # chunks decompressed so far
     ratio = [8.0]  # decompressed / compressed size: the largest seen (bz2's usual at first)
 
     def estimate(pos: int) -> float:
@@ -169,7 +170,9 @@ def bag1_messages(reader: Any, connection_ids: list[int],
         data = kept.get(pos)
         if data is not None:
             return data
-        while submitted < len(order) and len(pending) < ahead and (
+        # A short read (describe()'s peek) needs a chunk or two: the read-ahead grows
+        # with the chunks read, up to ``ahead``.
+        while submitted < len(order) and len(pending) < min(ahead, 1 + len(loaded)) and (
                 not pending or sum(map(estimate, pending)) + estimate(order[submitted])
                 <= READ_AHEAD_BYTES):
             nxt = order[submitted]
@@ -180,6 +183,7 @@ def bag1_messages(reader: Any, connection_ids: list[int],
         data = future.result() if future is not None else _load(fileno, *table[pos])
         ratio[0] = max(ratio[0], len(data) / max(1, table[pos][1]))
         kept[pos] = data
+        loaded.add(pos)
         while len(kept) > 1 and sum(map(len, kept.values())) > KEPT_BYTES:
             kept.popitem(last=False)
         return data
