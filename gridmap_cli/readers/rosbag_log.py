@@ -1,11 +1,15 @@
 """ROS 1 bags (format 2.0) and ROS 2 bags (rosbag2 directory, bare ``.db3``).
 
-ROS 1 bags and sqlite3 storage are read with rosbags' own readers, which yield messages in
-log-time order, decoded with a rosbags typestore: ROS 1 from the connection records'
-definitions, ROS 2 from the embedded definitions or, for bags without them (older sqlite3
-bags), rosbags' built-in ROS 2 store. A rosbag2 directory with mcap storage is read with
-gridmap's MCAP reader (:class:`~gridmap_cli.readers.mcap_log.McapFile`), so a damaged or
-truncated ``.mcap`` is treated the same inside a directory as bare.
+ROS 1 bags and sqlite3 storage are opened with rosbags' own readers (connections, chunk
+infos, index) and their messages decoded with a rosbags typestore: ROS 1 from the
+connection records' definitions, ROS 2 from the embedded definitions or, for bags without
+them (older sqlite3 bags), rosbags' built-in ROS 2 store. sqlite3 messages come from
+rosbags' reader in log-time order; a ROS 1 bag's from :mod:`.ros1_chunks` (the same order,
+its chunks decompressed ahead in threads), and its connections of the hot types with a
+standard definition are decoded by :mod:`.raw_ros1` (rosbags for anything else). A rosbag2
+directory with mcap storage is read with gridmap's MCAP reader
+(:class:`~gridmap_cli.readers.mcap_log.McapFile`), so a damaged or truncated ``.mcap`` is
+treated the same inside a directory as bare.
 
 Quirks handled here:
 
