@@ -30,7 +30,7 @@ from gridmap_cli.readers.base import (
     TopicInfo,
 )
 from gridmap_cli.readers.message_types import TF_TYPES, is_static_topic
-from gridmap_cli.readers.ros_messages import convert, records
+from gridmap_cli.readers.ros_messages import Converted, convert, records
 
 #: How many messages of each non-static TF topic ``describe()`` reads to list frames.
 DESCRIBE_TF_MESSAGES = 50
@@ -44,12 +44,26 @@ Decoder = Callable[[bytes], Any]
 """A connection's decoder: raw message bytes to the message (its fields by name)."""
 
 
+RawConverter = Callable[[bytes, str, str], list[LogEvent]]
+"""gridmap's own decoder of a hot message type: raw bytes, topic, where -> its records.
+
+It gives exactly what :func:`~gridmap_cli.readers.ros_messages.convert` gives for the
+library's decoding of the same bytes, and raises on anything it cannot read so (the read
+then decodes that message with the library: its error, or its value, is the reference).
+"""
+
+
 class MessageStream(NamedTuple):
-    """One connection or channel of a container: its topic, normalized type, and decoder."""
+    """One connection or channel of a container: its topic, normalized type, and decoder.
+
+    ``raw``, when the container knows the connection's definition to be a standard one, is
+    gridmap's own converter for it (see :data:`RawConverter`); a read uses it first.
+    """
 
     topic: str
     msgtype: str
     decode: Decoder
+    raw: RawConverter | None = None
 
 
 class Container(Protocol):
@@ -262,6 +276,11 @@ class ContainerReader(ReaderBase):
             if limits is None or index <= limits.get(topic, _UNBOUNDED):
                 where = f"{self._name}: {last}"
                 msg = peeked.pop((topic, index), None) if peeked else None
+                if msg is None and stream.raw is not None and limits is None:
+                    try:
+                        msg = Converted(stream.raw(raw, topic, where))
+                    except Exception:  # anything odd: the library decodes it (its error)
+                        msg = None
                 if msg is None:
                     try:
                         msg = stream.decode(raw)

@@ -11,7 +11,9 @@ gridmap reaches past the public API of two libraries where the public API cannot
   unindexed bag by the text of rosbags' ``ReaderError`` ("not indexed", "Got only").
 * mcap: :func:`chunk_records` calls ``mcap.stream_reader.breakup_chunk`` (undocumented) to
   split a chunk with its CRC checked; :func:`indexed_messages` hands an already read summary
-  to a ``SeekingReader`` through its private ``_summary``.
+  to a ``SeekingReader`` through its private ``_summary``; :func:`read_chunk` reads the
+  Chunk record a chunk index points to with ``mcap.records.Chunk.read`` on a
+  ``mcap.data_stream.ReadDataStream`` (undocumented; what ``SeekingReader`` itself does).
 
 pyproject.toml pins both to the minor versions these were verified with (rosbags 0.11,
 mcap up to 1.6); ``tests/readers/test_dependency_internals.py`` checks that each internal
@@ -28,7 +30,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from mcap.records import Channel, Chunk, McapRecord, Message, Schema
+    from mcap.records import Channel, Chunk, ChunkIndex, McapRecord, Message, Schema
     from mcap.summary import Summary
 
 #: Decompressed ROS 1 chunks kept for reuse: at most this many, and this many bytes.
@@ -167,6 +169,15 @@ def chunk_records(chunk: Chunk) -> list[McapRecord]:
     from mcap.stream_reader import breakup_chunk
 
     return breakup_chunk(chunk, validate_crc=True)
+
+
+def read_chunk(stream: IO[bytes], index: ChunkIndex) -> Chunk:
+    """The Chunk record at ``index.chunk_start_offset`` (past its opcode and length)."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk
+
+    stream.seek(index.chunk_start_offset + 1 + 8)
+    return Chunk.read(ReadDataStream(stream))
 
 
 def indexed_messages(

@@ -32,9 +32,12 @@ from gridmap_cli.readers.container import (
     ContainerReader,
     Decoder,
     MessageStream,
+    RawConverter,
     describe_err,
 )
+from gridmap_cli.readers.mcap_chunks import indexed_messages
 from gridmap_cli.readers.message_types import normalize_msgtype
+from gridmap_cli.readers.raw_cdr import raw_converter
 from gridmap_cli.readers.typestore import bind, build_typestore
 
 if TYPE_CHECKING:  # mcap itself is imported when a file is read
@@ -138,10 +141,9 @@ class McapFile:
         """Raw messages of ``topics`` in log-time order, each with its channel's decoder."""
         streams = self._streams(topics)
         if self._summary is not None:
-            for _schema, channel, message in internals.indexed_messages(
-                self._file(), self._summary, topics, window
-            ):
-                yield streams[channel.id], message.data
+            for channel_id, data in indexed_messages(self._file(), self._summary, streams,
+                                                     window):
+                yield streams[channel_id], data
         else:
             start, end = window or (-1, 1 << 64)
             for channel_id, message in self._linear_messages(topics):
@@ -285,10 +287,12 @@ class McapFile:
             encoding = channel.message_encoding
             msgtype = self._channel_type(channel)
             decode: Decoder
+            raw: RawConverter | None = None
             if encoding == "json":
                 decode = json.loads
             elif encoding == "cdr" and store is not None:
                 decode = bind(store.deserialize_cdr, msgtype)
+                raw = raw_converter(store.fielddefs, msgtype)
             elif encoding == "ros1" and store is not None:
                 decode = bind(store.deserialize_ros1, msgtype)
             else:
@@ -296,7 +300,7 @@ class McapFile:
                     f"{self.label}: channel {excerpt(channel.topic)} uses message encoding "
                     f"{quoted(encoding)}, which gridmap cannot decode (cdr, ros1 or json)"
                 )
-            streams[channel.id] = MessageStream(channel.topic, msgtype, decode)
+            streams[channel.id] = MessageStream(channel.topic, msgtype, decode, raw)
         return streams
 
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable, Iterable, Iterator
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -139,21 +139,33 @@ CONVERTERS: dict[str, Converter] = {
 }
 
 
+class Converted(NamedTuple):
+    """A message a container's raw converter already turned into records (see
+    :data:`~gridmap_cli.readers.container.RawConverter`): :func:`convert` passes them on."""
+
+    records: list[LogEvent]
+
+
 def convert(msgtype: str, msg: Any, topic: str, where: str) -> list[LogEvent]:
     """Convert one decoded message of (normalized) ``msgtype`` to records.
+
+    A :class:`Converted` message's records are taken as they are (their transforms checked).
 
     Raises:
         InputError: the message lacks a field or holds a value of the wrong kind.
     """
-    try:
-        converter = CONVERTERS[msgtype]
-    except KeyError:
-        raise InputError(f"{where}: no conversion for message type {msgtype}") from None
-    try:
-        records = converter(msg, topic, where)
-    except _CONVERSION_ERRORS as err:
-        detail = f"missing field {err}" if isinstance(err, KeyError) else str(err)
-        raise InputError(f"{where}: malformed {msgtype} message: {detail}") from err
+    if type(msg) is Converted:
+        records = msg.records
+    else:
+        try:
+            converter = CONVERTERS[msgtype]
+        except KeyError:
+            raise InputError(f"{where}: no conversion for message type {msgtype}") from None
+        try:
+            records = converter(msg, topic, where)
+        except _CONVERSION_ERRORS as err:
+            detail = f"missing field {err}" if isinstance(err, KeyError) else str(err)
+            raise InputError(f"{where}: malformed {msgtype} message: {detail}") from err
     for record in records:
         if isinstance(record, (TransformStamped, PoseStamped)):
             _check_transform(record.transform, f"{where}: {msgtype}")
