@@ -201,6 +201,7 @@ class TfBuffer:
         self._static: dict[str, Transform3D] = {}
         self._dynamic: dict[str, TimeSeries[Transform3D]] = {}
         self._frames: set[str] = set()
+        self._names: dict[str, str] = {}  # a frame name as recorded -> frame_name() of it
         self.version = 0  # bumped whenever the tree's structure or a static edge changes
         self._chains: dict[tuple[str, str], tuple[list[str], list[str]]] = {}
         self._plans: dict[tuple[str, str], ChainPlan] = {}
@@ -218,19 +219,30 @@ class TfBuffer:
         Raises:
             PoseError: empty frame names, a frame its own parent, or a bad quaternion.
         """
-        parent, child = frame_name(msg.parent), frame_name(msg.child)
-        where = msg.where or f"transform {msg.parent!r} -> {msg.child!r}"
-        if not parent or not child:
+        names = self._names  # frame_name of each spelling met: this runs for every sample
+        parent, child = names.get(msg.parent), names.get(msg.child)
+        if parent is None:
+            parent = names[msg.parent] = frame_name(msg.parent)
+        if child is None:
+            child = names[msg.child] = frame_name(msg.child)
+        if not parent or not child or parent == child:
+            where = msg.where or f"transform {msg.parent!r} -> {msg.child!r}"
+            if parent == child and parent:
+                raise PoseError(f"{where}: frame {child!r} cannot be its own parent")
             raise PoseError(f"{where}: transform with an empty frame name")
-        if parent == child:
-            raise PoseError(f"{where}: frame {child!r} cannot be its own parent")
-        transform = normalize(msg.transform, where)
+        transform = msg.transform
+        (tx, ty, tz), (qx, qy, qz, qw) = transform.translation, transform.rotation
+        if not (math.isfinite(tx + ty + tz + qx + qy + qz + qw)
+                and math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw) == 1.0):
+            # what normalize() returns unchanged needs no call (the common, unit case)
+            where = msg.where or f"transform {msg.parent!r} -> {msg.child!r}"
+            transform = normalize(transform, where)
         if self._parent.get(child) != parent:
             self._parent[child] = parent
             self._static.pop(child, None)
             self._dynamic.pop(child, None)
             self.version += 1
-        self._frames.update((parent, child))
+            self._frames.update((parent, child))
         if msg.static:
             if child in self._dynamic:
                 del self._dynamic[child]
@@ -246,11 +258,15 @@ class TfBuffer:
         if series is None:
             series = self._dynamic[child] = TimeSeries()
             self.version += 1
-        series.add(msg.stamp_ns, transform)
+        stamp, stamps = msg.stamp_ns, series._stamps
+        if stamps and stamp > stamps[-1] and series.first_stamp is not None:
+            stamps.append(stamp)  # TimeSeries.add's usual case, inline
+            series._values.append(transform)
+        else:
+            series.add(stamp, transform)
         self.dynamic_samples_added += 1
-        newest = series.newest
-        assert newest is not None
-        series.prune(newest - self.window_ns)
+        if len(stamps) > 1 and stamps[1] <= stamps[-1] - self.window_ns:
+            series.prune(stamps[-1] - self.window_ns)
 
     # -- inspection ------------------------------------------------------------------------
 

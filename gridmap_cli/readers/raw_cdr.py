@@ -205,7 +205,25 @@ def tf_message(data: bytes, topic: str, where: str) -> list[LogEvent]:
     (count,) = _U32.unpack_from(data, 4)
     if 8 + 12 * count > len(data):  # a transform holds at least 12 bytes before its pose
         raise CdrFallback("sequence does not fit")
-    static = mt.is_static_topic(topic)
+    static = _static_topic(topic)
+    if count == 1:  # the usual message, read without the loop
+        sec, nanosec, size = _STAMP_LEN.unpack_from(data, 8)
+        end = 20 + size
+        if size < 1 or data[end - 1] != 0:
+            raise CdrFallback("bad string")
+        parent = data[20:end - 1].decode()
+        pos = (end + 3) & ~3
+        (size,) = _U32.unpack_from(data, pos)
+        end = pos + 4 + size
+        if size < 1 or data[end - 1] != 0:
+            raise CdrFallback("bad string")
+        child = data[pos + 4:end - 1].decode()
+        pos = ((end + 3) & ~7) + 4
+        values = _POSE.unpack_from(data, pos)
+        if pos + 59 < len(data):
+            raise CdrFallback("bytes after the message")
+        return [TransformStamped(sec * 1_000_000_000 + nanosec, parent, child,
+                                 Transform3D(values[:3], values[3:]), static, where)]
     pos = 8
     out: list[LogEvent] = []
     for index in range(1, count + 1):
@@ -220,6 +238,17 @@ def tf_message(data: bytes, topic: str, where: str) -> list[LogEvent]:
         ))
     _end(data, pos)
     return out
+
+
+_STATIC_TOPICS: dict[str, bool] = {}
+
+
+def _static_topic(topic: str) -> bool:
+    """:func:`~.message_types.is_static_topic`, remembered per topic (asked per message)."""
+    static = _STATIC_TOPICS.get(topic)
+    if static is None:
+        static = _STATIC_TOPICS[topic] = mt.is_static_topic(topic)
+    return static
 
 
 def odometry(data: bytes, topic: str, where: str) -> list[LogEvent]:
