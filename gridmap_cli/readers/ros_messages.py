@@ -140,8 +140,10 @@ CONVERTERS: dict[str, Converter] = {
 
 
 class Converted(NamedTuple):
-    """A message a container's raw converter already turned into records (see
-    :data:`~gridmap_cli.readers.container.RawConverter`): :func:`convert` passes them on."""
+    """A message a container's raw converter already turned into records.
+
+    See :data:`~gridmap_cli.readers.container.RawConverter`; :func:`convert` passes them on.
+    """
 
     records: list[LogEvent]
 

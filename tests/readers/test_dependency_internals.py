@@ -207,3 +207,22 @@ def test_seeking_reader_takes_a_summary_already_read(tmp_path: Path) -> None:
         summary = SeekingReader(stream).get_summary()
         with pytest.raises(ValueError, match="crc"):
             list(internals.indexed_messages(stream, summary, ["/t"]))
+
+
+def test_chunk_read_reads_the_chunk_an_index_points_to(tmp_path: Path) -> None:
+    from mcap.data_stream import ReadDataStream
+    from mcap.reader import SeekingReader
+    from mcap.records import Chunk
+
+    assert hasattr(Chunk, "read") and callable(ReadDataStream), revisit(
+        "mcap", "records.Chunk.read or data_stream.ReadDataStream is gone")
+    path = write_mcap(tmp_path / "ok.mcap")
+    with path.open("rb") as stream:
+        summary = SeekingReader(stream).get_summary()
+        assert summary is not None
+        (index,) = summary.chunk_indexes
+        chunk = internals.read_chunk(stream, index)
+    assert isinstance(chunk, Chunk), revisit("mcap", "Chunk.read no longer returns a Chunk")
+    assert (chunk.message_start_time, chunk.message_end_time) == (10, 12)
+    assert chunk.compression == "" and chunk.uncompressed_size == len(chunk.data)
+    assert b'{"i": 1}' in chunk.data
