@@ -2,15 +2,18 @@
 
 :class:`McapFile` is the :class:`~gridmap_cli.readers.container.Container` of one MCAP file,
 bare (:class:`McapReader`) or inside a rosbag2 directory. Reading uses the ``mcap`` library.
-With a readable summary section the indexed reader streams the chunks holding the wanted
-topics in log-time order. Without one (a file cut short, or written without a summary) the
+With a readable summary section the chunks holding the wanted topics are streamed in
+log-time order through the chunk index (:mod:`.mcap_chunks`: mcap's summary and Chunk
+records, gridmap's loop over the Message records inside, in mcap's own order). Without one (a file cut short, or written without a summary) the
 file is read linearly, one chunk at a time, the same way inside a rosbag2 directory as bare;
 messages are re-ordered by log time through a small buffer flushed at each new chunk's start
 time (the library's own fallback would sort the whole file in memory). Every chunk's CRC is
 checked: a chunk that fails it is damage like a truncation (the read stops before it, with a
 warning).
 
-Decoding: CDR and ROS 1 messages with a rosbags typestore built from the embedded schemas
+Decoding: LaserScan, TFMessage and Odometry channels whose schema is the standard one are
+read from the raw little-endian CDR bytes (:mod:`.raw_cdr`), anything else, and any message
+the raw decoder refuses, with a rosbags typestore built from the embedded schemas
 (measured on the TurtleBot 4 MCAP, 2232 messages of /scan, /odom, /tf, /tf_static: rosbags
 0.07 s against 0.20 s for ``mcap_ros2``'s DecoderFactory, which also cannot read ros2idl);
 JSON with :func:`json.loads`.

@@ -178,25 +178,30 @@ def _end(data: bytes, pos: int) -> None:
 
 def laser_scan(data: bytes, topic: str, where: str) -> list[LogEvent]:
     """A ``sensor_msgs/msg/LaserScan`` in CDR to its :class:`Scan`."""
-    _check_head(data)
-    stamp, frame, pos = _header(data, 4)
-    pos = (pos + 3) & ~3
+    if data[:2] != b"\x00\x01":
+        raise CdrFallback("not little-endian CDR")
+    sec, nanosec, size = _STAMP_LEN.unpack_from(data, 4)
+    end = 16 + size
+    if size < 1 or data[end - 1] != 0:
+        raise CdrFallback("bad string")
+    frame = data[16:end - 1].decode()
+    pos = (end + 3) & ~3
     angle_min, _, increment, _, _, range_min, range_max, count = _SCAN_FIELDS.unpack_from(
         data, pos)
     pos += 32
-    if pos + 4 * count > len(data):
+    size = len(data)
+    if pos + 4 * count > size:
         raise CdrFallback("ranges do not fit")
     ranges = np.frombuffer(data, "<f4", count, pos).astype(np.float64)
     pos += 4 * count
     (intensities,) = _U32.unpack_from(data, pos)
     pos += 4 + 4 * intensities
-    if pos > len(data):
-        raise CdrFallback("intensities do not fit")
-    _end(data, pos)
+    if pos > size or pos + 3 < size:
+        raise CdrFallback("intensities do not fit, or bytes after the message")
     if not math.isfinite(angle_min + increment):
         raise CdrFallback("beam angles not finite")
-    return [Scan(stamp, beam_angles(angle_min, increment, count), ranges, range_min, range_max,
-                 frame, None, topic, where)]
+    return [Scan(sec * 1_000_000_000 + nanosec, beam_angles(angle_min, increment, count),
+                 ranges, range_min, range_max, frame, None, topic, where)]
 
 
 def tf_message(data: bytes, topic: str, where: str) -> list[LogEvent]:
