@@ -4,8 +4,9 @@
 bare (:class:`McapReader`) or inside a rosbag2 directory. Reading uses the ``mcap`` library.
 With a readable summary section the chunks holding the wanted topics are streamed in
 log-time order through the chunk index (:mod:`.mcap_chunks`: mcap's summary and Chunk
-records, gridmap's loop over the Message records inside, in mcap's own order). Without one (a file cut short, or written without a summary) the
-file is read linearly, one chunk at a time, the same way inside a rosbag2 directory as bare;
+records, gridmap's loop over the Message records inside, in mcap's own order). Without one
+(a file cut short, or written without a summary) the file is read linearly, one chunk at a
+time, the same way inside a rosbag2 directory as bare;
 messages are re-ordered by log time through a small buffer flushed at each new chunk's start
 time (the library's own fallback would sort the whole file in memory). Every chunk's CRC is
 checked: a chunk that fails it is damage like a truncation (the read stops before it, with a
