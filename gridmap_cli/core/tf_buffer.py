@@ -170,11 +170,6 @@ def small_motion(
     return distance <= limits[0] and angle <= limits[1]
 
 
-def _interpolated(series: TimeSeries[Transform3D], stamp_ns: int) -> Transform3D:
-    a, b, fraction = series.bracket(stamp_ns)
-    return a if fraction == 0.0 else interpolate(a, b, fraction)
-
-
 class TfBuffer:
     """The frame tree of a log, fed one :class:`TransformStamped` at a time.
 
@@ -532,14 +527,26 @@ class ChainPlan:
     ) -> Transform3D:
         """``T_ancestor_first`` from child->parent edges (first = bottom)."""
         result: Transform3D | None = None
+        small = self._buffer._small
         for child, static, series in edges:  # bottom to top: result = T_parent_child ∘ result
             if static is not None:
                 edge = static
             else:
                 assert series is not None
-                state = series.status(stamp_ns, gap, True, self._buffer._small)
-                if state != READY:
+                # series.status(final=True) then _interpolated(), with one search (this
+                # runs for every edge of every scan)
+                stamps, values = series._stamps, series._values
+                if not stamps or not stamps[0] <= stamp_ns <= stamps[-1]:
+                    state = series.status(stamp_ns, gap, True, small)  # never READY here
                     raise self._buffer._edge_error(child, series, stamp_ns, gap, state)
-                edge = _interpolated(series, stamp_ns)
+                i = bisect.bisect_left(stamps, stamp_ns)
+                if stamps[i] == stamp_ns:
+                    edge = values[i]
+                else:
+                    t0, t1 = stamps[i - 1], stamps[i]
+                    if t1 - t0 > gap and not (small is not None and small(values[i - 1],
+                                                                          values[i])):
+                        raise self._buffer._edge_error(child, series, stamp_ns, gap, GAP)
+                    edge = interpolate(values[i - 1], values[i], (stamp_ns - t0) / (t1 - t0))
             result = edge if result is None else compose(edge, result)
         return IDENTITY if result is None else result

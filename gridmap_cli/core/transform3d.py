@@ -154,9 +154,10 @@ def slerp(a: Quaternion, b: Quaternion, fraction: float) -> Quaternion:
         b = (-b[0], -b[1], -b[2], -b[3])
         dot = -dot
     if dot > 0.9995:  # nearly parallel: lerp + normalise is exact enough and stable
-        q = tuple(a[i] + fraction * (b[i] - a[i]) for i in range(4))
-        norm = math.sqrt(sum(c * c for c in q))
-        return (q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm)
+        q0, q1, q2, q3 = (a[0] + fraction * (b[0] - a[0]), a[1] + fraction * (b[1] - a[1]),
+                          a[2] + fraction * (b[2] - a[2]), a[3] + fraction * (b[3] - a[3]))
+        norm = math.sqrt(sum((q0 * q0, q1 * q1, q2 * q2, q3 * q3)))  # sum(): as it always was
+        return (q0 / norm, q1 / norm, q2 / norm, q3 / norm)
     theta = math.acos(min(1.0, dot))
     sin_theta = math.sin(theta)
     wa = math.sin((1.0 - fraction) * theta) / sin_theta
