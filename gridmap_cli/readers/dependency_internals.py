@@ -10,10 +10,9 @@ gridmap reaches past the public API of two libraries where the public API cannot
   keep recently decompressed chunks). :func:`bag1_open_problem` tells a truncated or
   unindexed bag by the text of rosbags' ``ReaderError`` ("not indexed", "Got only").
 * mcap: :func:`chunk_records` calls ``mcap.stream_reader.breakup_chunk`` (undocumented) to
-  split a chunk with its CRC checked; :func:`indexed_messages` hands an already read summary
-  to a ``SeekingReader`` through its private ``_summary``; :func:`read_chunk` reads the
-  Chunk record a chunk index points to with ``mcap.records.Chunk.read`` on a
-  ``mcap.data_stream.ReadDataStream`` (undocumented; what ``SeekingReader`` itself does).
+  split a chunk with its CRC checked; :func:`read_chunk` reads the Chunk record a chunk
+  index points to with ``mcap.records.Chunk.read`` on a ``mcap.data_stream.ReadDataStream``
+  (undocumented; what ``SeekingReader`` itself does).
 
 pyproject.toml pins both to the minor versions these were verified with (rosbags 0.11,
 mcap up to 1.6); ``tests/readers/test_dependency_internals.py`` checks that each internal
@@ -25,13 +24,12 @@ from __future__ import annotations
 import contextlib
 import struct
 from collections import OrderedDict
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from mcap.records import Channel, Chunk, ChunkIndex, McapRecord, Message, Schema
-    from mcap.summary import Summary
+    from mcap.records import Chunk, ChunkIndex, McapRecord
 
 #: Decompressed ROS 1 chunks kept for reuse: at most this many, and this many bytes.
 KEPT_CHUNKS = 8
@@ -178,22 +176,3 @@ def read_chunk(stream: IO[bytes], index: ChunkIndex) -> Chunk:
 
     stream.seek(index.chunk_start_offset + 1 + 8)
     return Chunk.read(ReadDataStream(stream))
-
-
-def indexed_messages(
-    stream: IO[bytes], summary: Summary, topics: Iterable[str],
-    window: tuple[int, int] | None = None,
-) -> Iterator[tuple[Schema | None, Channel, Message]]:
-    """``(schema, channel, message)`` of ``topics`` in log-time order, chunk CRCs checked.
-
-    ``summary`` is the one already read (and checked) from ``stream``: the reader is given
-    it instead of reading the summary section again. ``window``: log times ``[start, end)``.
-    """
-    from mcap.reader import SeekingReader
-
-    stream.seek(0)
-    reader = SeekingReader(stream, validate_crcs=True)
-    reader._summary = summary
-    start, end = window or (None, None)
-    return reader.iter_messages(
-        topics=sorted(topics), start_time=start, end_time=end, log_time_order=True)

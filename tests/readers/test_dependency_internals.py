@@ -185,30 +185,6 @@ def test_breakup_chunk_checks_the_crc(tmp_path: Path) -> None:
                 internals.chunk_records(chunks[0])
 
 
-def test_seeking_reader_takes_a_summary_already_read(tmp_path: Path) -> None:
-    from mcap.reader import SeekingReader
-
-    path = write_mcap(tmp_path / "ok.mcap")
-    with path.open("rb") as stream:
-        reader = SeekingReader(stream)
-        assert hasattr(reader, "_summary"), revisit("mcap", "SeekingReader._summary is gone")
-        summary = reader.get_summary()
-        got = [m.data for _s, _c, m in internals.indexed_messages(stream, summary, ["/t"])]
-    assert got == [b'{"i": 0}', b'{"i": 1}', b'{"i": 2}']
-    sentinel = object()
-    with path.open("rb") as stream:
-        reader = SeekingReader(stream)
-        reader._summary = sentinel
-        assert reader.get_summary() is sentinel, revisit(
-            "mcap", "SeekingReader.get_summary no longer returns the summary it holds"
-        )
-    bad = corrupt_chunk_crc(path)
-    with bad.open("rb") as stream:
-        summary = SeekingReader(stream).get_summary()
-        with pytest.raises(ValueError, match="crc"):
-            list(internals.indexed_messages(stream, summary, ["/t"]))
-
-
 def test_chunk_read_reads_the_chunk_an_index_points_to(tmp_path: Path) -> None:
     from mcap.data_stream import ReadDataStream
     from mcap.reader import SeekingReader

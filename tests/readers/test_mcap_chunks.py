@@ -11,7 +11,6 @@ from hypothesis import strategies as st
 from mcap.reader import SeekingReader
 from mcap.writer import CompressionType, Writer
 
-from gridmap_cli.readers import dependency_internals as internals
 from gridmap_cli.readers.mcap_chunks import indexed_messages
 
 TOPICS = ("/a", "/b", "/c")
@@ -35,8 +34,9 @@ def both(path: Path, topics: set[str], window: tuple[int, int] | None):
     with path.open("rb") as stream:
         summary = SeekingReader(stream).get_summary()
         assert summary is not None
-        theirs = [(c.topic, m.data)
-                  for _s, c, m in internals.indexed_messages(stream, summary, topics, window)]
+        start, end = window or (None, None)
+        theirs = [(c.topic, m.data) for _s, c, m in SeekingReader(stream).iter_messages(
+            topics=sorted(topics), starting_at=start, ending_before=end, log_time_order=True)]
         ids = [c.id for c in summary.channels.values() if c.topic in topics]
         ours = [(summary.channels[c].topic, data)
                 for c, data in indexed_messages(stream, summary, ids, window)]
