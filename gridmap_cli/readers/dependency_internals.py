@@ -16,8 +16,9 @@ gridmap reaches past the public API of two libraries where the public API cannot
   find in the usual shape is read by :func:`bag1_read_record`, which is rosbags' own code
   of ``Reader.messages`` for one record (its checks, its errors).
 * mcap: :func:`chunk_records` calls ``mcap.stream_reader.breakup_chunk`` (undocumented) to
-  split a chunk with its CRC checked; :func:`indexed_messages` hands an already read summary
-  to a ``SeekingReader`` through its private ``_summary``.
+  split a chunk with its CRC checked; :func:`read_chunk` reads the Chunk record a chunk
+  index points to with ``mcap.records.Chunk.read`` on a ``mcap.data_stream.ReadDataStream``
+  (undocumented; what ``SeekingReader`` itself does).
 
 pyproject.toml pins both to the minor versions these were verified with (rosbags 0.11,
 mcap up to 1.6); ``tests/readers/test_dependency_internals.py`` checks that each internal
@@ -28,7 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable
 from io import BytesIO
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -36,8 +37,7 @@ from typing import IO, TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from mcap.records import Channel, Chunk, McapRecord, Message, Schema
-    from mcap.summary import Summary
+    from mcap.records import Chunk, ChunkIndex, McapRecord
 
 
 # --------------------------------------------------------------------------------------------
@@ -187,20 +187,10 @@ def chunk_records(chunk: Chunk) -> list[McapRecord]:
     return breakup_chunk(chunk, validate_crc=True)
 
 
-def indexed_messages(
-    stream: IO[bytes], summary: Summary, topics: Iterable[str],
-    window: tuple[int, int] | None = None,
-) -> Iterator[tuple[Schema | None, Channel, Message]]:
-    """``(schema, channel, message)`` of ``topics`` in log-time order, chunk CRCs checked.
+def read_chunk(stream: IO[bytes], index: ChunkIndex) -> Chunk:
+    """The Chunk record at ``index.chunk_start_offset`` (past its opcode and length)."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk
 
-    ``summary`` is the one already read (and checked) from ``stream``: the reader is given
-    it instead of reading the summary section again. ``window``: log times ``[start, end)``.
-    """
-    from mcap.reader import SeekingReader
-
-    stream.seek(0)
-    reader = SeekingReader(stream, validate_crcs=True)
-    reader._summary = summary
-    start, end = window or (None, None)
-    return reader.iter_messages(
-        topics=sorted(topics), start_time=start, end_time=end, log_time_order=True)
+    stream.seek(index.chunk_start_offset + 1 + 8)
+    return Chunk.read(ReadDataStream(stream))
