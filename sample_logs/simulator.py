@@ -396,3 +396,60 @@ def truth_grid(
     inside_y = (cy > YMIN) & (cy < YMAX)
     inside = inside_y[:, None] & inside_x[None, :]
     return occupied, inside
+
+
+def outward_drive(
+    extent_m: tuple[float, float] = (650.0, 600.0), step_m: float = 0.25,
+    corridor_m: float = 4.0, pillar_every_m: float = 12.0,
+) -> tuple[NDArray[np.float64], list[tuple[float, float, float, float]]]:
+    """A long drive outward: a straight corridor from world ``(0, 0)`` to ``extent_m``.
+
+    For the memory of a growing map (issue 16): the robot only moves away from where it
+    started, so the bounding box of what it has seen grows in x and y at every step and
+    ends ``extent_m`` (plus the sensor's range) large: 650 m x 600 m at 0.05 m is 156 M
+    cells, while the corridor itself covers a small part of them.
+
+    The corridor is ``corridor_m`` wide, its two walls cut into 10 m segments; a
+    0.4 m square pillar stands against alternate walls every ``pillar_every_m`` metres
+    (structure along the way). Poses are ``step_m`` apart on the corridor's centre
+    line, heading along it, one every :data:`DT` seconds from :data:`T0`.
+
+    Returns:
+        ``(walls, poses)``: the ``(K, 4)`` wall segments (cast against them with
+        :func:`cast`'s ``walls``, best only those near the pose: :func:`walls_near`) and
+        ``(t, x, y, yaw)`` tuples.
+    """
+    ex, ey = (float(v) for v in extent_m)
+    length = math.hypot(ex, ey)
+    ux, uy = ex / length, ey / length  # along the corridor
+    nx, ny = -uy, ux  # to its left
+    half = corridor_m / 2.0
+    walls: list[Segment] = []
+    cut = np.arange(-10.0, length + 10.0 + 1e-9, 10.0)
+    for a, b in itertools.pairwise(cut):
+        for side in (-half, half):
+            walls.append((a * ux + side * nx, a * uy + side * ny,
+                          b * ux + side * nx, b * uy + side * ny))
+    for k, s in enumerate(np.arange(pillar_every_m, length, pillar_every_m)):
+        side = half - 0.2 if k % 2 else -half + 0.2
+        cx, cy = s * ux + side * nx, s * uy + side * ny
+        corners = [(cx + du * ux + dn * nx, cy + du * uy + dn * ny)
+                   for du, dn in ((-0.2, -0.2), (0.2, -0.2), (0.2, 0.2), (-0.2, 0.2))]
+        walls += [(*p, *q) for p, q in zip(corners, corners[1:] + corners[:1], strict=True)]
+    yaw = math.atan2(uy, ux)
+    n = int(length // step_m) + 1
+    poses = [(T0 + i * DT, i * step_m * ux, i * step_m * uy, yaw) for i in range(n)]
+    return np.asarray(walls, dtype=np.float64), poses
+
+
+def walls_near(walls: NDArray[np.float64], x: float, y: float,
+               radius: float) -> NDArray[np.float64]:
+    """The segments of ``walls`` with an end point within ``radius`` + 10 m of ``(x, y)``.
+
+    A beam of range ``radius`` can only meet those when no segment is longer than 10 m
+    (as :func:`outward_drive`'s): casting against them gives :func:`cast`'s answer faster.
+    """
+    reach = radius + 10.0
+    d1 = np.hypot(walls[:, 0] - x, walls[:, 1] - y)
+    d2 = np.hypot(walls[:, 2] - x, walls[:, 3] - y)
+    return walls[(d1 <= reach) | (d2 <= reach)]

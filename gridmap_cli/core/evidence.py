@@ -188,6 +188,7 @@ class EvidenceGrid(OccupancyGrid):
     """
 
     kernel_planes: ClassVar[int] = 3
+    grows_in_place: ClassVar[bool] = False  # three planes move together (ensure_contains)
 
     _stack: NDArray[np.float32]  # the (3, H, W) planes; the grid's storage is plane 0
 
@@ -276,8 +277,7 @@ class EvidenceGrid(OccupancyGrid):
         # the window's cells keep their lattice indices, so corners come out as serially
         geometry = GridGeometry(resolution, w, h, anchor, (-placed.col, -placed.row))
         grid = OccupancyGrid.on_lattice(geometry, model=model, max_cells=max(w * h, 1))
-        grid._log_odds = placed.evidence.log_odds()
-        grid._touch()
+        grid._adopt(placed.evidence.log_odds())
         return grid
 
 

@@ -21,11 +21,22 @@ Storage is float32 log-odds, NaN = never observed; ``occupancy`` (int8 percent) 
 from it, read-only. Cells sit on a fixed world lattice: the geometry's *anchor* (world
 ``(0, 0)`` unless given) is a cell corner, and growing the grid only adds whole cells
 around it, so a cell never moves in the world.
+
+A growing grid keeps its cells in a window of a larger *reserved* array
+(:func:`~gridmap_cli.core.grid_storage.reserve`: pages that take memory only once
+written). Growth within the reservation fills the new cells and widens the window, nothing
+is copied; growth past it reserves a larger array (half as large again on the sides that
+grow, so copies stay amortised O(1) a cell) and moves the cells over a block of rows at a
+time, giving each block's old pages back (:func:`~gridmap_cli.core.grid_storage.release`)
+before the next. So a growing map costs its bounding box of cells, not twice that, and
+the kernel walks the whole reservation with the same arithmetic, cell for cell, as a
+grid of fixed extents.
 """
 
 from __future__ import annotations
 
 import math
+import sys
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
@@ -37,13 +48,17 @@ if TYPE_CHECKING:
 from gridmap_cli.core.geometry import GridGeometry, check_resolution
 from gridmap_cli.core.grid_insertion import PoseLike, ScanInsertion
 from gridmap_cli.core.grid_storage import (
+    CONVERT_CHUNK,
     DEFAULT_MAX_CELLS,
     LogOddsStorage,
     allocate,
     check_count,
     check_size,
     export,
+    mapped_pages,
     percent,
+    release,
+    reserve,
     row_blocks,
     use_storage,
 )
@@ -87,6 +102,10 @@ class OccupancyGrid(SeedContract, ScanInsertion):
     kernel_planes: ClassVar[int] = 1
     """Planes of cells one walk of the kernel updates (see ``raycast.warm_up``)."""
 
+    grows_in_place: ClassVar[bool] = True
+    """Whether growth widens a window of a reserved array (see the module); a subclass
+    that keeps more per cell than :meth:`_allocate` gives may copy into a new one instead."""
+
     def _setup(
         self,
         geometry: GridGeometry,
@@ -114,8 +133,11 @@ class OccupancyGrid(SeedContract, ScanInsertion):
         self._geometry = GridGeometry(
             resolution, geometry.width, geometry.height, (ax, ay), (int(kx), int(ky))
         )
-        # log-odds of every cell from the 0.5 prior, NaN = never observed
+        # log-odds of every cell from the 0.5 prior, NaN = never observed: the window
+        # [row, col] of _buffer (C-contiguous, what the kernel walks) at _window (col, row)
         self._log_odds = self._allocate(geometry.shape)
+        self._buffer: NDArray[np.float32] | None = self._log_odds
+        self._window = (0, 0)
         # per-cell scan stamps for the once-per-scan rule: scratch, made at the first
         # insertion and dropped by release_scratch()
         self._mark: NDArray[np.uint16] | None = None
@@ -293,8 +315,34 @@ class OccupancyGrid(SeedContract, ScanInsertion):
         state = self.__dict__.copy()
         state["_mark"] = None
         state["_cache"] = None
-        state["_log_odds"] = export(self._log_odds)
+        within = None if self._buffer is self._log_odds else self._buffer
+        state["_log_odds"] = export(self._log_odds, within)
+        state["_buffer"], state["_window"] = None, (0, 0)
         return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        """Restore a pickled grid; a window of a reserved array finds that array again."""
+        self.__dict__.update(state)
+        if "_buffer" not in state:  # pickled before grids had windows
+            self._window = (0, 0)
+        self._buffer, self._window = _buffer_of(self._log_odds)
+
+    def _adopt(self, log_odds: NDArray[np.float32]) -> None:
+        """Make ``log_odds`` (of the grid's shape) the grid's storage."""
+        self._log_odds = log_odds
+        self._buffer, self._window = _buffer_of(log_odds)
+        self._mark = None
+        self._touch()
+
+    def _kernel_arrays(self) -> tuple[NDArray[np.float32], GridGeometry]:
+        """The array the kernel walks (the whole reservation) and its geometry."""
+        if self._buffer is None:  # a window whose reservation is not known: a copy
+            self._log_odds = np.ascontiguousarray(self._log_odds)
+            self._buffer, self._window = self._log_odds, (0, 0)
+        c, r = self._window
+        kx, ky = self._geometry.anchor_cell
+        bh, bw = self._buffer.shape
+        return self._buffer, self._geometry.resized(bw, bh, (kx + c, ky + r))
 
     # ------------------------------------------------------------------ extents
 
@@ -344,40 +392,118 @@ class OccupancyGrid(SeedContract, ScanInsertion):
             hi_x, hi_y = max(cur[2], need[2]), max(cur[3], need[3])
         nw, nh = hi_x - lo_x + 1, hi_y - lo_y + 1
         check_size(nw, nh, res, self.max_cells)
-        # slack on the sides that grow
-        sx = max(self._chunk, w // 2)
-        sy = max(self._chunk, h // 2)
-        grow = [
+        grow = (
             empty or need[0] < cur[0],
             empty or need[1] < cur[1],
             empty or need[2] > cur[2],
             empty or need[3] > cur[3],
-        ]
-        pads = [
-            sx if grow[0] else 0,
-            sy if grow[1] else 0,
-            sx if grow[2] else 0,
-            sy if grow[3] else 0,
-        ]
-        if empty:
-            pads = [self._chunk // 2] * 4
-        pw = nw + pads[0] + pads[2]
-        ph = nh + pads[1] + pads[3]
-        if pw > MAX_CELLS_PER_SIDE or ph > MAX_CELLS_PER_SIDE or pw * ph > self.max_cells:
-            pads = [0, 0, 0, 0]
-        lo_x -= pads[0]
-        lo_y -= pads[1]
-        nw += pads[0] + pads[2]
-        nh += pads[1] + pads[3]
+        )
+        if self.grows_in_place:
+            self._widen(lo_x, lo_y, hi_x, hi_y, grow)
+            return True
+        lo_x, lo_y, nw, nh = self._padded(lo_x, lo_y, nw, nh, grow, (h, w))
         new_log_odds = self._allocate((nh, nw))
         if not empty:
             ox, oy = cur[0] - lo_x, cur[1] - lo_y
             new_log_odds[oy : oy + h, ox : ox + w] = self._log_odds
-        self._log_odds = new_log_odds
+        self._log_odds = self._buffer = new_log_odds
         self._mark = None
         self._geometry = self._geometry.resized(nw, nh, (-lo_x, -lo_y))
         self._touch()
         return True
+
+    def _padded(self, lo_x: int, lo_y: int, nw: int, nh: int, grow: tuple[bool, ...],
+                shape: tuple[int, int]) -> tuple[int, int, int, int]:
+        """Cells ``lo_x, lo_y, nw, nh`` with slack on the sides that ``grow``.
+
+        At least ``chunk_cells`` and half of ``shape`` (the storage being outgrown) on each
+        side that grows, ``chunk_cells // 2`` all round for a first storage. A reservation
+        (:attr:`grows_in_place`) also keeps ``chunk_cells // 2`` on the other sides (room for
+        a map's margin), and may reach 4 x ``max_cells`` (only its cells' pages are used).
+        An axis whose slack would pass 32767 cells gets none, nor does a storage past the
+        budget.
+        """
+        h, w = shape
+        sx = max(self._chunk, w // 2)
+        sy = max(self._chunk, h // 2)
+        pads = [sx if grow[0] else 0, sy if grow[1] else 0,
+                sx if grow[2] else 0, sy if grow[3] else 0]
+        if h * w == 0:
+            pads = [self._chunk // 2] * 4
+        budget = self.max_cells
+        if self.grows_in_place:
+            pads = [max(pad, self._chunk // 2) for pad in pads]
+            budget *= 4
+        if nw + pads[0] + pads[2] > MAX_CELLS_PER_SIDE:
+            pads[0] = pads[2] = 0
+        if nh + pads[1] + pads[3] > MAX_CELLS_PER_SIDE:
+            pads[1] = pads[3] = 0
+        if (nw + pads[0] + pads[2]) * (nh + pads[1] + pads[3]) > budget:
+            pads = [0, 0, 0, 0]
+        return lo_x - pads[0], lo_y - pads[1], nw + pads[0] + pads[2], nh + pads[1] + pads[3]
+
+    def _widen(self, lo_x: int, lo_y: int, hi_x: int, hi_y: int,
+               grow: tuple[bool, ...] = (True, True, True, True)) -> None:
+        """Make the window the lattice cells ``[lo_x, hi_x] x [lo_y, hi_y]`` (it holds the old).
+
+        Reserves a larger array first when the present one has no room for them
+        (:meth:`_reserve_more`); the new cells are NaN.
+        """
+        buffer, lattice = self._kernel_arrays()
+        bkx, bky = lattice.anchor_cell  # buffer column and row of lattice cell 0
+        bh, bw = buffer.shape
+        if not (lo_x + bkx >= 0 and lo_y + bky >= 0 and hi_x + bkx < bw and hi_y + bky < bh):
+            self._reserve_more(lo_x, lo_y, hi_x, hi_y, grow)
+            buffer, lattice = self._kernel_arrays()
+            bkx, bky = lattice.anchor_cell
+        x0, y0, x1, y1 = lo_x + bkx, lo_y + bky, hi_x + bkx + 1, hi_y + bky + 1
+        h, w = self._log_odds.shape
+        c, r = self._window
+        if h * w == 0:
+            buffer[y0:y1, x0:x1] = np.nan
+        else:  # the new cells: rows below and above the old window, then its sides
+            buffer[y0:r, x0:x1] = np.nan
+            buffer[r + h : y1, x0:x1] = np.nan
+            buffer[r : r + h, x0:c] = np.nan
+            buffer[r : r + h, c + w : x1] = np.nan
+        self._window = (x0, y0)
+        self._log_odds = buffer[y0:y1, x0:x1]
+        self._geometry = self._geometry.resized(x1 - x0, y1 - y0, (-lo_x, -lo_y))
+        self._touch()
+
+    def _reserve_more(self, lo_x: int, lo_y: int, hi_x: int, hi_y: int,
+                      grow: tuple[bool, ...]) -> None:
+        """Move the cells into a new reservation with room for ``[lo_x, hi_x] x [lo_y, hi_y]``.
+
+        A block of rows at a time, each block's old pages given back before the next (unless
+        something outside the grid still views the old array), so the memory in use never
+        holds both arrays' cells. The scan stamps start afresh, as after any growth.
+        """
+        old, lattice = self._kernel_arrays()
+        bkx, bky = lattice.anchor_cell
+        h, w = self._log_odds.shape
+        x0, y0, nw, nh = self._padded(lo_x, lo_y, hi_x - lo_x + 1, hi_y - lo_y + 1, grow,
+                                      old.shape)
+        new = reserve((nh, nw))
+        c, r = self._window
+        nc, nr = c - bkx - x0, r - bky - y0  # the old window's place in the new array
+        window = self._log_odds
+        # the old array's memory is referenced by it and the window (and this call's
+        # argument): any more means a view held elsewhere, whose values must stay
+        alone = (mapped_pages(old) is not None and old.base is not None
+                 and sys.getrefcount(old.base) <= 3)
+        # blocks of 4 M cells, and at most a sixteenth of the cells in flight
+        step = max(1, min(4 * CONVERT_CHUNK, h * w // 16) // max(1, w))
+        for start in range(0, h, step):
+            stop = min(h, start + step)
+            new[nr + start : nr + stop, nc : nc + w] = window[start:stop]
+            if alone:
+                release(old, r + stop)
+        del window, old
+        self._buffer = new
+        self._window = (nc, nr)
+        self._log_odds = new[nr : nr + h, nc : nc + w]
+        self._mark = None
 
     def observed_bounds(self) -> tuple[int, int, int, int] | None:
         """Return ``(col_min, row_min, col_max, row_max)`` of observed cells, inclusive, or None."""
@@ -423,6 +549,14 @@ class OccupancyGrid(SeedContract, ScanInsertion):
         w, h = c1 - c0 + 1, r1 - r0 + 1
         check_size(w, h, self.resolution, max(self.max_cells, w * h))
         inside = c0 >= 0 and r0 >= 0 and c1 < self.width and r1 < self.height
+        if share and not inside and self.grows_in_place and self._fits(c0, r0, c1, r1):
+            # the margin's cells from the reservation: NaN, as a copy would have them
+            kx, ky = self._geometry.anchor_cell
+            shift_x, shift_y = max(0, -c0), max(0, -r0)
+            self._widen(min(c0, 0) - kx, min(r0, 0) - ky, max(c1, self.width - 1) - kx,
+                        max(r1, self.height - 1) - ky)
+            c0, c1, r0, r1 = c0 + shift_x, c1 + shift_x, r0 + shift_y, r1 + shift_y
+            inside = True
         if share and inside:
             view = self._log_odds[r0 : r1 + 1, c0 : c1 + 1]
             return GridMap(percent(view), self.resolution, self._geometry.corner(c0, r0), view)
@@ -434,6 +568,14 @@ class OccupancyGrid(SeedContract, ScanInsertion):
         ]
         return GridMap(percent(lo), self.resolution, self._geometry.corner(c0, r0), lo)
 
+    def _fits(self, c0: int, r0: int, c1: int, r1: int) -> bool:
+        """Whether storage cells ``[c0, c1] x [r0, r1]`` lie inside the reservation."""
+        if self._buffer is None:
+            return False
+        c, r = self._window
+        bh, bw = self._buffer.shape
+        return c0 + c >= 0 and r0 + r >= 0 and c1 + c < bw and r1 + r < bh
+
     def __repr__(self) -> str:
         """Size, resolution, world origin and the seed contract's cell origin."""
         x0, y0 = self._geometry.corner(0, 0)
@@ -442,3 +584,27 @@ class OccupancyGrid(SeedContract, ScanInsertion):
             f"origin ({x0:g}, {y0:g}) m, seed origin cell {self.origin}"
             f"{', growable' if self.growable else ''})"
         )
+
+
+def _buffer_of(
+    log_odds: NDArray[np.float32],
+) -> tuple[NDArray[np.float32] | None, tuple[int, int]]:
+    """The C-contiguous array ``log_odds`` is a window of, and the window's ``(col, row)``.
+
+    ``log_odds`` itself when it is C-contiguous; None when its rows are not those of one
+    C-contiguous 2-D array (the grid then copies it before the kernel walks it).
+    """
+    if log_odds.flags.c_contiguous:
+        return log_odds, (0, 0)
+    root = log_odds.base
+    item = log_odds.itemsize
+    if (not isinstance(root, np.ndarray) or not root.flags.c_contiguous
+            or log_odds.strides[1] != item or log_odds.strides[0] % item):
+        return None, (0, 0)
+    width = log_odds.strides[0] // item
+    offset, rest = divmod(log_odds.ctypes.data - root.ctypes.data, item)
+    if width == 0 or rest or root.nbytes % (width * item):
+        return None, (0, 0)
+    buffer = root.reshape(-1).view(np.float32).reshape(-1, width)
+    row, col = divmod(offset, width)
+    return buffer, (col, row)

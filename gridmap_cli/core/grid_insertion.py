@@ -40,6 +40,9 @@ __all__ = ["PoseLike", "ScanInsertion"]
 
 PoseLike = Pose2D | Sequence[float]
 
+MARK_MAX = int(np.iinfo(MARK_DTYPE).max)
+"""The last scan id a stamp can hold."""
+
 
 def _as_pose(pose: PoseLike) -> tuple[float, float, float]:
     if isinstance(pose, Pose2D):
@@ -68,6 +71,7 @@ class ScanInsertion:
             self, xmin: float, ymin: float, xmax: float, ymax: float
         ) -> bool: ...
         def _touch(self) -> None: ...
+        def _kernel_arrays(self) -> tuple[NDArray[np.float32], GridGeometry]: ...
 
     def _model_for(self, model: SensorModel | None, sensor_accuracy: float | None) -> SensorModel:
         if model is not None and sensor_accuracy is not None:
@@ -219,12 +223,18 @@ class ScanInsertion:
         n_ins = int(counts[KIND_HIT] + counts[KIND_CLEAR])
         hits = misses = 0
         if n_ins and self._log_odds.size:
+            # the whole reservation, so that the kernel's arithmetic is a fixed grid's
+            cells, lattice = self._kernel_arrays()
+            if self._scan_id + poses.shape[0] > MARK_MAX:
+                # fresh stamps here rather than the kernel's zeroing of every stamp: only
+                # the pages scans touch take memory (the same cells either way)
+                self._mark, self._scan_id = None, 0
             if self._mark is None:
-                self._mark = np.zeros(self._log_odds.shape, dtype=MARK_DTYPE)
+                self._mark = np.zeros(cells.shape, dtype=MARK_DTYPE)
             self._scan_id, hits, misses = raycast.insert_beams(
-                self._log_odds, self._mark, self._scan_id, np.ascontiguousarray(poses[:, :2]),
+                cells, self._mark, self._scan_id, np.ascontiguousarray(poses[:, :2]),
                 offsets, ex, ey, kind,
-                self._geometry,
+                lattice,
                 (m.hit, m.miss, m.clamp_min, m.clamp_max),
             )  # fmt: skip
             self._touch()

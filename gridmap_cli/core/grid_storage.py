@@ -2,13 +2,15 @@
 
 The parts of :class:`~gridmap_cli.core.grid.OccupancyGrid` that are about arrays, not about
 the world: the float32 log-odds array a grid allocates (and what pickling one sends, see
-:class:`LogOddsStorage`), the refusal of grids too big for Nav2 or for memory
-(:func:`check_size`), and the conversions done a block of rows at a time so temporaries
-stay small (:func:`percent`, :func:`row_blocks`).
+:class:`LogOddsStorage`), the room a growing grid reserves ahead of its cells and gives
+back as it moves (:func:`reserve`, :func:`release`), the refusal of grids too big for
+Nav2 or for memory (:func:`check_size`), and the conversions done a block of rows at a
+time so temporaries stay small (:func:`percent`, :func:`row_blocks`).
 """
 
 from __future__ import annotations
 
+import mmap
 import operator
 from collections.abc import Iterator
 from typing import SupportsIndex
@@ -23,12 +25,16 @@ __all__ = [
     "CONVERT_CHUNK",
     "DEFAULT_MAX_CELLS",
     "LogOddsStorage",
+    "advise_rows",
     "allocate",
     "any_observed",
     "check_count",
     "check_size",
     "export",
+    "mapped_pages",
     "percent",
+    "release",
+    "reserve",
     "row_blocks",
     "use_storage",
 ]
@@ -39,6 +45,9 @@ log-odds plus a uint16 scratch array), e.g. 16384 x 16384 cells = 819 m square a
 
 CONVERT_CHUNK = 1 << 20
 """Cells per block when converting or scanning the log-odds (bounds temporaries)."""
+
+RESERVE_MAPPED_BYTES = 4 << 20
+"""Reserved arrays of at least this size are mapped pages, committed only when written."""
 
 
 class LogOddsStorage:
@@ -54,11 +63,57 @@ class LogOddsStorage:
         """A float32 array of ``shape`` filled with NaN (never observed)."""
         return np.full(shape, np.nan, dtype=np.float32)
 
-    def export(self, log_odds: NDArray[np.float32]) -> object:
-        """What a pickled grid holds for ``log_odds`` (unpickles to an equal array)."""
+    def reserve(self, shape: tuple[int, int]) -> NDArray[np.float32]:
+        """A C-contiguous float32 array of ``shape`` whose values are undefined.
+
+        A large one is private anonymous memory (:data:`RESERVE_MAPPED_BYTES`): a page
+        takes memory only once written, so a growing grid can reserve room around its
+        cells that costs nothing until it fills it.
+        """
+        nbytes = shape[0] * shape[1] * 4
+        if nbytes < RESERVE_MAPPED_BYTES:
+            return np.empty(shape, dtype=np.float32)
+        pages = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+        return np.frombuffer(pages, dtype=np.float32).reshape(shape)
+
+    def release(self, array: NDArray[np.float32], stop_row: int) -> None:
+        """Give back the memory of rows ``[0, stop_row)`` of a reserved ``array``.
+
+        Their values become undefined (zero); whole pages only. Arrays not reserved as
+        mapped pages are left alone.
+        """
+        advise_rows(array, stop_row, getattr(mmap, "MADV_DONTNEED", None))
+
+    def export(self, log_odds: NDArray[np.float32],
+               within: NDArray[np.float32] | None = None) -> object:
+        """What a pickled grid holds for ``log_odds`` (unpickles to an equal array).
+
+        ``within`` is the reserved array ``log_odds`` is a window of, if it is one.
+        """
         if any_observed(log_odds):
             return log_odds
         return _Unobserved(log_odds.shape)
+
+
+def mapped_pages(array: NDArray[np.generic]) -> mmap.mmap | None:
+    """The mmap that ``array`` (as :meth:`LogOddsStorage.reserve` makes them) views, if any."""
+    base: object = array
+    while isinstance(base, np.ndarray):
+        base = base.base
+    return base if isinstance(base, mmap.mmap) else None
+
+
+def advise_rows(array: NDArray[np.float32], stop_row: int, advice: int | None) -> None:
+    """``madvise`` rows ``[0, stop_row)`` of a mapped ``array`` (whole pages; None: nothing)."""
+    pages = mapped_pages(array)
+    if pages is None or advice is None or not array.flags.c_contiguous:
+        return
+    start = array.ctypes.data - np.frombuffer(pages, dtype=np.uint8).ctypes.data
+    end = start + stop_row * array.shape[1] * array.itemsize
+    first = -(-start // mmap.PAGESIZE) * mmap.PAGESIZE
+    last = end // mmap.PAGESIZE * mmap.PAGESIZE
+    if last > first:
+        pages.madvise(advice, first, last - first)
 
 
 class _Unobserved:
@@ -89,9 +144,19 @@ def allocate(shape: tuple[int, int]) -> NDArray[np.float32]:
     return _storage.allocate(shape)
 
 
-def export(log_odds: NDArray[np.float32]) -> object:
+def reserve(shape: tuple[int, int]) -> NDArray[np.float32]:
+    """Room for ``shape`` cells, values undefined (see :meth:`LogOddsStorage.reserve`)."""
+    return _storage.reserve(shape)
+
+
+def release(array: NDArray[np.float32], stop_row: int) -> None:
+    """Give back rows ``[0, stop_row)`` of a reserved array (see :meth:`LogOddsStorage.release`)."""
+    _storage.release(array, stop_row)
+
+
+def export(log_odds: NDArray[np.float32], within: NDArray[np.float32] | None = None) -> object:
     """What a pickled grid holds for ``log_odds`` (see :meth:`LogOddsStorage.export`)."""
-    return _storage.export(log_odds)
+    return _storage.export(log_odds, within)
 
 
 def check_size(width: int, height: int, resolution: float, max_cells: int) -> None:

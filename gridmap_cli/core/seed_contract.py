@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gridmap_cli.core.geometry import GridGeometry
-from gridmap_cli.core.grid_storage import CONVERT_CHUNK, DEFAULT_MAX_CELLS, check_count
+from gridmap_cli.core.grid_storage import DEFAULT_MAX_CELLS, check_count, row_blocks
 from gridmap_cli.core.kernel_types import InsertStats
 from gridmap_cli.core.sensor_model import SensorModel
 from gridmap_cli.errors import ParameterError
@@ -204,10 +204,9 @@ class SeedContract:
         rate = float(decay_rate)
         if not 0.0 <= rate <= 1.0:
             raise ParameterError(f"decay_rate must be in [0, 1], got {decay_rate!r}")
-        flat = self._log_odds.reshape(-1)
-        for start in range(0, flat.size, CONVERT_CHUNK):
-            block = flat[start : start + CONVERT_CHUNK].astype(np.float64)
-            p = 1.0 / (1.0 + np.exp(-block))
+        # in blocks of rows, in place: the storage may be a window of a larger array
+        for block in row_blocks(self._log_odds):
+            p = 1.0 / (1.0 + np.exp(-block.astype(np.float64)))
             p += rate * (0.5 - p)
-            flat[start : start + CONVERT_CHUNK] = np.log(p / (1.0 - p))
+            block[...] = np.log(p / (1.0 - p))
         self._touch()

@@ -6,6 +6,12 @@ name: the caller maps the same pages and unlinks the file, and the helper exits.
 never copied through the pipe, so a 165 M-cell grid (660 MB) is in memory once, not three
 times (the helper's array, the pickle, the caller's array).
 
+A growing grid reserves room around its cells (:meth:`SharedFileStorage.reserve`: a file
+whose pages take memory only once written) and keeps its cells in a window of it; the
+window travels as the file's name and where the window lies, and when the grid outgrows
+the room, the rows already moved out of the old file are punched out of it as it goes
+(:meth:`SharedFileStorage.release`), so the old and the new room are never both full.
+
 Where no such file system has room for an array, it is allocated in the helper's own
 memory and pickled as before.
 """
@@ -24,14 +30,23 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gridmap_cli.core.grid import LogOddsStorage
+from gridmap_cli.core.grid_storage import advise_rows
 
 SHARED_DIRECTORY = Path("/dev/shm")
 #: Room left free in the shared file system, beyond the array itself.
 HEADROOM_BYTES = 256 << 20
 
 
-def attach_shared(path: str, shape: tuple[int, int]) -> NDArray[np.float32]:
-    """Map the array the helper left in ``path`` and unlink the file (the caller's side)."""
+Window = tuple[int, int, int, int]
+"""``(row, col, height, width)`` of a grid's cells inside its reserved array."""
+
+
+def attach_shared(path: str, shape: tuple[int, int],
+                  window: Window | None = None) -> NDArray[np.float32]:
+    """Map the array the helper left in ``path`` and unlink the file (the caller's side).
+
+    ``window``: return that window of the array (a view), not all of it.
+    """
     nbytes = shape[0] * shape[1] * 4
     fd = os.open(path, os.O_RDWR)
     try:
@@ -40,17 +55,21 @@ def attach_shared(path: str, shape: tuple[int, int]) -> NDArray[np.float32]:
         os.close(fd)
         with contextlib.suppress(OSError):
             os.unlink(path)
-    return np.frombuffer(pages, dtype=np.float32).reshape(shape)
+    array = np.frombuffer(pages, dtype=np.float32).reshape(shape)
+    if window is None:
+        return array
+    row, col, height, width = window
+    return array[row : row + height, col : col + width]
 
 
 class _SharedArray:
-    """A log-odds array left in a shared file, pickled as the file's name."""
+    """A log-odds array (or a window of one) left in a shared file, pickled as the file's name."""
 
-    def __init__(self, path: str, shape: tuple[int, int]) -> None:
-        self.path, self.shape = path, shape
+    def __init__(self, path: str, shape: tuple[int, int], window: Window | None = None) -> None:
+        self.path, self.shape, self.window = path, shape, window
 
     def __reduce__(self) -> tuple[object, tuple[object, ...]]:
-        return attach_shared, (self.path, self.shape)
+        return attach_shared, (self.path, self.shape, self.window)
 
 
 class SharedFileStorage(LogOddsStorage):
@@ -64,9 +83,15 @@ class SharedFileStorage(LogOddsStorage):
 
     def allocate(self, shape: tuple[int, int]) -> NDArray[np.float32]:
         """A NaN-filled array in a shared file, or in private memory when there is no room."""
+        array = self.reserve(shape)
+        array.fill(np.nan)
+        return array
+
+    def reserve(self, shape: tuple[int, int]) -> NDArray[np.float32]:
+        """An array in a shared file (pages used once written), or in private memory."""
         nbytes = shape[0] * shape[1] * 4
         if nbytes == 0 or not self._has_room(nbytes):
-            return super().allocate(shape)
+            return super().reserve(shape)
         fd, path = tempfile.mkstemp(prefix=file_prefix(os.getpid()), suffix=".f32",
                                     dir=self.directory)
         try:
@@ -74,24 +99,39 @@ class SharedFileStorage(LogOddsStorage):
             pages = mmap.mmap(fd, nbytes)
         except OSError:
             os.unlink(path)
-            return super().allocate(shape)
+            return super().reserve(shape)
         finally:
             os.close(fd)
         array = np.frombuffer(pages, dtype=np.float32).reshape(shape)
-        array.fill(np.nan)
         # the file goes with the array, unless it is handed to the caller first
         self._files[id(array)] = (weakref.ref(array), path,
                                   weakref.finalize(array, _unlink, path))
         return array
 
-    def export(self, log_odds: NDArray[np.float32]) -> object:
-        """A shared array travels as its file's name; the caller unlinks the file."""
-        entry = self._files.get(id(log_odds))
-        if entry is None or entry[0]() is not log_odds:
-            return super().export(log_odds)
-        _ref, path, finalizer = self._files.pop(id(log_odds))
+    def release(self, array: NDArray[np.float32], stop_row: int) -> None:
+        """Punch rows ``[0, stop_row)`` out of the shared file (or give back private pages)."""
+        if id(array) in self._files:
+            advise_rows(array, stop_row, getattr(mmap, "MADV_REMOVE", None))
+        else:
+            super().release(array, stop_row)
+
+    def export(self, log_odds: NDArray[np.float32],
+               within: NDArray[np.float32] | None = None) -> object:
+        """A shared array (or a window of one) travels as its file's name and the window.
+
+        The caller unlinks the file.
+        """
+        owner = log_odds if within is None else within
+        entry = self._files.get(id(owner))
+        if entry is None or entry[0]() is not owner:
+            return super().export(log_odds, within)
+        _ref, path, finalizer = self._files.pop(id(owner))
         finalizer.detach()
-        return _SharedArray(path, log_odds.shape)
+        if owner is log_odds:
+            return _SharedArray(path, log_odds.shape)
+        offset = (log_odds.ctypes.data - owner.ctypes.data) // owner.itemsize
+        row, col = divmod(offset, owner.shape[1])
+        return _SharedArray(path, owner.shape, (row, col, *log_odds.shape))
 
     def _has_room(self, nbytes: int) -> bool:
         try:

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gridmap_cli.core.grid import MAX_CELLS_PER_SIDE, OccupancyGrid
+from gridmap_cli.core.grid import MAX_CELLS_PER_SIDE, LogOddsStorage, OccupancyGrid, use_storage
 from gridmap_cli.core.records import GridMap, Pose2D, PosedScan, Scan
 from gridmap_cli.core.sensor_model import SensorModel
 from gridmap_cli.errors import ParameterError
@@ -367,13 +367,32 @@ def test_growth_preserves_cells_in_the_world():
     assert not g.ensure_contains(-1.0, -1.0, 1.0, 1.0)
 
 
+class _CountingStorage(LogOddsStorage):
+    """Counts the arrays grids allocate or reserve (each growth past the room is one)."""
+
+    def __init__(self) -> None:
+        self.arrays = 0
+
+    def allocate(self, shape):
+        self.arrays += 1
+        return super().allocate(shape)
+
+    def reserve(self, shape):
+        self.arrays += 1
+        return super().reserve(shape)
+
+
 def test_growth_is_amortised():
-    g = OccupancyGrid.growing(1.0, chunk_cells=4)
-    reallocs = 0
-    for i in range(2000):
-        reallocs += g.ensure_contains(0.0, 0.0, float(i), 0.0)
-    assert reallocs <= 20
+    storage = _CountingStorage()
+    use_storage(storage)
+    try:
+        g = OccupancyGrid.growing(1.0, chunk_cells=4)
+        grew = sum(g.ensure_contains(0.0, 0.0, float(i), 0.0) for i in range(2000))
+    finally:
+        use_storage(LogOddsStorage())
+    assert storage.arrays <= 20
     assert g.width >= 2000
+    assert grew >= storage.arrays - 1  # the first array is the empty grid's
 
 
 def test_size_guards_refuse_before_allocating():
