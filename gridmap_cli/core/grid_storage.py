@@ -100,6 +100,8 @@ def mapped_pages(array: NDArray[np.generic]) -> mmap.mmap | None:
     base: object = array
     while isinstance(base, np.ndarray):
         base = base.base
+    if isinstance(base, memoryview):  # what numpy keeps of a buffer it was given
+        base = base.obj
     return base if isinstance(base, mmap.mmap) else None
 
 

@@ -310,3 +310,45 @@ def test_a_fixed_map_over_the_side_limit_is_refused_alike(kernel: str) -> None:
         build_map([SAMPLES / "building.csv"], kernel=kernel,
                   extents=Extents(size=(40000, 10), origin=(0.0, 0.0)))
     assert "a reading lies so far away" not in str(info.value)
+
+
+def test_a_grown_grid_comes_back_as_a_window_of_its_shared_reservation() -> None:
+    """The helper's growing grid: its window travels by file name, and grows on here."""
+    import functools
+
+    from gridmap_cli.mapping import shared_storage
+
+    if not shared_storage.SHARED_DIRECTORY.is_dir():
+        pytest.skip("no /dev/shm on this machine")
+    angles = np.deg2rad(np.arange(-90.0, 91.0, 2.0))
+    heading = math.atan2(1.0, 3.0)
+
+    def batch(start: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        i = np.arange(start, start + 100, dtype=np.float64)
+        poses = np.column_stack([0.5 * i * math.cos(heading), 0.5 * i * math.sin(heading),
+                                 np.full(i.size, heading)])
+        return poses, angles, np.full((i.size, angles.size), 3.0)
+
+    local = OccupancyGrid.growing(0.05)
+    helper = KernelProcess()
+    try:
+        helper.start(functools.partial(OccupancyGrid.growing, 0.05))
+        for start in range(0, 500, 100):
+            helper.insert_scans(*batch(start), range_max=8.0)
+            local.insert_scans(*batch(start), range_max=8.0)
+        files = list(shared_storage.SHARED_DIRECTORY.glob(
+            shared_storage.file_prefix(helper._child.pid) + "*"))
+        back = helper.grid()
+    finally:
+        helper.close()
+    assert len(files) == 1 and not files[0].exists()  # one reservation left, taken and unlinked
+    assert back.width * back.height > 1_000_000  # the grid grew past its first room
+    _same_map(back.to_map(), local.to_map())
+    base = back.to_map(share=True).log_odds
+    while isinstance(base, np.ndarray):
+        base = base.base
+    assert isinstance(base.obj if isinstance(base, memoryview) else base, mmap.mmap)
+    for start in range(500, 800, 100):  # on here: the caller's grid grows from the window
+        back.insert_scans(*batch(start), range_max=8.0)
+        local.insert_scans(*batch(start), range_max=8.0)
+    _same_map(back.to_map(), local.to_map())
