@@ -34,17 +34,21 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 MIB = 1 << 20
 
 
 def _children(pid: int) -> list[int]:
-    try:
-        with open(f"/proc/{pid}/task/{pid}/children") as handle:
-            return [int(p) for p in handle.read().split()]
-    except OSError:
-        return []
+    """Children of every thread of ``pid`` (a cluster's workers are started from threads)."""
+    found: list[int] = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            found += [int(p) for p in (task / "children").read_text().split()]
+        except OSError:
+            continue
+    return found
 
 
 def _tree(pid: int) -> list[int]:
@@ -67,6 +71,21 @@ def _pss_rss_kib(pid: int) -> tuple[int, int]:
     return int(getattr(info, "pss", info.rss)) // 1024, int(info.rss) // 1024
 
 
+def _role(pid: int, build: int) -> str:
+    """What process ``pid`` of the build's tree is, from its command line."""
+    if pid == build:
+        return "build"
+    try:
+        command = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return "gone"
+    for mark, role in (("serve_stdio", "ray-casting helper"), ("multiprocessing", "worker"),
+                       ("resource_tracker", "resource tracker")):
+        if mark in command:
+            return role
+    return command[:40]
+
+
 def _status_kib(pid: int, key: str) -> int:
     try:
         with open(f"/proc/{pid}/status") as handle:
@@ -78,17 +97,21 @@ def _status_kib(pid: int, key: str) -> int:
     return 0
 
 
-def measure(command: list[str], env: dict[str, str], interval: float) -> dict[str, float]:
+def measure(command: list[str], env: dict[str, str], interval: float) -> dict[str, Any]:
     """Run ``command``; return its wall time, the tree's peak PSS and RSS, each process's HWM."""
     start = time.perf_counter()
     proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
     peak_kib = peak_pss_kib = 0
+    at_peak: list[tuple[str, float]] = []
     hwm: dict[int, int] = {}
     while proc.poll() is None:
         pids = _tree(proc.pid)
         sizes = [_pss_rss_kib(p) for p in pids]
-        peak_pss_kib = max(peak_pss_kib, sum(pss for pss, _rss in sizes))
+        if sum(pss for pss, _rss in sizes) > peak_pss_kib:
+            peak_pss_kib = sum(pss for pss, _rss in sizes)
+            at_peak = [(_role(p, proc.pid), pss / 1024) for p, (pss, _rss) in zip(pids, sizes,
+                                                                                strict=True)]
         peak_kib = max(peak_kib, sum(rss for _pss, rss in sizes))
         for p in pids:
             hwm[p] = max(hwm.get(p, 0), _status_kib(p, "VmHWM"))
@@ -100,6 +123,7 @@ def measure(command: list[str], env: dict[str, str], interval: float) -> dict[st
         "wall_s": time.perf_counter() - start,
         "tree_peak_mib": peak_kib / 1024,
         "tree_peak_pss_mib": peak_pss_kib / 1024,
+        "at_peak": at_peak,
         "process_hwm_mib": sorted((v / 1024 for v in hwm.values()), reverse=True),
     }
 
@@ -146,6 +170,8 @@ def main() -> None:
           f"MiB ({figures['tree_peak_pss_mib'] / array_mib:.2f}x the array); tree peak RSS: "
           f"{figures['tree_peak_mib']:.0f} MiB; per-process HWM: "
           + ", ".join(f"{v:.0f}" for v in figures["process_hwm_mib"]) + " MiB")
+    print("PSS at the peak: " + ", ".join(f"{role} {mib:.0f}" for role, mib in
+                                          figures["at_peak"]) + " MiB")
     print(f"files written: {written / MIB:.0f} MiB")
 
 

@@ -318,6 +318,7 @@ class OccupancyGrid(SeedContract, ScanInsertion):
         within = None if self._buffer is self._log_odds else self._buffer
         state["_log_odds"] = export(self._log_odds, within)
         state["_buffer"], state["_window"] = None, (0, 0)
+        state.pop("_lattice", None)
         return state
 
     def __setstate__(self, state: dict[str, object]) -> None:
@@ -336,13 +337,23 @@ class OccupancyGrid(SeedContract, ScanInsertion):
 
     def _kernel_arrays(self) -> tuple[NDArray[np.float32], GridGeometry]:
         """The array the kernel walks (the whole reservation) and its geometry."""
-        if self._buffer is None:  # a window whose reservation is not known: a copy
+        buffer = self._buffer
+        if buffer is self._log_odds:  # a fixed grid, or one not grown in place
+            return buffer, self._geometry
+        if buffer is None:  # a window whose reservation is not known: a copy
             self._log_odds = np.ascontiguousarray(self._log_odds)
             self._buffer, self._window = self._log_odds, (0, 0)
+            return self._log_odds, self._geometry
+        cached = self.__dict__.get("_lattice")
+        if cached is not None and cached[0] is self._geometry and cached[1] is buffer \
+                and cached[2] == self._window:
+            return buffer, cached[3]
         c, r = self._window
         kx, ky = self._geometry.anchor_cell
-        bh, bw = self._buffer.shape
-        return self._buffer, self._geometry.resized(bw, bh, (kx + c, ky + r))
+        bh, bw = buffer.shape
+        lattice = self._geometry.resized(bw, bh, (kx + c, ky + r))
+        self._lattice = (self._geometry, buffer, self._window, lattice)
+        return buffer, lattice
 
     # ------------------------------------------------------------------ extents
 
