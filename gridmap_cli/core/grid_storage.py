@@ -46,8 +46,13 @@ log-odds plus a uint16 scratch array), e.g. 16384 x 16384 cells = 819 m square a
 CONVERT_CHUNK = 1 << 20
 """Cells per block when converting or scanning the log-odds (bounds temporaries)."""
 
-RESERVE_MAPPED_BYTES = 4 << 20
-"""Reserved arrays of at least this size are mapped pages, committed only when written."""
+RESERVE_MAPPED_BYTES = 64 << 20
+"""Reserved arrays of at least this size (16 M cells) are mapped pages, used once written.
+
+Smaller ones come from the allocator like any array: it hands freed memory out again
+without a page fault, which a grid that grows many times while small gains from (a
+fresh mapping costs a fault per page written, and faults are dear on some machines);
+and both arrays of a growth that small fit in a build's 300 MiB of headroom."""
 
 
 class LogOddsStorage:

@@ -1,9 +1,13 @@
 """Whether the memory a map needs can be had, asked before the grid is allocated.
 
 A build's peak is the grid while ray casting runs (float32 log-odds and uint16 scan stamps)
-or the export (the log-odds, int8 percentages and the files written in row blocks):
-measured at 1.62 times the log-odds array in one process and 1.39 with the ray-casting
-helper (``benchmarks/README.md``, "Memory of a large map"). What can be had is the smaller
+or the export (the log-odds, int8 percentages and the files written in row blocks). A map
+that grows as the build goes costs the same: the grid grows within a reservation whose
+pages are used only once written, and moves its cells to a larger one without holding
+both (:mod:`gridmap_cli.core.grid`). Measured with the process tree's PSS
+(``benchmarks/README.md``, "Memory of a large map"): 1.58 times the log-odds array with
+fixed extents, and 1.66 (helper) to 1.79 (one process) on a 160 M-cell map that grows,
+both with the process's own 150-250 MiB of code and libraries. What can be had is the smaller
 of the memory the system has available (``MemAvailable`` plus free swap, Linux) and what
 the address-space limit (``RLIMIT_AS``, ``ulimit -v``) leaves; where neither can be read,
 nothing is refused here, and running out is still reported in one line.

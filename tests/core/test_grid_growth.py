@@ -21,7 +21,7 @@ import weakref
 import numpy as np
 import pytest
 
-from gridmap_cli.core import raycast
+from gridmap_cli.core import grid_storage, raycast
 from gridmap_cli.core.geometry import GridGeometry
 from gridmap_cli.core.grid import LogOddsStorage, OccupancyGrid, use_storage
 from gridmap_cli.core.grid_storage import mapped_pages
@@ -120,7 +120,9 @@ class _Metered(LogOddsStorage):
 
 
 @pytest.fixture
-def metered():
+def metered(monkeypatch: pytest.MonkeyPatch):
+    """A metered storage, mapping reservations from 1 MiB (not 64) so small grids show it."""
+    monkeypatch.setattr(grid_storage, "RESERVE_MAPPED_BYTES", 1 << 20)
     storage = _Metered()
     use_storage(storage)
     yield storage
