@@ -349,7 +349,8 @@ class TfPoses(WaitingPoses):
         version = self.tf.version
         self.tf.add(event)
         if not event.static:
-            self._sample_arrived(event.stamp_ns)
+            if self._maybe_after:  # all _sample_arrived does for TF (a call per sample)
+                self._sample_arrived(event.stamp_ns)
             pending = self._pending
             if pending and event.stamp_ns < pending[0].stamp_ns and self.tf.version == version:
                 # The first waiting scan waits for a sample at or after its stamp (or for
@@ -364,8 +365,8 @@ class TfPoses(WaitingPoses):
             return NO_TRANSFORM if final else WAIT
         gap = self.max_gap_ns
         first = route.to_base.status(scan.stamp_ns, gap, final)
-        if first not in (READY, WAIT):
-            return first
+        if first not in (READY, WAIT) or route.mount is not None:
+            return first  # a static mount (to_frame) is READY at every stamp
         second = route.to_frame.status(scan.stamp_ns, gap, final)
         if second != READY:
             return second

@@ -202,6 +202,8 @@ class TfBuffer:
         self._plans: dict[tuple[str, str], ChainPlan] = {}
         self._chains_version = 0
         self.dynamic_samples_added = 0
+        # (parent, child) as recorded -> (tree version, that dynamic edge's series)
+        self._edge_series: dict[tuple[str, str], tuple[int, TimeSeries[Transform3D]]] = {}
 
     def _small(self, a: Transform3D, b: Transform3D) -> bool:
         return self.gap_motion is not None and small_motion(a, b, self.gap_motion)
@@ -214,6 +216,11 @@ class TfBuffer:
         Raises:
             PoseError: empty frame names, a frame its own parent, or a bad quaternion.
         """
+        if not msg.static:
+            known = self._edge_series.get((msg.parent, msg.child))
+            if known is not None and known[0] == self.version:
+                self._add_sample(msg, known[1])
+                return
         names = self._names  # frame_name of each spelling met: this runs for every sample
         parent, child = names.get(msg.parent), names.get(msg.child)
         if parent is None:
@@ -253,7 +260,32 @@ class TfBuffer:
         if series is None:
             series = self._dynamic[child] = TimeSeries()
             self.version += 1
-        stamp, stamps = msg.stamp_ns, series._stamps
+        # This spelling of a dynamic edge, at this tree version: the next sample of it
+        # skips the checks above (any change of the edge bumps the version).
+        self._edge_series[(msg.parent, msg.child)] = (self.version, series)
+        self._append(series, msg.stamp_ns, transform)
+
+    def _add_sample(self, msg: TransformStamped, series: TimeSeries[Transform3D]) -> None:
+        """:meth:`add` of a sample on a dynamic edge met before at this tree version."""
+        transform = msg.transform
+        (tx, ty, tz), (qx, qy, qz, qw) = transform.translation, transform.rotation
+        if not (math.isfinite(tx + ty + tz + qx + qy + qz + qw)
+                and math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw) == 1.0):
+            where = msg.where or f"transform {msg.parent!r} -> {msg.child!r}"
+            transform = normalize(transform, where)
+        stamp, stamps = msg.stamp_ns, series._stamps  # _append, inline (every sample)
+        if stamps and stamp > stamps[-1] and series.first_stamp is not None:
+            stamps.append(stamp)
+            series._values.append(transform)
+        else:
+            series.add(stamp, transform)
+        self.dynamic_samples_added += 1
+        if len(stamps) > 1 and stamps[1] <= stamps[-1] - self.window_ns:
+            series.prune(stamps[-1] - self.window_ns)
+
+    def _append(self, series: TimeSeries[Transform3D], stamp: int, transform: Transform3D) -> None:
+        """Add a dynamic sample to its edge's series; drop what fell out of the window."""
+        stamps = series._stamps
         if stamps and stamp > stamps[-1] and series.first_stamp is not None:
             stamps.append(stamp)  # TimeSeries.add's usual case, inline
             series._values.append(transform)
@@ -499,12 +531,18 @@ class ChainPlan:
         self.up = [(c, buffer._static.get(c), buffer._dynamic.get(c)) for c in up]
         self.down = [(c, buffer._static.get(c), buffer._dynamic.get(c)) for c in down]
         self.dynamic = [series for _c, _s, series in (*self.up, *self.down) if series is not None]
+        # The common path of a robot's base: one dynamic edge (odom -> base_link), nothing
+        # else; its lookup is that edge's sample, or two interpolated (no composing).
+        self._single = self.up[0] if len(self.up) == 1 and not self.down else None
 
     def status(self, stamp_ns: int, gap: int, final: bool = False) -> str:
         """READY, WAIT or the skip reason of a lookup at ``stamp_ns`` (:meth:`TfBuffer.status`)."""
+        dynamic = self.dynamic
+        if len(dynamic) == 1:  # what the loop gives for one series
+            return dynamic[0].status(stamp_ns, gap, final, self._buffer._small)
         worst = READY
         small = self._buffer._small
-        for series in self.dynamic:
+        for series in dynamic:
             state = series.status(stamp_ns, gap, final, small)
             if state in (BEFORE, STALE, GAP, NO_POSE):
                 return state
@@ -514,6 +552,12 @@ class ChainPlan:
 
     def lookup(self, stamp_ns: int, gap: int) -> Transform3D:
         """The pose of the frame in the fixed frame at ``stamp_ns`` (:meth:`TfBuffer.lookup`)."""
+        if self._single is not None:  # what _compose gives for one edge, without its loop
+            child, static, series = self._single
+            if series is not None:
+                return self._edge(child, series, stamp_ns, gap)
+            assert static is not None
+            return static
         t_anc_frame = self._compose(self.up, stamp_ns, gap)
         if not self.down:
             return t_anc_frame
@@ -527,26 +571,31 @@ class ChainPlan:
     ) -> Transform3D:
         """``T_ancestor_first`` from child->parent edges (first = bottom)."""
         result: Transform3D | None = None
-        small = self._buffer._small
         for child, static, series in edges:  # bottom to top: result = T_parent_child ∘ result
             if static is not None:
                 edge = static
             else:
                 assert series is not None
-                # series.status(final=True) then _interpolated(), with one search (this
-                # runs for every edge of every scan)
-                stamps, values = series._stamps, series._values
-                if not stamps or not stamps[0] <= stamp_ns <= stamps[-1]:
-                    state = series.status(stamp_ns, gap, True, small)  # never READY here
-                    raise self._buffer._edge_error(child, series, stamp_ns, gap, state)
-                i = bisect.bisect_left(stamps, stamp_ns)
-                if stamps[i] == stamp_ns:
-                    edge = values[i]
-                else:
-                    t0, t1 = stamps[i - 1], stamps[i]
-                    if t1 - t0 > gap and not (small is not None and small(values[i - 1],
-                                                                          values[i])):
-                        raise self._buffer._edge_error(child, series, stamp_ns, gap, GAP)
-                    edge = interpolate(values[i - 1], values[i], (stamp_ns - t0) / (t1 - t0))
+                edge = self._edge(child, series, stamp_ns, gap)
             result = edge if result is None else compose(edge, result)
         return IDENTITY if result is None else result
+
+    def _edge(
+        self, child: str, series: TimeSeries[Transform3D], stamp_ns: int, gap: int
+    ) -> Transform3D:
+        """A dynamic edge at ``stamp_ns``, or the refusal a lookup gives.
+
+        ``series.status(final=True)`` and the interpolation with one search: this runs for
+        every dynamic edge of every scan.
+        """
+        stamps, values = series._stamps, series._values
+        if not stamps or not stamps[0] <= stamp_ns <= stamps[-1]:
+            state = series.status(stamp_ns, gap, True, self._buffer._small)  # never READY
+            raise self._buffer._edge_error(child, series, stamp_ns, gap, state)
+        i = bisect.bisect_left(stamps, stamp_ns)
+        if stamps[i] == stamp_ns:
+            return values[i]
+        t0, t1 = stamps[i - 1], stamps[i]
+        if t1 - t0 > gap and not self._buffer._small(values[i - 1], values[i]):
+            raise self._buffer._edge_error(child, series, stamp_ns, gap, GAP)
+        return interpolate(values[i - 1], values[i], (stamp_ns - t0) / (t1 - t0))
