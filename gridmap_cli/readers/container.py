@@ -256,6 +256,9 @@ class ContainerReader(ReaderBase):
         if not topics:
             return
         messages = self._opened().messages(topics, window)
+        if limits is None and not peeked:
+            yield from self._decoded_all(messages, counted)
+            return
         counters: dict[str, int] = {}
         last = "the first message"
         while True:
@@ -296,6 +299,48 @@ class ContainerReader(ReaderBase):
                     yield topic, stream.msgtype, msg, where
             if limits is not None and all(counters.get(t, 0) >= n for t, n in limits.items()):
                 return
+
+    def _decoded_all(
+        self, messages: Iterator[tuple[MessageStream, bytes]], counted: bool
+    ) -> Iterator[tuple[str, str, Any, str]]:
+        """:meth:`_decoded` of a whole read (no limits, nothing peeked): its loop, lean.
+
+        The same messages, names and errors; the loop runs for every message of a build.
+        """
+        counters: dict[str, int] = {}
+        name = self._name
+        topic, index = "", 0
+        while True:
+            try:
+                stream, raw = next(messages)
+            except StopIteration:
+                return
+            except Exception as err:  # the library's, on a damaged file
+                last = f"{topic} message {index}" if index else "the first message"
+                self.read_stats.warnings.append(
+                    f"{name}: stopped reading after {last}: {describe_err(err)}"
+                )
+                return
+            if counted:
+                self._done += 1
+            topic = stream.topic
+            index = counters[topic] = counters.get(topic, 0) + 1
+            where = f"{name}: {topic} message {index}"
+            msg = None
+            if stream.raw is not None:
+                try:
+                    msg = Converted(stream.raw(raw, topic, where))
+                except Exception:  # anything odd: the library decodes it (its error)
+                    msg = None
+            if msg is None:
+                try:
+                    msg = stream.decode(raw)
+                except Exception as err:
+                    self.skip_or_raise(InputError(
+                        f"{where}: cannot decode {stream.msgtype}: {describe_err(err)}"
+                    ))
+                    continue
+            yield topic, stream.msgtype, msg, where
 
     def _peek(self, info: LogInfo, types: dict[str, str], counts: dict[str, int]) -> None:
         """Fill ``info.tf_edges``/``frames`` and the first scan's frame from one peek.
