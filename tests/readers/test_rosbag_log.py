@@ -531,3 +531,32 @@ def test_rosbag2_mcap_split_into_files_is_read_file_after_file(tmp_path: Path) -
     assert counts == {"/tf_static": 2, "/odom": 12, "/tf": 12, "/scan": 12}
     assert [s.ranges.size for s in scans] == [10, 11, 12, 13, 14, 15] * 2
     assert (progress.done, progress.total) == (26, 26)
+
+
+def test_a_read_stopped_by_the_library_names_the_last_message_read(monkeypatch) -> None:
+    """A whole read that the library stops (a damaged chunk) keeps what came before it and
+    names the last message read, per topic, in one warning (issue 16's lean message loop)."""
+    from gridmap_cli.readers.base import ReadOptions, ReadPlan
+    from gridmap_cli.readers.registry import open_log
+
+    sample = Path(__file__).resolve().parents[2] / "sample_logs" / "building.bag"
+    with open_log(sample, ReadOptions()) as reader:
+        container = reader._opened()
+        whole = container.messages
+        given: list[str] = []  # the topics of what the library gave, in its order
+
+        def damaged(topics, window=None):
+            for number, item in enumerate(whole(topics, window)):
+                if number == 5:
+                    raise ValueError("bad chunk")
+                given.append(item[0].topic)
+                yield item
+
+        monkeypatch.setattr(container, "messages", damaged)
+        events = list(reader.events(ReadPlan(pose_source="tf")))
+        warnings = reader.read_stats.warnings
+    assert 0 < len(events) <= 5 * 2, warnings  # five messages, a TF message holding 1 or 2
+    assert len(warnings) == 1
+    last = f"{given[-1]} message {given.count(given[-1])}"  # the 5th, counted per topic
+    assert warnings[0].startswith(f"building.bag: stopped reading after {last}: ")
+    assert "bad chunk" in warnings[0]
