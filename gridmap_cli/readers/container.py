@@ -256,8 +256,8 @@ class ContainerReader(ReaderBase):
         if not topics:
             return
         messages = self._opened().messages(topics, window)
-        if limits is None and not peeked:
-            yield from self._decoded_all(messages, counted)
+        if limits is None:
+            yield from self._decoded_all(messages, counted, peeked)
             return
         counters: dict[str, int] = {}
         last = "the first message"
@@ -301,11 +301,13 @@ class ContainerReader(ReaderBase):
                 return
 
     def _decoded_all(
-        self, messages: Iterator[tuple[MessageStream, bytes]], counted: bool
+        self, messages: Iterator[tuple[MessageStream, bytes]], counted: bool,
+        peeked: dict[tuple[str, int], Any],
     ) -> Iterator[tuple[str, str, Any, str]]:
-        """:meth:`_decoded` of a whole read (no limits, nothing peeked): its loop, lean.
+        """:meth:`_decoded` of a whole read (no limits): its loop, lean.
 
-        The same messages, names and errors; the loop runs for every message of a build.
+        The same messages, names and errors (``peeked``: the messages a peek decoded, taken
+        instead of decoding them again); the loop runs for every message of a build.
         """
         counters: dict[str, int] = {}
         name = self._name
@@ -326,8 +328,8 @@ class ContainerReader(ReaderBase):
             topic = stream.topic
             index = counters[topic] = counters.get(topic, 0) + 1
             where = f"{name}: {topic} message {index}"
-            msg = None
-            if stream.raw is not None:
+            msg = peeked.pop((topic, index), None) if peeked else None
+            if msg is None and stream.raw is not None:
                 try:
                     msg = Converted(stream.raw(raw, topic, where))
                 except Exception:  # anything odd: the library decodes it (its error)
