@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -34,13 +35,24 @@ ROOT = Path(__file__).resolve().parents[1]
 INTEL = ROOT.parent / "shared" / "real_logs" / "ros1_bags" / "intel.orig.bag"
 
 
-def build(logs: list[Path], prefix: Path, extra: list[str]) -> float:
-    """Wall time of one ``gridmap build`` in a fresh process."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+def build(logs: list[Path], prefix: Path, extra: list[str],
+          checkout: Path = ROOT) -> tuple[float, float]:
+    """Wall and CPU time (user + system) of one ``gridmap build`` in a fresh process.
+
+    The CPU time is that of the whole process tree: the build's process and every
+    descendant it waited for (``getrusage(RUSAGE_CHILDREN)``, as ``/usr/bin/time``
+    counts), which includes the ray-casting helper and, with ``--workers``, the Dask
+    worker processes (the scheduler and the nannies run in the build's own process).
+    """
+    env = {**os.environ, "PYTHONPATH": str(checkout)}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     subprocess.run([sys.executable, "-m", "gridmap_cli", "build", *map(str, logs), "-q",
-                    "-o", str(prefix), *extra], check=True, env=env, cwd=ROOT)
-    return time.perf_counter() - start
+                    "-o", str(prefix), *extra], check=True, env=env, cwd=checkout)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
 
 
 def agreement(a: Path, b: Path) -> float:
@@ -55,16 +67,34 @@ def agreement(a: Path, b: Path) -> float:
     return float((ca == cb)[seen].mean())
 
 
-def compare(name: str, logs: list[Path], out: Path, repeat: int, workers: int) -> None:
-    serial, parallel = [], []
-    for _ in range(repeat):  # interleaved: the machine's load moves both alike
-        serial.append(build(logs, out / "serial", []))
-        parallel.append(build(logs, out / "parallel", ["--workers", str(workers)]))
-    ratios = sorted(p / s for p, s in zip(parallel, serial, strict=True))
-    print(f"{name}: serial {min(serial):.2f}-{max(serial):.2f} s, --workers {workers} "
-          f"{min(parallel):.2f}-{max(parallel):.2f} s, ratio {ratios[0]:.2f}-{ratios[-1]:.2f}x "
-          f"(best-of {min(parallel) / min(serial):.2f}x); agreement "
-          f"{100 * agreement(out / 'serial.npy', out / 'parallel.npy'):.3f} %")
+def compare(name: str, logs: list[Path], out: Path, repeat: int, workers: int,
+            against: Path | None = None) -> None:
+    """Serial and parallel builds, interleaved (and those of ``against``, a checkout)."""
+    checkouts = {"": ROOT} if against is None else {"": ROOT, f" ({against})": against}
+    runs: dict[str, list[tuple[float, float]]] = {}
+    for _ in range(repeat):  # interleaved: the machine's load moves all alike
+        for label, checkout in checkouts.items():
+            for kind, extra in (("serial", []), ("parallel", ["--workers", str(workers)])):
+                runs.setdefault(kind + label, []).append(
+                    build(logs, out / f"{kind}{len(label)}", extra, checkout))
+    print(f"{name}, {repeat} rounds, load average {' '.join(f'{x:.1f}' for x in os.getloadavg())}:")
+    for label in checkouts:
+        serial, parallel = runs["serial" + label], runs["parallel" + label]
+        walls = sorted(p[0] / s[0] for p, s in zip(parallel, serial, strict=True))
+        cpus = sorted(p[1] / s[1] for p, s in zip(parallel, serial, strict=True))
+        print(f"  this checkout{label}:\n"
+              f"    serial wall {_span(serial, 0)} s, CPU {_span(serial, 1)} s\n"
+              f"    --workers {workers} wall {_span(parallel, 0)} s, CPU {_span(parallel, 1)} s\n"
+              f"    CPU ratio per round {cpus[0]:.2f}-{cpus[-1]:.2f}x, median "
+              f"{float(np.median(cpus)):.2f}x, of the sums "
+              f"{sum(p[1] for p in parallel) / sum(s[1] for s in serial):.2f}x; "
+              f"wall ratio median {float(np.median(walls)):.2f}x")
+    print(f"  agreement {100 * agreement(out / 'serial0.npy', out / 'parallel0.npy'):.3f} %")
+
+
+def _span(runs: list[tuple[float, float]], which: int) -> str:
+    values = sorted(run[which] for run in runs)
+    return f"{values[0]:.2f}-{values[-1]:.2f} (median {float(np.median(values)):.2f})"
 
 
 def breakdown(fleet: list[Path], rounds: int) -> None:
@@ -115,21 +145,28 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--breakdown", type=int, default=0, metavar="N",
                         help="N rounds of decoding vs ray casting per log, instead of the builds")
+    parser.add_argument("--against", type=Path, default=None, metavar="CHECKOUT",
+                        help="interleave the builds of another checkout (e.g. /work/main)")
+    parser.add_argument("--fleet", type=Path, default=None, metavar="DIR",
+                        help="use the fleet already generated in DIR (its *.mcap)")
+    parser.add_argument("--fleet-only", action="store_true", help="skip intel.orig.bag")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         sys.path.insert(0, str(ROOT / "sample_logs"))
         import make_fleet
 
-        fleet = make_fleet.main([str(out / "fleet"), "--robots", str(args.robots),
-                                 "--seconds", str(args.seconds)])
+        fleet = (sorted(args.fleet.glob("*.mcap")) if args.fleet is not None else
+                 make_fleet.main([str(out / "fleet"), "--robots", str(args.robots),
+                                  "--seconds", str(args.seconds)]))
         if args.breakdown:
             breakdown(fleet, args.breakdown)
             return
         compare(f"fleet ({args.robots} x {args.seconds:g} s MCAP)", fleet, out, args.repeat,
-                args.workers)
-        if INTEL.is_file():
-            compare("intel.orig.bag (in windows)", [INTEL], out, args.repeat, args.workers)
+                args.workers, args.against)
+        if INTEL.is_file() and not args.fleet_only:
+            compare("intel.orig.bag (in windows)", [INTEL], out, args.repeat, args.workers,
+                    args.against)
 
 
 if __name__ == "__main__":

@@ -360,6 +360,27 @@ def _run_dask(client: Client, parts: list[Part], job: BuildJob,
         return level[0].result(), reruns.counted()
 
 
+LOCAL_CLUSTER_CONFIG: dict[str, object] = {
+    # A local build's workers live seconds, not days: Dask's defaults poll for a
+    # long-running cluster. Idle, a cluster of two took 47 ms of CPU a second in the
+    # build's process (scheduler, nannies) and 30 ms in each worker; with these, 16 and
+    # 6 ms (see benchmarks/README.md, "Fleet builds").
+    "distributed.worker.memory.monitor-interval": "1s",  # the nannies' memory checks
+    "distributed.admin.system-monitor.interval": "2s",  # CPU/memory/network samples
+    "distributed.admin.tick.interval": "200ms",  # the event loops' blocked-loop check
+}
+"""Dask settings of a local cluster; its workers' statistical profiler (a stack sample
+every 10 ms) is off too, unless the dashboard, which shows it, is asked for."""
+
+
+def _load_kernels() -> None:
+    """Import numba and load the parts' kernels here, for forked workers to inherit."""
+    from gridmap_cli.core import raycast
+    from gridmap_cli.core.evidence import EvidenceGrid
+
+    raycast.warm_up(EvidenceGrid.kernel_planes)
+
+
 class _cluster:
     """A Dask client on a new local cluster or an existing scheduler, closed on exit."""
 
@@ -382,11 +403,19 @@ class _cluster:
             # worker two), so fewer deaths are counted against parts that caused none
             "distributed.scheduler.worker-saturation": 1.0,
         }
-        if "fork" in multiprocessing.get_all_start_methods() and "numba" not in sys.modules:
-            # Workers forked from this process start in 0.8 s instead of 8 s: they need not
-            # import numpy and distributed again. Not once numba (LLVM and its threads) is
-            # loaded: a fork could inherit a held lock and hang.
-            config["distributed.worker.multiprocessing-method"] = "fork"
+        if self.scheduler is None:
+            config.update(LOCAL_CLUSTER_CONFIG)
+            if not self.dashboard:
+                config["distributed.worker.profile.enabled"] = False
+            if "fork" in multiprocessing.get_all_start_methods() and "numba" not in sys.modules:
+                # Workers forked from this process start in 0.8 s instead of 8 s: they need
+                # not import numpy and distributed again. Not once numba is loaded by
+                # someone else (a kernel thread of an earlier build, its threading layer):
+                # a fork could inherit a held lock and hang. Loaded here, by this thread
+                # alone and before the fork, the kernels are inherited by every worker,
+                # which then need not import numba and load them each (0.5-0.6 s of CPU).
+                config["distributed.worker.multiprocessing-method"] = "fork"
+                _load_kernels()
         with dask.config.set(config), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "port 8787 in use" and the like
             if self.scheduler is not None:

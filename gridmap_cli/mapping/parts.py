@@ -18,6 +18,7 @@ docs/parallel.md). Nothing here imports Dask.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 from dataclasses import dataclass, field, replace
@@ -221,8 +222,11 @@ def _run(part: Part, job: BuildJob) -> PartResult:
     inserter = BatchInserter(lambda: grid, models, job.model, None, job.kernel)
     stats = inserter.stats
     read_options = replace(job.read_options, log_window_ns=part.read_ns)
+    # The short GIL switch interval serves a kernel thread; inline, it only makes the
+    # part trade the GIL with the Dask worker's own threads every 50 us.
+    switching = short_switch_interval() if job.kernel != "inline" else contextlib.nullcontext()
     try:
-        with short_switch_interval(), open_log(part.log, read_options, job.format_name) as reader:
+        with switching, open_log(part.log, read_options, job.format_name) as reader:
             plan = plan_log(reader, job.poses, read_options)
             if part.first_of_log:
                 stats.pose_sources.append(f"{part.log.name}: {plan.describe()}")

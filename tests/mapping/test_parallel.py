@@ -70,6 +70,56 @@ def test_parts_ray_cast_inline_when_every_core_has_a_worker(
     assert parallel.part_kernel(workers, scheduler) == kernel
 
 
+_WORKER_STATE = """
+import json, sys
+from gridmap_cli.mapping.parallel import _cluster
+
+def state():
+    import sys, dask
+    return {"numba": "numba" in sys.modules,
+            "profile": dask.config.get("distributed.worker.profile.enabled"),
+            "monitor": dask.config.get("distributed.worker.memory.monitor-interval")}
+
+with _cluster(1, None, dashboard=DASHBOARD) as client:
+    print(json.dumps(list(client.run(state).values())[0]))
+"""
+
+
+@pytest.mark.parametrize("dashboard", [False, True])
+def test_a_local_cluster_s_workers_start_with_the_kernels_and_without_the_profiler(
+    dashboard: bool,
+) -> None:
+    """Forked after the kernels are loaded, the workers do not import numba each; Dask's
+    stack sampler (10 ms) is off unless the dashboard, which shows it, is asked for."""
+    code = _WORKER_STATE.replace("DASHBOARD", str(dashboard))
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, env=env, cwd=ROOT, check=True)
+    state = json.loads(done.stdout.strip().splitlines()[-1])
+    assert state == {"numba": True, "profile": dashboard, "monitor": "1s"}
+
+
+def test_an_inline_part_keeps_the_gil_switch_interval(monkeypatch) -> None:
+    """The 50 us switch interval serves a kernel thread; inline it only costs CPU."""
+    import gridmap_cli.mapping.parts as parts_module
+
+    seen = []
+    opened = parts_module.open_log
+
+    def open_log(*args, **kwargs):
+        seen.append(sys.getswitchinterval())
+        return opened(*args, **kwargs)
+
+    monkeypatch.setattr(parts_module, "open_log", open_log)
+    default = sys.getswitchinterval()
+    for kernel in ("inline", "thread"):
+        result = parts_module.run_part(parts_module.Part(0, SAMPLES / "building.mcap"),
+                                       BuildJob(kernel=kernel))
+        assert result.failure is None and result.stats.scans_used == 60
+    assert seen[0] == default and seen[1] == pytest.approx(min(default, 5e-5))
+    assert sys.getswitchinterval() == default
+
+
 def test_parts_of_several_logs_compose_in_order_on_a_local_cluster() -> None:
     serial = build_map(LOGS, kernel="thread")
     parallel = build_parallel(LOGS, workers=2)
