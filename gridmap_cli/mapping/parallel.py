@@ -20,6 +20,7 @@ only when asked (``on_dashboard``).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import sys
@@ -35,6 +36,7 @@ from gridmap_cli.mapping.insertion import Trajectory
 from gridmap_cli.mapping.kernel_process import usable_cpus
 from gridmap_cli.mapping.parts import BuildJob, Part, PartResult, combine, plan_parts, raise_failure
 from gridmap_cli.mapping.pipeline import BuildResult, check_observed
+from gridmap_cli.readers.registry import open_log
 
 if TYPE_CHECKING:  # distributed is imported only for a cluster (the dask extra)
     from distributed import Client, LocalCluster
@@ -157,7 +159,9 @@ def build_parallel(
         # A local cluster's size is known: plan first, so that its workers, forked after,
         # find the readers imported (planning opens every log).
         parts = plan_parts(paths, job, workers) if scheduler is None and workers else None
-        with _cluster(workers, scheduler, dashboard=on_dashboard is not None) as client:
+        warm = (parts[0], job) if parts else None
+        with _cluster(workers, scheduler, dashboard=on_dashboard is not None,
+                      warm=warm) as client:
             if on_dashboard is not None:
                 on_dashboard(str(client.dashboard_link))
             watch = _WorkerWatch(client, worker_timeout, scheduler, on_parts)
@@ -373,19 +377,30 @@ LOCAL_CLUSTER_CONFIG: dict[str, object] = {
 every 10 ms) is off too, unless the dashboard, which shows it, is asked for."""
 
 
-def _load_kernels() -> None:
-    """Import numba and load the parts' kernels here, for forked workers to inherit."""
+def _load_kernels(warm: tuple[Part, BuildJob] | None) -> None:
+    """Import numba and load the parts' kernels here, for forked workers to inherit.
+
+    With ``warm``, the first part's log is also described (its reader's decoders
+    imported and made for its message types): planning reads only the logs' indexes.
+    """
     from gridmap_cli.core import raycast
     from gridmap_cli.core.evidence import EvidenceGrid
 
     raycast.warm_up(EvidenceGrid.kernel_planes)
+    if warm is not None:
+        part, job = warm
+        with contextlib.suppress(GridmapError), \
+                open_log(part.log, job.read_options, job.format_name) as reader:
+            reader.describe()  # a bad log is the part's to report
 
 
 class _cluster:
     """A Dask client on a new local cluster or an existing scheduler, closed on exit."""
 
-    def __init__(self, workers: int | None, scheduler: str | None, dashboard: bool) -> None:
+    def __init__(self, workers: int | None, scheduler: str | None, dashboard: bool,
+                 warm: tuple[Part, BuildJob] | None = None) -> None:
         self.workers, self.scheduler, self.dashboard = workers, scheduler, dashboard
+        self.warm = warm
         self.client: Client | None = None
         self.local: LocalCluster | None = None
 
@@ -412,10 +427,11 @@ class _cluster:
                 # not import numpy and distributed again. Not once numba is loaded by
                 # someone else (a kernel thread of an earlier build, its threading layer):
                 # a fork could inherit a held lock and hang. Loaded here, by this thread
-                # alone and before the fork, the kernels are inherited by every worker,
-                # which then need not import numba and load them each (0.5-0.6 s of CPU).
+                # alone and before the fork, the kernels (and the first log's decoders) are
+                # inherited by every worker, which then need not import numba and load them
+                # each (0.5-0.6 s of CPU).
                 config["distributed.worker.multiprocessing-method"] = "fork"
-                _load_kernels()
+                _load_kernels(self.warm)
         with dask.config.set(config), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "port 8787 in use" and the like
             if self.scheduler is not None:

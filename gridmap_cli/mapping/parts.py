@@ -39,6 +39,7 @@ from gridmap_cli.mapping.settings import (
     TimeWindow,
 )
 from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.container import ContainerReader
 from gridmap_cli.readers.registry import open_log
 
 HISTORY_NS = 10 * 10**9
@@ -160,14 +161,15 @@ def _span(log: Path, job: BuildJob) -> tuple[int, int] | None:
         return None
     try:
         with open_log(log, job.read_options, job.format_name) as reader:
-            if reader.format_name not in WINDOWED_FORMATS:
+            if reader.format_name not in WINDOWED_FORMATS or not isinstance(reader,
+                                                                             ContainerReader):
                 return None
-            info = reader.describe()
+            span = reader.span()  # the index's: no message decoded here
     except GridmapError:
         return None  # the part itself reports it, from the worker
-    if info.start_ns is None or info.end_ns is None or info.end_ns - info.start_ns < PART_MIN_NS:
+    if span is None or span[1] - span[0] < PART_MIN_NS:
         return None
-    return int(info.start_ns), int(info.end_ns)
+    return int(span[0]), int(span[1])
 
 
 def _windows(log: Path, span: tuple[int, int] | None, count: int, first: int) -> list[Part]:

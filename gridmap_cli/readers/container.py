@@ -171,6 +171,15 @@ class ContainerReader(ReaderBase):
                 return ReadProgress(self._done, None, "messages")
         return ReadProgress(self._done, max(self._total, self._done), "messages")
 
+    def span(self) -> tuple[int, int] | None:
+        """Log times of the first and last message, from the index alone (no peek).
+
+        What planning a parallel build needs of each log: :meth:`describe` also decodes
+        the first messages, 20-35 ms a log, in the build's own process before any part
+        starts.
+        """
+        return self._opened().span()
+
     def describe(self) -> LogInfo:
         """Topics, time span, TF edges, candidate scan/pose topics, the first scan's frame.
 
