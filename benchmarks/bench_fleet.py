@@ -137,6 +137,81 @@ def breakdown(fleet: list[Path], rounds: int) -> None:
               f"(D + K) / (2 max(D, K)) = {(decode + one) / (2 * max(decode, one)):.2f}")
 
 
+def costs(fleet: list[Path], rounds: int) -> None:
+    """The part costs of the projection in benchmarks/README.md, in this process (CPU s).
+
+    A part of a whole log (three evidence planes, ray-cast inline as on a local cluster)
+    against a serial build of the same log; a window part with its history re-read
+    against the same window without it; a partial grid pickled (what Dask sends) and
+    two composed; the planning of the fleet's parts; and, on a local cluster of two
+    workers, its start, the CPU its processes take idle, and a part's CPU beyond its own
+    thread (Dask's threads in the worker).
+    """
+    import pickle
+
+    from gridmap_cli.mapping.parts import (
+        HISTORY_NS,
+        BuildJob,
+        Part,
+        combine,
+        plan_parts,
+        run_part,
+    )
+    from gridmap_cli.mapping.pipeline import build_map
+
+    def cpu(fn, *args):
+        start = time.process_time()
+        result = fn(*args)
+        return time.process_time() - start, result
+
+    import gridmap_cli.mapping.parallel as parallel
+
+    inline = BuildJob(kernel="inline")
+    assert "numba" not in sys.modules, "a cluster would not fork"
+    start, wall = time.process_time(), time.perf_counter()
+    with parallel._cluster(2, None, dashboard=False) as client:
+        print(f"local cluster of 2 (distributed imported, numba and the kernels loaded, "
+              f"2 workers forked): {time.process_time() - start:.2f} s CPU here, "
+              f"{time.perf_counter() - wall:.2f} s wall")
+        before, here = client.run(time.process_time), time.process_time()
+        time.sleep(5)
+        after = client.run(time.process_time)
+        idle = [round((after[w] - before[w]) / 5 * 1e3) for w in before]
+        print(f"idle: {(time.process_time() - here) / 5 * 1e3:.0f} ms/s here, {idle} ms/s "
+              f"per worker")
+
+        def timed(part):
+            thread, process = time.thread_time(), time.process_time()
+            run_part(part, inline)
+            return time.thread_time() - thread, time.process_time() - process
+
+        spent = client.gather([client.submit(timed, Part(i, log), pure=False)
+                               for i, log in enumerate(fleet)])
+        print("parts on the cluster (thread, process CPU s): "
+              + ", ".join(f"{t:.2f}/{p:.2f}" for t, p in spent))
+    build_map(fleet[0])
+    for k in range(rounds):
+        log = fleet[1 + k % (len(fleet) - 1)]
+        part, result = cpu(run_part, Part(0, log), inline)
+        serial, _ = cpu(build_map, log)
+        half = (parts := plan_parts([log], inline, 2))[1]
+        bare = Part(1, log, False, half.scans_ns, (half.scans_ns[0], half.read_ns[1]),
+                    half.window_text)
+        with_history, _ = cpu(run_part, half, inline)
+        without, _ = cpu(run_part, bare, inline)
+        blob_cpu, blob = cpu(pickle.dumps, result)
+        composed, _ = cpu(combine, result, result)
+        print(f"{log.name}: part (whole log, 3 planes inline) {part:.2f} s, serial build "
+              f"{serial:.2f} s; {half.window_text} {with_history:.2f} s, without its "
+              f"{HISTORY_NS / 1e9:g} s history {without:.2f} s ({len(parts)} windows); "
+              f"pickled part {len(blob) / 1e6:.1f} MB in {blob_cpu * 1e3:.0f} ms; "
+              f"composing two {composed * 1e3:.0f} ms")
+    for workers in (2, 16, 64):
+        spent, parts = cpu(plan_parts, fleet, inline, workers)
+        print(f"planning the fleet for {workers} workers: {len(parts)} parts, {spent:.3f} s")
+
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, default=6)
@@ -145,6 +220,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--breakdown", type=int, default=0, metavar="N",
                         help="N rounds of decoding vs ray casting per log, instead of the builds")
+    parser.add_argument("--costs", type=int, default=0, metavar="N",
+                        help="N rounds of the part costs (benchmarks/README.md), instead")
     parser.add_argument("--against", type=Path, default=None, metavar="CHECKOUT",
                         help="interleave the builds of another checkout (e.g. /work/main)")
     parser.add_argument("--fleet", type=Path, default=None, metavar="DIR",
@@ -161,6 +238,9 @@ def main() -> None:
                                   "--seconds", str(args.seconds)]))
         if args.breakdown:
             breakdown(fleet, args.breakdown)
+            return
+        if args.costs:
+            costs(fleet, args.costs)
             return
         compare(f"fleet ({args.robots} x {args.seconds:g} s MCAP)", fleet, out, args.repeat,
                 args.workers, args.against)
