@@ -21,6 +21,7 @@ other, two workers do both.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import resource
 import subprocess
@@ -212,6 +213,54 @@ def costs(fleet: list[Path], rounds: int) -> None:
 
 
 
+PROJECTION = {
+    # measured part costs (CPU s on one core of this machine; benchmarks/README.md)
+    "part_s": 1.45,  # a whole 300 s fleet log as a part: decode, poses, three planes
+    "history_s": 0.06,  # a window's 10 s history and 2 s lookahead, re-read
+    "start_s": 0.36 + 1.3,  # the command's imports; distributed, kernels, cluster start
+    "finish_s": 0.5,  # the last compositions, the map composed and written
+    "combine_s": 0.01 + 0.04,  # composing two partial grids; moving one (5 MB, 1 Gb/s)
+}
+
+
+def project(logs: int, seconds: float, workers: list[int]) -> None:
+    """Wall time of a fleet build from the part costs of :data:`PROJECTION`.
+
+    The parts are those ``plan_parts`` cuts (its spans stubbed: ``logs`` logs of
+    ``seconds`` s); each costs ``part_s`` per log of ``seconds`` s, pro rata, plus
+    ``history_s`` if it is a window after the first; Dask hands them out in order to
+    the first free worker (one core each); then the reduction tree's levels and the finish.
+    """
+    import heapq
+
+    import gridmap_cli.mapping.parts as parts_module
+    from gridmap_cli.mapping.parts import BuildJob, plan_parts
+
+    c = PROJECTION
+    spans = {f"log{i}": (0, int(seconds * 1e9)) for i in range(logs)}
+    real_span = parts_module._span
+    parts_module._span = lambda log, job: spans[str(log)]
+    try:
+        for n in workers:
+            parts = plan_parts([Path(name) for name in spans], BuildJob(), n)
+            costs = []
+            for part in parts:
+                lo, hi = part.scans_ns
+                share = ((seconds * 1e9 if hi is None else hi) - (lo or 0)) / (seconds * 1e9)
+                costs.append(c["part_s"] * share + (c["history_s"] if lo is not None else 0))
+            free = [0.0] * n
+            for cost in costs:  # in order, to the first free worker
+                heapq.heappush(free, heapq.heappop(free) + cost)
+            levels = math.ceil(math.log2(len(parts))) if len(parts) > 1 else 0
+            wall = c["start_s"] + max(free) + levels * c["combine_s"] + c["finish_s"]
+            print(f"{logs} logs x {seconds:g} s on {n} workers: {len(parts)} parts, "
+                  f"{sum(costs):.1f} s of part CPU, the busiest worker {max(free):.1f} s; "
+                  f"wall {wall:.1f} s ({logs * c['part_s'] / wall:.1f}x one worker's "
+                  f"part work)")
+    finally:
+        parts_module._span = real_span
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, default=6)
@@ -222,12 +271,18 @@ def main() -> None:
                         help="N rounds of decoding vs ray casting per log, instead of the builds")
     parser.add_argument("--costs", type=int, default=0, metavar="N",
                         help="N rounds of the part costs (benchmarks/README.md), instead")
+    parser.add_argument("--project", type=int, nargs="*", default=None, metavar="W",
+                        help="project the wall time of --logs logs on W workers, instead")
+    parser.add_argument("--logs", type=int, default=100, help="logs of --project")
     parser.add_argument("--against", type=Path, default=None, metavar="CHECKOUT",
                         help="interleave the builds of another checkout (e.g. /work/main)")
     parser.add_argument("--fleet", type=Path, default=None, metavar="DIR",
                         help="use the fleet already generated in DIR (its *.mcap)")
     parser.add_argument("--fleet-only", action="store_true", help="skip intel.orig.bag")
     args = parser.parse_args()
+    if args.project is not None:
+        project(args.logs, args.seconds, args.project or [4, 16, 64])
+        return
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         sys.path.insert(0, str(ROOT / "sample_logs"))

@@ -148,6 +148,21 @@ def test_windows_of_a_real_bag_agree_with_the_serial_build() -> None:
     assert agreement(parallel.map, serial.map) >= 0.999
 
 
+@pytest.mark.skipif(not INTEL.is_file(), reason="needs ../shared/real_logs")
+def test_planning_reads_each_log_s_span_from_its_index_alone(monkeypatch) -> None:
+    """No message is decoded to plan (describe() peeks at the first ones: 20-35 ms a log)."""
+    from gridmap_cli.readers.container import ContainerReader
+
+    def describe(self):
+        raise AssertionError("planning described a log")
+
+    monkeypatch.setattr(ContainerReader, "describe", describe)
+    parts = plan_parts([INTEL, SAMPLES / "building.mcap"], BuildJob(), workers=2)
+    # intel: 2691 s (from the bag's index) in windows of at most 600 s: 5; building.mcap
+    # (15 s) one part: 6 in all, an even share for 2 workers
+    assert [p.log for p in parts] == [INTEL] * 5 + [SAMPLES / "building.mcap"]
+
+
 @pytest.mark.parametrize(("spans_s", "workers", "windows"), [
     ([3000], 2, [6]),  # 5 windows of at most 600 s, then one more for an even share
     ([3000], 4, [8]),  # two parts per worker
