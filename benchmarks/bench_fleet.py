@@ -9,6 +9,13 @@ class). Run from the repository root::
     python benchmarks/bench_fleet.py --repeat 3
     python benchmarks/bench_fleet.py --robots 6 --seconds 300 --repeat 3 --workers 2
     python benchmarks/bench_fleet.py --breakdown 6   # decoding vs ray casting, per log
+    python benchmarks/bench_fleet.py --fleet-only --repeat 3 --against /work/main
+    python benchmarks/bench_fleet.py --costs 3           # the part costs of the projection
+    python benchmarks/bench_fleet.py --project 4 16 64   # wall time of 100 logs on W workers
+
+Every build reports its wall time and the CPU time (user + system) of its whole process
+tree, the Dask workers included; ``--against CHECKOUT`` interleaves another checkout's
+builds in the same rounds, ``--fleet DIR`` reuses a fleet already generated.
 
 ``--breakdown N`` measures, in this process, N rounds on one fleet log each: the CPU time
 of a part with the kernel call skipped (decoding, pose resolution, beam classification:
