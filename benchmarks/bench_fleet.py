@@ -222,9 +222,9 @@ def costs(fleet: list[Path], rounds: int) -> None:
 
 PROJECTION = {
     # measured part costs (CPU s on one core of this machine; benchmarks/README.md)
-    "part_s": 1.45,  # a whole 300 s fleet log as a part: decode, poses, three planes
-    "history_s": 0.06,  # a window's 10 s history and 2 s lookahead, re-read
-    "start_s": 0.36 + 1.3,  # the command's imports; distributed, kernels, cluster start
+    "part_s": 0.85,  # a whole 300 s fleet log as a part: decode, poses, three planes
+    "history_s": 0.05,  # a window's 10 s history and 2 s lookahead, re-read
+    "start_s": 0.36 + 0.92,  # the command's imports; distributed, kernels, cluster start
     "finish_s": 0.5,  # the last compositions, the map composed and written
     "combine_s": 0.01 + 0.04,  # composing two partial grids; moving one (5 MB, 1 Gb/s)
 }
