@@ -12,6 +12,7 @@ are reported, in the base frame and (where the laser sits elsewhere) the laser f
     python benchmarks/bench_correct.py intel aces     # some of them
     python benchmarks/bench_correct.py --raw-only     # only the odometry (checks the metric)
     python benchmarks/bench_correct.py intel --write /tmp/traj   # and keep the trajectory
+    python benchmarks/bench_correct.py intel --set sigma=0.03    # a variation of a default
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+
+from gridmap_cli.slam.settings import CorrectionSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 REAL = ROOT.parent / "shared" / "real_logs"
@@ -125,7 +128,13 @@ def main() -> int:
     parser.add_argument("--raw-only", action="store_true", help="score only the odometry")
     parser.add_argument("--write", type=Path, metavar="DIR",
                         help="write DIR/NAME.trajectory.csv (for gridmap build --trajectory)")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="override a CorrectionSettings default (repeatable)")
     args = parser.parse_args()
+    overrides = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        overrides[key] = type(getattr(CorrectionSettings(), key))(float(value))
     if not REAL.is_dir():
         print(f"{REAL} is absent", file=sys.stderr)
         return 1
@@ -145,7 +154,7 @@ def main() -> int:
                 m = scan.base_pose.inverse().compose(scan.sensor_pose)
                 mount = (m.x, m.y, m.yaw)
         else:
-            from gridmap_cli.slam import CorrectionSettings, correct_trajectory
+            from gridmap_cli.slam import correct_trajectory
 
             def tap(scans, odometry=odometry):
                 nonlocal mount
@@ -157,7 +166,7 @@ def main() -> int:
                     yield scan
 
             result = correct_trajectory(tap(posed_scans(REAL / "ros1_bags" / bag)),
-                                        settings=CorrectionSettings())
+                                        settings=CorrectionSettings(**overrides))
         wall = time.perf_counter() - started
         cpu = time.process_time() - cpu0
         odo = np.asarray(odometry, dtype=np.float64)

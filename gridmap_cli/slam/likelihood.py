@@ -46,6 +46,37 @@ def _splat(field: NDArray[np.float32], us: NDArray[np.float64], vs: NDArray[np.f
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
+def _splat_levels(levels: NDArray[np.float32], us: NDArray[np.float64],
+                  vs: NDArray[np.float64], sigma_cells: float, radius: int) -> None:
+    """:func:`_splat` into ``levels[0]``, keeping the max pyramid above it exact.
+
+    Level ``d`` at ``(i, j)`` is the max of the fine cells ``[i, i + 2^d) x [j, j + 2^d)``,
+    so a fine cell raised to ``v`` raises to ``v`` the level-``d`` cells
+    ``(i - 2^d, i] x (j - 2^d, j]``: values only grow, so raising is the whole update.
+    """
+    depth = levels.shape[0] - 1
+    height, width = levels.shape[1], levels.shape[2]
+    inv = -0.5 / (sigma_cells * sigma_cells)
+    for k in range(us.shape[0]):
+        u, v = us[k], vs[k]
+        ci, cj = math.floor(u), math.floor(v)
+        for j in range(max(cj - radius, 0), min(cj + radius + 1, height)):
+            dv = j + 0.5 - v
+            for i in range(max(ci - radius, 0), min(ci + radius + 1, width)):
+                du = i + 0.5 - u
+                value = math.exp((du * du + dv * dv) * inv)
+                if value <= levels[0, j, i]:
+                    continue
+                levels[0, j, i] = value
+                for d in range(1, depth + 1):
+                    size = 1 << d
+                    for q in range(max(j - size + 1, 0), j + 1):
+                        for p in range(max(i - size + 1, 0), i + 1):
+                            if value > levels[d, q, p]:
+                                levels[d, q, p] = value
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _pool(fine: NDArray[np.float32], half: int) -> NDArray[np.float32]:
     """One pyramid step: the max of ``fine`` at ``(i, j)``, ``(i + half, j)``, ... (0 outside)."""
     height, width = fine.shape
@@ -80,19 +111,29 @@ def max_pyramid(field: NDArray[np.float32], depth: int) -> NDArray[np.float32]:
 
 
 class LikelihoodGrid:
-    """A growing likelihood field in world-aligned cells (see the module docstring)."""
+    """A growing likelihood field in world-aligned cells (see the module docstring).
 
-    def __init__(self, resolution: float, sigma: float) -> None:
+    With ``depth`` > 0 the grid also keeps its max pyramid (``levels``, as
+    :func:`max_pyramid` would compute it) up to date as points are inserted, for the
+    multi-resolution local search; ``field`` is then ``levels[0]``.
+    """
+
+    def __init__(self, resolution: float, sigma: float, depth: int = 0) -> None:
         self.resolution = resolution
         self.sigma_cells = sigma / resolution
         self.radius = max(1, math.ceil(3.0 * self.sigma_cells))
         self.offset = (0, 0)  # (ox, oy): world cell index of field[0, 0]
-        self.field = np.zeros((0, 0), dtype=np.float32)
+        self.levels = np.zeros((depth + 1, 0, 0), dtype=np.float32)
+
+    @property
+    def field(self) -> NDArray[np.float32]:
+        """The likelihood per cell, ``(h, w)``."""
+        return self.levels[0]
 
     @property
     def empty(self) -> bool:
         """Whether no point was inserted yet."""
-        return self.field.size == 0
+        return self.levels[0].size == 0
 
     def insert(self, world_points: NDArray[np.float64]) -> None:
         """Add points given in world metres, ``(n, 2)``."""
@@ -102,30 +143,37 @@ class LikelihoodGrid:
         lo = np.floor(cells.min(axis=0)).astype(np.int64) - self.radius
         hi = np.floor(cells.max(axis=0)).astype(np.int64) + self.radius + 1
         self._cover(int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
-        us = cells[:, 0] - self.offset[0]
-        vs = cells[:, 1] - self.offset[1]
-        _splat(self.field, np.ascontiguousarray(us), np.ascontiguousarray(vs),
-               self.sigma_cells, self.radius)
+        us = np.ascontiguousarray(cells[:, 0] - self.offset[0])
+        vs = np.ascontiguousarray(cells[:, 1] - self.offset[1])
+        if self.levels.shape[0] == 1:
+            _splat(self.levels[0], us, vs, self.sigma_cells, self.radius)
+        else:
+            _splat_levels(self.levels, us, vs, self.sigma_cells, self.radius)
 
     def _cover(self, i0: int, j0: int, i1: int, j1: int) -> None:
         """Grow the field so world cells ``[i0, i1) x [j0, j1)`` are inside it."""
         ox, oy = self.offset
-        height, width = self.field.shape
-        if self.field.size and i0 >= ox and j0 >= oy and i1 <= ox + width and j1 <= oy + height:
+        height, width = self.levels.shape[1:]
+        size = self.levels[0].size
+        if size and i0 >= ox and j0 >= oy and i1 <= ox + width and j1 <= oy + height:
             return
-        if self.field.size == 0:
+        if size == 0:
             nx0, ny0, nx1, ny1 = i0 - _GROW, j0 - _GROW, i1 + _GROW, j1 + _GROW
         else:
             nx0 = min(ox, i0 - _GROW) if i0 < ox else ox
             ny0 = min(oy, j0 - _GROW) if j0 < oy else oy
             nx1 = max(ox + width, i1 + _GROW) if i1 > ox + width else ox + width
             ny1 = max(oy + height, j1 + _GROW) if j1 > oy + height else oy + height
-        grown = np.zeros((ny1 - ny0, nx1 - nx0), dtype=np.float32)
-        if self.field.size:
-            grown[oy - ny0 : oy - ny0 + height, ox - nx0 : ox - nx0 + width] = self.field
-        self.field = grown
+        grown = np.zeros((self.levels.shape[0], ny1 - ny0, nx1 - nx0), dtype=np.float32)
+        if size:
+            grown[0, oy - ny0 : oy - ny0 + height, ox - nx0 : ox - nx0 + width] = self.levels[0]
+            if self.levels.shape[0] > 1:
+                # new coarse cells left of and below the old grid cover old fine cells:
+                # pool again (a grid grows by whole blocks, rarely)
+                grown = max_pyramid(grown[0], self.levels.shape[0] - 1)
+        self.levels = grown
         self.offset = (nx0, ny0)
 
     def nbytes(self) -> int:
-        """Bytes held by the field."""
-        return int(self.field.nbytes)
+        """Bytes held by the field (and its pyramid)."""
+        return int(self.levels.nbytes)

@@ -23,7 +23,7 @@ import numpy as np
 
 from gridmap_cli.core.records import PosedScan
 from gridmap_cli.slam.likelihood import LikelihoodGrid
-from gridmap_cli.slam.matching import exhaustive_search, point_cells, refine
+from gridmap_cli.slam.matching import bnb_search, exhaustive_search, point_cells, refine
 from gridmap_cli.slam.points import angular_step, scan_points
 from gridmap_cli.slam.poses import Pose, between, compose, wrap
 from gridmap_cli.slam.settings import CorrectionSettings
@@ -133,7 +133,8 @@ class LocalSlam:
             pose, score, normal = refine(grid.field, inv_res, ox, oy, points,
                                          np.asarray(prediction), s.w_occupied,
                                          s.w_translation, s.w_rotation, 20)
-            if score >= s.search_below:
+            if score >= s.search_below and _within(pose, prediction, s.local_window,
+                                                   s.local_angle):
                 return self._checked(pose, score, normal, prediction)
         window = s.local_window if narrow else s.scan_only_window
         angle = s.local_angle if narrow else s.scan_only_angle
@@ -142,11 +143,25 @@ class LocalSlam:
         angles = np.linspace(-n_angles * step, n_angles * step, 2 * n_angles + 1)
         cells = point_cells(points, prediction[0], prediction[1], prediction[2], angles,
                             inv_res, ox, oy)
-        a, dx, dy, _ = exhaustive_search(grid.field, cells, math.ceil(window * inv_res))
+        cells_window = math.ceil(window * inv_res)
+        if s.local_depth > 0:
+            # coarse to fine (Olson 2009): the max pyramid bounds every block of offsets,
+            # so the result is the exhaustive search's best at a fraction of the lookups
+            a, dx, dy, found = bnb_search(grid.levels, cells, cells_window, 0.0)
+        else:
+            a, dx, dy, found = exhaustive_search(grid.field, cells, cells_window)
+        if found <= 0:
+            a, dx, dy = n_angles, 0, 0
         start = np.array([prediction[0] + dx * s.resolution, prediction[1] + dy * s.resolution,
                           wrap(prediction[2] + angles[a])])
         pose, score, normal = refine(grid.field, inv_res, ox, oy, points, start, s.w_occupied,
                                      s.w_translation, s.w_rotation, 20)
+        if s.refine_reach > 0 and not _within(pose, tuple(start), s.refine_reach * s.resolution,
+                                              s.refine_reach * step):
+            # the search's best lattice pose is in the right basin; a refinement that ran
+            # out of it (a narrow field, a weak gradient) left the match: keep the lattice pose
+            pose, score, normal = refine(grid.field, inv_res, ox, oy, points, start,
+                                         s.w_occupied, s.w_translation, s.w_rotation, 0)
         return self._checked(pose, score, normal, prediction)
 
     def _checked(self, pose: np.ndarray, score: float, normal: np.ndarray,
@@ -181,10 +196,10 @@ class LocalSlam:
         s = self.settings
         half = max(1, s.submap_keyframes // 2)
         if not self.active or self.active[-1].size >= half:
-            submap = Submap(k, k - 1, LikelihoodGrid(s.resolution, s.sigma))
+            submap = Submap(k, k - 1, LikelihoodGrid(s.resolution, s.sigma, s.local_depth))
             self.submaps.append(submap)
             self.active.append(submap)
-        world = map_points(points, pose, s.fill_gap, s.resolution)
+        world = map_points(points, pose, s.fill_gap, min(s.resolution, s.sigma))
         for submap in self.active:
             assert submap.grid is not None
             submap.grid.insert(world)
@@ -192,3 +207,9 @@ class LocalSlam:
         if self.active[0].size >= s.submap_keyframes:
             self.active[0].grid = None
             self.active.pop(0)
+
+
+def _within(pose: Pose | np.ndarray, centre: Pose, distance: float, angle: float) -> bool:
+    """Whether ``pose`` is within ``distance`` and ``angle`` of ``centre``."""
+    return (math.hypot(pose[0] - centre[0], pose[1] - centre[1]) <= distance
+            and abs(wrap(pose[2] - centre[2])) <= angle)

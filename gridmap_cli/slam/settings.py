@@ -36,6 +36,12 @@ class CorrectionSettings:
             (half-widths); ``scan_only_window``, ``scan_only_angle`` without odometry.
         search_below: the correlative search runs only when refining the prediction alone
             scores below this (0: always search).
+        refine_reach: after a local search, a refinement that moved farther than this
+            many search steps (cells, angular steps) from the search's best is not
+            trusted: the search's best is kept (0: no bound). The quick refinement of the
+            prediction alone must stay within the local window.
+        local_depth: levels of the active submaps' max pyramid for the local search
+            (coarse to fine, exact; 0: an exhaustive search on the fine grid).
         w_occupied, w_translation, w_rotation: the refinement's weights (Cartographer's
             occupied-space, translation and rotation weights).
         min_local_score: a match scoring less (mean likelihood) is a failure: the pose
@@ -96,6 +102,8 @@ class CorrectionSettings:
     scan_only_window: float = 0.3
     scan_only_angle: float = math.radians(15.0)
     search_below: float = 0.6
+    local_depth: int = 0
+    refine_reach: float = 0.0
     w_occupied: float = 1.0
     w_translation: float = 1.0
     w_rotation: float = 1.0

@@ -118,7 +118,7 @@ def build_grid(keyframes: Keyframes, first: int, last: int, resolution: float,
                sigma: float, max_gap: float) -> LikelihoodGrid:
     """The likelihood grid of keyframes ``first..last`` at their local-SLAM poses."""
     grid = LikelihoodGrid(resolution, sigma)
-    world = [map_points(keyframes.points[k], keyframes.local[k], max_gap, resolution)
+    world = [map_points(keyframes.points[k], keyframes.local[k], max_gap, min(resolution, sigma))
              for k in range(first, last + 1)]
     world = [w for w in world if len(w)]
     if world:
