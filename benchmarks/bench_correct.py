@@ -6,7 +6,12 @@ Reads each bag through gridmap's own readers and pose resolution (the same
 relations (Kümmerle et al. 2009): for each relation ``t1 t2 x y z roll pitch yaw``, the
 trajectory is interpolated at both stamps, the relative pose is compared with the
 relation's, and the mean ± std of the translational and absolute rotational differences
-are reported, in the base frame and (where the laser sits elsewhere) the laser frame.
+are reported in the frame the log's relations are in (``RELATIONS_FRAME``), and in the
+other one where the laser sits away from the base. The frame is the data's, measured with
+two estimators that share nothing (the raw odometry and the corrected trajectory): the
+fr079 relations fit the laser (4 cm ahead of the base) better at every span, the
+fr-clinic relations (its log is ROBOTLASER1, which carries the robot's pose beside the
+laser's) the base; intel, aces and mit-csail mount the laser at the base (one frame).
 
     python benchmarks/bench_correct.py                # all five, corrected and raw odometry
     python benchmarks/bench_correct.py intel aces     # some of them
@@ -19,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import resource
 import sys
 import time
@@ -40,6 +46,9 @@ LOGS = {
     "mit-csail": ("mit-csail.orig.bag", "mit-csail.relations"),
     "fr-clinic": ("fr-clinic_robotlaser.orig.bag", "fr-clinic.relations"),
 }
+
+#: the frame each log's relations are in (measured, see the module docstring)
+RELATIONS_FRAME = {"fr079": "laser", "fr-clinic": "base"}
 
 #: Hess et al. 2016, Table II: Cartographer trans mean, std (m), rot mean, std (deg), wall (s)
 PUBLISHED = {
@@ -188,6 +197,10 @@ def main() -> int:
             frames = [("base", x, y, yaw)]
             if math.hypot(mount[0], mount[1]) > 1e-9 or abs(mount[2]) > 1e-9:
                 frames.append(("laser", *laser_frame(x, y, yaw, mount)))
+                own = RELATIONS_FRAME.get(name, "base")
+                frames.sort(key=lambda f, own=own: f[0] != own)  # the relations' frame first
+                frames = [(f"{f[0]}{' (relations)' if f[0] == own else ''}", *f[1:])
+                          for f in frames]
             for frame, fx, fy, fyaw in frames:
                 et, er = relation_errors(stamps, fx, fy, fyaw, relations)
                 rows.append((name, label, frame, et.mean(), et.std(), er.mean(), er.std(),
@@ -199,16 +212,17 @@ def main() -> int:
             for w in st.warnings:
                 print(f"  warning: {w}", file=sys.stderr)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print("| log | poses | frame | trans (m) | rot (deg) | wall (s) | CPU (s) | Cartographer "
-          "trans / rot / wall | today (odometry) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| log | poses | frame | trans (m) | rot (deg) | ratio trans / rot | wall (s) | "
+          "CPU (s) | Cartographer trans / rot / wall | today (odometry) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name, label, frame, tm, ts, rm, rs, wall, cpu in rows:
         pub, today = PUBLISHED[name], TODAY[name]
         wall_s = "" if math.isnan(wall) else f"{wall:.1f}"
         cpu_s = "" if math.isnan(cpu) else f"{cpu:.1f}"
         print(f"| {name} | {label} | {frame} | {tm:.4f} ± {ts:.4f} | {rm:.3f} ± {rs:.3f} | "
-              f"{wall_s} | {cpu_s} | {pub[0]:.4f} / {pub[2]:.3f} / {pub[4]} | "
-              f"{today[0]:.3f} / {today[2]:.2f} |")
+              f"{tm / pub[0]:.2f} / {rm / pub[2]:.2f} | {wall_s} | {cpu_s} | "
+              f"{pub[0]:.4f} / {pub[2]:.3f} / {pub[4]} | {today[0]:.3f} / {today[2]:.2f} |")
+    print(f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}", file=sys.stderr)
     print(f"peak RSS {peak:.0f} MiB", file=sys.stderr)
     return 0
 

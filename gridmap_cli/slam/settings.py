@@ -36,16 +36,20 @@ class CorrectionSettings:
             (half-widths); ``scan_only_window``, ``scan_only_angle`` without odometry.
         search_below: the correlative search runs only when refining the prediction alone
             scores below this (0: always search).
-        refine_reach: after a local search, a refinement that moved farther than this
-            many search steps (cells, angular steps) from the search's best is not
-            trusted: the search's best is kept (0: no bound). The quick refinement of the
-            prediction alone must stay within the local window.
+        stay_in_window: a searched match whose refinement ends outside the search window
+            (one cell, one angular step of slack) is a failure.
         local_depth: levels of the active submaps' max pyramid for the local search
             (coarse to fine, exact; 0: an exhaustive search on the fine grid).
         w_occupied, w_translation, w_rotation: the refinement's weights (Cartographer's
             occupied-space, translation and rotation weights).
         min_local_score: a match scoring less (mean likelihood) is a failure: the pose
             falls back to the prediction (odometry) and the stretch is reported.
+        fallback_min_score: a match that fails at the odometry's prediction is tried again
+            at the last matched motion, in the wide window; that second match is taken only
+            when it scores at least this (a wide window finds something almost anywhere);
+            with ``fallback_only_stalled`` only while the odometry repeats its last pose
+            (a stall: elsewhere a scan that fails at a moving odometry's prediction is a
+            glitch, e.g. a stale scan, not a motion the odometry missed).
         min_points: fewer valid points than this: no match attempted.
         min_constraint: a match whose weakest direction (smallest eigenvalue of the
             points' normal matrix, per point and cell²) is below this is degenerate (a
@@ -103,11 +107,13 @@ class CorrectionSettings:
     scan_only_angle: float = math.radians(15.0)
     search_below: float = 0.6
     local_depth: int = 0
-    refine_reach: float = 0.0
+    stay_in_window: bool = False
     w_occupied: float = 1.0
     w_translation: float = 1.0
     w_rotation: float = 1.0
     min_local_score: float = 0.25
+    fallback_min_score: float = 0.0
+    fallback_only_stalled: bool = False
     min_points: int = 20
     min_constraint: float = 0.0
     loop_window: float = 7.0
