@@ -76,12 +76,10 @@ class LocalSlam:
         else:
             prediction = self._predict(odometry)
             outcome = self._match(points, prediction, s.odometry)
-            stalled = odometry == self._previous_odometry
-            if not outcome.ok and s.odometry and outcome.reason == "low score" and (
-                    stalled or not s.fallback_only_stalled):
-                # odometry can stall and then jump (seen in real logs): while it repeats
-                # its pose, try the motion of the last matched step in the scan-only
-                # window before giving up
+            if not outcome.ok and s.odometry and outcome.reason == "low score":
+                # odometry can stall and then jump, or turn wrongly (seen in real logs): try
+                # the motion of the last matched step in the scan-only window before giving
+                # up, and take it only when it scores well (a wide window finds something)
                 second = self._match(points, compose(self._previous, self._velocity), False)
                 if second.ok and second.score >= s.fallback_min_score:
                     outcome = second
@@ -159,13 +157,6 @@ class LocalSlam:
                           wrap(prediction[2] + angles[a])])
         pose, score, normal = refine(grid.field, inv_res, ox, oy, points, start, s.w_occupied,
                                      s.w_translation, s.w_rotation, 20)
-        if s.stay_in_window and not (
-                abs(pose[0] - prediction[0]) <= window + s.resolution
-                and abs(pose[1] - prediction[1]) <= window + s.resolution
-                and abs(wrap(pose[2] - prediction[2])) <= n_angles * step + step):
-            # the search vouches for its window only: a refinement that left it found a
-            # pose nothing compared with its neighbours
-            return MatchOutcome(prediction, False, score, "low score")
         return self._checked(pose, score, normal, prediction)
 
     def _checked(self, pose: np.ndarray, score: float, normal: np.ndarray,

@@ -25,8 +25,10 @@ class CorrectionSettings:
         sigma: fall-off of the likelihood around each point (Gaussian sigma).
         min_range, max_range: returns outside this band are not matched.
         voxel: points are thinned to keep consecutive ones at least this far apart.
-        fill_gap: submaps fill the wall between consecutive points closer than this
-            (0: points only), ``loop_fill_gap`` in the grids of the loop search.
+        fill_gap: submaps fill the wall between consecutive points on one surface closer
+            than this, at a step of ``min(resolution, sigma)`` (0: points only; a narrow
+            likelihood around lone dots sags between them and matching snaps onto the
+            dots), ``loop_fill_gap`` in the grids of the loop search.
         keyframe_distance, keyframe_angle, keyframe_seconds: a scan becomes a keyframe
             (a graph node, inserted into the submaps) when it moved this far, turned this
             much, or this long passed since the last keyframe (Cartographer's motion filter).
@@ -36,8 +38,6 @@ class CorrectionSettings:
             (half-widths); ``scan_only_window``, ``scan_only_angle`` without odometry.
         search_below: the correlative search runs only when refining the prediction alone
             scores below this (0: always search).
-        stay_in_window: a searched match whose refinement ends outside the search window
-            (one cell, one angular step of slack) is a failure.
         local_depth: levels of the active submaps' max pyramid for the local search
             (coarse to fine, exact; 0: an exhaustive search on the fine grid).
         w_occupied, w_translation, w_rotation: the refinement's weights (Cartographer's
@@ -46,10 +46,7 @@ class CorrectionSettings:
             falls back to the prediction (odometry) and the stretch is reported.
         fallback_min_score: a match that fails at the odometry's prediction is tried again
             at the last matched motion, in the wide window; that second match is taken only
-            when it scores at least this (a wide window finds something almost anywhere);
-            with ``fallback_only_stalled`` only while the odometry repeats its last pose
-            (a stall: elsewhere a scan that fails at a moving odometry's prediction is a
-            glitch, e.g. a stale scan, not a motion the odometry missed).
+            when it scores at least this (a wide window finds something almost anywhere).
         min_points: fewer valid points than this: no match attempted.
         min_constraint: a match whose weakest direction (smallest eigenvalue of the
             points' normal matrix, per point and cell²) is below this is degenerate (a
@@ -91,12 +88,12 @@ class CorrectionSettings:
 
     odometry: bool = True
     resolution: float = 0.05
-    sigma: float = 0.05
+    sigma: float = 0.025
     min_range: float = 0.1
     max_range: float = 30.0
     voxel: float = 0.05
-    fill_gap: float = 0.0
-    loop_fill_gap: float = 0.0
+    fill_gap: float = 0.15
+    loop_fill_gap: float = 0.15
     keyframe_distance: float = 0.2
     keyframe_angle: float = math.radians(2.0)
     keyframe_seconds: float = 5.0
@@ -107,13 +104,11 @@ class CorrectionSettings:
     scan_only_angle: float = math.radians(15.0)
     search_below: float = 0.6
     local_depth: int = 0
-    stay_in_window: bool = False
     w_occupied: float = 1.0
     w_translation: float = 1.0
     w_rotation: float = 1.0
     min_local_score: float = 0.25
-    fallback_min_score: float = 0.0
-    fallback_only_stalled: bool = False
+    fallback_min_score: float = 0.6
     min_points: int = 20
     min_constraint: float = 0.0
     loop_window: float = 7.0
