@@ -123,17 +123,18 @@ class LikelihoodGrid:
         self.sigma_cells = sigma / resolution
         self.radius = max(1, math.ceil(3.0 * self.sigma_cells))
         self.offset = (0, 0)  # (ox, oy): world cell index of field[0, 0]
-        self.levels = np.zeros((depth + 1, 0, 0), dtype=np.float32)
+        self.levels: NDArray[np.float32] = np.zeros((depth + 1, 0, 0), dtype=np.float32)
 
     @property
     def field(self) -> NDArray[np.float32]:
         """The likelihood per cell, ``(h, w)``."""
-        return self.levels[0]
+        field: NDArray[np.float32] = self.levels[0]
+        return field
 
     @property
     def empty(self) -> bool:
         """Whether no point was inserted yet."""
-        return self.levels[0].size == 0
+        return bool(self.levels[0].size == 0)
 
     def insert(self, world_points: NDArray[np.float64]) -> None:
         """Add points given in world metres, ``(n, 2)``."""
