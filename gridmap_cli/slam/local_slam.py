@@ -147,7 +147,8 @@ class LocalSlam:
         cells_window = math.ceil(window * inv_res)
         if s.local_depth > 0:
             # coarse to fine (Olson 2009): the max pyramid bounds every block of offsets,
-            # so the result is the exhaustive search's best at a fraction of the lookups
+            # so the result is the exhaustive search's best (off by default: at the local
+            # window the pyramid's upkeep costs more than the lookups it saves)
             a, dx, dy, found = bnb_search(grid.levels, cells, cells_window, 0.0)
         else:
             a, dx, dy, found = exhaustive_search(grid.field, cells, cells_window)
