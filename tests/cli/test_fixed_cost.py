@@ -62,11 +62,15 @@ def test_the_script_keeps_the_exit_status_of_bad_usage_and_bad_data(tmp_path: Pa
 
 
 def test_the_script_waits_for_a_thread_still_running() -> None:
-    code = ("import sys, threading, time\n"
+    # started just before main() (after the imports), sleeping long enough that the
+    # version is printed first even on a loaded machine
+    late = ("import threading, time\n"
             "def late():\n"
-            "    time.sleep(0.3)\n"
+            "    time.sleep(1.0)\n"
             "    print('thread done', flush=True)\n"
-            "threading.Thread(target=late).start()\n") + _SCRIPT_END
+            "threading.Thread(target=late).start()\n")
+    code = _SCRIPT_END.replace("\nmain()\n", "\n" + late + "main()\n")
+    assert code != _SCRIPT_END
     proc = _python(code, "--version")
     assert proc.returncode == 0
     assert proc.stdout == f"gridmap, version {__version__}\nthread done\n"
