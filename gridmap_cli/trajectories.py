@@ -142,7 +142,12 @@ def read_trajectory_csv(path: str | Path) -> Iterator[tuple[int, Pose2D]]:
             line does not hold an integer stamp and three finite numbers; the message
             names the file and the line.
     """
-    source = Path(path)
+    for _number, stamp_ns, pose in _csv_rows(Path(path)):
+        yield stamp_ns, pose
+
+
+def _csv_rows(source: Path) -> Iterator[tuple[int, int, Pose2D]]:
+    """:func:`read_trajectory_csv`'s samples with their line numbers in the file."""
     try:
         handle = open(source, encoding="utf-8-sig", newline="")  # noqa: SIM115
     except OSError as err:
@@ -186,7 +191,7 @@ def read_trajectory_csv(path: str | Path) -> Iterator[tuple[int, Pose2D]]:
                             f"got {quoted(text)}"
                         )
                     values.append(value)
-                yield stamp_ns, Pose2D(values[0], values[1], values[2])
+                yield number, stamp_ns, Pose2D(values[0], values[1], values[2])
             if not header_seen:
                 raise InputError(f"{source}: empty trajectory file (no {HEADER!r} header)")
         except UnicodeDecodeError as err:
@@ -239,7 +244,12 @@ def read_tum(path: str | Path) -> Iterator[tuple[int, Transform3D]]:
         InputError: unreadable file, a line without 8 numbers, non-finite values, a zero
             quaternion, or a stamp earlier than the previous one (with file and line).
     """
-    source = Path(path)
+    for _number, stamp, transform in _tum_rows(Path(path), ordered=True):
+        yield stamp, transform
+
+
+def _tum_rows(source: Path, *, ordered: bool) -> Iterator[tuple[int, int, Transform3D]]:
+    """:func:`read_tum`'s samples with their line numbers; ``ordered``: refuse a step back."""
     try:
         handle = open(source, encoding="utf-8-sig")  # noqa: SIM115
     except OSError as err:
@@ -266,7 +276,7 @@ def read_tum(path: str | Path) -> Iterator[tuple[int, Transform3D]]:
                     ) from None
                 if not all(math.isfinite(v) for v in values):
                     raise InputError(f"{where}: non-finite value in {line[:80]!r}")
-                if previous is not None and stamp < previous:
+                if ordered and previous is not None and stamp < previous:
                     raise InputError(
                         f"{where}: stamps must not decrease: {fields[0]} s comes after "
                         f"{previous / 1e9:.9f} s"
@@ -279,7 +289,7 @@ def read_tum(path: str | Path) -> Iterator[tuple[int, Transform3D]]:
                     )
                 except PoseError as err:
                     raise InputError(str(err)) from None
-                yield stamp, transform
+                yield number, stamp, transform
         except UnicodeDecodeError as err:
             raise InputError(f"{source}: not a UTF-8 text file: {err}") from err
 
@@ -294,6 +304,30 @@ def _checked_csv(path: Path) -> Iterator[tuple[int, Pose2D]]:
             )
         previous = stamp
         yield stamp, pose
+
+
+def first_step_back(path: str | Path) -> tuple[int, int, int] | None:
+    """Where a trajectory's stamps first go back in time: ``(line, stamp_ns, previous_ns)``.
+
+    None when they never decrease. Such a file is several runs one after the other (a
+    corrected build's ``PREFIX.trajectory.csv`` of robots recorded at the same time): it
+    can pose one of them, not several logs (each would be posed by the first run).
+
+    Raises:
+        InputError: as :func:`read_trajectory` (an unreadable or malformed file).
+    """
+    source = Path(path)
+    rows: Iterator[tuple[int, int, object]]
+    if detect_trajectory_format(source) == "csv":
+        rows = _csv_rows(source)
+    else:
+        rows = _tum_rows(source, ordered=False)
+    previous: int | None = None
+    for number, stamp, _pose in rows:
+        if previous is not None and stamp < previous:
+            return number, stamp, previous
+        previous = stamp
+    return None
 
 
 def read_trajectory(path: str | Path) -> Iterator[TrajectorySample]:

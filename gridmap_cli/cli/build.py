@@ -140,9 +140,12 @@ _pose_options = option_group(
     click.option("--end", "end_s", type=float, default=None, metavar="SECONDS",
                  help="Use scans up to this many seconds after each log's first scan."),
     click.option("--trajectory", type=click.Path(path_type=Path, dir_okay=False),
-                 default=None,
-                 help="Trajectory file replacing the log's poses (TUM, or a build's "
-                      "PREFIX.trajectory.csv)."),
+                 multiple=True, metavar="FILE",
+                 help="Trajectory file replacing the logs' poses (TUM, or a build's "
+                      "PREFIX.trajectory.csv): once for all logs (one run; its stamps "
+                      "must not go back), or once per log, in the order of the logs "
+                      "(robots recorded at the same time: a corrected build's "
+                      "PREFIX.<log stem>.trajectory.csv files)."),
     click.option("--pose", "fixed_pose", type=PoseType(), default=None,
                  help="One fixed pose for every scan (a scanner on a tripod)."),
     click.option("--max-gap", default=0.5, type=float,
@@ -160,7 +163,8 @@ _correct_option = click.option(
          "joined into the first log's frame by loop closures where they overlap (a log "
          "that cannot be joined keeps its own poses, with a warning); each log's "
          "trajectory in PREFIX.<log stem>.trajectory.csv/.tum. Not with --trajectory, "
-         "--pose or --workers/--scheduler: rebuild from PREFIX.trajectory.csv for those.")
+         "--pose or --workers/--scheduler: rebuild from the trajectories for those (one "
+         "--trajectory PREFIX.<log stem>.trajectory.csv per log).")
 """--correct: pose correction before the map (build only; export replays the log's poses)."""
 
 
@@ -196,8 +200,8 @@ def build(
     # poses and the time window
     sensor_offset: Pose2D | None, odom_topic: str | None, pose_source: str,
     fixed_frame: str | None, base_frame: str | None, start_s: float | None,
-    end_s: float | None, trajectory: Path | None, fixed_pose: Pose2D | None, max_gap: float,
-    correct: bool, quiet: bool, as_json: bool, parallel: Parallel,
+    end_s: float | None, trajectory: tuple[Path, ...], fixed_pose: Pose2D | None,
+    max_gap: float, correct: bool, quiet: bool, as_json: bool, parallel: Parallel,
 ) -> None:
     """Build an occupancy-grid map from one or more laser-scan logs.
 
@@ -217,6 +221,9 @@ def build(
       gridmap build sample_logs/building.mcap sample_logs/building.bag --workers 2 -o /tmp/two
       gridmap build sample_logs/building.bag --correct -o /tmp/corrected
       gridmap build sample_logs/building.bag sample_logs/building.mcap --correct -o /tmp/joined
+      gridmap build sample_logs/building.bag sample_logs/building.mcap -r 0.1 -o /tmp/coarse \\
+        --trajectory /tmp/joined.building.trajectory.csv \\
+        --trajectory /tmp/joined.building.trajectory.csv
     """
     settings = _correction(correct, parallel)
     kernel = _kernel(logs, parallel)  # first: a helper loads the kernel during the imports
@@ -232,6 +239,7 @@ def build(
             sensor_offset=sensor_offset, odom_topic=odom_topic, pose_source=pose_source,
             fixed_frame=fixed_frame, base_frame=base_frame, start_s=start_s, end_s=end_s,
             trajectory=trajectory, fixed_pose=fixed_pose, max_gap=max_gap,
+            log_count=len(logs),
         )
         model = ModelSettings(
             accuracy=accuracy, hit=p_hit, miss=p_miss, clamp=clamp,
@@ -303,16 +311,28 @@ def log_settings(
     scan_topics: tuple[tuple[str, float | None], ...], carmen_angles: str, skip_bad: bool,
     sensor_offset: Pose2D | None, odom_topic: str | None, pose_source: str,
     fixed_frame: str | None, base_frame: str | None, start_s: float | None,
-    end_s: float | None, trajectory: Path | None, fixed_pose: Pose2D | None, max_gap: float,
+    end_s: float | None, trajectory: tuple[Path, ...], fixed_pose: Pose2D | None,
+    max_gap: float, log_count: int,
 ) -> dict[str, Any]:
     """How to read the logs and pose their scans: the reading and pose options as settings.
 
     ``build_map``'s ``format_name``, ``read_options``, ``poses`` and ``window``; ``export``
-    reads its logs with the same options. The settings check the values.
+    reads its logs with the same options. The settings check the values. ``--trajectory``
+    given once is one file for all ``log_count`` logs, given several times one per log.
+
+    Raises:
+        ParameterError: a bad value, or several ``--trajectory`` not one per log.
     """
     from gridmap_cli.mapping.settings import PoseSettings, TimeWindow
     from gridmap_cli.readers.base import ReadOptions
 
+    poses = PoseSettings(
+        source=pose_source, fixed_frame=fixed_frame, base_frame=base_frame,
+        trajectory=trajectory[0] if len(trajectory) == 1 else None,
+        trajectories=trajectory if len(trajectory) > 1 else (), fixed_pose=fixed_pose,
+        sensor_offset=sensor_offset, max_gap_s=max_gap, odom_topic=odom_topic,
+    )
+    poses.check_log_count(log_count)
     return {
         "format_name": format_name,
         "read_options": ReadOptions(
@@ -320,10 +340,6 @@ def log_settings(
             scan_topics=tuple(topic for topic, _accuracy in scan_topics),
             carmen_angles=carmen_angles, skip_bad=skip_bad,
         ),
-        "poses": PoseSettings(
-            source=pose_source, fixed_frame=fixed_frame, base_frame=base_frame,
-            trajectory=trajectory, fixed_pose=fixed_pose, sensor_offset=sensor_offset,
-            max_gap_s=max_gap, odom_topic=odom_topic,
-        ),
+        "poses": poses,
         "window": TimeWindow.from_seconds(start_s, end_s, relative=True),
     }

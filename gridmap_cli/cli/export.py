@@ -101,7 +101,7 @@ def export(ctx: click.Context, map_path: Path, output: Path, logs: tuple[Path, .
 
             stats = BuildStats()
             scans = replay_scans(list(logs), stats=stats, on_progress=progress.update,
-                                 **log_settings(**options))
+                                 **log_settings(**options, log_count=len(logs)))
         else:
             progress.stage(f"writing {target}")
         with output_dir(target.parent):

@@ -35,6 +35,7 @@ from gridmap_cli.mapping.insertion import Trajectory
 from gridmap_cli.mapping.kernel_process import usable_cpus
 from gridmap_cli.mapping.parts import BuildJob, Part, PartResult, combine, plan_parts, raise_failure
 from gridmap_cli.mapping.pipeline import BuildResult, check_observed
+from gridmap_cli.mapping.planning import check_trajectories
 
 if TYPE_CHECKING:  # distributed is imported only for a cluster (the dask extra)
     from distributed import Client, LocalCluster
@@ -141,6 +142,7 @@ def build_parallel(
         raise ParameterError(f"--worker-timeout must be more than 0 s, got {worker_timeout}")
     started = time.perf_counter()
     job = BuildJob(**{k: v for k, v in settings.items() if v is not None})
+    check_trajectories(job.poses, len(logs))
     paths = [Path(p) for p in logs]
     rerun: tuple[int, dict[str, int]] = (0, {})
     parts: list[Part] | None
@@ -151,9 +153,10 @@ def build_parallel(
         job = replace(job, kernel=part_kernel(workers, scheduler))
         if scheduler is not None:  # its workers may run in another folder
             paths = [path.absolute() for path in paths]
-            if job.poses.trajectory is not None:
-                job = replace(job, poses=replace(job.poses,
-                                                 trajectory=job.poses.trajectory.absolute()))
+            if job.poses.trajectory is not None or job.poses.trajectories:
+                job = replace(job, poses=replace(
+                    job.poses, trajectories=tuple(p.absolute() for p in job.poses.trajectories),
+                    trajectory=job.poses.trajectory and job.poses.trajectory.absolute()))
         # A local cluster's size is known: plan first, so that its workers, forked after,
         # find the readers imported (planning opens every log).
         parts = plan_parts(paths, job, workers) if scheduler is None and workers else None

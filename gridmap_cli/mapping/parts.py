@@ -88,6 +88,8 @@ class Part:
         scans_ns: header stamps ``[start, end)`` of the scans used; None is unbounded.
         read_ns: log-time window to read (:attr:`ReadOptions.log_window_ns`); None: all.
         window_text: ``window K of N, A-B s`` (seconds from the log's start), for messages.
+        log_number: the log's position among the build's logs, from 0 (its own
+            trajectory when there is one per log: :meth:`PoseSettings.for_log`).
     """
 
     index: int
@@ -96,6 +98,7 @@ class Part:
     scans_ns: tuple[int | None, int | None] = (None, None)
     read_ns: tuple[int, int] | None = None
     window_text: str = ""
+    log_number: int = 0
 
     def label(self) -> str:
         """``run.bag`` or ``run.bag (window 2 of 5, 600-1200 s)``, for messages."""
@@ -144,8 +147,9 @@ def plan_parts(logs: list[Path], job: BuildJob, workers: int) -> list[Part]:
             break
         counts[best] += 1
     parts: list[Part] = []
-    for log, span, count in zip(logs, spans, counts, strict=True):
-        parts.extend(_windows(Path(log), span, count, len(parts)))
+    for number, (log, span, count) in enumerate(zip(logs, spans, counts, strict=True)):
+        parts.extend(replace(part, log_number=number)
+                     for part in _windows(Path(log), span, count, len(parts)))
     return parts
 
 
@@ -195,7 +199,7 @@ def run_part(part: Part, job: BuildJob) -> PartResult:
         result = _run(part, job)
     except GridmapError as err:
         message = str(err)
-        missing = [path for path in (part.log, job.poses.trajectory)
+        missing = [path for path in (part.log, job.poses.for_log(part.log_number).trajectory)
                    if path is not None and not path.exists()]
         if missing:
             message = (f"{missing[0]}: cannot be opened on worker {worker} (with --scheduler, "
@@ -223,7 +227,7 @@ def _run(part: Part, job: BuildJob) -> PartResult:
     read_options = replace(job.read_options, log_window_ns=part.read_ns)
     try:
         with short_switch_interval(), open_log(part.log, read_options, job.format_name) as reader:
-            plan = plan_log(reader, job.poses, read_options)
+            plan = plan_log(reader, job.poses.for_log(part.log_number), read_options)
             if part.first_of_log:
                 stats.pose_sources.append(f"{part.log.name}: {plan.describe()}")
                 stats.logs = 1

@@ -40,7 +40,13 @@ from gridmap_cli.mapping.correction import (
 from gridmap_cli.mapping.insertion import BatchInserter, Trajectory, short_switch_interval
 from gridmap_cli.mapping.kernel_process import KernelProcess, choose_kernel
 from gridmap_cli.mapping.memory import check_map_memory, growth_budget
-from gridmap_cli.mapping.planning import LogPlan, plan_log, reporting, scan_filter
+from gridmap_cli.mapping.planning import (
+    LogPlan,
+    check_trajectories,
+    plan_log,
+    reporting,
+    scan_filter,
+)
 from gridmap_cli.mapping.settings import (
     BuildStats,
     Extents,
@@ -237,6 +243,7 @@ def build_map(
         raise ParameterError("no log given")
     if correct is not None:
         check_correction(logs, poses)
+    check_trajectories(poses, len(logs))
     started = time.perf_counter()
     models = _sensor_models(model)
     if extents.size is not None:
@@ -275,7 +282,7 @@ def build_map(
                 stats.log_name, stats.log_number, stats.read = path.name, number, None
                 with open_log(path, read_options, format_name) as reader:
                     if correct is None:
-                        plan = plan_log(reader, poses, read_options)
+                        plan = plan_log(reader, poses.for_log(number - 1), read_options)
                         stats.pose_sources.append(f"{path.name}: {plan.describe()}")
                     elif joint is not None:
                         corrected = joint.logs[number - 1]

@@ -104,6 +104,35 @@ class TrajectoryFile:
         return read_trajectory(self.path)
 
 
+def check_trajectories(poses: PoseSettings, log_count: int) -> None:
+    """Refuse trajectory files that would pose the logs of a build wrongly, before reading.
+
+    Per-log trajectories must be one per log. One file for several logs must be one run
+    (stamps never going back): a corrected build's ``PREFIX.trajectory.csv`` of robots
+    recorded at the same time holds their runs one after the other, and each log would be
+    posed from the first run at its stamps, a wrong map with no error. One log may take
+    such a file (the run at its stamps is the first one's).
+
+    Raises:
+        ParameterError: the count is wrong, or the one file's stamps go back (the message
+            names the file and line and says to pass one ``--trajectory`` per log).
+        InputError: the file is not a trajectory, or cannot be read.
+    """
+    from gridmap_cli.trajectories import first_step_back
+
+    poses.check_log_count(log_count)
+    if poses.trajectory is None or log_count < 2:
+        return
+    step = first_step_back(poses.trajectory)
+    if step is not None:
+        line, stamp, previous = step
+        raise ParameterError(
+            f"{poses.trajectory}: line {line}: time goes back ({stamp} ns after {previous} "
+            f"ns): several runs one after the other (robots recorded at the same time) "
+            f"cannot pose {log_count} logs from one file; pass one --trajectory per log, "
+            "in the order of the logs (a corrected build's PREFIX.<log stem>.trajectory.csv)")
+
+
 @dataclass(frozen=True)
 class LogPlan:
     """How one log is read, decided before its events are: the pose source and its inputs.
@@ -186,9 +215,14 @@ def plan_log(reader: LogReader, poses: PoseSettings, options: ReadOptions) -> Lo
         PoseError: no source gives poses (the message says how to give them).
         InputError: several odometry topics and none chosen, or the first scan cannot be
             read (the error a read would stop with).
-        ParameterError: ``--pose-source trajectory`` without a trajectory file.
+        ParameterError: ``--pose-source trajectory`` without a trajectory file, or
+            ``poses`` with per-log trajectories (give :meth:`PoseSettings.for_log`'s).
     """
     from gridmap_cli.core.pose_resolver import choose_pose_source
+
+    if poses.trajectories:
+        raise ParameterError(f"{reader.path}: plan_log takes one log's pose settings "
+                             "(PoseSettings.for_log), not one trajectory per log")
 
     source, fixed_frame, odom_topic = poses.source, poses.fixed_frame, poses.odom_topic
     note = ""

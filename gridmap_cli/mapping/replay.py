@@ -21,7 +21,7 @@ from typing import NamedTuple
 from gridmap_cli.core.records import LogEvent, PosedScan, Scan
 from gridmap_cli.errors import ParameterError
 from gridmap_cli.mapping.pipeline import posed_scans
-from gridmap_cli.mapping.planning import plan_log
+from gridmap_cli.mapping.planning import check_trajectories, plan_log
 from gridmap_cli.mapping.settings import BuildStats, PoseSettings, ProgressCallback, TimeWindow
 from gridmap_cli.readers.base import ReadOptions, ReadProgress
 from gridmap_cli.readers.registry import open_log
@@ -59,6 +59,7 @@ def replay_scans(
         raise ParameterError("no log given")
     read_options = read_options or ReadOptions()
     poses = poses or PoseSettings()
+    check_trajectories(poses, len(paths))
     stats = stats if stats is not None else BuildStats()
     stats.log_count = len(paths)
     with contextlib.ExitStack() as stack:
@@ -78,7 +79,7 @@ def _one_log(
 ) -> Iterator[tuple[int, int, int, ReplayedScan]]:
     """The posed scans of one log as ``(stamp, log number, order, scan)``, to merge."""
     reader = stack.enter_context(open_log(path, read_options, format_name))
-    plan = plan_log(reader, poses, read_options)
+    plan = plan_log(reader, poses.for_log(number), read_options)
     stats.pose_sources.append(f"{path.name}: {plan.describe()}")
 
     def report(progress: ReadProgress | None) -> None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
@@ -69,9 +69,15 @@ class PoseSettings:
     (``fixed``, ``trajectory``, ``tf``, ``odom``): with ``source="auto"`` that source is
     taken, and an explicit ``source`` they contradict is refused, never silently replaced.
 
+    ``trajectory`` is one file for every log of a build (one robot's run, its stamps
+    increasing across the logs); ``trajectories`` is one file per log, in the order of the
+    logs (several robots recorded at the same time: a corrected build's
+    ``PREFIX.<log stem>.trajectory.csv`` files). :meth:`for_log` gives one log's settings.
+
     Raises:
-        ParameterError: an unknown source, options that choose different sources, a pose
-            far beyond any map, or a gap that is not a positive number of seconds.
+        ParameterError: an unknown source, options that choose different sources, both
+            ``trajectory`` and ``trajectories``, a pose far beyond any map, or a gap that
+            is not a positive number of seconds.
     """
 
     source: str = "auto"
@@ -82,15 +88,20 @@ class PoseSettings:
     sensor_offset: Pose2D | None = None
     max_gap_s: float = 0.5
     odom_topic: str | None = None
+    trajectories: tuple[Path, ...] = ()
 
     def __post_init__(self) -> None:
         if self.trajectory is not None:
             object.__setattr__(self, "trajectory", Path(self.trajectory))
+        object.__setattr__(self, "trajectories", tuple(Path(p) for p in self.trajectories))
+        if self.trajectories and self.trajectory is not None:
+            raise ParameterError("give one trajectory for every log or one per log, not both")
         if self.source not in POSE_SOURCE_CHOICES:
             raise ParameterError(f"unknown pose source {self.source!r}; known sources: "
                                  f"{', '.join(POSE_SOURCE_CHOICES)}")
         implied = [(source, flag) for name, source, flag in _IMPLIED_SOURCES
-                   if getattr(self, name) is not None]
+                   if getattr(self, name) is not None
+                   or (name == "trajectory" and self.trajectories)]
         if len(implied) > 1:
             shown = " and ".join(sorted(flag for _source, flag in implied))
             raise ParameterError(f"{shown} choose different pose sources; give one")
@@ -105,6 +116,24 @@ class PoseSettings:
                 _check_point(name, pose.x, pose.y, pose.yaw)
         check_number("the longest pose gap (--max-gap)", self.max_gap_s, high=LARGEST_SECONDS,
                      low_open=True)
+
+    def for_log(self, index: int) -> PoseSettings:
+        """The settings of the build's log number ``index`` (from 0): its own trajectory."""
+        if not self.trajectories:
+            return self
+        return replace(self, trajectory=self.trajectories[index], trajectories=())
+
+    def check_log_count(self, count: int) -> None:
+        """Refuse per-log trajectories that are not one for each of ``count`` logs.
+
+        Raises:
+            ParameterError: as many trajectories as logs, or one, are needed.
+        """
+        if self.trajectories and len(self.trajectories) != count:
+            raise ParameterError(
+                f"{len(self.trajectories)} trajectories (--trajectory) for {count} "
+                f"log{'' if count == 1 else 's'}: give one for every log or one per log, "
+                "in the order of the logs")
 
 
 @dataclass(frozen=True)
