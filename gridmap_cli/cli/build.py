@@ -221,9 +221,6 @@ def build(
       gridmap build sample_logs/building.mcap sample_logs/building.bag --workers 2 -o /tmp/two
       gridmap build sample_logs/building.bag --correct -o /tmp/corrected
       gridmap build sample_logs/building.bag sample_logs/building.mcap --correct -o /tmp/joined
-      gridmap build sample_logs/building.bag sample_logs/building.mcap -r 0.1 -o /tmp/coarse \\
-        --trajectory /tmp/joined.building.trajectory.csv \\
-        --trajectory /tmp/joined.building.trajectory.csv
     """
     settings = _correction(correct, parallel)
     kernel = _kernel(logs, parallel)  # first: a helper loads the kernel during the imports
