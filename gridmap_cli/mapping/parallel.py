@@ -142,7 +142,7 @@ def build_parallel(
         raise ParameterError(f"--worker-timeout must be more than 0 s, got {worker_timeout}")
     started = time.perf_counter()
     job = BuildJob(**{k: v for k, v in settings.items() if v is not None})
-    check_trajectories(job.poses, len(logs))
+    trajectory_warning = check_trajectories(job.poses, len(logs))
     paths = [Path(p) for p in logs]
     rerun: tuple[int, dict[str, int]] = (0, {})
     parts: list[Part] | None
@@ -169,6 +169,8 @@ def build_parallel(
             result, rerun = _run_dask(client, parts, job, watch)
     raise_failure(result)
     built = _finish(result, job, paths, started)
+    if trajectory_warning:
+        built.stats.warnings.insert(0, trajectory_warning)
     built.run_again, built.run_again_because = rerun
     return built
 

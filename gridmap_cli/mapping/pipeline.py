@@ -243,7 +243,7 @@ def build_map(
         raise ParameterError("no log given")
     if correct is not None:
         check_correction(logs, poses)
-    check_trajectories(poses, len(logs))
+    trajectory_warning = check_trajectories(poses, len(logs))
     started = time.perf_counter()
     models = _sensor_models(model)
     if extents.size is not None:
@@ -264,6 +264,8 @@ def build_map(
     inserter = BatchInserter(new_grid, models, model, on_progress, where)
     stats = inserter.stats
     stats.log_count = len(logs)
+    if trajectory_warning:
+        stats.warnings.append(trajectory_warning)
     corrections: list[LogCorrection] = []
 
     def report(progress: ReadProgress | None) -> None:

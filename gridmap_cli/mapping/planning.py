@@ -104,33 +104,43 @@ class TrajectoryFile:
         return read_trajectory(self.path)
 
 
-def check_trajectories(poses: PoseSettings, log_count: int) -> None:
+def check_trajectories(poses: PoseSettings, log_count: int) -> str | None:
     """Refuse trajectory files that would pose the logs of a build wrongly, before reading.
 
     Per-log trajectories must be one per log. One file for several logs must be one run
     (stamps never going back): a corrected build's ``PREFIX.trajectory.csv`` of robots
     recorded at the same time holds their runs one after the other, and each log would be
     posed from the first run at its stamps, a wrong map with no error. One log may take
-    such a file (the run at its stamps is the first one's).
+    such a file (the first robot's log rebuilt from it), with the warning returned: it is
+    posed from the first run, right only if it is the first robot's.
+
+    Returns:
+        The warning for one log posed from a file of several runs, else None.
 
     Raises:
-        ParameterError: the count is wrong, or the one file's stamps go back (the message
-            names the file and line and says to pass one ``--trajectory`` per log).
+        ParameterError: the count is wrong, or the one file's stamps go back for several
+            logs (the message names the file and line and says to pass one
+            ``--trajectory`` per log).
         InputError: the file is not a trajectory, or cannot be read.
     """
     from gridmap_cli.trajectories import first_step_back
 
     poses.check_log_count(log_count)
-    if poses.trajectory is None or log_count < 2:
-        return
+    if poses.trajectory is None:
+        return None
     step = first_step_back(poses.trajectory)
-    if step is not None:
-        line, stamp, previous = step
-        raise ParameterError(
-            f"{poses.trajectory}: line {line}: time goes back ({stamp} ns after {previous} "
-            f"ns): several runs one after the other (robots recorded at the same time) "
-            f"cannot pose {log_count} logs from one file; pass one --trajectory per log, "
-            "in the order of the logs (a corrected build's PREFIX.<log stem>.trajectory.csv)")
+    if step is None:
+        return None
+    line, stamp, previous = step
+    where = f"{poses.trajectory}: line {line}: time goes back ({stamp} ns after {previous} ns)"
+    if log_count == 1:
+        return (f"{where}: several runs one after the other; the log is posed from the "
+                "first run at its stamps (another robot's log needs its own "
+                "PREFIX.<log stem>.trajectory.csv)")
+    raise ParameterError(
+        f"{where}: several runs one after the other (robots recorded at the same time) "
+        f"cannot pose {log_count} logs from one file; pass one --trajectory per log, "
+        "in the order of the logs (a corrected build's PREFIX.<log stem>.trajectory.csv)")
 
 
 @dataclass(frozen=True)

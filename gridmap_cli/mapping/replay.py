@@ -59,8 +59,10 @@ def replay_scans(
         raise ParameterError("no log given")
     read_options = read_options or ReadOptions()
     poses = poses or PoseSettings()
-    check_trajectories(poses, len(paths))
+    trajectory_warning = check_trajectories(poses, len(paths))
     stats = stats if stats is not None else BuildStats()
+    if trajectory_warning:
+        stats.warnings.append(trajectory_warning)
     stats.log_count = len(paths)
     with contextlib.ExitStack() as stack:
         streams = [

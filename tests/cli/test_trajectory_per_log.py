@@ -100,8 +100,12 @@ def test_one_file_of_two_runs_for_two_logs_is_refused(two_robots, tmp_path: Path
     assert "pass one --trajectory per log" in line
     assert "PREFIX.<log stem>.trajectory.csv" in line
     assert not list(tmp_path.glob("wrong.*"))
-    # one log may take it: the run at its stamps is the first one's
-    ok(run("build", log_a, "--trajectory", combined, "-q", "-o", tmp_path / "one"))
+    # one log may take it (the first robot's log), with a warning: it is posed from the
+    # first run, wrong for the second robot's log
+    for log in (log_a, log_b):
+        result = ok(run("build", log, "--trajectory", combined, "-o", tmp_path / "one"))
+        assert (f"warning: {combined}: line {N_SCANS + 2}: time goes back" in result.stderr)
+        assert "posed from the first run" in result.stderr
 
 
 @pytest.mark.parametrize("count", [2, 3])
@@ -131,9 +135,12 @@ def test_export_pairs_the_trajectories_with_its_logs(two_robots, tmp_path: Path)
 def test_one_run_split_into_consecutive_logs_keeps_one_file(tmp_path: Path) -> None:
     run_file = tmp_path / "run.csv"
     run_file.write_text(HEADER + "1,0.0,0.0,0.0\n2,1.0,0.0,0.0\n2,1.0,0.5,0.0\n3,2.0,0.0,0.0\n")
-    check_trajectories(PoseSettings(trajectory=run_file), 2)  # equal stamps are no step back
+    # equal stamps are no step back
+    assert check_trajectories(PoseSettings(trajectory=run_file), 2) is None
     tum = tmp_path / "run.tum"
     tum.write_text("# t x y z qx qy qz qw\n1.0 0 0 0 0 0 0 1\n\n0.5 1 0 0 0 0 0 1\n")
     with pytest.raises(ParameterError, match=rf"{tum}: line 4: time goes back"):
         check_trajectories(PoseSettings(trajectory=tum), 2)
-    check_trajectories(PoseSettings(trajectory=tum), 1)
+    assert "posed from the first run" in (check_trajectories(PoseSettings(trajectory=tum), 1)
+                                           or "")
+    assert check_trajectories(PoseSettings(trajectory=run_file), 1) is None
