@@ -18,6 +18,7 @@ docs/parallel.md). Nothing here imports Dask.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 from dataclasses import dataclass, field, replace
@@ -38,6 +39,7 @@ from gridmap_cli.mapping.settings import (
     TimeWindow,
 )
 from gridmap_cli.readers.base import ReadOptions
+from gridmap_cli.readers.container import ContainerReader
 from gridmap_cli.readers.registry import open_log
 
 HISTORY_NS = 10 * 10**9
@@ -163,14 +165,15 @@ def _span(log: Path, job: BuildJob) -> tuple[int, int] | None:
         return None
     try:
         with open_log(log, job.read_options, job.format_name) as reader:
-            if reader.format_name not in WINDOWED_FORMATS:
+            if reader.format_name not in WINDOWED_FORMATS or not isinstance(reader,
+                                                                             ContainerReader):
                 return None
-            info = reader.describe()
+            span = reader.span()  # the index's: no message decoded here
     except GridmapError:
         return None  # the part itself reports it, from the worker
-    if info.start_ns is None or info.end_ns is None or info.end_ns - info.start_ns < PART_MIN_NS:
+    if span is None or span[1] - span[0] < PART_MIN_NS:
         return None
-    return int(info.start_ns), int(info.end_ns)
+    return int(span[0]), int(span[1])
 
 
 def _windows(log: Path, span: tuple[int, int] | None, count: int, first: int) -> list[Part]:
@@ -225,8 +228,11 @@ def _run(part: Part, job: BuildJob) -> PartResult:
     inserter = BatchInserter(lambda: grid, models, job.model, None, job.kernel)
     stats = inserter.stats
     read_options = replace(job.read_options, log_window_ns=part.read_ns)
+    # The short GIL switch interval serves a kernel thread; inline, it only makes the
+    # part trade the GIL with the Dask worker's own threads every 50 us.
+    switching = short_switch_interval() if job.kernel != "inline" else contextlib.nullcontext()
     try:
-        with short_switch_interval(), open_log(part.log, read_options, job.format_name) as reader:
+        with switching, open_log(part.log, read_options, job.format_name) as reader:
             plan = plan_log(reader, job.poses.for_log(part.log_number), read_options)
             if part.first_of_log:
                 stats.pose_sources.append(f"{part.log.name}: {plan.describe()}")

@@ -2,15 +2,19 @@
 
 :class:`McapFile` is the :class:`~gridmap_cli.readers.container.Container` of one MCAP file,
 bare (:class:`McapReader`) or inside a rosbag2 directory. Reading uses the ``mcap`` library.
-With a readable summary section the indexed reader streams the chunks holding the wanted
-topics in log-time order. Without one (a file cut short, or written without a summary) the
-file is read linearly, one chunk at a time, the same way inside a rosbag2 directory as bare;
+With a readable summary section the chunks holding the wanted topics are streamed in
+log-time order through the chunk index (:mod:`.mcap_chunks`: mcap's summary and Chunk
+records, gridmap's loop over the Message records inside, in mcap's own order). Without one
+(a file cut short, or written without a summary) the file is read linearly, one chunk at a
+time, the same way inside a rosbag2 directory as bare;
 messages are re-ordered by log time through a small buffer flushed at each new chunk's start
 time (the library's own fallback would sort the whole file in memory). Every chunk's CRC is
 checked: a chunk that fails it is damage like a truncation (the read stops before it, with a
 warning).
 
-Decoding: CDR and ROS 1 messages with a rosbags typestore built from the embedded schemas
+Decoding: LaserScan, TFMessage and Odometry channels whose schema is the standard one are
+read from the raw little-endian CDR bytes (:mod:`.raw_cdr`), anything else, and any message
+the raw decoder refuses, with a rosbags typestore built from the embedded schemas
 (measured on the TurtleBot 4 MCAP, 2232 messages of /scan, /odom, /tf, /tf_static: rosbags
 0.07 s against 0.20 s for ``mcap_ros2``'s DecoderFactory, which also cannot read ros2idl);
 JSON with :func:`json.loads`.
@@ -32,9 +36,12 @@ from gridmap_cli.readers.container import (
     ContainerReader,
     Decoder,
     MessageStream,
+    RawConverter,
     describe_err,
 )
+from gridmap_cli.readers.mcap_chunks import indexed_messages
 from gridmap_cli.readers.message_types import normalize_msgtype
+from gridmap_cli.readers.raw_cdr import raw_converter
 from gridmap_cli.readers.typestore import bind, build_typestore
 
 if TYPE_CHECKING:  # mcap itself is imported when a file is read
@@ -138,10 +145,9 @@ class McapFile:
         """Raw messages of ``topics`` in log-time order, each with its channel's decoder."""
         streams = self._streams(topics)
         if self._summary is not None:
-            for _schema, channel, message in internals.indexed_messages(
-                self._file(), self._summary, topics, window
-            ):
-                yield streams[channel.id], message.data
+            for channel_id, data in indexed_messages(self._file(), self._summary, streams,
+                                                     window):
+                yield streams[channel_id], data
         else:
             start, end = window or (-1, 1 << 64)
             for channel_id, message in self._linear_messages(topics):
@@ -285,10 +291,12 @@ class McapFile:
             encoding = channel.message_encoding
             msgtype = self._channel_type(channel)
             decode: Decoder
+            raw: RawConverter | None = None
             if encoding == "json":
                 decode = json.loads
             elif encoding == "cdr" and store is not None:
                 decode = bind(store.deserialize_cdr, msgtype)
+                raw = raw_converter(store.fielddefs, msgtype)
             elif encoding == "ros1" and store is not None:
                 decode = bind(store.deserialize_ros1, msgtype)
             else:
@@ -296,7 +304,7 @@ class McapFile:
                     f"{self.label}: channel {excerpt(channel.topic)} uses message encoding "
                     f"{quoted(encoding)}, which gridmap cannot decode (cdr, ros1 or json)"
                 )
-            streams[channel.id] = MessageStream(channel.topic, msgtype, decode)
+            streams[channel.id] = MessageStream(channel.topic, msgtype, decode, raw)
         return streams
 
 

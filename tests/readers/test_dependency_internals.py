@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import inspect
+import os
 import struct
 from pathlib import Path
 
@@ -77,7 +78,7 @@ def test_rosbag1_private_names_exist() -> None:
     )
 
 
-def test_tolerant_reader_reads_a_bag_and_keeps_its_chunks(tmp_path: Path) -> None:
+def test_tolerant_reader_reads_a_bag(tmp_path: Path) -> None:
     path = write_bag(tmp_path / "run.bag")
     reader = internals.open_tolerant_bag1(path)
     try:
@@ -91,6 +92,35 @@ def test_tolerant_reader_reads_a_bag_and_keeps_its_chunks(tmp_path: Path) -> Non
     assert texts == [f"message {i}" for i in range(5)], revisit(
         "rosbags", "the ROS 1 reader subclass no longer reads a bag"
     )
+
+
+def test_rosbag1_index_chunks_and_records_for_gridmaps_own_walk(tmp_path: Path) -> None:
+    """What ros1_chunks takes from an open reader: index entries, chunk table, file, records."""
+    path = write_bag(tmp_path / "run.bag")
+    reader = internals.open_tolerant_bag1(path)
+    try:
+        (conn,) = reader.connections
+        entries = internals.bag1_message_index(reader, conn.id)
+        table = internals.bag1_chunk_table(reader)
+        fileno = internals.bag1_fileno(reader)
+        times = [time for time, _pos, _offset in entries]
+        assert times == [1_000_000_000 + i for i in range(5)], revisit(
+            "rosbags", "Reader.indexes no longer holds (time, chunk_pos, offset) entries")
+        texts = []
+        for time, chunk_pos, offset in entries:
+            datapos, datasize, decompress = table[chunk_pos]
+            chunk = decompress(os.pread(fileno, datasize, datapos))
+            conn_id, data = internals.bag1_read_record(chunk, offset, time)
+            assert conn_id == conn.id
+            texts.append(ROS1.deserialize_ros1(data, conn.msgtype).data)
+        assert texts == [f"message {i}" for i in range(5)], revisit(
+            "rosbags", "Reader.chunks or the message record layout changed")
+        with pytest.raises(AssertionError):  # the record's time is not the index's
+            internals.bag1_read_record(chunk, offset, time + 1)
+        assert "Got only 3 of requested 4 bytes" in str(
+            internals.bag1_reader_error("Got only 3 of requested 4 bytes."))
+    finally:
+        reader.close()
 
 
 def test_tolerant_reader_trusts_the_entry_count(tmp_path: Path) -> None:
@@ -185,25 +215,20 @@ def test_breakup_chunk_checks_the_crc(tmp_path: Path) -> None:
                 internals.chunk_records(chunks[0])
 
 
-def test_seeking_reader_takes_a_summary_already_read(tmp_path: Path) -> None:
+def test_chunk_read_reads_the_chunk_an_index_points_to(tmp_path: Path) -> None:
+    from mcap.data_stream import ReadDataStream
     from mcap.reader import SeekingReader
+    from mcap.records import Chunk
 
+    assert hasattr(Chunk, "read") and callable(ReadDataStream), revisit(
+        "mcap", "records.Chunk.read or data_stream.ReadDataStream is gone")
     path = write_mcap(tmp_path / "ok.mcap")
     with path.open("rb") as stream:
-        reader = SeekingReader(stream)
-        assert hasattr(reader, "_summary"), revisit("mcap", "SeekingReader._summary is gone")
-        summary = reader.get_summary()
-        got = [m.data for _s, _c, m in internals.indexed_messages(stream, summary, ["/t"])]
-    assert got == [b'{"i": 0}', b'{"i": 1}', b'{"i": 2}']
-    sentinel = object()
-    with path.open("rb") as stream:
-        reader = SeekingReader(stream)
-        reader._summary = sentinel
-        assert reader.get_summary() is sentinel, revisit(
-            "mcap", "SeekingReader.get_summary no longer returns the summary it holds"
-        )
-    bad = corrupt_chunk_crc(path)
-    with bad.open("rb") as stream:
         summary = SeekingReader(stream).get_summary()
-        with pytest.raises(ValueError, match="crc"):
-            list(internals.indexed_messages(stream, summary, ["/t"]))
+        assert summary is not None
+        (index,) = summary.chunk_indexes
+        chunk = internals.read_chunk(stream, index)
+    assert isinstance(chunk, Chunk), revisit("mcap", "Chunk.read no longer returns a Chunk")
+    assert (chunk.message_start_time, chunk.message_end_time) == (10, 12)
+    assert chunk.compression == "" and chunk.uncompressed_size == len(chunk.data)
+    assert b'{"i": 1}' in chunk.data
