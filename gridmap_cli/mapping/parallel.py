@@ -36,6 +36,7 @@ from gridmap_cli.mapping.insertion import Trajectory
 from gridmap_cli.mapping.kernel_process import usable_cpus
 from gridmap_cli.mapping.parts import BuildJob, Part, PartResult, combine, plan_parts, raise_failure
 from gridmap_cli.mapping.pipeline import BuildResult, check_observed
+from gridmap_cli.mapping.planning import check_trajectories
 from gridmap_cli.readers.registry import open_log
 
 if TYPE_CHECKING:  # distributed is imported only for a cluster (the dask extra)
@@ -143,6 +144,7 @@ def build_parallel(
         raise ParameterError(f"--worker-timeout must be more than 0 s, got {worker_timeout}")
     started = time.perf_counter()
     job = BuildJob(**{k: v for k, v in settings.items() if v is not None})
+    trajectory_warning = check_trajectories(job.poses, len(logs))
     paths = [Path(p) for p in logs]
     rerun: tuple[int, dict[str, int]] = (0, {})
     parts: list[Part] | None
@@ -153,9 +155,10 @@ def build_parallel(
         job = replace(job, kernel=part_kernel(workers, scheduler))
         if scheduler is not None:  # its workers may run in another folder
             paths = [path.absolute() for path in paths]
-            if job.poses.trajectory is not None:
-                job = replace(job, poses=replace(job.poses,
-                                                 trajectory=job.poses.trajectory.absolute()))
+            if job.poses.trajectory is not None or job.poses.trajectories:
+                job = replace(job, poses=replace(
+                    job.poses, trajectories=tuple(p.absolute() for p in job.poses.trajectories),
+                    trajectory=job.poses.trajectory and job.poses.trajectory.absolute()))
         # A local cluster's size is known: plan first, so that its workers, forked after,
         # find the readers imported (planning opens every log).
         parts = plan_parts(paths, job, workers) if scheduler is None and workers else None
@@ -170,6 +173,8 @@ def build_parallel(
             result, rerun = _run_dask(client, parts, job, watch)
     raise_failure(result)
     built = _finish(result, job, paths, started)
+    if trajectory_warning:
+        built.stats.warnings.insert(0, trajectory_warning)
     built.run_again, built.run_again_because = rerun
     return built
 
