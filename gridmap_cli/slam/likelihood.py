@@ -3,7 +3,7 @@
 A grid holds, per cell, ``max_p exp(-d(p)² / (2 σ²))`` over the points ``p`` inserted so
 far, with ``d`` the distance from the point to the cell centre: 1 on a wall, falling off
 within a few σ (Olson's blurred "rasterised lookup table"). Values only ever grow, so a
-point is inserted by raising the cells within ``3 σ`` of it (:func:`_splat`): no
+point is inserted by raising the cells within ``3 σ`` of it (:func:`_splat_levels`): no
 re-blurring of the whole grid per scan.
 
 The lattice is the world's: cell ``(i, j)`` covers ``[(ox + i) res, (ox + i + 1) res)`` in x
@@ -28,31 +28,15 @@ _GROW = 64  # cells added on each side beyond what is needed when a grid grows
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _splat(field: NDArray[np.float32], us: NDArray[np.float64], vs: NDArray[np.float64],
-           sigma_cells: float, radius: int) -> None:
-    """Raise the cells within ``radius`` of each lattice point ``(u, v)`` to its Gaussian."""
-    height, width = field.shape
-    inv = -0.5 / (sigma_cells * sigma_cells)
-    for k in range(us.shape[0]):
-        u, v = us[k], vs[k]
-        ci, cj = math.floor(u), math.floor(v)
-        for j in range(max(cj - radius, 0), min(cj + radius + 1, height)):
-            dv = j + 0.5 - v
-            for i in range(max(ci - radius, 0), min(ci + radius + 1, width)):
-                du = i + 0.5 - u
-                value = math.exp((du * du + dv * dv) * inv)
-                if value > field[j, i]:
-                    field[j, i] = value
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _splat_levels(levels: NDArray[np.float32], us: NDArray[np.float64],
                   vs: NDArray[np.float64], sigma_cells: float, radius: int) -> None:
-    """:func:`_splat` into ``levels[0]``, keeping the max pyramid above it exact.
+    """Raise the cells of ``levels[0]`` near each point ``(u, v)`` to its Gaussian.
 
-    Level ``d`` at ``(i, j)`` is the max of the fine cells ``[i, i + 2^d) x [j, j + 2^d)``,
-    so a fine cell raised to ``v`` raises to ``v`` the level-``d`` cells
-    ``(i - 2^d, i] x (j - 2^d, j]``: values only grow, so raising is the whole update.
+    The cells within ``radius`` of the point; the max pyramid above (levels 1 and up, if
+    any) is kept exact. Level ``d`` at ``(i, j)`` is the max of the fine cells
+    ``[i, i + 2^d) x [j, j + 2^d)``, so a fine cell raised to ``v`` raises to ``v`` the
+    level-``d`` cells ``(i - 2^d, i] x (j - 2^d, j]``: values only grow, so raising is the
+    whole update.
     """
     depth = levels.shape[0] - 1
     height, width = levels.shape[1], levels.shape[2]
@@ -146,10 +130,7 @@ class LikelihoodGrid:
         self._cover(int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
         us = np.ascontiguousarray(cells[:, 0] - self.offset[0])
         vs = np.ascontiguousarray(cells[:, 1] - self.offset[1])
-        if self.levels.shape[0] == 1:
-            _splat(self.levels[0], us, vs, self.sigma_cells, self.radius)
-        else:
-            _splat_levels(self.levels, us, vs, self.sigma_cells, self.radius)
+        _splat_levels(self.levels, us, vs, self.sigma_cells, self.radius)
 
     def _cover(self, i0: int, j0: int, i1: int, j1: int) -> None:
         """Grow the field so world cells ``[i0, i1) x [j0, j1)`` are inside it."""
