@@ -26,19 +26,18 @@ in a small cache, as the loop search does, so memory stays bounded.
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from gridmap_cli.slam.likelihood import max_pyramid
+from gridmap_cli.slam.likelihood import LikelihoodGrid, max_pyramid
 from gridmap_cli.slam.matching import bnb_search, point_cells, refine
 from gridmap_cli.slam.points import PointArray, angular_step
 from gridmap_cli.slam.poses import Pose, between, compose, inverse, wrap
 from gridmap_cli.slam.settings import CorrectionSettings
-from gridmap_cli.slam.submaps import Keyframes, Submap, build_grid
+from gridmap_cli.slam.submaps import FinishedSubmapGrids, Keyframes, Submap
 
 _CACHED = 8  # submaps whose padded pyramids are kept (about 6 MB each for a 15 m submap)
 
@@ -127,27 +126,22 @@ class SubmapSearch:
         self.settings = settings
         self.depth = depth
         self.searches = 0
-        self._cache: OrderedDict[int, _Searchable | None] = OrderedDict()
+        self._grids = FinishedSubmapGrids(
+            keyframes, submaps, settings.resolution, settings.sigma, settings.loop_fill_gap,
+            self._prepare, _CACHED)
+
+    def _prepare(self, grid: LikelihoodGrid) -> _Searchable | None:
+        """The field, padded so the pyramid's bound holds at its low edges (None if empty)."""
+        if grid.empty:
+            return None
+        pad = (1 << self.depth) - 1
+        padded = np.zeros((grid.field.shape[0] + pad, grid.field.shape[1] + pad),
+                          dtype=np.float32)
+        padded[pad:, pad:] = grid.field
+        return _Searchable(grid.field, max_pyramid(padded, self.depth), grid.offset, pad)
 
     def _searchable(self, number: int) -> _Searchable | None:
-        if number in self._cache:
-            self._cache.move_to_end(number)
-            return self._cache[number]
-        s = self.settings
-        submap = self.submaps[number]
-        grid = build_grid(self.keyframes, submap.first, submap.last, s.resolution, s.sigma,
-                          s.loop_fill_gap)
-        found = None
-        if not grid.empty:
-            pad = (1 << self.depth) - 1
-            padded = np.zeros((grid.field.shape[0] + pad, grid.field.shape[1] + pad),
-                              dtype=np.float32)
-            padded[pad:, pad:] = grid.field
-            found = _Searchable(grid.field, max_pyramid(padded, self.depth), grid.offset, pad)
-        self._cache[number] = found
-        if len(self._cache) > _CACHED:
-            self._cache.popitem(last=False)
-        return found
+        return self._grids[number]
 
     def search(self, number: int, points: PointArray, min_score: float,
                most: int = GlobalSearchSettings.points) -> SubmapMatch | None:

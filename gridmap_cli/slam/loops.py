@@ -15,7 +15,6 @@ minimum score, and that pose is refined. Whether the graph believes a match is
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +24,7 @@ from gridmap_cli.slam.matching import bnb_search, point_cells, refine
 from gridmap_cli.slam.points import angular_step
 from gridmap_cli.slam.poses import Pose, between, wrap
 from gridmap_cli.slam.settings import CorrectionSettings
-from gridmap_cli.slam.submaps import Keyframes, Submap, build_grid
+from gridmap_cli.slam.submaps import FinishedSubmapGrids, Keyframes, Submap
 
 _CACHED_SUBMAPS = 12
 
@@ -52,21 +51,12 @@ class LoopMatcher:
         self.searches = 0
         self.degenerate = 0
         self.constraints: list[float] = []
-        self._cache: OrderedDict[int, tuple[LikelihoodGrid, np.ndarray]] = OrderedDict()
+        self._grids = FinishedSubmapGrids(
+            keyframes, submaps, settings.resolution, settings.sigma, settings.loop_fill_gap,
+            lambda grid: (grid, max_pyramid(grid.field, settings.loop_depth)), _CACHED_SUBMAPS)
 
     def _grid(self, number: int) -> tuple[LikelihoodGrid, np.ndarray]:
-        if number in self._cache:
-            self._cache.move_to_end(number)
-            return self._cache[number]
-        s = self.settings
-        submap = self.submaps[number]
-        grid = build_grid(self.keyframes, submap.first, submap.last, s.resolution, s.sigma,
-                          s.loop_fill_gap)
-        pyramid = max_pyramid(grid.field, s.loop_depth)
-        self._cache[number] = (grid, pyramid)
-        if len(self._cache) > _CACHED_SUBMAPS:
-            self._cache.popitem(last=False)
-        return grid, pyramid
+        return self._grids[number]
 
     def match(self, number: int, k: int, predicted: Pose, window: float,
               angle: float) -> Candidate | None:

@@ -10,7 +10,10 @@ time, when the loop search needs it, so the correction holds every point once.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Generic, TypeVar
 
 import numba
 import numpy as np
@@ -124,3 +127,38 @@ def build_grid(keyframes: Keyframes, first: int, last: int, resolution: float,
     if world:
         grid.insert(np.concatenate(world))
     return grid
+
+
+Prepared = TypeVar("Prepared")
+
+
+class FinishedSubmapGrids(Generic[Prepared]):
+    """Finished submaps' likelihood grids, prepared for a search, the most recent ``keep`` kept.
+
+    A finished submap's grid is rebuilt from its keyframes when a search needs it (kept for
+    all, they would hold megabytes per submap for the whole log); ``prepare`` turns it into
+    what the search reads (a pyramid, a padded copy) once, not per search.
+    """
+
+    def __init__(self, keyframes: Keyframes, submaps: Sequence[Submap], resolution: float,
+                 sigma: float, max_gap: float, prepare: Callable[[LikelihoodGrid], Prepared],
+                 keep: int) -> None:
+        self.keyframes = keyframes
+        self.submaps = submaps
+        self.grid_settings = (resolution, sigma, max_gap)
+        self.prepare = prepare
+        self.keep = keep
+        self._kept: OrderedDict[int, Prepared] = OrderedDict()
+
+    def __getitem__(self, number: int) -> Prepared:
+        """Submap ``number``'s prepared grid (built now unless it is among the kept)."""
+        if number in self._kept:
+            self._kept.move_to_end(number)
+            return self._kept[number]
+        submap = self.submaps[number]
+        prepared = self.prepare(build_grid(self.keyframes, submap.first, submap.last,
+                                           *self.grid_settings))
+        self._kept[number] = prepared
+        if len(self._kept) > self.keep:
+            self._kept.popitem(last=False)
+        return prepared
