@@ -43,6 +43,7 @@ from gridmap_cli.slam.correction import (
 )
 from gridmap_cli.slam.global_search import (
     GlobalSearchSettings,
+    Placement,
     SubmapMatch,
     SubmapSearch,
     agree,
@@ -351,11 +352,7 @@ class ChainCorrection:
                              abs(path[m.keyframe] - path[latest.keyframe])
                              + abs(path_a[m.anchor] - path_a[latest.anchor]), g)]
             return kept, finder.searches
-        final = agreeing_placement([m.placement for m in matches],
-                                   [tuple(b.estimate[m.keyframe]) for m in matches],
-                                   [m.keyframe for m in matches], g,
-                                   [path[m.keyframe] for m in matches],
-                                   [path_a[m.anchor] for m in matches])
+        final = _agreement(matches, b, path, path_a, g)
         if final is None:
             return [], finder.searches
         return [matches[m] for m in final.members], finder.searches
@@ -391,11 +388,7 @@ class ChainCorrection:
             g = dataclasses.replace(g, min_agreeing=least)
         if len(matches) < g.min_agreeing:
             return None
-        found = agreeing_placement([m.placement for m in matches],
-                                   [tuple(b.estimate[m.keyframe]) for m in matches],
-                                   [m.keyframe for m in matches], g,
-                                   [path[m.keyframe] for m in matches],
-                                   [path_a[m.anchor] for m in matches])
+        found = _agreement(matches, b, path, path_a, g)
         if found is None:
             return None
         return matches[max(found.members, key=lambda m: matches[m].keyframe)]
@@ -585,3 +578,16 @@ def _placements(chains: Sequence[_Chain], cross: dict[tuple[int, int], list[_Mat
                     place[i] = compose(place[j], inverse(t))  # type: ignore[arg-type]
                     changed = True
     return [p if p is not None else (0.0, 0.0, 0.0) for p in place]
+
+
+def _agreement(matches: list[_Match], b: _Chain, path: np.ndarray, path_a: np.ndarray,
+               g: GlobalSearchSettings) -> Placement | None:
+    """:func:`agreeing_placement` of ``matches`` of chain ``b``'s keyframes into chain a.
+
+    ``path`` and ``path_a`` are the distances travelled along each chain, at each keyframe.
+    """
+    return agreeing_placement([m.placement for m in matches],
+                              [tuple(b.estimate[m.keyframe]) for m in matches],
+                              [m.keyframe for m in matches], g,
+                              [path[m.keyframe] for m in matches],
+                              [path_a[m.anchor] for m in matches])
