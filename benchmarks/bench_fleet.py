@@ -9,6 +9,13 @@ class). Run from the repository root::
     python benchmarks/bench_fleet.py --repeat 3
     python benchmarks/bench_fleet.py --robots 6 --seconds 300 --repeat 3 --workers 2
     python benchmarks/bench_fleet.py --breakdown 6   # decoding vs ray casting, per log
+    python benchmarks/bench_fleet.py --fleet-only --repeat 3 --against /work/main
+    python benchmarks/bench_fleet.py --costs 3           # the part costs of the projection
+    python benchmarks/bench_fleet.py --project 4 16 64   # wall time of 100 logs on W workers
+
+Every build reports its wall time and the CPU time (user + system) of its whole process
+tree, the Dask workers included; ``--against CHECKOUT`` interleaves another checkout's
+builds in the same rounds, ``--fleet DIR`` reuses a fleet already generated.
 
 ``--breakdown N`` measures, in this process, N rounds on one fleet log each: the CPU time
 of a part with the kernel call skipped (decoding, pose resolution, beam classification:
@@ -21,7 +28,9 @@ other, two workers do both.
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -34,13 +43,24 @@ ROOT = Path(__file__).resolve().parents[1]
 INTEL = ROOT.parent / "shared" / "real_logs" / "ros1_bags" / "intel.orig.bag"
 
 
-def build(logs: list[Path], prefix: Path, extra: list[str]) -> float:
-    """Wall time of one ``gridmap build`` in a fresh process."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+def build(logs: list[Path], prefix: Path, extra: list[str],
+          checkout: Path = ROOT) -> tuple[float, float]:
+    """Wall and CPU time (user + system) of one ``gridmap build`` in a fresh process.
+
+    The CPU time is that of the whole process tree: the build's process and every
+    descendant it waited for (``getrusage(RUSAGE_CHILDREN)``, as ``/usr/bin/time``
+    counts), which includes the ray-casting helper and, with ``--workers``, the Dask
+    worker processes (the scheduler and the nannies run in the build's own process).
+    """
+    env = {**os.environ, "PYTHONPATH": str(checkout)}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     subprocess.run([sys.executable, "-m", "gridmap_cli", "build", *map(str, logs), "-q",
-                    "-o", str(prefix), *extra], check=True, env=env, cwd=ROOT)
-    return time.perf_counter() - start
+                    "-o", str(prefix), *extra], check=True, env=env, cwd=checkout)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
 
 
 def agreement(a: Path, b: Path) -> float:
@@ -55,16 +75,34 @@ def agreement(a: Path, b: Path) -> float:
     return float((ca == cb)[seen].mean())
 
 
-def compare(name: str, logs: list[Path], out: Path, repeat: int, workers: int) -> None:
-    serial, parallel = [], []
-    for _ in range(repeat):  # interleaved: the machine's load moves both alike
-        serial.append(build(logs, out / "serial", []))
-        parallel.append(build(logs, out / "parallel", ["--workers", str(workers)]))
-    ratios = sorted(p / s for p, s in zip(parallel, serial, strict=True))
-    print(f"{name}: serial {min(serial):.2f}-{max(serial):.2f} s, --workers {workers} "
-          f"{min(parallel):.2f}-{max(parallel):.2f} s, ratio {ratios[0]:.2f}-{ratios[-1]:.2f}x "
-          f"(best-of {min(parallel) / min(serial):.2f}x); agreement "
-          f"{100 * agreement(out / 'serial.npy', out / 'parallel.npy'):.3f} %")
+def compare(name: str, logs: list[Path], out: Path, repeat: int, workers: int,
+            against: Path | None = None) -> None:
+    """Serial and parallel builds, interleaved (and those of ``against``, a checkout)."""
+    checkouts = {"": ROOT} if against is None else {"": ROOT, f" ({against})": against}
+    runs: dict[str, list[tuple[float, float]]] = {}
+    for _ in range(repeat):  # interleaved: the machine's load moves all alike
+        for label, checkout in checkouts.items():
+            for kind, extra in (("serial", []), ("parallel", ["--workers", str(workers)])):
+                runs.setdefault(kind + label, []).append(
+                    build(logs, out / f"{kind}{len(label)}", extra, checkout))
+    print(f"{name}, {repeat} rounds, load average {' '.join(f'{x:.1f}' for x in os.getloadavg())}:")
+    for label in checkouts:
+        serial, parallel = runs["serial" + label], runs["parallel" + label]
+        walls = sorted(p[0] / s[0] for p, s in zip(parallel, serial, strict=True))
+        cpus = sorted(p[1] / s[1] for p, s in zip(parallel, serial, strict=True))
+        print(f"  this checkout{label}:\n"
+              f"    serial wall {_span(serial, 0)} s, CPU {_span(serial, 1)} s\n"
+              f"    --workers {workers} wall {_span(parallel, 0)} s, CPU {_span(parallel, 1)} s\n"
+              f"    CPU ratio per round {cpus[0]:.2f}-{cpus[-1]:.2f}x, median "
+              f"{float(np.median(cpus)):.2f}x, of the sums "
+              f"{sum(p[1] for p in parallel) / sum(s[1] for s in serial):.2f}x; "
+              f"wall ratio median {float(np.median(walls)):.2f}x")
+    print(f"  agreement {100 * agreement(out / 'serial0.npy', out / 'parallel0.npy'):.3f} %")
+
+
+def _span(runs: list[tuple[float, float]], which: int) -> str:
+    values = sorted(run[which] for run in runs)
+    return f"{values[0]:.2f}-{values[-1]:.2f} (median {float(np.median(values)):.2f})"
 
 
 def breakdown(fleet: list[Path], rounds: int) -> None:
@@ -107,6 +145,129 @@ def breakdown(fleet: list[Path], rounds: int) -> None:
               f"(D + K) / (2 max(D, K)) = {(decode + one) / (2 * max(decode, one)):.2f}")
 
 
+def costs(fleet: list[Path], rounds: int) -> None:
+    """The part costs of the projection in benchmarks/README.md, in this process (CPU s).
+
+    A part of a whole log (three evidence planes, ray-cast inline as on a local cluster)
+    against a serial build of the same log; a window part with its history re-read
+    against the same window without it; a partial grid pickled (what Dask sends) and
+    two composed; the planning of the fleet's parts; and, on a local cluster of two
+    workers, its start, the CPU its processes take idle, and a part's CPU beyond its own
+    thread (Dask's threads in the worker).
+    """
+    import pickle
+
+    from gridmap_cli.mapping.parts import (
+        HISTORY_NS,
+        BuildJob,
+        Part,
+        combine,
+        plan_parts,
+        run_part,
+    )
+    from gridmap_cli.mapping.pipeline import build_map
+
+    def cpu(fn, *args):
+        start = time.process_time()
+        result = fn(*args)
+        return time.process_time() - start, result
+
+    import gridmap_cli.mapping.parallel as parallel
+
+    inline = BuildJob(kernel="inline")
+    assert "numba" not in sys.modules, "a cluster would not fork"
+    start, wall = time.process_time(), time.perf_counter()
+    with parallel._cluster(2, None, dashboard=False) as client:
+        print(f"local cluster of 2 (distributed imported, numba and the kernels loaded, "
+              f"2 workers forked): {time.process_time() - start:.2f} s CPU here, "
+              f"{time.perf_counter() - wall:.2f} s wall")
+        before, here = client.run(time.process_time), time.process_time()
+        time.sleep(5)
+        after = client.run(time.process_time)
+        idle = [round((after[w] - before[w]) / 5 * 1e3) for w in before]
+        print(f"idle: {(time.process_time() - here) / 5 * 1e3:.0f} ms/s here, {idle} ms/s "
+              f"per worker")
+
+        def timed(part):
+            thread, process = time.thread_time(), time.process_time()
+            run_part(part, inline)
+            return time.thread_time() - thread, time.process_time() - process
+
+        spent = client.gather([client.submit(timed, Part(i, log), pure=False)
+                               for i, log in enumerate(fleet)])
+        print("parts on the cluster (thread, process CPU s): "
+              + ", ".join(f"{t:.2f}/{p:.2f}" for t, p in spent))
+    build_map(fleet[0])
+    for k in range(rounds):
+        log = fleet[1 + k % (len(fleet) - 1)]
+        part, result = cpu(run_part, Part(0, log), inline)
+        serial, _ = cpu(build_map, log)
+        half = (parts := plan_parts([log], inline, 2))[1]
+        bare = Part(1, log, False, half.scans_ns, (half.scans_ns[0], half.read_ns[1]),
+                    half.window_text)
+        with_history, _ = cpu(run_part, half, inline)
+        without, _ = cpu(run_part, bare, inline)
+        blob_cpu, blob = cpu(pickle.dumps, result)
+        composed, _ = cpu(combine, result, result)
+        print(f"{log.name}: part (whole log, 3 planes inline) {part:.2f} s, serial build "
+              f"{serial:.2f} s; {half.window_text} {with_history:.2f} s, without its "
+              f"{HISTORY_NS / 1e9:g} s history {without:.2f} s ({len(parts)} windows); "
+              f"pickled part {len(blob) / 1e6:.1f} MB in {blob_cpu * 1e3:.0f} ms; "
+              f"composing two {composed * 1e3:.0f} ms")
+    for workers in (2, 16, 64):
+        spent, parts = cpu(plan_parts, fleet, inline, workers)
+        print(f"planning the fleet for {workers} workers: {len(parts)} parts, {spent:.3f} s")
+
+
+
+PROJECTION = {
+    # measured part costs (CPU s on one core of this machine; benchmarks/README.md)
+    "part_s": 0.85,  # a whole 300 s fleet log as a part: decode, poses, three planes
+    "history_s": 0.05,  # a window's 10 s history and 2 s lookahead, re-read
+    "start_s": 0.36 + 0.92,  # the command's imports; distributed, kernels, cluster start
+    "finish_s": 0.5,  # the last compositions, the map composed and written
+    "combine_s": 0.01 + 0.04,  # composing two partial grids; moving one (5 MB, 1 Gb/s)
+}
+
+
+def project(logs: int, seconds: float, workers: list[int]) -> None:
+    """Wall time of a fleet build from the part costs of :data:`PROJECTION`.
+
+    The parts are those ``plan_parts`` cuts (its spans stubbed: ``logs`` logs of
+    ``seconds`` s); each costs ``part_s`` per log of ``seconds`` s, pro rata, plus
+    ``history_s`` if it is a window after the first; Dask hands them out in order to
+    the first free worker (one core each); then the reduction tree's levels and the finish.
+    """
+    import heapq
+
+    import gridmap_cli.mapping.parts as parts_module
+    from gridmap_cli.mapping.parts import BuildJob, plan_parts
+
+    c = PROJECTION
+    spans = {f"log{i}": (0, int(seconds * 1e9)) for i in range(logs)}
+    real_span = parts_module._span
+    parts_module._span = lambda log, job: spans[str(log)]
+    try:
+        for n in workers:
+            parts = plan_parts([Path(name) for name in spans], BuildJob(), n)
+            costs = []
+            for part in parts:
+                lo, hi = part.scans_ns
+                share = ((seconds * 1e9 if hi is None else hi) - (lo or 0)) / (seconds * 1e9)
+                costs.append(c["part_s"] * share + (c["history_s"] if lo is not None else 0))
+            free = [0.0] * n
+            for cost in costs:  # in order, to the first free worker
+                heapq.heappush(free, heapq.heappop(free) + cost)
+            levels = math.ceil(math.log2(len(parts))) if len(parts) > 1 else 0
+            wall = c["start_s"] + max(free) + levels * c["combine_s"] + c["finish_s"]
+            print(f"{logs} logs x {seconds:g} s on {n} workers: {len(parts)} parts, "
+                  f"{sum(costs):.1f} s of part CPU, the busiest worker {max(free):.1f} s; "
+                  f"wall {wall:.1f} s ({logs * c['part_s'] / wall:.1f}x one worker's "
+                  f"part work)")
+    finally:
+        parts_module._span = real_span
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, default=6)
@@ -115,21 +276,39 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--breakdown", type=int, default=0, metavar="N",
                         help="N rounds of decoding vs ray casting per log, instead of the builds")
+    parser.add_argument("--costs", type=int, default=0, metavar="N",
+                        help="N rounds of the part costs (benchmarks/README.md), instead")
+    parser.add_argument("--project", type=int, nargs="*", default=None, metavar="W",
+                        help="project the wall time of --logs logs on W workers, instead")
+    parser.add_argument("--logs", type=int, default=100, help="logs of --project")
+    parser.add_argument("--against", type=Path, default=None, metavar="CHECKOUT",
+                        help="interleave the builds of another checkout (e.g. /work/main)")
+    parser.add_argument("--fleet", type=Path, default=None, metavar="DIR",
+                        help="use the fleet already generated in DIR (its *.mcap)")
+    parser.add_argument("--fleet-only", action="store_true", help="skip intel.orig.bag")
     args = parser.parse_args()
+    if args.project is not None:
+        project(args.logs, args.seconds, args.project or [4, 16, 64])
+        return
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         sys.path.insert(0, str(ROOT / "sample_logs"))
         import make_fleet
 
-        fleet = make_fleet.main([str(out / "fleet"), "--robots", str(args.robots),
-                                 "--seconds", str(args.seconds)])
+        fleet = (sorted(args.fleet.glob("*.mcap")) if args.fleet is not None else
+                 make_fleet.main([str(out / "fleet"), "--robots", str(args.robots),
+                                  "--seconds", str(args.seconds)]))
         if args.breakdown:
             breakdown(fleet, args.breakdown)
             return
+        if args.costs:
+            costs(fleet, args.costs)
+            return
         compare(f"fleet ({args.robots} x {args.seconds:g} s MCAP)", fleet, out, args.repeat,
-                args.workers)
-        if INTEL.is_file():
-            compare("intel.orig.bag (in windows)", [INTEL], out, args.repeat, args.workers)
+                args.workers, args.against)
+        if INTEL.is_file() and not args.fleet_only:
+            compare("intel.orig.bag (in windows)", [INTEL], out, args.repeat, args.workers,
+                    args.against)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ only when asked (``on_dashboard``).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import sys
@@ -35,6 +36,8 @@ from gridmap_cli.mapping.insertion import Trajectory
 from gridmap_cli.mapping.kernel_process import usable_cpus
 from gridmap_cli.mapping.parts import BuildJob, Part, PartResult, combine, plan_parts, raise_failure
 from gridmap_cli.mapping.pipeline import BuildResult, check_observed
+from gridmap_cli.mapping.planning import check_trajectories
+from gridmap_cli.readers.registry import open_log
 
 if TYPE_CHECKING:  # distributed is imported only for a cluster (the dask extra)
     from distributed import Client, LocalCluster
@@ -141,6 +144,7 @@ def build_parallel(
         raise ParameterError(f"--worker-timeout must be more than 0 s, got {worker_timeout}")
     started = time.perf_counter()
     job = BuildJob(**{k: v for k, v in settings.items() if v is not None})
+    trajectory_warning = check_trajectories(job.poses, len(logs))
     paths = [Path(p) for p in logs]
     rerun: tuple[int, dict[str, int]] = (0, {})
     parts: list[Part] | None
@@ -151,13 +155,16 @@ def build_parallel(
         job = replace(job, kernel=part_kernel(workers, scheduler))
         if scheduler is not None:  # its workers may run in another folder
             paths = [path.absolute() for path in paths]
-            if job.poses.trajectory is not None:
-                job = replace(job, poses=replace(job.poses,
-                                                 trajectory=job.poses.trajectory.absolute()))
+            if job.poses.trajectory is not None or job.poses.trajectories:
+                job = replace(job, poses=replace(
+                    job.poses, trajectories=tuple(p.absolute() for p in job.poses.trajectories),
+                    trajectory=job.poses.trajectory and job.poses.trajectory.absolute()))
         # A local cluster's size is known: plan first, so that its workers, forked after,
         # find the readers imported (planning opens every log).
         parts = plan_parts(paths, job, workers) if scheduler is None and workers else None
-        with _cluster(workers, scheduler, dashboard=on_dashboard is not None) as client:
+        warm = (parts[0], job) if parts else None
+        with _cluster(workers, scheduler, dashboard=on_dashboard is not None,
+                      warm=warm) as client:
             if on_dashboard is not None:
                 on_dashboard(str(client.dashboard_link))
             watch = _WorkerWatch(client, worker_timeout, scheduler, on_parts)
@@ -166,6 +173,8 @@ def build_parallel(
             result, rerun = _run_dask(client, parts, job, watch)
     raise_failure(result)
     built = _finish(result, job, paths, started)
+    if trajectory_warning:
+        built.stats.warnings.insert(0, trajectory_warning)
     built.run_again, built.run_again_because = rerun
     return built
 
@@ -360,11 +369,43 @@ def _run_dask(client: Client, parts: list[Part], job: BuildJob,
         return level[0].result(), reruns.counted()
 
 
+LOCAL_CLUSTER_CONFIG: dict[str, object] = {
+    # A local build's workers live seconds, not days: Dask's defaults poll for a
+    # long-running cluster. Idle, a cluster of two took 47 ms of CPU a second in the
+    # build's process (scheduler, nannies) and 30 ms in each worker; with these, 16 and
+    # 6 ms (see benchmarks/README.md, "Fleet builds").
+    "distributed.worker.memory.monitor-interval": "1s",  # the nannies' memory checks
+    "distributed.admin.system-monitor.interval": "2s",  # CPU/memory/network samples
+    "distributed.admin.tick.interval": "200ms",  # the event loops' blocked-loop check
+}
+"""Dask settings of a local cluster; its workers' statistical profiler (a stack sample
+every 10 ms) is off too, unless the dashboard, which shows it, is asked for."""
+
+
+def _load_kernels(warm: tuple[Part, BuildJob] | None) -> None:
+    """Import numba and load the parts' kernels here, for forked workers to inherit.
+
+    With ``warm``, the first part's log is also described (its reader's decoders
+    imported and made for its message types): planning reads only the logs' indexes.
+    """
+    from gridmap_cli.core import raycast
+    from gridmap_cli.core.evidence import EvidenceGrid
+
+    raycast.warm_up(EvidenceGrid.kernel_planes)
+    if warm is not None:
+        part, job = warm
+        with contextlib.suppress(GridmapError), \
+                open_log(part.log, job.read_options, job.format_name) as reader:
+            reader.describe()  # a bad log is the part's to report
+
+
 class _cluster:
     """A Dask client on a new local cluster or an existing scheduler, closed on exit."""
 
-    def __init__(self, workers: int | None, scheduler: str | None, dashboard: bool) -> None:
+    def __init__(self, workers: int | None, scheduler: str | None, dashboard: bool,
+                 warm: tuple[Part, BuildJob] | None = None) -> None:
         self.workers, self.scheduler, self.dashboard = workers, scheduler, dashboard
+        self.warm = warm
         self.client: Client | None = None
         self.local: LocalCluster | None = None
 
@@ -382,11 +423,20 @@ class _cluster:
             # worker two), so fewer deaths are counted against parts that caused none
             "distributed.scheduler.worker-saturation": 1.0,
         }
-        if "fork" in multiprocessing.get_all_start_methods() and "numba" not in sys.modules:
-            # Workers forked from this process start in 0.8 s instead of 8 s: they need not
-            # import numpy and distributed again. Not once numba (LLVM and its threads) is
-            # loaded: a fork could inherit a held lock and hang.
-            config["distributed.worker.multiprocessing-method"] = "fork"
+        if self.scheduler is None:
+            config.update(LOCAL_CLUSTER_CONFIG)
+            if not self.dashboard:
+                config["distributed.worker.profile.enabled"] = False
+            if "fork" in multiprocessing.get_all_start_methods() and "numba" not in sys.modules:
+                # Workers forked from this process start in 0.8 s instead of 8 s: they need
+                # not import numpy and distributed again. Not once numba is loaded by
+                # someone else (a kernel thread of an earlier build, its threading layer):
+                # a fork could inherit a held lock and hang. Loaded here, by this thread
+                # alone and before the fork, the kernels (and the first log's decoders) are
+                # inherited by every worker, which then need not import numba and load them
+                # each (0.5-0.6 s of CPU).
+                config["distributed.worker.multiprocessing-method"] = "fork"
+                _load_kernels(self.warm)
         with dask.config.set(config), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "port 8787 in use" and the like
             if self.scheduler is not None:
