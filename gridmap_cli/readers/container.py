@@ -288,22 +288,11 @@ class ContainerReader(ReaderBase):
             if limits is None or index <= limits.get(topic, _UNBOUNDED):
                 where = f"{self._name}: {last}"
                 msg = peeked.pop((topic, index), None) if peeked else None
-                if msg is None and stream.raw is not None and limits is None:
-                    try:
-                        msg = Converted(stream.raw(raw, topic, where))
-                    except Exception:  # anything odd: the library decodes it (its error)
-                        msg = None
                 if msg is None:
-                    try:
-                        msg = stream.decode(raw)
-                    except Exception as err:
-                        self.skip_or_raise(InputError(
-                            f"{where}: cannot decode {stream.msgtype}: {describe_err(err)}"
-                        ))
-                        msg = None
-                    else:
-                        if limits is not None:
-                            self._peeked[(topic, index)] = msg
+                    # a peek (limits) decodes with the library and keeps what it decoded
+                    msg = self._decode(stream, raw, where, raw_first=limits is None)
+                    if msg is not None and limits is not None:
+                        self._peeked[(topic, index)] = msg
                 if msg is not None:
                     yield topic, stream.msgtype, msg, where
             if limits is not None and all(counters.get(t, 0) >= n for t, n in limits.items()):
@@ -338,20 +327,32 @@ class ContainerReader(ReaderBase):
             index = counters[topic] = counters.get(topic, 0) + 1
             where = f"{name}: {topic} message {index}"
             msg = peeked.pop((topic, index), None) if peeked else None
-            if msg is None and stream.raw is not None:
-                try:
-                    msg = Converted(stream.raw(raw, topic, where))
-                except Exception:  # anything odd: the library decodes it (its error)
-                    msg = None
             if msg is None:
-                try:
-                    msg = stream.decode(raw)
-                except Exception as err:
-                    self.skip_or_raise(InputError(
-                        f"{where}: cannot decode {stream.msgtype}: {describe_err(err)}"
-                    ))
+                msg = self._decode(stream, raw, where, raw_first=True)
+                if msg is None:
                     continue
             yield topic, stream.msgtype, msg, where
+
+    def _decode(self, stream: MessageStream, raw: bytes, where: str, raw_first: bool) -> Any:
+        """One message, decoded: by the stream's raw converter first, else by the library.
+
+        The raw converter is tried when ``raw_first`` and the stream has one; anything it
+        declines (anything odd) the library decodes, with its errors. ``None`` when the
+        library cannot decode it either and ``--skip-bad`` skips it (else the one-line
+        error naming ``where``).
+        """
+        if raw_first and stream.raw is not None:
+            try:
+                return Converted(stream.raw(raw, stream.topic, where))
+            except Exception:  # anything odd: the library decodes it (its error)
+                pass
+        try:
+            return stream.decode(raw)
+        except Exception as err:
+            self.skip_or_raise(InputError(
+                f"{where}: cannot decode {stream.msgtype}: {describe_err(err)}"
+            ))
+            return None
 
     def _peek(self, info: LogInfo, types: dict[str, str], counts: dict[str, int]) -> None:
         """Fill ``info.tf_edges``/``frames`` and the first scan's frame from one peek.
