@@ -232,13 +232,7 @@ class TfBuffer:
             if parent == child and parent:
                 raise PoseError(f"{where}: frame {child!r} cannot be its own parent")
             raise PoseError(f"{where}: transform with an empty frame name")
-        transform = msg.transform
-        (tx, ty, tz), (qx, qy, qz, qw) = transform.translation, transform.rotation
-        if not (math.isfinite(tx + ty + tz + qx + qy + qz + qw)
-                and math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw) == 1.0):
-            # what normalize() returns unchanged needs no call (the common, unit case)
-            where = msg.where or f"transform {msg.parent!r} -> {msg.child!r}"
-            transform = normalize(transform, where)
+        transform = _checked_transform(msg)
         if self._parent.get(child) != parent:
             self._parent[child] = parent
             self._static.pop(child, None)
@@ -267,12 +261,7 @@ class TfBuffer:
 
     def _add_sample(self, msg: TransformStamped, series: TimeSeries[Transform3D]) -> None:
         """:meth:`add` of a sample on a dynamic edge met before at this tree version."""
-        transform = msg.transform
-        (tx, ty, tz), (qx, qy, qz, qw) = transform.translation, transform.rotation
-        if not (math.isfinite(tx + ty + tz + qx + qy + qz + qw)
-                and math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw) == 1.0):
-            where = msg.where or f"transform {msg.parent!r} -> {msg.child!r}"
-            transform = normalize(transform, where)
+        transform = _checked_transform(msg)
         stamp, stamps = msg.stamp_ns, series._stamps  # _append, inline (every sample)
         if stamps and stamp > stamps[-1] and series.first_stamp is not None:
             stamps.append(stamp)
@@ -599,3 +588,16 @@ class ChainPlan:
         if t1 - t0 > gap and not self._buffer._small(values[i - 1], values[i]):
             raise self._buffer._edge_error(child, series, stamp_ns, gap, GAP)
         return interpolate(values[i - 1], values[i], (stamp_ns - t0) / (t1 - t0))
+
+
+def _checked_transform(msg: TransformStamped) -> Transform3D:
+    """``msg``'s transform, through :func:`normalize` (its checks) unless finite and unit.
+
+    What ``normalize`` returns unchanged needs no call: the common, unit case.
+    """
+    transform = msg.transform
+    (tx, ty, tz), (qx, qy, qz, qw) = transform.translation, transform.rotation
+    if math.isfinite(tx + ty + tz + qx + qy + qz + qw) and math.sqrt(
+            qx * qx + qy * qy + qz * qz + qw * qw) == 1.0:
+        return transform
+    return normalize(transform, msg.where or f"transform {msg.parent!r} -> {msg.child!r}")
