@@ -25,7 +25,6 @@ different extents compose over the union of their windows.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -181,7 +180,8 @@ class EvidenceGrid(OccupancyGrid):
     Built like :class:`OccupancyGrid` (``growing``, ``from_origin``) and fed through
     ``insert_scans``, with the same cells and rules as a serial build, in three planes of
     one ``(3, H, W)`` stack that one walk of the kernel updates together
-    (:func:`~gridmap_cli.core.raycast.insert_beams_stacked`): the shift (the grid's own
+    (:func:`~gridmap_cli.core.evidence_kernel.insert_beams_evidence`, the stacked kernel
+    specialised for these planes): the shift (the grid's own
     storage, NaN = never observed) with no clamp, and the low and high planes, which start
     at -inf and +inf, with the model's clamp (``x -> min(H, max(L, x + d))`` applied to
     -inf and +inf gives the composition's bounds).
@@ -216,7 +216,7 @@ class EvidenceGrid(OccupancyGrid):
         sensor_accuracy: float | None,
     ) -> InsertStats:
         """Insert classified beams into the three planes (one walk of the kernel)."""
-        from gridmap_cli.core import raycast
+        from gridmap_cli.core import evidence_kernel, raycast
 
         m = self._model_for(model, sensor_accuracy)
         ex, ey, kind, counts, bbox = raycast.classify_beams(
@@ -228,12 +228,11 @@ class EvidenceGrid(OccupancyGrid):
         if int(counts[KIND_HIT] + counts[KIND_CLEAR]) and self._log_odds.size:
             if self._mark is None:
                 self._mark = np.zeros(self._log_odds.shape, dtype=MARK_DTYPE)
-            clamp = (m.clamp_min, m.clamp_max)
-            self._scan_id, hits, misses = raycast.insert_beams_stacked(
+            self._scan_id, hits, misses = evidence_kernel.insert_beams_evidence(
                 self._stack, self._mark, self._scan_id, np.ascontiguousarray(poses[:, :2]),
                 offsets, ex, ey, kind,
                 self._geometry,
-                (m.hit, m.miss), ((-math.inf, math.inf), clamp, clamp),
+                (m.hit, m.miss), (m.clamp_min, m.clamp_max),
             )  # fmt: skip
             self._touch()
         return InsertStats(

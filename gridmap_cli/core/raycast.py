@@ -215,6 +215,30 @@ def _update(plo, pmark, j, sid, inc, clamps, plane):
     return 1
 
 
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _update_evidence(plo, pmark, j, sid, inc, clamps, plane):
+    """:func:`_update` for the three planes of evidence, without the tests they never need.
+
+    Plane 0 (the shift): NaN counts as 0, no clamp (``clamps[0]`` is ``(-inf, inf)``, a
+    no-op on a finite sum). Planes 1 and 2 (low, high): never NaN (they start at -inf and
+    +inf), clamped by ``clamps[1]`` and ``clamps[2]``. The same values as :func:`_update`
+    bit for bit; only the kernel of :mod:`~gridmap_cli.core.evidence_kernel` inlines it.
+    """
+    if pmark[j] == sid:
+        return 0
+    pmark[j] = sid
+    f = plo[j]
+    plo[j] = np.float32(np.float64(_select(f != f, np.float32(0.0), f)) + inc)
+    for k in range(1, len(clamps)):
+        q = j + k * plane
+        v = np.float64(plo[q]) + inc
+        cmin, cmax = clamps[k]
+        v = cmin if v < cmin else v
+        v = cmax if v > cmax else v
+        plo[q] = np.float32(v)
+    return 1
+
+
 # --------------------------------------------------------------------------- walk
 
 
@@ -801,8 +825,15 @@ def warm_up(planes: int = 1) -> None:
 
     Numba loads compiled code from its cache at the first call of each function; a build
     calls this on its kernel thread while the main thread opens the log. ``planes`` picks
-    the kernel: 1 for a grid, 3 for an evidence grid (each is compiled on its own).
+    the kernel: 1 for a grid, 3 for an evidence grid (each is compiled on its own; an
+    evidence grid's is :mod:`~gridmap_cli.core.evidence_kernel`'s, the stacked kernel
+    specialised for its planes).
     """
+    if planes == 3:
+        from gridmap_cli.core import evidence_kernel
+
+        evidence_kernel.warm_up()
+        return
     stack = np.full((planes, 4, 4), np.nan, dtype=np.float32)
     mark = np.zeros((4, 4), dtype=MARK_DTYPE)
     poses = np.array([[0.5, 0.5, 0.0]])

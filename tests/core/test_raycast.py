@@ -608,6 +608,46 @@ def test_stacked_planes_get_each_the_updates_of_their_own_pass(seed):
     assert np.isfinite(stack[1:]).any() and np.isinf(stack[1:]).any()  # seen and unseen
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_the_evidence_kernel_stores_what_the_stacked_kernel_does(seed):
+    """``insert_beams_evidence`` = ``insert_beams_stacked`` with clamps (none, c, c), bit for bit.
+
+    The planes start as an evidence grid's do (shift NaN or a value, low -inf or a value,
+    high +inf or a value), walks start inside and outside the grid, and seed 2 wraps the
+    scan ids.
+    """
+    from gridmap_cli.core.evidence_kernel import insert_beams_evidence
+
+    rng = np.random.default_rng(50 + seed)
+    h, w = 23, 37
+    lattice = (0.25, -0.75, 0.5, 3, 5)
+    clamp = (-1.9924301646902063, 3.4760986898352724)  # the default model's, as float64
+    seen = rng.random((h, w)) < 0.5
+    low = rng.uniform(clamp[0], clamp[1], (h, w))
+    high = np.minimum(low + rng.uniform(0, 2, (h, w)), clamp[1])
+    stack = np.stack([np.where(seen, rng.uniform(-6, 6, (h, w)), np.nan),
+                      np.where(seen, low, -np.inf), np.where(seen, high, np.inf)])
+    stack = stack.astype(np.float32)
+    want_stack, mark = stack.copy(), np.zeros((h, w), dtype=rc.MARK_DTYPE)
+    want_mark = mark.copy()
+    sid = want_sid = 65531 if seed == 2 else 0
+    for _ in range(4):
+        sensors, offsets, ex, ey, kind = _random_scans(rng, 5, 30, h, w, spread=6.0)
+        sensors = sensors * lattice[2] + lattice[:2]
+        ex, ey = ex * lattice[2] + lattice[0], ey * lattice[2] + lattice[1]
+        got = insert_beams_evidence(stack, mark, sid, sensors, offsets, ex, ey, kind,
+                                    _geo(lattice, stack[0]), (0.85, -0.41), clamp)
+        want = rc.insert_beams_stacked(want_stack, want_mark, want_sid, sensors, offsets, ex,
+                                       ey, kind, _geo(lattice, want_stack[0]), (0.85, -0.41),
+                                       ((-math.inf, math.inf), clamp, clamp))
+        assert got == want and got[1] > 0 and got[2] > 0
+        sid, want_sid = got[0], want[0]
+    _same_bits(stack, want_stack)  # shifts start beyond the clamp: one clamped would differ
+    with pytest.raises(ValueError, match="evidence planes must be"):
+        insert_beams_evidence(stack[:2].copy(), mark, 0, sensors, offsets, ex, ey, kind,
+                              _geo(lattice, stack[0]), (0.85, -0.41), clamp)
+
+
 def test_stacked_planes_must_match_their_clamps():
     stack = np.zeros((2, 4, 4), dtype=np.float32)
     args = (np.zeros((4, 4), dtype=rc.MARK_DTYPE), 0, np.zeros((1, 2)),
