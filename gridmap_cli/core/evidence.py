@@ -184,7 +184,9 @@ class EvidenceGrid(OccupancyGrid):
     specialised for these planes): the shift (the grid's own
     storage, NaN = never observed) with no clamp, and the low and high planes, which start
     at -inf and +inf, with the model's clamp (``x -> min(H, max(L, x + d))`` applied to
-    -inf and +inf gives the composition's bounds).
+    -inf and +inf gives the composition's bounds). Once a cell's low and high are equal
+    its update is a constant: the kernel then marks high NaN and updates low alone (see
+    :mod:`~gridmap_cli.core.evidence_kernel`), and :meth:`placed` gives high as low.
     """
 
     kernel_planes: ClassVar[int] = 3
@@ -262,8 +264,10 @@ class EvidenceGrid(OccupancyGrid):
         c0, r0, c1, r1 = bounds
         cells = (slice(r0, r1 + 1), slice(c0, c1 + 1))
         shift = self._log_odds[cells]
+        low, high = self._stack[1][cells], self._stack[2][cells]
+        constant = np.isnan(high)  # the kernel's mark of a constant update: high as low
         evidence = Evidence(np.where(np.isnan(shift), np.float32(0), shift).astype(np.float32),
-                            self._stack[1][cells].copy(), self._stack[2][cells].copy())
+                            low.copy(), np.where(constant, low, high).astype(np.float32))
         kx, ky = self._geometry.anchor_cell
         return PlacedEvidence(evidence, c0 - kx, r0 - ky)
 

@@ -1,15 +1,19 @@
-"""The ray-casting kernel specialised for evidence: one walk, three planes, no wasted tests.
+"""The ray-casting kernel specialised for evidence: one walk, three planes, little waste.
 
-:class:`~gridmap_cli.core.evidence.EvidenceGrid` keeps three planes that every cell update
+:class:`~gridmap_cli.core.evidence.EvidenceGrid` keeps three planes that a cell update
 changes together (see :mod:`gridmap_cli.core.evidence`): the shift (NaN where never
 observed, no clamp) and the low and high bounds (starting at -inf and +inf, clamped to the
-model's bounds). The generic stacked kernel (:func:`~gridmap_cli.core.raycast.insert_beams_stacked`)
-treats every plane alike: it tests each value for NaN and clamps it. Here the shift is
-not clamped (its clamp is ``(-inf, inf)``, which changes no finite sum) and the bounds are
-not tested for NaN (they never hold one: -inf and +inf plus a finite increment stay
-infinite, and the clamp makes them finite). Every stored value is the generic kernel's,
-bit for bit: the same float64 sum of the same float32 value and increment, the same
-clamp where one applies, the same rounding to float32.
+model's bounds). The generic stacked kernel
+(:func:`~gridmap_cli.core.raycast.insert_beams_stacked`) treats every plane alike: it tests
+each value for NaN and clamps it. Here (``raycast._update_evidence``) the shift is not
+clamped (a clamp to ``(-inf, inf)`` changes no finite sum), the bounds are not tested for
+NaN (they never hold one as a value), and a cell whose low and high have become equal,
+whose composed update is a constant (and stays one: the same operations on the same value
+keep them equal, and the shift no longer matters), has high set to NaN, "as low", and
+only low updated from then on. On a fleet log 97 % of the observed cells end constant,
+and the kernel costs 1.2x the one-plane kernel instead of 1.6x (benchmarks/README.md).
+Every value is the generic kernel's bit for bit: low everywhere, high where it is not NaN
+(else it equals low), the shift up to the update that made its cell constant.
 
 The walk is the serial kernel's own code: :func:`_specialise` compiles copies of
 :mod:`~gridmap_cli.core.raycast`'s ``_insert``, ``_walk`` and ``_walk_checked`` whose only
@@ -73,10 +77,12 @@ def insert_beams_evidence(
 ) -> tuple[int, int, int]:
     """Insert classified beams into the ``(3, H, W)`` evidence ``planes`` in one walk.
 
-    The same updates as :func:`~gridmap_cli.core.raycast.insert_beams_stacked` with the
-    clamps ``((-inf, inf), clamp, clamp)``, bit for bit (plane 0 the shift, NaN where
-    never observed; planes 1 and 2 the low and high bounds, never NaN); the arguments
-    are those of ``insert_beams_stacked``, with the model's one ``clamp``.
+    The updates of :func:`~gridmap_cli.core.raycast.insert_beams_stacked` with the clamps
+    ``((-inf, inf), clamp, clamp)`` (plane 0 the shift, NaN where never observed; planes
+    1 and 2 the low and high bounds), except that high is NaN where the cell's update has
+    become a constant (high equal to low) and the shift is no longer updated there (see
+    the module). The arguments are those of ``insert_beams_stacked``, with the model's one
+    ``clamp``.
     """
     if planes.ndim != 3 or planes.shape[0] != 3 or not planes.flags.c_contiguous:
         raise ValueError(f"evidence planes must be C-contiguous (3, H, W), got {planes.shape}")

@@ -217,25 +217,39 @@ def _update(plo, pmark, j, sid, inc, clamps, plane):
 
 @numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _update_evidence(plo, pmark, j, sid, inc, clamps, plane):
-    """:func:`_update` for the three planes of evidence, without the tests they never need.
+    """:func:`_update` for the three planes of evidence, without the work they never need.
 
-    Plane 0 (the shift): NaN counts as 0, no clamp (``clamps[0]`` is ``(-inf, inf)``, a
-    no-op on a finite sum). Planes 1 and 2 (low, high): never NaN (they start at -inf and
-    +inf), clamped by ``clamps[1]`` and ``clamps[2]``. The same values as :func:`_update`
-    bit for bit; only the kernel of :mod:`~gridmap_cli.core.evidence_kernel` inlines it.
+    Plane 0 (the shift): NaN counts as 0, no clamp (a clamp to ``(-inf, inf)`` is a no-op
+    on a finite sum). Planes 1 and 2 (low, high): never NaN as values (they start at -inf
+    and +inf), both clamped by ``clamps[1]`` (the model's clamp; ``clamps[2]`` is the
+    same). Once an update leaves low and high equal, the cell's composed update is a
+    constant, and stays one: the same operations on the same value keep them equal, and
+    the shift no longer matters (``min(high, max(low, x))`` is that constant for every
+    ``x``). High then holds NaN ("as low"), and only low is updated from then on: one
+    plane instead of three for a cell seen often. Low is :func:`_update`'s value bit for
+    bit; high is too where it is not NaN (else it equals low); the shift too, up to the
+    update that made the cell constant.
     """
     if pmark[j] == sid:
         return 0
     pmark[j] = sid
-    f = plo[j]
-    plo[j] = np.float32(np.float64(_select(f != f, np.float32(0.0), f)) + inc)
-    for k in range(1, len(clamps)):
-        q = j + k * plane
-        v = np.float64(plo[q]) + inc
-        cmin, cmax = clamps[k]
-        v = cmin if v < cmin else v
-        v = cmax if v > cmax else v
-        plo[q] = np.float32(v)
+    ql = j + plane
+    qh = ql + plane
+    cmin, cmax = clamps[1]
+    vl = np.float64(plo[ql]) + inc
+    vl = cmin if vl < cmin else vl
+    vl = cmax if vl > cmax else vl
+    low = np.float32(vl)
+    plo[ql] = low
+    h = plo[qh]
+    if h == h:  # not yet constant
+        f = plo[j]
+        plo[j] = np.float32(np.float64(_select(f != f, np.float32(0.0), f)) + inc)
+        vh = np.float64(h) + inc
+        vh = cmin if vh < cmin else vh
+        vh = cmax if vh > cmax else vh
+        high = np.float32(vh)
+        plo[qh] = _select(high == low, np.float32(np.nan), high)
     return 1
 
 

@@ -112,6 +112,9 @@ def test_a_growing_evidence_grid_keeps_its_planes_where_a_fixed_one_has_them():
     observed = a.evidence.observed()
     assert 0 < observed.sum() < observed.size
     assert np.isfinite(a.evidence.low[observed]).all()  # every seen cell was clamped
+    # cells whose update became a constant (the kernel marks their high NaN) give high as low
+    assert not np.isnan(a.evidence.high).any()
+    assert 0 < (a.evidence.low == a.evidence.high).sum() < observed.sum()
     values = a.evidence.log_odds()
     c0, r0, c1, r1 = plain.observed_bounds()
     np.testing.assert_array_equal(values, plain._log_odds[r0 : r1 + 1, c0 : c1 + 1])

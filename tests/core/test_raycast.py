@@ -612,9 +612,11 @@ def test_stacked_planes_get_each_the_updates_of_their_own_pass(seed):
 def test_the_evidence_kernel_stores_what_the_stacked_kernel_does(seed):
     """``insert_beams_evidence`` = ``insert_beams_stacked`` with clamps (none, c, c), bit for bit.
 
-    The planes start as an evidence grid's do (shift NaN or a value, low -inf or a value,
-    high +inf or a value), walks start inside and outside the grid, and seed 2 wraps the
-    scan ids.
+    Low everywhere; high where it is not NaN, else it equals low (a constant update: low
+    and high became equal, the shift no longer matters); the shift where not constant.
+    The planes start as an evidence grid's do (shift NaN or a value beyond the clamp, low
+    -inf or a value, high +inf or a value), walks start inside and outside the grid, and
+    seed 2 wraps the scan ids.
     """
     from gridmap_cli.core.evidence_kernel import insert_beams_evidence
 
@@ -628,21 +630,26 @@ def test_the_evidence_kernel_stores_what_the_stacked_kernel_does(seed):
     stack = np.stack([np.where(seen, rng.uniform(-6, 6, (h, w)), np.nan),
                       np.where(seen, low, -np.inf), np.where(seen, high, np.inf)])
     stack = stack.astype(np.float32)
-    want_stack, mark = stack.copy(), np.zeros((h, w), dtype=rc.MARK_DTYPE)
+    want, mark = stack.copy(), np.zeros((h, w), dtype=rc.MARK_DTYPE)
     want_mark = mark.copy()
     sid = want_sid = 65531 if seed == 2 else 0
-    for _ in range(4):
+    for _ in range(12):
         sensors, offsets, ex, ey, kind = _random_scans(rng, 5, 30, h, w, spread=6.0)
         sensors = sensors * lattice[2] + lattice[:2]
         ex, ey = ex * lattice[2] + lattice[0], ey * lattice[2] + lattice[1]
         got = insert_beams_evidence(stack, mark, sid, sensors, offsets, ex, ey, kind,
                                     _geo(lattice, stack[0]), (0.85, -0.41), clamp)
-        want = rc.insert_beams_stacked(want_stack, want_mark, want_sid, sensors, offsets, ex,
-                                       ey, kind, _geo(lattice, want_stack[0]), (0.85, -0.41),
-                                       ((-math.inf, math.inf), clamp, clamp))
-        assert got == want and got[1] > 0 and got[2] > 0
-        sid, want_sid = got[0], want[0]
-    _same_bits(stack, want_stack)  # shifts start beyond the clamp: one clamped would differ
+        counts = rc.insert_beams_stacked(want, want_mark, want_sid, sensors, offsets, ex, ey,
+                                         kind, _geo(lattice, want[0]), (0.85, -0.41),
+                                         ((-math.inf, math.inf), clamp, clamp))
+        assert got == counts and got[1] > 0 and got[2] > 0
+        sid, want_sid = got[0], counts[0]
+    constant = np.isnan(stack[2])
+    assert 0 < constant.sum() < seen.sum()  # some cells became constant, not all
+    _same_bits(stack[1], want[1])
+    _same_bits(np.where(constant, stack[1], stack[2]), want[2])
+    _same_bits(stack[0][~constant], want[0][~constant])
+    np.testing.assert_array_equal(want[1][constant], want[2][constant])
     with pytest.raises(ValueError, match="evidence planes must be"):
         insert_beams_evidence(stack[:2].copy(), mark, 0, sensors, offsets, ex, ey, kind,
                               _geo(lattice, stack[0]), (0.85, -0.41), clamp)
