@@ -11,6 +11,7 @@ class). Run from the repository root::
     python benchmarks/bench_fleet.py --breakdown 6   # decoding vs ray casting, per log
     python benchmarks/bench_fleet.py --fleet-only --repeat 3 --against /work/main
     python benchmarks/bench_fleet.py --costs 3           # the part costs of the projection
+    python benchmarks/bench_fleet.py --planes 5          # the evidence planes' kernels
     python benchmarks/bench_fleet.py --project 4 16 64   # wall time of 100 logs on W workers
 
 Every build reports its wall time and the CPU time (user + system) of its whole process
@@ -145,6 +146,82 @@ def breakdown(fleet: list[Path], rounds: int) -> None:
               f"(D + K) / (2 max(D, K)) = {(decode + one) / (2 * max(decode, one)):.2f}")
 
 
+def planes(fleet: list[Path], rounds: int) -> None:
+    """The evidence planes' cost: one log's kernel calls replayed through three kernels.
+
+    A part of the first fleet log records every batch it hands the evidence kernel (the
+    planes as they were before it); each round replays them, interleaved, through the
+    one-plane kernel (a serial build's), the generic stacked kernel with three planes
+    (``insert_beams_stacked``) and the evidence kernel (``insert_beams_evidence``), in
+    thread CPU time, and checks that the evidence kernel's planes are the generic ones.
+    """
+    from gridmap_cli.core import evidence_kernel, raycast
+    from gridmap_cli.mapping.parts import BuildJob, Part, run_part
+
+    raycast.warm_up(1)
+    raycast.warm_up(3)
+    evidence = evidence_kernel.insert_beams_evidence
+    calls = []
+
+    def recorded(stack, mark, sid, *rest):
+        calls.append((stack.copy(), mark.copy(), sid, rest))
+        return evidence(stack, mark, sid, *rest)
+
+    evidence_kernel.insert_beams_evidence = recorded
+    try:
+        run_part(Part(0, fleet[0]), BuildJob(kernel="inline"))
+    finally:
+        evidence_kernel.insert_beams_evidence = evidence
+
+    def as_generic(stack):  # the evidence kernel's mark of a constant cell: high as low
+        stack = stack.copy()
+        stack[2] = np.where(np.isnan(stack[2]), stack[1], stack[2])
+        return stack
+
+    def replay(kind):
+        spent, out = 0.0, []
+        for stack, mark, sid, rest in calls:
+            sensors, offsets, ex, ey, kind_, lattice, increments, clamp = rest
+            stack, mark = (stack.copy() if kind == "evidence" else as_generic(stack)), mark.copy()
+            one = np.ascontiguousarray(stack[1:2])
+            start = time.thread_time()
+            if kind == "one":
+                raycast.insert_beams_stacked(one, mark, sid, sensors, offsets, ex, ey, kind_,
+                                             lattice, increments, (clamp,))
+            elif kind == "generic":
+                raycast.insert_beams_stacked(stack, mark, sid, sensors, offsets, ex, ey, kind_,
+                                             lattice, increments,
+                                             ((-math.inf, math.inf), clamp, clamp))
+            else:
+                evidence(stack, mark, sid, *rest)
+            spent += time.thread_time() - start
+            out.append(stack)
+        return spent, out
+
+    times: dict[str, list[float]] = {"one": [], "generic": [], "evidence": []}
+    for _ in range(rounds):
+        results = {kind: replay(kind) for kind in times}
+        for kind, (spent, _out) in results.items():
+            times[kind].append(spent)
+        for generic, mine in zip(results["generic"][1], results["evidence"][1], strict=True):
+            constant = np.isnan(mine[2])
+            bounds = as_generic(mine)[1:]
+            same = (np.array_equal(generic[1:].view(np.uint32), bounds.view(np.uint32))
+                    and np.array_equal(generic[0][~constant].view(np.uint32),
+                                       mine[0][~constant].view(np.uint32)))
+            assert same, "the evidence kernel's planes differ from the generic kernel's"
+    last = calls[-1][0]
+    seen = np.isfinite(last[1])
+    one = float(np.median(times["one"]))
+    print(f"{fleet[0].name}: {len(calls)} kernel calls replayed, {rounds} rounds (thread CPU, "
+          f"median / best): one plane {one:.3f} / {min(times['one']):.3f} s; three planes, "
+          + "; ".join(f"{kind} {float(np.median(times[kind])):.3f} / {min(times[kind]):.3f} s "
+                      f"({float(np.median(times[kind])) / one:.2f}x)"
+                      for kind in ("generic", "evidence"))
+          + f"; constant cells before the last call {np.isnan(last[2])[seen].mean():.1%} of "
+          "the observed; planes equal")
+
+
 def costs(fleet: list[Path], rounds: int) -> None:
     """The part costs of the projection in benchmarks/README.md, in this process (CPU s).
 
@@ -276,6 +353,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--breakdown", type=int, default=0, metavar="N",
                         help="N rounds of decoding vs ray casting per log, instead of the builds")
+    parser.add_argument("--planes", type=int, default=0, metavar="N",
+                        help="N rounds of the evidence planes' kernels on one log, instead")
     parser.add_argument("--costs", type=int, default=0, metavar="N",
                         help="N rounds of the part costs (benchmarks/README.md), instead")
     parser.add_argument("--project", type=int, nargs="*", default=None, metavar="W",
@@ -300,6 +379,9 @@ def main() -> None:
                                   "--seconds", str(args.seconds)]))
         if args.breakdown:
             breakdown(fleet, args.breakdown)
+            return
+        if args.planes:
+            planes(fleet, args.planes)
             return
         if args.costs:
             costs(fleet, args.costs)
