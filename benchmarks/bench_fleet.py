@@ -299,7 +299,7 @@ def costs(fleet: list[Path], rounds: int) -> None:
 
 PROJECTION = {
     # measured part costs (CPU s on one core of this machine; benchmarks/README.md)
-    "part_s": 0.85,  # a whole 300 s fleet log as a part: decode, poses, three planes
+    "part_s": 0.76,  # a whole 300 s fleet log as a part: decode, poses, three planes
     "history_s": 0.05,  # a window's 10 s history and 2 s lookahead, re-read
     "start_s": 0.36 + 0.92,  # the command's imports; distributed, kernels, cluster start
     "finish_s": 0.5,  # the last compositions, the map composed and written
