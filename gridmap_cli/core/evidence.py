@@ -114,11 +114,14 @@ class Evidence:
         if later.shape != self.shape:
             raise ParameterError(f"cannot compose evidence of shapes {self.shape}, {later.shape}")
         s2, l2, h2 = later.shift, later.low, later.high
+        # each channel computed in one new array (no temporaries: a part's window is
+        # megabytes a channel, and a worker composes while it holds both parts)
+        low, high = np.add(self.low, s2), np.add(self.high, s2)
         with np.errstate(invalid="ignore"):  # inf + finite only; never inf - inf
-            low = np.minimum(h2, np.maximum(l2, self.low + s2))
-            high = np.minimum(h2, np.maximum(l2, self.high + s2))
-        return Evidence((self.shift + s2).astype(np.float32), low.astype(np.float32),
-                        high.astype(np.float32))
+            for bound in (low, high):
+                np.maximum(l2, bound, out=bound)
+                np.minimum(h2, bound, out=bound)
+        return Evidence(np.add(self.shift, s2), low, high)
 
     def log_odds(self) -> FloatArray:
         """The cells' log-odds from the 0.5 prior (the update applied to 0); NaN if unseen."""
