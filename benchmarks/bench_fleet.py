@@ -10,6 +10,7 @@ class). Run from the repository root::
     python benchmarks/bench_fleet.py --robots 6 --seconds 300 --repeat 3 --workers 2
     python benchmarks/bench_fleet.py --breakdown 6   # decoding vs ray casting, per log
     python benchmarks/bench_fleet.py --fleet-only --repeat 3 --against /work/main
+    python benchmarks/bench_fleet.py --parallel-only --repeat 8 --against /work/main
     python benchmarks/bench_fleet.py --costs 3           # the part costs of the projection
     python benchmarks/bench_fleet.py --planes 5          # the evidence planes' kernels
     python benchmarks/bench_fleet.py --project 4 16 64   # wall time of 100 logs on W workers
@@ -74,6 +75,30 @@ def agreement(a: Path, b: Path) -> float:
         return float("nan")
     seen = (ca >= 0) | (cb >= 0)
     return float((ca == cb)[seen].mean())
+
+
+def parallel_against(logs: list[Path], out: Path, repeat: int, workers: int,
+                     against: Path) -> None:
+    """Only the parallel builds, this checkout's and ``against``'s, the order alternating.
+
+    The serial builds of two checkouts with the same serial code scatter by 1-3 s of CPU
+    between runs on a loaded machine; a difference in the parallel build alone is read
+    best from the parallel builds side by side, round after round.
+    """
+    order = [("this checkout", ROOT), (str(against), against)]
+    runs: dict[str, list[float]] = {name: [] for name, _ in order}
+    for k in range(repeat):
+        for n, (name, checkout) in enumerate(order[::-1] if k % 2 else order):
+            runs[name].append(build(logs, out / f"parallel{n}", ["--workers", str(workers)],
+                                    checkout)[1])
+    print(f"--workers {workers}, {repeat} rounds, load average "
+          f"{' '.join(f'{x:.1f}' for x in os.getloadavg())}, CPU s:")
+    for name, cpu in runs.items():
+        print(f"  {name}: {' '.join(f'{x:.2f}' for x in cpu)} (median "
+              f"{float(np.median(cpu)):.2f})")
+    diff = [a - b for a, b in zip(*runs.values(), strict=True)]
+    print(f"  difference per round: {' '.join(f'{x:+.2f}' for x in diff)} (median "
+          f"{float(np.median(diff)):+.2f}, lower in {sum(x < 0 for x in diff)} of {repeat})")
 
 
 def compare(name: str, logs: list[Path], out: Path, repeat: int, workers: int,
@@ -365,6 +390,8 @@ def main() -> None:
     parser.add_argument("--fleet", type=Path, default=None, metavar="DIR",
                         help="use the fleet already generated in DIR (its *.mcap)")
     parser.add_argument("--fleet-only", action="store_true", help="skip intel.orig.bag")
+    parser.add_argument("--parallel-only", action="store_true",
+                        help="with --against: only the parallel builds of the fleet")
     args = parser.parse_args()
     if args.project is not None:
         project(args.logs, args.seconds, args.project or [4, 16, 64])
@@ -385,6 +412,9 @@ def main() -> None:
             return
         if args.costs:
             costs(fleet, args.costs)
+            return
+        if args.parallel_only and args.against is not None:
+            parallel_against(fleet, out, args.repeat, args.workers, args.against)
             return
         compare(f"fleet ({args.robots} x {args.seconds:g} s MCAP)", fleet, out, args.repeat,
                 args.workers, args.against)
