@@ -10,6 +10,7 @@ mounts from static TF): :class:`~gridmap_cli.core.pose_resolver.PoseResolver`.
 
 from __future__ import annotations
 
+from bisect import bisect_left
 from collections import deque
 from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING, NamedTuple
@@ -48,7 +49,7 @@ from gridmap_cli.core.tf_buffer import (
     TfLookupError,
     frame_name,
 )
-from gridmap_cli.core.transform3d import normalize, to_planar
+from gridmap_cli.core.transform3d import interpolate, normalize, to_planar
 from gridmap_cli.errors import ParameterError
 
 if TYPE_CHECKING:
@@ -358,6 +359,53 @@ class TfPoses(WaitingPoses):
                 # nothing for it, and later scans wait behind it.
                 return False
         return True
+
+    def _release(self, final: bool) -> list[PosedScan]:
+        """:meth:`WaitingPoses._release`, the usual scans first, in a batch.
+
+        The usual scan hangs below a static mount from a base whose path to the fixed
+        frame is one dynamic edge (odom -> base_link), and its stamp lies between two
+        samples of that edge no further apart than ``max_gap_ns`` (or on one): READY, and
+        posed with the general path's own operations (the same search, interpolation,
+        projection and composition). The scans at the head of the queue that are usual are
+        posed here in one loop; the first other one (waiting, in a gap, before the
+        samples, another frame) and all after it go through the general release.
+        """
+        pending = self._pending
+        if final or not pending:
+            return super()._release(final)
+        out: list[PosedScan] = []
+        frame_id = pending[0].frame_id
+        route = self._tf_route(frame_id)
+        single = route.to_base._single if route is not None else None
+        if route is None or route.mount is None or single is None or single[2] is None:
+            return super()._release(final)
+        stamps, values = single[2]._stamps, single[2]._values
+        if not stamps:
+            return super()._release(final)
+        mount, mirrored = route.mount
+        gap, first, last = self.max_gap_ns, stamps[0], stamps[-1]
+        while pending:
+            scan = pending[0]
+            stamp = scan.stamp_ns
+            if stamp > last:  # WAIT: decided here unless forced (the general release)
+                assert self._now is not None
+                if len(pending) > self.max_pending or self._now > stamp + self.wait_ns:
+                    break
+                return out  # (TfPoses' _released has nothing to drop)
+            if stamp < first or scan.frame_id != frame_id:
+                break
+            i = bisect_left(stamps, stamp)
+            if stamps[i] == stamp:
+                transform = values[i]
+            else:
+                t0, t1 = stamps[i - 1], stamps[i]
+                if t1 - t0 > gap:
+                    break  # a gap: bridged or refused by the general release
+                transform = interpolate(values[i - 1], values[i], (stamp - t0) / (t1 - t0))
+            pending.popleft()
+            out.append(self._posed(scan, to_planar(transform)[0], mount, mirrored))
+        return out + super()._release(final) if pending else out
 
     def _state(self, scan: Scan, final: bool) -> str:
         route = self._tf_route(scan.frame_id)

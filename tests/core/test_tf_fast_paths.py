@@ -2,7 +2,9 @@
 
 Issue 16: a sample on a dynamic edge met before skips the checks of :meth:`TfBuffer.add`,
 a chain of one edge is looked up without the composing loop, a status of one series skips
-the loop over series, and a scan with a static mount skips the mount's status. Each is
+the loop over series, a scan with a static mount skips the mount's status, and the usual
+scans at the head of the queue (static mount, one dynamic edge, between two samples) are
+posed in one loop by :meth:`TfPoses._release`. Each is
 checked here against the general path it replaces (kept in this file as it was before the
 fast paths), on hypothesis-generated TF streams with re-parented edges, edges turning
 static and back, frame names spelled with and without ``/``, out-of-order samples,
@@ -18,7 +20,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gridmap_cli.core.pose_sources import TfPoses, pose_resolver
+from gridmap_cli.core.pose_sources import TfPoses, WaitingPoses, pose_resolver
 from gridmap_cli.core.records import Pose2D, Scan, Transform3D, TransformStamped
 from gridmap_cli.core.tf_buffer import (
     BEFORE,
@@ -98,7 +100,9 @@ class GeneralBuffer(TfBuffer):
 
 
 class GeneralTfPoses(TfPoses):
-    """TfPoses with the general buffer and _state/_transform as they were."""
+    """TfPoses with the general buffer and _state/_transform/_release as they were."""
+
+    _release = WaitingPoses._release  # scan by scan: _state, then _resolve
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
@@ -249,3 +253,78 @@ def test_a_known_edge_still_gets_its_quaternion_normalised():
     else:  # pragma: no cover - a zero quaternion must be refused
         raise AssertionError("a zero quaternion was taken")
     assert len(buffer._dynamic["base_link"]) == 2
+
+
+@st.composite
+def robot_events(draw):
+    """A robot's stream: a static mount (sometimes late or re-sent), odometry on one dynamic
+    edge at a varying rate (gaps, repeats, late samples, a re-parenting), scans between."""
+    out: list[TransformStamped | Scan] = []
+    stamp = draw(st.integers(0, 10**12))
+    mount = Transform3D((0.1, 0.0, 0.2), from_planar(Pose2D(0.0, 0.0, 0.5)).rotation)
+    mount_at = draw(st.integers(0, 6))
+    for k in range(draw(st.integers(1, 80))):
+        if k == mount_at or draw(st.integers(0, 40)) == 0:
+            out.append(TransformStamped(stamp, "base_link", "laser", mount, static=True,
+                                        where=f"tf_static {len(out)}"))
+        stamp += draw(st.sampled_from([0, 1, 20 * MS, 20 * MS, 30 * MS, 600 * MS,
+                                       3_000 * MS, 11_000 * MS]))
+        kind = draw(st.integers(0, 9))
+        if kind < 4:
+            at = stamp - draw(st.sampled_from([0, 0, 10 * MS, 25 * MS, 2_500 * MS]))
+            frame = draw(st.sampled_from(["laser", "laser", "laser", "/laser", "base_link"]))
+            out.append(Scan(at, np.zeros(1), np.ones(1), 0.0, 10.0, frame_id=frame,
+                            where=f"scan {len(out)}"))
+            continue
+        at = stamp - draw(st.sampled_from([0, 0, 0, 0, 5 * MS]))
+        pose = Pose2D(draw(st.floats(-5, 5)), draw(st.floats(-5, 5)),
+                      draw(st.floats(-math.pi, math.pi)))
+        parent = draw(st.sampled_from(["odom"] * 12 + ["/odom", "map"]))
+        out.append(TransformStamped(at, parent, "base_link", from_planar(pose),
+                                    where=f"tf {len(out)}"))
+    return out
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(robot_events(), st.sampled_from([None, "odom", "map"]),
+       st.sampled_from([50 * MS, 500 * MS]), st.sampled_from([1, 3, 1000]),
+       st.sampled_from([100 * MS, 2_000 * MS]))
+def test_batched_release_equals_the_general_one(events, fixed_frame, gap, max_pending, wait):
+    """The usual scans posed in one loop: every pose, skip, example and warning the same."""
+    options = dict(fixed_frame=fixed_frame, max_gap_ns=gap, max_pending=max_pending,
+                   wait_ns=wait)
+    fast = pose_resolver("tf", **options)
+    general = GeneralTfPoses(**options)
+    assert posed_of(fast, events) == posed_of(general, events)
+
+
+class CountingTfPoses(TfPoses):
+    """TfPoses counting the scans its general path resolves one by one."""
+
+    resolved_one_by_one = 0
+
+    def _resolve(self, scan: Scan):
+        self.resolved_one_by_one += 1
+        return super()._resolve(scan)
+
+
+def test_usual_scans_are_posed_in_the_batch_and_where_they_are():
+    """Odometry at 50 Hz moving 1 m/s along x, the laser 0.1 m ahead of the base: every scan
+    between two samples is posed by the batch loop, at x = t + 0.1 (first principles)."""
+    resolver = CountingTfPoses()
+    mount = Transform3D((0.1, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+    events: list[TransformStamped | Scan] = [
+        TransformStamped(0, "base_link", "laser", mount, static=True)]
+    for k in range(50):  # samples every 20 ms; a scan 5 ms after every second one
+        events.append(TransformStamped(k * 20 * MS, "odom", "base_link",
+                                       Transform3D((k * 0.02, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))))
+        if k % 2 == 0 and k < 48:
+            events.append(Scan(k * 20 * MS + 5 * MS, np.zeros(1), np.ones(1), frame_id="laser"))
+    posed = list(resolver.resolve(events))
+    assert len(posed) == 24
+    assert resolver.resolved_one_by_one == 0
+    for k, scan in zip(range(0, 48, 2), posed, strict=True):
+        t = k * 0.02 + 0.005
+        assert math.isclose(scan.base_pose.x, t, abs_tol=1e-12)
+        assert math.isclose(scan.sensor_pose.x, t + 0.1, abs_tol=1e-12)
+        assert scan.sensor_pose.y == 0.0 and scan.sensor_pose.yaw == 0.0
