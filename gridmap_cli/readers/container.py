@@ -30,7 +30,7 @@ from gridmap_cli.readers.base import (
     TopicInfo,
 )
 from gridmap_cli.readers.message_types import TF_TYPES, is_static_topic
-from gridmap_cli.readers.ros_messages import Converted, convert, records
+from gridmap_cli.readers.ros_messages import convert
 
 #: How many messages of each non-static TF topic ``describe()`` reads to list frames.
 DESCRIBE_TF_MESSAGES = 50
@@ -49,7 +49,10 @@ RawConverter = Callable[[bytes, str, str], list[LogEvent]]
 
 It gives exactly what :func:`~gridmap_cli.readers.ros_messages.convert` gives for the
 library's decoding of the same bytes, and raises on anything it cannot read so (the read
-then decodes that message with the library: its error, or its value, is the reference).
+then decodes that message with the library: its error, or its value, is the reference),
+including a transform ``convert`` would refuse
+(:func:`~gridmap_cli.readers.ros_messages.refused_pose`): a whole read takes its records
+as they are.
 """
 
 
@@ -167,14 +170,14 @@ class ContainerReader(ReaderBase):
         window = self.options.log_window_ns
         if window is None:
             self._done, self._total = 0, self._count(topics)
-            yield from records(self, self._decoded(topics, counted=True, reuse=True))
+            yield from self._records_all(topics, reuse=True)
             return
         # One time window of the log (a parallel build's part): its messages, and before
         # them every static transform of the whole log (they hold at all times).
         static = {topic for topic in topics if is_static_topic(topic)}
         self._done, self._total = 0, None
-        yield from records(self, self._decoded(static, counted=True, reuse=True))
-        yield from records(self, self._decoded(topics - static, counted=True, window=window))
+        yield from self._records_all(static, reuse=True)
+        yield from self._records_all(topics - static, window=window)
 
     def progress(self) -> ReadProgress:
         """Messages visited by :meth:`events` so far, of those it will visit (the index's)."""
@@ -250,24 +253,18 @@ class ContainerReader(ReaderBase):
         return sum(t.count for t in self._opened().topics() if t.name in topics)
 
     def _decoded(
-        self, topics: set[str], limits: dict[str, int] | None = None, counted: bool = False,
-        window: tuple[int, int] | None = None, reuse: bool = False,
+        self, topics: set[str], limits: dict[str, int]
     ) -> Iterator[tuple[str, str, Any, str]]:
-        """Yield ``(topic, msgtype, decoded message, where)`` in log order, errors wrapped.
+        """A peek: ``(topic, msgtype, decoded message, where)`` in log order, errors wrapped.
 
-        ``limits`` caps the messages of each topic (the read stops when all are reached);
-        ``counted`` advances :meth:`progress`; ``window`` keeps log times ``[start, end)``.
-        A peek (``limits``) keeps what it decoded; with ``reuse`` (a read of whole topics
-        from their first message, so that the numbers match) those are taken, not decoded
-        again.
+        ``limits`` caps the messages of each topic (the peek stops when all are reached).
+        The messages are decoded by the library and kept: a whole read
+        (:meth:`_records_all` with ``reuse``, from each topic's first message, so that the
+        numbers match) takes them instead of decoding them again.
         """
-        peeked = self._peeked if reuse else {}
         if not topics:
             return
-        messages = self._opened().messages(topics, window)
-        if limits is None:
-            yield from self._decoded_all(messages, counted, peeked)
-            return
+        messages = self._opened().messages(topics, None)
         counters: dict[str, int] = {}
         last = "the first message"
         while True:
@@ -280,35 +277,35 @@ class ContainerReader(ReaderBase):
                     f"{self._name}: stopped reading after {last}: {describe_err(err)}"
                 )
                 return
-            if counted:
-                self._done += 1
             topic = stream.topic
             index = counters[topic] = counters.get(topic, 0) + 1
             last = f"{topic} message {index}"
-            if limits is None or index <= limits.get(topic, _UNBOUNDED):
+            if index <= limits.get(topic, _UNBOUNDED):
                 where = f"{self._name}: {last}"
-                msg = peeked.pop((topic, index), None) if peeked else None
-                if msg is None:
-                    # a peek (limits) decodes with the library and keeps what it decoded
-                    msg = self._decode(stream, raw, where, raw_first=limits is None)
-                    if msg is not None and limits is not None:
-                        self._peeked[(topic, index)] = msg
+                msg = self._library_decode(stream, raw, where)
                 if msg is not None:
+                    self._peeked[(topic, index)] = msg
                     yield topic, stream.msgtype, msg, where
-            if limits is not None and all(counters.get(t, 0) >= n for t, n in limits.items()):
+            if all(counters.get(t, 0) >= n for t, n in limits.items()):
                 return
 
-    def _decoded_all(
-        self, messages: Iterator[tuple[MessageStream, bytes]], counted: bool,
-        peeked: dict[tuple[str, int], Any],
-    ) -> Iterator[tuple[str, str, Any, str]]:
-        """:meth:`_decoded` of a whole read (no limits): its loop, lean.
+    def _records_all(
+        self, topics: set[str], window: tuple[int, int] | None = None, reuse: bool = False,
+    ) -> Iterator[LogEvent]:
+        """``records(self, self._decoded(topics, counted=True, ...))`` of a whole read, fused.
 
-        The same messages, names and errors (``peeked``: the messages a peek decoded, taken
-        instead of decoding them again); the loop runs for every message of a build.
+        The same records, names, counts and errors in one loop (it runs for every message
+        of a build): a message its stream's raw converter reads gives its records as they
+        are (the converter declines any that :func:`convert` would refuse); any other is
+        decoded by the library and converted. ``reuse``: the messages a peek decoded are
+        taken instead of decoding them again.
         """
+        if not topics:
+            return
+        peeked = self._peeked if reuse else {}
+        messages = self._opened().messages(topics, window)
         counters: dict[str, int] = {}
-        name = self._name
+        name, stats = self._name, self.read_stats
         topic, index = "", 0
         while True:
             try:
@@ -317,35 +314,37 @@ class ContainerReader(ReaderBase):
                 return
             except Exception as err:  # the library's, on a damaged file
                 last = f"{topic} message {index}" if index else "the first message"
-                self.read_stats.warnings.append(
-                    f"{name}: stopped reading after {last}: {describe_err(err)}"
-                )
+                stats.warnings.append(f"{name}: stopped reading after {last}: {describe_err(err)}")
                 return
-            if counted:
-                self._done += 1
+            self._done += 1
             topic = stream.topic
             index = counters[topic] = counters.get(topic, 0) + 1
             where = f"{name}: {topic} message {index}"
             msg = peeked.pop((topic, index), None) if peeked else None
             if msg is None:
-                msg = self._decode(stream, raw, where, raw_first=True)
+                converter = stream.raw
+                if converter is not None:
+                    try:
+                        converted = converter(raw, topic, where)
+                    except Exception:  # anything odd: the library decodes it (its error)
+                        pass
+                    else:
+                        stats.records += len(converted)
+                        yield from converted
+                        continue
+                msg = self._library_decode(stream, raw, where)
                 if msg is None:
                     continue
-            yield topic, stream.msgtype, msg, where
-
-    def _decode(self, stream: MessageStream, raw: bytes, where: str, raw_first: bool) -> Any:
-        """One message, decoded: by the stream's raw converter first, else by the library.
-
-        The raw converter is tried when ``raw_first`` and the stream has one; anything it
-        declines (anything odd) the library decodes, with its errors. ``None`` when the
-        library cannot decode it either and ``--skip-bad`` skips it (else the one-line
-        error naming ``where``).
-        """
-        if raw_first and stream.raw is not None:
             try:
-                return Converted(stream.raw(raw, stream.topic, where))
-            except Exception:  # anything odd: the library decodes it (its error)
-                pass
+                converted = convert(stream.msgtype, msg, topic, where)
+            except InputError as err:
+                self.skip_or_raise(err)
+                continue
+            stats.records += len(converted)
+            yield from converted
+
+    def _library_decode(self, stream: MessageStream, raw: bytes, where: str) -> Any:
+        """One message decoded by the library; ``None`` when ``--skip-bad`` skips it."""
         try:
             return stream.decode(raw)
         except Exception as err:

@@ -28,7 +28,7 @@ import numpy as np
 from gridmap_cli.core.records import LogEvent, PoseStamped, Scan, Transform3D, TransformStamped
 from gridmap_cli.readers import message_types as mt
 from gridmap_cli.readers.container import RawConverter
-from gridmap_cli.readers.ros_messages import beam_angles
+from gridmap_cli.readers.ros_messages import beam_angles, refused_pose
 
 
 class CdrFallback(Exception):
@@ -227,6 +227,8 @@ def tf_message(data: bytes, topic: str, where: str) -> list[LogEvent]:
         values = _POSE.unpack_from(data, pos)
         if pos + 59 < len(data):
             raise CdrFallback("bytes after the message")
+        if refused_pose(values):
+            raise CdrFallback("a transform that convert() refuses")
         return [TransformStamped(sec * 1_000_000_000 + nanosec, parent, child,
                                  Transform3D(values[:3], values[3:]), static, where)]
     pos = 8
@@ -236,6 +238,8 @@ def tf_message(data: bytes, topic: str, where: str) -> list[LogEvent]:
         child, pos = _string(data, (pos + 3) & ~3)
         pos = _align8(pos)
         values = _POSE.unpack_from(data, pos)
+        if refused_pose(values):
+            raise CdrFallback("a transform that convert() refuses")
         pos += 56
         out.append(TransformStamped(
             stamp, parent, child, Transform3D(values[:3], values[3:]), static,
@@ -267,6 +271,8 @@ def odometry(data: bytes, topic: str, where: str) -> list[LogEvent]:
     if pos > len(data):
         raise CdrFallback("message too short")
     _end(data, pos)
+    if refused_pose(values):
+        raise CdrFallback("a pose that convert() refuses")
     return [PoseStamped(stamp, frame, child, Transform3D(values[:3], values[3:]), topic, where)]
 
 

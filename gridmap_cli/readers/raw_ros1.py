@@ -28,7 +28,7 @@ import numpy as np
 from gridmap_cli.core.records import LogEvent, PoseStamped, Scan, Transform3D, TransformStamped
 from gridmap_cli.readers import message_types as mt
 from gridmap_cli.readers.container import RawConverter
-from gridmap_cli.readers.ros_messages import beam_angles
+from gridmap_cli.readers.ros_messages import beam_angles, refused_pose
 
 #: ROS 1 md5sums of the standard definitions (rosbags' ROS1_NOETIC store generates them;
 #: ``tf/tfMessage`` has the same fields as ``tf2_msgs/TFMessage``).
@@ -99,15 +99,30 @@ def tf_message(data: bytes, topic: str, where: str) -> list[LogEvent]:
     """A ROS 1 ``tf2_msgs/TFMessage`` (or ``tf/tfMessage``) to its transforms."""
     static = mt.is_static_topic(topic)
     (count,) = _LENGTH.unpack_from(data, 0)
+    if count == 1:  # the usual message, read without the loop and its calls
+        _seq, sec, nsec, length = _HEADER.unpack_from(data, 4)
+        end = 20 + length
+        (size,) = _LENGTH.unpack_from(data, end)
+        pos = end + 4 + size
+        if pos + 56 != len(data):
+            raise ValueError(f"message size mismatch ({pos + 56} of {len(data)} bytes)")
+        values = _POSE.unpack_from(data, pos)
+        if refused_pose(values):
+            raise ValueError("a transform that convert() refuses")
+        return [TransformStamped(sec * 1_000_000_000 + nsec, data[20:end].decode(),
+                                 data[end + 4:pos].decode(),
+                                 Transform3D(values[:3], values[3:]), static, where)]
     pos = 4
     out: list[LogEvent] = []
     for index in range(1, count + 1):
         stamp, parent, pos = _header(data, pos)
         child, pos = _string(data, pos)
-        tx, ty, tz, qx, qy, qz, qw = _POSE.unpack_from(data, pos)
+        values = _POSE.unpack_from(data, pos)
+        if refused_pose(values):
+            raise ValueError("a transform that convert() refuses")
         pos += 56
         out.append(TransformStamped(
-            stamp, parent, child, Transform3D((tx, ty, tz), (qx, qy, qz, qw)), static,
+            stamp, parent, child, Transform3D(values[:3], values[3:]), static,
             f"{where} transform {index}" if count > 1 else where))
     _exact(pos, data)
     return out
@@ -117,10 +132,12 @@ def odometry(data: bytes, topic: str, where: str) -> list[LogEvent]:
     """A ROS 1 ``nav_msgs/Odometry`` to a :class:`PoseStamped` (frame -> child_frame_id)."""
     stamp, frame, pos = _header(data, 0)
     child, pos = _string(data, pos)
-    tx, ty, tz, qx, qy, qz, qw = _POSE.unpack_from(data, pos)
+    values = _POSE.unpack_from(data, pos)
     _exact(pos + _ODOM_TAIL, data)
-    return [PoseStamped(stamp, frame, child, Transform3D((tx, ty, tz), (qx, qy, qz, qw)),
-                        topic, where)]
+    if refused_pose(values):
+        raise ValueError("a pose that convert() refuses")
+    return [PoseStamped(stamp, frame, child, Transform3D(values[:3], values[3:]), topic,
+                        where)]
 
 
 CONVERTERS: dict[str, RawConverter] = {

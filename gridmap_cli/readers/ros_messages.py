@@ -192,6 +192,18 @@ def records(
         yield from converted
 
 
+def refused_pose(values: tuple[float, ...]) -> bool:
+    """Whether :func:`convert` refuses a transform ``(tx, ty, tz, qx, qy, qz, qw)``.
+
+    The raw converters ask it of each transform they decode and decline the message when
+    it says so (the library then decodes it and :func:`convert` words the error), so
+    their records need no second check.
+    """
+    tx, ty, tz, qx, qy, qz, qw = values
+    return not math.isfinite(tx + ty + tz + qx + qy + qz + qw) or (
+        qx * qx + qy * qy + qz * qz + qw * qw < 1e-12)
+
+
 def _check_transform(transform: Transform3D, where: str) -> None:
     """Refuse a non-finite translation or a quaternion that is not a rotation.
 

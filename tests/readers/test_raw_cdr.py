@@ -26,7 +26,7 @@ from gridmap_cli.readers import message_types as mt
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.mcap_log import McapFile
 from gridmap_cli.readers.registry import open_log
-from gridmap_cli.readers.ros_messages import CONVERTERS
+from gridmap_cli.readers.ros_messages import convert
 
 ROS2 = get_typestore(Stores.ROS2_HUMBLE)
 T = ROS2.types
@@ -123,8 +123,9 @@ def fields(record) -> dict:
 
 
 def library_records(msgtype: str, data: bytes, topic: str, where: str):
-    """What the library path makes: rosbags' deserialiser, then ``ros_messages``' converter."""
-    return CONVERTERS[msgtype](ROS2.deserialize_cdr(data, msgtype), topic, where)
+    """What the library path makes: rosbags' deserialiser, then ``ros_messages.convert``
+    (its checks of the transforms included: a raw converter declines what it refuses)."""
+    return convert(msgtype, ROS2.deserialize_cdr(data, msgtype), topic, where)
 
 
 def assert_same(msgtype: str, data: bytes, topic: str = "/t", where: str = "w") -> None:

@@ -281,6 +281,52 @@ def test_a_truncated_message_gives_the_library_error(tmp_path: Path,
     assert "\n" not in mine
 
 
+@pytest.mark.parametrize(("translation", "rotation", "words"), [
+    ((math.nan, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), "non-finite transform"),
+    ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), "is zero, not a rotation"),
+])
+@pytest.mark.parametrize("count", [1, 2])
+def test_a_refused_transform_is_declined_and_gives_the_library_error(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, translation, rotation, words,
+        count) -> None:
+    """The raw decoder declines what ``convert`` refuses (a whole read takes its records
+    unchecked), so the read's bad record is the library path's, word for word."""
+    good = T["geometry_msgs/msg/TransformStamped"](
+        header=_header((1, 2), "odom"), child_frame_id="base",
+        transform=T["geometry_msgs/msg/Transform"](translation=_vec(1.0, 2.0, 3.0),
+                                                   rotation=_quat((0.0, 0.0, 0.0, 1.0))))
+    bad = T["geometry_msgs/msg/TransformStamped"](
+        header=_header((1, 2), "odom"), child_frame_id="base",
+        transform=T["geometry_msgs/msg/Transform"](translation=_vec(*translation),
+                                                   rotation=_quat(rotation)))
+    data = bytes(STORE.serialize_ros1(T[mt.TF_MESSAGE](transforms=[good, bad][-count:]),
+                                      mt.TF_MESSAGE))
+    with pytest.raises(ValueError):
+        raw_ros1.tf_message(data, "/tf", "w")
+    path = tmp_path / "bad_tf.bag"
+    with Writer1(path) as writer:
+        conn = writer.add_connection("/tf", mt.TF_MESSAGE, typestore=STORE)
+        writer.write(conn, 1_000_000_002, data)
+        scan = T[mt.LASER_SCAN](
+            header=_header((1, 5), "base"), angle_min=-0.1, angle_max=0.1,
+            angle_increment=0.1, time_increment=0.0, scan_time=0.1, range_min=0.1,
+            range_max=10.0, ranges=np.ones(3, dtype=np.float32),
+            intensities=np.zeros(0, dtype=np.float32))
+        conn = writer.add_connection("/scan", mt.LASER_SCAN, typestore=STORE)
+        writer.write(conn, 1_000_000_005, bytes(STORE.serialize_ros1(scan, mt.LASER_SCAN)))
+    assert _streams(path)["/tf"] is not None  # the connection itself is standard
+
+    def error() -> str:
+        with Rosbag1Reader(path) as reader, pytest.raises(InputError) as caught:
+            list(reader.events())
+        return str(caught.value)
+
+    mine = error()
+    monkeypatch.setattr(RosbagsContainer, "_raw_converter", staticmethod(lambda c, s: None))
+    assert mine == error()
+    assert mine.startswith("bad_tf.bag: /tf message 1: tf2_msgs/msg/TFMessage: ") and words in mine
+
+
 # -- whole bags -------------------------------------------------------------------------------
 
 
