@@ -30,6 +30,7 @@ from gridmap_cli.core.pose_resolver import (
 )
 from gridmap_cli.core.records import (
     IDENTITY_POSE,
+    LogEvent,
     Pose2D,
     PosedScan,
     PoseStamped,
@@ -345,6 +346,29 @@ class TfPoses(WaitingPoses):
         super().__init__(**options)
         self.fixed_frame = frame_name(fixed_frame) if fixed_frame else None
         self._routes: dict[str, tuple[int, _TfRoute | None]] = {}
+
+    def feed(self, event: LogEvent) -> list[PosedScan]:
+        """:meth:`PoseResolver.feed`, a sample on a known dynamic edge in fewer calls.
+
+        A sample on a dynamic edge met before, at the same tree version, goes straight to
+        its series (:meth:`TfBuffer.add`'s own fast path, which changes no version) and to
+        the release; everything else as there.
+        """
+        if type(event) is TransformStamped and not event.static:
+            tf = self.tf
+            known = tf._edge_series.get((event.parent, event.child))
+            if known is not None and known[0] == tf.version:
+                stamp = event.stamp_ns
+                if self._now is None or stamp > self._now:
+                    self._now = stamp
+                tf._add_sample(event, known[1])
+                if self._maybe_after:
+                    self._sample_arrived(stamp)
+                pending = self._pending
+                if not pending or stamp < pending[0].stamp_ns:
+                    return []  # as _transform: nothing changes for the waiting scans
+                return self._release(final=False)
+        return super().feed(event)
 
     def _transform(self, event: TransformStamped) -> bool:
         version = self.tf.version

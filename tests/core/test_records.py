@@ -32,3 +32,31 @@ def test_user_limits_win_and_a_logged_nan_means_no_limit() -> None:
     assert (unlimited.range_min[0], unlimited.range_max[0]) == (0.0, math.inf)
     limited = kernel_batch(scans, min_range=0.5, max_range=4.0)
     assert (limited.range_min[0], limited.range_max[0]) == (0.5, 4.0)
+
+
+def test_records_made_through_their_slots_hold_what_was_given_and_stay_frozen() -> None:
+    """The records' ``__init__`` (filling the slots directly, issue 16) takes the dataclass's
+    parameters: positional, by keyword, with its defaults; assigning a field still raises."""
+    import dataclasses
+
+    import pytest
+
+    from gridmap_cli.core.records import PoseStamped, Transform3D, TransformStamped
+
+    t = Transform3D(translation=(1.0, 2.0, 3.0), rotation=(0.0, 0.0, 0.0, 1.0))
+    sample = TransformStamped(5, "odom", child="base", transform=t)
+    assert (sample.stamp_ns, sample.parent, sample.child, sample.transform) == (5, "odom",
+                                                                              "base", t)
+    assert sample.static is False and sample.where == ""  # the defaults
+    scan = Scan(3, ANGLES, ANGLES, frame_id="laser")
+    assert (scan.range_min, scan.range_max, scan.pose, scan.topic) == (0.0, math.inf, None, "")
+    assert PoseStamped(1, "odom", "base", t, where="w").topic == ""
+    assert Pose2D(1.0, 2.0, 3.0) == Pose2D(yaw=3.0, x=1.0, y=2.0) != Pose2D(1.0, 2.0, 3.5)
+    assert hash(Pose2D(1.0, 2.0, 3.0)) == hash(Pose2D(1.0, 2.0, 3.0))
+    assert dataclasses.replace(sample, static=True).static is True
+    for record, name in ((Pose2D(0.0, 0.0, 0.0), "x"), (sample, "stamp_ns"), (scan, "where")):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(record, name, 1)
+    with pytest.raises(TypeError):
+        Pose2D(1.0, 2.0)  # type: ignore[call-arg]
+    assert PosedScan(scan, Pose2D(1.0, 0.0, 0.0), Pose2D(0.0, 0.0, 0.0)).mirrored is False

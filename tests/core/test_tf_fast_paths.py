@@ -2,9 +2,10 @@
 
 Issue 16: a sample on a dynamic edge met before skips the checks of :meth:`TfBuffer.add`,
 a chain of one edge is looked up without the composing loop, a status of one series skips
-the loop over series, a scan with a static mount skips the mount's status, and the usual
-scans at the head of the queue (static mount, one dynamic edge, between two samples) are
-posed in one loop by :meth:`TfPoses._release`. Each is
+the loop over series, a scan with a static mount skips the mount's status, a sample on a
+known edge goes from :meth:`TfPoses.feed` straight to its series, and the usual scans at
+the head of the queue (static mount, one dynamic edge, between two samples) are posed in
+one loop by :meth:`TfPoses._release`. Each is
 checked here against the general path it replaces (kept in this file as it was before the
 fast paths), on hypothesis-generated TF streams with re-parented edges, edges turning
 static and back, frame names spelled with and without ``/``, out-of-order samples,
@@ -20,6 +21,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from gridmap_cli.core.pose_resolver import PoseResolver
 from gridmap_cli.core.pose_sources import TfPoses, WaitingPoses, pose_resolver
 from gridmap_cli.core.records import Pose2D, Scan, Transform3D, TransformStamped
 from gridmap_cli.core.tf_buffer import (
@@ -103,6 +105,7 @@ class GeneralTfPoses(TfPoses):
     """TfPoses with the general buffer and _state/_transform/_release as they were."""
 
     _release = WaitingPoses._release  # scan by scan: _state, then _resolve
+    feed = PoseResolver.feed  # every sample through _transform and TfBuffer.add
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
