@@ -46,11 +46,12 @@ from gridmap_cli.core.tf_buffer import (
     NO_TRANSFORM,
     READY,
     WAIT,
+    ChainEdge,
     ChainPlan,
     TfLookupError,
     frame_name,
 )
-from gridmap_cli.core.transform3d import interpolate, normalize, to_planar
+from gridmap_cli.core.transform3d import compose, interpolate, normalize, to_planar
 from gridmap_cli.errors import ParameterError
 
 if TYPE_CHECKING:
@@ -328,6 +329,46 @@ class OdomPoses(WaitingPoses):
             self._series.prune(min(horizon, self._now) - self.window_ns)
 
 
+def _usual_base(edges: list[ChainEdge], stamp: int, gap: int) -> Transform3D | str | None:
+    """The pose a chain's edges give at ``stamp`` when every dynamic edge is READY there.
+
+    ``edges`` bottom to top as :attr:`ChainPlan.up` holds them. :data:`WAIT` when some
+    edge has no sample at or after ``stamp`` yet and the others are READY; None for
+    anything else (before the samples, a gap longer than ``gap``: the general path
+    decides). READY is what :meth:`TimeSeries.status` says, the pose what
+    :meth:`ChainPlan.lookup` gives: the same search, interpolation and composition.
+    """
+    waits = False
+    for _child, _static, series in edges:
+        if series is not None:
+            stamps = series._stamps
+            if not stamps or stamp < stamps[0]:
+                return None
+            if stamp > stamps[-1]:
+                waits = True
+                continue
+            i = bisect_left(stamps, stamp)
+            if stamps[i] != stamp and stamps[i] - stamps[i - 1] > gap:
+                return None
+    if waits:
+        return WAIT
+    result: Transform3D | None = None
+    for _child, static, series in edges:  # ChainPlan._compose and _edge, READY
+        if static is not None:
+            edge = static
+        else:
+            assert series is not None
+            stamps, values = series._stamps, series._values
+            i = bisect_left(stamps, stamp)
+            if stamps[i] == stamp:
+                edge = values[i]
+            else:
+                t0, t1 = stamps[i - 1], stamps[i]
+                edge = interpolate(values[i - 1], values[i], (stamp - t0) / (t1 - t0))
+        result = edge if result is None else compose(edge, result)
+    return result
+
+
 class _TfRoute(NamedTuple):
     """How a scan frame is posed from TF: the two paths, and the mount when static."""
 
@@ -387,48 +428,40 @@ class TfPoses(WaitingPoses):
     def _release(self, final: bool) -> list[PosedScan]:
         """:meth:`WaitingPoses._release`, the usual scans first, in a batch.
 
-        The usual scan hangs below a static mount from a base whose path to the fixed
-        frame is one dynamic edge (odom -> base_link), and its stamp lies between two
-        samples of that edge no further apart than ``max_gap_ns`` (or on one): READY, and
-        posed with the general path's own operations (the same search, interpolation,
-        projection and composition). The scans at the head of the queue that are usual are
-        posed here in one loop; the first other one (waiting, in a gap, before the
-        samples, another frame) and all after it go through the general release.
+        The usual scan hangs below a static mount from a base whose path up to the fixed
+        frame has dynamic edges only above it (odom -> base_link, map -> odom -> base_link:
+        no inverse), and its stamp lies on or between two samples of each of them no
+        further apart than ``max_gap_ns``: READY, and posed with the general path's own
+        operations (the same search, interpolation, composition and projection,
+        :func:`_usual_base`). The scans at the head of the queue that are usual are posed
+        here in one loop; a usual scan waiting for samples stops it as the general release
+        does (unless forced); the first other one (forced, in a gap, before the samples,
+        another frame) and all after it go through the general release.
         """
         pending = self._pending
         if final or not pending:
             return super()._release(final)
-        out: list[PosedScan] = []
         frame_id = pending[0].frame_id
         route = self._tf_route(frame_id)
-        single = route.to_base._single if route is not None else None
-        if route is None or route.mount is None or single is None or single[2] is None:
+        if (route is None or route.mount is None or route.to_base.down
+                or not route.to_base.dynamic):
             return super()._release(final)
-        stamps, values = single[2]._stamps, single[2]._values
-        if not stamps:
-            return super()._release(final)
-        mount, mirrored = route.mount
-        gap, first, last = self.max_gap_ns, stamps[0], stamps[-1]
+        edges, (mount, mirrored), gap = route.to_base.up, route.mount, self.max_gap_ns
+        out: list[PosedScan] = []
         while pending:
             scan = pending[0]
-            stamp = scan.stamp_ns
-            if stamp > last:  # WAIT: decided here unless forced (the general release)
+            if scan.frame_id != frame_id:
+                break
+            base = _usual_base(edges, scan.stamp_ns, gap)
+            if base is None:
+                break
+            if isinstance(base, str):  # WAIT: decided here unless forced
                 assert self._now is not None
-                if len(pending) > self.max_pending or self._now > stamp + self.wait_ns:
+                if len(pending) > self.max_pending or self._now > scan.stamp_ns + self.wait_ns:
                     break
                 return out  # (TfPoses' _released has nothing to drop)
-            if stamp < first or scan.frame_id != frame_id:
-                break
-            i = bisect_left(stamps, stamp)
-            if stamps[i] == stamp:
-                transform = values[i]
-            else:
-                t0, t1 = stamps[i - 1], stamps[i]
-                if t1 - t0 > gap:
-                    break  # a gap: bridged or refused by the general release
-                transform = interpolate(values[i - 1], values[i], (stamp - t0) / (t1 - t0))
             pending.popleft()
-            out.append(self._posed(scan, to_planar(transform)[0], mount, mirrored))
+            out.append(self._posed(scan, to_planar(base)[0], mount, mirrored))
         return out + super()._release(final) if pending else out
 
     def _state(self, scan: Scan, final: bool) -> str:

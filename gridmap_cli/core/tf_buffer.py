@@ -505,6 +505,10 @@ class TfBuffer:
         return TfLookupError(messages[state], state)
 
 
+ChainEdge = tuple[str, Transform3D | None, "TimeSeries[Transform3D] | None"]
+"""One edge of a :class:`ChainPlan`: ``(child, static transform, dynamic series)``, one set."""
+
+
 class ChainPlan:
     """The path between two frames of a :class:`TfBuffer` at one tree version.
 
@@ -554,7 +558,7 @@ class ChainPlan:
 
     def _compose(
         self,
-        edges: list[tuple[str, Transform3D | None, TimeSeries[Transform3D] | None]],
+        edges: list[ChainEdge],
         stamp_ns: int,
         gap: int,
     ) -> Transform3D:

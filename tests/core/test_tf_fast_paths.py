@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -260,8 +261,9 @@ def test_a_known_edge_still_gets_its_quaternion_normalised():
 
 @st.composite
 def robot_events(draw):
-    """A robot's stream: a static mount (sometimes late or re-sent), odometry on one dynamic
-    edge at a varying rate (gaps, repeats, late samples, a re-parenting), scans between."""
+    """A robot's stream: a static mount (sometimes late or re-sent), odometry and a map
+    correction on dynamic edges (map -> odom -> base_link) at varying rates (gaps, repeats,
+    late samples, a re-parenting), scans between."""
     out: list[TransformStamped | Scan] = []
     stamp = draw(st.integers(0, 10**12))
     mount = Transform3D((0.1, 0.0, 0.2), from_planar(Pose2D(0.0, 0.0, 0.5)).rotation)
@@ -282,8 +284,9 @@ def robot_events(draw):
         at = stamp - draw(st.sampled_from([0, 0, 0, 0, 5 * MS]))
         pose = Pose2D(draw(st.floats(-5, 5)), draw(st.floats(-5, 5)),
                       draw(st.floats(-math.pi, math.pi)))
-        parent = draw(st.sampled_from(["odom"] * 12 + ["/odom", "map"]))
-        out.append(TransformStamped(at, parent, "base_link", from_planar(pose),
+        parent, child = draw(st.sampled_from([("odom", "base_link")] * 8 + [
+            ("map", "odom")] * 4 + [("/odom", "base_link"), ("map", "base_link")]))
+        out.append(TransformStamped(at, parent, child, from_planar(pose),
                                     where=f"tf {len(out)}"))
     return out
 
@@ -311,14 +314,19 @@ class CountingTfPoses(TfPoses):
         return super()._resolve(scan)
 
 
-def test_usual_scans_are_posed_in_the_batch_and_where_they_are():
-    """Odometry at 50 Hz moving 1 m/s along x, the laser 0.1 m ahead of the base: every scan
-    between two samples is posed by the batch loop, at x = t + 0.1 (first principles)."""
+@pytest.mark.parametrize("corrected", [False, True])
+def test_usual_scans_are_posed_in_the_batch_and_where_they_are(corrected: bool):
+    """Odometry at 50 Hz moving 1 m/s along x, the laser 0.1 m ahead of the base, and
+    (``corrected``) map -> odom a constant 1 m along y at 25 Hz: every scan between two
+    samples is posed by the batch loop, at x = t + 0.1 (y = 1) (first principles)."""
     resolver = CountingTfPoses()
     mount = Transform3D((0.1, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
     events: list[TransformStamped | Scan] = [
         TransformStamped(0, "base_link", "laser", mount, static=True)]
     for k in range(50):  # samples every 20 ms; a scan 5 ms after every second one
+        if corrected and k % 2 == 0:
+            events.append(TransformStamped(k * 20 * MS, "map", "odom",
+                                           Transform3D((0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0))))
         events.append(TransformStamped(k * 20 * MS, "odom", "base_link",
                                        Transform3D((k * 0.02, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))))
         if k % 2 == 0 and k < 48:
@@ -330,4 +338,5 @@ def test_usual_scans_are_posed_in_the_batch_and_where_they_are():
         t = k * 0.02 + 0.005
         assert math.isclose(scan.base_pose.x, t, abs_tol=1e-12)
         assert math.isclose(scan.sensor_pose.x, t + 0.1, abs_tol=1e-12)
-        assert scan.sensor_pose.y == 0.0 and scan.sensor_pose.yaw == 0.0
+        assert scan.sensor_pose.y == (1.0 if corrected else 0.0)
+        assert scan.sensor_pose.yaw == 0.0
