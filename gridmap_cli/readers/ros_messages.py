@@ -1,7 +1,7 @@
 """Decoded ROS messages to gridmap records, and the one entry point for every message type.
 
 The container readers decode messages with rosbags' typestore (ROS 1 and ROS 2 CDR) or
-``json`` (Foxglove JSON channels) and hand them to :func:`convert` (or :func:`records`) with
+``json`` (Foxglove JSON channels) and hand them to :func:`convert` with
 their topic and a ``where`` string. The converters read only attributes (or keys), so any
 object with the ROS field names works. Foxglove messages: :mod:`.foxglove_messages`.
 
@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -30,7 +30,6 @@ from gridmap_cli.core.records import LogEvent, PoseStamped, Scan, Transform3D, T
 from gridmap_cli.errors import InputError
 from gridmap_cli.readers import foxglove_messages as fox
 from gridmap_cli.readers import message_types as mt
-from gridmap_cli.readers.base import ReaderBase
 
 _CONVERSION_ERRORS = (AttributeError, KeyError, TypeError, ValueError, IndexError)
 
@@ -172,24 +171,6 @@ def convert(msgtype: str, msg: Any, topic: str, where: str) -> list[LogEvent]:
         if isinstance(record, (TransformStamped, PoseStamped)):
             _check_transform(record.transform, f"{where}: {msgtype}")
     return records
-
-
-def records(
-    reader: ReaderBase, messages: Iterable[tuple[str, str, Any, str]]
-) -> Iterator[LogEvent]:
-    """Convert decoded ``(topic, msgtype, msg, where)`` to records, in order.
-
-    A message that does not convert is a bad record: raised, or counted with
-    ``--skip-bad`` (:meth:`~gridmap_cli.readers.base.ReaderBase.skip_or_raise`).
-    """
-    for topic, msgtype, msg, where in messages:
-        try:
-            converted = convert(msgtype, msg, topic, where)
-        except InputError as err:
-            reader.skip_or_raise(err)
-            continue
-        reader.read_stats.records += len(converted)
-        yield from converted
 
 
 def refused_pose(values: tuple[float, ...]) -> bool:
