@@ -14,9 +14,11 @@ run, interleaved (round after round of every figure), best of ``--repeat``:
   runs it (wall, and CPU seconds of the process tree: user + system of it and its helper);
 
 then the goal's ratio, build / floor (wall), and the same with CPU seconds. The machine is
-shared: the load average is printed before and after. Run from the project root::
+shared: the load average is printed before and after. ``--timeline`` prints then the
+timeline of one more build of intel.orig.bag (``build_timeline.py``: when the helper is
+ready, the first and the last batch cast, the map written). Run from the project root::
 
-    python benchmarks/bench_decode.py --repeat 5 [--before /work/main]
+    python benchmarks/bench_decode.py --repeat 5 [--before /work/main] [--timeline]
 """
 
 from __future__ import annotations
@@ -152,6 +154,8 @@ def main() -> None:
     parser.add_argument("--before", type=Path, default=None,
                         help="another project tree (e.g. /work/main) whose build is measured "
                              "in the same rounds")
+    parser.add_argument("--timeline", action="store_true",
+                        help="then print the timeline of one more build (build_timeline.py)")
     args = parser.parse_args()
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if INTEL.exists():
@@ -167,6 +171,12 @@ def main() -> None:
     else:
         print(f"{INTEL} is absent: nothing measured")
     print(f"load average after:  {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    if args.timeline and INTEL.exists():
+        from build_timeline import run
+
+        with tempfile.TemporaryDirectory() as tmp:
+            print(f"timeline of one build of {INTEL.name}:")
+            print(run([str(INTEL), "-o", f"{tmp}/intel", "-q"]), end="")
 
 
 if __name__ == "__main__":

@@ -22,8 +22,8 @@ fixed cost (interpreter, ``gridmap --help``, numpy, numba, numba plus the kernel
 from its cache, a build with the ray casting forced into the helper process); and
 ``--importtime`` the self time of every top-level package a build of each log imports
 (``python -X importtime``, one run each), per checkout. ``--stages LOG`` prints instead the
-timeline of one build of this checkout: when each stage begins and ends (milliseconds since
-the process was started, and CPU milliseconds), on the thread that runs it.
+timeline of one build of this checkout (``build_timeline.py``: when each stage begins and
+ends, in milliseconds since the process was started, CPU milliseconds, the thread).
 
 Run from the project root, e.g. against main in a temporary worktree::
 
@@ -106,64 +106,15 @@ def part_argvs(checkout: Path, out: Path) -> dict[str, tuple[list[str], dict[str
     }
 
 
-_STAGES = r"""
-import atexit, os, sys, threading, time
-T0 = time.perf_counter()
-with open("/proc/self/stat") as f:  # the process's start, in clock ticks since boot
-    started = int(f.read().rsplit(")", 1)[1].split()[19]) / os.sysconf("SC_CLK_TCK")
-with open("/proc/uptime") as f:
-    offset = float(f.read().split()[0]) - started  # seconds from exec to this line
-marks = [(offset, 0.0, "interpreter started, site imported")]
-def mark(what):
-    marks.append((offset + time.perf_counter() - T0, time.process_time(),
-                  f"{what} [{threading.current_thread().name}]"))
-def wrap(owner, name, what):
-    function = getattr(owner, name)
-    def wrapped(*args, **kwargs):
-        mark(what + " begins")
-        try:
-            return function(*args, **kwargs)
-        finally:
-            mark(what + " ends")
-    setattr(owner, name, wrapped)
-from gridmap_cli.cli import main as cli_main
-mark("gridmap_cli.cli.main imported (click, the commands)")
-from gridmap_cli.cli import build as cli_build
-wrap(cli_build, "_kernel", "option parsing done; kernel chosen")
-import gridmap_cli.mapping.insertion as insertion
-import gridmap_cli.mapping.pipeline as pipeline
-wrap(insertion, "_load_kernel", "import numba, load the kernel")
-wrap(pipeline, "open_log", "open the log")
-add = insertion.BatchInserter.add
-def first_add(self, posed):
-    if not getattr(self, "_seen", False):
-        self._seen = True
-        mark("first scan posed")
-    return add(self, posed)
-insertion.BatchInserter.add = first_add
-wrap(insertion.BatchInserter, "finish", "wait for the last batches")
-wrap(pipeline.BuildResult, "write", "write the map files")
-def report():
-    mark("atexit (the process ends next)")
-    previous = 0.0
-    for at, cpu, what in marks:
-        step = (at - previous) * 1000
-        print(f"{at * 1000:7.0f} ms  (+{step:4.0f})  cpu {cpu * 1000:5.0f} ms  {what}")
-        previous = at
-atexit.register(report)
-sys.argv = ["gridmap", *sys.argv[1:]]
-cli_main.main()
-"""
 
 
 def stages(log: str) -> str:
-    """The timeline of one build of ``log`` with this checkout: milliseconds since exec."""
+    """The timeline of one build of ``sample_logs/LOG`` with this checkout (build_timeline)."""
+    from build_timeline import run
+
     with tempfile.TemporaryDirectory() as tmp:
-        proc = subprocess.run([sys.executable, "-c", _STAGES, "build",
-                               str(ROOT / "sample_logs" / log), "-o", str(Path(tmp) / "m"), "-q"],
-                              env=environment(ROOT), cwd=ROOT, check=True, capture_output=True,
-                              text=True)
-    return proc.stdout
+        return run([str(ROOT / "sample_logs" / log), "-o", str(Path(tmp) / "m"), "-q"],
+                   environment(ROOT))
 
 
 def load() -> str:

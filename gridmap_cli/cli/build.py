@@ -289,17 +289,19 @@ def _correction(correct: bool, parallel: Parallel) -> CorrectionSettings | None:
 
 
 def _kernel(logs: tuple[Path, ...], parallel: Parallel) -> str | KernelProcess:
-    """Where the serial build ray-casts, chosen once: a helper started now, or ``thread``.
+    """Where the serial build ray-casts, chosen once: a helper, or ``thread``.
 
-    A build in parts chooses for its parts itself (``auto``).
+    The helper is the one the ``gridmap`` script started before the options were parsed
+    (:func:`~gridmap_cli.mapping.kernel_process.start_early`), else one started now; an
+    early helper this build does not want is killed here. A build in parts chooses for its
+    parts itself (``auto``).
     """
     from gridmap_cli.mapping import kernel_process
 
-    if parallel.wanted:
-        return "auto"
-    kernel = kernel_process.choose_kernel("auto", logs)
-    if kernel == "process":
-        return kernel_process.start_helper() or "thread"
+    kernel = "auto" if parallel.wanted else kernel_process.choose_kernel("auto", logs)
+    if kernel == "process":  # the one the script started before parsing, else a new one
+        return kernel_process.take_early() or kernel_process.start_helper() or "thread"
+    kernel_process.discard_early()
     return kernel
 
 

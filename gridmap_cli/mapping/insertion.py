@@ -149,6 +149,25 @@ class _InlineExecutor:
         """Nothing runs in the background."""
 
 
+def stacked(angles: list[NDArray[np.float64]], ranges: list[NDArray[np.float64]],
+            ) -> tuple[Any, Any]:
+    """A batch's angles and ranges as one array each, when its scans share one angles array.
+
+    What goes to a helper process is pickled: one ``(N, B)`` array of ranges and the one
+    angles array cost a single copy each, where ``N`` arrays cost their pickling each
+    (0.15 s of CPU on the two sides for the 13,352 scans of intel.orig.bag).
+    ``OccupancyGrid.insert_scans`` takes both forms and flattens them to the same beams,
+    so the map is the same. Scans with angles of their own (several topics in one batch,
+    lengths that differ) keep the lists.
+    """
+    first = angles[0] if angles else None
+    if first is None or first.ndim != 1 or not all(a is first for a in angles):
+        return angles, ranges
+    if not all(r.shape == first.shape for r in ranges):
+        return angles, ranges
+    return first, np.stack(ranges)
+
+
 class BatchInserter:
     """Batches posed scans into kernel calls on a worker thread, and keeps the trajectory.
 
@@ -240,6 +259,9 @@ class BatchInserter:
         n = len(batch)
         arrays = kernel_batch(batch, self.settings.min_range, self.settings.max_range)
         size = sum(r.nbytes for r in arrays.ranges)
+        angles, ranges = arrays.angles, arrays.ranges
+        if self.helper is not None:
+            angles, ranges = stacked(angles, ranges)
         while self.in_flight and (
             len(self.in_flight) >= self.max_in_flight
             or self.in_flight_bytes + size > self.MAX_IN_FLIGHT_BYTES
@@ -248,7 +270,7 @@ class BatchInserter:
         first, last = batch[0].scan.where, batch[-1].scan.where
         where = first if n == 1 else f"{first} .. {last}"
         self.in_flight.append((self.worker.submit(
-            self._insert_scans, arrays.poses, arrays.angles, arrays.ranges,
+            self._insert_scans, arrays.poses, angles, ranges,
             range_min=arrays.range_min, range_max=arrays.range_max, model=model,
         ), where, size))
         self.in_flight_bytes += size

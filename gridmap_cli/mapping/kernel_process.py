@@ -16,6 +16,7 @@ helper's traceback.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import json
 import os
@@ -34,7 +35,8 @@ if TYPE_CHECKING:
     from gridmap_cli.core.grid import OccupancyGrid
     from gridmap_cli.core.kernel_types import InsertStats
 
-__all__ = ["HELPER_MIN_BYTES", "KernelProcess", "can_start", "choose_kernel", "start_helper"]
+__all__ = ["HELPER_MIN_BYTES", "KernelProcess", "can_start", "choose_kernel", "discard_early",
+           "start_early", "start_helper", "take_early"]
 
 #: Logs of at least this many bytes in all are ray-cast by a helper process (``"auto"``):
 #: its start-up (0.4-0.5 s on the other core) then hides behind decoding.
@@ -54,6 +56,12 @@ spec.loader.exec_module(module)
 from gridmap_cli.mapping.kernel_process import serve_stdio
 serve_stdio()
 """
+
+# Import finders that ``site`` may install (from .pth files) and the helper does without:
+# Python's own, setuptools' distutils shim, and an editable install of this package (the
+# helper loads its package from the file). Any other (an editable install of numba, say)
+# may be needed to import what the caller imports, and keeps ``site`` in the helper.
+_KNOWN_FINDERS = ("_frozen_importlib", "_frozen_importlib_external", "_distutils_hack")
 
 _PACKAGE_DIR = Path(__file__).resolve().parents[1]  # gridmap_cli/, not mapping/
 
@@ -121,6 +129,62 @@ def start_helper() -> KernelProcess | None:
         return None
 
 
+#: Options of ``gridmap build`` after which no early helper is started: help, and a build
+#: in parts (its parts choose their own kernels).
+_NO_EARLY_HELPER = frozenset({"-h", "--help", "--workers", "--scheduler", "--keep-evidence"})
+_early: list[KernelProcess] = []  # the helper start_early started, until taken or discarded
+
+
+def start_early(args: Sequence[str]) -> None:
+    """Start the helper for ``gridmap build ARGS`` before click is even imported.
+
+    The helper's chain (interpreter, numpy, numba, the cached kernel: 0.7 s of CPU) is
+    the longest of a build's start, so it begins first, before the command line is
+    parsed (click, the commands, numpy: 0.4 s of the build's process). The command line
+    is only guessed at here: the arguments naming existing files or folders count as the
+    logs (an option's value that names a file counts too: at worst a helper is started
+    that the build does not take), and :func:`choose_kernel` decides on them. The build
+    takes it with :func:`take_early` once it has parsed its options and chosen the helper
+    for its logs; :func:`discard_early` kills one it did not take, and so does the end of
+    the process (a usage error, ``--help``), so no helper outlives the command.
+    """
+    if _early or any(arg.partition("=")[0] in _NO_EARLY_HELPER for arg in args):
+        return
+    logs = [arg for arg in args if not arg.startswith("-") and os.path.exists(arg)]
+    try:
+        wanted = bool(logs) and choose_kernel("auto", logs) == "process"
+    except ParameterError:  # a bad GRIDMAP_KERNEL: the build itself reports it
+        return
+    helper = start_helper() if wanted else None
+    if helper is not None:
+        _early.append(helper)
+        atexit.register(discard_early)
+
+
+def take_early() -> KernelProcess | None:
+    """The helper :func:`start_early` started (the caller now owns it), or None."""
+    return _early.pop() if _early else None
+
+
+def discard_early() -> None:
+    """Kill the helper :func:`start_early` started, if no build took it."""
+    while _early:
+        _early.pop().kill()
+
+
+def _site_flag() -> list[str]:
+    """``["-S"]`` when the helper can skip ``site`` (30 ms of its start), else ``[]``.
+
+    The helper's ``sys.path`` is the caller's, so ``site``'s work is done but for import
+    finders its .pth files install; only those the helper does without are allowed.
+    """
+    for finder in sys.meta_path:
+        module = getattr(finder, "__module__", "") or ""
+        if module not in _KNOWN_FINDERS and not module.startswith("__editable___gridmap_cli"):
+            return []
+    return ["-S"]
+
+
 class KernelProcess:
     """The client side: one helper process, driven from one thread at a time.
 
@@ -134,11 +198,15 @@ class KernelProcess:
     """
 
     def __init__(self) -> None:
+        # Its own session: Ctrl-C at the terminal interrupts the caller only, which ends
+        # the helper (an interrupted helper would print a traceback of the import it was
+        # in); without ``site`` (``-S``) when the caller's path says everything.
         self._child = subprocess.Popen(
-            [sys.executable, "-c", _BOOT, str(_PACKAGE_DIR / "__init__.py"), str(_PACKAGE_DIR),
-             json.dumps([os.path.abspath(p) for p in sys.path])],
+            [sys.executable, *_site_flag(), "-c", _BOOT, str(_PACKAGE_DIR / "__init__.py"),
+             str(_PACKAGE_DIR), json.dumps([os.path.abspath(p) for p in sys.path])],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
+            start_new_session=True,
         )  # fmt: skip
         assert self._child.stdin is not None and self._child.stdout is not None
         self._requests: IO[bytes] = self._child.stdin
@@ -180,6 +248,12 @@ class KernelProcess:
         from gridmap_cli.mapping.shared_storage import remove_leftovers
 
         remove_leftovers(self._child.pid)
+
+    def kill(self) -> None:
+        """End a helper that is not wanted at once, without waiting for its kernel."""
+        with contextlib.suppress(OSError):
+            self._child.kill()
+        self.close()
 
     def _call(self, request: str, *args: Any) -> Any:
         try:

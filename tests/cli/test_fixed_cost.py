@@ -96,6 +96,72 @@ def test_a_build_through_the_script_writes_its_json_and_maps(tmp_path: Path) -> 
     assert (tmp_path / "m.pgm").read_bytes().startswith(b"P5\n332 212\n255\n")
 
 
+# -- the ray-casting helper, started before click -----------------------------------------
+
+_EARLY = """
+import atexit, sys
+from gridmap_cli.mapping import kernel_process
+started = []
+init = kernel_process.KernelProcess.__init__
+def counted(self):
+    init(self)
+    started.append((self, "click" in sys.modules))
+kernel_process.KernelProcess.__init__ = counted
+def report():  # registered first, so it runs after the script's own exit handlers
+    for helper, click_loaded in started:
+        print(f"helper: click imported {click_loaded}, status {helper._child.poll()}",
+              file=sys.stderr)
+atexit.register(report)
+from gridmap_cli.cli.entry import main
+sys.argv = ["gridmap", *sys.argv[1:]]
+main()
+"""
+
+
+def test_the_script_starts_the_builds_helper_before_click_and_the_build_takes_it(
+        tmp_path: Path) -> None:
+    proc = _python(_EARLY, "build", str(SAMPLES / "building.csv"), "-o", str(tmp_path / "m"),
+                   "-q", GRIDMAP_KERNEL="process")
+    assert proc.returncode == 0, proc.stderr
+    # one helper, before click; closed by the build (it ends on its own: status 0)
+    assert proc.stderr == "helper: click imported False, status 0\n"
+    assert (tmp_path / "m.pgm").read_bytes().startswith(b"P5\n332 212\n255\n")
+
+
+def test_an_early_helper_is_killed_when_the_build_stops_at_its_options(
+        tmp_path: Path) -> None:
+    proc = _python(_EARLY, "build", str(SAMPLES / "building.csv"), "-o", str(tmp_path / "m"),
+                   "-r", "-1", GRIDMAP_KERNEL="process")
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("gridmap: error: ")
+    assert proc.stderr.endswith("helper: click imported False, status -9\n")  # not left behind
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_no_early_helper_for_help(tmp_path: Path) -> None:
+    proc = _python(_EARLY, "build", str(SAMPLES / "building.csv"), "--help",
+                   GRIDMAP_KERNEL="process")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("Usage: gridmap build") and proc.stderr == ""
+
+
+def test_an_early_helper_not_wanted_by_the_build_is_killed(tmp_path: Path) -> None:
+    """Guessed from the command line: a large file given as an option's value (here a
+    trajectory of 15 s at 8 kHz) makes the script start a helper, which the build of the
+    small log does not want."""
+    large = tmp_path / "big.trajectory.csv"
+    start = 1_700_000_000_000_000_000
+    with large.open("w") as out:
+        out.write("stamp_ns,x,y,yaw\n")
+        out.writelines(f"{start + i * 125_000},0.0,0.0,0.0\n" for i in range(120_000))
+    assert large.stat().st_size >= 1 << 20
+    proc = _python(_EARLY, "build", str(SAMPLES / "building.csv"), "--trajectory",
+                   str(large), "-o", str(tmp_path / "m"), "-q")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == "helper: click imported False, status -9\n"
+    assert (tmp_path / "m.pgm").exists()
+
+
 # -- what a build imports --------------------------------------------------------------
 
 _BUILD_IMPORTS = """

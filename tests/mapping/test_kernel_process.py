@@ -352,3 +352,116 @@ def test_a_grown_grid_comes_back_as_a_window_of_its_shared_reservation() -> None
         back.insert_scans(*batch(start), range_max=8.0)
         local.insert_scans(*batch(start), range_max=8.0)
     _same_map(back.to_map(), local.to_map())
+
+
+# -- the helper started before the command line is parsed ---------------------------------
+
+
+class _FakeHelper:
+    """Stands for a helper process in the tests of start_early's choice."""
+
+    killed = 0
+
+    def kill(self) -> None:
+        _FakeHelper.killed += 1
+
+
+@pytest.fixture
+def fake_helpers(monkeypatch: pytest.MonkeyPatch, kernel_not_loaded: None) -> list[_FakeHelper]:
+    """start_helper made fake (no process); start_early's state restored afterwards."""
+    started: list[_FakeHelper] = []
+
+    def start() -> _FakeHelper:
+        started.append(_FakeHelper())
+        return started[-1]
+
+    monkeypatch.setattr(kernel_process, "start_helper", start)
+    monkeypatch.setattr(kernel_process, "_early", [])
+    return started
+
+
+def test_start_early_starts_a_helper_for_a_large_log_only(tmp_path: Path,
+                                                          fake_helpers: list) -> None:
+    small = tmp_path / "small.bag"
+    small.write_bytes(b"x" * 1000)
+    large = tmp_path / "large.bag"
+    large.write_bytes(b"x" * kernel_process.HELPER_MIN_BYTES)
+    kernel_process.start_early([str(small), "-o", str(tmp_path / "m"), "-r", "0.1"])
+    assert fake_helpers == [] and kernel_process.take_early() is None
+    kernel_process.start_early([str(large), "-o", str(tmp_path / "m"), "-q"])
+    assert len(fake_helpers) == 1
+    assert kernel_process.take_early() is fake_helpers[0]  # handed over once
+    assert kernel_process.take_early() is None
+
+
+@pytest.mark.parametrize("option", ["--help", "-h", "--workers", "--workers=2",
+                                    "--scheduler", "--keep-evidence"])
+def test_start_early_starts_none_for_help_or_a_build_in_parts(
+        tmp_path: Path, fake_helpers: list, option: str) -> None:
+    large = tmp_path / "large.bag"
+    large.write_bytes(b"x" * kernel_process.HELPER_MIN_BYTES)
+    kernel_process.start_early([str(large), option, "2"])
+    assert fake_helpers == []
+
+
+@pytest.mark.parametrize(("variable", "started"), [("thread", 0), ("process", 1), ("fast", 0)])
+def test_start_early_follows_gridmap_kernel(tmp_path: Path, fake_helpers: list,
+                                            monkeypatch: pytest.MonkeyPatch, variable: str,
+                                            started: int) -> None:
+    small = tmp_path / "small.csv"
+    small.write_text("x")
+    monkeypatch.setenv("GRIDMAP_KERNEL", variable)
+    kernel_process.start_early([str(small)])  # a bad value is the build's to report
+    assert len(fake_helpers) == started
+
+
+def test_an_early_helper_not_taken_is_killed(tmp_path: Path, fake_helpers: list) -> None:
+    large = tmp_path / "large.bag"
+    large.write_bytes(b"x" * kernel_process.HELPER_MIN_BYTES)
+    kernel_process.start_early([str(large)])
+    killed = _FakeHelper.killed
+    kernel_process.discard_early()
+    assert _FakeHelper.killed == killed + 1 and kernel_process.take_early() is None
+    kernel_process.discard_early()  # nothing left: harmless
+    assert _FakeHelper.killed == killed + 1
+
+
+@pytest.mark.skipif(not hasattr(os, "killpg"), reason="needs process groups")
+def test_ctrl_c_at_the_terminal_interrupts_the_caller_not_its_helper() -> None:
+    """Ctrl-C reaches the terminal's process group: the caller's, not the helper's (which
+    would print a traceback of the import it was in, even of Python's start-up). The
+    caller reports the interruption and closes the helper, which then ends normally."""
+    import subprocess
+
+    code = ("import os, signal, sys, time\n"
+            "from gridmap_cli.mapping.kernel_process import KernelProcess\n"
+            "helper = KernelProcess()\n"
+            "try:\n"
+            "    time.sleep(0.05)\n"  # the helper is starting Python or importing
+            "    os.killpg(os.getpgid(0), signal.SIGINT)\n"
+            "    time.sleep(5)\n"
+            "except KeyboardInterrupt:\n"
+            "    pass\n"
+            "helper.close()\n"
+            "print(helper._child.returncode)\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, start_new_session=True)  # a group of its own
+    assert (proc.returncode, proc.stdout, proc.stderr) == (0, "0\n", "")
+
+
+def test_the_helper_skips_site_unless_an_unknown_import_finder_is_installed(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib.machinery
+
+    class Editable:  # as pip's editable install of this package names its finder
+        __module__ = "__editable___gridmap_cli_0_1_0_finder"
+
+    class Other:
+        __module__ = "__editable___numba_0_68_finder"
+
+    python_s = [importlib.machinery.BuiltinImporter, importlib.machinery.FrozenImporter,
+                importlib.machinery.PathFinder]
+    monkeypatch.setattr(sys, "meta_path", [*python_s, Editable()])
+    assert kernel_process._site_flag() == ["-S"]
+    monkeypatch.setattr(sys, "meta_path", [*python_s, Editable(), Other()])
+    assert kernel_process._site_flag() == []
