@@ -28,6 +28,7 @@ import itertools
 import logging
 import os
 from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -158,6 +159,36 @@ def write_map(
 
     paths = map_output_paths(prefix)
     occupancy = check_occupancy_values(map.occupancy)
+    if map.log_odds is not None and map.log_odds.shape != occupancy.shape:
+        raise ParameterError(
+            f"log-odds shape {map.log_odds.shape} differs from the grid's {occupancy.shape}"
+        )
+    # The sidecar is compressed on a thread of its own (zlib releases the GIL) while this
+    # one formats the texts and encodes the images: the tail of a build, both cores busy.
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gridmap-sidecar")
+    try:
+        sidecar = (pool.submit(encode_sidecar, map.log_odds, occupancy.shape, evidence)
+                   if map.log_odds is not None or evidence is not None else None)
+        written = _write_files(paths, occupancy, map, name, occ, free, yaml_image, sidecar,
+                               trajectory, tum, loops, per_log)
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)  # its bytes are not wanted any more
+        raise
+    pool.shutdown()
+    return written
+
+
+def _write_files(paths: dict[str, Path], occupancy: NDArray[np.int8], map: GridMap,
+                 name: str, occ: float, free: float, yaml_image: str,
+                 sidecar: Future[bytes] | None,
+                 trajectory: Iterable[tuple[int, Pose2D]] | None, tum: bool,
+                 loops: Iterable[LoopLine] | None,
+                 per_log: Sequence[tuple[str, NDArray[np.int64], NDArray[np.float64]]],
+                 ) -> list[Path]:
+    """Format and write every file of :func:`write_map` as one set; the paths written.
+
+    The sidecar's bytes come from ``sidecar`` (compressed meanwhile on another thread).
+    """
     yaml_text = format_map_yaml(
         paths[yaml_image].name,
         mode=name,
@@ -169,19 +200,14 @@ def write_map(
     csv_text = format_trajectory_csv(trajectory) if trajectory is not None else None
     tum_text = format_tum(*_arrays(trajectory)) if tum and trajectory is not None else None
     loops_text = format_loops_csv(loops) if loops is not None else None
-    if map.log_odds is not None and map.log_odds.shape != occupancy.shape:
-        raise ParameterError(
-            f"log-odds shape {map.log_odds.shape} differs from the grid's {occupancy.shape}"
-        )
 
     with OutputSet() as out:
         out.write_together((paths["pgm"], paths["png"]),
                            _images(occupancy, name, occ, free))
         out.write_text(paths["yaml"], yaml_text)
         out.write_chunks(paths["npy"], npy_chunks(occupancy))
-        if map.log_odds is not None or evidence is not None:
-            out.write_bytes(paths["logodds"], encode_sidecar(map.log_odds, occupancy.shape,
-                                                             evidence))
+        if sidecar is not None:
+            out.write_bytes(paths["logodds"], sidecar.result())
         if csv_text is not None:
             out.write_text(paths["trajectory"], csv_text)
         if tum_text is not None:
@@ -193,8 +219,7 @@ def write_map(
             out.write_text(paths["trajectory"].with_name(stem + TRAJECTORY_SUFFIX),
                            format_trajectory_arrays(stamps, poses))
             out.write_text(paths["tum"].with_name(stem + TUM_SUFFIX), format_tum(stamps, poses))
-        written = out.targets
-    return written
+        return out.targets
 
 
 def _arrays(trajectory: Iterable[tuple[int, Pose2D]]

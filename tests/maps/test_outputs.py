@@ -180,6 +180,46 @@ def test_failure_in_an_encoder_leaves_previous_files_untouched(tmp_path, monkeyp
     assert _snapshot(tmp_path) == before
 
 
+def _logodds_map() -> GridMap:
+    log_odds = np.linspace(-2.0, 2.0, 6 * 17, dtype=np.float32).reshape(6, 17)
+    occupancy = np.rint(100.0 / (1.0 + np.exp(-log_odds.astype(np.float64)))).astype(np.int8)
+    return GridMap(occupancy, 0.05, (-3.0, 1.5), log_odds)
+
+
+def test_the_sidecar_is_compressed_beside_the_images_on_another_thread(tmp_path, monkeypatch):
+    """The tail of a build: the sidecar's zlib runs while the images are encoded."""
+    import threading
+
+    threads = []
+    real = map_outputs.encode_sidecar
+
+    def noted(*args, **kwargs):
+        threads.append(threading.current_thread())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(map_outputs, "encode_sidecar", noted)
+    write_map(_logodds_map(), tmp_path / "m")
+    assert len(threads) == 1 and threads[0] is not threading.current_thread()
+    with np.load(tmp_path / "m.logodds.npz") as npz:
+        assert np.array_equal(npz["log_odds"], _logodds_map().log_odds)
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("zlib exploded"), MemoryError()])
+def test_a_failure_compressing_the_sidecar_leaves_previous_files_untouched(
+        tmp_path, monkeypatch, exc):
+    write_map(_logodds_map(), tmp_path / "m", trajectory=[])
+    before = _snapshot(tmp_path)
+
+    def broken(*args, **kwargs):
+        raise exc
+
+    monkeypatch.setattr(map_outputs, "encode_sidecar", broken)
+    with pytest.raises(type(exc)):
+        write_map(GridMap(np.zeros((6, 17), np.int8), 0.5, (9.0, 9.0),
+                          np.zeros((6, 17), np.float32)), tmp_path / "m", trajectory=[])
+    assert _snapshot(tmp_path) == before
+
+
 def test_fsync_failure_replaces_nothing(tmp_path, monkeypatch):
     write_map(GridMap(NAV2_TESTMAP, 0.1, (2.0, 3.0)), tmp_path / "m")
     before = _snapshot(tmp_path)
