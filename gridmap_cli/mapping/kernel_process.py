@@ -23,7 +23,6 @@ import os
 import pickle
 import subprocess
 import sys
-import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -142,15 +141,18 @@ def start_early(args: Sequence[str]) -> None:
     the longest of a build's start, so it begins first, before the command line is
     parsed (click, the commands, numpy: 0.4 s of the build's process). The command line
     is only guessed at here: the arguments naming existing files or folders count as the
-    logs (an option's value that names a file counts too: at worst a helper is started
-    that the build does not take), and :func:`choose_kernel` decides on them. The build
+    logs, except the output prefix (another option's value that names a file counts too:
+    at worst a helper is started that the build does not take), and :func:`choose_kernel`
+    decides on them. The build
     takes it with :func:`take_early` once it has parsed its options and chosen the helper
     for its logs; :func:`discard_early` kills one it did not take, and so does the end of
     the process (a usage error, ``--help``), so no helper outlives the command.
     """
     if _early or any(arg.partition("=")[0] in _NO_EARLY_HELPER for arg in args):
         return
-    logs = [arg for arg in args if not arg.startswith("-") and os.path.exists(arg)]
+    logs = [arg for before, arg in zip(["", *args], args, strict=False)
+            if before not in ("-o", "--output") and not arg.startswith("-")
+            and os.path.exists(arg)]
     try:
         wanted = bool(logs) and choose_kernel("auto", logs) == "process"
     except ParameterError:  # a bad GRIDMAP_KERNEL: the build itself reports it
@@ -320,6 +322,8 @@ def _answer(requests: IO[bytes], replies: IO[bytes]) -> None:
         except GridmapError as err:
             reply = ("error", (type(err).__name__, str(err)))
         except Exception:
+            import traceback
+
             reply = ("crash", traceback.format_exc())
         pickle.dump(reply, replies, protocol=pickle.HIGHEST_PROTOCOL)
         replies.flush()

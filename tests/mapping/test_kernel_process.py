@@ -388,6 +388,8 @@ def test_start_early_starts_a_helper_for_a_large_log_only(tmp_path: Path,
     large.write_bytes(b"x" * kernel_process.HELPER_MIN_BYTES)
     kernel_process.start_early([str(small), "-o", str(tmp_path / "m"), "-r", "0.1"])
     assert fake_helpers == [] and kernel_process.take_early() is None
+    kernel_process.start_early([str(small), "-o", str(large), "--output", str(large)])
+    assert fake_helpers == []  # an output prefix is not a log
     kernel_process.start_early([str(large), "-o", str(tmp_path / "m"), "-q"])
     assert len(fake_helpers) == 1
     assert kernel_process.take_early() is fake_helpers[0]  # handed over once
