@@ -26,7 +26,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from types import TracebackType
 
@@ -196,22 +196,39 @@ class OutputSet:
         ``names`` (``b""`` for a file with nothing new): files made from the same source
         block by block (the PGM and the PNG of one map) share each block.
         """
+        return self.stage_together(names)(chunks)
+
+    def stage_together(self, names: Sequence[str | Path],
+                       ) -> Callable[[Iterable[Sequence[bytes]]], list[Path]]:
+        """Stage ``names`` now; return the function that writes them as :meth:`write_together`.
+
+        The files take their place in the set (and in :attr:`targets`) at once, in this
+        order; their content may then be written on another thread while this one stages
+        and writes the others. That function must have returned before the set is
+        committed or discarded (the ``with`` block ends).
+        """
         temporaries = [self.stage(name) for name in names]
-        current = 0  # the file being opened or written, for the message
-        try:
-            with contextlib.ExitStack() as stack:
-                handles = []
-                for index, tmp in enumerate(temporaries):
-                    current = index
-                    handles.append(stack.enter_context(open(tmp, "wb")))
-                for parts in chunks:
-                    for index, (handle, part) in enumerate(zip(handles, parts, strict=True)):
-                        if part:
-                            current = index
-                            handle.write(part)
-        except OSError as err:
-            raise OutputError(f"{self._target(names[current])}: cannot write: {err}") from err
-        return [self._target(name) for name in names]
+
+        def write(chunks: Iterable[Sequence[bytes]]) -> list[Path]:
+            current = 0  # the file being opened or written, for the message
+            try:
+                with contextlib.ExitStack() as stack:
+                    handles = []
+                    for index, tmp in enumerate(temporaries):
+                        current = index
+                        handles.append(stack.enter_context(open(tmp, "wb")))
+                    for parts in chunks:
+                        for index, (handle, part) in enumerate(zip(handles, parts,
+                                                                   strict=True)):
+                            if part:
+                                current = index
+                                handle.write(part)
+            except OSError as err:
+                raise OutputError(f"{self._target(names[current])}: cannot write: {err}"
+                                  ) from err
+            return [self._target(name) for name in names]
+
+        return write
 
     def write_text(self, name: str | Path, text: str) -> Path:
         """Stage ``name`` with ``text`` (UTF-8, newline line ends); return the target path."""

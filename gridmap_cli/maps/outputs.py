@@ -27,8 +27,9 @@ from __future__ import annotations
 import itertools
 import logging
 import os
+import threading
 from collections.abc import Iterable, Iterator, Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from pathlib import Path
 
 import numpy as np
@@ -163,14 +164,15 @@ def write_map(
         raise ParameterError(
             f"log-odds shape {map.log_odds.shape} differs from the grid's {occupancy.shape}"
         )
-    # The sidecar is compressed on a thread of its own (zlib releases the GIL) while this
-    # one formats the texts and encodes the images: the tail of a build, both cores busy.
-    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gridmap-sidecar")
+    # The tail of a build, spread over the cores: the images are encoded (zlib releases
+    # the GIL) and the sidecar compressed on threads of their own, while this one formats
+    # and writes the texts and the .npy.
+    pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="gridmap-writer")
     try:
         sidecar = (pool.submit(encode_sidecar, map.log_odds, occupancy.shape, evidence)
                    if map.log_odds is not None or evidence is not None else None)
-        written = _write_files(paths, occupancy, map, name, occ, free, yaml_image, sidecar,
-                               trajectory, tum, loops, per_log)
+        written = _write_files(paths, occupancy, map, name, occ, free, yaml_image, pool,
+                               sidecar, trajectory, tum, loops, per_log)
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)  # its bytes are not wanted any more
         raise
@@ -180,14 +182,17 @@ def write_map(
 
 def _write_files(paths: dict[str, Path], occupancy: NDArray[np.int8], map: GridMap,
                  name: str, occ: float, free: float, yaml_image: str,
-                 sidecar: Future[bytes] | None,
+                 pool: ThreadPoolExecutor, sidecar: Future[bytes] | None,
                  trajectory: Iterable[tuple[int, Pose2D]] | None, tum: bool,
                  loops: Iterable[LoopLine] | None,
                  per_log: Sequence[tuple[str, NDArray[np.int64], NDArray[np.float64]]],
                  ) -> list[Path]:
     """Format and write every file of :func:`write_map` as one set; the paths written.
 
-    The sidecar's bytes come from ``sidecar`` (compressed meanwhile on another thread).
+    The images are written on a thread of ``pool`` and the sidecar's bytes come from
+    ``sidecar`` (compressed meanwhile). Should anything fail, the images' thread is
+    stopped at its next block and waited for before the set is discarded, so that no
+    temporary file is written after the set has removed them.
     """
     yaml_text = format_map_yaml(
         paths[yaml_image].name,
@@ -197,28 +202,32 @@ def _write_files(paths: dict[str, Path], occupancy: NDArray[np.int8], map: GridM
         occupied_thresh=occ,
         free_thresh=free,
     )
-    csv_text = format_trajectory_csv(trajectory) if trajectory is not None else None
-    tum_text = format_tum(*_arrays(trajectory)) if tum and trajectory is not None else None
-    loops_text = format_loops_csv(loops) if loops is not None else None
-
     with OutputSet() as out:
-        out.write_together((paths["pgm"], paths["png"]),
-                           _images(occupancy, name, occ, free))
-        out.write_text(paths["yaml"], yaml_text)
-        out.write_chunks(paths["npy"], npy_chunks(occupancy))
-        if sidecar is not None:
-            out.write_bytes(paths["logodds"], sidecar.result())
-        if csv_text is not None:
-            out.write_text(paths["trajectory"], csv_text)
-        if tum_text is not None:
-            out.write_text(paths["tum"], tum_text)
-        if loops_text is not None:
-            out.write_text(paths["loops"], loops_text)
-        for log_name, stamps, poses in per_log:
-            stem = paths["trajectory"].name[: -len(TRAJECTORY_SUFFIX)] + f".{log_name}"
-            out.write_text(paths["trajectory"].with_name(stem + TRAJECTORY_SUFFIX),
-                           format_trajectory_arrays(stamps, poses))
-            out.write_text(paths["tum"].with_name(stem + TUM_SUFFIX), format_tum(stamps, poses))
+        write_images = out.stage_together((paths["pgm"], paths["png"]))
+        stop = threading.Event()
+        images = pool.submit(write_images, _images(occupancy, name, occ, free, stop))
+        try:
+            out.write_text(paths["yaml"], yaml_text)
+            out.write_chunks(paths["npy"], npy_chunks(occupancy))
+            if sidecar is not None:
+                out.write_bytes(paths["logodds"], sidecar.result())
+            if trajectory is not None:
+                out.write_text(paths["trajectory"], format_trajectory_csv(trajectory))
+                if tum:
+                    out.write_text(paths["tum"], format_tum(*_arrays(trajectory)))
+            if loops is not None:
+                out.write_text(paths["loops"], format_loops_csv(loops))
+            for log_name, stamps, poses in per_log:
+                stem = paths["trajectory"].name[: -len(TRAJECTORY_SUFFIX)] + f".{log_name}"
+                out.write_text(paths["trajectory"].with_name(stem + TRAJECTORY_SUFFIX),
+                               format_trajectory_arrays(stamps, poses))
+                out.write_text(paths["tum"].with_name(stem + TUM_SUFFIX),
+                               format_tum(stamps, poses))
+            images.result()
+        except BaseException:
+            stop.set()
+            wait([images])
+            raise
         return out.targets
 
 
@@ -239,15 +248,19 @@ ROW_BLOCK_CELLS = 1 << 22
 
 
 def _images(occupancy: NDArray[np.int8], mode: str, occupied_thresh: float,
-            free_thresh: float) -> Iterator[tuple[bytes, bytes]]:
+            free_thresh: float, stop: threading.Event | None = None,
+            ) -> Iterator[tuple[bytes, bytes]]:
     """The PGM's and the PNG's next bytes, side by side: each row block is rasterised once.
 
     The two encoders take the same blocks in step (the PGM's header first), so one block
-    is alive at a time.
+    is alive at a time. Once ``stop`` is set no further block is made (the files are not
+    wanted any more).
     """
     height, width = occupancy.shape
-    for_pgm, for_png = itertools.tee(_image_blocks(occupancy, mode, occupied_thresh,
-                                                   free_thresh))
+    blocks = _image_blocks(occupancy, mode, occupied_thresh, free_thresh)
+    if stop is not None:
+        blocks = itertools.takewhile(lambda _block: not stop.is_set(), blocks)
+    for_pgm, for_png = itertools.tee(blocks)
     pgm = pgm_chunks(for_pgm, width, height)
     png = png_chunks((png_rows(image) for image in for_png), width, height,
                      4 if mode == "scale" else 1)

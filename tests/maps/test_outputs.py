@@ -220,6 +220,40 @@ def test_a_failure_compressing_the_sidecar_leaves_previous_files_untouched(
     assert _snapshot(tmp_path) == before
 
 
+def test_a_failure_beside_the_images_thread_leaves_no_temporary_behind(tmp_path, monkeypatch):
+    """The images are written on a thread of their own: when the other files fail, the
+    set is discarded only once that thread has stopped, so it cannot write a temporary
+    file after the set removed them."""
+    import time
+
+    write_map(_logodds_map(), tmp_path / "m", trajectory=[])
+    before = _snapshot(tmp_path)
+    stage_together = OutputSet.stage_together
+
+    def slow(self, names):
+        write = stage_together(self, names)
+
+        def late(chunks):
+            time.sleep(0.3)  # the images' thread has not opened its files when .npy fails
+            return write(chunks)
+
+        return late
+
+    real = OutputSet.write_chunks
+
+    def failing(self, name, chunks):
+        if str(name).endswith(".npy"):
+            raise OSError("disk full")
+        return real(self, name, chunks)
+
+    monkeypatch.setattr(OutputSet, "stage_together", slow)
+    monkeypatch.setattr(OutputSet, "write_chunks", failing)
+    with pytest.raises(OSError, match="disk full"):
+        write_map(_logodds_map(), tmp_path / "m", trajectory=[])
+    time.sleep(0.5)  # anything the thread would still do, it has done by now
+    assert _snapshot(tmp_path) == before
+
+
 def test_fsync_failure_replaces_nothing(tmp_path, monkeypatch):
     write_map(GridMap(NAV2_TESTMAP, 0.1, (2.0, 3.0)), tmp_path / "m")
     before = _snapshot(tmp_path)
