@@ -81,3 +81,48 @@ def test_write_together_failing_leaves_the_old_files(tmp_path):
         out.write_together(["a", "b"], chunks())
     assert (tmp_path / "a").read_bytes() == b"old" and not (tmp_path / "b").exists()
     assert os.listdir(tmp_path) == ["a"]
+
+
+def test_every_file_is_synced_on_threads_of_its_own_before_any_rename(tmp_path, monkeypatch):
+    """The fsyncs of a set run together (the file system writes them out at once), and
+    only once all have succeeded is any target replaced."""
+    import threading
+    import time
+
+    synced: list[tuple[int, int]] = []  # (thread, inode) of each fsync'ed file
+    real = os.fsync
+
+    def noted(fd):
+        time.sleep(0.05)  # long enough for the others to start meanwhile
+        synced.append((threading.get_ident(), os.fstat(fd).st_ino))
+        return real(fd)
+
+    monkeypatch.setattr(os, "fsync", noted)
+    with OutputSet(tmp_path) as out:
+        for name in ("a", "b", "c"):
+            out.write_bytes(name, name.encode())
+        staged = {os.stat(tmp).st_ino for tmp, _target in out._staged}
+        assert not any((tmp_path / name).exists() for name in "abc")
+    files = {inode for _thread, inode in synced}
+    assert files >= staged  # every temporary (and then the folder)
+    assert len({thread for thread, inode in synced if inode in staged}) == 3
+    assert [(tmp_path / name).read_bytes() for name in "abc"] == [b"a", b"b", b"c"]
+
+
+def test_a_failed_sync_of_any_file_replaces_none_and_names_it(tmp_path, monkeypatch):
+    for name in ("a", "b", "c"):
+        (tmp_path / name).write_bytes(b"old")
+    real = os.fsync
+
+    def failing_for_c(fd):
+        if os.path.basename(os.readlink(f"/proc/self/fd/{fd}")).startswith(".c."):
+            raise OSError(5, "I/O error")
+        return real(fd)
+
+    monkeypatch.setattr(os, "fsync", failing_for_c)
+    with (pytest.raises(OutputError, match=r"/c: cannot write: \[Errno 5\] I/O error"),
+          OutputSet(tmp_path) as out):
+        for name in ("a", "b", "c"):
+            out.write_bytes(name, b"new")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "b", "c"]  # no temporary
+    assert {(tmp_path / name).read_bytes() for name in "abc"} == {b"old"}
