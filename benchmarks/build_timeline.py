@@ -131,8 +131,38 @@ def p_grid(m):
     wrap(m.OccupancyGrid, "to_map", "crop the grid to the map")
     wrap(m.OccupancyGrid, "insert_scans", "a batch cast in this process", True, True)
 def p_atomic(m):
-    for name in ("write_together", "write_text", "write_chunks", "write_bytes", "commit"):
-        wrap(m.OutputSet, name, f"OutputSet.{name}")
+    # the outermost call of each file only (write_text calls write_bytes, ...), named
+    staged = getattr(m.OutputSet, "stage_together", None)
+    if staged is not None:  # the function it returns writes the PGM and the PNG
+        def stage_together(self, names):
+            write = staged(self, names)
+            def written(chunks):
+                mark("PGM and PNG: encoding begins")
+                try:
+                    return write(chunks)
+                finally:
+                    mark("PGM and PNG: encoding ends")
+            return written
+        m.OutputSet.stage_together = stage_together
+    for name in ("write_text", "write_chunks", "write_bytes", "commit"):
+        function = getattr(m.OutputSet, name, None)
+        if function is None:
+            continue
+        def outermost(self, *args, _function=function, _name=name, **kwargs):
+            depth = getattr(_DEPTH, "value", 0)
+            _DEPTH.value = depth + 1
+            what = f"OutputSet.{_name} {getattr(args[0], 'name', '') if args else ''}"
+            if depth == 0:
+                mark(f"{what} begins")
+            try:
+                return _function(self, *args, **kwargs)
+            finally:
+                _DEPTH.value = depth
+                if depth == 0:
+                    mark(f"{what} ends")
+        setattr(m.OutputSet, name, outermost)
+    wrap(m.OutputSet, "write_together", "OutputSet.write_together (PGM, PNG)")
+_DEPTH = _threading.local()
 
 PATCHES = {"gridmap_cli.cli.main": p_main, "gridmap_cli.cli.build": p_build,
            "gridmap_cli.mapping.kernel_process": p_kernel,

@@ -209,14 +209,19 @@ def _write_files(paths: dict[str, Path], occupancy: NDArray[np.int8], map: GridM
         try:
             out.write_text(paths["yaml"], yaml_text)
             out.write_chunks(paths["npy"], npy_chunks(occupancy))
+            # formatted while the sidecar is compressed, written after it (the set's order)
+            csv_text = format_trajectory_csv(trajectory) if trajectory is not None else None
+            tum_text = (format_tum(*_arrays(trajectory)) if tum and trajectory is not None
+                        else None)
+            loops_text = format_loops_csv(loops) if loops is not None else None
             if sidecar is not None:
                 out.write_bytes(paths["logodds"], sidecar.result())
-            if trajectory is not None:
-                out.write_text(paths["trajectory"], format_trajectory_csv(trajectory))
-                if tum:
-                    out.write_text(paths["tum"], format_tum(*_arrays(trajectory)))
-            if loops is not None:
-                out.write_text(paths["loops"], format_loops_csv(loops))
+            if csv_text is not None:
+                out.write_text(paths["trajectory"], csv_text)
+            if tum_text is not None:
+                out.write_text(paths["tum"], tum_text)
+            if loops_text is not None:
+                out.write_text(paths["loops"], loops_text)
             for log_name, stamps, poses in per_log:
                 stem = paths["trajectory"].name[: -len(TRAJECTORY_SUFFIX)] + f".{log_name}"
                 out.write_text(paths["trajectory"].with_name(stem + TRAJECTORY_SUFFIX),
