@@ -4,7 +4,9 @@ A build in a fresh process would otherwise import numba and load the compiled ke
 (0.3-0.5 s) before the first scan, and its decoding thread would share one GIL with the
 ray-casting thread. :class:`KernelProcess` starts ``python`` on this module instead: the
 helper loads the kernel while the caller opens the log, receives the (empty) grid, inserts
-batches of scans into it and finally hands it back. The caller never imports numba.
+batches of scans into it and finally hands it back. The caller never imports numba. The
+``gridmap`` script starts a build's helper even before click parses the options
+(:func:`start_early`).
 
 Requests and replies are pickles over the helper's stdin and stdout: a private pipe
 between two copies of this package, never data read from a file. The helper exits when its
@@ -143,10 +145,10 @@ def start_early(args: Sequence[str]) -> None:
     is only guessed at here: the arguments naming existing files or folders count as the
     logs, except the output prefix (another option's value that names a file counts too:
     at worst a helper is started that the build does not take), and :func:`choose_kernel`
-    decides on them. The build
-    takes it with :func:`take_early` once it has parsed its options and chosen the helper
-    for its logs; :func:`discard_early` kills one it did not take, and so does the end of
-    the process (a usage error, ``--help``), so no helper outlives the command.
+    decides on them. The build takes it with :func:`take_early` once it has parsed its
+    options and chosen the helper for its logs; :func:`discard_early` kills one it did not
+    take, and so does the end of the process (a usage error, ``--help``), so no helper
+    outlives the command.
     """
     if _early or any(arg.partition("=")[0] in _NO_EARLY_HELPER for arg in args):
         return
@@ -175,7 +177,7 @@ def discard_early() -> None:
 
 
 def _site_flag() -> list[str]:
-    """``["-S"]`` when the helper can skip ``site`` (30 ms of its start), else ``[]``.
+    """``["-S"]`` when the helper can skip ``site`` (0.01-0.04 s of its start), else ``[]``.
 
     The helper's ``sys.path`` is the caller's, so ``site``'s work is done but for import
     finders its .pth files install; only those the helper does without are allowed.
