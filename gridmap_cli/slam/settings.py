@@ -107,7 +107,7 @@ class CorrectionSettings:
     w_occupied: float = 1.0
     w_translation: float = 1.0
     w_rotation: float = 1.0
-    min_local_score: float = 0.25
+    min_local_score: float = 0.4
     fallback_min_score: float = 0.6
     min_points: int = 20
     min_constraint: float = 0.0
