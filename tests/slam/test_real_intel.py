@@ -36,8 +36,8 @@ def test_intel_relations_error_after_correction(real_logs: Path) -> None:
     trans, rot = relation_errors(stamps, p.x, p.y, p.yaw, relations)
     odo = np.asarray(odometry)
     raw_trans, _ = relation_errors(stamps, odo[:, 0], odo[:, 1], odo[:, 2], relations)
-    # measured on these 807 relations: odometry 3.93 m / 42.7 deg, corrected 0.0344 m /
-    # 0.516 deg (the whole log: 0.0384 m / 0.653 deg, benchmarks/README.md); bounds with
+    # measured on these 807 relations: odometry 3.93 m / 42.7 deg, corrected 0.0333 m /
+    # 0.408 deg (the whole log: 0.0321 m / 0.528 deg, benchmarks/README.md); bounds with
     # room for platform floating point, far below what a wrong closure gives
     assert raw_trans.mean() > 3.0
     assert trans.mean() < 0.045 and rot.mean() < 0.65
