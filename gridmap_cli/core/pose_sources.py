@@ -10,6 +10,7 @@ mounts from static TF): :class:`~gridmap_cli.core.pose_resolver.PoseResolver`.
 
 from __future__ import annotations
 
+from bisect import bisect_left
 from collections import deque
 from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING, NamedTuple
@@ -29,6 +30,7 @@ from gridmap_cli.core.pose_resolver import (
 )
 from gridmap_cli.core.records import (
     IDENTITY_POSE,
+    LogEvent,
     Pose2D,
     PosedScan,
     PoseStamped,
@@ -44,11 +46,12 @@ from gridmap_cli.core.tf_buffer import (
     NO_TRANSFORM,
     READY,
     WAIT,
+    ChainEdge,
     ChainPlan,
     TfLookupError,
     frame_name,
 )
-from gridmap_cli.core.transform3d import normalize, to_planar
+from gridmap_cli.core.transform3d import compose, interpolate, normalize, to_planar
 from gridmap_cli.errors import ParameterError
 
 if TYPE_CHECKING:
@@ -326,6 +329,46 @@ class OdomPoses(WaitingPoses):
             self._series.prune(min(horizon, self._now) - self.window_ns)
 
 
+def _usual_base(edges: list[ChainEdge], stamp: int, gap: int) -> Transform3D | str | None:
+    """The pose a chain's edges give at ``stamp`` when every dynamic edge is READY there.
+
+    ``edges`` bottom to top as :attr:`ChainPlan.up` holds them. :data:`WAIT` when some
+    edge has no sample at or after ``stamp`` yet and the others are READY; None for
+    anything else (before the samples, a gap longer than ``gap``: the general path
+    decides). READY is what :meth:`TimeSeries.status` says, the pose what
+    :meth:`ChainPlan.lookup` gives: the same search, interpolation and composition.
+    """
+    waits = False
+    for _child, _static, series in edges:
+        if series is not None:
+            stamps = series._stamps
+            if not stamps or stamp < stamps[0]:
+                return None
+            if stamp > stamps[-1]:
+                waits = True
+                continue
+            i = bisect_left(stamps, stamp)
+            if stamps[i] != stamp and stamps[i] - stamps[i - 1] > gap:
+                return None
+    if waits:
+        return WAIT
+    result: Transform3D | None = None
+    for _child, static, series in edges:  # ChainPlan._compose and _edge, READY
+        if static is not None:
+            edge = static
+        else:
+            assert series is not None
+            stamps, values = series._stamps, series._values
+            i = bisect_left(stamps, stamp)
+            if stamps[i] == stamp:
+                edge = values[i]
+            else:
+                t0, t1 = stamps[i - 1], stamps[i]
+                edge = interpolate(values[i - 1], values[i], (stamp - t0) / (t1 - t0))
+        result = edge if result is None else compose(edge, result)
+    return result
+
+
 class _TfRoute(NamedTuple):
     """How a scan frame is posed from TF: the two paths, and the mount when static."""
 
@@ -345,6 +388,29 @@ class TfPoses(WaitingPoses):
         self.fixed_frame = frame_name(fixed_frame) if fixed_frame else None
         self._routes: dict[str, tuple[int, _TfRoute | None]] = {}
 
+    def feed(self, event: LogEvent) -> list[PosedScan]:
+        """:meth:`PoseResolver.feed`, a sample on a known dynamic edge in fewer calls.
+
+        A sample on a dynamic edge met before, at the same tree version, goes straight to
+        its series (:meth:`TfBuffer.add`'s own fast path, which changes no version) and to
+        the release; everything else as there.
+        """
+        if type(event) is TransformStamped and not event.static:
+            tf = self.tf
+            known = tf._edge_series.get((event.parent, event.child))
+            if known is not None and known[0] == tf.version:
+                stamp = event.stamp_ns
+                if self._now is None or stamp > self._now:
+                    self._now = stamp
+                tf._add_sample(event, known[1])
+                if self._maybe_after:
+                    self._sample_arrived(stamp)
+                pending = self._pending
+                if not pending or stamp < pending[0].stamp_ns:
+                    return []  # as _transform: nothing changes for the waiting scans
+                return self._release(final=False)
+        return super().feed(event)
+
     def _transform(self, event: TransformStamped) -> bool:
         version = self.tf.version
         self.tf.add(event)
@@ -358,6 +424,45 @@ class TfPoses(WaitingPoses):
                 # nothing for it, and later scans wait behind it.
                 return False
         return True
+
+    def _release(self, final: bool) -> list[PosedScan]:
+        """:meth:`WaitingPoses._release`, the usual scans first, in a batch.
+
+        The usual scan hangs below a static mount from a base whose path up to the fixed
+        frame has dynamic edges only above it (odom -> base_link, map -> odom -> base_link:
+        no inverse), and its stamp lies on or between two samples of each of them no
+        further apart than ``max_gap_ns``: READY, and posed with the general path's own
+        operations (the same search, interpolation, composition and projection,
+        :func:`_usual_base`). The scans at the head of the queue that are usual are posed
+        here in one loop; a usual scan waiting for samples stops it as the general release
+        does (unless forced); the first other one (forced, in a gap, before the samples,
+        another frame) and all after it go through the general release.
+        """
+        pending = self._pending
+        if final or not pending:
+            return super()._release(final)
+        frame_id = pending[0].frame_id
+        route = self._tf_route(frame_id)
+        if (route is None or route.mount is None or route.to_base.down
+                or not route.to_base.dynamic):
+            return super()._release(final)
+        edges, (mount, mirrored), gap = route.to_base.up, route.mount, self.max_gap_ns
+        out: list[PosedScan] = []
+        while pending:
+            scan = pending[0]
+            if scan.frame_id != frame_id:
+                break
+            base = _usual_base(edges, scan.stamp_ns, gap)
+            if base is None:
+                break
+            if isinstance(base, str):  # WAIT: decided here unless forced
+                assert self._now is not None
+                if len(pending) > self.max_pending or self._now > scan.stamp_ns + self.wait_ns:
+                    break
+                return out  # (TfPoses' _released has nothing to drop)
+            pending.popleft()
+            out.append(self._posed(scan, to_planar(base)[0], mount, mirrored))
+        return out + super()._release(final) if pending else out
 
     def _state(self, scan: Scan, final: bool) -> str:
         route = self._tf_route(scan.frame_id)
