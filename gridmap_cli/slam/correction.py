@@ -120,13 +120,16 @@ def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings,
     nothing next to the scans.
     """
     k = slam.keyframes
+    use_odometry = (settings.odometry and settings.odometry_edges
+                    and len(k) >= 3 * settings.odometry_span)
+    slipped = _slipped(k, settings) if use_odometry else set()
     edges = []
     for i in range(1, len(k)):
-        loose = 1.0 if k.matched[i] else 10.0
+        loose = 1.0 if k.matched[i] and i not in slipped else 10.0
         edges.append(Edge(i - 1, i, between(k.local[i - 1], k.local[i]),
                           settings.sequential_sigma * loose,
                           settings.sequential_angle_sigma * loose))
-    if not settings.odometry or not settings.odometry_edges or len(k) < 3 * settings.odometry_span:
+    if not use_odometry:
         return edges
     span = settings.odometry_span
     pairs = list(range(0, len(k) - span, span))
@@ -146,6 +149,28 @@ def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings,
         stats.odometry_sigma = (sigma, angle_sigma)
     edges += [Edge(i, i + span, o, sigma, angle_sigma) for i, o in zip(pairs, odo, strict=True)]
     return edges
+
+
+def _slipped(k: Keyframes, settings: CorrectionSettings) -> set[int]:
+    """Keyframes whose local-SLAM step lies in a span where it slipped against the odometry.
+
+    A span of ``odometry_span`` keyframes whose heading change by local SLAM differs from
+    the odometry's by more than ``slip_sigmas`` times the log's robust spread of that
+    difference: one of them slipped. Returns the keyframes of such spans (their local
+    edges are then as loose as a failed match's, so the odometry carries the span).
+    """
+    if settings.slip_sigmas <= 0:
+        return set()
+    span = settings.odometry_span
+    starts = range(0, len(k) - span, span)
+    off = np.asarray([abs(between(between(k.odometry[i], k.odometry[i + span]),
+                                  between(k.local[i], k.local[i + span]))[2]) for i in starts])
+    spread = 1.4826 * float(np.median(off))
+    out: set[int] = set()
+    for i, o in zip(starts, off, strict=True):
+        if o > settings.slip_sigmas * max(spread, 1e-4):
+            out.update(range(i + 1, i + span + 1))
+    return out
 
 
 def _disagreement(k: Keyframes, span: int) -> tuple[float, float]:

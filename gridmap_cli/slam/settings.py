@@ -78,6 +78,11 @@ class CorrectionSettings:
             noise measured on the log, see :mod:`~gridmap_cli.slam.correction`),
             ``odometry_doubt`` times that noise (``odometry_angle_doubt`` more in heading:
             a heading error grows into position error with every metre).
+        slip_sigmas: a span of ``odometry_span`` keyframes whose heading change by local
+            SLAM differs from the odometry's by more than this many times the log's robust
+            spread of that difference is a slip of matching (a scan snapped onto another
+            wall): its local-SLAM edges are as loose as a failed match's, so the odometry
+            carries the span (0: off).
         sequential_sigma, sequential_angle_sigma: noise of the local-SLAM increments between
             consecutive keyframes, per keyframe step.
         loop_sigma, loop_angle_sigma: noise of a loop closure.
@@ -131,6 +136,7 @@ class CorrectionSettings:
     odometry_span: int = 10
     odometry_doubt: float = 1.0
     odometry_angle_doubt: float = 1.0
+    slip_sigmas: float = 10.0
     sequential_sigma: float = 0.02
     sequential_angle_sigma: float = math.radians(0.5)
     loop_sigma: float = 0.05
