@@ -78,7 +78,7 @@ class CorrectionSettings:
             noise measured on the log, see :mod:`~gridmap_cli.slam.correction`),
             ``odometry_doubt`` times that noise (``odometry_angle_doubt`` more in heading:
             a heading error grows into position error with every metre).
-        slip_sigmas: a span of ``odometry_span`` keyframes whose heading change by local
+        slip_sigmas: a run of ``odometry_span`` keyframes whose heading change by local
             SLAM differs from the odometry's by more than this many times the log's robust
             spread of that difference is a slip of matching (a scan snapped onto another
             wall): its local-SLAM edges are as loose as a failed match's, so the odometry
@@ -136,7 +136,7 @@ class CorrectionSettings:
     odometry_span: int = 10
     odometry_doubt: float = 1.0
     odometry_angle_doubt: float = 1.0
-    slip_sigmas: float = 10.0
+    slip_sigmas: float = 12.0
     sequential_sigma: float = 0.02
     sequential_angle_sigma: float = math.radians(0.5)
     loop_sigma: float = 0.05

@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from gridmap_cli.slam.correction import _sequential_edges
+from gridmap_cli.slam.correction import _sequential_edges, _slipped
 from gridmap_cli.slam.graph import optimise
 from gridmap_cli.slam.poses import Pose, compose
 from gridmap_cli.slam.settings import CorrectionSettings
@@ -58,6 +58,8 @@ def test_a_heading_slip_of_matching_is_carried_by_the_odometry() -> None:
     k = _chain(local_turns, _noise(2, 0.3))
     odometry_turn = math.degrees(k.odometry[215][2] - k.odometry[195][2])
     assert abs(odometry_turn) < 1.0  # the truth goes straight; so, near enough, does it
+    # every 10-keyframe span holding step 205 stands out; the step they share is the slip
+    assert _slipped(k, CorrectionSettings()) == {205}
     assert abs(_turn_across(k, CorrectionSettings(), 195, 215)) < 1.0
     # without the rule the graph keeps a fifth of the slip (one local step's noise
     # against the odometry's over ten)
