@@ -152,31 +152,36 @@ def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings,
 
 
 def _slipped(k: Keyframes, settings: CorrectionSettings) -> set[int]:
-    """Keyframes whose local-SLAM step lies in a span where it slipped against the odometry.
+    """Keyframes whose local-SLAM step lies where it slipped against the odometry.
 
-    Every run of ``odometry_span`` keyframes (starting at each keyframe, so a slip is seen
-    whole wherever it falls) whose heading change by local SLAM differs from the
-    odometry's by more than ``slip_sigmas`` times the log's robust spread (1.4826 MAD) of
-    that difference: one of the two slipped, and it is taken to be matching (a sparse
-    scan snapped onto another wall; the odometry's own slips measured on the benchmark
-    logs stay below, see docs/correction.md). Returns the keyframes where it slipped (the
-    steps that every such span of a run shares), whose local edges are then as loose as a
-    failed match's, so the odometry carries them.
+    Every run of ``odometry_span`` keyframes, and of ten times that (a slip spread over
+    many steps), starting at each keyframe so a slip is seen whole wherever it falls,
+    whose heading change by local SLAM differs from the odometry's by more than
+    ``slip_sigmas`` times the log's robust spread (1.4826 MAD) of that difference at that
+    length: one of the two slipped, and it is taken to be matching (a sparse scan snapped
+    onto another wall; the odometry's own slips measured on the benchmark logs stay
+    below, see docs/correction.md). Returns the keyframes where it slipped (the steps
+    that every over-limit run of a cluster shares, or all of its steps when the cluster
+    outlasts one run), whose local edges are then as loose as a failed match's, so the
+    odometry carries them.
     """
-    span = settings.odometry_span
-    if settings.slip_sigmas <= 0 or len(k) <= span:
-        return set()
-    off = np.abs(np.asarray([between(between(k.odometry[i], k.odometry[i + span]),
-                                     between(k.local[i], k.local[i + span]))[2]
-                             for i in range(len(k) - span)]))
-    limit = settings.slip_sigmas * max(1.4826 * float(np.median(off)), 1e-4)
     out: set[int] = set()
-    over = np.flatnonzero(off > limit)
-    # runs of consecutive starts over the limit: the steps that all their spans share
-    # are where it slipped (all of the run's steps when the run outlasts one span)
-    for run in np.split(over, np.flatnonzero(np.diff(over) > 1) + 1) if len(over) else []:
-        a, b = int(run[0]), int(run[-1])
-        out.update(range(b + 1, a + span + 1) if b - a < span else range(a + 1, b + span + 1))
+    if settings.slip_sigmas <= 0:
+        return out
+    for span in (settings.odometry_span, 10 * settings.odometry_span):
+        if len(k) <= 3 * span:
+            break
+        off = np.abs(np.asarray([between(between(k.odometry[i], k.odometry[i + span]),
+                                         between(k.local[i], k.local[i + span]))[2]
+                                 for i in range(len(k) - span)]))
+        limit = settings.slip_sigmas * max(1.4826 * float(np.median(off)), 1e-4)
+        over = np.flatnonzero(off > limit)
+        if not len(over):
+            continue
+        for run in np.split(over, np.flatnonzero(np.diff(over) > 1) + 1):
+            a, b = int(run[0]), int(run[-1])
+            out.update(range(b + 1, a + span + 1) if b - a < span
+                       else range(a + 1, b + span + 1))
     return out
 
 

@@ -24,12 +24,12 @@ STEP = 0.2  # metres between keyframes
 N = 400
 
 
-def _chain(local_turns: np.ndarray, odometry_turns: np.ndarray) -> Keyframes:
+def _chain(local_turns: np.ndarray, odometry_turns: np.ndarray, n: int = N) -> Keyframes:
     """Keyframes driving straight ahead ``STEP`` a step; each estimator turns its own way."""
     k = Keyframes()
     local: Pose = (0.0, 0.0, 0.0)
     odometry: Pose = (0.0, 0.0, 0.0)
-    for i in range(N):
+    for i in range(n):
         if i:
             local = compose(local, (STEP, 0.0, float(local_turns[i])))
             odometry = compose(odometry, (STEP, 0.0, float(odometry_turns[i])))
@@ -74,3 +74,15 @@ def test_a_smooth_disagreement_is_no_slip() -> None:
     without = _sequential_edges(SimpleNamespace(keyframes=k),
                                 CorrectionSettings(slip_sigmas=0.0))
     assert with_rule == without
+
+
+def test_a_slip_spread_over_many_steps_is_found_at_the_longer_run() -> None:
+    # matching turns 10 deg too much over 100 keyframes (0.1 deg a step: within the
+    # spread over 10 keyframes, far beyond it over 100); both estimators 0.05 deg a step
+    n = 1000
+    local_turns = np.radians(np.random.default_rng(1).normal(0.0, 0.05, n))
+    local_turns[400:500] += math.radians(10.0 / 100)
+    k = _chain(local_turns, np.radians(np.random.default_rng(2).normal(0.0, 0.05, n)), n)
+    marked = _slipped(k, CorrectionSettings())
+    assert len(marked) >= 20
+    assert all(400 <= i <= 500 for i in marked)
