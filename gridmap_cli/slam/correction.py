@@ -120,13 +120,16 @@ def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings,
     nothing next to the scans.
     """
     k = slam.keyframes
+    use_odometry = (settings.odometry and settings.odometry_edges
+                    and len(k) >= 3 * settings.odometry_span)
+    slipped = _slipped(k, settings) if use_odometry else set()
     edges = []
     for i in range(1, len(k)):
-        loose = 1.0 if k.matched[i] else 10.0
+        loose = 1.0 if k.matched[i] and i not in slipped else 10.0
         edges.append(Edge(i - 1, i, between(k.local[i - 1], k.local[i]),
                           settings.sequential_sigma * loose,
                           settings.sequential_angle_sigma * loose))
-    if not settings.odometry or not settings.odometry_edges or len(k) < 3 * settings.odometry_span:
+    if not use_odometry:
         return edges
     span = settings.odometry_span
     pairs = list(range(0, len(k) - span, span))
@@ -146,6 +149,40 @@ def _sequential_edges(slam: LocalSlam, settings: CorrectionSettings,
         stats.odometry_sigma = (sigma, angle_sigma)
     edges += [Edge(i, i + span, o, sigma, angle_sigma) for i, o in zip(pairs, odo, strict=True)]
     return edges
+
+
+def _slipped(k: Keyframes, settings: CorrectionSettings) -> set[int]:
+    """Keyframes whose local-SLAM step lies where it slipped against the odometry.
+
+    Every run of ``odometry_span`` keyframes, and of ten times that (a slip spread over
+    many steps), starting at each keyframe so a slip is seen whole wherever it falls,
+    whose heading change by local SLAM differs from the odometry's by more than
+    ``slip_sigmas`` times the log's robust spread (1.4826 MAD) of that difference at that
+    length: one of the two slipped, and it is taken to be matching (a sparse scan snapped
+    onto another wall; the odometry's own slips measured on the benchmark logs stay
+    below, see docs/correction.md). Returns the keyframes where it slipped (the steps
+    that every over-limit run of a cluster shares, or all of its steps when the cluster
+    outlasts one run), whose local edges are then as loose as a failed match's, so the
+    odometry carries them.
+    """
+    out: set[int] = set()
+    if settings.slip_sigmas <= 0:
+        return out
+    for span in (settings.odometry_span, 10 * settings.odometry_span):
+        if len(k) <= 3 * span:
+            break
+        off = np.abs(np.asarray([between(between(k.odometry[i], k.odometry[i + span]),
+                                         between(k.local[i], k.local[i + span]))[2]
+                                 for i in range(len(k) - span)]))
+        limit = settings.slip_sigmas * max(1.4826 * float(np.median(off)), 1e-4)
+        over = np.flatnonzero(off > limit)
+        if not len(over):
+            continue
+        for run in np.split(over, np.flatnonzero(np.diff(over) > 1) + 1):
+            a, b = int(run[0]), int(run[-1])
+            out.update(range(b + 1, a + span + 1) if b - a < span
+                       else range(a + 1, b + span + 1))
+    return out
 
 
 def _disagreement(k: Keyframes, span: int) -> tuple[float, float]:
