@@ -90,19 +90,20 @@ def read(path: Path) -> Figure:
 
 def decode_part(path: Path) -> Figure:
     """A part of the build, the kernel call skipped (``bench_fleet.py --breakdown``'s D)."""
-    from gridmap_cli.core import raycast
+    from gridmap_cli.core import evidence_kernel, raycast
     from gridmap_cli.mapping.parts import BuildJob, Part, run_part
 
-    kernel = raycast.insert_beams_stacked
+    # a part's planes go through the evidence kernel; the stacked one is skipped too
+    kernels = raycast.insert_beams_stacked, evidence_kernel.insert_beams_evidence
 
     def skipped(planes, mark, scan_id, sensors, *args):
         return scan_id + sensors.shape[0], 0, 0
 
-    raycast.insert_beams_stacked = skipped
+    raycast.insert_beams_stacked = evidence_kernel.insert_beams_evidence = skipped
     try:
         return timed(lambda: run_part(Part(0, path), BuildJob(kernel="inline")))
     finally:
-        raycast.insert_beams_stacked = kernel
+        raycast.insert_beams_stacked, evidence_kernel.insert_beams_evidence = kernels
 
 
 FIGURES = {"floor": floor, "mcap raw": mcap_raw, "read": read, "D": decode_part}

@@ -134,18 +134,22 @@ def _span(runs: list[tuple[float, float]], which: int) -> str:
 def breakdown(fleet: list[Path], rounds: int) -> None:
     """Decoding against ray casting per log (see the module docstring)."""
     os.environ["GRIDMAP_KERNEL"] = "thread"
-    from gridmap_cli.core import raycast
+    from gridmap_cli.core import evidence_kernel, raycast
     from gridmap_cli.mapping.parts import BuildJob, Part, run_part
     from gridmap_cli.mapping.pipeline import build_map
 
-    kernel = raycast.insert_beams_stacked
+    # the serial build's one plane goes through the stacked kernel, a part's three
+    # planes through the evidence kernel: both are timed, and both skipped for D
+    kernel, evidence = raycast.insert_beams_stacked, evidence_kernel.insert_beams_evidence
     spent = [0.0]
 
-    def timed(*args):
-        start = time.thread_time()
-        result = kernel(*args)
-        spent[0] += time.thread_time() - start
-        return result
+    def timing(function):
+        def timed(*args):
+            start = time.thread_time()
+            result = function(*args)
+            spent[0] += time.thread_time() - start
+            return result
+        return timed
 
     def skipped(planes, mark, scan_id, sensors, *args):
         return scan_id + sensors.shape[0], 0, 0
@@ -155,18 +159,19 @@ def breakdown(fleet: list[Path], rounds: int) -> None:
     run_part(Part(0, fleet[0]), inline)
     for k in range(rounds):
         log = fleet[1 + k % (len(fleet) - 1)]
-        raycast.insert_beams_stacked = skipped
+        raycast.insert_beams_stacked = evidence_kernel.insert_beams_evidence = skipped
         start = time.process_time()
         run_part(Part(0, log), inline)
         decode = time.process_time() - start
-        raycast.insert_beams_stacked = timed
+        raycast.insert_beams_stacked = timing(kernel)
+        evidence_kernel.insert_beams_evidence = timing(evidence)
         spent[0] = 0.0
         build_map(log)
         one = spent[0]
         spent[0] = 0.0
         run_part(Part(0, log), inline)
         three = spent[0]
-        raycast.insert_beams_stacked = kernel
+        raycast.insert_beams_stacked, evidence_kernel.insert_beams_evidence = kernel, evidence
         print(f"{log.name}: D {decode:.2f} s, K {one:.2f} s (three planes {three:.2f} s), "
               f"(D + K) / (2 max(D, K)) = {(decode + one) / (2 * max(decode, one)):.2f}")
 
