@@ -261,16 +261,7 @@ class TfBuffer:
 
     def _add_sample(self, msg: TransformStamped, series: TimeSeries[Transform3D]) -> None:
         """:meth:`add` of a sample on a dynamic edge met before at this tree version."""
-        transform = _checked_transform(msg)
-        stamp, stamps = msg.stamp_ns, series._stamps  # _append, inline (every sample)
-        if stamps and stamp > stamps[-1] and series.first_stamp is not None:
-            stamps.append(stamp)
-            series._values.append(transform)
-        else:
-            series.add(stamp, transform)
-        self.dynamic_samples_added += 1
-        if len(stamps) > 1 and stamps[1] <= stamps[-1] - self.window_ns:
-            series.prune(stamps[-1] - self.window_ns)
+        self._append(series, msg.stamp_ns, _checked_transform(msg))
 
     def _append(self, series: TimeSeries[Transform3D], stamp: int, transform: Transform3D) -> None:
         """Add a dynamic sample to its edge's series; drop what fell out of the window."""

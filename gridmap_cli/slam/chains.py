@@ -27,13 +27,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from gridmap_cli.core.records import PosedScan
 from gridmap_cli.slam.correction import (
+    ProgressCallback,
     _close_loops,
     _home_submaps,
     _sequential_edges,
@@ -61,8 +62,6 @@ from gridmap_cli.slam.settings import (
     CorrectionStats,
     LoopClosure,
 )
-
-ProgressCallback = Callable[[str, int, "int | None"], None]
 
 _NO_MOTION: Pose = (0.0, 0.0, 0.0)
 
