@@ -179,7 +179,8 @@ def _status_kib(pid: int, key: str) -> int:
 
 
 def measure(command: list[str], env: dict[str, str], interval: float,
-            freeze: bool = True, timeline: Path | None = None) -> dict[str, Any]:
+            freeze: bool = True, timeline: Path | None = None,
+            cwd: Path = ROOT) -> dict[str, Any]:
     """Run ``command``; its wall time, the tree's peak PSS and RSS, each process's own peak.
 
     The tree is read every ``interval`` seconds (see :func:`sample`); the figure is the
@@ -189,7 +190,7 @@ def measure(command: list[str], env: dict[str, str], interval: float,
     start = time.perf_counter()
     cpu_before = resource.getrusage(resource.RUSAGE_CHILDREN)
     proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, cwd=cwd)
     peak_rss_kib = peak_pss_kib = peak_distinct_kib = passes = 0
     at_peak: list[tuple[str, float, float]] = []
     peak_at = distinct_at = 0.0
@@ -220,7 +221,9 @@ def measure(command: list[str], env: dict[str, str], interval: float,
             rows.append(f"{now:.3f}\t{distinct}\t{total_pss}\t" + "\t".join(
                 f"{role}:{p}:{pss}" for (p, _parent), role, (pss, _rss, _own)
                 in zip(tree, roles, sizes, strict=True)))
-        time.sleep(interval)
+        # the tree runs at least as long as it was stopped: a pass of 30-80 ms (at load)
+        # every 10 ms would leave it stopped most of the time
+        time.sleep(max(interval, time.perf_counter() - began))
     stderr = proc.stderr.read() if proc.stderr else ""
     if proc.returncode != 0:
         raise SystemExit(f"build failed ({proc.returncode}): {stderr.strip()}")
@@ -284,12 +287,12 @@ def main() -> None:
     args = parser.parse_args()
     res = float(args.resolution)
     if args.growing:
-        logs, extent = args.growing, []
+        logs, extent = [str(Path(p).resolve()) for p in args.growing], []
         what = " ".join(Path(p).name for p in logs)
     else:
         width, height = (int(v) for v in args.size.split("x"))
         origin = f"{-width * res / 2:g},{-height * res / 2:g}"
-        logs, extent = [args.log], ["--size", args.size, f"--origin={origin}"]
+        logs, extent = [str(Path(args.log).resolve())], ["--size", args.size, f"--origin={origin}"]
         what = f"{Path(args.log).name} --size {args.size} --origin={origin}"
     print(f"command: gridmap build {what} -r {args.resolution} "
           f"{' '.join(args.build_args)} (GRIDMAP_KERNEL={args.kernel}); every "
@@ -308,7 +311,9 @@ def main() -> None:
                     env.pop("GRIDMAP_KERNEL")
                 timeline = (None if args.timeline is None
                             else Path(f"{args.timeline}-{label}-{run}.tsv"))
-                figures = measure(command, env, args.interval, not args.no_freeze, timeline)
+                # run in the checkout: ``python -m`` puts the working folder first on the path
+                figures = measure(command, env, args.interval, not args.no_freeze, timeline,
+                                  cwd=root)
                 import numpy as np
 
                 height, width = np.load(f"{out}/big.npy", mmap_mode="r").shape
