@@ -111,17 +111,29 @@ class Evidence:
         ``clamp(clamp(x + s1, l1, h1) + s2, l2, h2) = clamp(x + s1 + s2, l, h)`` with
         ``l = clamp(l1 + s2, l2, h2)`` and ``h = clamp(h1 + s2, l2, h2)``.
         """
+        out = Evidence(self.shift.copy(), self.low.copy(), self.high.copy())
+        out.absorb(later)
+        return out
+
+    def absorb(self, later: Evidence) -> None:
+        """Become ``self.then(later)``, in place.
+
+        No new array: a part's window is megabytes a channel, and a build composes its
+        running total while it holds the parts that came.
+        """
         if later.shape != self.shape:
             raise ParameterError(f"cannot compose evidence of shapes {self.shape}, {later.shape}")
         s2, l2, h2 = later.shift, later.low, later.high
-        # each channel computed in one new array (no temporaries: a part's window is
-        # megabytes a channel, and a worker composes while it holds both parts)
-        low, high = np.add(self.low, s2), np.add(self.high, s2)
         with np.errstate(invalid="ignore"):  # inf + finite only; never inf - inf
-            for bound in (low, high):
+            for bound in (self.low, self.high):
+                np.add(bound, s2, out=bound)
                 np.maximum(l2, bound, out=bound)
                 np.minimum(h2, bound, out=bound)
-        return Evidence(np.add(self.shift, s2), low, high)
+        np.add(self.shift, s2, out=self.shift)
+
+    def writeable(self) -> bool:
+        """Whether the channels can be composed into in place (not read-only buffers)."""
+        return all(channel.flags.writeable for channel in self.channels())
 
     def log_odds(self) -> FloatArray:
         """The cells' log-odds from the 0.5 prior (the update applied to 0); NaN if unseen."""
@@ -161,20 +173,28 @@ class PlacedEvidence:
     col: int
     row: int
 
-    def then(self, later: PlacedEvidence) -> PlacedEvidence:
-        """``self`` followed by ``later``, over the union of both windows."""
+    def then(self, later: PlacedEvidence, *, in_place: bool = False) -> PlacedEvidence:
+        """``self`` followed by ``later``, over the union of both windows.
+
+        ``in_place``: compose into ``self``'s own arrays and return ``self`` when its
+        window holds ``later``'s and its arrays are writeable (a build's running total);
+        else, and by default, ``self`` is left as it was.
+        """
         (h1, w1), (h2, w2) = self.evidence.shape, later.evidence.shape
         col, row = min(self.col, later.col), min(self.row, later.row)
         width = max(self.col + w1, later.col + w2) - col
         height = max(self.row + h1, later.row + h2) - row
-        out = self.evidence.window(col - self.col, row - self.row, width, height)
+        if in_place and (col, row, width, height) == (self.col, self.row, w1, h1) \
+                and self.evidence.writeable():
+            out = self
+        else:
+            out = PlacedEvidence(self.evidence.window(col - self.col, row - self.row, width,
+                                                      height), col, row)
         cells = (slice(later.row - row, later.row - row + h2),
                  slice(later.col - col, later.col - col + w2))
-        before = Evidence(out.shift[cells], out.low[cells], out.high[cells])
-        after = before.then(later.evidence)
-        for mine, theirs in zip(out.channels(), after.channels(), strict=True):
-            mine[cells] = theirs
-        return PlacedEvidence(out, col, row)
+        Evidence(*(channel[cells] for channel in out.evidence.channels())).absorb(
+            later.evidence)
+        return out
 
 
 class EvidenceGrid(OccupancyGrid):

@@ -118,3 +118,45 @@ def test_a_growing_evidence_grid_keeps_its_planes_where_a_fixed_one_has_them():
     values = a.evidence.log_odds()
     c0, r0, c1, r1 = plain.observed_bounds()
     np.testing.assert_array_equal(values, plain._log_odds[r0 : r1 + 1, c0 : c1 + 1])
+
+
+def _placed(shift, low, high, col: int, row: int):
+    from gridmap_cli.core.evidence import PlacedEvidence
+
+    arrays = [np.array(v, dtype=np.float32) for v in (shift, low, high)]
+    return PlacedEvidence(Evidence(*arrays), col, row)
+
+
+def test_composing_in_place_gives_the_clamped_chain_and_reuses_the_total():
+    inf = math.inf
+    # cell [0, 0] constant 3 (low = high); [0, 1] never seen; [0, 2] one part of +1 unclamped
+    total = _placed([[0.0, 0.0, 1.0]], [[3.0, -inf, -inf]], [[3.0, inf, inf]], 10, 20)
+    arrays = [channel.copy() for channel in total.evidence.channels()]
+    # later covers cells [0, 1] and [0, 2]: +0.5 clamped to [-2, 2], then -4 unclamped
+    later = _placed([[0.5, -4.0]], [[-2.0, -inf]], [[2.0, inf]], 11, 20)
+    copied = total.then(later)
+    assert all(np.array_equal(a, b) for a, b in zip(arrays, total.evidence.channels(),
+                                                     strict=True))  # left as it was
+    out = total.then(later, in_place=True)
+    assert out is total
+    for got in (copied, out):
+        assert (got.col, got.row) == (10, 20)
+        # [0, 1]: identity then (x + 0.5 in [-2, 2]); [0, 2]: x + 1 then x - 4: shift -3
+        assert got.evidence.shift.tolist() == [[0.0, 0.5, -3.0]]
+        assert got.evidence.low.tolist() == [[3.0, -2.0, -inf]]
+        assert got.evidence.high.tolist() == [[3.0, 2.0, inf]]
+
+
+def test_composing_in_place_allocates_when_the_total_cannot_hold_the_later_window():
+    inf = math.inf
+    total = _placed([[1.0]], [[-inf]], [[inf]], 0, 0)
+    later = _placed([[2.0]], [[-inf]], [[inf]], 1, 0)  # beside it: the union is wider
+    out = total.then(later, in_place=True)
+    assert out is not total and out.evidence.shift.tolist() == [[1.0, 2.0]]
+    assert total.evidence.shift.tolist() == [[1.0]]
+    frozen = _placed([[1.0]], [[-inf]], [[inf]], 0, 0)
+    for channel in frozen.evidence.channels():
+        channel.flags.writeable = False  # as arrays unpickled from a read-only buffer
+    out = frozen.then(_placed([[2.0]], [[-inf]], [[inf]], 0, 0), in_place=True)
+    assert out is not frozen and out.evidence.shift.tolist() == [[3.0]]
+    assert frozen.evidence.shift.tolist() == [[1.0]]
