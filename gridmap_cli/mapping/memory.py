@@ -88,3 +88,85 @@ def growth_budget() -> int:
     if have is None:
         return DEFAULT_MAX_CELLS
     return max(1, min(DEFAULT_MAX_CELLS, have // BUILD_BYTES_PER_CELL))
+
+
+MADV_DONTNEED = 4
+"""Linux's ``madvise`` advice: drop the pages of a range from this process's page tables."""
+
+
+def release_library_pages(name: str) -> int:
+    """Unmap the pages of shared library ``name`` this process holds read-only and clean.
+
+    A parallel build's process loads numba's kernels before it forks its workers (they
+    inherit them), which touches 60-70 MiB of LLVM's code (``libllvmlite``); the workers
+    run the compiled kernels and never touch LLVM again, nor does the build's process. The
+    pages stay in the page cache (and in every other process that maps them), and come
+    back on a page fault if used again: only mappings that cannot be written and hold no
+    page of their own (``Anonymous: 0``: nothing relocated or copied on write) are
+    dropped, so their content is the file's. Linux only; elsewhere, or when
+    ``/proc/self/smaps`` cannot be read, nothing is done.
+
+    Returns:
+        the bytes of resident pages released (0 when nothing was done).
+    """
+    try:
+        lines = Path("/proc/self/smaps").read_text().splitlines()
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        madvise = libc.madvise
+    except (OSError, AttributeError):
+        return 0
+    madvise.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int]
+    released = 0
+    for start, end, resident in _clean_mappings(lines, name):
+        if resident and madvise(start, end - start, MADV_DONTNEED) == 0:
+            released += resident
+    return released
+
+
+def _clean_mappings(lines: list[str], name: str) -> list[tuple[int, int, int]]:
+    """``(start, end, resident bytes)`` of the read-only, unmodified mappings of ``name``.
+
+    ``lines`` are those of ``/proc/self/smaps``: a header line a mapping (``start-end
+    perms offset device inode path``), then its ``Key: value kB`` lines.
+    """
+    found: list[tuple[int, int, int]] = []
+    mapping: dict[str, int] | None = None
+
+    def close() -> None:
+        if mapping is not None and mapping.get("Anonymous", 1) == 0:
+            found.append((mapping["start"], mapping["end"], mapping.get("Rss", 0) * 1024))
+
+    for line in lines:
+        fields = line.split(maxsplit=5)
+        if fields and not fields[0].endswith(":"):  # a mapping's header
+            close()
+            mapping = None
+            path = fields[5].strip() if len(fields) > 5 else ""
+            if "w" not in fields[1] and Path(path).name.startswith(name):
+                start, end = (int(v, 16) for v in fields[0].split("-"))
+                mapping = {"start": start, "end": end}
+        elif mapping is not None and len(fields) >= 2 and fields[1].isdigit():
+            mapping[fields[0].rstrip(":")] = int(fields[1])
+    close()
+    return found
+
+
+def release_free_heap() -> None:
+    """Give the allocator's free memory back to the system (glibc's ``malloc_trim(0)``).
+
+    A part frees its grid (tens of MiB) when it returns its evidence, but the C
+    allocator keeps freed memory for reuse: in the arenas of the worker's threads, and in
+    the main heap below what is still in use. Trimmed, a worker between two parts holds
+    what it holds at rest, not its last part's peak, so that the workers' peaks and the
+    build's need not add up. Only with glibc; elsewhere nothing is done.
+    """
+    import ctypes
+
+    try:
+        trim = ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError):
+        return
+    trim.argtypes = [ctypes.c_size_t]
+    trim(0)

@@ -211,6 +211,10 @@ def run_part(part: Part, job: BuildJob) -> PartResult:
             message = f"{part.label()}: {message}"
         return PartResult(workers=(worker,), failure=(type(err).__name__, message))
     result.workers = (worker,)
+    if worker != "local":  # on a worker: its next part or its idle time starts lean
+        from gridmap_cli.mapping.memory import release_free_heap
+
+        release_free_heap()
     return result
 
 
@@ -269,8 +273,13 @@ def _scans_in(events, scans_ns: tuple[int | None, int | None]):
         yield event
 
 
-def combine(earlier: PartResult, later: PartResult) -> PartResult:
-    """The result of ``earlier``'s scans followed by ``later``'s (associative)."""
+def combine(earlier: PartResult, later: PartResult, *, in_place: bool = False) -> PartResult:
+    """The result of ``earlier``'s scans followed by ``later``'s (associative).
+
+    ``in_place``: ``earlier`` is a running total no one else holds, whose evidence may be
+    composed into where it can be (see :meth:`PlacedEvidence.then`); ``earlier`` is then
+    not to be used again.
+    """
     if earlier.failure is not None:
         return earlier
     if later.failure is not None:
@@ -278,7 +287,7 @@ def combine(earlier: PartResult, later: PartResult) -> PartResult:
     if earlier.evidence is None or later.evidence is None:
         evidence = earlier.evidence or later.evidence
     else:
-        evidence = earlier.evidence.then(later.evidence)
+        evidence = earlier.evidence.then(later.evidence, in_place=in_place)
     a, b = earlier.stats, later.stats
     skipped = dict(a.skipped)
     for reason, count in b.skipped.items():
