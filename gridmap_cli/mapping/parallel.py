@@ -197,16 +197,11 @@ def _run_inline(parts: list[Part], job: BuildJob, on_parts: PartsCallback | None
     for done, part in enumerate(parts, start=1):
         result = run_part(part, job)
         raise_failure(result)
-        total = result if total is None else combine(total, result)
+        total = result if total is None else combine(total, result, in_place=True)
         if on_parts is not None:
             on_parts(done, len(parts), total.stats.scans_used, 1)
     assert total is not None
     return total
-
-
-def _scans_or_failure(result: PartResult) -> tuple[int, tuple[str, str] | None]:
-    """What the client needs of a finished part for progress, without its grid."""
-    return result.stats.scans_used, result.failure
 
 
 class _WorkerWatch:
@@ -324,6 +319,14 @@ def _run_telling_errors(run: Callable[[Part, BuildJob], PartResult], part: Part,
 
 def _run_dask(client: Client, parts: list[Part], job: BuildJob,
               watch: _WorkerWatch) -> tuple[PartResult, tuple[int, dict[str, int]]]:
+    """Run the parts on the cluster; compose their results here, in order, as they come.
+
+    Each part's result is fetched as soon as it is done and its future released, so a
+    worker holds no more than the part it runs (a tree of combines on the workers kept
+    every result until its neighbour's was done, and moved them between workers). A
+    result that comes before those of the parts ahead of it waits here until they have
+    come: the composition keeps the order of the parts.
+    """
     import asyncio
 
     from distributed import wait
@@ -335,38 +338,47 @@ def _run_dask(client: Client, parts: list[Part], job: BuildJob,
         futures = [client.submit(_run_telling_errors, run_part, part, job, pure=False, retries=1,
                                  key=key)
                    for part, key in zip(parts, keys, strict=True)]
-        probes = {client.submit(_scans_or_failure, future, pure=False): part
-                  for future, part in zip(futures, parts, strict=True)}
-        level = futures
-        while len(level) > 1:  # neighbours with neighbours: the order of the parts is kept
-            level = [client.submit(combine, level[i], level[i + 1], pure=False)
-                     if i + 1 < len(level) else level[i] for i in range(0, len(level), 2)]
-        done = scans = 0
+        running = dict(zip(futures, range(len(parts)), strict=True))
+        del futures  # the futures live in ``running`` alone: released once fetched
+        arrived: dict[int, PartResult] = {}
+        total: PartResult | None = None
+        composed = done = scans = 0
         # On an error nothing is cancelled: closing the client (see _cluster) releases every
         # part. Cancelling them first raced with that release in the scheduler, which printed
         # an AssertionError traceback under the build's one-line error.
-        pending = dict(probes)
-        while pending:
+        while running:
             try:
-                finished = wait(list(pending), timeout=POLL_S, return_when="FIRST_COMPLETED").done
+                finished = wait(list(running), timeout=POLL_S, return_when="FIRST_COMPLETED").done
             except asyncio.TimeoutError:  # none finished: are there still workers?
                 finished = set()
             workers = watch.poll(done, len(parts), scans)
-            for probe in sorted(finished, key=lambda probe: pending[probe].index):
-                part = pending.pop(probe)
-                try:
-                    used, failure = probe.result()
-                except Exception as err:
-                    kind = type(err).__name__
-                    what = (f"the workers running this part died {ALLOWED_WORKER_DEATHS + 1} "
-                            "times" if kind == "KilledWorker"
-                            else "the part failed twice on the workers")
-                    raise InputError(f"{part.label()}: {what} ({kind}: {str(err)[:200]})") from None
-                if failure is not None:
-                    raise_failure(PartResult(failure=failure))
-                done, scans = done + 1, scans + used
+            for future in sorted(finished, key=running.__getitem__):
+                index = running.pop(future)
+                result = _fetch(future, parts[index])
+                future.release()
+                raise_failure(result)
+                arrived[index] = result
+                done, scans = done + 1, scans + result.stats.scans_used
+                while composed in arrived:
+                    later = arrived.pop(composed)
+                    total = later if total is None else combine(total, later,
+                                                                in_place=True)
+                    composed += 1
                 watch.report(done, len(parts), scans, workers)
-        return level[0].result(), reruns.counted()
+        assert total is not None
+        return total, reruns.counted()
+
+
+def _fetch(future: Any, part: Part) -> PartResult:
+    """A finished part's result; a part that failed on the workers fails the build."""
+    try:
+        result: PartResult = future.result()
+    except Exception as err:
+        kind = type(err).__name__
+        what = (f"the workers running this part died {ALLOWED_WORKER_DEATHS + 1} times"
+                if kind == "KilledWorker" else "the part failed twice on the workers")
+        raise InputError(f"{part.label()}: {what} ({kind}: {str(err)[:200]})") from None
+    return result
 
 
 LOCAL_CLUSTER_CONFIG: dict[str, object] = {
@@ -463,6 +475,10 @@ class _cluster:
                     silence_logs=logging.CRITICAL,
                 )
                 self.client = distributed.Client(self.local)
+                if "numba" in sys.modules:  # loaded for the forked workers: done with LLVM
+                    from gridmap_cli.mapping.memory import release_library_pages
+
+                    release_library_pages("libllvmlite")
         return self.client
 
     def __exit__(self, *exc: object) -> None:

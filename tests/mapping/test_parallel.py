@@ -608,3 +608,44 @@ def test_a_scheduler_address_that_is_no_address_is_bad_usage(
     assert line.startswith("gridmap: error: --scheduler: ") and fragment in line
     assert "tcp://10.0.0.5:8786" in line
     assert list(tmp_path.iterdir()) == []
+
+
+_BUILD_WITH_A_SLOW_FIRST_PART = """
+import json, os, sys, time
+import gridmap_cli.mapping.parallel as parallel
+import gridmap_cli.mapping.parts as parts
+real_run, real_combine = parts.run_part, parallel.combine
+def slow_first(part, job):
+    if part.index == 0:
+        time.sleep(3)  # the later parts come first
+    return real_run(part, job)
+combined_in = []
+def recording(earlier, later, **kw):
+    combined_in.append(os.getpid())
+    return real_combine(earlier, later, **kw)
+parts.run_part, parallel.combine = slow_first, recording
+result = parallel.build_parallel(sys.argv[1:], workers=2)
+print(json.dumps({"combined_in": combined_in, "me": os.getpid(), "parts": result.parts,
+                  "origin": list(result.map.origin), "shape": list(result.map.log_odds.shape),
+                  "log_odds": [None if v != v else v
+                               for v in result.map.log_odds.ravel().tolist()]}))
+"""
+
+
+def test_results_are_composed_in_the_build_in_part_order_as_they_come() -> None:
+    # the workers keep no result once it is done: the build fetches and composes them
+    out = subprocess.run([sys.executable, "-c", _BUILD_WITH_A_SLOW_FIRST_PART,
+                          *map(str, LOGS)], capture_output=True, text=True, timeout=240,
+                         env={**os.environ, "PYTHONPATH": str(ROOT),
+                              "GRIDMAP_KERNEL": "thread"}, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["parts"] == 3 and got["combined_in"] == [got["me"], got["me"]]
+    serial = build_map(LOGS, kernel="thread")
+    assert tuple(got["origin"]) == serial.map.origin
+    assert tuple(got["shape"]) == serial.map.log_odds.shape
+    values = np.array([np.nan if v is None else v for v in got["log_odds"]], dtype=np.float32)
+    want = serial.map.log_odds.ravel()
+    seen = ~np.isnan(want)
+    assert np.array_equal(np.isnan(values), ~seen)
+    assert np.allclose(values[seen], want[seen], atol=1e-5)
