@@ -317,15 +317,21 @@ def _run_telling_errors(run: Callable[[Part, BuildJob], PartResult], part: Part,
         raise
 
 
+def _scans_or_failure(result: PartResult) -> tuple[int, tuple[str, str] | None]:
+    """What the client needs of a finished part for progress, without its grid."""
+    return result.stats.scans_used, result.failure
+
+
 def _run_dask(client: Client, parts: list[Part], job: BuildJob,
               watch: _WorkerWatch) -> tuple[PartResult, tuple[int, dict[str, int]]]:
     """Run the parts on the cluster; compose their results here, in order, as they come.
 
-    Each part's result is fetched as soon as it is done and its future released, so a
-    worker holds no more than the part it runs (a tree of combines on the workers kept
-    every result until its neighbour's was done, and moved them between workers). A
-    result that comes before those of the parts ahead of it waits here until they have
-    come: the composition keeps the order of the parts.
+    A part's result is fetched once it and every part ahead of it are done, composed into
+    the running total and released on its worker: the build holds the total and the
+    result it composes, and a worker no more than the part it runs, plus a result done
+    before those ahead of it, until their turn. (A tree of combines on the workers kept
+    every result until its neighbour's was done, and moved them from worker to worker.)
+    Progress and bad input come from a small probe of each result, as soon as it is done.
     """
     import asyncio
 
@@ -335,50 +341,58 @@ def _run_dask(client: Client, parts: list[Part], job: BuildJob,
 
     keys = [f"gridmap-part-{part.index}-{time.time_ns()}" for part in parts]
     with _Reruns(client, keys) as reruns:
-        futures = [client.submit(_run_telling_errors, run_part, part, job, pure=False, retries=1,
-                                 key=key)
-                   for part, key in zip(parts, keys, strict=True)]
-        running = dict(zip(futures, range(len(parts)), strict=True))
-        del futures  # the futures live in ``running`` alone: released once fetched
-        arrived: dict[int, PartResult] = {}
+        futures: list[Any] = [
+            client.submit(_run_telling_errors, run_part, part, job, pure=False, retries=1,
+                          key=key)
+            for part, key in zip(parts, keys, strict=True)
+        ]
+        pending = {client.submit(_scans_or_failure, future, pure=False): index
+                   for index, future in enumerate(futures)}
         total: PartResult | None = None
+        probed: set[int] = set()
         composed = done = scans = 0
         # On an error nothing is cancelled: closing the client (see _cluster) releases every
         # part. Cancelling them first raced with that release in the scheduler, which printed
         # an AssertionError traceback under the build's one-line error.
-        while running:
-            try:
-                finished = wait(list(running), timeout=POLL_S, return_when="FIRST_COMPLETED").done
-            except asyncio.TimeoutError:  # none finished: are there still workers?
-                finished = set()
+        while composed < len(parts):
+            finished: set[Any] = set()
+            # none finished in POLL_S: are there still workers?
+            with contextlib.suppress(asyncio.TimeoutError):
+                if pending:
+                    finished = wait(list(pending), timeout=POLL_S,
+                                    return_when="FIRST_COMPLETED").done
             workers = watch.poll(done, len(parts), scans)
-            for future in sorted(finished, key=running.__getitem__):
-                index = running.pop(future)
-                result = _fetch(future, parts[index])
-                future.release()
-                raise_failure(result)
-                arrived[index] = result
-                done, scans = done + 1, scans + result.stats.scans_used
-                while composed in arrived:
-                    later = arrived.pop(composed)
-                    total = later if total is None else combine(total, later,
-                                                                in_place=True)
-                    composed += 1
+            for probe in sorted(finished, key=pending.__getitem__):
+                index = pending.pop(probe)
+                used, failure = _fetch(probe, parts[index])
+                if failure is not None:
+                    raise_failure(PartResult(failure=failure))
+                probed.add(index)
+                done, scans = done + 1, scans + used
                 watch.report(done, len(parts), scans, workers)
+            while composed in probed:
+                later = _fetch(futures[composed], parts[composed])
+                futures[composed].release()
+                futures[composed] = None
+                total = later if total is None else combine(total, later, in_place=True)
+                composed += 1
         assert total is not None
         return total, reruns.counted()
 
 
-def _fetch(future: Any, part: Part) -> PartResult:
-    """A finished part's result; a part that failed on the workers fails the build."""
+def _fetch(future: Any, part: Part) -> Any:
+    """The result of a finished task of ``part``.
+
+    A part that failed on the workers (its workers died, or it raised twice) fails the
+    build with its log named.
+    """
     try:
-        result: PartResult = future.result()
+        return future.result()
     except Exception as err:
         kind = type(err).__name__
         what = (f"the workers running this part died {ALLOWED_WORKER_DEATHS + 1} times"
                 if kind == "KilledWorker" else "the part failed twice on the workers")
         raise InputError(f"{part.label()}: {what} ({kind}: {str(err)[:200]})") from None
-    return result
 
 
 LOCAL_CLUSTER_CONFIG: dict[str, object] = {
