@@ -111,8 +111,12 @@ def build(path: Path, out: str, code: Path | None = None) -> Figure:
     """``gridmap build`` in a fresh process: wall, and CPU of its process tree.
 
     ``code``: the project tree to run (its ``gridmap_cli`` first on PYTHONPATH), else this one.
+    ``PYTHONDONTWRITEBYTECODE`` is dropped, as in ``bench_fixed_cost.py``: the warm-up build
+    writes the tree's ``.pyc`` files, as an installed package has them (a tree without them
+    compiles some 65 modules in each of the build's two processes, about 0.15 s of CPU each).
     """
-    env = dict(os.environ, PYTHONPATH=str(code or ROOT))
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPATH"] = str(code or ROOT)
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     subprocess.run([sys.executable, "-m", "gridmap_cli", "build", "--quiet", str(path),

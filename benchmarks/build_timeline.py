@@ -214,9 +214,12 @@ def entry_point(checkout: Path = ROOT) -> tuple[str, str]:
 def run(args: list[str], env: dict[str, str] | None = None, checkout: Path = ROOT) -> str:
     """The timeline of ``gridmap build ARGS`` (a table, one mark a line) and its CPU.
 
-    The build runs ``checkout``'s console script (its ``gridmap_cli`` first on the path).
+    The build runs ``checkout``'s console script (its ``gridmap_cli`` first on the path),
+    without ``PYTHONDONTWRITEBYTECODE`` (its ``.pyc`` files written and used, as an installed
+    package's are: see ``bench_decode.build``).
     """
     env = dict(os.environ if env is None else env)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     env["PYTHONPATH"] = str(checkout)
     module, function = entry_point(checkout)
     code = _BUILD % {"helper": _HELPER, "module": module, "function": function}

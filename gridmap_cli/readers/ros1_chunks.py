@@ -14,8 +14,9 @@ index rosbags read when opening the bag (:func:`~.dependency_internals.bag1_mess
   if needed: memory stays bounded whatever the chunk size and the overlap of the chunks'
   time ranges);
 * a message record in its usual shape (header fields ``op``, ``conn``, ``time``) is sliced
-  directly; any other (connection records before it, other fields, a mismatch) is read by
-  rosbags' own code (:func:`~.dependency_internals.bag1_read_record`), with its errors.
+  directly, the headers of a run of records in one chunk read at once with numpy; any
+  other (connection records before it, other fields, a mismatch) is read by rosbags' own
+  code (:func:`~.dependency_internals.bag1_read_record`), with its errors.
 
 The result is what ``Reader.messages(connections, start, stop)`` yields: the connection id
 of each message record and its bytes.
@@ -23,7 +24,7 @@ of each message record and its bytes.
 
 from __future__ import annotations
 
-import operator
+import itertools
 import os
 import struct
 from collections import OrderedDict
@@ -69,46 +70,51 @@ class _Shape:
     """The byte layout of the usual message record header, learned from the first one.
 
     A bag writer writes every message record header alike (the fields ``op``, ``conn`` and
-    ``time`` in one order, only their values change): one :class:`struct.Struct` then reads
-    a record whose fixed bytes (lengths, names) match the learned ones.
+    ``time`` in one order, only their values change): one packed numpy record type then
+    reads the headers of a chunk's records at once (:meth:`read_run`), and a record whose
+    fixed bytes (lengths, names) match the learned ones is sliced directly.
     """
 
     def __init__(self, names: tuple[bytes, ...]) -> None:
-        value = {b"op": "B", b"conn": "I", b"time": "II"}
+        kinds = {b"op": [("op", "u1")], b"conn": [("conn", "<u4")],
+                 b"time": [("sec", "<u4"), ("nsec", "<u4")]}
         sizes = {b"op": 1, b"conn": 4, b"time": 8}
-        fixed: list[int | bytes] = [sum(4 + len(n) + 1 + sizes[n] for n in names)]
-        fmt, index = "<I", 1
-        self.fixed_at = [0]
-        for name in names:
-            fmt += f"I{len(name) + 1}s{value[name]}"
-            fixed += [len(name) + 1 + sizes[name], name + b"="]
-            self.fixed_at += [index, index + 1]
-            at = index + 2
-            if name == b"op":
-                self.op = at
-            elif name == b"conn":
-                self.conn = at
-            else:
-                self.sec = at
-            index = at + len(value[name])
-        self.struct = struct.Struct(fmt + "I")
-        self.fixed = tuple(fixed)
-        self.fixed_of = operator.itemgetter(*self.fixed_at)
+        layout: list[tuple[str, str]] = [("header", "<u4")]
+        self.fixed_fields: list[tuple[str, int | bytes]] = [
+            ("header", sum(4 + len(n) + 1 + sizes[n] for n in names))]
+        for k, name in enumerate(names):
+            layout += [(f"size{k}", "<u4"), (f"name{k}", f"S{len(name) + 1}"), *kinds[name]]
+            self.fixed_fields += [(f"size{k}", len(name) + 1 + sizes[name]),
+                                  (f"name{k}", name + b"=")]
+        self.dtype = np.dtype([*layout, ("length", "<u4")])  # packed: no alignment
 
-    def read(self, chunk: bytes, offset: int, time: int) -> tuple[int, bytes] | None:
-        """(connection id, data) of a record of this shape at ``offset``, or None."""
-        try:
-            values = self.struct.unpack_from(chunk, offset)
-        except struct.error:
-            return None
-        if (self.fixed_of(values) != self.fixed or values[self.op] != 2
-                or values[self.sec] * 1_000_000_000 + values[self.sec + 1] != time):
-            return None
-        begin = offset + self.struct.size
-        end = begin + values[-1]
-        if end > len(chunk):
-            return None
-        return values[self.conn], chunk[begin:end]
+    def read_run(self, chunk: bytes, offsets: list[int], times: list[int]
+                 ) -> tuple[list[int], list[int], list[int]]:
+        """The message records at ``offsets`` of one chunk, their headers read at once.
+
+        Connection ids, data begins and ends, one each an offset; the connection id is -1
+        where the record is not a message record of this shape at its index entry's time
+        whose data lies inside the chunk (another layout or op, a connection record,
+        another time, a cut record): the caller reads that one with rosbags' code.
+        """
+        size, count = self.dtype.itemsize, len(offsets)
+        at = np.asarray(offsets, dtype=np.int64)
+        if len(chunk) < size:
+            return [-1] * count, [0] * count, [0] * count
+        inside = at + size <= len(chunk)
+        rows = np.frombuffer(chunk, np.uint8)[
+            np.where(inside, at, 0)[:, None] + np.arange(size)]
+        fields = rows.view(self.dtype).reshape(count)
+        good = inside & (fields["op"] == 2)
+        for name, value in self.fixed_fields:
+            good &= fields[name] == value
+        stamps = fields["sec"].astype(np.int64) * 1_000_000_000 + fields["nsec"]
+        good &= stamps == np.asarray(times, dtype=np.int64)
+        begins = at + size
+        ends = begins + fields["length"]
+        good &= ends <= len(chunk)
+        conns = np.where(good, fields["conn"].astype(np.int64), -1)
+        return conns.tolist(), begins.tolist(), ends.tolist()
 
 
 def _learn_shape(chunk: bytes, offset: int) -> _Shape | None:
@@ -190,15 +196,32 @@ def bag1_messages(reader: Any, connection_ids: list[int],
 
     shape: _Shape | None = None
     try:
-        for index, (time, pos, offset) in enumerate(zip(times, positions, offsets, strict=True)):
+        for first, stop in _runs(positions):
+            pos = positions[first]
             chunk = chunk_at(pos)
             kept.move_to_end(pos)
-            record = shape.read(chunk, offset, time) if shape is not None else None
-            if record is None:
-                record = internals.bag1_read_record(chunk, offset, time)
-                shape = shape or _learn_shape(chunk, offset)
-            if last_use[pos] == index:
+            shape = shape or _learn_shape(chunk, offsets[first])
+            run_offsets, run_times = offsets[first:stop], times[first:stop]
+            if shape is None:  # no usual record yet: rosbags reads each
+                conns, begins, ends = [-1] * (stop - first), run_offsets, run_offsets
+            else:
+                conns, begins, ends = shape.read_run(chunk, run_offsets, run_times)
+            for conn, begin, end, offset, time in zip(conns, begins, ends, run_offsets,
+                                                      run_times, strict=True):
+                if conn < 0:
+                    yield internals.bag1_read_record(chunk, offset, time)
+                    shape = shape or _learn_shape(chunk, offset)
+                else:
+                    yield conn, chunk[begin:end]
+            if last_use[pos] == stop - 1:
                 del kept[pos]
-            yield record
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _runs(positions: list[int]) -> Iterator[tuple[int, int]]:
+    """``[first, stop)`` of each run of consecutive messages in one chunk."""
+    at = np.asarray(positions, dtype=np.int64)
+    starts = np.flatnonzero(np.diff(at)) + 1
+    bounds = [0, *starts.tolist(), len(positions)]
+    return itertools.pairwise(bounds)
