@@ -12,7 +12,8 @@ gridmap reaches past the public API of two libraries where the public API cannot
   open reader's ``indexes`` (connection id -> sorted ``IndexData(time, chunk_pos, offset)``)
   and ``chunks`` (chunk position -> ``Chunk(datasize, datapos, decompressor)``) and its
   file ``bio``, through :func:`bag1_message_index`, :func:`bag1_chunk_table` and
-  :func:`bag1_fileno`; a message record it does not
+  :func:`bag1_fileno` (the tolerant reader also keeps each index record's entries as numpy
+  arrays, merged by :func:`bag1_index_arrays`); a message record it does not
   find in the usual shape is read by :func:`bag1_read_record`, which is rosbags' own code
   of ``Reader.messages`` for one record (its checks, its errors).
 * mcap: :func:`chunk_records` calls ``mcap.stream_reader.breakup_chunk`` (undocumented) to
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+from collections import defaultdict
 from collections.abc import Callable
 from io import BytesIO
 from pathlib import Path
@@ -98,9 +100,14 @@ def _tolerant_bag1_class() -> type:
         """
 
         index_notes: list[str]
+        #: Each connection's index records as read, ``(times_ns, offsets, chunk_pos)``
+        #: arrays in file order (what ``indexes`` holds as sorted tuples), for
+        #: :func:`bag1_index_arrays`.
+        index_arrays: dict[int, list[tuple[Any, Any, int]]]
 
         def open(self) -> None:
             self.index_notes = []
+            self.index_arrays = defaultdict(list)
             super().open()
 
         def read_index_data(self, pos: int, indexes: dict[int, list[Any]]) -> None:
@@ -121,6 +128,7 @@ def _tolerant_bag1_class() -> type:
             times = entries[:, 0].astype(np.int64) * 1_000_000_000 + entries[:, 1]
             indexes[conn].extend(map(IndexData, times.tolist(), itertools.repeat(pos, count),
                                      entries[:, 2].tolist()))
+            self.index_arrays[conn].append((times, entries[:, 2].astype(np.int64), pos))
 
     _TOLERANT_BAG1.append(TolerantBag1Reader)
     return TolerantBag1Reader
@@ -129,6 +137,29 @@ def _tolerant_bag1_class() -> type:
 def bag1_message_index(reader: Any, connection_id: int) -> list[tuple[int, int, int]]:
     """A connection's index entries ``(time_ns, chunk_pos, offset)`` in time order."""
     return reader.indexes[connection_id]
+
+
+def bag1_index_arrays(reader: Any, connection_ids: list[int]) -> Any:
+    """Index entries of the connections, an ``(N, 3)`` int64 array ``time, chunk_pos, offset``.
+
+    Each connection's entries in file order, the connections one after the other in the
+    order given (so that one stable sort by time gives rosbags' order: ``indexes`` holds
+    each connection's entries stably sorted by time, and ``Reader.messages`` merges them
+    with ``heapq.merge``, whose ties keep the connections' order). From the arrays the
+    tolerant reader kept, else (another reader) from ``indexes``.
+    """
+    kept = getattr(reader, "index_arrays", None)
+    parts = []
+    for cid in connection_ids:
+        if kept is None:
+            entries = bag1_message_index(reader, cid)
+            parts.append(np.array(entries, dtype=np.int64).reshape(len(entries), 3))
+            continue
+        for times, offsets, pos in kept.get(cid, ()):
+            part = np.empty((len(times), 3), dtype=np.int64)
+            part[:, 0], part[:, 1], part[:, 2] = times, pos, offsets
+            parts.append(part)
+    return np.concatenate(parts) if parts else np.empty((0, 3), dtype=np.int64)
 
 
 def bag1_fileno(reader: Any) -> int:

@@ -3,7 +3,7 @@
 rosbags' ``Reader.messages`` decompresses each chunk in the reading thread when its first
 message is due (and again each time the time order switches back to a chunk it left),
 then parses every record header with its generic header class. Here, from the same
-index rosbags read when opening the bag (:func:`~.dependency_internals.bag1_message_index`):
+index rosbags read when opening the bag (:func:`~.dependency_internals.bag1_index_arrays`):
 
 * the index entries of the wanted connections are merged in time order as rosbags merges
   them (``heapq.merge``: ties keep the connections' order; one stable sort here);
@@ -55,10 +55,7 @@ def _threads() -> int:
 def _merged(reader: Any, connection_ids: list[int], window: tuple[int, int] | None
             ) -> tuple[list[int], list[int], list[int]]:
     """Times, chunk positions and offsets of the wanted messages, in rosbags' order."""
-    lists = [internals.bag1_message_index(reader, cid) for cid in connection_ids]
-    count = sum(map(len, lists))
-    flat = np.fromiter((value for entries in lists for entry in entries for value in entry),
-                       dtype=np.int64, count=3 * count).reshape(count, 3)
+    flat = internals.bag1_index_arrays(reader, connection_ids)
     flat = flat[np.argsort(flat[:, 0], kind="stable")]
     if window is not None:
         start, stop = window

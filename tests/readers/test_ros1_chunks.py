@@ -12,6 +12,7 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.typesys import Stores, get_typestore
@@ -140,3 +141,33 @@ def test_a_record_with_a_field_renamed_fails_where_rosbags_does(tmp_path: Path) 
     expected, mine = _both(path)
     assert expected[1] is not None and len(expected[0]) == 4
     assert mine == expected
+
+
+def test_the_index_arrays_hold_rosbags_index(tmp_path: Path) -> None:
+    """The tolerant reader's arrays, stably sorted, are rosbags' merged index entries."""
+    import heapq
+
+    from rosbags.rosbag1 import Reader
+
+    path = tmp_path / "overlap.bag"
+    writer = Writer1(path)
+    writer.chunk_threshold = 200
+    with writer:
+        conns = [writer.add_connection(topic, STRING, typestore=STORE) for topic in "abc"]
+        for i in range(40):  # log times repeat and go back: chunks overlap, ties across topics
+            msg = STORE.types[STRING](data="x" * (i % 7))
+            writer.write(conns[i % 3], 10**9 + (i * 7919) % 13 * 1000,
+                         STORE.serialize_ros1(msg, STRING))
+    with Reader(path) as plain:
+        ids = [c.id for c in plain.connections]
+        expected = [tuple(e) for e in heapq.merge(*(plain.indexes[c] for c in ids))]
+        from_plain = internals.bag1_index_arrays(plain, ids)
+    tolerant = internals.open_tolerant_bag1(path)
+    try:
+        arrays = internals.bag1_index_arrays(tolerant, ids)
+    finally:
+        tolerant.close()
+    for flat in (arrays, from_plain):
+        ordered = flat[np.argsort(flat[:, 0], kind="stable")]
+        assert [tuple(row) for row in ordered.tolist()] == expected
+    assert len(expected) == 40 and len({t for t, _p, _o in expected}) == 13
