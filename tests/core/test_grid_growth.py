@@ -228,3 +228,20 @@ def test_stamps_start_afresh_before_the_ids_wrap_with_the_kernels_cells() -> Non
                                            offsets, ex, ey, kind, geometry,
                                            (m.hit, m.miss, m.clamp_min, m.clamp_max))
     assert np.array_equal(grid.log_odds, lo, equal_nan=True)
+
+
+@pytest.mark.parametrize("chunk", [7, 1 << 20])  # row blocks of one row, and one block
+def test_percent_is_the_occupancy_encoding_of_each_cell(monkeypatch: pytest.MonkeyPatch,
+                                                        chunk: int) -> None:
+    """-1 where NaN, else rint(100 / (1 + exp(-v))) in float64 (map_conventions.md)."""
+    monkeypatch.setattr(grid_storage, "CONVERT_CHUNK", chunk)
+    rng = np.random.default_rng(5)
+    log_odds = rng.uniform(-6.0, 6.0, size=(9, 13)).astype(np.float32)
+    log_odds[rng.random((9, 13)) < 0.6] = np.nan
+    log_odds[0, :4] = [0.0, np.inf, -np.inf, np.nan]
+    got = grid_storage.percent(log_odds)
+    assert got.dtype == np.int8 and got.shape == (9, 13)
+    for (row, col), value in np.ndenumerate(log_odds):
+        expected = -1 if math.isnan(value) else round(100.0 / (1.0 + math.exp(-float(value))))
+        assert got[row, col] == expected, (row, col, value)
+    assert got[0, :4].tolist() == [50, 100, 0, -1]
