@@ -9,11 +9,23 @@ For ``intel.orig.bag`` from ``../shared/real_logs`` (skipped when absent) and th
 * **fsync**: the seven temporaries of a map (intel's sizes) fsync'ed one after the other,
   or together on threads (``atomic._fsync_all``), wall;
 * **write**: ``BuildResult.write`` of intel's map (after one build in this process), wall
-  and CPU of this process (its writer threads included).
+  and CPU of this process (its writer threads included);
+* **helper imports**: in a fresh ``python -S`` process each round, as the helper starts:
+  ``numpy``, ``numba``, the kernel module, then ``raycast.warm_up`` (numba's registries and
+  the cached code), CPU s each;
+* **read layers**: the main thread's CPU (``time.thread_time``: not the decompression
+  threads') of ``ros1_chunks.bag1_messages`` alone (record bytes), the container's
+  ``messages`` (with their streams), the reader's ``events`` (records) and a build's pass
+  (open, plan, read, poses) over intel;
+* **build process**: ``build_map`` of intel in this process, the ray casting in a helper
+  process: CPU of the main thread and of the whole process (its bz2 threads and the
+  worker thread that feeds the helper), the helper's not counted.
 
-Run from the project root::
+Run from the project root (``--parts`` picks some)::
 
     python benchmarks/bench_build_parts.py --rounds 7
+    python benchmarks/bench_build_parts.py --rounds 5 --parts helper-imports read-layers \
+        build-process
 """
 
 from __future__ import annotations
@@ -23,6 +35,8 @@ import os
 import pickle
 import resource
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -144,18 +158,101 @@ def write(rounds: int) -> None:
           f"{median(walls)} s wall, {median(cpus)} s CPU (medians)")
 
 
+_HELPER_IMPORTS = """
+import time
+t0 = time.process_time()
+import numpy
+t1 = time.process_time()
+import numba
+t2 = time.process_time()
+from gridmap_cli.core import raycast
+t3 = time.process_time()
+raycast.warm_up(1)
+t4 = time.process_time()
+print(t1 - t0, t2 - t1, t3 - t2, t4 - t3)
+"""
+
+
+def helper_imports(rounds: int) -> None:
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *sys.path[1:]])  # -S: no site
+    runs = []
+    for _ in range(rounds):
+        done = subprocess.run([sys.executable, "-S", "-c", _HELPER_IMPORTS], env=env,
+                              check=True, capture_output=True, text=True)
+        runs.append([float(x) for x in done.stdout.split()])
+    names = ["numpy", "numba", "kernel module", "warm_up"]
+    print("the helper's start in a fresh python -S, CPU s, medians: " + ", ".join(
+        f"{name} {median([r[i] for r in runs])}" for i, name in enumerate(names))
+        + f"; total {median([sum(r) for r in runs])}")
+
+
+def read_layers(rounds: int) -> None:
+    from bench_poses import read_and_pose
+
+    from gridmap_cli.readers.base import ReadOptions, ReadPlan
+    from gridmap_cli.readers.ros1_chunks import bag1_messages
+    from gridmap_cli.readers.rosbag_log import Rosbag1Reader
+
+    def layers() -> dict[str, float]:
+        got = {}
+        with Rosbag1Reader(INTEL, ReadOptions()) as reader:
+            plan = ReadPlan(pose_source="tf")
+            reader.events(plan)  # the plan set: its topics
+            topics = set(reader._plan().all_topics)
+            container = reader._opened()
+            ids = [c.id for c in container.reader.connections if c.topic in topics]
+            for name, work in (("bag1_messages", lambda: bag1_messages(container.reader, ids)),
+                               ("messages", lambda: container.messages(topics, None)),
+                               ("events", lambda: reader.events(plan))):
+                cpu = time.thread_time()
+                for _ in work():
+                    pass
+                got[name] = time.thread_time() - cpu
+        got["open, plan, read, poses"] = read_and_pose(INTEL)[0]
+        return got
+
+    runs = [layers() for _ in range(rounds)]
+    print("the read's layers on intel, main thread CPU s, best of "
+          f"{rounds}: " + ", ".join(f"{name} {min(r[name] for r in runs):.3f}"
+                                   for name in runs[0]))
+
+
+def build_process(rounds: int) -> None:
+    from gridmap_cli.mapping.kernel_process import start_helper
+    from gridmap_cli.mapping.pipeline import build_map
+
+    main_cpu, process_cpu = [], []
+    for _ in range(rounds):
+        helper = start_helper()
+        assert helper is not None, "no helper process could start"
+        thread, process = time.thread_time(), time.process_time()
+        build_map(INTEL, kernel=helper)
+        main_cpu.append(time.thread_time() - thread)
+        process_cpu.append(time.process_time() - process)
+    print(f"build_map of intel, kernel in a helper: main thread {median(main_cpu)} s, "
+          f"whole process {median(process_cpu)} s CPU (medians; best "
+          f"{min(main_cpu):.3f} / {min(process_cpu):.3f})")
+
+
+PARTS: dict[str, Callable[[int], None]] = {
+    "handover": handover, "helper-start": helper_start, "fsync": fsyncs, "write": write,
+    "helper-imports": helper_imports, "read-layers": read_layers,
+    "build-process": build_process,
+}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=7)
+    parser.add_argument("--parts", nargs="+", choices=list(PARTS), default=list(PARTS))
     args = parser.parse_args()
     if not INTEL.exists():
         print(f"{INTEL} is absent: nothing measured")
         return
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    handover(args.rounds)
-    helper_start(args.rounds)
-    fsyncs(args.rounds)
-    write(args.rounds)
+    for name in args.parts:
+        PARTS[name](args.rounds)
     print(f"load average after:  {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
