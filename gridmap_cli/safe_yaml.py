@@ -7,7 +7,9 @@ the document beyond :data:`MAX_ALIAS_VALUES` values (a "billion laughs" bomb: 1 
 levels of nine aliases is 387 million values to anything that walks it, a ``repr`` in an
 error message or a library's copy) all become an :class:`~gridmap_cli.errors.InputError`.
 The aliases are counted on the parsed node graph, where each anchor is one node however
-often it is referred to, so the check costs what the file's size does.
+often it is referred to, so the check costs what the file's size does. A file is read only
+up to :data:`MAX_YAML_BYTES` (:func:`read_yaml_text`): a mistaken multi-gigabyte file or a
+device such as ``/dev/zero`` named as a map YAML is refused, not read into memory.
 """
 
 from __future__ import annotations
@@ -23,6 +25,30 @@ if TYPE_CHECKING:  # yaml itself is imported when a document is read
 MAX_ALIAS_VALUES = 100_000
 """Values aliases may add to a document when copied out (map YAMLs and rosbag2 metadata
 use none; a bomb adds millions)."""
+
+MAX_YAML_BYTES = 64 * 2**20
+"""Largest YAML file read: a map YAML is a few hundred bytes, and the ``metadata.yaml`` of a
+rosbag2 bag split into ten thousand files a few MiB."""
+
+
+def read_yaml_text(path: Path) -> str:
+    """The text of the YAML file ``path``, of at most :data:`MAX_YAML_BYTES` bytes.
+
+    No more than one byte past the limit is read, so a huge file or an endless device costs
+    nothing. The callers word the errors of opening and decoding, as they did for
+    :meth:`Path.read_text`.
+
+    Raises:
+        OSError: the file cannot be opened or read.
+        UnicodeDecodeError: it is not UTF-8.
+        InputError: it is larger than :data:`MAX_YAML_BYTES`.
+    """
+    with path.open("rb") as stream:
+        data = stream.read(MAX_YAML_BYTES + 1)
+    if len(data) > MAX_YAML_BYTES:
+        raise InputError(f"{path}: refused: larger than the {MAX_YAML_BYTES // 2**20} MiB "
+                         "gridmap reads of a YAML file (is it the right file?)")
+    return data.decode("utf-8")
 
 
 def load_yaml(path: Path, text: str, where: str = "") -> Any:

@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
+from gridmap_cli import safe_yaml
 from gridmap_cli.errors import InputError
-from gridmap_cli.safe_yaml import load_yaml
+from gridmap_cli.safe_yaml import load_yaml, read_yaml_text
 
 
 @pytest.mark.parametrize(("text", "why"), [
@@ -69,3 +70,25 @@ def test_an_alias_inside_its_own_anchor_is_refused() -> None:
 def test_yaml_in_a_string_is_located_by_its_key() -> None:
     with pytest.raises(InputError, match=r"^m\.yaml: k\.q: line 1: not valid YAML"):
         load_yaml(Path("m.yaml"), "[1, 2", "k.q")
+
+
+def test_a_yaml_file_is_read_only_up_to_the_limit(tmp_path: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """A file one byte past :data:`MAX_YAML_BYTES` is refused, one at the limit is read."""
+    monkeypatch.setattr(safe_yaml, "MAX_YAML_BYTES", 100)
+    at_limit = tmp_path / "ok.yaml"
+    at_limit.write_bytes(b"a: " + b"x" * 96 + b"\n")
+    assert len(at_limit.read_bytes()) == 100
+    assert read_yaml_text(at_limit) == "a: " + "x" * 96 + "\n"
+    over = tmp_path / "big.yaml"
+    over.write_bytes(b"a: " + b"x" * 97 + b"\n")
+    with pytest.raises(InputError, match=r"big\.yaml: refused: larger than the 0 MiB") as info:
+        read_yaml_text(over)
+    assert "\n" not in str(info.value)
+
+
+def test_an_endless_device_is_refused_not_read(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``/dev/zero`` named as a YAML: ``Path.read_text`` would never return."""
+    monkeypatch.setattr(safe_yaml, "MAX_YAML_BYTES", 2**20)
+    with pytest.raises(InputError, match="/dev/zero: refused: larger than the 1 MiB"):
+        read_yaml_text(Path("/dev/zero"))

@@ -34,7 +34,7 @@ from typing import Any
 from gridmap_cli.errors import InputError, ParameterError, quoted
 from gridmap_cli.maps.conventions import MODES
 from gridmap_cli.maps.raster import normalize_mode, validate_thresholds
-from gridmap_cli.safe_yaml import load_yaml
+from gridmap_cli.safe_yaml import load_yaml, read_yaml_text
 
 TRINARY_OCCUPIED_THRESH = 0.65
 """The occupied threshold written for trinary maps."""
@@ -237,7 +237,7 @@ def parse_map_yaml(path: str | Path) -> MapDescriptor:
     if not str(path):
         raise InputError("no map YAML file name given")
     try:
-        text = yaml_path.read_text(encoding="utf-8")
+        text = read_yaml_text(yaml_path)
     except FileNotFoundError:
         raise InputError(f"{yaml_path}: map YAML does not exist") from None
     except (OSError, UnicodeDecodeError) as err:

@@ -14,7 +14,7 @@ from pathlib import Path, PurePath
 from typing import Any
 
 from gridmap_cli.errors import InputError, excerpt, quoted
-from gridmap_cli.safe_yaml import load_yaml
+from gridmap_cli.safe_yaml import load_yaml, read_yaml_text
 
 METADATA_FILE = "metadata.yaml"
 _ROOT = "rosbag2_bagfile_information"
@@ -39,7 +39,7 @@ def read_metadata(folder: Path) -> Rosbag2Metadata:
     """
     path = folder / METADATA_FILE
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_yaml_text(path)
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"{path}: cannot read: {getattr(err, 'strerror', None) or err}") from err
     document = load_yaml(path, text)

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from gridmap_cli.errors import InputError, ParameterError
 from gridmap_cli.maps.descriptor import format_float, format_map_yaml, parse_map_yaml
+from tests.cli.helpers import fails, run
 from tests.test_safe_yaml import alias_bomb
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
@@ -259,3 +260,11 @@ def test_a_huge_value_is_quoted_cut(tmp_path: Path):
     with pytest.raises(InputError, match="key 'origin' must be a number") as info:
         parse_map_yaml(path)
     assert len(str(info.value)) < len(str(path)) + 150
+
+
+def test_a_device_named_as_map_yaml_is_refused_by_query(tmp_path: Path) -> None:
+    """``/dev/zero`` behind a ``.yaml`` name: refused after 64 MiB, not read forever."""
+    zero = tmp_path / "zero.yaml"
+    zero.symlink_to("/dev/zero")
+    fails(run("query", "0", "0", "--map", zero), 1,
+          f"{zero}: refused: larger than the 64 MiB gridmap reads of a YAML file")

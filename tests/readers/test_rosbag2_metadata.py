@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from gridmap_cli import safe_yaml
 from gridmap_cli.errors import InputError
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.rosbag_log import Rosbag2Reader
@@ -115,4 +116,18 @@ def test_an_alias_bomb_is_refused_at_once_by_build_and_info(
     assert "MemoryError" not in line
     assert seconds < 5, seconds  # generous: it takes well under a second
     assert grown_mib < 300, grown_mib
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+@pytest.mark.parametrize("command", ["build", "info"])
+def test_metadata_past_the_size_limit_is_refused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, command: str
+) -> None:
+    """A ``metadata.yaml`` larger than gridmap reads of a YAML: one line, exit 1, no map."""
+    bag = write_bag2(tmp_path / "run", "sqlite3")
+    meta = bag / "metadata.yaml"
+    monkeypatch.setattr(safe_yaml, "MAX_YAML_BYTES", meta.stat().st_size - 1)
+    target = meta if command == "info" else bag
+    args = [command, target] + (["-o", tmp_path / "map", "-q"] if command == "build" else [])
+    fails(run(*args), 1, f"{meta}: refused: larger than the 0 MiB gridmap reads")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
