@@ -220,8 +220,9 @@ def build(
       gridmap build sample_logs/building.bag --start 2 --end 8 -r 0.1 -o part
       gridmap build sample_logs/building.mcap sample_logs/building.bag --workers 2 -o /tmp/two
       gridmap build sample_logs/building.bag --correct -o /tmp/corrected
-      gridmap build sample_logs/building.bag sample_logs/building.mcap --correct -o /tmp/joined
-    """
+      gridmap build sample_logs/building.bag sample_logs/building.mcap --correct -o /tmp/j
+      gridmap build sample_logs/building.bag sample_logs/building.csv -o /tmp/both --trajectory floor.trajectory.csv --trajectory /tmp/demo.trajectory.csv
+    """  # noqa: E501 (examples run as written, one a line)
     settings = _correction(correct, parallel)
     kernel = _kernel(logs, parallel)  # first: a helper loads the kernel during the imports
     try:
