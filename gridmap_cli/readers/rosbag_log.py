@@ -6,7 +6,8 @@ connection records' definitions, ROS 2 from the embedded definitions or, for bag
 them (older sqlite3 bags), rosbags' built-in ROS 2 store. sqlite3 messages come from
 rosbags' reader in log-time order; a ROS 1 bag's from :mod:`.ros1_chunks` (the same order,
 its chunks decompressed ahead in threads), and its connections of the hot types with a
-standard definition are decoded by :mod:`.raw_ros1` (rosbags for anything else). A rosbag2
+standard definition are decoded by :mod:`.raw_ros1`, a ROS 2 bag's by :mod:`.raw_cdr` (the
+same checks and fallbacks as an MCAP channel's; rosbags for anything else). A rosbag2
 directory with mcap storage is read with gridmap's MCAP reader
 (:class:`~gridmap_cli.readers.mcap_log.McapFile`), so a damaged or truncated ``.mcap`` is
 treated the same inside a directory as bare.
@@ -41,6 +42,7 @@ from gridmap_cli.readers.container import (
     describe_err,
 )
 from gridmap_cli.readers.message_types import ROS_TYPES, normalize_msgtype
+from gridmap_cli.readers.raw_cdr import raw_converter
 from gridmap_cli.readers.ros1_chunks import bag1_messages
 from gridmap_cli.readers.rosbag2_metadata import METADATA_FILE, read_metadata
 from gridmap_cli.readers.typestore import bind, build_typestore
@@ -97,7 +99,8 @@ class RosbagsContainer:
         streams = {
             c.id: MessageStream(c.topic, normalize_msgtype(c.msgtype),
                                 bind(deserialize, c.msgtype),
-                                self._raw_converter(c, store) if self.ros1 else None)
+                                self._raw_converter(c, store) if self.ros1
+                                else raw_converter(store.fielddefs, normalize_msgtype(c.msgtype)))
             for c in connections
         }
         if self.ros1:  # chunks decompressed ahead in threads, from rosbags' index

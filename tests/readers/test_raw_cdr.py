@@ -21,7 +21,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from gridmap_cli.core.records import PoseStamped, Scan, TransformStamped
 from gridmap_cli.errors import InputError
-from gridmap_cli.readers import mcap_log, raw_cdr
+from gridmap_cli.readers import mcap_log, raw_cdr, rosbag_log
 from gridmap_cli.readers import message_types as mt
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.mcap_log import McapFile
@@ -224,7 +224,8 @@ def events(path: Path, raw: bool, monkeypatch: pytest.MonkeyPatch, **options) ->
     """The read's records (as :func:`fields`), with or without the raw converters."""
     with monkeypatch.context() as patch:
         if not raw:
-            patch.setattr(mcap_log, "raw_converter", lambda fielddefs, msgtype: None)
+            for module in (mcap_log, rosbag_log):
+                patch.setattr(module, "raw_converter", lambda fielddefs, msgtype: None)
         with open_log(path, ReadOptions(**options), None) as reader:
             return [fields(e) for e in reader.events()]
 
@@ -409,6 +410,24 @@ def _bags() -> list[Path]:
     if REAL.is_dir():
         bags += sorted(p for p in REAL.iterdir() if (p / "metadata.yaml").is_file())
     return bags
+
+
+@pytest.mark.parametrize("bag", _bags(), ids=lambda p: p.name)
+def test_every_hot_message_of_the_ros2_bags(bag: Path) -> None:
+    """sqlite3 storage too: each LaserScan, TFMessage and Odometry is read raw, and its
+    records are, field by field, those of the bag's own rosbags decoder + ``convert``."""
+    with open_log(bag, ReadOptions(), None) as reader:
+        container = reader._opened()
+        topics = {t.name for t in container.topics() if t.msgtype in HOT}
+        checked = 0
+        for stream, data in container.messages(topics):
+            assert stream.raw is raw_cdr.CONVERTERS[stream.msgtype]
+            where = f"{bag.name}: {stream.topic}"
+            expected = [fields(r) for r in convert(stream.msgtype, stream.decode(data),
+                                                   stream.topic, where)]
+            assert [fields(r) for r in stream.raw(data, stream.topic, where)] == expected
+            checked += 1
+    assert checked > 100
 
 
 @pytest.mark.parametrize("bag", _bags(), ids=lambda p: p.name)
