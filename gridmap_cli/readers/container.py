@@ -254,13 +254,15 @@ class ContainerReader(ReaderBase):
 
     def _decoded(
         self, topics: set[str], limits: dict[str, int]
-    ) -> Iterator[tuple[str, str, Any, str]]:
-        """A peek: ``(topic, msgtype, decoded message, where)`` in log order, errors wrapped.
+    ) -> Iterator[list[LogEvent]]:
+        """A peek: each message's records in log order, errors wrapped.
 
         ``limits`` caps the messages of each topic (the peek stops when all are reached).
-        The messages are decoded by the library and kept: a whole read
-        (:meth:`_records_all` with ``reuse``, from each topic's first message, so that the
-        numbers match) takes them instead of decoding them again.
+        A message its stream's raw converter reads gives its records as in a read (the
+        library then never decodes that type: rosbags generates a type's deserialiser at
+        its first message, 20-30 ms a type); any other is decoded by the library and kept:
+        a whole read (:meth:`_records_all` with ``reuse``, from each topic's first message,
+        so that the numbers match) takes it instead of decoding it again.
         """
         if not topics:
             return
@@ -282,10 +284,17 @@ class ContainerReader(ReaderBase):
             last = f"{topic} message {index}"
             if index <= limits.get(topic, _UNBOUNDED):
                 where = f"{self._name}: {last}"
-                msg = self._library_decode(stream, raw, where)
-                if msg is not None:
+                records = None
+                if stream.raw is not None:
+                    try:
+                        records = stream.raw(raw, topic, where)
+                    except Exception:  # anything odd: the library decodes it (its error)
+                        records = None
+                if records is not None:
+                    yield records
+                elif (msg := self._library_decode(stream, raw, where)) is not None:
                     self._peeked[(topic, index)] = msg
-                    yield topic, stream.msgtype, msg, where
+                    yield convert(stream.msgtype, msg, topic, where)
             if all(counters.get(t, 0) >= n for t, n in limits.items()):
                 return
 
@@ -375,8 +384,8 @@ class ContainerReader(ReaderBase):
         edges: dict[tuple[str, str], bool] = {}
         warnings, bad = list(self.read_stats.warnings), self.read_stats.skipped_bad
         try:
-            for topic, msgtype, msg, where in self._decoded(set(limits), limits):
-                for record in convert(msgtype, msg, topic, where):
+            for records in self._decoded(set(limits), limits):
+                for record in records:
                     if isinstance(record, TransformStamped):
                         key = (record.parent, record.child)
                         edges[key] = edges.get(key, False) or record.static

@@ -459,3 +459,44 @@ def test_odometry_record(tmp_path: Path) -> None:
                                                                 "base_footprint")
     assert pose.transform.translation == (1.5, -2.0, 0.0)
     assert pose.transform.rotation == (0.0, 0.0, 1.0, 0.0)
+
+
+@pytest.mark.parametrize("path", [ROOT / "sample_logs" / "building.mcap",
+                                  ROOT / "sample_logs" / "building.bag", *_bags()],
+                         ids=lambda p: p.name)
+def test_describe_and_read_leave_the_hot_types_to_the_raw_decoders(
+        path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """describe()'s peek takes the raw converters' records too, so a build never has rosbags
+    decode (nor generate the deserialiser of) a standard LaserScan, TFMessage or Odometry;
+    the description and the records are those of the library path."""
+    from gridmap_cli.readers import raw_ros1, typestore
+
+    decoded: list[str] = []
+
+    def counting_bind(deserialize, msgtype):
+        decode = typestore.bind(deserialize, msgtype)
+
+        def counted(data: bytes):
+            decoded.append(msgtype)
+            return decode(data)
+
+        return counted
+
+    def read() -> tuple:
+        with open_log(path, ReadOptions(), None) as reader:
+            info = reader.describe()
+            records = [fields(e) for e in reader.events()]
+        return sorted(info.tf_edges), info.frames, info.first_scan_frame, records
+
+    with monkeypatch.context() as patch:
+        for module in (mcap_log, rosbag_log):
+            patch.setattr(module, "bind", counting_bind)
+        raw = read()
+        assert decoded == []
+        for module in (mcap_log, rosbag_log):
+            patch.setattr(module, "raw_converter", lambda fielddefs, msgtype: None)
+        patch.setattr(raw_ros1, "converter_for", lambda *args: None)
+        library = read()
+        assert len(decoded) > 100  # the library path decoded every message
+    assert raw == library
+    assert raw[0] and raw[2] and len(raw[3]) > 100
