@@ -12,8 +12,10 @@ thread of the process):
 * **D**: a part of the build with the kernel call skipped, as ``bench_fleet.py
   --breakdown`` measures it (decoding, pose resolution, beam classification);
 
-then the goal's ratio, D / mcap raw (CPU; the goal is at most 2x). The machine is shared:
-the load average is printed before and after. Run from the project root::
+then the goal's ratio, D / mcap raw (CPU; the goal is at most 2x), per log and of the sums
+over the logs. Each figure starts after a full garbage collection (see :func:`timed`).
+The machine is shared: the load average is printed before and after. Run from the project
+root::
 
     python benchmarks/bench_decode_mcap.py --repeat 5
     python benchmarks/bench_decode_mcap.py --robots 2 --seconds 60 --repeat 3
@@ -22,6 +24,7 @@ the load average is printed before and after. Run from the project root::
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import sys
 import tempfile
@@ -37,7 +40,13 @@ Figure = tuple[float, float]
 
 
 def timed(work: Callable[[], object]) -> Figure:
-    """Wall and CPU seconds (every thread of this process) of ``work()``."""
+    """Wall and CPU seconds (every thread of this process) of ``work()``.
+
+    The garbage collector runs a full pass first: otherwise a full pass over the heap that
+    the rounds before left (10-60 ms here) falls inside whichever figure happens to cross
+    the collector's threshold, the raw iteration on one log and D on another.
+    """
+    gc.collect()
     wall, cpu = time.perf_counter(), time.process_time()
     work()
     return time.perf_counter() - wall, time.process_time() - cpu
@@ -151,7 +160,10 @@ def main() -> None:
         ratios.append(ratio)
         print(f"  {log:<14}" + "".join(f"{got[n][0]:7.3f} /{got[n][1]:6.3f}  " for n in names)
               + f"  {ratio:5.2f}x")
-    print(f"  D / mcap raw: {min(ratios):.2f}-{max(ratios):.2f}x CPU (goal: at most 2x)")
+    total = (sum(got["D"][1] for got in figures.values())
+             / sum(got["mcap raw"][1] for got in figures.values()))
+    print(f"  D / mcap raw: {min(ratios):.2f}-{max(ratios):.2f}x CPU, {total:.2f}x of the sums "
+          "(goal: at most 2x)")
     print(f"load average after:  {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
