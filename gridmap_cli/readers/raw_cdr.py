@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import Any
+from collections.abc import Collection, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +30,10 @@ from gridmap_cli.core.records import LogEvent, PoseStamped, Scan, Transform3D, T
 from gridmap_cli.readers import message_types as mt
 from gridmap_cli.readers.container import RawConverter
 from gridmap_cli.readers.ros_messages import beam_angles, refused_pose
+from gridmap_cli.readers.typestore import BuiltinTypes, build_typestore, defines_none
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 
 class CdrFallback(Exception):
@@ -130,6 +135,27 @@ def raw_converter(fielddefs: Any, msgtype: str) -> RawConverter | None:
     if converter is None or not is_standard(fielddefs, msgtype):
         return None
     return converter
+
+
+def cdr_types(label: str, definitions: Sequence[tuple[str, str, str]], needed: Collection[str],
+              ros_distro: str | None) -> Typestore | BuiltinTypes:
+    """The types a ROS 2 log's CDR messages decode with (:func:`.build_typestore`'s arguments).
+
+    A log that defines none of ``needed``, all of them types the raw converters read, gets
+    rosbags' built-in store deferred (:class:`.BuiltinTypes`): every built-in ROS 2 store
+    holds their standard definitions (the tests check each), so their messages are read
+    raw and the store is loaded only if one falls back to the library.
+    """
+    if defines_none(definitions, needed) and set(needed) <= CONVERTERS.keys():
+        return BuiltinTypes(label, needed, ros_distro)
+    return build_typestore(label, definitions, needed, ros_distro)
+
+
+def cdr_converter(types: Typestore | BuiltinTypes, msgtype: str) -> RawConverter | None:
+    """:func:`raw_converter` of ``msgtype`` in ``types`` (standard in every built-in store)."""
+    if isinstance(types, BuiltinTypes):
+        return CONVERTERS.get(msgtype)
+    return raw_converter(types.fielddefs, msgtype)
 
 
 # -- the decoding ---------------------------------------------------------------------------

@@ -42,7 +42,7 @@ from gridmap_cli.readers.container import (
     describe_err,
 )
 from gridmap_cli.readers.message_types import ROS_TYPES, normalize_msgtype
-from gridmap_cli.readers.raw_cdr import raw_converter
+from gridmap_cli.readers.raw_cdr import cdr_converter, cdr_types
 from gridmap_cli.readers.ros1_chunks import bag1_messages
 from gridmap_cli.readers.rosbag2_metadata import METADATA_FILE, read_metadata
 from gridmap_cli.readers.typestore import bind, build_typestore
@@ -94,15 +94,24 @@ class RosbagsContainer:
         connections = [c for c in self.reader.connections if c.topic in topics]
         if not connections:
             return
-        store = self._typestore(connections)
-        deserialize = store.deserialize_ros1 if self.ros1 else store.deserialize_cdr
-        streams = {
-            c.id: MessageStream(c.topic, normalize_msgtype(c.msgtype),
-                                bind(deserialize, c.msgtype),
-                                self._raw_converter(c, store) if self.ros1
-                                else raw_converter(store.fielddefs, normalize_msgtype(c.msgtype)))
-            for c in connections
-        }
+        definitions, needed = self._definitions(connections)
+        if self.ros1:
+            store = build_typestore(self.label, definitions, needed)
+            streams = {
+                c.id: MessageStream(c.topic, normalize_msgtype(c.msgtype),
+                                    bind(store.deserialize_ros1, c.msgtype),
+                                    self._raw_converter(c, store))
+                for c in connections
+            }
+        else:  # the built-in store deferred where the raw converters may never need it
+            types = cdr_types(self.label, definitions, needed,
+                              getattr(self.reader, "ros_distro", None))
+            streams = {
+                c.id: MessageStream(c.topic, normalize_msgtype(c.msgtype),
+                                    bind(types.deserialize_cdr, c.msgtype),
+                                    cdr_converter(types, normalize_msgtype(c.msgtype)))
+                for c in connections
+            }
         if self.ros1:  # chunks decompressed ahead in threads, from rosbags' index
             for conn_id, raw in bag1_messages(self.reader, [c.id for c in connections],
                                               window):
@@ -122,10 +131,13 @@ class RosbagsContainer:
             used_md5 = None
         return raw_ros1.converter_for(normalize_msgtype(conn.msgtype), conn.digest, used_md5)
 
-    def _typestore(self, connections: list[Connection]) -> Typestore:
-        """One typestore for every convertible type of the bag.
+    def _definitions(self, connections: list[Connection]
+                     ) -> tuple[list[tuple[str, str, str]], set[str]]:
+        """The arguments of one typestore for every convertible type of the bag.
 
-        ``describe`` and ``events`` then share it (``build_typestore`` caches it).
+        The embedded definitions and the types (:func:`build_typestore`'s arguments).
+
+        ``describe`` and ``events`` then share the store (``build_typestore`` caches it).
         """
         from rosbags.interfaces import MessageDefinitionFormat
 
@@ -141,8 +153,7 @@ class RosbagsContainer:
             if c.msgdef.format in fmt
         ]
         needed = {normalize_msgtype(c.msgtype) for c in convertible}
-        distro = None if self.ros1 else getattr(self.reader, "ros_distro", None)
-        return build_typestore(self.label, definitions, needed, distro)
+        return definitions, needed
 
 
 class _Chained:

@@ -59,6 +59,38 @@ def build_typestore(
     return store
 
 
+def defines_none(definitions: Sequence[tuple[str, str, str]], needed: Iterable[str]) -> bool:
+    """Whether the log's ``definitions`` give none of the ``needed`` types.
+
+    As :func:`build_typestore` counts them: an empty text defines nothing.
+    """
+    wanted = set(needed)
+    return not any(msgtype in wanted and text.strip() for msgtype, _, text in definitions)
+
+
+class BuiltinTypes:
+    """rosbags' built-in store of a log's ROS 2 distro, loaded at its first use.
+
+    For a log that defines none of the types it needs (older sqlite3 bags): loading the
+    store costs 0.07 s (it imports every older distro's store), which a read whose
+    messages gridmap's raw decoders all take never needs. ``needed`` must be types every
+    built-in store knows (no "unknown type" error is deferred).
+    """
+
+    def __init__(self, label: str, needed: Iterable[str], ros_distro: str | None) -> None:
+        self.label = label
+        self.needed = frozenset(needed)
+        self.ros_distro = ros_distro
+
+    def store(self) -> Typestore:
+        """The store, loaded once a process (:func:`build_typestore`'s cache)."""
+        return build_typestore(self.label, (), self.needed, self.ros_distro)
+
+    def deserialize_cdr(self, data: bytes, msgtype: str) -> Any:
+        """The store's ``deserialize_cdr``."""
+        return self.store().deserialize_cdr(data, msgtype)
+
+
 _TYPESTORES: dict[
     tuple[tuple[tuple[str, str, str], ...], frozenset[str], str | None], Typestore
 ] = {}

@@ -192,9 +192,10 @@ def test_big_endian_cdr_falls_back() -> None:
 # -- which channels get a raw converter -----------------------------------------------------
 
 
-@pytest.mark.parametrize("store", ["ROS2_FOXY", "ROS2_GALACTIC", "ROS2_HUMBLE", "ROS2_IRON",
-                                   "ROS2_JAZZY"])
+@pytest.mark.parametrize("store", [s.name for s in Stores if s.name.startswith("ROS2_")])
 def test_the_standard_definitions_are_those_of_every_ros2_distro(store: str) -> None:
+    """Every built-in ROS 2 store (``raw_cdr.cdr_types`` relies on it for logs that define
+    no types)."""
     fielddefs = get_typestore(getattr(Stores, store)).fielddefs
     for msgtype in HOT:
         assert raw_cdr.raw_converter(fielddefs, msgtype) is raw_cdr.CONVERTERS[msgtype]
@@ -224,8 +225,8 @@ def events(path: Path, raw: bool, monkeypatch: pytest.MonkeyPatch, **options) ->
     """The read's records (as :func:`fields`), with or without the raw converters."""
     with monkeypatch.context() as patch:
         if not raw:
-            for module in (mcap_log, rosbag_log):
-                patch.setattr(module, "raw_converter", lambda fielddefs, msgtype: None)
+            patch.setattr(mcap_log, "raw_converter", lambda fielddefs, msgtype: None)
+            patch.setattr(rosbag_log, "cdr_converter", lambda types, msgtype: None)
         with open_log(path, ReadOptions(**options), None) as reader:
             return [fields(e) for e in reader.events()]
 
@@ -493,10 +494,62 @@ def test_describe_and_read_leave_the_hot_types_to_the_raw_decoders(
             patch.setattr(module, "bind", counting_bind)
         raw = read()
         assert decoded == []
-        for module in (mcap_log, rosbag_log):
-            patch.setattr(module, "raw_converter", lambda fielddefs, msgtype: None)
+        patch.setattr(mcap_log, "raw_converter", lambda fielddefs, msgtype: None)
+        patch.setattr(rosbag_log, "cdr_converter", lambda types, msgtype: None)
         patch.setattr(raw_ros1, "converter_for", lambda *args: None)
         library = read()
         assert len(decoded) > 100  # the library path decoded every message
     assert raw == library
     assert raw[0] and raw[2] and len(raw[3]) > 100
+
+
+@pytest.mark.parametrize("fallback", [False, True])
+def test_a_bag_without_definitions_loads_the_builtin_store_only_for_a_fallback(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fallback: bool) -> None:
+    """An sqlite3 bag that defines none of its types (older bags, the TurtleBot 4's): the
+    raw converters read its hot types without rosbags' built-in store (0.07 s to load),
+    which is loaded at the first message that falls back (here a big-endian one); the
+    records are the library path's either way."""
+    import sqlite3
+
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as Bag2Writer
+
+    from gridmap_cli.readers import typestore
+
+    scan = T[mt.LASER_SCAN](
+        header=_header((5, 0), "laser"), angle_min=-1.0, angle_max=1.0, angle_increment=0.5,
+        time_increment=0.0, scan_time=0.1, range_min=0.1, range_max=10.0,
+        ranges=np.arange(5, dtype=np.float32), intensities=np.zeros(0, dtype=np.float32))
+    tf = T[mt.TF_MESSAGE](transforms=[T["geometry_msgs/msg/TransformStamped"](
+        header=_header((5, 0), "odom"), child_frame_id="laser",
+        transform=T["geometry_msgs/msg/Transform"](
+            translation=T["geometry_msgs/msg/Vector3"](x=1.0, y=2.0, z=0.0),
+            rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.6, w=0.8)))])
+    log = [("/tf", mt.TF_MESSAGE, cdr(tf, mt.TF_MESSAGE, little_endian=not fallback)),
+           ("/scan", mt.LASER_SCAN, cdr(scan, mt.LASER_SCAN))]
+    bag = tmp_path / "bag"
+    with Bag2Writer(bag, version=8, storage_plugin=StoragePlugin.SQLITE3) as writer:
+        connections = {}
+        for i, (topic, msgtype, data) in enumerate(log, start=1):
+            if topic not in connections:
+                connections[topic] = writer.add_connection(topic, msgtype, typestore=ROS2)
+            writer.write(connections[topic], i, data)
+    (db,) = bag.glob("*.db3")
+    with sqlite3.connect(db) as connection:
+        connection.execute("DELETE FROM message_definitions")
+    connection.close()
+    loads: list[str | None] = []
+    build = typestore._build_typestore
+
+    def counted(label, definitions, needed, ros_distro):
+        loads.append(ros_distro)
+        return build(label, definitions, needed, ros_distro)
+
+    monkeypatch.setattr(typestore, "_TYPESTORES", {})
+    monkeypatch.setattr(typestore, "_build_typestore", counted)
+    raw = events(bag, True, monkeypatch)
+    assert len(loads) == (1 if fallback else 0)
+    assert events(bag, False, monkeypatch) == raw
+    assert [r["type"] for r in raw] == ["TransformStamped", "Scan"]
+    assert raw[0]["child"] == "laser" and raw[1]["stamp_ns"] == 5 * 10**9
