@@ -161,6 +161,8 @@ def cdr_converter(types: Typestore | BuiltinTypes, msgtype: str) -> RawConverter
 # -- the decoding ---------------------------------------------------------------------------
 
 _U32 = struct.Struct("<I")
+_TF_HEAD = struct.Struct("<IiII")  # transforms' count; the first one's stamp, frame_id's length
+_F4, _F8 = np.dtype("<f4"), np.dtype(np.float64)  # made once: a dtype string is parsed a call
 _STAMP_LEN = struct.Struct("<iII")  # header.stamp.sec, .nanosec, frame_id's length
 _SCAN_FIELDS = struct.Struct("<7fI")  # angle_min ... range_max, ranges' count
 _POSE = struct.Struct("<7d")  # translation/position x y z, rotation x y z w
@@ -218,7 +220,7 @@ def laser_scan(data: bytes, topic: str, where: str) -> list[LogEvent]:
     size = len(data)
     if pos + 4 * count > size:
         raise CdrFallback("ranges do not fit")
-    ranges = np.frombuffer(data, "<f4", count, pos).astype(np.float64)
+    ranges = np.frombuffer(data, _F4, count, pos).astype(_F8)
     pos += 4 * count
     (intensities,) = _U32.unpack_from(data, pos)
     pos += 4 + 4 * intensities
@@ -232,31 +234,38 @@ def laser_scan(data: bytes, topic: str, where: str) -> list[LogEvent]:
 
 def tf_message(data: bytes, topic: str, where: str) -> list[LogEvent]:
     """A ``tf2_msgs/msg/TFMessage`` in CDR to one :class:`TransformStamped` per transform."""
+    if data[:2] == b"\x00\x01" and len(data) >= 20:
+        count, sec, nanosec, size = _TF_HEAD.unpack_from(data, 4)
+        if count == 1:  # the usual message, read without the loop (and in one unpack)
+            end = 20 + size
+            if size < 1 or data[end - 1] != 0:
+                raise CdrFallback("bad string")
+            parent = data[20:end - 1].decode()
+            pos = (end + 3) & ~3
+            (size,) = _U32.unpack_from(data, pos)
+            end = pos + 4 + size
+            if size < 1 or data[end - 1] != 0:
+                raise CdrFallback("bad string")
+            child = data[pos + 4:end - 1].decode()
+            pos = ((end + 3) & ~7) + 4
+            values = _POSE.unpack_from(data, pos)
+            if pos + 59 < len(data):
+                raise CdrFallback("bytes after the message")
+            if refused_pose(values):
+                raise CdrFallback("a transform that convert() refuses")
+            return [TransformStamped(sec * 1_000_000_000 + nanosec, parent, child,
+                                     Transform3D(values[:3], values[3:]), _static_topic(topic),
+                                     where)]
+    return _transforms(data, topic, where)
+
+
+def _transforms(data: bytes, topic: str, where: str) -> list[LogEvent]:
+    """:func:`tf_message` of any other message: every count, every check."""
     _check_head(data)
     (count,) = _U32.unpack_from(data, 4)
     if 8 + 12 * count > len(data):  # a transform holds at least 12 bytes before its pose
         raise CdrFallback("sequence does not fit")
     static = _static_topic(topic)
-    if count == 1:  # the usual message, read without the loop
-        sec, nanosec, size = _STAMP_LEN.unpack_from(data, 8)
-        end = 20 + size
-        if size < 1 or data[end - 1] != 0:
-            raise CdrFallback("bad string")
-        parent = data[20:end - 1].decode()
-        pos = (end + 3) & ~3
-        (size,) = _U32.unpack_from(data, pos)
-        end = pos + 4 + size
-        if size < 1 or data[end - 1] != 0:
-            raise CdrFallback("bad string")
-        child = data[pos + 4:end - 1].decode()
-        pos = ((end + 3) & ~7) + 4
-        values = _POSE.unpack_from(data, pos)
-        if pos + 59 < len(data):
-            raise CdrFallback("bytes after the message")
-        if refused_pose(values):
-            raise CdrFallback("a transform that convert() refuses")
-        return [TransformStamped(sec * 1_000_000_000 + nanosec, parent, child,
-                                 Transform3D(values[:3], values[3:]), static, where)]
     pos = 8
     out: list[LogEvent] = []
     for index in range(1, count + 1):
