@@ -1,7 +1,7 @@
 """A build's first pass over a small container log, in fresh processes: open, describe, read.
 
-What a build's main thread spends on a log before and while the ray-casting thread loads
-numba (``bench_fixed_cost.py --stages``: on a small log the two run side by side and
+What a build's main thread spends on a log (any format) before and while the ray-casting
+thread loads numba (``bench_fixed_cost.py --stages``: on a small log the two run side by side and
 share the GIL, so this CPU adds to the build's wall time): the readers imported and the
 log opened (rosbags, mcap and their YAML, sqlite and compression modules imported on the
 first open), ``describe()`` (the topics, the peek at the first TF messages and scan) and
@@ -32,8 +32,9 @@ import numpy
 start = time.thread_time()
 import gridmap_cli
 assert gridmap_cli.__file__.startswith(sys.argv[2]), gridmap_cli.__file__
+from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.registry import open_log
-with open_log(Path(sys.argv[1]), None, None) as reader:
+with open_log(Path(sys.argv[1]), ReadOptions(), None) as reader:
     opened = time.thread_time()
     reader.describe()
     described = time.thread_time()
