@@ -275,8 +275,6 @@ class Rosbag2Reader(_RosbagReader):
         super().__init__(path, options)
 
     def _open_bag(self) -> Container:
-        from rosbags.rosbag2 import Reader
-
         if self.path.is_file():
             head = self._head(16)
             if head.startswith(b"\x89MCAP"):
@@ -289,6 +287,10 @@ class Rosbag2Reader(_RosbagReader):
             metadata = read_metadata(self.path)
             if metadata.storage == "mcap" and metadata.compression_mode in ("", "none"):
                 return self._open_mcap_files(metadata.files, metadata.ros_distro)
+        # imported here: mcap storage needs none of it (its import, ruamel.yaml's with it,
+        # is 50-60 ms of a small build)
+        from rosbags.rosbag2 import Reader
+
         reader = Reader(self.path)
         reader.open()
         return RosbagsContainer(reader, self._name, ros1=False)

@@ -168,6 +168,25 @@ def test_ros2_bag_round_trip(tmp_path: Path, storage: str) -> None:
     check_stream(read_all(Rosbag2Reader(bag, ReadOptions())))
 
 
+def test_ros2_mcap_storage_needs_no_rosbag2_reader(tmp_path: Path) -> None:
+    """A rosbag2 directory with mcap storage is read by gridmap's MCAP reader: a build of
+    one does not import rosbags' rosbag2 package (its reader, ruamel.yaml: 50-60 ms)."""
+    import subprocess
+    import sys
+
+    bag = write_bag2(tmp_path / "run", "mcap")
+    code = ("import sys; from pathlib import Path\n"
+            "from gridmap_cli.readers.base import ReadOptions\n"
+            "from gridmap_cli.readers.rosbag_log import Rosbag2Reader\n"
+            "with Rosbag2Reader(Path(sys.argv[1]), ReadOptions()) as reader:\n"
+            "    reader.describe(); n = sum(1 for _ in reader.events())\n"
+            "print(n, sorted(m for m in sys.modules\n"
+            "                if m.startswith(('rosbags.rosbag2', 'ruamel'))))")
+    out = subprocess.run([sys.executable, "-c", code, str(bag)], capture_output=True, text=True,
+                         check=True, timeout=60).stdout.split(maxsplit=1)
+    assert out == ["19", "[]\n"]
+
+
 def test_ros2_sqlite_without_definitions_uses_builtin_store(tmp_path: Path) -> None:
     bag = write_bag2(tmp_path / "run", definitions=False)
     with sqlite3.connect(next(bag.glob("*.db3"))) as conn:
