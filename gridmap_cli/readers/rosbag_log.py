@@ -6,7 +6,8 @@ connection records' definitions, ROS 2 from the embedded definitions or, for bag
 them (older sqlite3 bags), rosbags' built-in ROS 2 store. sqlite3 messages come from
 rosbags' reader in log-time order; a ROS 1 bag's from :mod:`.ros1_chunks` (the same order,
 its chunks decompressed ahead in threads), and its connections of the hot types with a
-standard definition are decoded by :mod:`.raw_ros1` (rosbags for anything else). A rosbag2
+standard definition are decoded by :mod:`.raw_ros1`, a ROS 2 bag's by :mod:`.raw_cdr` (the
+same checks and fallbacks as an MCAP channel's; rosbags for anything else). A rosbag2
 directory with mcap storage is read with gridmap's MCAP reader
 (:class:`~gridmap_cli.readers.mcap_log.McapFile`), so a damaged or truncated ``.mcap`` is
 treated the same inside a directory as bare.
@@ -41,6 +42,7 @@ from gridmap_cli.readers.container import (
     describe_err,
 )
 from gridmap_cli.readers.message_types import ROS_TYPES, normalize_msgtype
+from gridmap_cli.readers.raw_cdr import cdr_converter, cdr_types
 from gridmap_cli.readers.ros1_chunks import bag1_messages
 from gridmap_cli.readers.rosbag2_metadata import METADATA_FILE, read_metadata
 from gridmap_cli.readers.typestore import bind, build_typestore
@@ -92,14 +94,24 @@ class RosbagsContainer:
         connections = [c for c in self.reader.connections if c.topic in topics]
         if not connections:
             return
-        store = self._typestore(connections)
-        deserialize = store.deserialize_ros1 if self.ros1 else store.deserialize_cdr
-        streams = {
-            c.id: MessageStream(c.topic, normalize_msgtype(c.msgtype),
-                                bind(deserialize, c.msgtype),
-                                self._raw_converter(c, store) if self.ros1 else None)
-            for c in connections
-        }
+        definitions, needed = self._definitions(connections)
+        if self.ros1:
+            store = build_typestore(self.label, definitions, needed)
+            streams = {
+                c.id: MessageStream(c.topic, normalize_msgtype(c.msgtype),
+                                    bind(store.deserialize_ros1, c.msgtype),
+                                    self._raw_converter(c, store))
+                for c in connections
+            }
+        else:  # the built-in store deferred where the raw converters may never need it
+            types = cdr_types(self.label, definitions, needed,
+                              getattr(self.reader, "ros_distro", None))
+            streams = {
+                c.id: MessageStream(c.topic, normalize_msgtype(c.msgtype),
+                                    bind(types.deserialize_cdr, c.msgtype),
+                                    cdr_converter(types, normalize_msgtype(c.msgtype)))
+                for c in connections
+            }
         if self.ros1:  # chunks decompressed ahead in threads, from rosbags' index
             for conn_id, raw in bag1_messages(self.reader, [c.id for c in connections],
                                               window):
@@ -119,10 +131,13 @@ class RosbagsContainer:
             used_md5 = None
         return raw_ros1.converter_for(normalize_msgtype(conn.msgtype), conn.digest, used_md5)
 
-    def _typestore(self, connections: list[Connection]) -> Typestore:
-        """One typestore for every convertible type of the bag.
+    def _definitions(self, connections: list[Connection]
+                     ) -> tuple[list[tuple[str, str, str]], set[str]]:
+        """The arguments of one typestore for every convertible type of the bag.
 
-        ``describe`` and ``events`` then share it (``build_typestore`` caches it).
+        The embedded definitions and the types (:func:`build_typestore`'s arguments).
+
+        ``describe`` and ``events`` then share the store (``build_typestore`` caches it).
         """
         from rosbags.interfaces import MessageDefinitionFormat
 
@@ -138,8 +153,7 @@ class RosbagsContainer:
             if c.msgdef.format in fmt
         ]
         needed = {normalize_msgtype(c.msgtype) for c in convertible}
-        distro = None if self.ros1 else getattr(self.reader, "ros_distro", None)
-        return build_typestore(self.label, definitions, needed, distro)
+        return definitions, needed
 
 
 class _Chained:
@@ -261,8 +275,6 @@ class Rosbag2Reader(_RosbagReader):
         super().__init__(path, options)
 
     def _open_bag(self) -> Container:
-        from rosbags.rosbag2 import Reader
-
         if self.path.is_file():
             head = self._head(16)
             if head.startswith(b"\x89MCAP"):
@@ -275,6 +287,10 @@ class Rosbag2Reader(_RosbagReader):
             metadata = read_metadata(self.path)
             if metadata.storage == "mcap" and metadata.compression_mode in ("", "none"):
                 return self._open_mcap_files(metadata.files, metadata.ros_distro)
+        # imported here: mcap storage needs none of it (its import, ruamel.yaml's with it,
+        # is 50-60 ms of a small build)
+        from rosbags.rosbag2 import Reader
+
         reader = Reader(self.path)
         reader.open()
         return RosbagsContainer(reader, self._name, ros1=False)

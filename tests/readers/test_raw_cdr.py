@@ -21,7 +21,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from gridmap_cli.core.records import PoseStamped, Scan, TransformStamped
 from gridmap_cli.errors import InputError
-from gridmap_cli.readers import mcap_log, raw_cdr
+from gridmap_cli.readers import mcap_log, raw_cdr, rosbag_log
 from gridmap_cli.readers import message_types as mt
 from gridmap_cli.readers.base import ReadOptions
 from gridmap_cli.readers.mcap_log import McapFile
@@ -192,9 +192,10 @@ def test_big_endian_cdr_falls_back() -> None:
 # -- which channels get a raw converter -----------------------------------------------------
 
 
-@pytest.mark.parametrize("store", ["ROS2_FOXY", "ROS2_GALACTIC", "ROS2_HUMBLE", "ROS2_IRON",
-                                   "ROS2_JAZZY"])
+@pytest.mark.parametrize("store", [s.name for s in Stores if s.name.startswith("ROS2_")])
 def test_the_standard_definitions_are_those_of_every_ros2_distro(store: str) -> None:
+    """Every built-in ROS 2 store (``raw_cdr.cdr_types`` relies on it for logs that define
+    no types)."""
     fielddefs = get_typestore(getattr(Stores, store)).fielddefs
     for msgtype in HOT:
         assert raw_cdr.raw_converter(fielddefs, msgtype) is raw_cdr.CONVERTERS[msgtype]
@@ -225,6 +226,7 @@ def events(path: Path, raw: bool, monkeypatch: pytest.MonkeyPatch, **options) ->
     with monkeypatch.context() as patch:
         if not raw:
             patch.setattr(mcap_log, "raw_converter", lambda fielddefs, msgtype: None)
+            patch.setattr(rosbag_log, "cdr_converter", lambda types, msgtype: None)
         with open_log(path, ReadOptions(**options), None) as reader:
             return [fields(e) for e in reader.events()]
 
@@ -412,6 +414,24 @@ def _bags() -> list[Path]:
 
 
 @pytest.mark.parametrize("bag", _bags(), ids=lambda p: p.name)
+def test_every_hot_message_of_the_ros2_bags(bag: Path) -> None:
+    """sqlite3 storage too: each LaserScan, TFMessage and Odometry is read raw, and its
+    records are, field by field, those of the bag's own rosbags decoder + ``convert``."""
+    with open_log(bag, ReadOptions(), None) as reader:
+        container = reader._opened()
+        topics = {t.name for t in container.topics() if t.msgtype in HOT}
+        checked = 0
+        for stream, data in container.messages(topics):
+            assert stream.raw is raw_cdr.CONVERTERS[stream.msgtype]
+            where = f"{bag.name}: {stream.topic}"
+            expected = [fields(r) for r in convert(stream.msgtype, stream.decode(data),
+                                                   stream.topic, where)]
+            assert [fields(r) for r in stream.raw(data, stream.topic, where)] == expected
+            checked += 1
+    assert checked > 100
+
+
+@pytest.mark.parametrize("bag", _bags(), ids=lambda p: p.name)
 def test_every_ros2_bag_reads_as_the_library_reads_it(bag: Path,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     expected = events(bag, False, monkeypatch)
@@ -440,3 +460,96 @@ def test_odometry_record(tmp_path: Path) -> None:
                                                                 "base_footprint")
     assert pose.transform.translation == (1.5, -2.0, 0.0)
     assert pose.transform.rotation == (0.0, 0.0, 1.0, 0.0)
+
+
+@pytest.mark.parametrize("path", [ROOT / "sample_logs" / "building.mcap",
+                                  ROOT / "sample_logs" / "building.bag", *_bags()],
+                         ids=lambda p: p.name)
+def test_describe_and_read_leave_the_hot_types_to_the_raw_decoders(
+        path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """describe()'s peek takes the raw converters' records too, so a build never has rosbags
+    decode (nor generate the deserialiser of) a standard LaserScan, TFMessage or Odometry;
+    the description and the records are those of the library path."""
+    from gridmap_cli.readers import raw_ros1, typestore
+
+    decoded: list[str] = []
+
+    def counting_bind(deserialize, msgtype):
+        decode = typestore.bind(deserialize, msgtype)
+
+        def counted(data: bytes):
+            decoded.append(msgtype)
+            return decode(data)
+
+        return counted
+
+    def read() -> tuple:
+        with open_log(path, ReadOptions(), None) as reader:
+            info = reader.describe()
+            records = [fields(e) for e in reader.events()]
+        return sorted(info.tf_edges), info.frames, info.first_scan_frame, records
+
+    with monkeypatch.context() as patch:
+        for module in (mcap_log, rosbag_log):
+            patch.setattr(module, "bind", counting_bind)
+        raw = read()
+        assert decoded == []
+        patch.setattr(mcap_log, "raw_converter", lambda fielddefs, msgtype: None)
+        patch.setattr(rosbag_log, "cdr_converter", lambda types, msgtype: None)
+        patch.setattr(raw_ros1, "converter_for", lambda *args: None)
+        library = read()
+        assert len(decoded) > 100  # the library path decoded every message
+    assert raw == library
+    assert raw[0] and raw[2] and len(raw[3]) > 100
+
+
+@pytest.mark.parametrize("fallback", [False, True])
+def test_a_bag_without_definitions_loads_the_builtin_store_only_for_a_fallback(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fallback: bool) -> None:
+    """An sqlite3 bag that defines none of its types (older bags, the TurtleBot 4's): the
+    raw converters read its hot types without rosbags' built-in store (0.07 s to load),
+    which is loaded at the first message that falls back (here a big-endian one); the
+    records are the library path's either way."""
+    import sqlite3
+
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as Bag2Writer
+
+    from gridmap_cli.readers import typestore
+
+    scan = T[mt.LASER_SCAN](
+        header=_header((5, 0), "laser"), angle_min=-1.0, angle_max=1.0, angle_increment=0.5,
+        time_increment=0.0, scan_time=0.1, range_min=0.1, range_max=10.0,
+        ranges=np.arange(5, dtype=np.float32), intensities=np.zeros(0, dtype=np.float32))
+    tf = T[mt.TF_MESSAGE](transforms=[T["geometry_msgs/msg/TransformStamped"](
+        header=_header((5, 0), "odom"), child_frame_id="laser",
+        transform=T["geometry_msgs/msg/Transform"](
+            translation=T["geometry_msgs/msg/Vector3"](x=1.0, y=2.0, z=0.0),
+            rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.6, w=0.8)))])
+    log = [("/tf", mt.TF_MESSAGE, cdr(tf, mt.TF_MESSAGE, little_endian=not fallback)),
+           ("/scan", mt.LASER_SCAN, cdr(scan, mt.LASER_SCAN))]
+    bag = tmp_path / "bag"
+    with Bag2Writer(bag, version=8, storage_plugin=StoragePlugin.SQLITE3) as writer:
+        connections = {}
+        for i, (topic, msgtype, data) in enumerate(log, start=1):
+            if topic not in connections:
+                connections[topic] = writer.add_connection(topic, msgtype, typestore=ROS2)
+            writer.write(connections[topic], i, data)
+    (db,) = bag.glob("*.db3")
+    with sqlite3.connect(db) as connection:
+        connection.execute("DELETE FROM message_definitions")
+    connection.close()
+    loads: list[str | None] = []
+    build = typestore._build_typestore
+
+    def counted(label, definitions, needed, ros_distro):
+        loads.append(ros_distro)
+        return build(label, definitions, needed, ros_distro)
+
+    monkeypatch.setattr(typestore, "_TYPESTORES", {})
+    monkeypatch.setattr(typestore, "_build_typestore", counted)
+    raw = events(bag, True, monkeypatch)
+    assert len(loads) == (1 if fallback else 0)
+    assert events(bag, False, monkeypatch) == raw
+    assert [r["type"] for r in raw] == ["TransformStamped", "Scan"]
+    assert raw[0]["child"] == "laser" and raw[1]["stamp_ns"] == 5 * 10**9
