@@ -1,10 +1,10 @@
-"""Parallel builds: the parts of a build on a Dask cluster, reduced as a tree into one map.
+"""Parallel builds: the parts of a build on a Dask cluster, composed in order into one map.
 
 :func:`build_parallel` is :func:`~gridmap_cli.mapping.pipeline.build_map` on several
 processes. It cuts the logs into parts (:mod:`~gridmap_cli.mapping.parts`), runs them on a
 local cluster of ``workers`` processes (one thread each, on 127.0.0.1) or on the existing
-cluster at ``scheduler``, and composes the partial grids pairwise, neighbours with
-neighbours, in the order of the logs and then time, so the composition is the serial
+cluster at ``scheduler``, and composes the partial grids in the build's process into a
+running total, in the order of the logs and then time, so the composition is the serial
 one (see :mod:`gridmap_cli.core.evidence`). With neither, the parts run one after the
 other in this process (``gridmap build --keep-evidence``). Dask (``distributed``) is
 imported only here, and only for a cluster: ``pip install 'gridmap-cli[dask]'``.

@@ -612,34 +612,51 @@ def test_a_scheduler_address_that_is_no_address_is_bad_usage(
 
 _BUILD_WITH_A_SLOW_FIRST_PART = """
 import json, os, sys, time
+import gridmap_cli.mapping.memory as memory
 import gridmap_cli.mapping.parallel as parallel
 import gridmap_cli.mapping.parts as parts
-real_run, real_combine = parts.run_part, parallel.combine
+real_run, real_combine, real_fetch = parts.run_part, parallel.combine, parallel._fetch
+real_release = memory.release_library_pages
 def slow_first(part, job):
     if part.index == 0:
         time.sleep(3)  # the later parts come first
     return real_run(part, job)
-combined_in = []
+combined_in, fetched, released = [], [], []
 def recording(earlier, later, **kw):
     combined_in.append(os.getpid())
     return real_combine(earlier, later, **kw)
-parts.run_part, parallel.combine = slow_first, recording
+def fetch(future, part):
+    out = real_fetch(future, part)
+    fetched.append(["result" if isinstance(out, parts.PartResult) else "probe", part.index])
+    return out
+def release(name):
+    released.append([name, real_release(name)])
+    return released[-1][1]
+parts.run_part, parallel.combine, parallel._fetch = slow_first, recording, fetch
+memory.release_library_pages = release
 result = parallel.build_parallel(sys.argv[1:], workers=2)
 print(json.dumps({"combined_in": combined_in, "me": os.getpid(), "parts": result.parts,
+                  "fetched": fetched, "released": released,
                   "origin": list(result.map.origin), "shape": list(result.map.log_odds.shape),
                   "log_odds": [None if v != v else v
                                for v in result.map.log_odds.ravel().tolist()]}))
 """
 
 
-def test_results_are_composed_in_the_build_in_part_order_as_they_come() -> None:
-    # the workers keep no result once it is done: the build fetches and composes them
+@pytest.fixture(scope="module")
+def slow_first_build() -> dict:
+    """A 2-worker build of :data:`LOGS` whose first part ends last, recorded in its process."""
     out = subprocess.run([sys.executable, "-c", _BUILD_WITH_A_SLOW_FIRST_PART,
                           *map(str, LOGS)], capture_output=True, text=True, timeout=240,
                          env={**os.environ, "PYTHONPATH": str(ROOT),
                               "GRIDMAP_KERNEL": "thread"}, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-2000:]
-    got = json.loads(out.stdout.strip().splitlines()[-1])
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_results_are_composed_in_the_build_in_part_order_as_they_come(slow_first_build) -> None:
+    # the workers keep no result once it is done: the build fetches and composes them
+    got = slow_first_build
     assert got["parts"] == 3 and got["combined_in"] == [got["me"], got["me"]]
     serial = build_map(LOGS, kernel="thread")
     assert tuple(got["origin"]) == serial.map.origin
@@ -649,3 +666,34 @@ def test_results_are_composed_in_the_build_in_part_order_as_they_come() -> None:
     seen = ~np.isnan(want)
     assert np.array_equal(np.isnan(values), ~seen)
     assert np.allclose(values[seen], want[seen], atol=1e-5)
+
+
+def test_a_result_done_early_is_fetched_only_when_the_parts_ahead_are(slow_first_build) -> None:
+    # parts 1 and 2 end while part 0 sleeps: their probes come first, their grids after 0's
+    fetched = [tuple(event) for event in slow_first_build["fetched"]]
+    assert sorted(fetched) == sorted([(kind, i) for kind in ("probe", "result")
+                                      for i in range(3)])
+    assert [i for kind, i in fetched if kind == "result"] == [0, 1, 2]
+    assert fetched.index(("probe", 1)) < fetched.index(("result", 0))
+    assert fetched.index(("probe", 0)) < fetched.index(("result", 0))
+
+
+def test_a_local_cluster_s_build_gives_back_llvm_s_pages(slow_first_build) -> None:
+    # numba is loaded in the build for the forked workers, then LLVM is not needed there
+    [[name, released]] = slow_first_build["released"]
+    assert name == "libllvmlite" and released > 1 << 20
+
+
+def test_a_part_on_a_worker_gives_its_free_heap_back(monkeypatch) -> None:
+    import gridmap_cli.mapping.memory as memory
+    import gridmap_cli.mapping.parts as parts_module
+
+    trims: list[str] = []
+    monkeypatch.setattr(memory, "release_free_heap", lambda: trims.append("trim"))
+    part = parts_module.Part(0, SAMPLES / "building.mcap")
+    result = parts_module.run_part(part, BuildJob(kernel="inline"))
+    assert result.workers == ("local",) and trims == []  # in the build: nothing to give
+    monkeypatch.setattr(parts_module, "_worker_address", lambda: "tcp://127.0.0.1:1")
+    result = parts_module.run_part(part, BuildJob(kernel="inline"))
+    assert result.failure is None and result.stats.scans_used == 60
+    assert result.workers == ("tcp://127.0.0.1:1",) and trims == ["trim"]
