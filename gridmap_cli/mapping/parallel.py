@@ -463,6 +463,12 @@ class _cluster:
                 # each (0.5-0.6 s of CPU).
                 config["distributed.worker.multiprocessing-method"] = "fork"
                 _load_kernels(self.warm)
+                # Loaded for the workers to inherit, the kernels need LLVM no more: its
+                # library's pages are dropped before the fork (the workers, which do not
+                # map them, and this process keep running the compiled kernels).
+                from gridmap_cli.mapping.memory import release_library_pages
+
+                release_library_pages("libllvmlite")
         with dask.config.set(config), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "port 8787 in use" and the like
             if self.scheduler is not None:
@@ -489,10 +495,6 @@ class _cluster:
                     silence_logs=logging.CRITICAL,
                 )
                 self.client = distributed.Client(self.local)
-                if "numba" in sys.modules:  # loaded for the forked workers: done with LLVM
-                    from gridmap_cli.mapping.memory import release_library_pages
-
-                    release_library_pages("libllvmlite")
         return self.client
 
     def __exit__(self, *exc: object) -> None:

@@ -630,7 +630,9 @@ def fetch(future, part):
     fetched.append(["result" if isinstance(out, parts.PartResult) else "probe", part.index])
     return out
 def release(name):
-    released.append([name, real_release(name)])
+    import multiprocessing
+    forked = len(multiprocessing.active_children())  # the workers, once the cluster is up
+    released.append([name, real_release(name), forked])
     return released[-1][1]
 parts.run_part, parallel.combine, parallel._fetch = slow_first, recording, fetch
 memory.release_library_pages = release
@@ -679,9 +681,10 @@ def test_a_result_done_early_is_fetched_only_when_the_parts_ahead_are(slow_first
 
 
 def test_a_local_cluster_s_build_gives_back_llvm_s_pages(slow_first_build) -> None:
-    # numba is loaded in the build for the forked workers, then LLVM is not needed there
-    [[name, released]] = slow_first_build["released"]
-    assert name == "libllvmlite" and released > 1 << 20
+    # numba is loaded in the build for the forked workers, then LLVM is not needed there;
+    # dropped before the fork, so the build does not hold them while the workers start
+    [[name, released, forked]] = slow_first_build["released"]
+    assert name == "libllvmlite" and released > 1 << 20 and forked == 0
 
 
 def test_a_part_on_a_worker_gives_its_free_heap_back(monkeypatch) -> None:
