@@ -1,10 +1,10 @@
-"""Parallel builds: the parts of a build on a Dask cluster, reduced as a tree into one map.
+"""Parallel builds: the parts of a build on a Dask cluster, composed in order into one map.
 
 :func:`build_parallel` is :func:`~gridmap_cli.mapping.pipeline.build_map` on several
 processes. It cuts the logs into parts (:mod:`~gridmap_cli.mapping.parts`), runs them on a
 local cluster of ``workers`` processes (one thread each, on 127.0.0.1) or on the existing
-cluster at ``scheduler``, and composes the partial grids pairwise, neighbours with
-neighbours, in the order of the logs and then time, so the composition is the serial
+cluster at ``scheduler``, and composes the partial grids in the build's process into a
+running total, in the order of the logs and then time, so the composition is the serial
 one (see :mod:`gridmap_cli.core.evidence`). With neither, the parts run one after the
 other in this process (``gridmap build --keep-evidence``). Dask (``distributed``) is
 imported only here, and only for a cluster: ``pip install 'gridmap-cli[dask]'``.
@@ -197,16 +197,11 @@ def _run_inline(parts: list[Part], job: BuildJob, on_parts: PartsCallback | None
     for done, part in enumerate(parts, start=1):
         result = run_part(part, job)
         raise_failure(result)
-        total = result if total is None else combine(total, result)
+        total = result if total is None else combine(total, result, in_place=True)
         if on_parts is not None:
             on_parts(done, len(parts), total.stats.scans_used, 1)
     assert total is not None
     return total
-
-
-def _scans_or_failure(result: PartResult) -> tuple[int, tuple[str, str] | None]:
-    """What the client needs of a finished part for progress, without its grid."""
-    return result.stats.scans_used, result.failure
 
 
 class _WorkerWatch:
@@ -322,8 +317,22 @@ def _run_telling_errors(run: Callable[[Part, BuildJob], PartResult], part: Part,
         raise
 
 
+def _scans_or_failure(result: PartResult) -> tuple[int, tuple[str, str] | None]:
+    """What the client needs of a finished part for progress, without its grid."""
+    return result.stats.scans_used, result.failure
+
+
 def _run_dask(client: Client, parts: list[Part], job: BuildJob,
               watch: _WorkerWatch) -> tuple[PartResult, tuple[int, dict[str, int]]]:
+    """Run the parts on the cluster; compose their results here, in order, as they come.
+
+    A part's result is fetched once it and every part ahead of it are done, composed into
+    the running total and released on its worker: the build holds the total and the
+    result it composes, and a worker no more than the part it runs, plus a result done
+    before those ahead of it, until their turn. (A tree of combines on the workers kept
+    every result until its neighbour's was done, and moved them from worker to worker.)
+    Progress and bad input come from a small probe of each result, as soon as it is done.
+    """
     import asyncio
 
     from distributed import wait
@@ -332,41 +341,58 @@ def _run_dask(client: Client, parts: list[Part], job: BuildJob,
 
     keys = [f"gridmap-part-{part.index}-{time.time_ns()}" for part in parts]
     with _Reruns(client, keys) as reruns:
-        futures = [client.submit(_run_telling_errors, run_part, part, job, pure=False, retries=1,
-                                 key=key)
-                   for part, key in zip(parts, keys, strict=True)]
-        probes = {client.submit(_scans_or_failure, future, pure=False): part
-                  for future, part in zip(futures, parts, strict=True)}
-        level = futures
-        while len(level) > 1:  # neighbours with neighbours: the order of the parts is kept
-            level = [client.submit(combine, level[i], level[i + 1], pure=False)
-                     if i + 1 < len(level) else level[i] for i in range(0, len(level), 2)]
-        done = scans = 0
+        futures: list[Any] = [
+            client.submit(_run_telling_errors, run_part, part, job, pure=False, retries=1,
+                          key=key)
+            for part, key in zip(parts, keys, strict=True)
+        ]
+        pending = {client.submit(_scans_or_failure, future, pure=False): index
+                   for index, future in enumerate(futures)}
+        total: PartResult | None = None
+        probed: set[int] = set()
+        composed = done = scans = 0
         # On an error nothing is cancelled: closing the client (see _cluster) releases every
         # part. Cancelling them first raced with that release in the scheduler, which printed
         # an AssertionError traceback under the build's one-line error.
-        pending = dict(probes)
-        while pending:
-            try:
-                finished = wait(list(pending), timeout=POLL_S, return_when="FIRST_COMPLETED").done
-            except asyncio.TimeoutError:  # none finished: are there still workers?
-                finished = set()
+        while composed < len(parts):
+            finished: set[Any] = set()
+            # none finished in POLL_S: are there still workers?
+            with contextlib.suppress(asyncio.TimeoutError):
+                if pending:
+                    finished = wait(list(pending), timeout=POLL_S,
+                                    return_when="FIRST_COMPLETED").done
             workers = watch.poll(done, len(parts), scans)
-            for probe in sorted(finished, key=lambda probe: pending[probe].index):
-                part = pending.pop(probe)
-                try:
-                    used, failure = probe.result()
-                except Exception as err:
-                    kind = type(err).__name__
-                    what = (f"the workers running this part died {ALLOWED_WORKER_DEATHS + 1} "
-                            "times" if kind == "KilledWorker"
-                            else "the part failed twice on the workers")
-                    raise InputError(f"{part.label()}: {what} ({kind}: {str(err)[:200]})") from None
+            for probe in sorted(finished, key=pending.__getitem__):
+                index = pending.pop(probe)
+                used, failure = _fetch(probe, parts[index])
                 if failure is not None:
                     raise_failure(PartResult(failure=failure))
+                probed.add(index)
                 done, scans = done + 1, scans + used
                 watch.report(done, len(parts), scans, workers)
-        return level[0].result(), reruns.counted()
+            while composed in probed:
+                later = _fetch(futures[composed], parts[composed])
+                futures[composed].release()
+                futures[composed] = None
+                total = later if total is None else combine(total, later, in_place=True)
+                composed += 1
+        assert total is not None
+        return total, reruns.counted()
+
+
+def _fetch(future: Any, part: Part) -> Any:
+    """The result of a finished task of ``part``.
+
+    A part that failed on the workers (its workers died, or it raised twice) fails the
+    build with its log named.
+    """
+    try:
+        return future.result()
+    except Exception as err:
+        kind = type(err).__name__
+        what = (f"the workers running this part died {ALLOWED_WORKER_DEATHS + 1} times"
+                if kind == "KilledWorker" else "the part failed twice on the workers")
+        raise InputError(f"{part.label()}: {what} ({kind}: {str(err)[:200]})") from None
 
 
 LOCAL_CLUSTER_CONFIG: dict[str, object] = {
@@ -437,6 +463,12 @@ class _cluster:
                 # each (0.5-0.6 s of CPU).
                 config["distributed.worker.multiprocessing-method"] = "fork"
                 _load_kernels(self.warm)
+                # Loaded for the workers to inherit, the kernels need LLVM no more: its
+                # library's pages are dropped before the fork (the workers, which do not
+                # map them, and this process keep running the compiled kernels).
+                from gridmap_cli.mapping.memory import release_library_pages
+
+                release_library_pages("libllvmlite")
         with dask.config.set(config), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "port 8787 in use" and the like
             if self.scheduler is not None:
