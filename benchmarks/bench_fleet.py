@@ -13,6 +13,7 @@ class). Run from the repository root::
     python benchmarks/bench_fleet.py --parallel-only --repeat 8 --against /work/main
     python benchmarks/bench_fleet.py --costs 3           # the part costs of the projection
     python benchmarks/bench_fleet.py --planes 5          # the evidence planes' kernels
+    python benchmarks/bench_fleet.py --where 3           # who spends a parallel build's CPU
     python benchmarks/bench_fleet.py --project 4 16 64   # wall time of 100 logs on W workers
 
 Every build reports its wall time and the CPU time (user + system) of its whole process
@@ -25,11 +26,20 @@ D), the kernel's own CPU time in a serial build (K) and in a part (three planes)
 the best a parallel build on two cores can do against the serial one,
 (D + K) / (2 max(D, K)): the serial build decodes on one core while it ray-casts on the
 other, two workers do both.
+
+``--where N`` runs N ``--workers`` builds of the fleet, each in a fresh process that builds
+in-process, and splits the CPU of the process tree by process, phase and thread: the
+build's process (its imports, ``distributed`` imported, numba and the kernels loaded, the
+cluster started, the parts, the finish; its main thread against Dask's event-loop thread,
+where the scheduler, the nannies and the client's comms run) and each worker (its start
+before the first part, its event loop, its task thread, which runs the parts and the
+compositions).
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import os
 import resource
@@ -327,6 +337,111 @@ def costs(fleet: list[Path], rounds: int) -> None:
 
 
 
+def _thread_cpu() -> dict[str, float]:
+    """CPU seconds of each thread of this process, by Python thread name (Linux /proc)."""
+    import threading
+
+    tick = os.sysconf("SC_CLK_TCK")
+    names = {thread.native_id: thread.name for thread in threading.enumerate()}
+    spent: dict[str, float] = {}
+    for tid in os.listdir("/proc/self/task"):
+        with open(f"/proc/self/task/{tid}/stat") as stat:
+            fields = stat.read().rsplit(")", 1)[1].split()
+        name = names.get(int(tid), "other")
+        name = "task" if "Dask-Default-Threads" in name else name
+        spent[name] = spent.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / tick
+    return spent
+
+
+def where_child(fleet_dir: Path, workers: int) -> None:
+    """One ``--workers`` build of ``fleet_dir``'s logs in this process, its CPU split (JSON)."""
+    import json
+
+    def cpu(who: int) -> float:
+        usage = resource.getrusage(who)
+        return usage.ru_utime + usage.ru_stime
+
+    marks: list[tuple[str, float]] = [("start", cpu(resource.RUSAGE_SELF))]
+
+    def mark(name: str) -> None:
+        marks.append((name, cpu(resource.RUSAGE_SELF)))
+
+    import gridmap_cli.mapping.parallel as parallel
+
+    mark("imports")
+    enter, load, run = parallel._cluster.__enter__, parallel._load_kernels, parallel._run_dask
+    seen: dict[str, object] = {}
+
+    def entered(self):
+        import distributed  # noqa: F401  (timed apart from the cluster's start)
+
+        mark("distributed imported")
+        client = enter(self)
+        mark("cluster started")
+        return client
+
+    def loaded(warm):
+        mark("before the kernels")
+        load(warm)
+        mark("numba, kernels, first log described")
+
+    def ran(client, parts, job, watch):
+        seen["workers before"] = client.run(time.process_time)
+        mark("before the parts")
+        result = run(client, parts, job, watch)
+        mark("the parts (scheduler, nannies, client)")
+        seen["workers"] = client.run(_thread_cpu)
+        seen["here"] = _thread_cpu()  # before the cluster closes: its event loop's thread
+        seen["workers after"] = client.run(time.process_time)
+        return result
+
+    parallel._cluster.__enter__, parallel._load_kernels, parallel._run_dask = entered, loaded, ran
+    parallel.build_parallel(sorted(fleet_dir.glob("*.mcap")), workers=workers)
+    mark("closed, composed")
+    phases: dict[str, float] = {}
+    for (_, before), (name, after) in itertools.pairwise(marks):
+        if name != "before the kernels":
+            phases[name] = phases.get(name, 0.0) + after - before
+        else:
+            phases["cluster started"] = phases.get("cluster started", 0.0) + after - before
+    before, after = seen["workers before"], seen["workers after"]
+    print(json.dumps({
+        "phases": phases, "here": seen["here"], "total here": cpu(resource.RUSAGE_SELF),
+        "workers": list(seen["workers"].values()),
+        "worker start": [before[w] for w in before],  # type: ignore[index]
+        "worker parts": [after[w] - before[w] for w in after],  # type: ignore[index]
+        "children": cpu(resource.RUSAGE_CHILDREN),
+    }))
+
+
+def where(fleet_dir: Path, rounds: int, workers: int) -> None:
+    """``--where``: ``rounds`` builds by :func:`where_child`, each in a fresh process."""
+    import json
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    for k in range(rounds):
+        out = subprocess.run([sys.executable, __file__, "--where-child", str(fleet_dir),
+                              "--workers", str(workers)], check=True, env=env, cwd=ROOT,
+                             capture_output=True, text=True).stdout
+        got = json.loads(out.strip().splitlines()[-1])
+        here = got["here"]
+        loop = here.get("IO loop", 0.0)
+        tree = got["total here"] + got["children"]
+        rest = got["children"] - sum(got["worker parts"]) - sum(got["worker start"])
+        print(f"round {k + 1}, load average {os.getloadavg()[0]:.1f}: tree {tree:.2f} s CPU; "
+              f"the build's process {got['total here']:.2f} s (main thread "
+              f"{here.get('MainThread', 0.0):.2f}, Dask's event loop {loop:.2f}, at the parts' "
+              f"end), the workers "
+              f"{got['children']:.2f} s")
+        print("  build's process by phase: " + ", ".join(
+            f"{name} {spent:.3f}" for name, spent in got["phases"].items()))
+        print("  workers: " + "; ".join(
+            f"start {start:.3f}, event loop {threads.get('MainThread', 0.0):.2f}, task thread "
+            f"{threads.get('task', 0.0):.2f}"
+            for start, threads in zip(got["worker start"], got["workers"], strict=True))
+            + f"; the rest (closing) {rest:.3f}")
+
+
 PROJECTION = {
     # measured part costs (CPU s on one core of this machine; benchmarks/README.md)
     "part_s": 0.76,  # a whole 300 s fleet log as a part: decode, poses, three planes
@@ -390,6 +505,9 @@ def main() -> None:
     parser.add_argument("--project", type=int, nargs="*", default=None, metavar="W",
                         help="project the wall time of --logs logs on W workers, instead")
     parser.add_argument("--logs", type=int, default=100, help="logs of --project")
+    parser.add_argument("--where", type=int, default=0, metavar="N",
+                        help="N --workers builds, their CPU split by process, phase, thread")
+    parser.add_argument("--where-child", type=Path, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--against", type=Path, default=None, metavar="CHECKOUT",
                         help="interleave the builds of another checkout (e.g. /work/main)")
     parser.add_argument("--fleet", type=Path, default=None, metavar="DIR",
@@ -400,6 +518,9 @@ def main() -> None:
     args = parser.parse_args()
     if args.project is not None:
         project(args.logs, args.seconds, args.project or [4, 16, 64])
+        return
+    if args.where_child is not None:
+        where_child(args.where_child, args.workers)
         return
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
@@ -417,6 +538,9 @@ def main() -> None:
             return
         if args.costs:
             costs(fleet, args.costs)
+            return
+        if args.where:
+            where(fleet[0].parent, args.where, args.workers)
             return
         if args.parallel_only and args.against is not None:
             parallel_against(fleet, out, args.repeat, args.workers, args.against)
