@@ -15,6 +15,8 @@ class). Run from the repository root::
     python benchmarks/bench_fleet.py --planes 5          # the evidence planes' kernels
     python benchmarks/bench_fleet.py --where 3           # who spends a parallel build's CPU
     python benchmarks/bench_fleet.py --project 4 16 64   # wall time of 100 logs on W workers
+    python benchmarks/bench_fleet.py --project 4 16 64 --whole-logs  # no windows if logs >= W
+    python benchmarks/bench_fleet.py --project 4 16 64 --gather  # composed in the build
 
 Every build reports its wall time and the CPU time (user + system) of its whole process
 tree, the Dask workers included; ``--against CHECKOUT`` interleaves another checkout's
@@ -42,6 +44,7 @@ import argparse
 import itertools
 import math
 import os
+import pickle
 import resource
 import subprocess
 import sys
@@ -272,8 +275,6 @@ def costs(fleet: list[Path], rounds: int) -> None:
     workers, its start, the CPU its processes take idle, and a part's CPU beyond its own
     thread (Dask's threads in the worker).
     """
-    import pickle
-
     from gridmap_cli.mapping.parts import (
         HISTORY_NS,
         BuildJob,
@@ -314,6 +315,7 @@ def costs(fleet: list[Path], rounds: int) -> None:
                                for i, log in enumerate(fleet)])
         print("parts on the cluster (thread, process CPU s): "
               + ", ".join(f"{t:.2f}/{p:.2f}" for t, p in spent))
+        _task_and_move(client, pickle.dumps(run_part(Part(0, fleet[0]), inline)))
     build_map(fleet[0])
     for k in range(rounds):
         log = fleet[1 + k % (len(fleet) - 1)]
@@ -335,6 +337,42 @@ def costs(fleet: list[Path], rounds: int) -> None:
         spent, parts = cpu(plan_parts, fleet, inline, workers)
         print(f"planning the fleet for {workers} workers: {len(parts)} parts, {spent:.3f} s")
 
+
+
+def _scans_used(result) -> int:
+    return result.stats.scans_used
+
+
+def _same(value: int) -> int:
+    return value
+
+
+def _task_and_move(client, blob: bytes, rounds: int = 12) -> None:
+    """What a Dask task and a partial grid moved between two workers cost, in CPU.
+
+    Each round, worker A unpickles a part's result (a new object, as a part makes one) and
+    a task reads its scan count, on A (``local``) or on B (``moved``: the grid travels);
+    ``tasks``: a task that returns its argument on each worker. CPU of the build's process
+    (scheduler, nannies, client) and of each worker, per round.
+    """
+    a, b = sorted(client.nthreads())
+    stored = client.scatter(blob, workers=[a])
+    for what in ("tasks", "local", "moved"):
+        before, here = client.run(time.process_time), time.process_time()
+        for k in range(rounds):
+            if what == "tasks":
+                client.submit(_same, k, workers=[a], pure=False).result()
+                client.submit(_same, k, workers=[b], pure=False).result()
+                continue
+            made = client.submit(pickle.loads, stored, workers=[a], pure=False)
+            client.submit(_scans_used, made, workers=[b if what == "moved" else a],
+                          pure=False).result()
+            del made
+        after = client.run(time.process_time)
+        print(f"{what} ({len(blob) / 1e6:.1f} MB grid; per round, CPU ms): here "
+              f"{(time.process_time() - here) / rounds * 1e3:.1f}, worker A "
+              f"{(after[a] - before[a]) / rounds * 1e3:.1f}, worker B "
+              f"{(after[b] - before[b]) / rounds * 1e3:.1f}")
 
 
 def _thread_cpu() -> dict[str, float]:
@@ -449,16 +487,24 @@ PROJECTION = {
     "start_s": 0.36 + 0.92,  # the command's imports; distributed, kernels, cluster start
     "finish_s": 0.5,  # the last compositions, the map composed and written
     "combine_s": 0.01 + 0.04,  # composing two partial grids; moving one (5 MB, 1 Gb/s)
+    "move_s": 0.04,  # a partial grid (5 MB) moved at 1 Gb/s (--gather)
+    "compose_s": 0.005,  # composing one into the running total in place (--gather)
 }
 
 
-def project(logs: int, seconds: float, workers: list[int]) -> None:
+def project(logs: int, seconds: float, workers: list[int], whole: bool = False,
+            gather: bool = False) -> None:
     """Wall time of a fleet build from the part costs of :data:`PROJECTION`.
 
     The parts are those ``plan_parts`` cuts (its spans stubbed: ``logs`` logs of
     ``seconds`` s); each costs ``part_s`` per log of ``seconds`` s, pro rata, plus
     ``history_s`` if it is a window after the first; Dask hands them out in order to
     the first free worker (one core each); then the reduction tree's levels and the finish.
+    With ``whole``, logs no longer than ``PART_MAX_NS`` stay whole when there are at
+    least as many logs as workers (a planning rule that re-reads no history), to compare.
+    With ``gather``, no tree: every part's grid moves to the build's process as the part
+    ends (``move_s`` each, one after the other on its link, in the order they end), which
+    composes it there (``compose_s``), as ``_run_dask`` does since the ``fleetmem`` helper.
     """
     import heapq
 
@@ -471,17 +517,27 @@ def project(logs: int, seconds: float, workers: list[int]) -> None:
     parts_module._span = lambda log, job: spans[str(log)]
     try:
         for n in workers:
-            parts = plan_parts([Path(name) for name in spans], BuildJob(), n)
+            planned_for = 1 if whole and logs >= n else n
+            parts = plan_parts([Path(name) for name in spans], BuildJob(), planned_for)
             costs = []
             for part in parts:
                 lo, hi = part.scans_ns
                 share = ((seconds * 1e9 if hi is None else hi) - (lo or 0)) / (seconds * 1e9)
                 costs.append(c["part_s"] * share + (c["history_s"] if lo is not None else 0))
             free = [0.0] * n
+            ends = []
             for cost in costs:  # in order, to the first free worker
-                heapq.heappush(free, heapq.heappop(free) + cost)
-            levels = math.ceil(math.log2(len(parts))) if len(parts) > 1 else 0
-            wall = c["start_s"] + max(free) + levels * c["combine_s"] + c["finish_s"]
+                ends.append(heapq.heappop(free) + cost)
+                heapq.heappush(free, ends[-1])
+            if gather:
+                client = 0.0
+                for end in sorted(ends):  # one grid after the other through the build's link
+                    client = max(client, end) + c["move_s"] + c["compose_s"]
+                reduced = client
+            else:
+                levels = math.ceil(math.log2(len(parts))) if len(parts) > 1 else 0
+                reduced = max(free) + levels * c["combine_s"]
+            wall = c["start_s"] + reduced + c["finish_s"]
             print(f"{logs} logs x {seconds:g} s on {n} workers: {len(parts)} parts, "
                   f"{sum(costs):.1f} s of part CPU, the busiest worker {max(free):.1f} s; "
                   f"wall {wall:.1f} s ({logs * c['part_s'] / wall:.1f}x one worker's "
@@ -505,6 +561,10 @@ def main() -> None:
     parser.add_argument("--project", type=int, nargs="*", default=None, metavar="W",
                         help="project the wall time of --logs logs on W workers, instead")
     parser.add_argument("--logs", type=int, default=100, help="logs of --project")
+    parser.add_argument("--whole-logs", action="store_true",
+                        help="--project with every log one part when logs >= workers")
+    parser.add_argument("--gather", action="store_true",
+                        help="--project with every part composed in the build, no tree")
     parser.add_argument("--where", type=int, default=0, metavar="N",
                         help="N --workers builds, their CPU split by process, phase, thread")
     parser.add_argument("--where-child", type=Path, default=None, help=argparse.SUPPRESS)
@@ -517,7 +577,8 @@ def main() -> None:
                         help="with --against: only the parallel builds of the fleet")
     args = parser.parse_args()
     if args.project is not None:
-        project(args.logs, args.seconds, args.project or [4, 16, 64])
+        project(args.logs, args.seconds, args.project or [4, 16, 64], args.whole_logs,
+                args.gather)
         return
     if args.where_child is not None:
         where_child(args.where_child, args.workers)
