@@ -401,11 +401,21 @@ LOCAL_CLUSTER_CONFIG: dict[str, object] = {
     # build's process (scheduler, nannies) and 30 ms in each worker; with these, 16 and
     # 6 ms (see benchmarks/README.md, "Fleet builds").
     "distributed.worker.memory.monitor-interval": "1s",  # the nannies' memory checks
-    "distributed.admin.system-monitor.interval": "2s",  # CPU/memory/network samples
-    "distributed.admin.tick.interval": "200ms",  # the event loops' blocked-loop check
+    "distributed.admin.system-monitor.interval": "10s",  # CPU/memory/network samples
+    "distributed.admin.tick.interval": "2s",  # the event loops' blocked-loop check
+    "distributed.client.scheduler-info-interval": "30s",  # the client's copy of the workers
 }
 """Dask settings of a local cluster; its workers' statistical profiler (a stack sample
-every 10 ms) is off too, unless the dashboard, which shows it, is asked for."""
+every 10 ms) is off too, unless the dashboard, which shows it, is asked for.
+
+The system monitor, the tick and the client's scheduler info only feed Dask's dashboard
+and its warnings of a blocked event loop; at Dask's defaults (500 ms, 20 ms, 2 s) and
+then at 2 s, 200 ms, 2 s they took 12 ms of CPU a second in the build's process and 4.6
+in each worker, with a cluster of two left idle; at these 7 and 2.8 ms/s (the rest is
+the scheduler's and the workers' own heartbeats): about 0.03 s of a fleet build of 4 s,
+less than the scatter of its CPU between runs. With the dashboard, the system monitor
+samples every :data:`DASHBOARD_MONITOR_INTERVAL`, for its plots."""
+DASHBOARD_MONITOR_INTERVAL = "2s"
 
 
 def _load_kernels(warm: tuple[Part, BuildJob] | None) -> None:
@@ -451,7 +461,9 @@ class _cluster:
         }
         if self.scheduler is None:
             config.update(LOCAL_CLUSTER_CONFIG)
-            if not self.dashboard:
+            if self.dashboard:
+                config["distributed.admin.system-monitor.interval"] = DASHBOARD_MONITOR_INTERVAL
+            else:
                 config["distributed.worker.profile.enabled"] = False
             if "fork" in multiprocessing.get_all_start_methods() and "numba" not in sys.modules:
                 # Workers forked from this process start in 0.8 s instead of 8 s: they need

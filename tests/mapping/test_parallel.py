@@ -78,10 +78,17 @@ def state():
     import sys, dask
     return {"numba": "numba" in sys.modules,
             "profile": dask.config.get("distributed.worker.profile.enabled"),
-            "monitor": dask.config.get("distributed.worker.memory.monitor-interval")}
+            "monitor": dask.config.get("distributed.worker.memory.monitor-interval"),
+            "system": dask.config.get("distributed.admin.system-monitor.interval"),
+            "tick": dask.config.get("distributed.admin.tick.interval"),
+            "info": dask.config.get("distributed.client.scheduler-info-interval")}
 
 with _cluster(1, None, dashboard=DASHBOARD) as client:
-    print(json.dumps(list(client.run(state).values())[0]))
+    # the worker's settings, then the timers of the build's scheduler and client
+    print(json.dumps([list(client.run(state).values())[0],
+                      client._periodic_callbacks["scheduler-info"].callback_time,
+                      client.cluster.scheduler.periodic_callbacks["tick"].callback_time,
+                      client.cluster.scheduler.periodic_callbacks["monitor"].callback_time]))
 """
 
 
@@ -90,13 +97,19 @@ def test_a_local_cluster_s_workers_start_with_the_kernels_and_without_the_profil
     dashboard: bool,
 ) -> None:
     """Forked after the kernels are loaded, the workers do not import numba each; Dask's
-    stack sampler (10 ms) is off unless the dashboard, which shows it, is asked for."""
+    stack sampler (10 ms) is off unless the dashboard, which shows it, is asked for, and
+    its timers that only feed the dashboard and its warnings fire seldom."""
     code = _WORKER_STATE.replace("DASHBOARD", str(dashboard))
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120, env=env, cwd=ROOT, check=True)
-    state = json.loads(done.stdout.strip().splitlines()[-1])
-    assert state == {"numba": True, "profile": dashboard, "monitor": "1s"}
+    worker, info_ms, tick_ms, monitor_ms = json.loads(done.stdout.strip().splitlines()[-1])
+    system = "2s" if dashboard else "10s"  # the dashboard plots the system monitor's samples
+    assert worker == {"numba": True, "profile": dashboard, "monitor": "1s", "system": system,
+                      "tick": "2s", "info": "30s"}
+    # the scheduler's and the client's timers run at these intervals (Dask's 200 ms tick
+    # and 2 s scheduler info cost 5 ms/s of CPU in the build's process, idle)
+    assert (info_ms, tick_ms, monitor_ms) == (30_000, 2_000, 2_000 if dashboard else 10_000)
 
 
 def test_an_inline_part_keeps_the_gil_switch_interval(monkeypatch) -> None:
