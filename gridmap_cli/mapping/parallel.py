@@ -435,6 +435,18 @@ def _load_kernels(warm: tuple[Part, BuildJob] | None) -> None:
             reader.describe()  # a bad log is the part's to report
 
 
+def _load_versions() -> None:
+    """Look up the packages' versions here, for forked workers to inherit.
+
+    A worker sends them to the scheduler when it registers, and Dask caches them per
+    process: looked up in each worker, that is 11 ms of CPU a worker (the package
+    metadata read); the build's process looks them up anyway, for its client.
+    """
+    from distributed.versions import get_versions
+
+    get_versions()
+
+
 class _cluster:
     """A Dask client on a new local cluster or an existing scheduler, closed on exit."""
 
@@ -475,6 +487,7 @@ class _cluster:
                 # each (0.5-0.6 s of CPU).
                 config["distributed.worker.multiprocessing-method"] = "fork"
                 _load_kernels(self.warm)
+                _load_versions()
         with dask.config.set(config), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "port 8787 in use" and the like
             if self.scheduler is not None:

@@ -76,12 +76,14 @@ from gridmap_cli.mapping.parallel import _cluster
 
 def state():
     import sys, dask
+    from distributed.versions import _version_cached
     return {"numba": "numba" in sys.modules,
             "profile": dask.config.get("distributed.worker.profile.enabled"),
             "monitor": dask.config.get("distributed.worker.memory.monitor-interval"),
             "system": dask.config.get("distributed.admin.system-monitor.interval"),
             "tick": dask.config.get("distributed.admin.tick.interval"),
-            "info": dask.config.get("distributed.client.scheduler-info-interval")}
+            "info": dask.config.get("distributed.client.scheduler-info-interval"),
+            "versions": _version_cached.cache_info()[:2]}  # (hits, misses)
 
 with _cluster(1, None, dashboard=DASHBOARD) as client:
     # the worker's settings, then the timers of the build's scheduler and client
@@ -98,15 +100,20 @@ def test_a_local_cluster_s_workers_start_with_the_kernels_and_without_the_profil
 ) -> None:
     """Forked after the kernels are loaded, the workers do not import numba each; Dask's
     stack sampler (10 ms) is off unless the dashboard, which shows it, is asked for, and
-    its timers that only feed the dashboard and its warnings fire seldom."""
+    its timers that only feed the dashboard and its warnings fire seldom; nor do they look
+    up the packages' versions each."""
     code = _WORKER_STATE.replace("DASHBOARD", str(dashboard))
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120, env=env, cwd=ROOT, check=True)
     worker, info_ms, tick_ms, monitor_ms = json.loads(done.stdout.strip().splitlines()[-1])
     system = "2s" if dashboard else "10s"  # the dashboard plots the system monitor's samples
+    hits, misses = worker.pop("versions")
     assert worker == {"numba": True, "profile": dashboard, "monitor": "1s", "system": system,
                       "tick": "2s", "info": "30s"}
+    # the versions a worker registers with were looked up before the fork: each found
+    # in the cache it inherited (11 ms of CPU a worker else)
+    assert hits == misses > 0
     # the scheduler's and the client's timers run at these intervals (Dask's 200 ms tick
     # and 2 s scheduler info cost 5 ms/s of CPU in the build's process, idle)
     assert (info_ms, tick_ms, monitor_ms) == (30_000, 2_000, 2_000 if dashboard else 10_000)
