@@ -16,7 +16,7 @@ class). Run from the repository root::
     python benchmarks/bench_fleet.py --where 3           # who spends a parallel build's CPU
     python benchmarks/bench_fleet.py --project 4 16 64   # wall time of 100 logs on W workers
     python benchmarks/bench_fleet.py --project 4 16 64 --whole-logs  # no windows if logs >= W
-    python benchmarks/bench_fleet.py --project 4 16 64 --gather  # composed in the build
+    python benchmarks/bench_fleet.py --project 1 2 --logs 6 --local  # this machine's check
 
 Every build reports its wall time and the CPU time (user + system) of its whole process
 tree, the Dask workers included; ``--against CHECKOUT`` interleaves another checkout's
@@ -268,8 +268,9 @@ def planes(fleet: list[Path], rounds: int) -> None:
 def costs(fleet: list[Path], rounds: int) -> None:
     """The part costs of the projection in benchmarks/README.md, in this process (CPU s).
 
-    A part of a whole log (three evidence planes, ray-cast inline as on a local cluster)
-    against a serial build of the same log; a window part with its history re-read
+    A part of a whole log (three evidence planes, ray-cast inline as on a local cluster,
+    and in a kernel thread as with fewer workers than cores) against a serial build of the
+    same log; a window part with its history re-read
     against the same window without it; a partial grid pickled (what Dask sends) and
     two composed; the planning of the fleet's parts; and, on a local cluster of two
     workers, its start, the CPU its processes take idle, and a part's CPU beyond its own
@@ -320,6 +321,7 @@ def costs(fleet: list[Path], rounds: int) -> None:
     for k in range(rounds):
         log = fleet[1 + k % (len(fleet) - 1)]
         part, result = cpu(run_part, Part(0, log), inline)
+        threaded, _ = cpu(run_part, Part(0, log), BuildJob(kernel="thread"))
         serial, _ = cpu(build_map, log)
         half = (parts := plan_parts([log], inline, 2))[1]
         bare = Part(1, log, False, half.scans_ns, (half.scans_ns[0], half.read_ns[1]),
@@ -328,8 +330,9 @@ def costs(fleet: list[Path], rounds: int) -> None:
         without, _ = cpu(run_part, bare, inline)
         blob_cpu, blob = cpu(pickle.dumps, result)
         composed, _ = cpu(combine, result, result)
-        print(f"{log.name}: part (whole log, 3 planes inline) {part:.2f} s, serial build "
-              f"{serial:.2f} s; {half.window_text} {with_history:.2f} s, without its "
+        print(f"{log.name}: part (whole log, 3 planes inline) {part:.2f} s, with a kernel "
+              f"thread {threaded:.2f} s, serial build {serial:.2f} s; {half.window_text} "
+              f"{with_history:.2f} s, without its "
               f"{HISTORY_NS / 1e9:g} s history {without:.2f} s ({len(parts)} windows); "
               f"pickled part {len(blob) / 1e6:.1f} MB in {blob_cpu * 1e3:.0f} ms; "
               f"composing two {composed * 1e3:.0f} ms")
@@ -481,67 +484,84 @@ def where(fleet_dir: Path, rounds: int, workers: int) -> None:
 
 
 PROJECTION = {
-    # measured part costs (CPU s on one core of this machine; benchmarks/README.md)
-    "part_s": 0.76,  # a whole 300 s fleet log as a part: decode, poses, three planes
-    "history_s": 0.05,  # a window's 10 s history and 2 s lookahead, re-read
-    "start_s": 0.36 + 0.92,  # the command's imports; distributed, kernels, cluster start
-    "finish_s": 0.5,  # the last compositions, the map composed and written
-    "combine_s": 0.01 + 0.04,  # composing two partial grids; moving one (5 MB, 1 Gb/s)
-    "move_s": 0.04,  # a partial grid (5 MB) moved at 1 Gb/s (--gather)
-    "compose_s": 0.005,  # composing one into the running total in place (--gather)
+    # measured part costs, CPU s on one core of this machine (benchmarks/README.md,
+    # "Part costs and a projection"; --costs and --where, 22 Dec 09:10 UTC)
+    "imports_s": 0.13,  # the command's own imports, before the cluster
+    "dask_s": 0.34,  # distributed imported
+    "kernels_s": 0.42,  # numba and the evidence kernel loaded, the first log described
+    "cluster_s": 0.09,  # scheduler, nannies, client; the workers forked
+    "worker_start_s": 0.02,  # a forked worker, until it takes its first part
+    "part_s": 0.68,  # a whole 300 s fleet log as a part: decode, poses, three planes inline
+    "part_thread_s": 0.80,  # the same with a kernel thread (fewer workers than cores)
+    "history_s": 0.02,  # a window's 10 s history and 2 s lookahead, re-read
+    "task_here_s": 0.020,  # Dask, a part: its task and probe, its grid fetched; the build
+    "task_worker_s": 0.014,  # ... and on its worker
+    "idle_here_s": 0.006,  # a second of the cluster: the build's process (scheduler etc.)
+    "idle_worker_s": 0.003,  # ... and each worker
+    "finish_s": 0.25,  # the cluster closed, the map made from the evidence and written
+    "move_s": 0.04,  # a partial grid (5 MB) moved at 1 Gb/s (remote workers; local 0.01)
+    "compose_s": 0.005,  # composing one into the running total in place
 }
 
 
 def project(logs: int, seconds: float, workers: list[int], whole: bool = False,
-            gather: bool = False) -> None:
-    """Wall time of a fleet build from the part costs of :data:`PROJECTION`.
+            local: bool = False) -> None:
+    """Wall and CPU time of a fleet build from the part costs of :data:`PROJECTION`.
 
     The parts are those ``plan_parts`` cuts (its spans stubbed: ``logs`` logs of
-    ``seconds`` s); each costs ``part_s`` per log of ``seconds`` s, pro rata, plus
-    ``history_s`` if it is a window after the first; Dask hands them out in order to
-    the first free worker (one core each); then the reduction tree's levels and the finish.
-    With ``whole``, logs no longer than ``PART_MAX_NS`` stay whole when there are at
-    least as many logs as workers (a planning rule that re-reads no history), to compare.
-    With ``gather``, no tree: every part's grid moves to the build's process as the part
-    ends (``move_s`` each, one after the other on its link, in the order they end), which
-    composes it there (``compose_s``), as ``_run_dask`` does since the ``fleetmem`` helper.
+    ``seconds`` s); each costs ``part_s`` per log of ``seconds`` s, pro rata (with fewer
+    workers than this machine's cores, ``part_thread_s``: the part ray-casts in a kernel
+    thread), plus ``history_s`` if it is a window after the first, plus Dask's
+    ``task_worker_s``; Dask hands them out in order to the first free worker (one core
+    each). Each part's grid moves to the build's process as the part ends (``move_s``,
+    one after the other on its link, in the order they end; 0.01 s with ``local``), which
+    composes it there (``compose_s``), as ``_run_dask`` does. Before the first part: the
+    command's imports, ``distributed``, the kernels, the cluster and a worker's start, one
+    after the other; after the last: ``finish_s``. The CPU is all of that, plus every
+    part's Dask costs and the cluster's idle CPU over the wall time. With ``whole``, logs
+    no longer than ``PART_MAX_NS`` stay whole when there are at least as many logs as
+    workers (a planning rule that re-reads no history), to compare.
     """
     import heapq
 
     import gridmap_cli.mapping.parts as parts_module
+    from gridmap_cli.mapping.kernel_process import usable_cpus
     from gridmap_cli.mapping.parts import BuildJob, plan_parts
 
     c = PROJECTION
     spans = {f"log{i}": (0, int(seconds * 1e9)) for i in range(logs)}
     real_span = parts_module._span
     parts_module._span = lambda log, job: spans[str(log)]
+    move = 0.01 if local else c["move_s"]
     try:
         for n in workers:
             planned_for = 1 if whole and logs >= n else n
             parts = plan_parts([Path(name) for name in spans], BuildJob(), planned_for)
+            per_log = c["part_thread_s"] if n < usable_cpus() else c["part_s"]
             costs = []
             for part in parts:
                 lo, hi = part.scans_ns
                 share = ((seconds * 1e9 if hi is None else hi) - (lo or 0)) / (seconds * 1e9)
-                costs.append(c["part_s"] * share + (c["history_s"] if lo is not None else 0))
+                costs.append(per_log * share + (c["history_s"] if lo is not None else 0)
+                             + c["task_worker_s"])
             free = [0.0] * n
             ends = []
             for cost in costs:  # in order, to the first free worker
                 ends.append(heapq.heappop(free) + cost)
                 heapq.heappush(free, ends[-1])
-            if gather:
-                client = 0.0
-                for end in sorted(ends):  # one grid after the other through the build's link
-                    client = max(client, end) + c["move_s"] + c["compose_s"]
-                reduced = client
-            else:
-                levels = math.ceil(math.log2(len(parts))) if len(parts) > 1 else 0
-                reduced = max(free) + levels * c["combine_s"]
-            wall = c["start_s"] + reduced + c["finish_s"]
+            gathered = 0.0
+            for end in sorted(ends):  # one grid after the other through the build's link
+                gathered = max(gathered, end) + move + c["compose_s"]
+            start = (c["imports_s"] + c["dask_s"] + c["kernels_s"] + c["cluster_s"]
+                     + c["worker_start_s"])
+            wall = start + gathered + c["finish_s"]
+            cpu = (start + (n - 1) * c["worker_start_s"] + sum(costs)
+                   + len(parts) * (c["task_here_s"] + c["compose_s"]) + c["finish_s"]
+                   + (c["idle_here_s"] + n * c["idle_worker_s"]) * gathered)
             print(f"{logs} logs x {seconds:g} s on {n} workers: {len(parts)} parts, "
                   f"{sum(costs):.1f} s of part CPU, the busiest worker {max(free):.1f} s; "
-                  f"wall {wall:.1f} s ({logs * c['part_s'] / wall:.1f}x one worker's "
-                  f"part work)")
+                  f"wall {wall:.1f} s ({logs * per_log / wall:.1f}x one worker's part "
+                  f"work); CPU {cpu:.1f} s")
     finally:
         parts_module._span = real_span
 
@@ -563,8 +583,8 @@ def main() -> None:
     parser.add_argument("--logs", type=int, default=100, help="logs of --project")
     parser.add_argument("--whole-logs", action="store_true",
                         help="--project with every log one part when logs >= workers")
-    parser.add_argument("--gather", action="store_true",
-                        help="--project with every part composed in the build, no tree")
+    parser.add_argument("--local", action="store_true",
+                        help="--project with the grids moved over loopback (0.01 s each)")
     parser.add_argument("--where", type=int, default=0, metavar="N",
                         help="N --workers builds, their CPU split by process, phase, thread")
     parser.add_argument("--where-child", type=Path, default=None, help=argparse.SUPPRESS)
@@ -578,7 +598,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.project is not None:
         project(args.logs, args.seconds, args.project or [4, 16, 64], args.whole_logs,
-                args.gather)
+                args.local)
         return
     if args.where_child is not None:
         where_child(args.where_child, args.workers)
