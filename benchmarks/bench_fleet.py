@@ -491,14 +491,14 @@ PROJECTION = {
     "kernels_s": 0.42,  # numba and the evidence kernel loaded, the first log described
     "cluster_s": 0.09,  # scheduler, nannies, client; the workers forked
     "worker_start_s": 0.02,  # a forked worker, until it takes its first part
-    "part_s": 0.68,  # a whole 300 s fleet log as a part: decode, poses, three planes inline
-    "part_thread_s": 0.80,  # the same with a kernel thread (fewer workers than cores)
+    "part_s": 0.71,  # a whole 300 s fleet log as a part on a worker, inline (0.63-0.82)
+    "part_thread_s": 0.72,  # the same with a kernel thread (fewer workers than cores)
     "history_s": 0.02,  # a window's 10 s history and 2 s lookahead, re-read
     "task_here_s": 0.020,  # Dask, a part: its task and probe, its grid fetched; the build
     "task_worker_s": 0.014,  # ... and on its worker
     "idle_here_s": 0.006,  # a second of the cluster: the build's process (scheduler etc.)
     "idle_worker_s": 0.003,  # ... and each worker
-    "finish_s": 0.25,  # the cluster closed, the map made from the evidence and written
+    "finish_s": 0.25,  # the cluster closed, the map made (0.08), written (estimated)
     "move_s": 0.04,  # a partial grid (5 MB) moved at 1 Gb/s (remote workers; local 0.01)
     "compose_s": 0.005,  # composing one into the running total in place
 }
