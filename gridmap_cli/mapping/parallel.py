@@ -401,11 +401,21 @@ LOCAL_CLUSTER_CONFIG: dict[str, object] = {
     # build's process (scheduler, nannies) and 30 ms in each worker; with these, 16 and
     # 6 ms (see benchmarks/README.md, "Fleet builds").
     "distributed.worker.memory.monitor-interval": "1s",  # the nannies' memory checks
-    "distributed.admin.system-monitor.interval": "2s",  # CPU/memory/network samples
-    "distributed.admin.tick.interval": "200ms",  # the event loops' blocked-loop check
+    "distributed.admin.system-monitor.interval": "10s",  # CPU/memory/network samples
+    "distributed.admin.tick.interval": "2s",  # the event loops' blocked-loop check
+    "distributed.client.scheduler-info-interval": "30s",  # the client's copy of the workers
 }
 """Dask settings of a local cluster; its workers' statistical profiler (a stack sample
-every 10 ms) is off too, unless the dashboard, which shows it, is asked for."""
+every 10 ms) is off too, unless the dashboard, which shows it, is asked for.
+
+The system monitor, the tick and the client's scheduler info only feed Dask's dashboard
+and its warnings of a blocked event loop; at Dask's defaults (500 ms, 20 ms, 2 s) and
+then at 2 s, 200 ms, 2 s they took 12 ms of CPU a second in the build's process and 4.6
+in each worker, with a cluster of two left idle; at these 7 and 2.8 ms/s (the rest is
+the scheduler's and the workers' own heartbeats): about 0.03 s of a fleet build of 4 s,
+less than the scatter of its CPU between runs. With the dashboard, the system monitor
+samples every :data:`DASHBOARD_MONITOR_INTERVAL`, for its plots."""
+DASHBOARD_MONITOR_INTERVAL = "2s"
 
 
 def _load_kernels(warm: tuple[Part, BuildJob] | None) -> None:
@@ -423,6 +433,18 @@ def _load_kernels(warm: tuple[Part, BuildJob] | None) -> None:
         with contextlib.suppress(GridmapError), \
                 open_log(part.log, job.read_options, job.format_name) as reader:
             reader.describe()  # a bad log is the part's to report
+
+
+def _load_versions() -> None:
+    """Look up the packages' versions here, for forked workers to inherit.
+
+    A worker sends them to the scheduler when it registers, and Dask caches them per
+    process: looked up in each worker, that is 11 ms of CPU a worker (the package
+    metadata read); the build's process looks them up anyway, for its client.
+    """
+    from distributed.versions import get_versions
+
+    get_versions()
 
 
 class _cluster:
@@ -451,7 +473,9 @@ class _cluster:
         }
         if self.scheduler is None:
             config.update(LOCAL_CLUSTER_CONFIG)
-            if not self.dashboard:
+            if self.dashboard:
+                config["distributed.admin.system-monitor.interval"] = DASHBOARD_MONITOR_INTERVAL
+            else:
                 config["distributed.worker.profile.enabled"] = False
             if "fork" in multiprocessing.get_all_start_methods() and "numba" not in sys.modules:
                 # Workers forked from this process start in 0.8 s instead of 8 s: they need
@@ -463,6 +487,7 @@ class _cluster:
                 # each (0.5-0.6 s of CPU).
                 config["distributed.worker.multiprocessing-method"] = "fork"
                 _load_kernels(self.warm)
+                _load_versions()
                 # Loaded for the workers to inherit, the kernels need LLVM no more: its
                 # library's pages are dropped before the fork (the workers, which do not
                 # map them, and this process keep running the compiled kernels).
