@@ -49,6 +49,7 @@ from gridmap_cli.core.tf_buffer import (
     ChainEdge,
     ChainPlan,
     TfLookupError,
+    TimeSeries,
     frame_name,
 )
 from gridmap_cli.core.transform3d import compose, interpolate, normalize, to_planar
@@ -329,44 +330,46 @@ class OdomPoses(WaitingPoses):
             self._series.prune(min(horizon, self._now) - self.window_ns)
 
 
-def _usual_base(edges: list[ChainEdge], stamp: int, gap: int) -> Transform3D | str | None:
+def _usual_base(
+    edges: list[ChainEdge], stamp: int, gap: int
+) -> Transform3D | tuple[TimeSeries[Transform3D], ...] | None:
     """The pose a chain's edges give at ``stamp`` when every dynamic edge is READY there.
 
-    ``edges`` bottom to top as :attr:`ChainPlan.up` holds them. :data:`WAIT` when some
-    edge has no sample at or after ``stamp`` yet and the others are READY; None for
-    anything else (before the samples, a gap longer than ``gap``: the general path
-    decides). READY is what :meth:`TimeSeries.status` says, the pose what
-    :meth:`ChainPlan.lookup` gives: the same search, interpolation and composition.
+    ``edges`` bottom to top as :attr:`ChainPlan.up` holds them. When some edges have no
+    sample at or after ``stamp`` yet and the others are READY: those edges' series (the
+    scan waits for them); None for anything else (before the samples, a gap longer than
+    ``gap``: the general path decides). READY is what :meth:`TimeSeries.status` says, the
+    pose what :meth:`ChainPlan.lookup` gives: the same search, interpolation and
+    composition, in one pass over the edges (once an edge waits, the rest are only
+    checked).
     """
-    waits = False
-    for _child, _static, series in edges:
-        if series is not None:
+    waits: tuple[TimeSeries[Transform3D], ...] = ()
+    result: Transform3D | None = None
+    for _child, static, series in edges:  # ChainPlan._compose and _edge, READY
+        if series is None:
+            assert static is not None
+            edge = static
+        else:
             stamps = series._stamps
             if not stamps or stamp < stamps[0]:
                 return None
             if stamp > stamps[-1]:
-                waits = True
+                waits += (series,)
                 continue
             i = bisect_left(stamps, stamp)
-            if stamps[i] != stamp and stamps[i] - stamps[i - 1] > gap:
-                return None
-    if waits:
-        return WAIT
-    result: Transform3D | None = None
-    for _child, static, series in edges:  # ChainPlan._compose and _edge, READY
-        if static is not None:
-            edge = static
-        else:
-            assert series is not None
-            stamps, values = series._stamps, series._values
-            i = bisect_left(stamps, stamp)
             if stamps[i] == stamp:
-                edge = values[i]
+                edge = series._values[i]
             else:
                 t0, t1 = stamps[i - 1], stamps[i]
+                if t1 - t0 > gap:
+                    return None
+                if waits:
+                    continue
+                values = series._values
                 edge = interpolate(values[i - 1], values[i], (stamp - t0) / (t1 - t0))
-        result = edge if result is None else compose(edge, result)
-    return result
+        if not waits:
+            result = edge if result is None else compose(edge, result)
+    return waits or result
 
 
 class _TfRoute(NamedTuple):
@@ -387,13 +390,16 @@ class TfPoses(WaitingPoses):
         super().__init__(**options)
         self.fixed_frame = frame_name(fixed_frame) if fixed_frame else None
         self._routes: dict[str, tuple[int, _TfRoute | None]] = {}
+        # the edges the first waiting scan waits for, as the last release found (or none)
+        self._waits_for: tuple[TimeSeries[Transform3D], ...] = ()
 
     def feed(self, event: LogEvent) -> list[PosedScan]:
         """:meth:`PoseResolver.feed`, a sample on a known dynamic edge in fewer calls.
 
         A sample on a dynamic edge met before, at the same tree version, goes straight to
         its series (:meth:`TfBuffer.add`'s own fast path, which changes no version) and to
-        the release; everything else as there.
+        the release when it can decide the first waiting scan (:meth:`_decides`);
+        everything else as there.
         """
         if type(event) is TransformStamped and not event.static:
             tf = self.tf
@@ -405,11 +411,59 @@ class TfPoses(WaitingPoses):
                 tf._add_sample(event, known[1])
                 if self._maybe_after:
                     self._sample_arrived(stamp)
-                pending = self._pending
-                if not pending or stamp < pending[0].stamp_ns:
-                    return []  # as _transform: nothing changes for the waiting scans
+                if not self._decides(stamp, known[1]):
+                    return []
                 return self._release(final=False)
         return super().feed(event)
+
+    def resolve(self, events: Iterable[LogEvent]) -> Iterator[PosedScan]:
+        """:meth:`PoseResolver.resolve`, :meth:`feed`'s known-edge path in the loop itself.
+
+        The same steps as :meth:`feed` takes for each event, without a call a sample on a
+        known dynamic edge (two thirds of a robot's events); the others go to :meth:`feed`.
+        """
+        tf, feed, decides = self.tf, self.feed, self._decides
+        edge_series, add_sample = tf._edge_series, tf._add_sample
+        for event in events:
+            if type(event) is TransformStamped and not event.static:
+                known = edge_series.get((event.parent, event.child))
+                if known is not None and known[0] == tf.version:
+                    stamp = event.stamp_ns
+                    if self._now is None or stamp > self._now:
+                        self._now = stamp
+                    add_sample(event, known[1])
+                    if self._maybe_after:
+                        self._sample_arrived(stamp)
+                    if decides(stamp, known[1]):
+                        yield from self._release(final=False)
+                    continue
+            posed = feed(event)
+            if posed:
+                yield from posed
+        yield from self.finish()
+
+    def _decides(self, stamp: int, series: TimeSeries[Transform3D]) -> bool:
+        """Whether a sample at ``stamp`` on a known edge's ``series`` can decide a waiting scan.
+
+        Not when nothing waits, or the sample is older than the first waiting scan (which
+        waits for a sample at or after its stamp, or for the stream to move past it; later
+        scans wait behind it). Nor when the first waiting scan is a usual one waiting for
+        other edges' samples (:attr:`_waits_for`, the batch release's last word, kept until
+        the next release) and the stream has not moved ``wait_ns`` past it: its other
+        edges were READY with a short gap, and a sample on one of them, at or after its
+        stamp, leaves them so (it comes after the bracket, or inside it, or replaces one
+        of its samples, whose values the short gap's READY does not look at), so the
+        release would find it waiting for the same edges. The queue's length is what the
+        release found, not over ``max_pending``.
+        """
+        pending = self._pending
+        if not pending or stamp < pending[0].stamp_ns:
+            return False
+        waits = self._waits_for
+        if not waits or series in waits:
+            return True
+        assert self._now is not None
+        return self._now > pending[0].stamp_ns + self.wait_ns
 
     def _transform(self, event: TransformStamped) -> bool:
         version = self.tf.version
@@ -435,9 +489,11 @@ class TfPoses(WaitingPoses):
         operations (the same search, interpolation, composition and projection,
         :func:`_usual_base`). The scans at the head of the queue that are usual are posed
         here in one loop; a usual scan waiting for samples stops it as the general release
-        does (unless forced); the first other one (forced, in a gap, before the samples,
+        does (unless forced), and the edges it waits for are kept (:attr:`_waits_for`,
+        :meth:`_decides`); the first other one (forced, in a gap, before the samples,
         another frame) and all after it go through the general release.
         """
+        self._waits_for = ()
         pending = self._pending
         if final or not pending:
             return super()._release(final)
@@ -447,6 +503,7 @@ class TfPoses(WaitingPoses):
                 or not route.to_base.dynamic):
             return super()._release(final)
         edges, (mount, mirrored), gap = route.to_base.up, route.mount, self.max_gap_ns
+        mounted = mount != IDENTITY_POSE  # PoseResolver._posed, once for the batch
         out: list[PosedScan] = []
         while pending:
             scan = pending[0]
@@ -455,13 +512,17 @@ class TfPoses(WaitingPoses):
             base = _usual_base(edges, scan.stamp_ns, gap)
             if base is None:
                 break
-            if isinstance(base, str):  # WAIT: decided here unless forced
+            if isinstance(base, tuple):  # WAIT: decided here unless forced
                 assert self._now is not None
                 if len(pending) > self.max_pending or self._now > scan.stamp_ns + self.wait_ns:
                     break
+                self._waits_for = base
                 return out  # (TfPoses' _released has nothing to drop)
             pending.popleft()
-            out.append(self._posed(scan, to_planar(base)[0], mount, mirrored))
+            planar = to_planar(base)[0]
+            self.posed += 1
+            out.append(PosedScan(scan, planar.compose(mount) if mounted else planar, planar,
+                                 mirrored))
         return out + super()._release(final) if pending else out
 
     def _state(self, scan: Scan, final: bool) -> str:

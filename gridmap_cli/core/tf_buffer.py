@@ -260,8 +260,34 @@ class TfBuffer:
         self._append(series, msg.stamp_ns, transform)
 
     def _add_sample(self, msg: TransformStamped, series: TimeSeries[Transform3D]) -> None:
-        """:meth:`add` of a sample on a dynamic edge met before at this tree version."""
-        self._append(series, msg.stamp_ns, _checked_transform(msg))
+        """:meth:`add` of a sample on a dynamic edge met before at this tree version.
+
+        :func:`_checked_transform` and :meth:`_append` written out, and the prune of the
+        one sample that usually falls out of the window: this runs for every TF sample.
+        """
+        transform = msg.transform
+        (tx, ty, tz), (qx, qy, qz, qw) = transform.translation, transform.rotation
+        if not (math.isfinite(tx + ty + tz + qx + qy + qz + qw) and math.sqrt(
+                qx * qx + qy * qy + qz * qz + qw * qw) == 1.0):
+            transform = normalize(
+                transform, msg.where or f"transform {msg.parent!r} -> {msg.child!r}")
+        stamp, stamps = msg.stamp_ns, series._stamps
+        if stamps and stamp > stamps[-1] and series.first_stamp is not None:
+            stamps.append(stamp)
+            series._values.append(transform)
+        else:
+            series.add(stamp, transform)
+        self.dynamic_samples_added += 1
+        if len(stamps) > 1:
+            before = stamps[-1] - self.window_ns
+            if stamps[1] <= before:
+                # stamps[1] < the newest, so there are three or more: when the third is
+                # inside the window, prune() drops just the first
+                if stamps[2] > before:
+                    del stamps[0]
+                    del series._values[0]
+                else:
+                    series.prune(before)
 
     def _append(self, series: TimeSeries[Transform3D], stamp: int, transform: Transform3D) -> None:
         """Add a dynamic sample to its edge's series; drop what fell out of the window."""

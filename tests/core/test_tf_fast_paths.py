@@ -107,6 +107,7 @@ class GeneralTfPoses(TfPoses):
 
     _release = WaitingPoses._release  # scan by scan: _state, then _resolve
     feed = PoseResolver.feed  # every sample through _transform and TfBuffer.add
+    resolve = PoseResolver.resolve  # every event through feed, every sample released
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
@@ -340,3 +341,81 @@ def test_usual_scans_are_posed_in_the_batch_and_where_they_are(corrected: bool):
         assert math.isclose(scan.sensor_pose.x, t + 0.1, abs_tol=1e-12)
         assert scan.sensor_pose.y == (1.0 if corrected else 0.0)
         assert scan.sensor_pose.yaw == 0.0
+
+
+def fed_one_by_one(resolver, events):
+    """``posed_of`` through :meth:`TfPoses.feed` and ``finish`` (not ``resolve``'s loop)."""
+    def stream():
+        for event in events:
+            yield from resolver.feed(event)
+        yield from resolver.finish()
+
+    class Fed:  # posed_of's view of a resolver
+        skipped, examples, warnings = resolver.skipped, resolver.examples, resolver.warnings
+
+        @staticmethod
+        def resolve(_events):
+            return stream()
+
+    return posed_of(Fed, events)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(robot_events(), st.sampled_from([None, "odom", "map"]),
+       st.sampled_from([50 * MS, 500 * MS]), st.sampled_from([1, 2, 1000]),
+       st.sampled_from([30 * MS, 100 * MS, 2_000 * MS]))
+def test_resolve_loop_and_skipped_releases_equal_the_general_path(events, fixed_frame, gap,
+                                                                  max_pending, wait):
+    """``TfPoses.resolve``'s own loop, ``feed`` one event at a time (both skipping the
+    releases a sample cannot decide) and the general path (every event through
+    ``PoseResolver.feed``, every sample released): every pose's bits, skip, example and
+    warning the same, and the same TF buffer at the end."""
+    options = dict(fixed_frame=fixed_frame, max_gap_ns=gap, max_pending=max_pending,
+                   wait_ns=wait)
+    looped, fed = pose_resolver("tf", **options), pose_resolver("tf", **options)
+    general = GeneralTfPoses(**options)
+    expected = posed_of(general, events)
+    assert posed_of(looped, events) == expected
+    assert fed_one_by_one(fed, events) == expected
+    for resolver in (looped, fed):
+        assert resolver.max_pending_seen == general.max_pending_seen
+        assert resolver.scans == general.scans and resolver.posed == general.posed
+        assert state_of(resolver.tf) == state_of(general.tf)
+
+
+class ReleaseCounting(TfPoses):
+    """TfPoses counting its releases."""
+
+    releases = 0
+
+    def _release(self, final: bool):
+        self.releases += 1
+        return super()._release(final)
+
+
+def test_a_sample_on_an_edge_the_waiting_scan_does_not_wait_for_releases_nothing():
+    """The fleet's shape: odometry at 20 Hz, map -> odom at 5 Hz, scans at 10 Hz on the
+    odometry's stamps. A scan between two map -> odom samples waits for the next one; the
+    odometry sample 50 ms after it cannot decide it, and no longer releases. 20 scans: 20
+    releases on arrival, 10 when map -> odom comes past a waiting scan, 1 at the end (not
+    the 10 more of the odometry samples), and the poses those of the general path."""
+    mount = Transform3D((0.1, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+    events: list[TransformStamped | Scan] = [
+        TransformStamped(0, "base_link", "laser", mount, static=True)]
+    for k in range(41):  # every 50 ms
+        t = k * 50 * MS
+        if k % 4 == 0:
+            events.append(TransformStamped(t, "map", "odom",
+                                           Transform3D((0.0, 0.01 * k, 0.0), (0.0, 0.0, 0.0, 1.0))))
+        events.append(TransformStamped(t, "odom", "base_link",
+                                       Transform3D((0.05 * k, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))))
+        if k % 2 == 0 and k < 40:
+            events.append(Scan(t, np.zeros(1), np.ones(1), frame_id="laser",
+                               where=f"scan {k // 2}"))
+    counting = ReleaseCounting()
+    posed = posed_of(counting, events)
+    assert counting.releases == 20 + 10 + 1
+    assert posed == posed_of(GeneralTfPoses(), events)
+    assert [where for where, *_ in posed[0]] == [f"scan {i}" for i in range(20)]
+    odd = posed[0][1]  # 100 ms: halfway between map -> odom at 0 (y 0) and 200 ms (y 0.04)
+    assert odd[1][:2] == pose_bits(Pose2D(0.2, 0.02, 0.0))[:2]
