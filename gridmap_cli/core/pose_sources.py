@@ -378,6 +378,7 @@ class _TfRoute(NamedTuple):
     to_base: ChainPlan  # fixed frame -> robot base
     to_frame: ChainPlan  # robot base -> scan frame
     mount: tuple[Pose2D, bool] | None  # planar (mount, mirrored) of a static to_frame
+    mounted: bool  # that mount is not the identity: PoseResolver._posed composes it
 
 
 class TfPoses(WaitingPoses):
@@ -419,11 +420,13 @@ class TfPoses(WaitingPoses):
     def resolve(self, events: Iterable[LogEvent]) -> Iterator[PosedScan]:
         """:meth:`PoseResolver.resolve`, :meth:`feed`'s known-edge path in the loop itself.
 
-        The same steps as :meth:`feed` takes for each event, without a call a sample on a
-        known dynamic edge (two thirds of a robot's events); the others go to :meth:`feed`.
+        The same steps as :meth:`feed` takes for each event, without a call for a sample on
+        a known dynamic edge (two thirds of a robot's events) and for a scan whose static
+        mounts are known (to the release); the others go to :meth:`feed`.
         """
-        tf, feed, decides = self.tf, self.feed, self._decides
+        tf, feed, decides, release = self.tf, self.feed, self._decides, self._release
         edge_series, add_sample = tf._edge_series, tf._add_sample
+        awaiting, pending = self._awaiting, self._pending
         for event in events:
             if type(event) is TransformStamped and not event.static:
                 known = edge_series.get((event.parent, event.child))
@@ -435,8 +438,28 @@ class TfPoses(WaitingPoses):
                     if self._maybe_after:
                         self._sample_arrived(stamp)
                     if decides(stamp, known[1]):
-                        yield from self._release(final=False)
+                        yield from release(final=False)
                     continue
+            elif type(event) is Scan and not self._held:
+                # PoseResolver.feed and WaitingPoses._scan for a scan whose mounts are known
+                if self.waits_for_mounts:
+                    cached = awaiting.get(event.frame_id)
+                    missing = (cached[1] if cached is not None and cached[0] == tf.version
+                               else self._missing_mount(event.frame_id))
+                    if missing:
+                        yield from feed(event)
+                        continue
+                stamp = event.stamp_ns
+                if self._now is None or stamp > self._now:
+                    self._now = stamp
+                self.scans += 1
+                pending.append(event)
+                if len(pending) > self.max_pending_seen:
+                    self.max_pending_seen = len(pending)
+                posed = release(final=False)
+                if posed:
+                    yield from posed
+                continue
             posed = feed(event)
             if posed:
                 yield from posed
@@ -503,7 +526,7 @@ class TfPoses(WaitingPoses):
                 or not route.to_base.dynamic):
             return super()._release(final)
         edges, (mount, mirrored), gap = route.to_base.up, route.mount, self.max_gap_ns
-        mounted = mount != IDENTITY_POSE  # PoseResolver._posed, once for the batch
+        mounted = route.mounted
         out: list[PosedScan] = []
         while pending:
             scan = pending[0]
@@ -582,7 +605,8 @@ class TfPoses(WaitingPoses):
             to_frame = self.tf.plan(base, frame)
             # A static mount is the same at every stamp: posed once per tree version.
             mount = None if to_frame.dynamic else to_planar(to_frame.lookup(0, self.max_gap_ns))
-            route = _TfRoute(self.tf.plan(fixed, base), to_frame, mount)
+            route = _TfRoute(self.tf.plan(fixed, base), to_frame, mount,
+                             mount is not None and mount[0] != IDENTITY_POSE)
         self._routes[frame_id] = (self.tf.version, route)
         return route
 

@@ -363,15 +363,18 @@ def fed_one_by_one(resolver, events):
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(robot_events(), st.sampled_from([None, "odom", "map"]),
        st.sampled_from([50 * MS, 500 * MS]), st.sampled_from([1, 2, 1000]),
-       st.sampled_from([30 * MS, 100 * MS, 2_000 * MS]))
+       st.sampled_from([30 * MS, 100 * MS, 2_000 * MS]),
+       st.sampled_from([(), (("base_link", "laser", True),),
+                        (("base_link", "laser", True), ("odom", "base_link", False))]))
 def test_resolve_loop_and_skipped_releases_equal_the_general_path(events, fixed_frame, gap,
-                                                                  max_pending, wait):
+                                                                  max_pending, wait, edges):
     """``TfPoses.resolve``'s own loop, ``feed`` one event at a time (both skipping the
     releases a sample cannot decide) and the general path (every event through
-    ``PoseResolver.feed``, every sample released): every pose's bits, skip, example and
-    warning the same, and the same TF buffer at the end."""
+    ``PoseResolver.feed``, every sample released), scans waiting for a late static mount
+    the index lists (``log_edges``) or not: every pose's bits, skip, example and warning
+    the same, and the same TF buffer at the end."""
     options = dict(fixed_frame=fixed_frame, max_gap_ns=gap, max_pending=max_pending,
-                   wait_ns=wait)
+                   wait_ns=wait, log_edges=edges)
     looped, fed = pose_resolver("tf", **options), pose_resolver("tf", **options)
     general = GeneralTfPoses(**options)
     expected = posed_of(general, events)
