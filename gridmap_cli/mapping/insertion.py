@@ -43,52 +43,64 @@ class Trajectory:
 
     This is the one thing a build keeps per scan (an hour of 40 Hz scans is 4.6 MB).
     Iterating yields ``(stamp_ns, Pose2D)`` pairs, as the trajectory writer takes them.
+    The newest poses (fewer than :attr:`CHUNK`) wait in two lists, columns of plain
+    floats and ints, and become a chunk when there are :attr:`CHUNK` of them: a pose a
+    scan written into a numpy row one at a time cost a microsecond each.
     """
 
     CHUNK = 4096
 
     def __init__(self) -> None:
-        self._chunks: list[NDArray[np.float64]] = []
+        self._chunks: list[NDArray[np.float64]] = []  # full chunks, (CHUNK, 3)
         self._stamps: list[NDArray[np.int64]] = []
-        self._fill = self.CHUNK
+        self._poses: list[float] = []  # x, y, yaw of the poses after the chunks
+        self._times: list[int] = []  # their stamps
 
     @classmethod
     def from_arrays(cls, stamps: NDArray[np.int64], poses: NDArray[np.float64]) -> Trajectory:
         """The trajectory of ``(N,)`` stamps and ``(N, 3)`` poses (as :meth:`arrays` gives)."""
         trajectory = cls()
-        for start in range(0, len(stamps), cls.CHUNK):
-            count = min(cls.CHUNK, len(stamps) - start)
-            trajectory._chunks.append(np.empty((cls.CHUNK, 3), dtype=np.float64))
-            trajectory._stamps.append(np.empty(cls.CHUNK, dtype=np.int64))
-            trajectory._chunks[-1][:count] = poses[start : start + count]
-            trajectory._stamps[-1][:count] = stamps[start : start + count]
-            trajectory._fill = count
+        full = len(stamps) - len(stamps) % cls.CHUNK
+        for start in range(0, full, cls.CHUNK):
+            trajectory._chunks.append(np.array(poses[start : start + cls.CHUNK],
+                                               dtype=np.float64))
+            trajectory._stamps.append(np.array(stamps[start : start + cls.CHUNK],
+                                               dtype=np.int64))
+        trajectory._poses = np.asarray(poses[full:], dtype=np.float64).reshape(-1).tolist()
+        trajectory._times = np.asarray(stamps[full:], dtype=np.int64).tolist()
         return trajectory
 
     def append(self, stamp_ns: int, pose: Pose2D) -> None:
         """Add one pose."""
-        if self._fill == self.CHUNK:
-            self._chunks.append(np.empty((self.CHUNK, 3), dtype=np.float64))
-            self._stamps.append(np.empty(self.CHUNK, dtype=np.int64))
-            self._fill = 0
-        self._chunks[-1][self._fill] = (pose.x, pose.y, pose.yaw)
-        self._stamps[-1][self._fill] = stamp_ns
-        self._fill += 1
+        times = self._times
+        times.append(stamp_ns)
+        self._poses += (pose.x, pose.y, pose.yaw)
+        if len(times) == self.CHUNK:
+            self._seal()
+
+    def _seal(self) -> None:
+        """The waiting poses as a chunk (what a row written at a time held)."""
+        self._chunks.append(np.array(self._poses, dtype=np.float64).reshape(-1, 3))
+        self._stamps.append(np.array(self._times, dtype=np.int64))
+        self._poses, self._times = [], []
 
     def __len__(self) -> int:
-        return max(0, len(self._chunks) - 1) * self.CHUNK + (self._fill if self._chunks else 0)
+        return len(self._chunks) * self.CHUNK + len(self._times)
+
+    def _tail(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        return (np.array(self._times, dtype=np.int64),
+                np.array(self._poses, dtype=np.float64).reshape(-1, 3))
 
     def arrays(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """``(stamps_ns, poses)``: an ``(N,)`` int64 and an ``(N, 3)`` x, y, yaw array."""
-        n = len(self)
-        if not n:
+        if not len(self):
             return np.empty(0, dtype=np.int64), np.empty((0, 3))
-        return np.concatenate(self._stamps)[:n], np.concatenate(self._chunks)[:n]
+        stamps, poses = self._tail()
+        return np.concatenate([*self._stamps, stamps]), np.concatenate([*self._chunks, poses])
 
     def __iter__(self) -> Iterator[tuple[int, Pose2D]]:
-        for k, (stamps, poses) in enumerate(zip(self._stamps, self._chunks, strict=True)):
-            count = self._fill if k == len(self._chunks) - 1 else self.CHUNK
-            for i in range(count):
+        for stamps, poses in (*zip(self._stamps, self._chunks, strict=True), self._tail()):
+            for i in range(len(stamps)):
                 x, y, yaw = poses[i]
                 yield int(stamps[i]), Pose2D(float(x), float(y), float(yaw))
 
@@ -98,6 +110,9 @@ class Trajectory:
             raise IndexError(index)
         index %= n
         chunk, i = divmod(index, self.CHUNK)
+        if chunk == len(self._chunks):
+            x, y, yaw = self._poses[3 * i : 3 * i + 3]
+            return int(self._times[i]), Pose2D(float(x), float(y), float(yaw))
         x, y, yaw = self._chunks[chunk][i]
         return int(self._stamps[chunk][i]), Pose2D(float(x), float(y), float(yaw))
 
