@@ -60,3 +60,41 @@ def test_records_made_through_their_slots_hold_what_was_given_and_stay_frozen() 
     with pytest.raises(TypeError):
         Pose2D(1.0, 2.0)  # type: ignore[call-arg]
     assert PosedScan(scan, Pose2D(1.0, 0.0, 0.0), Pose2D(0.0, 0.0, 0.0)).mirrored is False
+
+
+def _row_at_a_time(scans, min_range, max_range):
+    """kernel_batch's arrays as it made them before issue 16: written a scan at a time."""
+    from gridmap_cli.core.records import _limit
+
+    n = len(scans)
+    poses, low, high = np.empty((n, 3)), np.empty(n), np.empty(n)
+    for i, posed in enumerate(scans):
+        pose, scan = posed.sensor_pose, posed.scan
+        poses[i] = (pose.x, pose.y, pose.yaw)
+        low[i] = _limit(min_range, scan.range_min, 0.0)
+        high[i] = _limit(max_range, scan.range_max, math.inf)
+    return poses, low, high
+
+
+def test_the_batch_arrays_are_those_written_a_scan_at_a_time() -> None:
+    """Gathered in lists and made arrays once (issue 16): the same float64 bits, for
+    hypothesis-generated poses (NaN, infinities, float32, ints) and limits, empty too."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    value = st.one_of(st.floats(), st.integers(-10**9, 10**9), st.floats(width=32).map(np.float32))
+    limit = st.one_of(st.none(), st.floats(min_value=0.0))
+
+    @settings(max_examples=150, deadline=None)
+    @given(st.lists(st.tuples(value, value, value, st.floats(), st.floats()), max_size=20),
+           limit, limit)
+    def check(rows, min_range, max_range) -> None:
+        scans = [PosedScan(Scan(0, ANGLES, ANGLES, lo, hi), Pose2D(x, y, yaw), Pose2D(0, 0, 0))
+                 for x, y, yaw, lo, hi in rows]
+        batch = kernel_batch(scans, min_range, max_range)
+        got = (batch.poses, batch.range_min, batch.range_max)
+        want = _row_at_a_time(scans, min_range, max_range)
+        assert [(a.dtype, a.shape, a.tobytes()) for a in got] == [
+            (a.dtype, a.shape, a.tobytes()) for a in want]
+
+    check()
