@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from bisect import bisect_left
 from collections import deque
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from typing import TYPE_CHECKING, NamedTuple
 
 from gridmap_cli.core.pose_resolver import (
@@ -331,19 +331,22 @@ class OdomPoses(WaitingPoses):
 
 
 def _usual_base(
-    edges: list[ChainEdge], stamp: int, gap: int
+    edges: list[ChainEdge], stamp: int, gap: int, small: Callable[[Transform3D, Transform3D], bool]
 ) -> Transform3D | tuple[TimeSeries[Transform3D], ...] | None:
     """The pose a chain's edges give at ``stamp`` when every dynamic edge is READY there.
 
     ``edges`` bottom to top as :attr:`ChainPlan.up` holds them. When some edges have no
-    sample at or after ``stamp`` yet and the others are READY: those edges' series (the
-    scan waits for them); None for anything else (before the samples, a gap longer than
-    ``gap``: the general path decides). READY is what :meth:`TimeSeries.status` says, the
-    pose what :meth:`ChainPlan.lookup` gives: the same search, interpolation and
-    composition, in one pass over the edges (once an edge waits, the rest are only
-    checked).
+    sample at or after ``stamp`` yet and the others are READY with samples no further
+    apart than ``gap``: those edges' series (the scan waits for them); None for anything
+    else (before the samples, a gap longer than ``gap`` that ``small`` does not bridge,
+    waiting with a bridged gap: the general path decides). READY is what
+    :meth:`TimeSeries.status` says (a longer gap bridged when ``small`` says the motion
+    across it is small), the pose what :meth:`ChainPlan.lookup` gives: the same search,
+    test, interpolation and composition, in one pass over the edges (once an edge waits,
+    the rest are only checked).
     """
     waits: tuple[TimeSeries[Transform3D], ...] = ()
+    bridged = False
     result: Transform3D | None = None
     for _child, static, series in edges:  # ChainPlan._compose and _edge, READY
         if series is None:
@@ -361,15 +364,21 @@ def _usual_base(
                 edge = series._values[i]
             else:
                 t0, t1 = stamps[i - 1], stamps[i]
+                values = series._values
                 if t1 - t0 > gap:
-                    return None
+                    if not small(values[i - 1], values[i]):
+                        return None
+                    bridged = True
                 if waits:
                     continue
-                values = series._values
                 edge = interpolate(values[i - 1], values[i], (stamp - t0) / (t1 - t0))
         if not waits:
             result = edge if result is None else compose(edge, result)
-    return waits or result
+    if waits:
+        # TfPoses._decides holds that a waiting scan's other edges stay READY whatever
+        # their samples' values: not so across a bridged gap
+        return None if bridged else waits
+    return result
 
 
 class _TfRoute(NamedTuple):
@@ -379,6 +388,7 @@ class _TfRoute(NamedTuple):
     to_frame: ChainPlan  # robot base -> scan frame
     mount: tuple[Pose2D, bool] | None  # planar (mount, mirrored) of a static to_frame
     mounted: bool  # that mount is not the identity: PoseResolver._posed composes it
+    usual: bool  # a static mount, dynamic edges only above the base (TfPoses._release)
 
 
 class TfPoses(WaitingPoses):
@@ -508,7 +518,8 @@ class TfPoses(WaitingPoses):
         The usual scan hangs below a static mount from a base whose path up to the fixed
         frame has dynamic edges only above it (odom -> base_link, map -> odom -> base_link:
         no inverse), and its stamp lies on or between two samples of each of them no
-        further apart than ``max_gap_ns``: READY, and posed with the general path's own
+        further apart than ``max_gap_ns`` (or further, the motion across them small):
+        READY, and posed with the general path's own
         operations (the same search, interpolation, composition and projection,
         :func:`_usual_base`). The scans at the head of the queue that are usual are posed
         here in one loop; a usual scan waiting for samples stops it as the general release
@@ -522,17 +533,17 @@ class TfPoses(WaitingPoses):
             return super()._release(final)
         frame_id = pending[0].frame_id
         route = self._tf_route(frame_id)
-        if (route is None or route.mount is None or route.to_base.down
-                or not route.to_base.dynamic):
+        if route is None or not route.usual:
             return super()._release(final)
+        assert route.mount is not None
         edges, (mount, mirrored), gap = route.to_base.up, route.mount, self.max_gap_ns
-        mounted = route.mounted
+        mounted, small = route.mounted, self.tf._small
         out: list[PosedScan] = []
         while pending:
             scan = pending[0]
             if scan.frame_id != frame_id:
                 break
-            base = _usual_base(edges, scan.stamp_ns, gap)
+            base = _usual_base(edges, scan.stamp_ns, gap, small)
             if base is None:
                 break
             if isinstance(base, tuple):  # WAIT: decided here unless forced
@@ -605,8 +616,10 @@ class TfPoses(WaitingPoses):
             to_frame = self.tf.plan(base, frame)
             # A static mount is the same at every stamp: posed once per tree version.
             mount = None if to_frame.dynamic else to_planar(to_frame.lookup(0, self.max_gap_ns))
-            route = _TfRoute(self.tf.plan(fixed, base), to_frame, mount,
-                             mount is not None and mount[0] != IDENTITY_POSE)
+            to_base = self.tf.plan(fixed, base)
+            route = _TfRoute(to_base, to_frame, mount,
+                             mount is not None and mount[0] != IDENTITY_POSE,
+                             mount is not None and not to_base.down and bool(to_base.dynamic))
         self._routes[frame_id] = (self.tf.version, route)
         return route
 

@@ -261,10 +261,12 @@ def test_a_known_edge_still_gets_its_quaternion_normalised():
 
 
 @st.composite
-def robot_events(draw):
+def robot_events(draw, creeping: bool = False):
     """A robot's stream: a static mount (sometimes late or re-sent), odometry and a map
     correction on dynamic edges (map -> odom -> base_link) at varying rates (gaps, repeats,
-    late samples, a re-parenting), scans between."""
+    late samples, a re-parenting), scans between. ``creeping``: a sample often moves by
+    less than the default gap motion from the one before (long gaps bridged)."""
+    last = Pose2D(0.0, 0.0, 0.0)
     out: list[TransformStamped | Scan] = []
     stamp = draw(st.integers(0, 10**12))
     mount = Transform3D((0.1, 0.0, 0.2), from_planar(Pose2D(0.0, 0.0, 0.5)).rotation)
@@ -285,6 +287,10 @@ def robot_events(draw):
         at = stamp - draw(st.sampled_from([0, 0, 0, 0, 5 * MS]))
         pose = Pose2D(draw(st.floats(-5, 5)), draw(st.floats(-5, 5)),
                       draw(st.floats(-math.pi, math.pi)))
+        if creeping and draw(st.integers(0, 3)):
+            step = draw(st.sampled_from([0.0, 0.01, 0.05, 0.2]))
+            pose = Pose2D(last.x + step, last.y, last.yaw + step)
+        last = pose
         parent, child = draw(st.sampled_from([("odom", "base_link")] * 8 + [
             ("map", "odom")] * 4 + [("/odom", "base_link"), ("map", "base_link")]))
         out.append(TransformStamped(at, parent, child, from_planar(pose),
@@ -361,7 +367,7 @@ def fed_one_by_one(resolver, events):
 
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(robot_events(), st.sampled_from([None, "odom", "map"]),
+@given(st.booleans().flatmap(robot_events), st.sampled_from([None, "odom", "map"]),
        st.sampled_from([50 * MS, 500 * MS]), st.sampled_from([1, 2, 1000]),
        st.sampled_from([30 * MS, 100 * MS, 2_000 * MS]),
        st.sampled_from([(), (("base_link", "laser", True),),
@@ -371,7 +377,8 @@ def test_resolve_loop_and_skipped_releases_equal_the_general_path(events, fixed_
     """``TfPoses.resolve``'s own loop, ``feed`` one event at a time (both skipping the
     releases a sample cannot decide) and the general path (every event through
     ``PoseResolver.feed``, every sample released), scans waiting for a late static mount
-    the index lists (``log_edges``) or not: every pose's bits, skip, example and warning
+    the index lists (``log_edges``) or not, long gaps bridged by small motion (the batch
+    release poses such scans too) or not: every pose's bits, skip, example and warning
     the same, and the same TF buffer at the end."""
     options = dict(fixed_frame=fixed_frame, max_gap_ns=gap, max_pending=max_pending,
                    wait_ns=wait, log_edges=edges)
@@ -422,3 +429,26 @@ def test_a_sample_on_an_edge_the_waiting_scan_does_not_wait_for_releases_nothing
     assert [where for where, *_ in posed[0]] == [f"scan {i}" for i in range(20)]
     odd = posed[0][1]  # 100 ms: halfway between map -> odom at 0 (y 0) and 200 ms (y 0.04)
     assert odd[1][:2] == pose_bits(Pose2D(0.2, 0.02, 0.0))[:2]
+
+
+def test_a_long_gap_the_robot_barely_moved_across_is_bridged_in_the_batch():
+    """Odometry every 2 s (longer than the 0.5 s gap), 0.05 m a sample (less than the
+    0.1 m gap motion): each scan 1 s after a sample is READY by the small motion, and the
+    batch loop poses it (none one by one) at x = 0.025 past the sample, as the general
+    path does."""
+    resolver = CountingTfPoses()
+    mount = Transform3D((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+    events: list[TransformStamped | Scan] = [
+        TransformStamped(0, "base_link", "laser", mount, static=True)]
+    for k in range(6):
+        events.append(TransformStamped(k * 2_000 * MS, "odom", "base_link",
+                                       Transform3D((k * 0.05, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))))
+        if k < 5:
+            events.append(Scan(k * 2_000 * MS + 1_000 * MS, np.zeros(1), np.ones(1),
+                               frame_id="laser", where=f"scan {k}"))
+    posed = posed_of(resolver, events)
+    assert resolver.resolved_one_by_one == 0
+    assert posed == posed_of(GeneralTfPoses(), events)
+    assert [where for where, *_ in posed[0]] == [f"scan {k}" for k in range(5)]
+    for k, (_where, sensor, _base, _mirrored) in enumerate(posed[0]):
+        assert math.isclose(np.frombuffer(sensor[0])[0], k * 0.05 + 0.025, abs_tol=1e-12)
