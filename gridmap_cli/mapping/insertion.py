@@ -164,6 +164,22 @@ class _InlineExecutor:
         """Nothing runs in the background."""
 
 
+def shared_angles(angles: list[NDArray[np.float64]], ranges: list[NDArray[np.float64]],
+                  ) -> NDArray[np.float64] | None:
+    """The one angles array a batch's scans share (each ``ranges`` row its length), or None.
+
+    A log's scans of one topic mostly share one angles array (the readers make it once),
+    and ``OccupancyGrid.insert_scans`` flattens a shared one with one ``np.tile``, not a
+    concatenation of ``N`` arrays each checked and reshaped: the same beams.
+    """
+    first = angles[0] if angles else None
+    if first is None or first.ndim != 1 or not all(a is first for a in angles):
+        return None
+    if not all(r.shape == first.shape for r in ranges):
+        return None
+    return first
+
+
 def stacked(angles: list[NDArray[np.float64]], ranges: list[NDArray[np.float64]],
             ) -> tuple[Any, Any]:
     """A batch's angles and ranges as one array each, when its scans share one angles array.
@@ -175,10 +191,8 @@ def stacked(angles: list[NDArray[np.float64]], ranges: list[NDArray[np.float64]]
     so the map is the same. Scans with angles of their own (several topics in one batch,
     lengths that differ) keep the lists.
     """
-    first = angles[0] if angles else None
-    if first is None or first.ndim != 1 or not all(a is first for a in angles):
-        return angles, ranges
-    if not all(r.shape == first.shape for r in ranges):
+    first = shared_angles(angles, ranges)
+    if first is None:
         return angles, ranges
     return first, np.stack(ranges)
 
@@ -274,9 +288,14 @@ class BatchInserter:
         n = len(batch)
         arrays = kernel_batch(batch, self.settings.min_range, self.settings.max_range)
         size = sum(r.nbytes for r in arrays.ranges)
-        angles, ranges = arrays.angles, arrays.ranges
+        angles: Any = arrays.angles
+        ranges: Any = arrays.ranges
         if self.helper is not None:
             angles, ranges = stacked(angles, ranges)
+        else:  # in this process: no copy to send, the shared angles flattened at once
+            angles = shared_angles(angles, ranges)
+            if angles is None:
+                angles = arrays.angles
         while self.in_flight and (
             len(self.in_flight) >= self.max_in_flight
             or self.in_flight_bytes + size > self.MAX_IN_FLIGHT_BYTES

@@ -108,3 +108,42 @@ def test_the_inline_kernel_runs_each_full_batch_in_the_callers_thread() -> None:
     finally:
         inserter.close()
     assert inserter.stats.scans_used == BATCH_SCANS
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_scans_sharing_one_angles_array_reach_the_grid_as_that_array(shared: bool) -> None:
+    """In this process a batch whose scans share one angles array passes that array once
+    (``insert_scans`` tiles it) and keeps the ranges' list; scans with angles of their own,
+    or a mirrored one (its angles negated, a new array), pass the list. Either way the
+    grid's log-odds are those of ``insert_posed_scans`` of the same scans, bit for bit."""
+    angles = np.linspace(-1.0, 1.0, 7)
+    scans = []
+    for i in range(5):
+        own = angles if shared else angles.copy()
+        pose = Pose2D(0.1 * i, 0.05, 0.3 * i)
+        scans.append(PosedScan(Scan(i, own, np.linspace(0.5, 2.0, 7) + i * 0.1), pose, pose,
+                               mirrored=not shared and i == 3))
+    grid = OccupancyGrid.from_origin(60, 60, 0.1, (-3.0, -3.0))
+    reference = OccupancyGrid.from_origin(60, 60, 0.1, (-3.0, -3.0))
+    reference.insert_posed_scans(scans)
+    given: list[object] = []
+    insert = grid.insert_scans
+
+    def recording(poses, angles, ranges, **kwargs):
+        given.append(angles)
+        return insert(poses, angles, ranges, **kwargs)
+
+    grid.insert_scans = recording  # type: ignore[method-assign]
+    inserter = BatchInserter(lambda: grid, {"": grid.model}, ModelSettings(), None, "inline")
+    try:
+        for posed in scans:
+            inserter.add(posed)
+        inserter.finish()
+    finally:
+        inserter.close()
+    assert len(given) == 1
+    if shared:
+        assert given[0] is angles
+    else:
+        assert isinstance(given[0], list) and len(given[0]) == 5
+    assert grid.log_odds.tobytes() == reference.log_odds.tobytes()
