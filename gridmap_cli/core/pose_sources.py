@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from bisect import bisect_left
 from collections import deque
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from typing import TYPE_CHECKING, NamedTuple
 
 from gridmap_cli.core.pose_resolver import (
@@ -49,6 +49,7 @@ from gridmap_cli.core.tf_buffer import (
     ChainEdge,
     ChainPlan,
     TfLookupError,
+    TimeSeries,
     frame_name,
 )
 from gridmap_cli.core.transform3d import compose, interpolate, normalize, to_planar
@@ -329,43 +330,54 @@ class OdomPoses(WaitingPoses):
             self._series.prune(min(horizon, self._now) - self.window_ns)
 
 
-def _usual_base(edges: list[ChainEdge], stamp: int, gap: int) -> Transform3D | str | None:
+def _usual_base(
+    edges: list[ChainEdge], stamp: int, gap: int, small: Callable[[Transform3D, Transform3D], bool]
+) -> Transform3D | tuple[TimeSeries[Transform3D], ...] | None:
     """The pose a chain's edges give at ``stamp`` when every dynamic edge is READY there.
 
-    ``edges`` bottom to top as :attr:`ChainPlan.up` holds them. :data:`WAIT` when some
-    edge has no sample at or after ``stamp`` yet and the others are READY; None for
-    anything else (before the samples, a gap longer than ``gap``: the general path
-    decides). READY is what :meth:`TimeSeries.status` says, the pose what
-    :meth:`ChainPlan.lookup` gives: the same search, interpolation and composition.
+    ``edges`` bottom to top as :attr:`ChainPlan.up` holds them. When some edges have no
+    sample at or after ``stamp`` yet and the others are READY with samples no further
+    apart than ``gap``: those edges' series (the scan waits for them); None for anything
+    else (before the samples, a gap longer than ``gap`` that ``small`` does not bridge,
+    waiting with a bridged gap: the general path decides). READY is what
+    :meth:`TimeSeries.status` says (a longer gap bridged when ``small`` says the motion
+    across it is small), the pose what :meth:`ChainPlan.lookup` gives: the same search,
+    test, interpolation and composition, in one pass over the edges (once an edge waits,
+    the rest are only checked).
     """
-    waits = False
-    for _child, _static, series in edges:
-        if series is not None:
+    waits: tuple[TimeSeries[Transform3D], ...] = ()
+    bridged = False
+    result: Transform3D | None = None
+    for _child, static, series in edges:  # ChainPlan._compose and _edge, READY
+        if series is None:
+            assert static is not None
+            edge = static
+        else:
             stamps = series._stamps
             if not stamps or stamp < stamps[0]:
                 return None
             if stamp > stamps[-1]:
-                waits = True
+                waits += (series,)
                 continue
             i = bisect_left(stamps, stamp)
-            if stamps[i] != stamp and stamps[i] - stamps[i - 1] > gap:
-                return None
-    if waits:
-        return WAIT
-    result: Transform3D | None = None
-    for _child, static, series in edges:  # ChainPlan._compose and _edge, READY
-        if static is not None:
-            edge = static
-        else:
-            assert series is not None
-            stamps, values = series._stamps, series._values
-            i = bisect_left(stamps, stamp)
             if stamps[i] == stamp:
-                edge = values[i]
+                edge = series._values[i]
             else:
                 t0, t1 = stamps[i - 1], stamps[i]
+                values = series._values
+                if t1 - t0 > gap:
+                    if not small(values[i - 1], values[i]):
+                        return None
+                    bridged = True
+                if waits:
+                    continue
                 edge = interpolate(values[i - 1], values[i], (stamp - t0) / (t1 - t0))
-        result = edge if result is None else compose(edge, result)
+        if not waits:
+            result = edge if result is None else compose(edge, result)
+    if waits:
+        # TfPoses._decides holds that a waiting scan's other edges stay READY whatever
+        # their samples' values: not so across a bridged gap
+        return None if bridged else waits
     return result
 
 
@@ -375,6 +387,8 @@ class _TfRoute(NamedTuple):
     to_base: ChainPlan  # fixed frame -> robot base
     to_frame: ChainPlan  # robot base -> scan frame
     mount: tuple[Pose2D, bool] | None  # planar (mount, mirrored) of a static to_frame
+    mounted: bool  # that mount is not the identity: PoseResolver._posed composes it
+    usual: bool  # a static mount, dynamic edges only above the base (TfPoses._release)
 
 
 class TfPoses(WaitingPoses):
@@ -387,13 +401,16 @@ class TfPoses(WaitingPoses):
         super().__init__(**options)
         self.fixed_frame = frame_name(fixed_frame) if fixed_frame else None
         self._routes: dict[str, tuple[int, _TfRoute | None]] = {}
+        # the edges the first waiting scan waits for, as the last release found (or none)
+        self._waits_for: tuple[TimeSeries[Transform3D], ...] = ()
 
     def feed(self, event: LogEvent) -> list[PosedScan]:
         """:meth:`PoseResolver.feed`, a sample on a known dynamic edge in fewer calls.
 
         A sample on a dynamic edge met before, at the same tree version, goes straight to
         its series (:meth:`TfBuffer.add`'s own fast path, which changes no version) and to
-        the release; everything else as there.
+        the release when it can decide the first waiting scan (:meth:`_decides`);
+        everything else as there.
         """
         if type(event) is TransformStamped and not event.static:
             tf = self.tf
@@ -405,11 +422,81 @@ class TfPoses(WaitingPoses):
                 tf._add_sample(event, known[1])
                 if self._maybe_after:
                     self._sample_arrived(stamp)
-                pending = self._pending
-                if not pending or stamp < pending[0].stamp_ns:
-                    return []  # as _transform: nothing changes for the waiting scans
+                if not self._decides(stamp, known[1]):
+                    return []
                 return self._release(final=False)
         return super().feed(event)
+
+    def resolve(self, events: Iterable[LogEvent]) -> Iterator[PosedScan]:
+        """:meth:`PoseResolver.resolve`, :meth:`feed`'s known-edge path in the loop itself.
+
+        The same steps as :meth:`feed` takes for each event, without a call for a sample on
+        a known dynamic edge (two thirds of a robot's events) and for a scan whose static
+        mounts are known (to the release); the others go to :meth:`feed`.
+        """
+        tf, feed, decides, release = self.tf, self.feed, self._decides, self._release
+        edge_series, add_sample = tf._edge_series, tf._add_sample
+        awaiting, pending = self._awaiting, self._pending
+        for event in events:
+            if type(event) is TransformStamped and not event.static:
+                known = edge_series.get((event.parent, event.child))
+                if known is not None and known[0] == tf.version:
+                    stamp = event.stamp_ns
+                    if self._now is None or stamp > self._now:
+                        self._now = stamp
+                    add_sample(event, known[1])
+                    if self._maybe_after:
+                        self._sample_arrived(stamp)
+                    if decides(stamp, known[1]):
+                        yield from release(final=False)
+                    continue
+            elif type(event) is Scan and not self._held:
+                # PoseResolver.feed and WaitingPoses._scan for a scan whose mounts are known
+                if self.waits_for_mounts:
+                    cached = awaiting.get(event.frame_id)
+                    missing = (cached[1] if cached is not None and cached[0] == tf.version
+                               else self._missing_mount(event.frame_id))
+                    if missing:
+                        yield from feed(event)
+                        continue
+                stamp = event.stamp_ns
+                if self._now is None or stamp > self._now:
+                    self._now = stamp
+                self.scans += 1
+                pending.append(event)
+                if len(pending) > self.max_pending_seen:
+                    self.max_pending_seen = len(pending)
+                posed = release(final=False)
+                if posed:
+                    yield from posed
+                continue
+            posed = feed(event)
+            if posed:
+                yield from posed
+        yield from self.finish()
+
+    def _decides(self, stamp: int, series: TimeSeries[Transform3D]) -> bool:
+        """Whether a sample at ``stamp`` on a known edge's ``series`` can decide a waiting scan.
+
+        Not when nothing waits, or the sample is older than the first waiting scan (which
+        waits for a sample at or after its stamp, or for the stream to move past it; later
+        scans wait behind it). Nor when the first waiting scan is a usual one waiting for
+        other edges' samples (:attr:`_waits_for`, the batch release's last word, kept until
+        the next release) and the stream has not moved ``wait_ns`` past it: its other
+        edges were READY with a short gap, and a sample on one of them, at or after its
+        stamp, leaves them so (it comes after the bracket, or inside it, or replaces one
+        of its samples, whose values the short gap's READY does not look at), so the
+        release would find it waiting for the same edges. The queue's length is what the
+        release found, not over ``max_pending``.
+        """
+        pending = self._pending
+        if not pending or stamp < pending[0].stamp_ns:
+            return False
+        waits = self._waits_for
+        if not waits or series in waits:
+            return True
+        assert self._now is not None
+        return self._now > pending[0].stamp_ns + self.wait_ns
 
     def _transform(self, event: TransformStamped) -> bool:
         version = self.tf.version
@@ -431,37 +518,45 @@ class TfPoses(WaitingPoses):
         The usual scan hangs below a static mount from a base whose path up to the fixed
         frame has dynamic edges only above it (odom -> base_link, map -> odom -> base_link:
         no inverse), and its stamp lies on or between two samples of each of them no
-        further apart than ``max_gap_ns``: READY, and posed with the general path's own
+        further apart than ``max_gap_ns`` (or further, the motion across them small):
+        READY, and posed with the general path's own
         operations (the same search, interpolation, composition and projection,
         :func:`_usual_base`). The scans at the head of the queue that are usual are posed
         here in one loop; a usual scan waiting for samples stops it as the general release
-        does (unless forced); the first other one (forced, in a gap, before the samples,
+        does (unless forced), and the edges it waits for are kept (:attr:`_waits_for`,
+        :meth:`_decides`); the first other one (forced, in a gap, before the samples,
         another frame) and all after it go through the general release.
         """
+        self._waits_for = ()
         pending = self._pending
         if final or not pending:
             return super()._release(final)
         frame_id = pending[0].frame_id
         route = self._tf_route(frame_id)
-        if (route is None or route.mount is None or route.to_base.down
-                or not route.to_base.dynamic):
+        if route is None or not route.usual:
             return super()._release(final)
+        assert route.mount is not None
         edges, (mount, mirrored), gap = route.to_base.up, route.mount, self.max_gap_ns
+        mounted, small = route.mounted, self.tf._small
         out: list[PosedScan] = []
         while pending:
             scan = pending[0]
             if scan.frame_id != frame_id:
                 break
-            base = _usual_base(edges, scan.stamp_ns, gap)
+            base = _usual_base(edges, scan.stamp_ns, gap, small)
             if base is None:
                 break
-            if isinstance(base, str):  # WAIT: decided here unless forced
+            if isinstance(base, tuple):  # WAIT: decided here unless forced
                 assert self._now is not None
                 if len(pending) > self.max_pending or self._now > scan.stamp_ns + self.wait_ns:
                     break
+                self._waits_for = base
                 return out  # (TfPoses' _released has nothing to drop)
             pending.popleft()
-            out.append(self._posed(scan, to_planar(base)[0], mount, mirrored))
+            planar = to_planar(base)[0]
+            self.posed += 1
+            out.append(PosedScan(scan, planar.compose(mount) if mounted else planar, planar,
+                                 mirrored))
         return out + super()._release(final) if pending else out
 
     def _state(self, scan: Scan, final: bool) -> str:
@@ -521,7 +616,10 @@ class TfPoses(WaitingPoses):
             to_frame = self.tf.plan(base, frame)
             # A static mount is the same at every stamp: posed once per tree version.
             mount = None if to_frame.dynamic else to_planar(to_frame.lookup(0, self.max_gap_ns))
-            route = _TfRoute(self.tf.plan(fixed, base), to_frame, mount)
+            to_base = self.tf.plan(fixed, base)
+            route = _TfRoute(to_base, to_frame, mount,
+                             mount is not None and mount[0] != IDENTITY_POSE,
+                             mount is not None and not to_base.down and bool(to_base.dynamic))
         self._routes[frame_id] = (self.tf.version, route)
         return route
 
