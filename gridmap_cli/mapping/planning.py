@@ -57,10 +57,7 @@ def scan_filter(
 
     window = window or TimeWindow()
     if window.start_ns is None and window.end_ns is None:
-        for event in events:
-            if isinstance(event, Scan):
-                stats.scans_read += 1
-            yield event
+        yield from _read_ahead(events, stats, Scan)
         return
     offset: int | None = None if window.relative else 0
     first = last = None
@@ -80,6 +77,44 @@ def scan_filter(
                 stats.skip("outside_time_window")
                 continue
         yield event
+
+
+READ_AHEAD = 128
+"""Events :func:`scan_filter` takes from the reader at a time before passing them on."""
+
+
+def _read_ahead(
+    events: Iterable[LogEvent], stats: BuildStats, scan: type,
+) -> Iterator[LogEvent]:
+    """Pass ``events`` on :data:`READ_AHEAD` at a time, counting the scans (``scan``) read.
+
+    The same events in the same order: the reader runs ahead of the consumer (the pose
+    resolver) by at most that many, so each runs its own code a hundred events at a time
+    instead of the two (and the reader's chain of generators) taking turns event by
+    event. On the fleet's logs D (read, poses, batching) takes 10-15 % less CPU with it
+    (issue 16; 64-512 all do, 128 best; see benchmarks/README.md). An error of the reader
+    reaches the consumer after the events read before it, as it did; the reader's own
+    counts (progress, bad records) are ahead by as many. The first events pass at once
+    (1, 2, 4, ... at a time up to :data:`READ_AHEAD`): a log's first scans stream out as
+    early as they did.
+    """
+    ahead: list[LogEvent] = []
+    append = ahead.append
+    size = 1
+    try:
+        for event in events:
+            append(event)
+            if len(ahead) == size:
+                stats.scans_read += sum(isinstance(e, scan) for e in ahead)
+                yield from ahead
+                ahead.clear()
+                size = min(2 * size, READ_AHEAD)
+    except Exception:
+        stats.scans_read += sum(isinstance(e, scan) for e in ahead)
+        yield from ahead
+        raise
+    stats.scans_read += sum(isinstance(e, scan) for e in ahead)
+    yield from ahead
 
 
 class TrajectoryFile:
