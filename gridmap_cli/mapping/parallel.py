@@ -23,7 +23,9 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing
+import queue
 import sys
+import threading
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -59,6 +61,10 @@ as the number of connected workers changes (``parts_total`` 0: not planned yet).
 PART_ERROR_TOPIC = "gridmap-part-error"
 """Dask event topic of a part's unexpected error, ``{"key", "error"}`` (see
 :func:`_run_telling_errors`)."""
+PART_DONE_TOPIC = "gridmap-part-done"
+"""Dask event topic of a part done on its worker, ``{"key", "scans", "failure"}``: the
+build's progress and a part's bad input as soon as it ends, before its grid is fetched
+(see :func:`_run_telling_errors`)."""
 RERUN_REASONS = {"worker_died": "because their worker died", "error": "after an error"}
 """Why Dask runs a part again: the keys of ``parts_run_again_because``, and their words."""
 
@@ -299,27 +305,76 @@ class _Reruns:
 
 def _run_telling_errors(run: Callable[[Part, BuildJob], PartResult], part: Part,
                         job: BuildJob) -> PartResult:
-    """``run(part, job)`` on a Dask worker, telling the scheduler of an unexpected error.
+    """``run(part, job)`` on a Dask worker, telling the build as it ends.
 
     Bad input comes back as the result's ``failure``; any other error is raised, and Dask
     runs the part again once: a :data:`PART_ERROR_TOPIC` event first, so that the
-    build's summary counts it. ``run`` is :func:`~gridmap_cli.mapping.parts.run_part` (a
-    test may give another).
+    build's summary counts it. A part done sends a :data:`PART_DONE_TOPIC` event (its
+    scans, its failure), which the build's progress counts: an event costs the build's
+    process and the worker less than a task of its own that reads the result. ``run`` is
+    :func:`~gridmap_cli.mapping.parts.run_part` (a test may give another).
     """
-    try:
-        return run(part, job)
-    except Exception as err:
-        from distributed import get_worker
+    from distributed import get_worker
 
+    try:
+        result = run(part, job)
+    except Exception as err:
         worker = get_worker()
         worker.log_event(PART_ERROR_TOPIC, {"key": str(worker.get_current_task()),
                                             "error": f"{type(err).__name__}: {str(err)[:200]}"})
         raise
+    worker = get_worker()
+    worker.log_event(PART_DONE_TOPIC, {
+        "key": str(worker.get_current_task()), "scans": result.stats.scans_used,
+        "failure": None if result.failure is None else list(result.failure)})
+    return result
 
 
-def _scans_or_failure(result: PartResult) -> tuple[int, tuple[str, str] | None]:
-    """What the client needs of a finished part for progress, without its grid."""
-    return result.stats.scans_used, result.failure
+class _PartsDone:
+    """The parts done on the workers, from their :data:`PART_DONE_TOPIC` events.
+
+    Each event (handled on the client's event loop) wakes the build (``wake``);
+    :meth:`take` gives the parts not yet counted, each once (a part run again after its
+    worker died may tell twice; a part fetched before its event came is counted then).
+    """
+
+    def __init__(self, client: Client, keys: Sequence[str], wake: threading.Event) -> None:
+        self.client, self.keys, self.wake = client, set(keys), wake
+        self.told: queue.SimpleQueue[tuple[str, int, tuple[str, str] | None]] = \
+            queue.SimpleQueue()
+        self.counted: set[str] = set()
+
+    def __enter__(self) -> _PartsDone:
+        self.client.subscribe_topic(PART_DONE_TOPIC, self._on_done)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.client.unsubscribe_topic(PART_DONE_TOPIC)
+
+    def _on_done(self, event: tuple[float, Any]) -> None:
+        msg = event[1]
+        if isinstance(msg, dict) and msg.get("key") in self.keys:
+            failure = msg.get("failure")
+            self.told.put((msg["key"], int(msg["scans"]),
+                           None if failure is None else (str(failure[0]), str(failure[1]))))
+            self.wake.set()
+
+    def take(self) -> list[tuple[str, int, tuple[str, str] | None]]:
+        """The parts told done since the last call and not counted: key, scans, failure."""
+        new = []
+        with contextlib.suppress(queue.Empty):
+            while True:
+                key, scans, failure = self.told.get_nowait()
+                if self.count(key):
+                    new.append((key, scans, failure))
+        return new
+
+    def count(self, key: str) -> bool:
+        """Count the part of ``key`` done; whether it was not counted before."""
+        if key in self.counted:
+            return False
+        self.counted.add(key)
+        return True
 
 
 def _run_dask(client: Client, parts: list[Part], job: BuildJob,
@@ -331,47 +386,41 @@ def _run_dask(client: Client, parts: list[Part], job: BuildJob,
     result it composes, and a worker no more than the part it runs, plus a result done
     before those ahead of it, until their turn. (A tree of combines on the workers kept
     every result until its neighbour's was done, and moved them from worker to worker.)
-    Progress and bad input come from a small probe of each result, as soon as it is done.
+    Progress and bad input come from each part's :data:`PART_DONE_TOPIC` event, as soon
+    as it is done. The parts go to the scheduler in one graph (``Client.map``).
     """
-    import asyncio
-
-    from distributed import wait
-
     from gridmap_cli.mapping.parts import run_part
 
+    count = len(parts)
     keys = [f"gridmap-part-{part.index}-{time.time_ns()}" for part in parts]
-    with _Reruns(client, keys) as reruns:
-        futures: list[Any] = [
-            client.submit(_run_telling_errors, run_part, part, job, pure=False, retries=1,
-                          key=key)
-            for part, key in zip(parts, keys, strict=True)
-        ]
-        pending = {client.submit(_scans_or_failure, future, pure=False): index
-                   for index, future in enumerate(futures)}
+    wake = threading.Event()
+    with _Reruns(client, keys) as reruns, _PartsDone(client, keys, wake) as told:
+        futures: list[Any] = client.map(_run_telling_errors, [run_part] * count, parts,
+                                        [job] * count, key=keys, pure=False, retries=1)
+        for future in futures:
+            future.add_done_callback(lambda _future: wake.set())
         total: PartResult | None = None
-        probed: set[int] = set()
         composed = done = scans = 0
+        polled, workers = -float("inf"), 0
         # On an error nothing is cancelled: closing the client (see _cluster) releases every
         # part. Cancelling them first raced with that release in the scheduler, which printed
         # an AssertionError traceback under the build's one-line error.
-        while composed < len(parts):
-            finished: set[Any] = set()
-            # none finished in POLL_S: are there still workers?
-            with contextlib.suppress(asyncio.TimeoutError):
-                if pending:
-                    finished = wait(list(pending), timeout=POLL_S,
-                                    return_when="FIRST_COMPLETED").done
-            workers = watch.poll(done, len(parts), scans)
-            for probe in sorted(finished, key=pending.__getitem__):
-                index = pending.pop(probe)
-                used, failure = _fetch(probe, parts[index])
+        while composed < count:
+            wake.wait(POLL_S)  # a part told done or a future finished; else: still workers?
+            wake.clear()
+            if time.monotonic() - polled >= POLL_S:
+                workers, polled = watch.poll(done, count, scans), time.monotonic()
+            for _key, used, failure in told.take():
                 if failure is not None:
                     raise_failure(PartResult(failure=failure))
-                probed.add(index)
                 done, scans = done + 1, scans + used
-                watch.report(done, len(parts), scans, workers)
-            while composed in probed:
+                watch.report(done, count, scans, workers)
+            while composed < count and futures[composed].done():
                 later = _fetch(futures[composed], parts[composed])
+                raise_failure(later)
+                if told.count(keys[composed]):  # its event not come (yet)
+                    done, scans = done + 1, scans + later.stats.scans_used
+                    watch.report(done, count, scans, workers)
                 futures[composed].release()
                 futures[composed] = None
                 total = later if total is None else combine(total, later, in_place=True)
@@ -404,6 +453,9 @@ LOCAL_CLUSTER_CONFIG: dict[str, object] = {
     "distributed.admin.system-monitor.interval": "10s",  # CPU/memory/network samples
     "distributed.admin.tick.interval": "2s",  # the event loops' blocked-loop check
     "distributed.client.scheduler-info-interval": "30s",  # the client's copy of the workers
+    # the parts queue at the scheduler (worker-saturation 1.0) and go to the first free
+    # worker: there is nothing to steal, and stealing's bookkeeping runs on every task
+    "distributed.scheduler.work-stealing": False,
 }
 """Dask settings of a local cluster; its workers' statistical profiler (a stack sample
 every 10 ms) is off too, unless the dashboard, which shows it, is asked for.

@@ -647,7 +647,8 @@ def recording(earlier, later, **kw):
     return real_combine(earlier, later, **kw)
 def fetch(future, part):
     out = real_fetch(future, part)
-    fetched.append(["result" if isinstance(out, parts.PartResult) else "probe", part.index])
+    fetched.append(["result" if isinstance(out, parts.PartResult) else type(out).__name__,
+                    part.index])
     return out
 def release(name):
     import multiprocessing
@@ -656,7 +657,9 @@ def release(name):
     return released[-1][1]
 parts.run_part, parallel.combine, parallel._fetch = slow_first, recording, fetch
 memory.release_library_pages = release
-result = parallel.build_parallel(sys.argv[1:], workers=2)
+def progress(done, total, scans, workers):
+    fetched.append(["progress", done])
+result = parallel.build_parallel(sys.argv[1:], workers=2, on_parts=progress)
 print(json.dumps({"combined_in": combined_in, "me": os.getpid(), "parts": result.parts,
                   "fetched": fetched, "released": released,
                   "origin": list(result.map.origin), "shape": list(result.map.log_odds.shape),
@@ -691,13 +694,18 @@ def test_results_are_composed_in_the_build_in_part_order_as_they_come(slow_first
 
 
 def test_a_result_done_early_is_fetched_only_when_the_parts_ahead_are(slow_first_build) -> None:
-    # parts 1 and 2 end while part 0 sleeps: their probes come first, their grids after 0's
+    # parts 1 and 2 end while part 0 sleeps: they count as done at once (their workers
+    # tell, with an event), their grids are fetched after 0's
     fetched = [tuple(event) for event in slow_first_build["fetched"]]
-    assert sorted(fetched) == sorted([(kind, i) for kind in ("probe", "result")
-                                      for i in range(3)])
-    assert [i for kind, i in fetched if kind == "result"] == [0, 1, 2]
-    assert fetched.index(("probe", 1)) < fetched.index(("result", 0))
-    assert fetched.index(("probe", 0)) < fetched.index(("result", 0))
+    progress = [i for kind, i in fetched if kind == "progress"]
+    assert [n for i, n in enumerate(progress) if not i or progress[i - 1] != n] == [0, 1, 2, 3]
+    assert fetched.index(("progress", 2)) < fetched.index(("result", 0))
+
+
+def test_the_build_fetches_the_parts_results_and_nothing_else(slow_first_build) -> None:
+    # no task of its own for a part's progress (its worker tells it with an event)
+    fetched = [tuple(event) for event in slow_first_build["fetched"] if event[0] != "progress"]
+    assert fetched == [("result", 0), ("result", 1), ("result", 2)]
 
 
 def test_a_local_cluster_s_build_gives_back_llvm_s_pages(slow_first_build) -> None:
