@@ -414,7 +414,9 @@ def where_child(fleet_dir: Path, workers: int) -> None:
     seen: dict[str, object] = {}
 
     def entered(self):
-        import distributed  # noqa: F401  (timed apart from the cluster's start)
+        from gridmap_cli.mapping.dask_import import import_distributed
+
+        import_distributed()  # timed apart from the cluster's start
 
         mark("distributed imported")
         client = enter(self)

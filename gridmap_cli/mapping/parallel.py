@@ -510,9 +510,11 @@ class _cluster:
         self.local: LocalCluster | None = None
 
     def __enter__(self) -> Client:
+        from gridmap_cli.mapping.dask_import import import_distributed
+
         try:
+            distributed = import_distributed()
             import dask
-            import distributed
         except ImportError:
             raise ParameterError(INSTALL_HINT) from None
         logging.getLogger("distributed").setLevel(logging.ERROR)
