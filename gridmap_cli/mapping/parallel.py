@@ -456,6 +456,8 @@ LOCAL_CLUSTER_CONFIG: dict[str, object] = {
     # the parts queue at the scheduler (worker-saturation 1.0) and go to the first free
     # worker: there is nothing to steal, and stealing's bookkeeping runs on every task
     "distributed.scheduler.work-stealing": False,
+    # results move only to the build, never between workers: no replicas to reduce
+    "distributed.scheduler.active-memory-manager.start": False,
 }
 """Dask settings of a local cluster; its workers' statistical profiler (a stack sample
 every 10 ms) is off too, unless the dashboard, which shows it, is asked for.

@@ -655,13 +655,23 @@ def release(name):
     forked = len(multiprocessing.active_children())  # the workers, once the cluster is up
     released.append([name, real_release(name), forked])
     return released[-1][1]
+real_run_dask = parallel._run_dask
+scheduler = {}
+def on_scheduler(dask_scheduler):
+    return {"stealing": "stealing" in dask_scheduler.extensions,
+            "memory manager": sorted(k for k in dask_scheduler.periodic_callbacks
+                                     if k.startswith("amm"))}
+def run_dask(client, *args):
+    scheduler.update(client.run_on_scheduler(on_scheduler))
+    return real_run_dask(client, *args)
+parallel._run_dask = run_dask
 parts.run_part, parallel.combine, parallel._fetch = slow_first, recording, fetch
 memory.release_library_pages = release
 def progress(done, total, scans, workers):
     fetched.append(["progress", done])
 result = parallel.build_parallel(sys.argv[1:], workers=2, on_parts=progress)
 print(json.dumps({"combined_in": combined_in, "me": os.getpid(), "parts": result.parts,
-                  "fetched": fetched, "released": released,
+                  "fetched": fetched, "released": released, "scheduler": scheduler,
                   "origin": list(result.map.origin), "shape": list(result.map.log_odds.shape),
                   "log_odds": [None if v != v else v
                                for v in result.map.log_odds.ravel().tolist()]}))
@@ -706,6 +716,11 @@ def test_the_build_fetches_the_parts_results_and_nothing_else(slow_first_build) 
     # no task of its own for a part's progress (its worker tells it with an event)
     fetched = [tuple(event) for event in slow_first_build["fetched"] if event[0] != "progress"]
     assert fetched == [("result", 0), ("result", 1), ("result", 2)]
+
+
+def test_a_local_cluster_s_scheduler_neither_steals_nor_reduces_replicas(slow_first_build) -> None:
+    # parts queue at the scheduler and results go to the build alone: neither has work
+    assert slow_first_build["scheduler"] == {"stealing": False, "memory manager": []}
 
 
 def test_a_local_cluster_s_build_gives_back_llvm_s_pages(slow_first_build) -> None:
