@@ -473,11 +473,12 @@ DASHBOARD_MONITOR_INTERVAL = "2s"
 
 
 def _load_kernels(warm: tuple[Part, BuildJob] | None) -> None:
-    """Import numba and load the parts' kernels here, for forked workers to inherit.
+    """Load numba, the parts' kernels and the pose sources here, for forked workers to inherit.
 
     With ``warm``, the first part's log is also described (its reader's decoders
     imported and made for its message types): planning reads only the logs' indexes.
     """
+    import gridmap_cli.core.pose_sources  # noqa: F401  (every part resolves poses; 10 ms)
     from gridmap_cli.core import raycast
     from gridmap_cli.core.evidence import EvidenceGrid
 

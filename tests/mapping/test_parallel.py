@@ -78,6 +78,7 @@ def state():
     import sys, dask
     from distributed.versions import _version_cached
     return {"numba": "numba" in sys.modules,
+            "pose sources": "gridmap_cli.core.pose_sources" in sys.modules,
             "profile": dask.config.get("distributed.worker.profile.enabled"),
             "monitor": dask.config.get("distributed.worker.memory.monitor-interval"),
             "system": dask.config.get("distributed.admin.system-monitor.interval"),
@@ -109,8 +110,8 @@ def test_a_local_cluster_s_workers_start_with_the_kernels_and_without_the_profil
     worker, info_ms, tick_ms, monitor_ms = json.loads(done.stdout.strip().splitlines()[-1])
     system = "2s" if dashboard else "10s"  # the dashboard plots the system monitor's samples
     hits, misses = worker.pop("versions")
-    assert worker == {"numba": True, "profile": dashboard, "monitor": "1s", "system": system,
-                      "tick": "2s", "info": "30s"}
+    assert worker == {"numba": True, "pose sources": True, "profile": dashboard,
+                      "monitor": "1s", "system": system, "tick": "2s", "info": "30s"}
     # the versions a worker registers with were looked up before the fork: each found
     # in the cache it inherited (11 ms of CPU a worker else)
     assert hits == misses > 0
