@@ -489,15 +489,15 @@ PROJECTION = {
     # measured part costs, CPU s on one core of this machine (benchmarks/README.md,
     # "Part costs and a projection"; --costs and --where, 22 Dec 09:10 UTC)
     "imports_s": 0.13,  # the command's own imports, before the cluster
-    "dask_s": 0.34,  # distributed imported
+    "dask_s": 0.30,  # distributed imported (its settings read by libyaml; 0.34 before)
     "kernels_s": 0.42,  # numba and the evidence kernel loaded, the first log described
     "cluster_s": 0.09,  # scheduler, nannies, client; the workers forked
     "worker_start_s": 0.02,  # a forked worker, until it takes its first part
     "part_s": 0.71,  # a whole 300 s fleet log as a part on a worker, inline (0.63-0.82)
     "part_thread_s": 0.72,  # the same with a kernel thread (fewer workers than cores)
     "history_s": 0.02,  # a window's 10 s history and 2 s lookahead, re-read
-    "task_here_s": 0.020,  # Dask, a part: its task and probe, its grid fetched; the build
-    "task_worker_s": 0.014,  # ... and on its worker
+    "task_here_s": 0.012,  # Dask, a part: its task, done event, grid fetched; the build
+    "task_worker_s": 0.011,  # ... and on its worker (--where, 22 Dec 10:03: no probe task)
     "idle_here_s": 0.006,  # a second of the cluster: the build's process (scheduler etc.)
     "idle_worker_s": 0.003,  # ... and each worker
     "finish_s": 0.25,  # the cluster closed, the map made (0.08), written (estimated)
