@@ -78,6 +78,7 @@ def state():
     import sys, dask
     from distributed.versions import _version_cached
     return {"numba": "numba" in sys.modules,
+            "pose sources": "gridmap_cli.core.pose_sources" in sys.modules,
             "profile": dask.config.get("distributed.worker.profile.enabled"),
             "monitor": dask.config.get("distributed.worker.memory.monitor-interval"),
             "system": dask.config.get("distributed.admin.system-monitor.interval"),
@@ -109,8 +110,8 @@ def test_a_local_cluster_s_workers_start_with_the_kernels_and_without_the_profil
     worker, info_ms, tick_ms, monitor_ms = json.loads(done.stdout.strip().splitlines()[-1])
     system = "2s" if dashboard else "10s"  # the dashboard plots the system monitor's samples
     hits, misses = worker.pop("versions")
-    assert worker == {"numba": True, "profile": dashboard, "monitor": "1s", "system": system,
-                      "tick": "2s", "info": "30s"}
+    assert worker == {"numba": True, "pose sources": True, "profile": dashboard,
+                      "monitor": "1s", "system": system, "tick": "2s", "info": "30s"}
     # the versions a worker registers with were looked up before the fork: each found
     # in the cache it inherited (11 ms of CPU a worker else)
     assert hits == misses > 0
@@ -647,18 +648,31 @@ def recording(earlier, later, **kw):
     return real_combine(earlier, later, **kw)
 def fetch(future, part):
     out = real_fetch(future, part)
-    fetched.append(["result" if isinstance(out, parts.PartResult) else "probe", part.index])
+    fetched.append(["result" if isinstance(out, parts.PartResult) else type(out).__name__,
+                    part.index])
     return out
 def release(name):
     import multiprocessing
     forked = len(multiprocessing.active_children())  # the workers, once the cluster is up
     released.append([name, real_release(name), forked])
     return released[-1][1]
+real_run_dask = parallel._run_dask
+scheduler = {}
+def on_scheduler(dask_scheduler):
+    return {"stealing": "stealing" in dask_scheduler.extensions,
+            "memory manager": sorted(k for k in dask_scheduler.periodic_callbacks
+                                     if k.startswith("amm"))}
+def run_dask(client, *args):
+    scheduler.update(client.run_on_scheduler(on_scheduler))
+    return real_run_dask(client, *args)
+parallel._run_dask = run_dask
 parts.run_part, parallel.combine, parallel._fetch = slow_first, recording, fetch
 memory.release_library_pages = release
-result = parallel.build_parallel(sys.argv[1:], workers=2)
+def progress(done, total, scans, workers):
+    fetched.append(["progress", done])
+result = parallel.build_parallel(sys.argv[1:], workers=2, on_parts=progress)
 print(json.dumps({"combined_in": combined_in, "me": os.getpid(), "parts": result.parts,
-                  "fetched": fetched, "released": released,
+                  "fetched": fetched, "released": released, "scheduler": scheduler,
                   "origin": list(result.map.origin), "shape": list(result.map.log_odds.shape),
                   "log_odds": [None if v != v else v
                                for v in result.map.log_odds.ravel().tolist()]}))
@@ -691,13 +705,23 @@ def test_results_are_composed_in_the_build_in_part_order_as_they_come(slow_first
 
 
 def test_a_result_done_early_is_fetched_only_when_the_parts_ahead_are(slow_first_build) -> None:
-    # parts 1 and 2 end while part 0 sleeps: their probes come first, their grids after 0's
+    # parts 1 and 2 end while part 0 sleeps: they count as done at once (their workers
+    # tell, with an event), their grids are fetched after 0's
     fetched = [tuple(event) for event in slow_first_build["fetched"]]
-    assert sorted(fetched) == sorted([(kind, i) for kind in ("probe", "result")
-                                      for i in range(3)])
-    assert [i for kind, i in fetched if kind == "result"] == [0, 1, 2]
-    assert fetched.index(("probe", 1)) < fetched.index(("result", 0))
-    assert fetched.index(("probe", 0)) < fetched.index(("result", 0))
+    progress = [i for kind, i in fetched if kind == "progress"]
+    assert [n for i, n in enumerate(progress) if not i or progress[i - 1] != n] == [0, 1, 2, 3]
+    assert fetched.index(("progress", 2)) < fetched.index(("result", 0))
+
+
+def test_the_build_fetches_the_parts_results_and_nothing_else(slow_first_build) -> None:
+    # no task of its own for a part's progress (its worker tells it with an event)
+    fetched = [tuple(event) for event in slow_first_build["fetched"] if event[0] != "progress"]
+    assert fetched == [("result", 0), ("result", 1), ("result", 2)]
+
+
+def test_a_local_cluster_s_scheduler_neither_steals_nor_reduces_replicas(slow_first_build) -> None:
+    # parts queue at the scheduler and results go to the build alone: neither has work
+    assert slow_first_build["scheduler"] == {"stealing": False, "memory manager": []}
 
 
 def test_a_local_cluster_s_build_gives_back_llvm_s_pages(slow_first_build) -> None:
