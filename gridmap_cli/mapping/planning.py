@@ -10,6 +10,7 @@ callback how far the reader has got.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -57,11 +58,13 @@ def scan_filter(
 
     window = window or TimeWindow()
     if window.start_ns is None and window.end_ns is None:
-        yield from _read_ahead(events, stats, Scan)
+        for batch in _read_ahead(events):
+            stats.scans_read += sum(isinstance(event, Scan) for event in batch)
+            yield from batch
         return
     offset: int | None = None if window.relative else 0
     first = last = None
-    for event in events:
+    for event in itertools.chain.from_iterable(_read_ahead(events)):
         if isinstance(event, Scan):
             stats.scans_read += 1
             if offset is None:
@@ -83,20 +86,17 @@ READ_AHEAD = 128
 """Events :func:`scan_filter` takes from the reader at a time before passing them on."""
 
 
-def _read_ahead(
-    events: Iterable[LogEvent], stats: BuildStats, scan: type,
-) -> Iterator[LogEvent]:
-    """Pass ``events`` on :data:`READ_AHEAD` at a time, counting the scans (``scan``) read.
+def _read_ahead(events: Iterable[LogEvent]) -> Iterator[list[LogEvent]]:
+    """``events`` in batches of at most :data:`READ_AHEAD`, in their order.
 
-    The same events in the same order: the reader runs ahead of the consumer (the pose
-    resolver) by at most that many, so each runs its own code a hundred events at a time
-    instead of the two (and the reader's chain of generators) taking turns event by
-    event. On the fleet's logs D (read, poses, batching) takes 10-15 % less CPU with it
-    (issue 16; 64-512 all do, 128 best; see benchmarks/README.md). An error of the reader
-    reaches the consumer after the events read before it, as it did; the reader's own
-    counts (progress, bad records) are ahead by as many. The first events pass at once
-    (1, 2, 4, ... at a time up to :data:`READ_AHEAD`): a log's first scans stream out as
-    early as they did.
+    The reader runs ahead of the consumer (the pose resolver) by at most that many, so
+    each runs its own code a hundred events at a time instead of the two (and the
+    reader's chain of generators) taking turns event by event. On the fleet's logs D
+    (read, poses, batching) takes 10-15 % less CPU with it (issue 16; 64-512 all do, 128
+    best; see benchmarks/README.md). An error of the reader reaches the consumer after
+    the events read before it, as it did; the reader's own counts (progress, bad
+    records) are ahead by as many. The first batches are of 1, 2, 4, ... events up to
+    :data:`READ_AHEAD`: a log's first scans stream out as early as they did.
     """
     ahead: list[LogEvent] = []
     append = ahead.append
@@ -105,16 +105,15 @@ def _read_ahead(
         for event in events:
             append(event)
             if len(ahead) == size:
-                stats.scans_read += sum(isinstance(e, scan) for e in ahead)
-                yield from ahead
-                ahead.clear()
+                yield ahead
+                ahead = []
+                append = ahead.append
                 size = min(2 * size, READ_AHEAD)
     except Exception:
-        stats.scans_read += sum(isinstance(e, scan) for e in ahead)
-        yield from ahead
+        yield ahead
         raise
-    stats.scans_read += sum(isinstance(e, scan) for e in ahead)
-    yield from ahead
+    if ahead:
+        yield ahead
 
 
 class TrajectoryFile:

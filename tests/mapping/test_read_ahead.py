@@ -11,7 +11,7 @@ from gridmap_cli.core.records import LogEvent, PoseStamped, Scan, Transform3D
 from gridmap_cli.errors import InputError
 from gridmap_cli.mapping import planning
 from gridmap_cli.mapping.planning import scan_filter
-from gridmap_cli.mapping.settings import BuildStats
+from gridmap_cli.mapping.settings import BuildStats, TimeWindow
 
 
 def _events(count: int) -> list[LogEvent]:
@@ -70,3 +70,26 @@ def test_a_reader_s_error_comes_after_the_events_read_before_it() -> None:
     # events 127-254 make one batch: the error was met reading it, its events came first
     assert seen_at[126] == 127 and seen_at[127] == seen_at[199] == 200
     assert stats.scans_read == 67
+
+
+def test_a_time_window_reads_ahead_too_and_drops_the_scans_outside_it() -> None:
+    events = _events(600)
+    produced: list[int] = []
+
+    def reader() -> Iterator[LogEvent]:
+        for event in events:
+            produced.append(event.stamp_ns)
+            yield event
+
+    stats = BuildStats()
+    ahead, got = [], []
+    window = TimeWindow(start_ns=30, end_ns=300)  # absolute: stamps are 0, 1, 2, ...
+    for event in scan_filter(reader(), stats, window, name="log"):
+        ahead.append(len(produced) - event.stamp_ns - 1)
+        got.append(event)
+    # every pose passes (a scan near the edge may need one), scans only inside [30, 300)
+    assert [e.stamp_ns for e in got if isinstance(e, Scan)] == list(range(30, 300, 3))
+    assert sum(not isinstance(e, Scan) for e in got) == 400
+    assert max(ahead) == planning.READ_AHEAD - 1
+    assert stats.scans_read == 200
+    assert stats.scan_spans["log"] == (0, 597)
