@@ -17,10 +17,12 @@ whose two names differ.
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 from gridmap_cli.errors import InputError
 
@@ -55,25 +57,36 @@ def format_loops_csv(loops: Iterable[LoopLine]) -> str:
     return "\n".join(lines) + "\n"
 
 
+MAX_LINE_CHARS = 1024
+"""Longest line read (a closure's line is under 200 characters): a file that is not a
+loop-closures file, such as ``/dev/zero``, is refused at its first line, not read whole."""
+
+
 def read_loops_csv(path: str | Path) -> list[LoopLine]:
-    """The loop closures of a ``PREFIX.loops.csv``.
+    """The loop closures of a ``PREFIX.loops.csv``, read line by line.
 
     Raises:
-        InputError: unreadable file, another header, or a line without its 7 values
-            (naming the file and line).
+        InputError: unreadable file, another header, a line longer than
+            :data:`MAX_LINE_CHARS`, or a line without its 7 values (naming the file and
+            line).
     """
     source = Path(path)
     try:
-        text = source.read_text(encoding="utf-8-sig")
+        with source.open(encoding="utf-8-sig", newline="") as stream:
+            return _parse_loops(source, stream)
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"{source}: cannot read loop closures: {err}") from err
-    lines = text.splitlines()
-    header = lines[0].replace(" ", "") if lines else ""
+
+
+def _parse_loops(source: Path, stream: TextIO) -> list[LoopLine]:
+    """The closures of the open ``stream`` of ``source`` (see :func:`read_loops_csv`)."""
+    lines = _bounded_lines(source, stream)
+    header = next(lines, "").replace(" ", "")
     if header not in (HEADER, LOGS_HEADER):
         raise InputError(f"{source}: line 1: expected the header {HEADER!r}")
     width = 9 if header == LOGS_HEADER else 7
     loops = []
-    for number, raw in enumerate(lines[1:], start=2):
+    for number, raw in enumerate(lines, start=2):
         if not raw.strip():
             continue
         fields = [f.strip() for f in raw.split(",")]
@@ -90,3 +103,16 @@ def read_loops_csv(path: str | Path) -> list[LoopLine]:
             raise InputError(f"{source}: line {number}: non-finite value in {raw[:80]!r}")
         loops.append(loop)
     return loops
+
+
+def _bounded_lines(source: Path, stream: TextIO) -> Iterator[str]:
+    """The lines of ``stream`` without their line ends, each of at most MAX_LINE_CHARS."""
+    for number in itertools.count(1):
+        line = stream.readline(MAX_LINE_CHARS + 2)  # room for "\r\n"
+        if not line:
+            return
+        text = line.rstrip("\r\n")
+        if len(text) > MAX_LINE_CHARS:
+            raise InputError(f"{source}: line {number}: longer than {MAX_LINE_CHARS} "
+                             "characters: not a loop-closures file")
+        yield text
