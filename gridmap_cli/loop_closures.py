@@ -17,14 +17,13 @@ whose two names differ.
 
 from __future__ import annotations
 
-import itertools
 import math
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
 
 from gridmap_cli.errors import InputError
+from gridmap_cli.text_lines import BoundedLines
 
 HEADER = "stamp_a_ns,stamp_b_ns,score,x_a,y_a,x_b,y_b"
 LOGS_HEADER = HEADER + ",log_a,log_b"
@@ -57,30 +56,25 @@ def format_loops_csv(loops: Iterable[LoopLine]) -> str:
     return "\n".join(lines) + "\n"
 
 
-MAX_LINE_CHARS = 1024
-"""Longest line read (a closure's line is under 200 characters): a file that is not a
-loop-closures file, such as ``/dev/zero``, is refused at its first line, not read whole."""
-
-
 def read_loops_csv(path: str | Path) -> list[LoopLine]:
     """The loop closures of a ``PREFIX.loops.csv``, read line by line.
 
     Raises:
         InputError: unreadable file, another header, a line longer than
-            :data:`MAX_LINE_CHARS`, or a line without its 7 values (naming the file and
-            line).
+            :data:`~gridmap_cli.text_lines.MAX_LINE_CHARS` (``/dev/zero``, say), or a line
+            without its 7 values (naming the file and line).
     """
     source = Path(path)
     try:
         with source.open(encoding="utf-8-sig", newline="") as stream:
-            return _parse_loops(source, stream)
+            return _parse_loops(source, BoundedLines(stream, source, "loop-closures file"))
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"{source}: cannot read loop closures: {err}") from err
 
 
-def _parse_loops(source: Path, stream: TextIO) -> list[LoopLine]:
-    """The closures of the open ``stream`` of ``source`` (see :func:`read_loops_csv`)."""
-    lines = _bounded_lines(source, stream)
+def _parse_loops(source: Path, stream: Iterable[str]) -> list[LoopLine]:
+    """The closures of the lines of ``source`` (see :func:`read_loops_csv`)."""
+    lines = (line.rstrip("\r\n") for line in stream)
     header = next(lines, "").replace(" ", "")
     if header not in (HEADER, LOGS_HEADER):
         raise InputError(f"{source}: line 1: expected the header {HEADER!r}")
@@ -103,16 +97,3 @@ def _parse_loops(source: Path, stream: TextIO) -> list[LoopLine]:
             raise InputError(f"{source}: line {number}: non-finite value in {raw[:80]!r}")
         loops.append(loop)
     return loops
-
-
-def _bounded_lines(source: Path, stream: TextIO) -> Iterator[str]:
-    """The lines of ``stream`` without their line ends, each of at most MAX_LINE_CHARS."""
-    for number in itertools.count(1):
-        line = stream.readline(MAX_LINE_CHARS + 2)  # room for "\r\n"
-        if not line:
-            return
-        text = line.rstrip("\r\n")
-        if len(text) > MAX_LINE_CHARS:
-            raise InputError(f"{source}: line {number}: longer than {MAX_LINE_CHARS} "
-                             "characters: not a loop-closures file")
-        yield text

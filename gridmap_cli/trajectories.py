@@ -44,6 +44,7 @@ from gridmap_cli.core.records import Pose2D, Transform3D
 from gridmap_cli.core.timestamps import parse_seconds_ns
 from gridmap_cli.core.transform3d import normalize
 from gridmap_cli.errors import InputError, OutputError, PoseError, quoted
+from gridmap_cli.text_lines import BoundedLines
 
 HEADER = "stamp_ns,x,y,yaw"
 COLUMNS: tuple[str, ...] = ("stamp_ns", "x", "y", "yaw")
@@ -149,7 +150,8 @@ def read_trajectory_csv(path: str | Path) -> Iterator[tuple[int, Pose2D]]:
 def _csv_rows(source: Path) -> Iterator[tuple[int, int, Pose2D]]:
     """:func:`read_trajectory_csv`'s samples with their line numbers in the file."""
     try:
-        handle = open(source, encoding="utf-8-sig", newline="")  # noqa: SIM115
+        handle = BoundedLines(open(source, encoding="utf-8-sig", newline=""),  # noqa: SIM115
+                              source, "trajectory file")
     except OSError as err:
         raise InputError(f"{source}: cannot read trajectory: {err.strerror or err}") from err
     with handle:
@@ -200,7 +202,8 @@ def _csv_rows(source: Path) -> Iterator[tuple[int, int, Pose2D]]:
 
 def _first_content_line(path: Path) -> str | None:
     try:
-        with open(path, encoding="utf-8-sig", errors="replace") as handle:
+        with BoundedLines(open(path, encoding="utf-8-sig", errors="replace"),
+                          path, "trajectory file") as handle:
             for raw in handle:
                 line = raw.strip()
                 if line and not line.startswith("#"):
@@ -251,7 +254,8 @@ def read_tum(path: str | Path) -> Iterator[tuple[int, Transform3D]]:
 def _tum_rows(source: Path, *, ordered: bool) -> Iterator[tuple[int, int, Transform3D]]:
     """:func:`read_tum`'s samples with their line numbers; ``ordered``: refuse a step back."""
     try:
-        handle = open(source, encoding="utf-8-sig")  # noqa: SIM115
+        handle = BoundedLines(open(source, encoding="utf-8-sig"),  # noqa: SIM115
+                              source, "trajectory file")
     except OSError as err:
         raise InputError(f"{source}: cannot read trajectory: {err.strerror or err}") from err
     previous: int | None = None

@@ -7,13 +7,8 @@ from pathlib import Path
 import pytest
 
 from gridmap_cli.errors import InputError
-from gridmap_cli.loop_closures import (
-    HEADER,
-    MAX_LINE_CHARS,
-    LoopLine,
-    format_loops_csv,
-    read_loops_csv,
-)
+from gridmap_cli.loop_closures import HEADER, LoopLine, format_loops_csv, read_loops_csv
+from gridmap_cli.text_lines import MAX_LINE_CHARS
 
 LOOPS = [LoopLine(1, 2, 0.5, (0.25, -1.0), (0.5, 3.0)),
          LoopLine(10, 20, 0.75, (1.5, 2.5), (-0.125, 4.0))]
@@ -30,7 +25,7 @@ def test_a_device_without_line_ends_is_refused_at_its_first_line() -> None:
     zero = Path("/dev/zero")
     if not zero.exists():
         pytest.skip("no /dev/zero")
-    with pytest.raises(InputError, match=r"^/dev/zero: line 1: longer than 1024 characters"):
+    with pytest.raises(InputError, match=r"^/dev/zero: line 1: longer than 1,048,576 characters"):
         read_loops_csv(zero)  # before, read_text() read it until memory ran out
 
 
@@ -38,7 +33,7 @@ def test_a_line_longer_than_the_limit_names_its_number(tmp_path: Path) -> None:
     path = tmp_path / "long.csv"
     good = "1,2,0.5,0,0,1,1"
     path.write_text(f"{HEADER}\n{good}\n{good}{' ' * MAX_LINE_CHARS}\n")
-    with pytest.raises(InputError, match=r"long.csv: line 3: longer than 1024"):
+    with pytest.raises(InputError, match=r"long.csv: line 3: longer than 1,048,576"):
         read_loops_csv(path)
     path.write_text(f"{HEADER}\n{good}{' ' * (MAX_LINE_CHARS - len(good))}\n")  # at the limit
     assert read_loops_csv(path) == [LoopLine(1, 2, 0.5, (0.0, 0.0), (1.0, 1.0))]

@@ -1,15 +1,18 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
 from gridmap_cli.core.records import Pose2D, Transform3D
 from gridmap_cli.core.timestamps import parse_seconds_ns as seconds_to_ns
 from gridmap_cli.errors import InputError
+from gridmap_cli.text_lines import MAX_LINE_CHARS
 from gridmap_cli.trajectories import (
     detect_trajectory_format,
     read_trajectory,
+    read_trajectory_csv,
     read_tum,
     write_trajectory_csv,
 )
@@ -90,3 +93,23 @@ def test_unknown_or_empty(tmp_path):
         read_trajectory(path)
     with pytest.raises(InputError, match="cannot read"):
         read_trajectory(tmp_path / "missing.txt")
+
+
+@pytest.mark.skipif(not Path("/dev/zero").exists(), reason="no /dev/zero")
+def test_a_device_without_line_ends_is_refused_at_its_first_line():
+    # a plain line iteration read /dev/zero until memory ran out
+    zero = Path("/dev/zero")
+    for call in (detect_trajectory_format, lambda p: list(read_trajectory_csv(p)),
+                 lambda p: list(read_tum(p))):
+        with pytest.raises(InputError, match=r"^/dev/zero: line 1: longer than 1,048,576 "
+                                             "characters: not a trajectory file"):
+            call(zero)
+
+
+def test_lines_up_to_the_limit_are_read(tmp_path):
+    path = tmp_path / "t.tum"
+    path.write_text("1.0 0 0 0 0 0 0 1" + " " * (MAX_LINE_CHARS - 17) + "\n2.0 1 0 0 0 0 0 1\n")
+    assert [stamp for stamp, _ in read_tum(path)] == [1_000_000_000, 2_000_000_000]
+    path.write_text("1.0 0 0 0 0 0 0 1" + " " * (MAX_LINE_CHARS - 16) + "\n")
+    with pytest.raises(InputError, match=r"t.tum: line 1: longer than 1,048,576"):
+        list(read_tum(path))
