@@ -189,19 +189,13 @@ def test_an_output_name_too_long_is_one_short_error(tmp_path: Path, csv_map: Pat
     assert list(tmp_path.iterdir()) == []
 
 
-def test_loop_closures_from_a_device_fail_in_one_line(tmp_path: Path, csv_map: Path) -> None:
+
+@pytest.mark.parametrize("option", ["--loop-closures", "--trajectory"])
+def test_a_file_from_a_device_fails_in_one_line(tmp_path: Path, csv_map: Path,
+                                                option: str) -> None:
     if not Path("/dev/zero").exists():
         pytest.skip("no /dev/zero")
-    result = run("render", map_files(csv_map)[".yaml"], "--loop-closures", "/dev/zero",
-                 "-o", tmp_path / "p.png")
-    fails(result, 1, "/dev/zero: line 1: longer than 1,048,576 characters")
-    assert not (tmp_path / "p.png").exists()
-
-
-def test_a_trajectory_from_a_device_fails_in_one_line(tmp_path: Path, csv_map: Path) -> None:
-    if not Path("/dev/zero").exists():
-        pytest.skip("no /dev/zero")
-    result = run("render", map_files(csv_map)[".yaml"], "--trajectory", "/dev/zero",
+    result = run("render", map_files(csv_map)[".yaml"], option, "/dev/zero",
                  "-o", tmp_path / "p.png")
     fails(result, 1, "/dev/zero: line 1: longer than 1,048,576 characters")
     assert not (tmp_path / "p.png").exists()

@@ -27,18 +27,18 @@ def _events(count: int) -> list[LogEvent]:
     return out
 
 
+def _recording(events: list[LogEvent], produced: list[int]) -> Iterator[LogEvent]:
+    """``events``, noting in ``produced`` the stamp of each as it is read."""
+    for event in events:
+        produced.append(event.stamp_ns)
+        yield event
+
+
 def test_the_reader_runs_ahead_by_a_doubling_batch_up_to_read_ahead() -> None:
-    events = _events(600)
     produced: list[int] = []
-
-    def reader() -> Iterator[LogEvent]:
-        for event in events:
-            produced.append(event.stamp_ns)
-            yield event
-
     ahead = []
     stats = BuildStats()
-    for event in scan_filter(reader(), stats):
+    for event in scan_filter(_recording(_events(600), produced), stats):
         ahead.append(len(produced) - event.stamp_ns - 1)
     # batches of 1, 2, 4, ..., 128, 128, ...: the first event of a batch of n waits for
     # n - 1 more read after it; the first events pass at once
@@ -73,18 +73,11 @@ def test_a_reader_s_error_comes_after_the_events_read_before_it() -> None:
 
 
 def test_a_time_window_reads_ahead_too_and_drops_the_scans_outside_it() -> None:
-    events = _events(600)
     produced: list[int] = []
-
-    def reader() -> Iterator[LogEvent]:
-        for event in events:
-            produced.append(event.stamp_ns)
-            yield event
-
     stats = BuildStats()
     ahead, got = [], []
     window = TimeWindow(start_ns=30, end_ns=300)  # absolute: stamps are 0, 1, 2, ...
-    for event in scan_filter(reader(), stats, window, name="log"):
+    for event in scan_filter(_recording(_events(600), produced), stats, window, name="log"):
         ahead.append(len(produced) - event.stamp_ns - 1)
         got.append(event)
     # every pose passes (a scan near the edge may need one), scans only inside [30, 300)
