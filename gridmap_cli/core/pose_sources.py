@@ -404,35 +404,15 @@ class TfPoses(WaitingPoses):
         # the edges the first waiting scan waits for, as the last release found (or none)
         self._waits_for: tuple[TimeSeries[Transform3D], ...] = ()
 
-    def feed(self, event: LogEvent) -> list[PosedScan]:
-        """:meth:`PoseResolver.feed`, a sample on a known dynamic edge in fewer calls.
-
-        A sample on a dynamic edge met before, at the same tree version, goes straight to
-        its series (:meth:`TfBuffer.add`'s own fast path, which changes no version) and to
-        the release when it can decide the first waiting scan (:meth:`_decides`);
-        everything else as there.
-        """
-        if type(event) is TransformStamped and not event.static:
-            tf = self.tf
-            known = tf._edge_series.get((event.parent, event.child))
-            if known is not None and known[0] == tf.version:
-                stamp = event.stamp_ns
-                if self._now is None or stamp > self._now:
-                    self._now = stamp
-                tf._add_sample(event, known[1])
-                if self._maybe_after:
-                    self._sample_arrived(stamp)
-                if not self._decides(stamp, known[1]):
-                    return []
-                return self._release(final=False)
-        return super().feed(event)
-
     def resolve(self, events: Iterable[LogEvent]) -> Iterator[PosedScan]:
-        """:meth:`PoseResolver.resolve`, :meth:`feed`'s known-edge path in the loop itself.
+        """:meth:`PoseResolver.resolve`, the two commonest events handled in the loop itself.
 
-        The same steps as :meth:`feed` takes for each event, without a call for a sample on
-        a known dynamic edge (two thirds of a robot's events) and for a scan whose static
-        mounts are known (to the release); the others go to :meth:`feed`.
+        A sample on a dynamic edge met before, at the same tree version (two thirds of a
+        robot's events), goes straight to its series (:meth:`TfBuffer.add`'s own fast
+        path, which changes no version) and to the release only when it can decide the
+        first waiting scan (:meth:`_decides`); a scan whose static mounts are known goes
+        to the queue and the release. The others go to :meth:`feed`, which gives the same
+        for these two (the tests hold the two paths equal).
         """
         tf, feed, decides, release = self.tf, self.feed, self._decides, self._release
         edge_series, add_sample = tf._edge_series, tf._add_sample

@@ -262,15 +262,10 @@ class TfBuffer:
     def _add_sample(self, msg: TransformStamped, series: TimeSeries[Transform3D]) -> None:
         """:meth:`add` of a sample on a dynamic edge met before at this tree version.
 
-        :func:`_checked_transform` and :meth:`_append` written out, and the prune of the
-        one sample that usually falls out of the window: this runs for every TF sample.
+        :meth:`_append` written out, and the prune of the one sample that usually falls
+        out of the window: this runs for every TF sample.
         """
-        transform = msg.transform
-        (tx, ty, tz), (qx, qy, qz, qw) = transform.translation, transform.rotation
-        if not (math.isfinite(tx + ty + tz + qx + qy + qz + qw) and math.sqrt(
-                qx * qx + qy * qy + qz * qz + qw * qw) == 1.0):
-            transform = normalize(
-                transform, msg.where or f"transform {msg.parent!r} -> {msg.child!r}")
+        transform = _checked_transform(msg)
         stamp, stamps = msg.stamp_ns, series._stamps
         if stamps and stamp > stamps[-1] and series.first_stamp is not None:
             stamps.append(stamp)
