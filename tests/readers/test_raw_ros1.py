@@ -255,6 +255,20 @@ def test_a_non_standard_definition_is_decoded_by_the_library(tmp_path: Path, md5
     assert scan.ranges.tolist() == [1.0, 2.0, 3.0] and scan.stamp_ns == 5_000_000_000
 
 
+def _read_error_as_the_library_gives_it(path: Path, monkeypatch: pytest.MonkeyPatch) -> str:
+    """The error of reading the bag at ``path``, asserted the same word for word when the
+    raw decoders are turned off (the library path's error)."""
+    def error() -> str:
+        with Rosbag1Reader(path) as reader, pytest.raises(InputError) as caught:
+            list(reader.events())
+        return str(caught.value)
+
+    mine = error()
+    monkeypatch.setattr(RosbagsContainer, "_raw_converter", staticmethod(lambda c, s: None))
+    assert mine == error()  # the library path's error, word for word
+    return mine
+
+
 def test_a_truncated_message_gives_the_library_error(tmp_path: Path,
                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     msg = T[mt.LASER_SCAN](
@@ -269,14 +283,7 @@ def test_a_truncated_message_gives_the_library_error(tmp_path: Path,
         writer.write(conn, 5_000_000_000, data)
     assert _streams(path)["/scan"] is not None  # the connection itself is standard
 
-    def error() -> str:
-        with Rosbag1Reader(path) as reader, pytest.raises(InputError) as caught:
-            list(reader.events())
-        return str(caught.value)
-
-    mine = error()
-    monkeypatch.setattr(RosbagsContainer, "_raw_converter", staticmethod(lambda c, s: None))
-    assert mine == error()  # the library path's error, word for word
+    mine = _read_error_as_the_library_gives_it(path, monkeypatch)
     assert mine.startswith("cut.bag: /scan message 1: cannot decode sensor_msgs/msg/LaserScan")
     assert "\n" not in mine
 
@@ -316,14 +323,7 @@ def test_a_refused_transform_is_declined_and_gives_the_library_error(
         writer.write(conn, 1_000_000_005, bytes(STORE.serialize_ros1(scan, mt.LASER_SCAN)))
     assert _streams(path)["/tf"] is not None  # the connection itself is standard
 
-    def error() -> str:
-        with Rosbag1Reader(path) as reader, pytest.raises(InputError) as caught:
-            list(reader.events())
-        return str(caught.value)
-
-    mine = error()
-    monkeypatch.setattr(RosbagsContainer, "_raw_converter", staticmethod(lambda c, s: None))
-    assert mine == error()
+    mine = _read_error_as_the_library_gives_it(path, monkeypatch)
     assert mine.startswith("bad_tf.bag: /tf message 1: tf2_msgs/msg/TFMessage: ") and words in mine
 
 
