@@ -133,9 +133,9 @@ class RosbagsContainer:
 
     def _definitions(self, connections: list[Connection]
                      ) -> tuple[list[tuple[str, str, str]], set[str]]:
-        """The arguments of one typestore for every convertible type of the bag.
+        """The definitions and types of one typestore for the bag's convertible types.
 
-        The embedded definitions and the types (:func:`build_typestore`'s arguments).
+        :func:`build_typestore`'s arguments: the embedded definitions and the types.
 
         ``describe`` and ``events`` then share the store (``build_typestore`` caches it).
         """
